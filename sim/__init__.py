@@ -1,0 +1,1 @@
+"""formflight simulator: scenarios, vehicle models, the run loop, results and the CLI."""
