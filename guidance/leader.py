@@ -1,0 +1,94 @@
+"""Leader reference trajectories and the leader's tracking law (model independent).
+
+A reference gives the desired inertial position, velocity and acceleration at time t; the tracking law turns the
+error into a trajectory-frame specific-force command (feedforward + PD), which point-mass and 6-DOF leaders fly alike.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class ReferencePoint:
+    """Desired leader state at one instant, paper inertial frame.
+
+    p_m (3,) position [m]; v_mps (3,) velocity [m/s]; a_mps2 (3,) kinematic acceleration [m/s^2] (gravity excluded).
+    """
+
+    p_m: FloatArray
+    v_mps: FloatArray
+    a_mps2: FloatArray
+
+
+class LeaderReference(Protocol):
+    """A leader trajectory parametrised by time."""
+
+    @property
+    def duration_s(self) -> float:
+        """Time at which the reference ends (the goal); math.inf for an unbounded one."""
+        ...
+
+    def sample(self, t_s: float) -> ReferencePoint:
+        """Desired state at t_s (held at the end state beyond ``duration_s``)."""
+        ...
+
+
+@dataclass(frozen=True, slots=True)
+class StraightReference:
+    """Constant-velocity straight line from p0_m at speed_mps along (theta_rad, psi_rad) (paper scenario 1)."""
+
+    p0_m: tuple[float, float, float]
+    speed_mps: float
+    theta_rad: float
+    psi_rad: float
+
+    @property
+    def duration_s(self) -> float:
+        """Unbounded."""
+        return math.inf
+
+    def sample(self, t_s: float) -> ReferencePoint:
+        """Position p0 + v t, constant velocity, zero acceleration."""
+        ct = math.cos(self.theta_rad)
+        v = self.speed_mps * np.array(
+            [ct * math.cos(self.psi_rad), math.sin(self.theta_rad), -ct * math.sin(self.psi_rad)]
+        )
+        return ReferencePoint(np.asarray(self.p0_m, dtype=float) + v * t_s, v, np.zeros(3))
+
+
+@dataclass(frozen=True, slots=True)
+class LeaderTrackingParams:
+    """PD gains of the leader's reference tracking (slow compared with the followers' loops)."""
+
+    kp_per_s2: float = 0.04
+    kd_per_s: float = 0.4
+
+    def __post_init__(self) -> None:
+        if self.kp_per_s2 < 0 or self.kd_per_s < 0:
+            raise ValueError("leader tracking gains kp_per_s2 and kd_per_s must be >= 0")
+
+
+def leader_command(
+    ref: ReferencePoint,
+    p_m: FloatArray,
+    v_mps: FloatArray,
+    c_traj: FloatArray,
+    params: LeaderTrackingParams,
+    g_mps2: float,
+) -> FloatArray:
+    """Specific-force command (3,) in the leader's trajectory frame that tracks ``ref``.
+
+    a_I = a_ref - kp (p - p_ref) - kd (v - v_ref); u = C (a_I + g y_hat) since the specific force is the
+    kinematic acceleration minus gravity (reconstruction 1.1). ``c_traj`` is the leader's C(theta, psi) (R1).
+    """
+    a_i = ref.a_mps2 - params.kp_per_s2 * (p_m - ref.p_m) - params.kd_per_s * (v_mps - ref.v_mps)
+    a_i = a_i + np.array([0.0, g_mps2, 0.0])
+    return c_traj @ a_i
