@@ -33,6 +33,9 @@ def trajectory_rotation(theta_rad: FloatArray | float, psi_rad: FloatArray | flo
     Rows are the trajectory axes (x along velocity, y up-normal, z right) in inertial components.
     Scalars give (3, 3); arrays of shape (n,) give (n, 3, 3).
     """
+    if isinstance(theta_rad, float | int) and isinstance(psi_rad, float | int):
+        ct, st, cp, sp = math.cos(theta_rad), math.sin(theta_rad), math.cos(psi_rad), math.sin(psi_rad)
+        return np.array([[ct * cp, st, -ct * sp], [-st * cp, ct, st * sp], [sp, 0.0, cp]])
     th = np.asarray(theta_rad, dtype=float)
     ps = np.asarray(psi_rad, dtype=float)
     ct, st, cp, sp = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)

@@ -1,0 +1,117 @@
+"""Leader-follower relative motion in the leader trajectory frame (reconstruction 1.2-1.3, R4-R10).
+
+X1 = r = C_L (p_f - p_l) and X2 = C_L v_f form the strict-feedback cascade
+    dX1/dt = F1 + X2,        F1 = -[V_l, 0, 0] - omega_L x X1        (R8)
+    dX2/dt = F2 + G2 u,      F2 = -g [sin theta_l, cos theta_l, 0] - omega_L x X2,  G2 = C_L C_F^T   (R9-R10)
+Every function is vectorised over followers (first axis).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class LeaderInfo:
+    """What the leader broadcasts to its followers (paper: V, theta, psi and the angle rates).
+
+    p_m (3,) position; v_mps speed; theta_rad, psi_rad angles; theta_dot_rps, psi_dot_rps rates [rad/s].
+    """
+
+    p_m: FloatArray
+    v_mps: float
+    theta_rad: float
+    psi_rad: float
+    theta_dot_rps: float
+    psi_dot_rps: float
+    c_l: FloatArray | None = None  # C(theta, psi) when the caller already has it (hot loop)
+
+    def rotation(self) -> FloatArray:
+        """C_L: inertial -> leader trajectory frame (R1), shape (3, 3)."""
+        if self.c_l is not None:
+            return self.c_l
+        ct, st = math.cos(self.theta_rad), math.sin(self.theta_rad)
+        cp, sp = math.cos(self.psi_rad), math.sin(self.psi_rad)
+        return np.array([[ct * cp, st, -ct * sp], [-st * cp, ct, st * sp], [sp, 0.0, cp]])
+
+    def omega(self) -> FloatArray:
+        """Angular velocity of the leader frame in leader axes (R4): [psi_dot s_theta, psi_dot c_theta, theta_dot]."""
+        return np.array(
+            [
+                self.psi_dot_rps * math.sin(self.theta_rad),
+                self.psi_dot_rps * math.cos(self.theta_rad),
+                self.theta_dot_rps,
+            ]
+        )
+
+
+def skew(w: FloatArray) -> FloatArray:
+    """Cross-product matrix [w x] (3, 3) so that skew(w) @ v = w x v."""
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+@dataclass(frozen=True, slots=True)
+class RelativeState:
+    """Cascade state of nf followers with respect to the leader, leader trajectory axes.
+
+    x1_m, x2_mps, f1_mps, f2_mps2 : (nf, 3); c_l (3, 3); theta_f_rad, psi_f_rad : (nf,) follower angles.
+    """
+
+    x1_m: FloatArray
+    x2_mps: FloatArray
+    f1_mps: FloatArray
+    f2_mps2: FloatArray
+    c_l: FloatArray
+    theta_f_rad: FloatArray
+    psi_f_rad: FloatArray
+
+
+def relative_state(leader: LeaderInfo, x_f: FloatArray, g_mps2: float) -> RelativeState:
+    """Compute X1, X2, F1, F2 (R6-R9) for followers with states x_f (nf, 6) [x, y, z, V, theta, psi]."""
+    c_l = leader.rotation()
+    w_t = skew(leader.omega()).T
+    v, th, ps = x_f[:, 3], x_f[:, 4], x_f[:, 5]
+    ct = np.cos(th)
+    vel = np.empty((x_f.shape[0], 3))
+    vel[:, 0] = v * ct * np.cos(ps)
+    vel[:, 1] = v * np.sin(th)
+    vel[:, 2] = -v * ct * np.sin(ps)
+    x1 = (x_f[:, :3] - leader.p_m) @ c_l.T
+    x2 = vel @ c_l.T
+    f1 = -(x1 @ w_t)
+    f1[:, 0] -= leader.v_mps
+    f2 = -(x2 @ w_t)
+    f2[:, 0] -= g_mps2 * math.sin(leader.theta_rad)
+    f2[:, 1] -= g_mps2 * math.cos(leader.theta_rad)
+    return RelativeState(x1, x2, f1, f2, c_l, th, ps)
+
+
+def follower_force_from_leader_axes(w_l: FloatArray, rel: RelativeState) -> FloatArray:
+    """u = G2^T w = C_F (C_L^T w): a specific force given in leader axes, expressed in each follower's frame.
+
+    w_l (nf, 3) -> (nf, 3). Written element-wise (no batched 3x3 products) because it is in the hot loop.
+    """
+    q = w_l @ rel.c_l  # rows: C_L^T w, inertial components
+    th, ps = rel.theta_f_rad, rel.psi_f_rad
+    ct, st, cp, sp = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
+    u = np.empty_like(q)
+    u[:, 0] = ct * cp * q[:, 0] + st * q[:, 1] - ct * sp * q[:, 2]
+    u[:, 1] = -st * cp * q[:, 0] + ct * q[:, 1] + st * sp * q[:, 2]
+    u[:, 2] = sp * q[:, 0] + cp * q[:, 2]
+    return u
+
+
+def g2_matrix(c_l: FloatArray, theta_f_rad: FloatArray, psi_f_rad: FloatArray) -> FloatArray:
+    """G2 = C_L C_F^T (R10), shape (nf, 3, 3); a rotation, so G2^-1 = G2^T (used in tests and analysis)."""
+    ct, st, cp, sp = np.cos(theta_f_rad), np.sin(theta_f_rad), np.cos(psi_f_rad), np.sin(psi_f_rad)
+    z = np.zeros_like(ct)
+    c_f = np.moveaxis(
+        np.array([[ct * cp, st, -ct * sp], [-st * cp, ct, st * sp], [sp, z, cp]]), (0, 1), (-2, -1)
+    )
+    return c_l @ np.swapaxes(c_f, -1, -2)

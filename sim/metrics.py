@@ -1,0 +1,176 @@
+"""Figures of merit of a run (summary.json), computed from the full-rate arrays of a SimResult."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from guidance.saturation import accel_ratio
+from sim.results import SimResult
+from sim.state import THETA, FloatArray, Outcome
+
+
+def _r(v: float | None, nd: int = 4) -> float | None:
+    return None if v is None else round(float(v), nd)
+
+
+def formed_mask(err_m: FloatArray, tol_m: float) -> np.ndarray:
+    """(T, nf) True where a follower's error is within ``tol_m`` on all three axes."""
+    return np.all(np.abs(err_m) <= tol_m, axis=-1)
+
+
+def first_true_time(t_s: FloatArray, mask: np.ndarray, start_s: float, end_s: float) -> float | None:
+    """First time in [start, end) where ``mask`` (T,) is True, else None."""
+    sel = (t_s >= start_s - 1e-9) & (t_s < end_s - 1e-9) & mask
+    idx = np.flatnonzero(sel)
+    return float(t_s[idx[0]]) if idx.size else None
+
+
+def settle_time(t_s: FloatArray, mask: np.ndarray, start_s: float, end_s: float) -> float | None:
+    """Time after which ``mask`` stays True until ``end_s`` (or the run's end); None if it never settles."""
+    sel = (t_s >= start_s - 1e-9) & (t_s < end_s - 1e-9)
+    idx = np.flatnonzero(sel)
+    if not idx.size or not mask[idx[-1]]:
+        return None
+    bad = idx[~mask[idx]]
+    return float(t_s[idx[0]]) if not bad.size else float(t_s[bad[-1] + 1])
+
+
+def bound_violation_m(res: SimResult) -> FloatArray:
+    """(T, nf, 3) distance by which each error is outside its envelope (0 inside)."""
+    e = res.err_m
+    return np.maximum(0.0, np.maximum(e - res.bound_up_m, res.bound_lo_m - e))
+
+
+def overshoot_m(res: SimResult, tol_m: float) -> FloatArray:
+    """(nf, 3) largest excursion past the target, against the sign of the error at each command.
+
+    Only channels whose error at the command exceeds ``tol_m`` count; a channel commanded to stay put has
+    no overshoot by this definition (its excursions show in the envelope violation instead).
+    """
+    t = res.t_s
+    starts = [ev["t_s"] for ev in res.events] + [float("inf")]
+    out = np.zeros(res.err_m.shape[1:])
+    for a, b in zip(starts[:-1], starts[1:], strict=True):
+        seg = (t >= a - 1e-9) & (t < b - 1e-9)
+        if not seg.any():
+            continue
+        e = res.err_m[seg]
+        e0 = e[0]
+        sgn = np.where(np.abs(e0) > tol_m, np.sign(e0), 0.0)
+        past = np.max(-sgn * e, axis=0)
+        out = np.maximum(out, np.where(sgn != 0, np.maximum(past, 0.0), 0.0))
+    return out
+
+
+def pair_distances_m(x: FloatArray) -> FloatArray:
+    """(T, n, n) distances between every pair of UAVs (diagonal = inf)."""
+    p = x[..., :3]
+    d = np.sqrt(((p[:, :, None, :] - p[:, None, :, :]) ** 2).sum(-1))
+    idx = np.arange(p.shape[1])
+    d[:, idx, idx] = np.inf
+    return d
+
+
+def summarize(
+    res: SimResult,
+    scn: Any,
+    *,
+    terrain: Any,
+    outcome: Outcome,
+    detail: str,
+    fault_uav: int | None,
+    model: str,
+    controller: str,
+    wall_time_s: float,
+    sim_time_s: float,
+) -> dict[str, Any]:
+    """The summary.json dictionary (see README "Outputs")."""
+    tol = scn.formations.formed_tolerance_m
+    t = res.t_s
+    limits = scn.overload_limits()
+    nf = res.err_m.shape[1]
+    formed = formed_mask(res.err_m, tol)
+    all_formed = formed.all(axis=1) if nf else np.ones(t.shape, dtype=bool)
+    events_out = []
+    starts = [ev["t_s"] for ev in res.events]
+    ends = starts[1:] + [float("inf")]
+    for ev, a, b in zip(res.events, starts, ends, strict=True):
+        t_f = first_true_time(t, all_formed, a, b)
+        events_out.append(
+            {
+                "t_command_s": _r(a),
+                "formation": ev["formation"],
+                "formed_at_s": _r(t_f),
+                "forming_time_s": _r(None if t_f is None else t_f - a),
+            }
+        )
+    first_cmd = starts[0] if starts else 0.0
+    formation_time = first_true_time(t, all_formed, first_cmd, float("inf"))
+    for ev, a, b in zip(events_out, starts, ends, strict=True):
+        ev["settled_at_s"] = _r(settle_time(t, all_formed, a, b))
+
+    viol = bound_violation_m(res)
+    over = overshoot_m(res, tol)
+    d = pair_distances_m(res.x)
+    min_d_t = d.min(axis=(1, 2))
+    k_min = int(np.argmin(min_d_t))
+    i_min, j_min = np.unravel_index(int(np.argmin(d[k_min])), d[k_min].shape)
+    clearance = terrain.clearance_m(res.x[..., :3])
+    ratio = accel_ratio(res.u_cmd_mps2, res.x[..., THETA], limits)
+    raw_ratio = accel_ratio(res.u_raw_mps2, res.x[..., THETA], limits)
+    sat = np.any(raw_ratio > 1.0 + 1e-9, axis=-1)
+
+    followers = []
+    for f in range(nf):
+        i = f + 1
+        t_f = first_true_time(t, formed[:, f], first_cmd, float("inf"))
+        followers.append(
+            {
+                "id": i,
+                "formation_time_s": _r(t_f),
+                "max_bound_violation_m": _r(viol[:, f].max() if viol.size else 0.0),
+                "max_overshoot_m": _r(over[f].max()),
+                "min_separation_m": _r(d[:, i, :].min()),
+                "min_terrain_clearance_m": _r(clearance[:, i].min()),
+                "max_accel_ratio": _r(ratio[:, i].max()),
+                "max_raw_accel_ratio": _r(raw_ratio[:, i].max()),
+                "saturated_fraction": _r(sat[:, i].mean()),
+                "final_error_m": [_r(v) for v in res.err_m[-1, f]],
+            }
+        )
+    r_safe = scn.formations.safety_distance_m
+    summary: dict[str, Any] = {
+        "outcome": outcome.value,
+        "outcome_detail": detail,
+        "fault_uav": fault_uav,
+        "scenario": scn.name,
+        "model": model,
+        "controller": controller,
+        "seed": scn.scenario.seed,
+        "dt_s": scn.scenario.dt_s,
+        "n_uav": res.n_uav,
+        "sim_time_s": _r(sim_time_s),
+        "wall_time_s": _r(wall_time_s),
+        "real_time_factor": _r(sim_time_s / wall_time_s if wall_time_s > 0 else None, 1),
+        "formed_tolerance_m": tol,
+        "formation_time_s": _r(formation_time),
+        "settling_time_s": _r(settle_time(t, all_formed, first_cmd, ends[0] if starts else float("inf"))),
+        "formation_events": events_out,
+        "max_bound_violation_m": _r(viol.max() if viol.size else 0.0),
+        "bound_violation_time_s": _r(float(np.any(viol > 0, axis=(1, 2)).sum()) * scn.scenario.dt_s),
+        "max_overshoot_m": _r(over.max() if over.size else 0.0),
+        "min_separation_m": _r(d.min()),
+        "min_separation_pair": [int(i_min), int(j_min)],
+        "min_separation_t_s": _r(t[k_min]),
+        "safety_distance_m": r_safe,
+        "safety_distance_kept": bool(d.min() >= r_safe),
+        "min_terrain_clearance_m": _r(clearance.min()),
+        "min_terrain_clearance_uav": int(np.unravel_index(int(np.argmin(clearance)), clearance.shape)[1]),
+        "max_accel_ratio": _r(ratio.max()),
+        "max_raw_accel_ratio": _r(raw_ratio.max()),
+        "saturated_fraction": _r(sat[:, 1:].mean() if nf else 0.0),
+        "followers": followers,
+    }
+    return summary

@@ -1,0 +1,187 @@
+"""Run directories: summary.json, timeseries.csv/.npz, the resolved scenario and figures, written atomically.
+
+Everything is written into a hidden sibling directory first and renamed into place at the end, so a run that
+fails part-way never leaves a directory that looks complete.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim.results import SCENARIO_JSON, SimResult
+from sim.state import STATE_COLUMNS
+
+SUMMARY_JSON = "summary.json"
+TIMESERIES_CSV = "timeseries.csv"
+MANIFEST_JSON = "manifest.json"
+#: A directory holding this file is a formflight output and may be replaced by a new run.
+MARKER = ".formflight"
+
+
+class OutputError(RuntimeError):
+    """The output directory cannot be used (exists with foreign content, not writable)."""
+
+
+def check_out_dir(out_dir: Path) -> None:
+    """Refuse directories that exist with content not written by formflight (before any work is done)."""
+    out_dir = Path(out_dir)
+    if out_dir.exists():
+        if not out_dir.is_dir():
+            raise OutputError(f"--out {out_dir}: exists and is not a directory; choose another path")
+        if any(out_dir.iterdir()) and not (out_dir / MARKER).exists():
+            raise OutputError(
+                f"--out {out_dir}: exists and holds files formflight did not write; choose an empty or new directory"
+            )
+    parent = out_dir.resolve().parent
+    if parent.exists() and not os.access(parent, os.W_OK):
+        raise OutputError(f"--out {out_dir}: cannot write in {parent}; choose a writable location")
+
+
+def atomic_dir(out_dir: Path, fill: Callable[[Path], None]) -> Path:
+    """Call ``fill(tmp)`` on a fresh sibling temp dir, then move it to ``out_dir`` (replacing an old run)."""
+    out_dir = Path(out_dir)
+    check_out_dir(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial-", dir=out_dir.parent))
+    try:
+        fill(tmp)
+        (tmp / MARKER).write_text("formflight output directory\n")
+        if out_dir.exists():
+            old = out_dir.with_name(f".{out_dir.name}.old-{os.getpid()}")
+            out_dir.rename(old)
+            tmp.rename(out_dir)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            tmp.rename(out_dir)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out_dir
+
+
+def git_sha() -> str | None:
+    """Commit of the formflight checkout, if it is one."""
+    try:
+        root = Path(__file__).resolve().parent.parent
+        out = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5, check=False
+        )
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def manifest() -> dict[str, Any]:
+    """Versions and commit that made an output (for reproducibility)."""
+    import platform
+    from importlib import metadata
+
+    def ver(pkg: str) -> str | None:
+        try:
+            return metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            return None
+
+    return {
+        "formflight": ver("formflight"),
+        "git_sha": git_sha(),
+        "python": platform.python_version(),
+        "numpy": ver("numpy"),
+        "scipy": ver("scipy"),
+        "jsbsim": ver("jsbsim"),
+        "pymavlink": ver("pymavlink"),
+    }
+
+
+def write_json(path: Path, data: Any) -> None:
+    """JSON with a trailing newline (NaN written as null)."""
+    path.write_text(json.dumps(_clean(data), indent=2) + "\n")
+
+
+def _clean(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    if isinstance(obj, np.generic):
+        return _clean(obj.item())
+    return obj
+
+
+def write_timeseries_csv(path: Path, res: SimResult, every: int) -> None:
+    """One row per UAV per sample (every ``every``-th step): state, commands, errors, envelope, telemetry."""
+    extra_cols: list[tuple[str, str, int | None]] = []
+    for name, arr in res.extra.items():
+        if arr.ndim == 3:
+            extra_cols += [(f"{name.removesuffix('_mps2')}_{ax}_mps2", name, i) for i, ax in enumerate("xyz")]
+        else:
+            extra_cols.append((name, name, None))
+    head = ["t_s", "id", "role", "formation", *STATE_COLUMNS, "ax_cmd_mps2", "ay_cmd_mps2", "az_cmd_mps2"]
+    head += ["e_x_m", "e_y_m", "e_z_m"]
+    head += [f"bound_{s}_{ax}_m" for ax in "xyz" for s in ("lo", "up")]
+    head += [c[0] for c in extra_cols]
+    n = res.n_uav
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(head)
+        for k in range(0, res.t_s.shape[0], every):
+            t = f"{res.t_s[k]:.4f}"
+            form = res.formation_names[res.formation_index[k]] if res.formation_index[k] >= 0 else ""
+            for i in range(n):
+                row: list[Any] = [t, i, "leader" if i == 0 else "follower", form]
+                row += [f"{v:.6g}" for v in res.x[k, i]]
+                row += [f"{v:.6g}" for v in res.u_cmd_mps2[k, i]]
+                if i == 0:
+                    row += [""] * 9
+                else:
+                    e, lo, up = res.err_m[k, i - 1], res.bound_lo_m[k, i - 1], res.bound_up_m[k, i - 1]
+                    row += [f"{v:.6g}" for v in e]
+                    row += [f"{v:.6g}" for ax in range(3) for v in (lo[ax], up[ax])]
+                for _, name, comp in extra_cols:
+                    arr = res.extra[name]
+                    v = arr[k, i] if comp is None else arr[k, i, comp]
+                    row.append("" if not np.isfinite(v) else f"{v:.6g}")
+                w.writerow(row)
+
+
+def write_run_dir(
+    out_dir: Path | str,
+    run: Any,
+    *,
+    figures: bool = True,
+    companion: Any = None,
+    extra_files: dict[str, Any] | None = None,
+) -> Path:
+    """Write a finished run (sim.runner.RunOutput) to ``out_dir`` atomically.
+
+    ``companion`` is an optional second RunOutput with the other controller, used for the PPFC-vs-DSFC figure.
+    """
+    scn = run.scenario
+
+    def fill(tmp: Path) -> None:
+        every = int(round(scn.output.sample_dt_s / scn.scenario.dt_s))
+        write_timeseries_csv(tmp / TIMESERIES_CSV, run.result, every)
+        run.result.save_npz(tmp)
+        write_json(tmp / SCENARIO_JSON, scn.model_dump(mode="json"))
+        write_json(tmp / MANIFEST_JSON, manifest())
+        for name, data in (extra_files or {}).items():
+            write_json(tmp / name, data)
+        if figures:
+            from sim.plots import run_figures
+
+            run.summary["figures"] = run_figures(tmp, run, companion)
+        write_json(tmp / SUMMARY_JSON, run.summary)
+
+    return atomic_dir(Path(out_dir), fill)

@@ -1,0 +1,379 @@
+"""The scenario runner: wires reference, leader tracking, formation controller, saturation, vehicle model and sinks.
+
+``run_scenario(scenario) -> RunOutput`` is the only entry point; it never draws figures or writes files.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from guidance.leader import LeaderReference, LeaderTrackingParams, StraightReference, leader_command
+from guidance.performance import Funnel
+from guidance.ppfc import DsfcController, FormationController, PpfcController
+from guidance.relative import LeaderInfo, relative_state, skew
+from guidance.saturation import saturate
+from sim.frames import trajectory_rotation
+from sim.metrics import summarize
+from sim.model import SetpointSink, VehicleModel
+from sim.point_mass import PointMassModel
+from sim.results import SimResult
+from sim.scenario import Scenario, ScenarioError, with_overrides
+from sim.state import PSI, THETA, V, FloatArray, Outcome, SetpointFrame, VehicleFault
+
+#: A run is declared diverged when a follower's formation error exceeds this [m].
+DIVERGENCE_ERROR_M = 2000.0
+
+
+@dataclass(frozen=True, slots=True)
+class FormationCommand:
+    """A formation switch at t_s (from the schedule or the plan)."""
+
+    t_s: float
+    formation: str
+
+
+@dataclass(slots=True)
+class Mission:
+    """What the leader flies and when formations are commanded; built from the scenario (and planner)."""
+
+    reference: LeaderReference
+    commands: tuple[FormationCommand, ...]
+    duration_s: float
+    plan: Any = None  # planner output when leader.path = "plan"
+
+
+@dataclass(slots=True)
+class RunOutput:
+    """A finished run: arrays, the summary dict (summary.json), the scenario it ran, and the mission."""
+
+    result: SimResult
+    summary: dict[str, Any]
+    scenario: Scenario
+    mission: Mission
+
+
+def build_mission(scn: Scenario) -> Mission:
+    """Leader reference and formation commands for a scenario."""
+    lead = scn.leader
+    cmds = tuple(FormationCommand(e.t_s, e.formation) for e in scn.schedule)
+    if lead.path == "straight":
+        ref = StraightReference(
+            lead.position_m, lead.speed_mps, math.radians(lead.theta_deg), math.radians(lead.psi_deg)
+        )
+        assert scn.scenario.duration_s is not None
+        return Mission(ref, cmds, scn.scenario.duration_s)
+    from sim.mission import planned_mission  # planner-backed missions (issue 3)
+
+    return planned_mission(scn)
+
+
+def build_model(scn: Scenario) -> VehicleModel:
+    """The vehicle model named by ``scenario.model``."""
+    n = scn.n_followers + 1
+    if scn.scenario.model == "point-mass":
+        return PointMassModel(n, scn.g_mps2)
+    from sim.jsbsim_model import model_from_scenario  # 6-DOF fleet (issue 4); imports jsbsim
+
+    return model_from_scenario(scn, n)
+
+
+def initial_state(scn: Scenario, rng: np.random.Generator) -> FloatArray:
+    """Leader at its initial state; followers at their start offsets (leader frame) with the leader's velocity."""
+    lead = scn.leader
+    th, ps = math.radians(lead.theta_deg), math.radians(lead.psi_deg)
+    n = scn.n_followers + 1
+    x0 = np.zeros((n, 6))
+    p_l = np.asarray(lead.position_m, dtype=float)
+    c_l = trajectory_rotation(th, ps)
+    offsets = np.asarray(scn.initial_offsets_m(), dtype=float)
+    if scn.followers.initial_sigma_m > 0:
+        offsets = offsets + rng.normal(0.0, scn.followers.initial_sigma_m, offsets.shape)
+    x0[0, :3] = p_l
+    x0[1:, :3] = p_l + offsets @ c_l
+    x0[:, V], x0[:, THETA], x0[:, PSI] = lead.speed_mps, th, ps
+    return x0
+
+
+def make_controller(scn: Scenario) -> FormationController:
+    """PPFC or DSFC as ``controller.type`` says."""
+    c = scn.controller
+    return PpfcController(c.ppfc.params()) if c.type == "ppfc" else DsfcController(c.dsfc.params())
+
+
+def run_scenario(
+    scn: Scenario,
+    *,
+    controller: str | None = None,
+    model: str | None = None,
+    seed: int | None = None,
+    sinks: Sequence[SetpointSink] = (),
+    progress: bool = False,
+    mission: Mission | None = None,
+) -> RunOutput:
+    """Fly a scenario and return its arrays and summary.
+
+    ``controller``, ``model`` and ``seed`` override the file's values (re-validated). Physical failures end the
+    run early with an :class:`~sim.state.Outcome`; they are not raised.
+    """
+    scn = with_overrides(
+        scn, **{"controller.type": controller, "scenario.model": model, "scenario.seed": seed}
+    ) if (controller or model or seed is not None) else scn
+    rng = np.random.default_rng(scn.scenario.seed)
+    mission = mission or build_mission(scn)
+    vehicle = build_model(scn)
+    try:
+        return _fly(scn, mission, vehicle, rng, sinks, progress)
+    finally:
+        vehicle.close()
+        for s in sinks:
+            s.close()
+
+
+def _fly(
+    scn: Scenario,
+    mission: Mission,
+    vehicle: VehicleModel,
+    rng: np.random.Generator,
+    sinks: Sequence[SetpointSink],
+    progress: bool,
+) -> RunOutput:
+    g = scn.g_mps2
+    dt = scn.scenario.dt_s
+    n_steps = int(round(mission.duration_s / dt)) + 1
+    limits = scn.overload_limits()
+    track = LeaderTrackingParams(scn.leader.tracking_kp_per_s2, scn.leader.tracking_kd_per_s)
+    ctrl = make_controller(scn)
+    funnel_params = scn.controller.ppfc.funnel_params()
+    tables = {k: np.asarray(v.offsets_m, dtype=float) for k, v in scn.formations.tables().items()}
+    names = tuple(tables)
+    n = scn.n_followers + 1
+    nf = n - 1
+
+    x0 = initial_state(scn, rng)
+    u0 = np.zeros((n, 3))
+    u0[:, 0] = g * np.sin(x0[:, THETA])
+    u0[:, 1] = g * np.cos(x0[:, THETA])
+    x = vehicle.reset(x0, u0, rng=rng)
+
+    rec_x = np.empty((n_steps, n, 6))
+    rec_u = np.empty((n_steps, n, 3))
+    rec_raw = np.empty((n_steps, n, 3))
+    rec_pd = np.empty((n_steps, n, 3))
+    rec_vd = np.empty((n_steps, n, 3))
+    rec_e = np.empty((n_steps, nf, 3))
+    rec_lo = np.empty((n_steps, nf, 3))
+    rec_up = np.empty((n_steps, nf, 3))
+    rec_f = np.zeros(n_steps, dtype=np.int16)
+    extra: dict[str, FloatArray] = {}
+
+    commands = list(mission.commands)
+    next_cmd = 0
+    slots = np.asarray(scn.initial_offsets_m(), dtype=float)
+    f_idx = names.index(scn.followers.initial) if scn.followers.initial in names else -1
+    ref_funnel: Funnel | None = None
+    events: list[dict[str, Any]] = []
+    outcome, detail, fault_uav = Outcome.COMPLETED, "", None
+    check_every = max(1, int(round(0.2 / dt)))  # early-stop checks; exact ones run after the loop
+    terrain = scn.terrain.build()
+    coll = scn.formations.collision_distance_m
+    v0 = scn.leader.speed_mps
+    e_zero = np.zeros((nf, 3))
+
+    bar = _progress_bar(n_steps, scn.name) if progress else None
+    wall0 = time.perf_counter()
+    k_end = n_steps
+    for k in range(n_steps):
+        t = k * dt
+        th_l, ps_l, v_l = float(x[0, THETA]), float(x[0, PSI]), float(x[0, V])
+        c_l = trajectory_rotation(th_l, ps_l)
+        vel_l = c_l[0] * v_l
+        ref = mission.reference.sample(t)
+        u_l = leader_command(ref, x[0, :3], vel_l, c_l, track, g)
+        u_l_sat = saturate(u_l[None, :], x[:1, THETA], limits)[0]
+        ct_l = math.cos(th_l)
+        leader = LeaderInfo(
+            x[0, :3].copy(), v_l, th_l, ps_l, (u_l_sat[1] - g * ct_l) / v_l, -u_l_sat[2] / (v_l * ct_l), c_l
+        )
+        rel = relative_state(leader, x[1:], g)
+        while next_cmd < len(commands) and commands[next_cmd].t_s <= t + 1e-9:
+            cmd = commands[next_cmd]
+            slots = tables[cmd.formation]
+            f_idx = names.index(cmd.formation)
+            ctrl.command_formation(t, slots, rel)
+            ref_funnel = Funnel.start(rel.x1_m - slots, t, funnel_params)
+            events.append({"t_s": round(t, 9), "formation": cmd.formation})
+            next_cmd += 1
+        if next_cmd == 0:
+            raise ScenarioError("schedule: no formation command at t = 0; add [[schedule]] t_s = 0.0")
+        out = ctrl.step(t, dt, rel)
+        u_f = saturate(out.u_mps2, x[1:, THETA], limits)
+        funnel = getattr(ctrl, "funnel", None) or ref_funnel
+        assert funnel is not None
+        lo, up = funnel.bounds(t)
+
+        rec_x[k] = x
+        rec_u[k, 0] = u_l_sat
+        rec_u[k, 1:] = u_f
+        rec_raw[k, 0] = u_l
+        rec_raw[k, 1:] = out.u_mps2
+        rec_e[k] = out.e1_m
+        rec_lo[k] = lo
+        rec_up[k] = up
+        rec_f[k] = f_idx
+        rec_pd[k, 0] = ref.p_m
+        rec_pd[k, 1:] = x[0, :3] + slots @ c_l
+        rec_vd[k, 0] = ref.v_mps
+        rec_vd[k, 1:] = vel_l + (slots @ skew(leader.omega()).T) @ c_l
+        if sinks:
+            frame = SetpointFrame(t, rec_x[k], rec_u[k], rec_pd[k], rec_vd[k])
+            for s in sinks:
+                s.send(frame)
+        if bar is not None and k % 50 == 0:
+            bar.update(min(50, n_steps - k))
+
+        if k % check_every == 0:
+            bad = _health(x, out.e1_m if out.e1_m.size else e_zero, v0)
+            if bad:
+                outcome, detail, fault_uav = Outcome.DIVERGED, bad, None
+                k_end = k + 1
+                break
+            strike = _terrain_strike(terrain, x)
+            hit = _collision(x, coll)
+            if strike or hit:
+                outcome, detail = (Outcome.TERRAIN_STRIKE, strike) if strike else (Outcome.COLLISION, hit)
+                k_end = k + 1
+                break
+        if k == n_steps - 1:
+            break
+        try:
+            x = vehicle.step(rec_u[k], dt)
+        except VehicleFault as fault:
+            outcome, detail, fault_uav = fault.outcome, str(fault), fault.uav
+            k_end = k + 1
+            break
+        tel = vehicle.telemetry()
+        if tel is not None:
+            _record_telemetry(extra, tel, k, n_steps)
+    wall = time.perf_counter() - wall0
+    if bar is not None:
+        bar.close()
+
+    k_end, outcome, detail = _exact_outcome(rec_x[:k_end], terrain, coll, k_end, outcome, detail, dt)
+    ks = slice(0, k_end)
+    result = SimResult(
+        t_s=np.arange(k_end) * dt,
+        x=rec_x[ks],
+        u_cmd_mps2=rec_u[ks],
+        u_raw_mps2=rec_raw[ks],
+        p_des_m=rec_pd[ks],
+        v_des_mps=rec_vd[ks],
+        err_m=rec_e[ks],
+        bound_lo_m=rec_lo[ks],
+        bound_up_m=rec_up[ks],
+        formation_index=rec_f[ks],
+        formation_names=names,
+        events=events,
+        extra={key: val[:k_end] for key, val in extra.items()},
+    )
+    summary = summarize(
+        result,
+        scn,
+        terrain=terrain,
+        outcome=outcome,
+        detail=detail,
+        fault_uav=fault_uav,
+        model=vehicle.name,
+        controller=ctrl.name,
+        wall_time_s=wall,
+        sim_time_s=(k_end - 1) * dt,
+    )
+    return RunOutput(result, summary, scn, mission)
+
+
+def _exact_outcome(
+    xs: FloatArray, terrain: Any, coll_m: float, k_end: int, outcome: Outcome, detail: str, dt_s: float
+) -> tuple[int, Outcome, str]:
+    """Re-check terrain and collisions at every step (the loop only checks periodically); earliest event wins."""
+    clr = terrain.clearance_m(xs[..., :3])
+    p = xs[..., :3]
+    d = np.sqrt(((p[:, :, None, :] - p[:, None, :, :]) ** 2).sum(-1))
+    idx = np.arange(p.shape[1])
+    d[:, idx, idx] = np.inf
+    bad_t = np.flatnonzero(clr.min(axis=1) < 0)
+    bad_c = np.flatnonzero(d.min(axis=(1, 2)) < coll_m)
+    first_t = int(bad_t[0]) if bad_t.size else k_end
+    first_c = int(bad_c[0]) if bad_c.size else k_end
+    k = min(first_t, first_c)
+    if k >= k_end - 1 and outcome is not Outcome.COMPLETED:
+        return k_end, outcome, detail
+    if k >= k_end:
+        return k_end, outcome, detail
+    if first_t <= first_c:
+        i = int(np.argmin(clr[k]))
+        msg = (
+            f"UAV {i} hit the terrain at t={k * dt_s:.2f} s, x={p[k, i, 0]:.0f} m, z={p[k, i, 2]:.0f} m "
+            f"({-clr[k, i]:.1f} m below the surface)"
+        )
+        return k + 1, Outcome.TERRAIN_STRIKE, msg
+    i, j = np.unravel_index(int(np.argmin(d[k])), d[k].shape)
+    msg = f"UAVs {i} and {j} came within {d[k, i, j]:.2f} m at t={k * dt_s:.2f} s (collision distance {coll_m:g} m)"
+    return k + 1, Outcome.COLLISION, msg
+
+
+def _health(x: FloatArray, e: FloatArray, v0: float) -> str:
+    """Empty when the state is sane, else why the run diverged."""
+    if not np.isfinite(x).all():
+        return "non-finite state (NaN or inf) in the fleet"
+    v = x[:, V]
+    if v.min() < 0.25 * v0 or v.max() > 3.0 * v0:
+        i = int(np.argmax(np.abs(v - v0)))
+        return f"UAV {i} speed {v[i]:.1f} m/s left [{0.25 * v0:.0f}, {3 * v0:.0f}] m/s"
+    if np.abs(x[:, THETA]).max() > math.radians(80.0):
+        i = int(np.argmax(np.abs(x[:, THETA])))
+        return f"UAV {i} flight-path angle {math.degrees(x[i, THETA]):.0f} deg beyond +-80 deg"
+    if e.size and np.abs(e).max() > DIVERGENCE_ERROR_M:
+        return f"formation error above {DIVERGENCE_ERROR_M:.0f} m"
+    return ""
+
+
+def _terrain_strike(terrain: Any, x: FloatArray) -> str:
+    clr = terrain.clearance_m(x[:, :3])
+    if clr.min() < 0:
+        i = int(np.argmin(clr))
+        return f"UAV {i} hit the terrain at x={x[i, 0]:.0f} m, z={x[i, 2]:.0f} m ({clr[i]:.1f} m below the surface)"
+    return ""
+
+
+def _collision(x: FloatArray, dist_m: float) -> str:
+    p = x[:, :3]
+    d = np.sqrt(((p[:, None, :] - p[None, :, :]) ** 2).sum(-1))
+    np.fill_diagonal(d, np.inf)
+    if d.min() < dist_m:
+        i, j = np.unravel_index(int(np.argmin(d)), d.shape)
+        return f"UAVs {i} and {j} came within {d[i, j]:.2f} m (collision distance {dist_m:g} m)"
+    return ""
+
+
+def _record_telemetry(extra: dict[str, FloatArray], tel: Any, k: int, n_steps: int) -> None:
+    for name in tel.__slots__:
+        val = getattr(tel, name)
+        if val is None:
+            continue
+        arr = extra.get(name)
+        if arr is None:
+            arr = extra[name] = np.full((n_steps, *np.shape(val)), np.nan)
+        # telemetry after step k describes the state at sample k + 1
+        if k + 1 < n_steps:
+            arr[k + 1] = val
+
+
+def _progress_bar(total: int, name: str) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=name, unit="step", disable=None, leave=False, mininterval=0.5)
