@@ -1,0 +1,39 @@
+"""MAVLink adapter: formflight setpoints as ArduPilot / PX4 / raw MAVLink 2, streamed live or written as .tlog.
+
+The only package that imports pymavlink (via :mod:`sim.mavlink._pymav`, which sets MAVLINK20 first).
+Profiles and what each autopilot does with them: :data:`sim.mavlink.config.PROFILE_DOC`.
+"""
+
+from __future__ import annotations
+
+from sim.mavlink.config import PROFILE_DOC, PROFILES, AttitudeMapping, Envelope, MavlinkConfig
+from sim.mavlink.convert import Converted, SetpointBatch, convert
+from sim.mavlink.encode import SigningKeyError, key_from_passphrase, load_signing_key
+from sim.mavlink.link import Endpoint, LinkError, check_allowed, parse_endpoint
+from sim.mavlink.stream import FormationStreamer, HeartbeatTimeout, MavlinkSink, StreamReport
+from sim.mavlink.tlog import ExportReport, export_tlog, read_tlog
+
+__all__ = [
+    "PROFILES",
+    "PROFILE_DOC",
+    "AttitudeMapping",
+    "Converted",
+    "Endpoint",
+    "Envelope",
+    "ExportReport",
+    "FormationStreamer",
+    "HeartbeatTimeout",
+    "LinkError",
+    "MavlinkConfig",
+    "MavlinkSink",
+    "SetpointBatch",
+    "SigningKeyError",
+    "StreamReport",
+    "check_allowed",
+    "convert",
+    "export_tlog",
+    "key_from_passphrase",
+    "load_signing_key",
+    "parse_endpoint",
+    "read_tlog",
+]

@@ -1,0 +1,336 @@
+"""Real-time paced streaming of the formation's setpoints to one endpoint, or one endpoint per UAV.
+
+:class:`FormationStreamer` owns the links and encoders; :meth:`FormationStreamer.stream` paces a resampled run
+at ``speed`` times real time; :class:`MavlinkSink` is the :class:`sim.model.SetpointSink` that streams live while a
+simulation runs. Incoming bytes are drained every tick and only parsed (for vehicle heartbeats); garbage is counted.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sim.frames import GeoOrigin
+from sim.mavlink.config import MavlinkConfig
+from sim.mavlink.convert import Converted, SetpointBatch, convert
+from sim.mavlink.encode import (
+    is_slow_tick,
+    is_vehicle_heartbeat,
+    iter_tick_packets,
+    make_encoders,
+    new_parser,
+    parse_bytes,
+)
+from sim.mavlink.link import Endpoint, Link, LinkError, check_allowed, open_link, parse_endpoint
+from sim.state import SetpointFrame
+
+
+class HeartbeatTimeout(LinkError):
+    """The vehicles did not announce themselves in time; the message names endpoint and sysid."""
+
+
+@dataclass(slots=True)
+class StreamReport:
+    """Counters of one stream; ``lateness_s`` holds (actual - scheduled) send time of every paced tick."""
+
+    packets: int = 0
+    by_type: dict[str, int] = field(default_factory=dict)
+    bytes_sent: int = 0
+    dropped: int = 0
+    clamped_messages: int = 0
+    clamp_counts: dict[str, int] = field(default_factory=dict)
+    ticks: int = 0
+    late_ticks: int = 0
+    rx_messages: int = 0
+    rx_bad: int = 0
+    vehicles_seen: dict[int, float] = field(default_factory=dict)
+    wall_s: float = 0.0
+    sim_s: float = 0.0
+    lateness_s: list[float] = field(default_factory=list)
+    stopped_by: str = "end"  # end | interrupt | error
+
+    def count(self, name: str, nbytes: int) -> None:
+        """Account one sent packet."""
+        self.packets += 1
+        self.bytes_sent += nbytes
+        self.by_type[name] = self.by_type.get(name, 0) + 1
+
+    def add_clamps(self, conv: Converted, k: int | None = None) -> None:
+        """Add the clamp counters of a conversion (or of its sample k only)."""
+        if k is None:
+            self.clamped_messages += int(conv.clamped.sum())
+            for name, v in conv.clamp_counts.items():
+                self.clamp_counts[name] = self.clamp_counts.get(name, 0) + v
+        else:
+            self.clamped_messages += int(conv.clamped[k].sum())
+
+    def jitter_us(self) -> tuple[float, float, float]:
+        """(p50, p99, max) of the tick lateness [us]."""
+        if not self.lateness_s:
+            return 0.0, 0.0, 0.0
+        a = np.asarray(self.lateness_s) * 1e6
+        return float(np.percentile(a, 50)), float(np.percentile(a, 99)), float(a.max())
+
+    def summary(self) -> str:
+        """One line for the user."""
+        p50, p99, _ = self.jitter_us()
+        types = ", ".join(f"{k} {v}" for k, v in sorted(self.by_type.items()))
+        clamps = ", ".join(f"{k} {v}" for k, v in sorted(self.clamp_counts.items()) if v) or "none"
+        return (f"{self.packets} packets ({types}), {self.bytes_sent} B in {self.wall_s:.1f} s wall for "
+                f"{self.sim_s:.1f} s simulated; clamped setpoints {self.clamped_messages} ({clamps}); "
+                f"dropped {self.dropped}; late ticks {self.late_ticks}; jitter p50 {p50:.0f} us p99 {p99:.0f} us; "
+                f"received {self.rx_messages} messages, {self.rx_bad} bad chunks")
+
+
+def assign_endpoints(endpoints: Sequence[str], n_uav: int) -> list[Endpoint]:
+    """Parse endpoints: one for the whole formation, or exactly one per UAV."""
+    if not endpoints:
+        raise LinkError("no endpoint given: pass --to udpout:127.0.0.1:14550 (or one --to per UAV)")
+    eps = [parse_endpoint(e) for e in endpoints]
+    if len(eps) not in (1, n_uav):
+        raise LinkError(f"{len(eps)} endpoints for {n_uav} UAVs: give one --to for all UAVs or exactly {n_uav}")
+    return eps
+
+
+class FormationStreamer:
+    """Links + per-UAV encoders for one formation; send ticks, heartbeats, and drain incoming bytes.
+
+    Parameters
+    ----------
+    endpoints : endpoint strings, one for all UAVs or one per UAV (see :func:`sim.mavlink.link.parse_endpoint`).
+    cfg : the stream's :class:`MavlinkConfig`.
+    origin : geodetic origin of the paper frame.
+    n_uav : formation size.
+    key : 32-byte MAVLink 2 signing key or None (unsigned).
+    allow_remote : accept non-loopback hosts and serial ports.
+    """
+
+    def __init__(self, endpoints: Sequence[str], cfg: MavlinkConfig, origin: GeoOrigin, n_uav: int, *,
+                 key: bytes | None = None, allow_remote: bool = False, connect_timeout_s: float = 5.0) -> None:
+        self.cfg, self.origin, self.n_uav = cfg, origin, n_uav
+        eps = assign_endpoints(endpoints, n_uav)
+        for ep in eps:
+            check_allowed(ep, allow_remote)  # refuse before opening anything
+        self.encoders = make_encoders(cfg, n_uav, key)
+        self.links: list[Link] = []
+        try:
+            for ep in eps:
+                self.links.append(open_link(ep, allow_remote=allow_remote, timeout_s=connect_timeout_s))
+        except LinkError:
+            self.close()
+            raise
+        self.link_of = [self.links[0 if len(self.links) == 1 else i] for i in range(n_uav)]
+        self.parsers = [new_parser() for _ in self.links]
+        self.report = StreamReport()
+        self._t_boot = time.monotonic()
+        self._next_hb = 0.0
+        self._closed = False
+
+    # ---- low level -------------------------------------------------------------------------------------
+    def _write(self, per_uav: dict[int, list[tuple[str, bytes]]]) -> None:
+        by_link: dict[int, list[bytes]] = {}
+        for i, items in per_uav.items():
+            lk = id(self.link_of[i])
+            by_link.setdefault(lk, []).extend(b for _, b in items)
+            for name, b in items:
+                self.report.count(name, len(b))
+        for link in self.links:
+            bufs = by_link.get(id(link))
+            if bufs:
+                before = link.dropped
+                link.write(bufs)
+                self.report.dropped += link.dropped - before
+
+    def time_boot_ms(self) -> int:
+        """Milliseconds since this streamer started (the time_boot_ms of outgoing setpoints)."""
+        return int((time.monotonic() - self._t_boot) * 1000)
+
+    def send_heartbeats(self) -> None:
+        """One HEARTBEAT per UAV now."""
+        self._write({i: [("HEARTBEAT", enc.heartbeat())] for i, enc in enumerate(self.encoders)})
+
+    def heartbeat_if_due(self, now: float) -> None:
+        """Send heartbeats when ``now`` (monotonic s) has reached the next 1/heartbeat_hz slot."""
+        if now >= self._next_hb:
+            self.send_heartbeats()
+            period = 1.0 / self.cfg.heartbeat_hz
+            self._next_hb = max(self._next_hb + period, now - period / 2) if self._next_hb else now + period
+
+    def send_tick(self, conv: Converted, k: int, slow: bool) -> None:
+        """Pack and send sample k of ``conv`` for every UAV."""
+        per_uav: dict[int, list[tuple[str, bytes]]] = {}
+        tb = self.time_boot_ms()
+        for pkt in iter_tick_packets(conv, k, self.encoders, self.cfg, tb, slow):
+            per_uav.setdefault(pkt.uav, []).append((pkt.name, pkt.buf))
+        self._write(per_uav)
+
+    def poll(self) -> list[object]:
+        """Drain every link; returns the decoded messages (bad bytes are counted, never raised)."""
+        out: list[object] = []
+        for link, parser in zip(self.links, self.parsers, strict=True):
+            data = link.read()
+            if not data:
+                continue
+            msgs, bad = parse_bytes(parser, data)
+            self.report.rx_bad += bad
+            self.report.rx_messages += len(msgs)
+            vs = self.cfg.vehicle_sysids(self.n_uav)
+            for m in msgs:
+                for sid in vs:
+                    if is_vehicle_heartbeat(m, sid):
+                        self.report.vehicles_seen[sid] = time.monotonic()
+            out.extend(msgs)
+        return out
+
+    def wait_heartbeats(self, timeout_s: float) -> None:
+        """Block until every target vehicle has sent an autopilot HEARTBEAT, sending ours meanwhile."""
+        targets = self.cfg.vehicle_sysids(self.n_uav)
+        t_end = time.monotonic() + timeout_s
+        while True:
+            now = time.monotonic()
+            self.heartbeat_if_due(now)
+            self.poll()
+            missing = [i for i, s in enumerate(targets) if s not in self.report.vehicles_seen]
+            if not missing:
+                return
+            if now >= t_end:
+                i = missing[0]
+                more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
+                raise HeartbeatTimeout(
+                    f"no autopilot HEARTBEAT from sysid {targets[i]} on '{self.link_of[i].endpoint.text}' within "
+                    f"{timeout_s:g} s{more}: is the vehicle running with SYSID_THISMAV/MAV_SYS_ID = {targets[i]} "
+                    "and sending to this endpoint?"
+                )
+            time.sleep(0.01)
+
+    # ---- paced stream ----------------------------------------------------------------------------------
+    def stream(self, batch: SetpointBatch, *, speed: float = 1.0,
+               on_tick: Callable[[int], None] | None = None) -> StreamReport:
+        """Send every sample of ``batch`` at its simulated time / ``speed``; heartbeats at 1 Hz of wall time.
+
+        Raises KeyboardInterrupt / LinkError to the caller after recording ``stopped_by``; call :meth:`close`.
+        """
+        if not speed > 0:
+            raise ValueError(f"speed={speed} must be > 0; e.g. 1 for real time, 10 for ten times faster")
+        conv = convert(batch, self.cfg, self.origin)
+        rep = self.report
+        rep.add_clamps(conv)
+        t0_sim = float(batch.t_s[0])
+        period = 1.0 / (self.cfg.setpoint_rate_hz * speed)
+        t_prev: float | None = None
+        wall0 = time.perf_counter()
+        try:
+            for k in range(batch.n_samples):
+                t_rel = float(batch.t_s[k]) - t0_sim
+                deadline = wall0 + t_rel / speed
+                now = time.perf_counter()
+                if deadline > now:
+                    time.sleep(deadline - now)
+                actual = time.perf_counter()
+                late = actual - deadline
+                rep.lateness_s.append(late)
+                if late > 0.5 * period:
+                    rep.late_ticks += 1
+                self.heartbeat_if_due(time.monotonic())
+                self.send_tick(conv, k, is_slow_tick(t_rel, t_prev, self.cfg.slow_rate_hz))
+                self.poll()
+                rep.ticks += 1
+                rep.sim_s = t_rel
+                t_prev = t_rel
+                if on_tick is not None:
+                    on_tick(k)
+        except KeyboardInterrupt:
+            rep.stopped_by = "interrupt"
+            raise
+        except LinkError:
+            rep.stopped_by = "error"
+            raise
+        finally:
+            rep.wall_s = time.perf_counter() - wall0
+        return rep
+
+    def close(self) -> None:
+        """Close every link (idempotent)."""
+        if getattr(self, "_closed", False):
+            return
+        self._closed = True
+        for link in self.links:
+            link.close()
+
+
+class MavlinkSink:
+    """A :class:`sim.model.SetpointSink` that streams each guidance step live (ZOH-downsampled to the rate).
+
+    Parameters
+    ----------
+    endpoints : one endpoint string for all UAVs, or one per UAV (e.g. ``["udpout:127.0.0.1:14550"]``).
+    origin : geodetic origin of the paper frame (``scenario.geo_origin()``).
+    n_uav : formation size (leader + followers).
+    cfg : stream settings (profile, rate, ids, envelope); default ArduPilot at 25 Hz.
+    key : 32-byte signing key or None.
+    allow_remote : accept non-loopback endpoints.
+    speed : pace simulated time at ``speed`` x real time (sleeping in ``send``); None = do not pace.
+    wait_heartbeat_s : if given, wait up to this long for every vehicle's heartbeat when constructed.
+    """
+
+    def __init__(self, endpoints: Sequence[str] | str, origin: GeoOrigin, n_uav: int,
+                 cfg: MavlinkConfig | None = None, *, key: bytes | None = None, allow_remote: bool = False,
+                 speed: float | None = 1.0, wait_heartbeat_s: float | None = None) -> None:
+        eps = [endpoints] if isinstance(endpoints, str) else list(endpoints)
+        self.cfg = cfg or MavlinkConfig()
+        if speed is not None and not speed > 0:
+            raise ValueError(f"MavlinkSink speed={speed} must be > 0 or None (unpaced)")
+        self.streamer = FormationStreamer(eps, self.cfg, origin, n_uav, key=key, allow_remote=allow_remote)
+        self.speed = speed
+        self._period_s = 1.0 / self.cfg.setpoint_rate_hz
+        self._next_t: float | None = None
+        self._t_prev: float | None = None
+        self._t0_sim: float | None = None
+        self._wall0 = 0.0
+        try:
+            if wait_heartbeat_s is not None:
+                self.streamer.wait_heartbeats(wait_heartbeat_s)
+        except LinkError:
+            self.streamer.close()
+            raise
+
+    @property
+    def report(self) -> StreamReport:
+        """Counters so far."""
+        return self.streamer.report
+
+    def send(self, frame: SetpointFrame) -> None:
+        """Stream this guidance step if a setpoint slot has come (t >= next slot); pace to wall time."""
+        t = float(frame.t_s)
+        if self._t0_sim is None:
+            self._t0_sim, self._next_t, self._wall0 = t, t, time.perf_counter()
+        assert self._next_t is not None
+        if t + 1e-9 < self._next_t:
+            return
+        s = self.streamer
+        t_rel = t - self._t0_sim
+        if self.speed is not None:
+            deadline = self._wall0 + t_rel / self.speed
+            now = time.perf_counter()
+            if deadline > now:
+                time.sleep(deadline - now)
+            s.report.lateness_s.append(time.perf_counter() - deadline)
+        conv = convert(SetpointBatch.from_frame(frame), self.cfg, s.origin)
+        s.report.add_clamps(conv)
+        s.heartbeat_if_due(time.monotonic())
+        s.send_tick(conv, 0, is_slow_tick(t_rel, self._t_prev, self.cfg.slow_rate_hz))
+        s.poll()
+        s.report.ticks += 1
+        s.report.sim_s = t_rel
+        s.report.wall_s = time.perf_counter() - self._wall0
+        self._t_prev = t_rel
+        # next slot on the fixed grid t0 + j / rate (no drift when dt does not divide the period)
+        j = int(np.floor(t_rel / self._period_s + 1e-9)) + 1
+        self._next_t = self._t0_sim + j * self._period_s
+
+    def close(self) -> None:
+        """Close the links (the vehicles fall back after their own timeouts: ArduPlane 3 s, PX4 COM_OF_LOSS_T)."""
+        self.streamer.close()
