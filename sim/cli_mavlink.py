@@ -284,7 +284,8 @@ def stream_cmd(source: Path, endpoints: tuple[str, ...], speed: float, wait_hear
     click.echo(_clamp_line(rep.clamp_counts, rep.clamped_messages))
 
 
-#: what the lead registers in sim/cli.py
+#: the group sim/cli.py registers (``main.add_command(sim.cli_mavlink.mavlink)``)
+mavlink = mavlink_cmd
 cmd = mavlink_cmd
 
-__all__ = ["cmd", "mavlink_cmd"]
+__all__ = ["cmd", "mavlink", "mavlink_cmd"]
