@@ -1,0 +1,330 @@
+"""Acceleration-command autopilot: trajectory-frame specific force -> elevator, aileron, rudder, throttle.
+
+The layer that lets the paper's point-mass guidance fly a 6-DOF airframe. Vectorised over the fleet (arrays of
+n aircraft), pure numpy, no simulator import. Chain (shared docs, jsbsim-autopilot-mavlink.md section C):
+
+1. lift-vector inversion (:func:`guidance.attitude.bank_and_load_factor`): (a_y, a_z) -> bank phi_c, load factor n_c,
+   clamped to the airframe's bank and load-factor limits (the direction of the lift vector is kept);
+2. normal channel: q_c = (g/V)(n_c - cos(gamma) cos(phi)) + k_n (g/V)(n_c - Nz), elevator = trim + feedforward per g
+   + PI on the pitch-rate error (plus a load-factor term);
+3. lateral channel: p_c = k_phi (phi_c - phi), limited; aileron = trim + FF p_c + PI on the roll-rate error;
+4. yaw: coordinated-turn yaw rate r_c = (g/V) sin(phi) cos(theta) and sideslip feedback -> rudder;
+5. speed/energy: V_ref integrates the commanded dV/dt = a_x - g sin(gamma); throttle = trim
+   + K_ff (a_x - a_x_trim)/g + PI on (V_ref - V).
+
+Gains are scheduled with (V_sched / V_air)^k (k from the configuration); integrators use conditional integration
+(frozen while the output saturates in the error's direction) plus a clamp. Every airframe-specific number (signs,
+gains, limits) comes from ``aircraft/<name>/autopilot.toml`` through :func:`load_autopilot_params`.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from guidance.attitude import bank_and_load_factor
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Rows of the measurement block passed to :meth:`FleetAutopilot.step`, shape (N_MEAS, n_uav).
+M_VAIR, M_VG, M_GAMMA, M_PHI, M_THETA, M_P, M_Q, M_R, M_NZ, M_BETA = range(10)
+N_MEAS = 10
+
+
+@dataclass(frozen=True, slots=True)
+class AutopilotParams:
+    """Per-airframe autopilot configuration (SI units, angles in rad, rates in rad/s).
+
+    Signs are the sign of the body-rate response to a positive normalised surface command:
+    ``elevator_nose_up_sign`` = sign(dq/d elevator), ``aileron_roll_right_sign`` = sign(dp/d aileron),
+    ``rudder_yaw_right_sign`` = sign(dr/d rudder).
+    """
+
+    # airframe
+    sched_speed_mps: float
+    sched_exponent: float
+    sched_scale_min: float
+    sched_scale_max: float
+    # signs
+    elevator_nose_up_sign: float
+    aileron_roll_right_sign: float
+    rudder_yaw_right_sign: float
+    # limits
+    bank_max_rad: float
+    load_factor_min: float
+    load_factor_max: float
+    roll_rate_max_radps: float
+    pitch_rate_max_radps: float
+    elevator_min: float
+    elevator_max: float
+    aileron_min: float
+    aileron_max: float
+    rudder_min: float
+    rudder_max: float
+    throttle_min: float
+    throttle_max: float
+    throttle_rate_per_s: float
+    speed_min_mps: float
+    speed_max_mps: float
+    speed_ref_lead_max_mps: float
+    alpha_fault_rad: float
+    speed_fault_mps: float
+    # roll channel
+    roll_k_phi_per_s: float
+    roll_kp: float
+    roll_ki: float
+    roll_ff: float
+    roll_imax: float
+    # pitch channel
+    pitch_k_n: float
+    pitch_kp: float
+    pitch_ki: float
+    pitch_k_nz: float
+    pitch_ff_per_g: float
+    pitch_imax: float
+    # yaw channel
+    yaw_k_r: float
+    yaw_k_beta: float
+    # speed channel
+    speed_k_ff_per_g: float
+    speed_kp: float
+    speed_ki: float
+    speed_imax: float
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not isinstance(v, int | float) or not math.isfinite(v):
+                raise ValueError(f"autopilot {f.name}={v!r} must be a finite number; fix it in autopilot.toml")
+        for name in ("elevator_nose_up_sign", "aileron_roll_right_sign", "rudder_yaw_right_sign"):
+            if getattr(self, name) not in (-1.0, 1.0):
+                raise ValueError(f"autopilot {name}={getattr(self, name)} must be +1 or -1; measure the sign of the "
+                                 "body-rate response to a positive command and set it in autopilot.toml")
+        positive = ("sched_speed_mps", "bank_max_rad", "load_factor_max", "roll_rate_max_radps",
+                    "pitch_rate_max_radps", "roll_k_phi_per_s", "speed_min_mps", "alpha_fault_rad",
+                    "throttle_rate_per_s", "sched_scale_min")
+        for name in positive:
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"autopilot {name}={getattr(self, name)} must be > 0; fix it in autopilot.toml")
+        if not self.bank_max_rad < math.radians(85.0):
+            raise ValueError(f"autopilot bank_max={math.degrees(self.bank_max_rad):.1f} deg must be < 85 deg")
+        for lo, hi in (("load_factor_min", "load_factor_max"), ("elevator_min", "elevator_max"),
+                       ("aileron_min", "aileron_max"), ("rudder_min", "rudder_max"),
+                       ("throttle_min", "throttle_max"), ("speed_min_mps", "speed_max_mps"),
+                       ("speed_fault_mps", "speed_min_mps"), ("sched_scale_min", "sched_scale_max")):
+            if not getattr(self, lo) < getattr(self, hi):
+                raise ValueError(f"autopilot {lo}={getattr(self, lo)} must be < {hi}={getattr(self, hi)}; "
+                                 "fix the limits in autopilot.toml")
+        for name in ("roll_kp", "roll_ki", "roll_ff", "roll_imax", "pitch_kp", "pitch_ki", "pitch_imax",
+                     "pitch_k_n", "pitch_k_nz", "yaw_k_r", "yaw_k_beta", "speed_k_ff_per_g", "speed_kp",
+                     "speed_ki", "speed_imax", "speed_ref_lead_max_mps", "load_factor_min"):
+            if getattr(self, name) < 0.0:
+                raise ValueError(f"autopilot {name}={getattr(self, name)} must be >= 0 (signs go in [signs])")
+
+
+#: TOML keys that are given in degrees (key ends _deg / _dps) and stored in rad / rad/s.
+_UNIT_SUFFIX = {"_deg": ("_rad", math.pi / 180.0), "_dps": ("_radps", math.pi / 180.0)}
+
+
+def autopilot_params_from_dict(data: dict[str, object], source: str = "autopilot.toml") -> AutopilotParams:
+    """Build :class:`AutopilotParams` from a parsed TOML document (sections are only for grouping).
+
+    Keys ending ``_deg`` / ``_dps`` are converted to rad / rad/s. Unknown or missing keys raise ValueError naming
+    the key, the file and (for typos) the closest valid key.
+    """
+    names = {f.name for f in fields(AutopilotParams)}
+    values: dict[str, float] = {}
+    for section, table in data.items():
+        if not isinstance(table, dict):
+            raise ValueError(f"{source}: top-level key {section!r} must be a [section] table")
+        for key, raw in table.items():
+            name, scale = key, 1.0
+            for suffix, (si_suffix, factor) in _UNIT_SUFFIX.items():
+                if key.endswith(suffix):
+                    name, scale = key[: -len(suffix)] + si_suffix, factor
+            if name not in names:
+                close = difflib.get_close_matches(name, sorted(names), n=1)
+                hint = f"; did you mean {close[0]!r}?" if close else ""
+                raise ValueError(f"{source}: unknown key [{section}] {key!r}{hint}")
+            if isinstance(raw, bool) or not isinstance(raw, int | float):
+                raise ValueError(f"{source}: [{section}] {key} = {raw!r} must be a number")
+            values[name] = float(raw) * scale
+    missing = sorted(names - values.keys())
+    if missing:
+        raise ValueError(f"{source}: missing keys {', '.join(missing)}; copy them from "
+                         "aircraft/formflight_uav/autopilot.toml")
+    return AutopilotParams(**values)
+
+
+def load_autopilot_params(path: str | Path) -> AutopilotParams:
+    """Read an airframe's ``autopilot.toml`` (see :func:`autopilot_params_from_dict`)."""
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ValueError(f"autopilot configuration {p} not found; every aircraft directory needs an "
+                         "autopilot.toml (copy aircraft/formflight_uav/autopilot.toml)") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{p}: invalid TOML ({exc})") from None
+    return autopilot_params_from_dict(data, str(p))
+
+
+@dataclass(frozen=True, slots=True)
+class TrimFeedforward:
+    """Trimmed controls per aircraft, the autopilot's feedforward; arrays of shape (n_uav,).
+
+    Attributes
+    ----------
+    elevator, aileron, rudder, throttle : normalised commands at trim (elevator on top of any pitch trim the
+        simulator keeps separately).
+    a_x_mps2 : tangential specific force at trim (g sin(gamma_trim)).
+    """
+
+    elevator: FloatArray
+    aileron: FloatArray
+    rudder: FloatArray
+    throttle: FloatArray
+    a_x_mps2: FloatArray
+
+
+class FleetAutopilot:
+    """Stateful, vectorised autopilot for n aircraft; call :meth:`reset` after trimming, then :meth:`step`.
+
+    Parameters
+    ----------
+    params : airframe configuration.
+    n_uav : number of aircraft.
+    g_mps2 : gravity used by the lift-vector inversion and the feedforwards.
+    """
+
+    def __init__(self, params: AutopilotParams, n_uav: int, g_mps2: float = 9.8) -> None:
+        if n_uav < 1:
+            raise ValueError(f"FleetAutopilot n_uav={n_uav} must be >= 1")
+        self.params = params
+        self.n_uav = n_uav
+        self.g_mps2 = g_mps2
+        z = np.zeros(n_uav)
+        self._trim = TrimFeedforward(z.copy(), z.copy(), z.copy(), z.copy(), z.copy())
+        # stacked PI channels: rows elevator (pitch rate), aileron (roll rate), throttle (speed)
+        self._integ = np.zeros((3, n_uav))
+        self._err_buf = np.zeros((3, n_uav))
+        self._out_buf = np.zeros((3, n_uav))
+        self._k_i_buf = np.ones((3, n_uav))
+        self._ki = np.array([[params.pitch_ki], [params.roll_ki], [params.speed_ki]])
+        self._imax = np.array([[params.pitch_imax], [params.roll_imax], [params.speed_imax]])
+        self._lo = np.array([[params.elevator_min], [params.aileron_min], [params.throttle_min]])
+        self._hi = np.array([[params.elevator_max], [params.aileron_max], [params.throttle_max]])
+        self._v_ref = z.copy()
+        self._thr = z.copy()
+        #: last bank and load-factor demands (after limits), for telemetry and tests
+        self.phi_cmd_rad = z.copy()
+        self.n_cmd = z.copy()
+
+    def reset(self, trim: TrimFeedforward, v_mps: FloatArray) -> None:
+        """Seed feedforwards with the trimmed controls, clear the integrators and set V_ref to the speed."""
+        self._trim = trim
+        self._integ = np.zeros((3, self.n_uav))
+        self._v_ref[:] = np.asarray(v_mps, dtype=float)
+        self._thr[:] = trim.throttle
+        self.phi_cmd_rad[:] = 0.0
+        self.n_cmd[:] = 1.0
+
+    @property
+    def speed_ref_mps(self) -> FloatArray:
+        """Current speed reference (n_uav,) [m/s]."""
+        return self._v_ref.copy()
+
+    def step(self, u_cmd_mps2: FloatArray, meas: FloatArray, dt_s: float) -> FloatArray:
+        """Surface and throttle commands for one autopilot period.
+
+        Parameters
+        ----------
+        u_cmd_mps2 : (n_uav, 3) specific-force command in each trajectory frame [a_x, a_y up, a_z right].
+        meas : (>= N_MEAS, n_uav) measurements, rows M_VAIR (true airspeed m/s), M_VG (ground speed m/s),
+            M_GAMMA (flight-path angle rad), M_PHI, M_THETA (rad), M_P, M_Q, M_R (body rates rad/s),
+            M_NZ (normal load factor, +1 level), M_BETA (sideslip rad); further rows are ignored.
+        dt_s : period [s] (integrators and V_ref advance by it).
+
+        Returns
+        -------
+        (4, n_uav) normalised commands: elevator, aileron, rudder, throttle (a new array).
+        """
+        # Written for few small-array numpy calls: at n = 7 each call costs about as much as the arithmetic.
+        p = self.params
+        g = self.g_mps2
+        mx, mn = np.maximum, np.minimum
+        v_air = mx(meas[M_VAIR], 1.0)
+        ratio = p.sched_speed_mps / v_air
+        sched = ratio * ratio if p.sched_exponent == 2.0 else ratio**p.sched_exponent
+        sched = mn(mx(sched, p.sched_scale_min), p.sched_scale_max)
+        g_over_v = g / v_air
+        phi = meas[M_PHI]
+
+        # 1. lift-vector inversion and envelope limits (clamping n keeps the lift direction)
+        phi_c, n_c = bank_and_load_factor(u_cmd_mps2, g)
+        phi_c = mn(mx(phi_c, -p.bank_max_rad), p.bank_max_rad)
+        n_c = mn(mx(n_c, p.load_factor_min), p.load_factor_max)
+        self.phi_cmd_rad = phi_c
+        self.n_cmd = n_c
+
+        # 2. normal channel: pitch-rate demand from the load-factor demand
+        n_err = n_c - meas[M_NZ]
+        q_c = g_over_v * (n_c - np.cos(meas[M_GAMMA]) * np.cos(phi) + p.pitch_k_n * n_err)
+        q_c = mn(mx(q_c, -p.pitch_rate_max_radps), p.pitch_rate_max_radps)
+        e_q = q_c - meas[M_Q] + p.pitch_k_nz * n_err
+        # 3. lateral channel: roll-rate demand from the bank error
+        p_c = p.roll_k_phi_per_s * (phi_c - phi)
+        p_c = mn(mx(p_c, -p.roll_rate_max_radps), p.roll_rate_max_radps)
+        e_p = p_c - meas[M_P]
+        # 5. speed channel: V_ref follows the commanded dV/dt, kept within V +- lead so it cannot run away
+        v_g = meas[M_VG]
+        a_x = u_cmd_mps2[:, 0]
+        v_ref = self._v_ref + (a_x - g * np.sin(meas[M_GAMMA])) * dt_s
+        lead = p.speed_ref_lead_max_mps
+        v_ref = mn(mx(v_ref, mx(v_g - lead, p.speed_min_mps)), mn(v_g + lead, p.speed_max_mps))
+        self._v_ref = v_ref
+        e_v = v_ref - v_g
+
+        # PI channels stacked (elevator, aileron, throttle) so the anti-windup logic runs once for all three
+        trim = self._trim
+        k_i = self._k_i_buf
+        k_i[0] = p.elevator_nose_up_sign * sched
+        k_i[1] = p.aileron_roll_right_sign * sched
+        err = self._err_buf
+        err[0] = e_q
+        err[1] = e_p
+        err[2] = e_v
+        out = self._out_buf
+        out[0] = trim.elevator + k_i[0] * (p.pitch_ff_per_g * (n_c - 1.0) + p.pitch_kp * e_q)
+        out[1] = trim.aileron + p.aileron_roll_right_sign * np.sqrt(sched) * p.roll_ff * p_c + k_i[1] * p.roll_kp * e_p
+        out[2] = (trim.throttle + p.speed_k_ff_per_g * (a_x - trim.a_x_mps2) / g + p.speed_kp * e_v)
+        integ = self._integ
+        out += k_i * integ
+        clipped = mn(mx(out, self._lo), self._hi)
+        # conditional integration: no increment where the output saturates and the increment pushes further out
+        d = err * self._ki * dt_s
+        d *= (out - clipped) * d * k_i <= 0.0
+        self._integ = mn(mx(integ + d, -self._imax), self._imax)
+
+        # 4. coordinated-turn rudder with sideslip feedback (beta > 0: yaw right to null it)
+        r_c = g_over_v * np.sin(phi) * np.cos(meas[M_THETA])
+        yaw_right = p.yaw_k_r * (r_c - meas[M_R]) + p.yaw_k_beta * meas[M_BETA]
+        rud = mn(mx(trim.rudder + p.rudder_yaw_right_sign * sched * yaw_right, p.rudder_min), p.rudder_max)
+
+        # throttle slew limit (motor spool-up)
+        step_max = p.throttle_rate_per_s * dt_s
+        self._thr = self._thr + mn(mx(clipped[2] - self._thr, -step_max), step_max)
+
+        res = np.empty((4, self.n_uav))
+        res[0] = clipped[0]
+        res[1] = clipped[1]
+        res[2] = rud
+        res[3] = self._thr
+        return res

@@ -1,0 +1,451 @@
+"""JSBSim 6-DOF fleet: N FGFDMExec instances stepped in lockstep, flown by the acceleration autopilot.
+
+Implements :class:`sim.model.VehicleModel` (``name = "jsbsim"``) so the runner swaps it for the point-mass model.
+The only module importing ``jsbsim``; property names and imperial units come from :mod:`sim.jsbsim_props`.
+
+Frames: JSBSim flies on the WGS-84 earth; every aircraft starts at the geodetic point that
+:func:`sim.frames.geodetic_from_ned` gives for its paper-frame position about the scenario origin, and its
+state is mapped back with :func:`sim.frames.ned_from_geodetic` -> :func:`sim.frames.paper_from_ned`.
+V, theta and psi come from the ground velocity (V = |v_ground|, theta = asin(-v_d/V), psi = -atan2(v_e, v_n)),
+so the state means what the point-mass state means. JSBSim's ground is the plane y = 0 (the origin altitude).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import jsbsim
+import numpy as np
+
+from aircraft import AIRCRAFT_DIR
+from guidance.autopilot import (
+    M_BETA,
+    M_GAMMA,
+    M_NZ,
+    M_P,
+    M_PHI,
+    M_Q,
+    M_R,
+    M_THETA,
+    M_VAIR,
+    M_VG,
+    N_MEAS,
+    AutopilotParams,
+    FleetAutopilot,
+    TrimFeedforward,
+    load_autopilot_params,
+)
+from sim import jsbsim_props as jp
+from sim.frames import (
+    GeoOrigin,
+    geodetic_from_ned,
+    ned_from_geodetic,
+    ned_from_paper,
+    paper_from_ned,
+    trajectory_rotation,
+)
+from sim.state import PSI, THETA, V, FloatArray, Outcome, Telemetry, VehicleFault
+
+AUTOPILOT_FILE = "autopilot.toml"
+
+# Rows of the per-autopilot-period read block: the autopilot's measurement rows (guidance.autopilot M_*) first,
+# so the block is passed to it as is; rows M_VG and M_GAMMA are placeholders overwritten from the ground velocity.
+_FAST_LAYOUT = (jp.VT, jp.VT, jp.VT, jp.PHI, jp.THETA, jp.P, jp.Q, jp.R, jp.NZ, jp.BETA, jp.ALPHA,
+                jp.V_NORTH, jp.V_EAST, jp.V_DOWN)
+F_VT, F_PHI, F_THETA, F_NZ, F_BETA, F_ALPHA, F_VN, F_VE, F_VD = 0, 3, 4, 8, 9, 10, 11, 12, 13
+assert (M_VAIR, M_VG, M_GAMMA, M_PHI, M_THETA, M_P, M_Q, M_R, M_NZ, M_BETA) == tuple(range(N_MEAS))
+TURBULENCE_KINDS = ("none", "milspec")
+
+# JSBSim prints a banner and load reports unless the class-wide debug level is lowered before instances exist.
+jsbsim.FGJSBBase().debug_lvl = 0
+
+
+class ModelLoadError(ValueError):
+    """The aircraft cannot be found or loaded (bad input: names the aircraft and lists the available ones)."""
+
+
+class TrimError(ValueError):
+    """An aircraft cannot be trimmed at its initial state (names speed, altitude and the likely cause)."""
+
+
+def _search_dirs(aircraft_dirs: Sequence[str | Path] | None) -> list[Path]:
+    return [Path(d).resolve() for d in (aircraft_dirs or ())] + [AIRCRAFT_DIR]
+
+
+def _jsbsim_root() -> Path:
+    return Path(jsbsim.get_default_root_dir())
+
+
+def available_aircraft(aircraft_dirs: Sequence[str | Path] | None = None) -> list[str]:
+    """Aircraft the JSBSim model can fly: those with an ``autopilot.toml`` in a search directory and a JSBSim XML
+    either beside it or among the models shipped with JSBSim (sorted names)."""
+    shipped = _jsbsim_root() / "aircraft"
+    names: set[str] = set()
+    for d in _search_dirs(aircraft_dirs):
+        if not d.is_dir():
+            continue
+        for sub in d.iterdir():
+            if (sub / AUTOPILOT_FILE).is_file() and (
+                (sub / f"{sub.name}.xml").is_file() or (shipped / sub.name / f"{sub.name}.xml").is_file()
+            ):
+                names.add(sub.name)
+    return sorted(names)
+
+
+def resolve_aircraft(name: str, aircraft_dirs: Sequence[str | Path] | None = None) -> tuple[Path, Path]:
+    """Locate an aircraft: (directory holding ``<name>/<name>.xml``, path of its ``autopilot.toml``).
+
+    The XML is looked up in the user's directories, then formflight's ``aircraft/``, then JSBSim's shipped
+    aircraft; the autopilot configuration only in the first two. Raises :class:`ModelLoadError` listing the
+    available aircraft when either is missing.
+    """
+    dirs = _search_dirs(aircraft_dirs)
+    config = next((d / name / AUTOPILOT_FILE for d in dirs if (d / name / AUTOPILOT_FILE).is_file()), None)
+    xml_dirs = [*dirs, _jsbsim_root() / "aircraft"]
+    xml_dir = next((d for d in xml_dirs if (d / name / f"{name}.xml").is_file()), None)
+    if config is None or xml_dir is None:
+        what = "JSBSim model" if xml_dir is None else f"autopilot configuration ({AUTOPILOT_FILE})"
+        raise ModelLoadError(
+            f"unknown aircraft {name!r} (no {what} found); available: {', '.join(available_aircraft(aircraft_dirs))}"
+            f"; to add one see aircraft/README.md"
+        )
+    return xml_dir, config
+
+
+class JsbsimFleetModel:
+    """N JSBSim aircraft in lockstep under one vectorised autopilot (a :class:`sim.model.VehicleModel`).
+
+    Parameters
+    ----------
+    n_uav : number of aircraft (row 0 is the leader).
+    aircraft : aircraft name (see :func:`available_aircraft`).
+    physics_hz : JSBSim integration rate [Hz]; guidance steps must be integer multiples of 1/physics_hz.
+    origin : geodetic position of the paper frame's origin.
+    wind_ned_mps : steady wind (north, east, down) [m/s], the velocity of the air mass.
+    turbulence : "none" or "milspec" (MIL-F-8785C Dryden, JSBSim turb-type 3).
+    turbulence_severity : MIL-spec severity index 0..7 (3 = moderate).
+    turbulence_wind_20ft_mps : wind speed at 20 ft AGL that sets the MIL-spec turbulence intensity [m/s].
+    g_mps2 : gravity used by the autopilot and the achieved-acceleration estimate.
+    aircraft_dirs : extra directories searched (first) for ``<name>/<name>.xml`` and ``<name>/autopilot.toml``.
+    autopilot_every : physics steps per autopilot update (1 = autopilot at physics_hz).
+    """
+
+    name = "jsbsim"
+
+    def __init__(
+        self,
+        n_uav: int,
+        *,
+        aircraft: str = "formflight_uav",
+        physics_hz: float = 120.0,
+        origin: GeoOrigin,
+        wind_ned_mps: Sequence[float] = (0.0, 0.0, 0.0),
+        turbulence: str = "none",
+        turbulence_severity: int = 3,
+        turbulence_wind_20ft_mps: float = 7.5,
+        g_mps2: float = 9.8,
+        aircraft_dirs: Sequence[str | Path] | None = None,
+        autopilot_every: int = 1,
+    ) -> None:
+        if n_uav < 1:
+            raise ValueError(f"JsbsimFleetModel n_uav={n_uav} must be >= 1")
+        if not 10.0 <= physics_hz <= 2000.0:
+            raise ValueError(f"jsbsim physics_hz={physics_hz} must lie in [10, 2000] Hz; 120 is the default")
+        if turbulence not in TURBULENCE_KINDS:
+            raise ValueError(f"jsbsim turbulence={turbulence!r} must be one of {', '.join(TURBULENCE_KINDS)}")
+        if not 0 <= int(turbulence_severity) <= 7:
+            raise ValueError(f"jsbsim turbulence_severity={turbulence_severity} must be an integer 0..7 (3 moderate)")
+        if not 0.0 <= turbulence_wind_20ft_mps <= 50.0:
+            raise ValueError(f"jsbsim turbulence_wind_20ft_mps={turbulence_wind_20ft_mps} must lie in [0, 50] m/s")
+        wind = np.asarray(wind_ned_mps, dtype=float)
+        if wind.shape != (3,) or not np.all(np.isfinite(wind)):
+            raise ValueError(f"jsbsim wind_ned_mps={wind_ned_mps!r} must be three finite numbers (north, east, down)")
+        if autopilot_every < 1:
+            raise ValueError(f"jsbsim autopilot_every={autopilot_every} must be >= 1")
+        self._n = n_uav
+        self.aircraft = aircraft
+        self.physics_hz = float(physics_hz)
+        self.origin = origin
+        self.wind_ned_mps = wind
+        self.turbulence = turbulence
+        self.turbulence_severity = int(turbulence_severity)
+        self.turbulence_wind_20ft_mps = float(turbulence_wind_20ft_mps)
+        self.g_mps2 = g_mps2
+        self.autopilot_every = int(autopilot_every)
+        xml_dir, config_path = resolve_aircraft(aircraft, aircraft_dirs)
+        self.params: AutopilotParams = load_autopilot_params(config_path)
+        self.autopilot = FleetAutopilot(self.params, n_uav, g_mps2)
+        root = _jsbsim_root()
+        self._fdms: list[jsbsim.FGFDMExec] = []
+        for _ in range(n_uav):
+            fdm = jsbsim.FGFDMExec(None)
+            fdm.set_debug_level(0)
+            ok = fdm.load_model_with_paths(aircraft, str(xml_dir), str(root / "engine"), str(root / "systems"))
+            if not ok:
+                raise ModelLoadError(f"JSBSim could not load aircraft {aircraft!r} from {xml_dir / aircraft}; "
+                                     "check the XML (run JSBSim on it with debug output to see why)")
+            fdm.disable_output()
+            fdm.set_dt(1.0 / self.physics_hz)
+            self._fdms.append(fdm)
+        pms = [f.get_property_manager() for f in self._fdms]
+        self._fast_nodes = [self._node(pm, name) for name, _ in _FAST_LAYOUT for pm in pms]
+        self._fast_scale = np.repeat([s for _, s in _FAST_LAYOUT], n_uav).reshape(len(_FAST_LAYOUT), n_uav)
+        self._slow_nodes = [self._node(pm, name) for name, _ in jp.SLOW_READS for pm in pms]
+        self._slow_scale = np.repeat([s for _, s in jp.SLOW_READS], n_uav).reshape(len(jp.SLOW_READS), n_uav)
+        self._ctrl_nodes = [self._node(pm, name) for name in jp.CONTROL_PROPS for pm in pms]
+        self._runs = [f.run for f in self._fdms]
+        self._fast = np.zeros((len(_FAST_LAYOUT), n_uav))
+        self._ctrl = np.zeros((4, n_uav))
+        self._x = np.zeros((n_uav, 6))
+        self._telemetry: Telemetry | None = None
+        self._ready = False
+
+    @staticmethod
+    def _node(pm: jsbsim.FGPropertyManager, name: str) -> jsbsim.FGPropertyNode:
+        node = pm.get_node(name, False)
+        if node is None:
+            raise ModelLoadError(f"JSBSim model lacks property {name!r}; the aircraft must provide it "
+                                 "(see aircraft/README.md, 'adding an aircraft')")
+        return node
+
+    @property
+    def n_uav(self) -> int:
+        """Number of aircraft."""
+        return self._n
+
+    # ---- reset / trim ---------------------------------------------------------------------------------
+    def reset(self, x0: FloatArray, u0_mps2: FloatArray, *, rng: np.random.Generator) -> FloatArray:
+        """Place and trim every aircraft at x0 (n_uav, 6) (wings level, constant speed); return the real state.
+
+        u0 is accepted for the protocol; the aircraft is trimmed in steady straight flight at x0's speed and
+        flight-path angle, which is what u0 = (g sin(theta), g cos(theta), 0) describes. Turbulence seeds are
+        drawn from ``rng`` (one per aircraft), so the same seed gives identical runs.
+        Raises :class:`TrimError` naming the UAV, speed, altitude and likely cause when a trim fails.
+        """
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (self._n, 6) or not np.all(np.isfinite(x0)):
+            raise ValueError(f"jsbsim reset x0 shape {x0.shape} must be ({self._n}, 6) and finite")
+        seeds = rng.integers(1, 2**31 - 1, size=self._n)
+        p_ned = ned_from_paper(x0[:, :3])
+        lat, lon, alt = geodetic_from_ned(p_ned, self.origin)
+        trims = np.zeros((len(jp.TRIM_READS), self._n))
+        wn, we, wd = (jp.fps_from_mps(float(w)) for w in self.wind_ned_mps)
+        for i, fdm in enumerate(self._fdms):
+            v_g, gamma, psi = float(x0[i, V]), float(x0[i, THETA]), float(x0[i, PSI])
+            chi = -psi
+            v_ground_ned = v_g * np.array([math.cos(gamma) * math.cos(chi), math.cos(gamma) * math.sin(chi),
+                                           -math.sin(gamma)])
+            v_air_ned = v_ground_ned - self.wind_ned_mps
+            v_air = float(np.linalg.norm(v_air_ned))
+            if v_air < 1.0:
+                raise TrimError(f"UAV {i}: airspeed {v_air:.1f} m/s at ground speed {v_g:.1f} m/s in the wind "
+                                f"{self.wind_ned_mps.tolist()} m/s cannot fly; raise the initial speed")
+            heading_air = math.atan2(v_air_ned[1], v_air_ned[0])
+            gamma_air = math.asin(max(-1.0, min(1.0, -v_air_ned[2] / v_air)))
+            fdm[jp.IC_LAT_GEOD_DEG] = float(lat[i])
+            fdm[jp.IC_LON_GC_DEG] = float(lon[i])
+            fdm[jp.IC_TERRAIN_ELEVATION_FT] = jp.ft_from_m(self.origin.alt_m)
+            fdm[jp.IC_H_SL_FT] = jp.ft_from_m(float(alt[i]))
+            fdm[jp.IC_VW_NORTH_FPS] = wn
+            fdm[jp.IC_VW_EAST_FPS] = we
+            fdm[jp.IC_VW_DOWN_FPS] = wd
+            fdm[jp.IC_VT_FPS] = jp.fps_from_mps(v_air)
+            fdm[jp.IC_GAMMA_DEG] = jp.deg_from_rad(gamma_air)
+            fdm[jp.IC_PSI_TRUE_DEG] = jp.deg_from_rad(heading_air) % 360.0
+            fdm[jp.IC_PHI_DEG] = 0.0
+            fdm[jp.TURB_TYPE] = jp.TURB_TYPE_NONE
+            for name in jp.CONTROL_PROPS:
+                fdm[name] = 0.0
+            fdm[jp.PITCH_TRIM_CMD] = 0.0
+            fdm.run_ic()
+            fdm[jp.WIND_NORTH_FPS] = wn
+            fdm[jp.WIND_EAST_FPS] = we
+            fdm[jp.WIND_DOWN_FPS] = wd
+            self._start_engines(fdm)
+            self._trim(i, fdm, v_air, float(alt[i]), gamma_air)
+            for k, name in enumerate(jp.TRIM_READS):
+                trims[k, i] = fdm[name]
+            fdm[jp.RANDOM_SEED_ATMOSPHERE] = int(seeds[i])
+            if self.turbulence == "milspec":
+                fdm[jp.TURB_TYPE] = jp.TURB_TYPE_MILSPEC
+                fdm[jp.TURB_MILSPEC_SEVERITY] = self.turbulence_severity
+                fdm[jp.TURB_MILSPEC_W20_FPS] = jp.fps_from_mps(self.turbulence_wind_20ft_mps)
+        self._read_fast()
+        x = self._read_state()
+        ff = TrimFeedforward(
+            elevator=trims[0].copy(), aileron=trims[1].copy(), rudder=trims[2].copy(), throttle=trims[3].copy(),
+            a_x_mps2=self.g_mps2 * np.sin(x[:, THETA]),
+        )
+        #: trimmed controls (n_uav,) per channel, plus the pitch trim JSBSim keeps; for reports and tests
+        self.trim_controls = {k: trims[j].copy() for j, k in
+                              enumerate(("elevator", "aileron", "rudder", "throttle", "pitch_trim"))}
+        self.trim_alpha_rad = self._fast[F_ALPHA].copy()
+        self.autopilot.reset(ff, x[:, V])
+        self._ctrl[:] = trims[:4]
+        self._x = x
+        self._telemetry = None
+        self._ready = True
+        return x.copy()
+
+    @staticmethod
+    def _start_engines(fdm: jsbsim.FGFDMExec) -> None:
+        # piston engines (c172p) also need mixture and magnetos; harmless on electric ones
+        pm = fdm.get_property_manager()
+        if pm.hasNode(jp.MIXTURE_CMD):
+            fdm[jp.MIXTURE_CMD] = 1.0
+        if pm.hasNode(jp.MAGNETO_CMD):
+            fdm[jp.MAGNETO_CMD] = 3
+        fdm[jp.SET_RUNNING] = -1
+
+    def _trim(self, i: int, fdm: jsbsim.FGFDMExec, v_air: float, alt_m: float, gamma_rad: float) -> None:
+        where = (f"UAV {i} ({self.aircraft}) at airspeed {v_air:.1f} m/s, altitude {alt_m:.0f} m MSL, "
+                 f"flight-path angle {math.degrees(gamma_rad):.1f} deg")
+        p = self.params
+        try:
+            fdm[jp.DO_SIMPLE_TRIM] = jp.TRIM_FULL
+        except jsbsim.TrimFailureError:
+            thr = fdm[jp.THROTTLE_CMD]
+            if v_air > p.speed_max_mps or thr > 0.95:
+                cause = (f"likely too fast: the thrust cannot hold this speed (the autopilot's speed range is "
+                         f"{p.speed_min_mps:.0f}-{p.speed_max_mps:.0f} m/s)")
+            elif v_air < p.speed_min_mps:
+                cause = (f"likely below the stall/minimum speed (speed range {p.speed_min_mps:.0f}-"
+                         f"{p.speed_max_mps:.0f} m/s)")
+            elif abs(gamma_rad) > math.radians(5.0):
+                cause = "likely the climb/descent angle is more than the thrust or drag can hold"
+            else:
+                cause = "likely the engine did not start or the model is not trimmable (check its XML)"
+            raise TrimError(f"JSBSim trim failed for {where}: {cause}") from None
+        alpha = fdm[jp.ALPHA[0]]
+        if not abs(alpha) < p.alpha_fault_rad:
+            raise TrimError(f"JSBSim trim for {where} ended at alpha {math.degrees(alpha):.1f} deg beyond the "
+                            f"stall limit {math.degrees(p.alpha_fault_rad):.1f} deg: likely below the stall speed")
+
+    # ---- stepping -------------------------------------------------------------------------------------
+    def _read_fast(self) -> FloatArray:
+        f = np.array([nd.get_double_value() for nd in self._fast_nodes]).reshape(self._fast_scale.shape)
+        f *= self._fast_scale
+        v = f[F_VN:]
+        vg = np.sqrt((v * v).sum(axis=0))
+        f[M_VG] = vg
+        f[M_GAMMA] = np.arcsin(np.minimum(np.maximum(-f[F_VD] / np.maximum(vg, 1e-6), -1.0), 1.0))
+        self._fast = f
+        return f
+
+    def _read_state(self) -> FloatArray:
+        s = np.array([nd.get_double_value() for nd in self._slow_nodes]).reshape(self._slow_scale.shape)
+        s *= self._slow_scale
+        f = self._fast
+        p_ned = ned_from_geodetic(s[jp.S_LAT], s[jp.S_LON], s[jp.S_HSL], self.origin)
+        x = np.empty((self._n, 6))
+        x[:, :3] = paper_from_ned(p_ned)
+        vn, ve, vd = f[F_VN], f[F_VE], f[F_VD]
+        vg = np.sqrt(vn * vn + ve * ve + vd * vd)
+        x[:, V] = vg
+        x[:, THETA] = np.arcsin(np.clip(-vd / np.maximum(vg, 1e-6), -1.0, 1.0))
+        x[:, PSI] = -np.arctan2(ve, vn)
+        self._h_agl_m = s[jp.S_HAGL]
+        return x
+
+    def _check(self, f: FloatArray) -> None:
+        p = self.params
+        if np.abs(f[F_ALPHA]).max() < p.alpha_fault_rad and f[F_VT].min() > p.speed_fault_mps:
+            return  # fast path; NaN fails both comparisons and falls through
+        bad = ~np.isfinite(f).all(axis=0)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise VehicleFault(Outcome.DIVERGED, i, f"UAV {i}: JSBSim state became non-finite")
+        stalled = (np.abs(f[F_ALPHA]) > p.alpha_fault_rad) | (f[F_VT] < p.speed_fault_mps)
+        if stalled.any():
+            i = int(np.argmax(stalled))
+            raise VehicleFault(
+                Outcome.STALL, i,
+                f"UAV {i} stalled: alpha {math.degrees(f[F_ALPHA, i]):.1f} deg (limit "
+                f"{math.degrees(p.alpha_fault_rad):.0f}), airspeed {f[F_VT, i]:.1f} m/s (limit "
+                f"{p.speed_fault_mps:.0f})",
+            )
+
+    def step(self, u_cmd_mps2: FloatArray, dt_s: float) -> FloatArray:
+        """Hold u_cmd (n_uav, 3) for dt_s [s] (an integer number of physics steps); return the state (n_uav, 6).
+
+        Raises ValueError for a dt_s that is not a multiple of 1/physics_hz, and :class:`sim.state.VehicleFault`
+        on a non-finite state (DIVERGED), a stall (alpha or airspeed beyond the configured limits) or
+        ground contact (GROUND_CONTACT).
+        """
+        if not self._ready:
+            raise RuntimeError("JsbsimFleetModel.step called before reset")
+        n_sub_f = dt_s * self.physics_hz
+        n_sub = round(n_sub_f)
+        if n_sub < 1 or abs(n_sub_f - n_sub) > 1e-6 * max(1.0, n_sub_f):
+            raise ValueError(f"guidance step dt_s={dt_s} s must be an integer multiple of the JSBSim physics step "
+                             f"1/physics_hz = 1/{self.physics_hz:g} s; change dt_s or physics_hz")
+        u = np.asarray(u_cmd_mps2, dtype=float)
+        if u.shape != (self._n, 3) or not np.all(np.isfinite(u)):
+            raise ValueError(f"jsbsim step u_cmd shape {u.shape} must be ({self._n}, 3) and finite")
+        f = self._fast
+        v0_ned = np.stack([f[F_VN], f[F_VE], f[F_VD]], axis=-1)
+        dt_ap = self.autopilot_every / self.physics_hz
+        ctrl_nodes, runs, every = self._ctrl_nodes, self._runs, self.autopilot_every
+        ap_step, read_fast, check = self.autopilot.step, self._read_fast, self._check
+        for k in range(n_sub):
+            if k % every == 0:
+                if k:
+                    f = read_fast()
+                    check(f)
+                self._ctrl = ap_step(u, f, dt_ap)
+                for node, value in zip(ctrl_nodes, self._ctrl.ravel().tolist(), strict=True):
+                    node.set_double_value(value)
+            for run in runs:
+                run()
+        f = self._read_fast()
+        self._check(f)
+        x = self._read_state()
+        low = self._h_agl_m < 0.3
+        if low.any():
+            i = int(np.argmax(low))
+            raise VehicleFault(Outcome.GROUND_CONTACT, i,
+                               f"UAV {i} touched the ground (height {self._h_agl_m[i]:.1f} m above the y = 0 plane)")
+        v1_ned = np.stack([f[F_VN], f[F_VE], f[F_VD]], axis=-1)
+        a_ned = (v1_ned - v0_ned) / (n_sub / self.physics_hz)
+        self._telemetry = Telemetry(
+            accel_achieved_mps2=self._trajectory_specific_force(a_ned, self._x, x),
+            phi_rad=f[F_PHI].copy(),
+            alpha_rad=f[F_ALPHA].copy(),
+            beta_rad=f[F_BETA].copy(),
+            elevator_norm=self._ctrl[0].copy(),
+            aileron_norm=self._ctrl[1].copy(),
+            rudder_norm=self._ctrl[2].copy(),
+            throttle_norm=self._ctrl[3].copy(),
+        )
+        self._x = x
+        return x.copy()
+
+    def _trajectory_specific_force(self, a_ned: FloatArray, x_prev: FloatArray, x_new: FloatArray) -> FloatArray:
+        """Mean specific force over the step in the trajectory frame at mid-step (same convention as commands)."""
+        f_paper = paper_from_ned(a_ned)
+        f_paper[:, 1] += self.g_mps2
+        theta = 0.5 * (x_prev[:, THETA] + x_new[:, THETA])
+        dpsi = np.angle(np.exp(1j * (x_new[:, PSI] - x_prev[:, PSI])))
+        psi = x_prev[:, PSI] + 0.5 * dpsi
+        c = trajectory_rotation(theta, psi)
+        return np.einsum("nij,nj->ni", c, f_paper)
+
+    def telemetry(self) -> Telemetry | None:
+        """Achieved accelerations (trajectory frame), phi, alpha, beta, surface and throttle commands."""
+        return self._telemetry
+
+    @property
+    def speed_ref_mps(self) -> FloatArray:
+        """The autopilot's current speed references (n_uav,) [m/s]."""
+        return self.autopilot.speed_ref_mps
+
+    def close(self) -> None:
+        """Drop the JSBSim instances."""
+        self._fast_nodes = []
+        self._slow_nodes = []
+        self._ctrl_nodes = []
+        self._runs = []
+        self._fdms = []
+        self._ready = False
