@@ -1,0 +1,286 @@
+"""Formation footprint clearance of one planning leg (reconstruction 6.2, R32-R37).
+
+The swept footprint S4 of a formation flying a straight leg from p0 with flight-path angle theta and heading psi,
+inflated by the safety distance R, is described in leg coordinates (a along the horizontal heading, b to the right)
+by the rectangle a in [X_B - R, X_F + R + l cos(theta)], b in [Z_L - R, Z_R + R] and its EXACT lower envelope
+
+    y'(a) = Y_D - R + tan(theta) * clip(a - a_ref, 0, l cos(theta)),
+    a_ref = X_F + R (theta >= 0) or X_B - R (theta < 0)                                    (R35)
+
+(not the planar quad through the four S4 corners, which is optimistic when climbing). A leg is safe when
+y0 + y'(a) > h(x, z) over the whole rectangle (R37).
+
+:class:`FootprintChecker` answers this for batches of legs: cylinders exactly (disc-rectangle intersection, the
+lower envelope is monotone in a), the smooth terrain through the conservative pyramid of :mod:`planner.raster`
+with adaptive 2 x 2 box refinement. It never calls a leg safe that the analytic map violates (up to the raster's
+rigorous margins); it may call a leg unsafe that clears the terrain by less than about one finest cell of
+horizontal distance (times the local slope).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from planner.raster import HeightRaster, build_raster
+from planner.terrain import TerrainMap
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+_SQRT1_2 = math.sqrt(0.5)
+
+
+@dataclass(frozen=True, slots=True)
+class FormationShape:
+    """Slots of a formation in leader trajectory axes, leader included at the origin.
+
+    offsets_m : (n, 3) [m] (x forward, y up, z right); the leader row (0, 0, 0) is added if absent.
+    """
+
+    offsets_m: FloatArray
+
+    def __post_init__(self) -> None:
+        o = np.atleast_2d(np.asarray(self.offsets_m, dtype=float))
+        if o.ndim != 2 or o.shape[1] != 3 or not np.all(np.isfinite(o)):
+            raise ValueError(f"formation offsets_m must be a finite (n, 3) array [m], got shape {o.shape}")
+        if not np.any(np.all(o == 0.0, axis=1)):
+            o = np.vstack([np.zeros((1, 3)), o])
+        object.__setattr__(self, "offsets_m", o)
+
+    @classmethod
+    def of(cls, offsets_m: npt.ArrayLike) -> FormationShape:
+        """Shape from follower offsets (leader added)."""
+        return cls(np.asarray(offsets_m, dtype=float))
+
+    @property
+    def extent_m(self) -> float:
+        """Largest slot distance from the leader [m]."""
+        return float(np.max(np.linalg.norm(self.offsets_m, axis=1)))
+
+    def extents(self, theta_rad: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """(X_F, X_B, Z_L, Z_R, Y_D) of the heading-horizontal frame (R32-R33) for each theta, each (k,) [m]."""
+        th = np.asarray(theta_rad, dtype=float)[:, None]
+        x, y, z = self.offsets_m[:, 0], self.offsets_m[:, 1], self.offsets_m[:, 2]
+        ct, st = np.cos(th), np.sin(th)
+        xp = x * ct - y * st
+        yp = x * st + y * ct
+        k = th.shape[0]
+        return xp.max(axis=1), xp.min(axis=1), np.full(k, z.min()), np.full(k, z.max()), yp.min(axis=1)
+
+
+@dataclass(frozen=True, slots=True)
+class LegFootprint:
+    """S4 of k legs in leg coordinates (R35). All arrays (k,) [m] or [rad]."""
+
+    p0_m: FloatArray  # (k, 3)
+    theta_rad: FloatArray
+    psi_rad: FloatArray
+    a_lo: FloatArray
+    a_hi: FloatArray
+    b_lo: FloatArray
+    b_hi: FloatArray
+    y_base: FloatArray  # y0 + Y_D - R
+    a_ref: FloatArray
+    run: FloatArray  # l cos(theta)
+    tan_theta: FloatArray
+
+    def lower_y_m(self, a: FloatArray, leg: npt.NDArray[np.intp] | slice = slice(None)) -> FloatArray:
+        """Inertial height [m] of the lower envelope at along-track a for legs ``leg``."""
+        return self.y_base[leg] + self.tan_theta[leg] * np.clip(a - self.a_ref[leg], 0.0, self.run[leg])
+
+    def to_xz(self, a: FloatArray, b: FloatArray, leg: npt.NDArray[np.intp] | slice = slice(None)) -> tuple[
+        FloatArray, FloatArray
+    ]:
+        """Horizontal inertial (x, z) of leg coordinates (R36)."""
+        c, s = np.cos(self.psi_rad[leg]), np.sin(self.psi_rad[leg])
+        return self.p0_m[leg, 0] + a * c + b * s, self.p0_m[leg, 2] - a * s + b * c
+
+
+def leg_footprint(
+    shape: FormationShape,
+    p0_m: FloatArray,
+    theta_rad: FloatArray,
+    psi_rad: FloatArray,
+    length_m: FloatArray,
+    safety_distance_m: float,
+) -> LegFootprint:
+    """S4 (R32-R35) of k legs starting at p0_m (k, 3) with angles and lengths (k,)."""
+    p0 = np.atleast_2d(np.asarray(p0_m, dtype=float))
+    th = np.broadcast_to(np.asarray(theta_rad, dtype=float), (p0.shape[0],))
+    ps = np.broadcast_to(np.asarray(psi_rad, dtype=float), (p0.shape[0],))
+    ln = np.broadcast_to(np.asarray(length_m, dtype=float), (p0.shape[0],))
+    xf, xb, zl, zr, yd = shape.extents(th)
+    r = safety_distance_m
+    run = ln * np.cos(th)
+    return LegFootprint(
+        p0_m=p0,
+        theta_rad=th,
+        psi_rad=ps,
+        a_lo=xb - r,
+        a_hi=xf + r + run,
+        b_lo=zl - r,
+        b_hi=zr + r,
+        y_base=p0[:, 1] + yd - r,
+        a_ref=np.where(th >= 0.0, xf + r, xb - r),
+        run=run,
+        tan_theta=np.tan(th),
+    )
+
+
+def bruteforce_margin_m(
+    terrain: TerrainMap,
+    shape: FormationShape,
+    p0_m: FloatArray,
+    theta_rad: float,
+    psi_rad: float,
+    length_m: float,
+    safety_distance_m: float,
+    spacing_m: float = 1.0,
+) -> float:
+    """min over a dense sample of S4 of (lower envelope - h) [m], analytic terrain; > 0 means clear (reference)."""
+    fp = leg_footprint(
+        shape, np.asarray(p0_m, dtype=float)[None, :], np.array([theta_rad]), np.array([psi_rad]),
+        np.array([length_m]), safety_distance_m,
+    )
+    na = max(2, int(math.ceil((fp.a_hi[0] - fp.a_lo[0]) / spacing_m)) + 1)
+    nb = max(2, int(math.ceil((fp.b_hi[0] - fp.b_lo[0]) / spacing_m)) + 1)
+    a = np.linspace(fp.a_lo[0], fp.a_hi[0], na)
+    b = np.linspace(fp.b_lo[0], fp.b_hi[0], nb)
+    # include the kinks of the envelope so the sample sees its exact minimum shape
+    a = np.unique(np.concatenate([a, np.clip([fp.a_ref[0], fp.a_ref[0] + fp.run[0]], fp.a_lo[0], fp.a_hi[0])]))
+    aa, bb = np.meshgrid(a, b, indexing="ij")
+    x, z = fp.to_xz(aa, bb, 0)
+    y = fp.lower_y_m(aa, 0)
+    return float(np.min(y - terrain.height_m(x, z)))
+
+
+class FootprintChecker:
+    """Batched, conservative footprint clearance test (R37) for the planner's hot path.
+
+    Parameters
+    ----------
+    terrain : analytic map.
+    safety_distance_m : R_safe [m].
+    max_extent_m : largest formation slot distance from the leader [m] (sets the raster padding).
+    raster_m : finest raster cell [m]; the test's pessimism is about this much horizontal distance.
+    """
+
+    def __init__(
+        self, terrain: TerrainMap, safety_distance_m: float, max_extent_m: float, raster_m: float = 2.5
+    ) -> None:
+        if safety_distance_m < 0 or not math.isfinite(safety_distance_m):
+            raise ValueError(f"safety_distance_m={safety_distance_m} must be finite and >= 0")
+        self.terrain = terrain
+        self.safety_distance_m = float(safety_distance_m)
+        pad = max_extent_m + safety_distance_m + 2.0 * 160.0
+        pad = raster_m * math.ceil(pad / raster_m)
+        self.raster: HeightRaster = build_raster(terrain, float(raster_m), float(pad))
+        cyl = terrain.cylinders
+        self._cx = np.array([c.x_m for c in cyl])
+        self._cz = np.array([c.z_m for c in cyl])
+        self._cr = np.array([c.radius_m for c in cyl])
+        self._ch = np.array([c.height_m for c in cyl])
+        self.n_tests = 0
+
+    # -- cylinders: exact --------------------------------------------------------------------------------------
+    def _cylinders_safe(self, fp: LegFootprint) -> BoolArray:
+        k = fp.p0_m.shape[0]
+        if self._cx.size == 0:
+            return np.ones(k, dtype=bool)
+        c, s = np.cos(fp.psi_rad)[:, None], np.sin(fp.psi_rad)[:, None]
+        dx = self._cx[None, :] - fp.p0_m[:, 0:1]
+        dz = self._cz[None, :] - fp.p0_m[:, 2:3]
+        ac = dx * c - dz * s
+        bc = dx * s + dz * c
+        db = np.maximum(np.maximum(fp.b_lo[:, None] - bc, bc - fp.b_hi[:, None]), 0.0)
+        w2 = self._cr[None, :] ** 2 - db * db
+        w = np.sqrt(np.maximum(w2, 0.0))
+        lo = np.maximum(fp.a_lo[:, None], ac - w)
+        hi = np.minimum(fp.a_hi[:, None], ac + w)
+        hit = (w2 >= 0.0) & (lo <= hi)
+        a_low = np.where(fp.tan_theta[:, None] >= 0.0, lo, hi)
+        y_min = fp.y_base[:, None] + fp.tan_theta[:, None] * np.clip(
+            a_low - fp.a_ref[:, None], 0.0, fp.run[:, None]
+        )
+        return ~np.any(hit & (y_min <= self._ch[None, :]), axis=1)
+
+    # -- smooth terrain: raster pyramid with adaptive refinement -----------------------------------------------
+    def _smooth_safe(self, fp: LegFootprint, legs: npt.NDArray[np.intp]) -> BoolArray:
+        k = fp.p0_m.shape[0]
+        safe = np.ones(k, dtype=bool)
+        if legs.size == 0:
+            return safe
+        r = self.raster
+        top = len(r.levels) - 1
+        side = r.levels[top].cell_m * _SQRT1_2
+        length_a = fp.a_hi[legs] - fp.a_lo[legs]
+        length_b = fp.b_hi[legs] - fp.b_lo[legs]
+        na = np.maximum(1, np.ceil(length_a / side).astype(np.intp))
+        nb = np.maximum(1, np.ceil(length_b / side).astype(np.intp))
+        counts = na * nb
+        leg = np.repeat(legs, counts)
+        first = np.repeat(np.cumsum(counts) - counts, counts)
+        m = np.arange(leg.size) - first
+        nbr = np.repeat(nb, counts)
+        ia, ib = m // nbr, m % nbr
+        ha = np.repeat(length_a / (2 * na), counts)
+        hb = np.repeat(length_b / (2 * nb), counts)
+        ac = fp.a_lo[leg] + (2 * ia + 1) * ha
+        bc = fp.b_lo[leg] + (2 * ib + 1) * hb
+        cpsi, spsi = np.cos(fp.psi_rad), np.sin(fp.psi_rad)
+        acpsi, aspsi = np.abs(cpsi), np.abs(spsi)
+        for level in range(top, -1, -1):
+            c, s = cpsi[leg], spsi[leg]
+            qx = fp.p0_m[leg, 0] + ac * c + bc * s
+            qz = fp.p0_m[leg, 2] - ac * s + bc * c
+            ex = ha * acpsi[leg] + hb * aspsi[leg]
+            ez = ha * aspsi[leg] + hb * acpsi[leg]
+            tt = fp.tan_theta[leg]
+            a_low = np.where(tt >= 0.0, ac - ha, ac + ha)
+            base = fp.y_base[leg]
+            aref = fp.a_ref[leg]
+            run = fp.run[leg]
+            y_min = base + tt * np.clip(a_low - aref, 0.0, run)
+            upper = r.upper_box_m(level, qx, qz, ex, ez)
+            undecided = y_min <= upper
+            if not np.any(undecided):
+                break
+            # a certain violation at the box centre ends the leg early
+            y_c = base + tt * np.clip(ac - aref, 0.0, run)
+            certain = undecided & (y_c <= r.lower_point_m(level, qx, qz))
+            if level == 0:
+                safe[leg[undecided]] = False
+                break
+            if np.any(certain):
+                safe[leg[certain]] = False
+            keep = undecided & safe[leg]
+            if not np.any(keep):
+                break
+            leg, ac, bc, ha, hb = leg[keep], ac[keep], bc[keep], ha[keep] * 0.5, hb[keep] * 0.5
+            leg = np.repeat(leg, 4)
+            ac = np.repeat(ac, 4) + np.tile([-1.0, -1.0, 1.0, 1.0], keep.sum()) * np.repeat(ha, 4)
+            bc = np.repeat(bc, 4) + np.tile([-1.0, 1.0, -1.0, 1.0], keep.sum()) * np.repeat(hb, 4)
+            ha = np.repeat(ha, 4)
+            hb = np.repeat(hb, 4)
+        return safe
+
+    def safe(
+        self,
+        shape: FormationShape,
+        p0_m: FloatArray,
+        theta_rad: FloatArray,
+        psi_rad: FloatArray,
+        length_m: FloatArray | float,
+    ) -> BoolArray:
+        """(k,) True where the leg's S4 clears the terrain (R37). p0_m (k, 3); angles, lengths (k,) or scalar."""
+        fp = leg_footprint(shape, p0_m, theta_rad, psi_rad, np.asarray(length_m, dtype=float),
+                           self.safety_distance_m)
+        self.n_tests += fp.p0_m.shape[0]
+        ok = self._cylinders_safe(fp)
+        idx = np.flatnonzero(ok)
+        sm = self._smooth_safe(fp, idx)
+        return ok & sm
