@@ -1,6 +1,6 @@
 """``formflight mavlink export|stream``: the run's setpoints as a .tlog, or streamed to autopilots in real time.
 
-Exit codes: 0 success, 1 a stream that ended badly (interrupted, link lost), 2 bad input (arguments, run
+Exit codes: 0 success, 1 a stream that ended badly (link lost), 130 interrupted (Ctrl-C), 2 bad input (arguments, run
 directory, key, endpoint refused or unreachable, vehicles silent).
 """
 
@@ -211,9 +211,9 @@ def _run_scenario_source(path: Path) -> tuple[Any, GeoOrigin]:
     except ImportError as exc:  # pragma: no cover - the runner ships with formflight
         _fail(f"cannot stream a scenario: {exc}; stream a run directory instead")
     try:
-        scn = load_scenario(path)
-    except ScenarioError as exc:
-        _fail(str(exc))
+        scn = load_scenario(path if path.is_file() else str(path))
+    except (ScenarioError, FileNotFoundError) as exc:
+        _fail(f"{path}: not a run directory, and as a scenario: {exc}")
     click.echo(f"running scenario {path} before streaming ...", err=True)
     out = run_scenario(scn)
     return out.result, scn.geo_origin()
@@ -241,12 +241,12 @@ def stream_cmd(source: Path, endpoints: tuple[str, ...], speed: float, wait_hear
     if source.is_dir():
         result = _load_run(source)
         origin = _origin_from_run(source, kw["origin_text"])
-    elif source.is_file():
+    else:  # a scenario file or a built-in scenario name: run it first
+        if not source.is_file() and source.suffix:
+            _fail(f"{source} does not exist; give a run directory, a scenario .toml or a built-in scenario name")
         result, origin = _run_scenario_source(source)
         if kw["origin_text"] is not None:
             origin = _parse_origin(kw["origin_text"])
-    else:
-        _fail(f"{source} does not exist; give a run directory or a scenario .toml")
     try:
         batch = SetpointBatch.from_result(result, cfg.setpoint_rate_hz)
         streamer = FormationStreamer(list(endpoints), cfg, origin, result.n_uav, key=key,
@@ -273,7 +273,7 @@ def stream_cmd(source: Path, endpoints: tuple[str, ...], speed: float, wait_hear
         r = streamer.report
         click.echo(f"stream interrupted (Ctrl-C) at t = {r.sim_s:.2f} s; links closed; {r.summary()}", err=True)
         click.echo("vehicles fall back on their own: ArduPlane after 3 s per axis, PX4 after COM_OF_LOSS_T", err=True)
-        sys.exit(1)
+        sys.exit(130)
     except LinkError as exc:
         streamer.close()
         r = streamer.report
