@@ -1,0 +1,215 @@
+"""`formflight run` and `formflight check` end to end: outputs, exit codes, determinism, bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from scenarios import SCENARIO_DIR
+from sim.cli import main
+
+REQUIRED = {
+    "outcome", "model", "controller", "sim_time_s", "wall_time_s", "formation_time_s", "max_bound_violation_m",
+    "max_overshoot_m", "min_separation_m", "min_terrain_clearance_m", "max_accel_ratio", "followers",
+}
+
+
+def run_cli(*args: str) -> int:
+    return main(list(args))
+
+
+@pytest.fixture(scope="module")
+def default_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("runs") / "default"
+    assert run_cli("run", "--out", str(out)) == 0
+    return out
+
+
+def test_default_run_outputs_and_paper_targets(default_run: Path):
+    s = json.loads((default_run / "summary.json").read_text())
+    assert REQUIRED <= s.keys()
+    assert s["outcome"] == "completed" and s["model"] == "point-mass" and s["controller"] == "ppfc"
+    assert s["formation_time_s"] is not None and s["formation_time_s"] <= 10.0
+    assert s["max_bound_violation_m"] == 0.0
+    assert s["max_accel_ratio"] <= 1.0
+    assert len(s["followers"]) == 6
+    for f in s["followers"]:
+        assert {"formation_time_s", "max_bound_violation_m", "max_overshoot_m", "min_separation_m"} <= f.keys()
+    # six followers switching F1 -> F2 keep the safety distance (reconstruction: 25.0 m, followers 3 and 4)
+    assert s["min_separation_m"] >= 10.0
+    assert s["other_controller"]["controller"] == "dsfc"
+    assert s["other_controller"]["max_overshoot_m"] > 5.0 > s["max_overshoot_m"]
+    for fig in ("trajectories_3d.png", "errors.png", "states.png", "accels.png", "ppfc_vs_dsfc.png"):
+        assert (default_run / fig).stat().st_size > 10_000
+
+
+def test_timeseries_csv_columns(default_run: Path):
+    with (default_run / "timeseries.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    cols = rows[0].keys()
+    for c in ("t_s", "id", "role", "x_m", "y_m", "z_m", "V_mps", "theta_rad", "psi_rad", "ax_cmd_mps2",
+              "ay_cmd_mps2", "az_cmd_mps2", "e_x_m", "e_y_m", "e_z_m", "bound_lo_x_m", "bound_up_z_m"):
+        assert c in cols
+    assert {r["role"] for r in rows} == {"leader", "follower"}
+    assert len(rows) == 7 * (int(30.0 / 0.05) + 1)
+    f3 = [r for r in rows if r["id"] == "3"]
+    assert float(f3[0]["e_z_m"]) == pytest.approx(20.0, abs=1e-6)
+    assert float(f3[0]["bound_up_z_m"]) == pytest.approx(30.0)
+
+
+def test_dsfc_shows_the_larger_overshoot(tmp_path):
+    out = tmp_path / "d"
+    code = run_cli("run", "--controller", "dsfc", "--out", str(out), "--no-figures")
+    s = json.loads((out / "summary.json").read_text())
+    assert code == 0 and s["controller"] == "dsfc"
+    assert s["max_overshoot_m"] > 8.0  # paper 14 m; reconstruction 13.5-13.9 m
+    assert s["max_bound_violation_m"] > 1.0  # leaves the PPFC envelope
+
+
+def test_same_seed_same_outputs(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for d in (a, b):
+        assert run_cli("run", "--out", str(d), "--no-figures", "--seed", "7") == 0
+    assert (a / "timeseries.csv").read_bytes() == (b / "timeseries.csv").read_bytes()
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+    for s in (sa, sb):
+        s.pop("wall_time_s"), s.pop("real_time_factor")
+    assert sa == sb
+    with np.load(a / "timeseries.npz") as za, np.load(b / "timeseries.npz") as zb:
+        np.testing.assert_array_equal(za["x"], zb["x"])
+
+
+def test_seed_changes_perturbed_start(tmp_path):
+    src = (SCENARIO_DIR / "paper_scenario1.toml").read_text().replace(
+        'initial = "F1"', 'initial = "F1"\ninitial_sigma_m = 0.5'
+    )
+    p = tmp_path / "s.toml"
+    p.write_text(src)
+    outs = []
+    for seed in ("1", "2"):
+        out = tmp_path / f"r{seed}"
+        assert run_cli("run", str(p), "--out", str(out), "--no-figures", "--seed", seed) == 0
+        outs.append((out / "timeseries.csv").read_bytes())
+    assert outs[0] != outs[1]
+
+
+@pytest.mark.parametrize(
+    ("edit", "needle"),
+    [
+        (("speed_mps = 40.0", "speed_mps = -1.0"), "leader.speed_mps"),
+        (("dt_s = 0.025", "dt_s = 0.0"), "scenario.dt_s"),
+        (("p_per_s = 0.6", "p_per_s = 0.3"), "minimum is 0.5700"),
+        (('type = "ppfc"', 'type = "lqr"'), "controller.type"),
+        (("speed_mps = 40.0", "sped_mps = 40.0"), "Did you mean 'speed_mps'"),
+        (("[-60.0, 0.0, 0.0], [-60.0, 0.0, -25.0]", "[-60.0, 0.0, 20.0], [-60.0, 0.0, -25.0]"), "closer than"),
+        (("[scenario]", "[scenario"), "not valid TOML"),
+    ],
+)
+def test_bad_input_exit_2_one_line_no_output(tmp_path, capsys, edit, needle):
+    src = (SCENARIO_DIR / "paper_scenario1.toml").read_text()
+    assert edit[0] in src
+    p = tmp_path / "bad.toml"
+    p.write_text(src.replace(edit[0], edit[1], 1))
+    out = tmp_path / "out"
+    assert run_cli("run", str(p), "--out", str(out)) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert not out.exists()
+    assert not list(tmp_path.glob(".out*"))
+
+
+def test_bad_cli_option_is_one_line_exit_2(capsys):
+    assert run_cli("run", "--controller", "pid") == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--controller" in err
+
+
+def test_failure_part_way_leaves_no_directory(tmp_path, monkeypatch, capsys):
+    import sim.plots
+
+    def boom(*a, **k):
+        raise RuntimeError("disk full while drawing")
+
+    monkeypatch.setattr(sim.plots, "run_figures", boom)
+    out = tmp_path / "r"
+    assert run_cli("run", "--out", str(out)) == 1
+    assert "disk full" in capsys.readouterr().err
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_refuses_foreign_directory(tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "thesis.tex").write_text("x")
+    assert run_cli("run", "--out", str(out), "--no-figures") == 2
+    assert (out / "thesis.tex").exists()
+
+
+def test_rerun_replaces_previous_run(tmp_path):
+    out = tmp_path / "r"
+    assert run_cli("run", "--out", str(out), "--no-figures", "--duration", "5") == 0
+    assert run_cli("run", "--out", str(out), "--no-figures", "--duration", "6") == 0
+    assert json.loads((out / "summary.json").read_text())["sim_time_s"] == 6.0
+
+
+def test_terrain_strike_outcome_exit_1(tmp_path):
+    src = (SCENARIO_DIR / "paper_scenario1.toml").read_text().replace(
+        "position_m = [0.0, 100.0, 0.0]", "position_m = [0.0, 25.0, 0.0]"
+    )
+    p = tmp_path / "low.toml"
+    p.write_text(src)
+    out = tmp_path / "r"
+    assert run_cli("run", str(p), "--out", str(out), "--no-figures") == 1
+    s = json.loads((out / "summary.json").read_text())
+    assert s["outcome"] == "terrain_strike" and "hit the terrain" in s["outcome_detail"]
+    assert s["sim_time_s"] < 30.0
+
+
+def test_diverging_simulation_is_reported(monkeypatch, scenario1):
+    from sim import runner
+    from sim.point_mass import PointMassModel
+
+    real = PointMassModel.step
+    calls = {"n": 0}
+
+    def bad_step(self, u, dt):
+        calls["n"] += 1
+        x = real(self, u, dt)
+        if calls["n"] > 40:
+            x = x.copy()
+            x[2, 1] = np.nan
+            self.x = x
+        return x
+
+    monkeypatch.setattr(PointMassModel, "step", bad_step)
+    out = runner.run_scenario(scenario1)
+    assert out.summary["outcome"] == "diverged"
+    assert "non-finite" in out.summary["outcome_detail"]
+    assert out.summary["sim_time_s"] < 2.0
+
+
+def test_check_prints_plan_of_run(capsys):
+    assert run_cli("check", str(SCENARIO_DIR / "paper_scenario1.toml")) == 0
+    out = capsys.readouterr().out
+    assert "p >= 0.5700" in out and "F2 lies inside F1" in out and out.strip().endswith("OK")
+
+
+def test_check_bad_file_exit_2(tmp_path, capsys):
+    p = tmp_path / "x.toml"
+    p.write_text("[leader]\nspeed_mps = 'fast'\n")
+    assert run_cli("check", str(p)) == 2
+    err = capsys.readouterr().err
+    assert "leader.speed_mps" in err and "give a number" in err and "(and 1 more problem)" in err
+
+
+def test_console_script_installed():
+    exe = shutil.which("formflight") or str(Path(sys.executable).parent / "formflight")
+    r = subprocess.run([exe, "check"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "OK" in r.stdout
