@@ -100,13 +100,15 @@ class Link(Protocol):
 
     endpoint: Endpoint
     dropped: int
+    #: True when each read chunk is one datagram (parse it on its own: a bad datagram cannot eat the next one)
+    datagram: bool
 
     def write(self, packets: list[bytes]) -> None:
         """Send packets (one datagram each on UDP); raises LinkError when the link has failed."""
         ...
 
-    def read(self) -> bytes:
-        """Whatever has arrived (possibly b''); never blocks."""
+    def read(self) -> list[bytes]:
+        """Whatever has arrived (possibly nothing), as chunks; never blocks."""
         ...
 
     def close(self) -> None:
@@ -126,6 +128,8 @@ def _resolve(ep: Endpoint, kind: int) -> tuple[int, tuple[object, ...]]:
 
 class UdpOutLink:
     """Sends datagrams to HOST:PORT from an ephemeral local port; replies to that port are read."""
+
+    datagram = True
 
     def __init__(self, ep: Endpoint) -> None:
         self.endpoint = ep
@@ -149,7 +153,7 @@ class UdpOutLink:
                 raise LinkError(f"endpoint '{self.endpoint.text}': send failed ({exc.strerror}); "
                                 "is the network/host reachable?") from None
 
-    def read(self) -> bytes:
+    def read(self) -> list[bytes]:
         chunks = []
         for _ in range(64):
             try:
@@ -159,7 +163,7 @@ class UdpOutLink:
             except OSError:
                 break  # ICMP errors surface here on some systems; nothing to read
             chunks.append(data)
-        return b"".join(chunks)
+        return chunks
 
     def close(self) -> None:
         self.sock.close()
@@ -167,6 +171,8 @@ class UdpOutLink:
 
 class UdpInLink:
     """Listens on HOST:PORT; sends to whoever sent the last datagram (as MAVProxy's udpin master does)."""
+
+    datagram = True
 
     def __init__(self, ep: Endpoint) -> None:
         self.endpoint = ep
@@ -195,7 +201,7 @@ class UdpInLink:
                 raise LinkError(f"endpoint '{self.endpoint.text}': send to {self.peer} failed ({exc.strerror})") \
                     from None
 
-    def read(self) -> bytes:
+    def read(self) -> list[bytes]:
         chunks = []
         for _ in range(64):
             try:
@@ -206,7 +212,7 @@ class UdpInLink:
                 break
             self.peer = addr
             chunks.append(data)
-        return b"".join(chunks)
+        return chunks
 
     def close(self) -> None:
         self.sock.close()
@@ -214,6 +220,8 @@ class UdpInLink:
 
 class TcpLink:
     """TCP client (e.g. ArduPilot SITL's tcp:5760)."""
+
+    datagram = False
 
     def __init__(self, ep: Endpoint, timeout_s: float = 5.0) -> None:
         self.endpoint = ep
@@ -234,7 +242,7 @@ class TcpLink:
         except OSError as exc:
             raise LinkError(f"endpoint '{self.endpoint.text}': connection lost ({exc.strerror or exc})") from None
 
-    def read(self) -> bytes:
+    def read(self) -> list[bytes]:
         chunks = []
         self.sock.setblocking(False)
         try:
@@ -250,7 +258,7 @@ class TcpLink:
                 chunks.append(data)
         finally:
             self.sock.settimeout(5.0)
-        return b"".join(chunks)
+        return [b"".join(chunks)] if chunks else []
 
     def close(self) -> None:
         try:
@@ -261,6 +269,8 @@ class TcpLink:
 
 class SerialLink:
     """A serial device in raw mode at the endpoint's baud (termios; Linux/macOS)."""
+
+    datagram = False
 
     def __init__(self, ep: Endpoint) -> None:
         import termios
@@ -295,13 +305,14 @@ class SerialLink:
         if n < len(data):
             self.dropped += 1  # the radio is saturated: the rest is lost, as on a real link
 
-    def read(self) -> bytes:
+    def read(self) -> list[bytes]:
         try:
-            return os.read(self.fd, 65536)
+            data = os.read(self.fd, 65536)
         except (BlockingIOError, InterruptedError):
-            return b""
+            return []
         except OSError as exc:
             raise LinkError(f"endpoint '{self.endpoint.text}': read failed ({exc.strerror})") from None
+        return [data] if data else []
 
     def close(self) -> None:
         try:

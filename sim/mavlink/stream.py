@@ -125,6 +125,7 @@ class FormationStreamer:
         self.link_of = [self.links[0 if len(self.links) == 1 else i] for i in range(n_uav)]
         self.parsers = [new_parser() for _ in self.links]
         self.report = StreamReport()
+        self._vehicle_ids = cfg.vehicle_sysids(n_uav)
         self._t_boot = time.monotonic()
         self._next_hb = 0.0
         self._closed = False
@@ -170,19 +171,19 @@ class FormationStreamer:
     def poll(self) -> list[object]:
         """Drain every link; returns the decoded messages (bad bytes are counted, never raised)."""
         out: list[object] = []
-        for link, parser in zip(self.links, self.parsers, strict=True):
-            data = link.read()
-            if not data:
-                continue
-            msgs, bad = parse_bytes(parser, data)
-            self.report.rx_bad += bad
-            self.report.rx_messages += len(msgs)
-            vs = self.cfg.vehicle_sysids(self.n_uav)
-            for m in msgs:
-                for sid in vs:
-                    if is_vehicle_heartbeat(m, sid):
-                        self.report.vehicles_seen[sid] = time.monotonic()
-            out.extend(msgs)
+        for li, link in enumerate(self.links):
+            for chunk in link.read():
+                if link.datagram:  # one datagram = whole packets: a fresh parser keeps garbage from spilling over
+                    msgs, bad = parse_bytes(new_parser(), chunk)
+                else:
+                    msgs, bad = parse_bytes(self.parsers[li], chunk)
+                self.report.rx_bad += bad
+                self.report.rx_messages += len(msgs)
+                for m in msgs:
+                    for sid in self._vehicle_ids:
+                        if is_vehicle_heartbeat(m, sid):
+                            self.report.vehicles_seen[sid] = time.monotonic()
+                out.extend(msgs)
         return out
 
     def wait_heartbeats(self, timeout_s: float) -> None:
