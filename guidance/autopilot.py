@@ -96,9 +96,28 @@ class AutopilotParams:
     speed_kp: float
     speed_ki: float
     speed_imax: float
+    # command shaping
+    pitch_n_tau_s: float
+    # trim feedforward tables (from JSBSim trims of the airframe): the autopilot adds the change of the
+    # trimmed throttle / elevator between the trim it started from and the current speed
+    trim_speeds_mps: tuple[float, ...]
+    trim_throttle: tuple[float, ...]
+    trim_elevator: tuple[float, ...]
 
     def __post_init__(self) -> None:
+        tables = ("trim_speeds_mps", "trim_throttle", "trim_elevator")
+        for name in tables:
+            v = getattr(self, name)
+            if not isinstance(v, tuple) or len(v) < 2 or not all(
+                    isinstance(e, float) and math.isfinite(e) for e in v):
+                raise ValueError(f"autopilot {name}={v!r} must be a list of >= 2 finite numbers in autopilot.toml")
+        if not len(self.trim_speeds_mps) == len(self.trim_throttle) == len(self.trim_elevator):
+            raise ValueError("autopilot trim_speeds_mps, trim_throttle and trim_elevator must have the same length")
+        if any(b <= a for a, b in zip(self.trim_speeds_mps, self.trim_speeds_mps[1:], strict=False)):
+            raise ValueError(f"autopilot trim_speeds_mps={self.trim_speeds_mps} must increase strictly")
         for f in fields(self):
+            if f.name in tables:
+                continue
             v = getattr(self, f.name)
             if not isinstance(v, int | float) or not math.isfinite(v):
                 raise ValueError(f"autopilot {f.name}={v!r} must be a finite number; fix it in autopilot.toml")
@@ -121,6 +140,8 @@ class AutopilotParams:
             if not getattr(self, lo) < getattr(self, hi):
                 raise ValueError(f"autopilot {lo}={getattr(self, lo)} must be < {hi}={getattr(self, hi)}; "
                                  "fix the limits in autopilot.toml")
+        if self.pitch_n_tau_s <= 0.0:
+            raise ValueError(f"autopilot pitch_n_tau_s={self.pitch_n_tau_s} must be > 0 (0.1-0.2 s typical)")
         for name in ("roll_kp", "roll_ki", "roll_ff", "roll_imax", "pitch_kp", "pitch_ki", "pitch_imax",
                      "pitch_k_n", "pitch_k_nz", "yaw_k_r", "yaw_k_beta", "speed_k_ff_per_g", "speed_kp",
                      "speed_ki", "speed_imax", "speed_ref_lead_max_mps", "load_factor_min"):
@@ -139,7 +160,7 @@ def autopilot_params_from_dict(data: dict[str, object], source: str = "autopilot
     the key, the file and (for typos) the closest valid key.
     """
     names = {f.name for f in fields(AutopilotParams)}
-    values: dict[str, float] = {}
+    values: dict[str, float | tuple[float, ...]] = {}
     for section, table in data.items():
         if not isinstance(table, dict):
             raise ValueError(f"{source}: top-level key {section!r} must be a [section] table")
@@ -152,6 +173,9 @@ def autopilot_params_from_dict(data: dict[str, object], source: str = "autopilot
                 close = difflib.get_close_matches(name, sorted(names), n=1)
                 hint = f"; did you mean {close[0]!r}?" if close else ""
                 raise ValueError(f"{source}: unknown key [{section}] {key!r}{hint}")
+            if isinstance(raw, list) and all(isinstance(e, int | float) and not isinstance(e, bool) for e in raw):
+                values[name] = tuple(float(e) * scale for e in raw)
+                continue
             if isinstance(raw, bool) or not isinstance(raw, int | float):
                 raise ValueError(f"{source}: [{section}] {key} = {raw!r} must be a number")
             values[name] = float(raw) * scale
@@ -159,7 +183,7 @@ def autopilot_params_from_dict(data: dict[str, object], source: str = "autopilot
     if missing:
         raise ValueError(f"{source}: missing keys {', '.join(missing)}; copy them from "
                          "aircraft/formflight_uav/autopilot.toml")
-    return AutopilotParams(**values)
+    return AutopilotParams(**values)  # type: ignore[arg-type]
 
 
 def load_autopilot_params(path: str | Path) -> AutopilotParams:
@@ -223,16 +247,30 @@ class FleetAutopilot:
         self._hi = np.array([[params.elevator_max], [params.aileron_max], [params.throttle_max]])
         self._v_ref = z.copy()
         self._thr = z.copy()
+        self._n_f = np.ones(n_uav)
+        self._tab_v = np.array(params.trim_speeds_mps)
+        self._tab_thr = np.array(params.trim_throttle)
+        self._tab_elev = np.array(params.trim_elevator)
+        self._thr_tab0 = z.copy()
+        self._elev_tab0 = z.copy()
         #: last bank and load-factor demands (after limits), for telemetry and tests
         self.phi_cmd_rad = z.copy()
         self.n_cmd = z.copy()
 
-    def reset(self, trim: TrimFeedforward, v_mps: FloatArray) -> None:
-        """Seed feedforwards with the trimmed controls, clear the integrators and set V_ref to the speed."""
+    def reset(self, trim: TrimFeedforward, v_mps: FloatArray, v_air_mps: FloatArray | None = None) -> None:
+        """Seed feedforwards with the trimmed controls, clear the integrators and set V_ref to the speed.
+
+        v_mps : (n_uav,) ground speed at trim (the speed loop's variable); v_air_mps : airspeed at trim
+        (defaults to v_mps; differs in wind), where the elevator trim table is anchored.
+        """
         self._trim = trim
         self._integ = np.zeros((3, self.n_uav))
         self._v_ref[:] = np.asarray(v_mps, dtype=float)
         self._thr[:] = trim.throttle
+        self._n_f[:] = 1.0
+        self._thr_tab0 = np.interp(self._v_ref, self._tab_v, self._tab_thr)
+        v_air = self._v_ref if v_air_mps is None else np.asarray(v_air_mps, dtype=float)
+        self._elev_tab0 = np.interp(v_air, self._tab_v, self._tab_elev)
         self.phi_cmd_rad[:] = 0.0
         self.n_cmd[:] = 1.0
 
@@ -271,6 +309,9 @@ class FleetAutopilot:
         phi_c, n_c = bank_and_load_factor(u_cmd_mps2, g)
         phi_c = mn(mx(phi_c, -p.bank_max_rad), p.bank_max_rad)
         n_c = mn(mx(n_c, p.load_factor_min), p.load_factor_max)
+        # first-order shaping of the load-factor demand: the bare airframe's short period is lightly damped
+        # (zeta ~ 0.4) and a step in n_c would overshoot by ~20 %
+        self._n_f = n_c = self._n_f + (n_c - self._n_f) * min(1.0, dt_s / p.pitch_n_tau_s)
         self.phi_cmd_rad = phi_c
         self.n_cmd = n_c
 
@@ -302,9 +343,11 @@ class FleetAutopilot:
         err[1] = e_p
         err[2] = e_v
         out = self._out_buf
-        out[0] = trim.elevator + k_i[0] * (p.pitch_ff_per_g * (n_c - 1.0) + p.pitch_kp * e_q)
+        elev_sched = np.interp(v_air, self._tab_v, self._tab_elev) - self._elev_tab0
+        thr_sched = np.interp(v_ref, self._tab_v, self._tab_thr) - self._thr_tab0
+        out[0] = trim.elevator + elev_sched + k_i[0] * (p.pitch_ff_per_g * (n_c - 1.0) + p.pitch_kp * e_q)
         out[1] = trim.aileron + p.aileron_roll_right_sign * np.sqrt(sched) * p.roll_ff * p_c + k_i[1] * p.roll_kp * e_p
-        out[2] = (trim.throttle + p.speed_k_ff_per_g * (a_x - trim.a_x_mps2) / g + p.speed_kp * e_v)
+        out[2] = (trim.throttle + thr_sched + p.speed_k_ff_per_g * (a_x - trim.a_x_mps2) / g + p.speed_kp * e_v)
         integ = self._integ
         out += k_i * integ
         clipped = mn(mx(out, self._lo), self._hi)

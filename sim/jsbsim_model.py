@@ -114,6 +114,60 @@ def resolve_aircraft(name: str, aircraft_dirs: Sequence[str | Path] | None = Non
     return xml_dir, config
 
 
+def _find_xml_dir(name: str, aircraft_dirs: Sequence[str | Path] | None) -> Path:
+    for d in [*_search_dirs(aircraft_dirs), _jsbsim_root() / "aircraft"]:
+        if (d / name / f"{name}.xml").is_file():
+            return d
+    raise ModelLoadError(f"unknown aircraft {name!r} (no {name}/{name}.xml found); available: "
+                         f"{', '.join(available_aircraft(aircraft_dirs))}")
+
+
+def _load_fdm(name: str, xml_dir: Path, physics_hz: float) -> jsbsim.FGFDMExec:
+    """One quiet FGFDMExec with the model loaded; engines/systems from JSBSim's tree (own ones in <name>/Engines)."""
+    root = _jsbsim_root()
+    fdm = jsbsim.FGFDMExec(None)
+    fdm.set_debug_level(0)
+    if not fdm.load_model_with_paths(name, str(xml_dir), str(root / "engine"), str(root / "systems")):
+        raise ModelLoadError(f"JSBSim could not load aircraft {name!r} from {xml_dir / name}; check the XML "
+                             "(engine files go in <name>/Engines/ or JSBSim's engine/ directory)")
+    fdm.disable_output()
+    fdm.set_dt(1.0 / physics_hz)
+    return fdm
+
+
+def trim_sweep(
+    aircraft: str, speeds_mps: Sequence[float], *, alt_m: float = 500.0,
+    aircraft_dirs: Sequence[str | Path] | None = None,
+) -> list[dict[str, float]]:
+    """Trim an aircraft in level flight at each airspeed; the data behind ``[trim]`` in autopilot.toml.
+
+    Returns one dict per speed: speed_mps, ok (1/0), alpha_deg, throttle, elevator (total pitch command:
+    pitch trim + elevator command), aileron, rudder. Needs only the JSBSim XML, so it also serves a new aircraft
+    before its autopilot.toml exists.
+    """
+    fdm = _load_fdm(aircraft, _find_xml_dir(aircraft, aircraft_dirs), 120.0)
+    rows = []
+    for v in speeds_mps:
+        fdm[jp.IC_H_SL_FT] = jp.ft_from_m(alt_m)
+        fdm[jp.IC_VT_FPS] = jp.fps_from_mps(float(v))
+        fdm[jp.IC_GAMMA_DEG] = 0.0
+        for name in (*jp.CONTROL_PROPS, jp.PITCH_TRIM_CMD):
+            fdm[name] = 0.0
+        fdm.run_ic()
+        JsbsimFleetModel._start_engines(fdm)
+        row = {"speed_mps": float(v)}
+        try:
+            fdm[jp.DO_SIMPLE_TRIM] = jp.TRIM_FULL
+            row["ok"] = 1.0
+        except jsbsim.TrimFailureError:
+            row["ok"] = 0.0
+        row.update(alpha_deg=math.degrees(fdm[jp.ALPHA[0]]), throttle=fdm[jp.THROTTLE_CMD],
+                   elevator=fdm[jp.PITCH_TRIM_CMD] + fdm[jp.ELEVATOR_CMD], aileron=fdm[jp.AILERON_CMD],
+                   rudder=fdm[jp.RUDDER_CMD])
+        rows.append(row)
+    return rows
+
+
 class JsbsimFleetModel:
     """N JSBSim aircraft in lockstep under one vectorised autopilot (a :class:`sim.model.VehicleModel`).
 
@@ -129,7 +183,8 @@ class JsbsimFleetModel:
     turbulence_wind_20ft_mps : wind speed at 20 ft AGL that sets the MIL-spec turbulence intensity [m/s].
     g_mps2 : gravity used by the autopilot and the achieved-acceleration estimate.
     aircraft_dirs : extra directories searched (first) for ``<name>/<name>.xml`` and ``<name>/autopilot.toml``.
-    autopilot_every : physics steps per autopilot update (1 = autopilot at physics_hz).
+    autopilot_hz : autopilot update rate [Hz]; must divide physics_hz. 40 Hz (a common small-UAV attitude-loop
+        rate) keeps the full model within 2x the cost of bare JSBSim stepping; 120 tracks marginally better.
     """
 
     name = "jsbsim"
@@ -147,7 +202,7 @@ class JsbsimFleetModel:
         turbulence_wind_20ft_mps: float = 7.5,
         g_mps2: float = 9.8,
         aircraft_dirs: Sequence[str | Path] | None = None,
-        autopilot_every: int = 1,
+        autopilot_hz: float = 40.0,
     ) -> None:
         if n_uav < 1:
             raise ValueError(f"JsbsimFleetModel n_uav={n_uav} must be >= 1")
@@ -162,8 +217,10 @@ class JsbsimFleetModel:
         wind = np.asarray(wind_ned_mps, dtype=float)
         if wind.shape != (3,) or not np.all(np.isfinite(wind)):
             raise ValueError(f"jsbsim wind_ned_mps={wind_ned_mps!r} must be three finite numbers (north, east, down)")
-        if autopilot_every < 1:
-            raise ValueError(f"jsbsim autopilot_every={autopilot_every} must be >= 1")
+        every_f = physics_hz / autopilot_hz if autopilot_hz > 0 else 0.0
+        if every_f < 1.0 - 1e-9 or abs(every_f - round(every_f)) > 1e-6 * every_f:
+            raise ValueError(f"jsbsim autopilot_hz={autopilot_hz} must divide physics_hz={physics_hz} "
+                             "(physics_hz / autopilot_hz a whole number >= 1), e.g. 40 or 60 with 120")
         self._n = n_uav
         self.aircraft = aircraft
         self.physics_hz = float(physics_hz)
@@ -173,22 +230,12 @@ class JsbsimFleetModel:
         self.turbulence_severity = int(turbulence_severity)
         self.turbulence_wind_20ft_mps = float(turbulence_wind_20ft_mps)
         self.g_mps2 = g_mps2
-        self.autopilot_every = int(autopilot_every)
+        self.autopilot_hz = float(autopilot_hz)
+        self.autopilot_every = round(every_f)
         xml_dir, config_path = resolve_aircraft(aircraft, aircraft_dirs)
         self.params: AutopilotParams = load_autopilot_params(config_path)
         self.autopilot = FleetAutopilot(self.params, n_uav, g_mps2)
-        root = _jsbsim_root()
-        self._fdms: list[jsbsim.FGFDMExec] = []
-        for _ in range(n_uav):
-            fdm = jsbsim.FGFDMExec(None)
-            fdm.set_debug_level(0)
-            ok = fdm.load_model_with_paths(aircraft, str(xml_dir), str(root / "engine"), str(root / "systems"))
-            if not ok:
-                raise ModelLoadError(f"JSBSim could not load aircraft {aircraft!r} from {xml_dir / aircraft}; "
-                                     "check the XML (run JSBSim on it with debug output to see why)")
-            fdm.disable_output()
-            fdm.set_dt(1.0 / self.physics_hz)
-            self._fdms.append(fdm)
+        self._fdms = [_load_fdm(aircraft, xml_dir, self.physics_hz) for _ in range(n_uav)]
         pms = [f.get_property_manager() for f in self._fdms]
         self._fast_nodes = [self._node(pm, name) for name, _ in _FAST_LAYOUT for pm in pms]
         self._fast_scale = np.repeat([s for _, s in _FAST_LAYOUT], n_uav).reshape(len(_FAST_LAYOUT), n_uav)
@@ -282,7 +329,7 @@ class JsbsimFleetModel:
         self.trim_controls = {k: trims[j].copy() for j, k in
                               enumerate(("elevator", "aileron", "rudder", "throttle", "pitch_trim"))}
         self.trim_alpha_rad = self._fast[F_ALPHA].copy()
-        self.autopilot.reset(ff, x[:, V])
+        self.autopilot.reset(ff, x[:, V], self._fast[F_VT].copy())
         self._ctrl[:] = trims[:4]
         self._x = x
         self._telemetry = None
