@@ -98,13 +98,14 @@ class Converted:
     Slow group (ardupilot): speed_mps (K, n) airspeed target, alt_amsl_m (K, n) altitude target.
     Global group (px4): lat_e7, lon_e7 (K, n) int64, alt_m (K, n) in the frame of ``cfg.px4_frame``.
     Local group (raw): pos_ned_m, vel_ned_mps, acc_ned_mps2 (K, n, 3).
-    clamped (K, n) bool: a value of that sample was moved onto the envelope; clamp_counts per quantity.
+    clamped (K, n) bool: a value of that sample was moved onto the envelope; clamp_masks: the same per quantity
+    (bank, pitch, thrust, speed).
     """
 
     profile: str
     t_s: FloatArray
     clamped: np.ndarray
-    clamp_counts: dict[str, int] = field(default_factory=dict)
+    clamp_masks: dict[str, np.ndarray] = field(default_factory=dict)
     roll_rad: FloatArray | None = None
     pitch_rad: FloatArray | None = None
     yaw_rad: FloatArray | None = None
@@ -118,6 +119,15 @@ class Converted:
     pos_ned_m: FloatArray | None = None
     vel_ned_mps: FloatArray | None = None
     acc_ned_mps2: FloatArray | None = None
+
+    @property
+    def clamp_counts(self) -> dict[str, int]:
+        """Number of (sample, UAV) setpoints clamped, per quantity."""
+        return {k: int(v.sum()) for k, v in self.clamp_masks.items()}
+
+    def clamp_counts_at(self, k: int) -> dict[str, int]:
+        """Clamped UAV setpoints of sample k, per quantity."""
+        return {name: int(v[k].sum()) for name, v in self.clamp_masks.items()}
 
 
 def quaternion_wxyz(roll_rad: FloatArray, pitch_rad: FloatArray, yaw_rad: FloatArray) -> FloatArray:
@@ -166,47 +176,49 @@ def global_from_paper(p_paper_m: FloatArray, origin: GeoOrigin) -> tuple[np.ndar
     return np.rint(lat * DEG_E7).astype(np.int64), np.rint(lon * DEG_E7).astype(np.int64), alt
 
 
-def _clip(name: str, v: FloatArray, lo: float, hi: float, mask: np.ndarray, counts: dict[str, int]) -> FloatArray:
-    out = np.clip(v, lo, hi)
-    hit = out != v
-    counts[name] = counts.get(name, 0) + int(hit.sum())
+def _mark(name: str, hit: np.ndarray, mask: np.ndarray, masks: dict[str, np.ndarray]) -> None:
+    masks[name] = masks[name] | hit if name in masks else hit.copy()
     mask |= hit
+
+
+def _clip(name: str, v: FloatArray, lo: float, hi: float, mask: np.ndarray,
+          masks: dict[str, np.ndarray]) -> FloatArray:
+    out = np.clip(v, lo, hi)
+    _mark(name, out != v, mask, masks)
     return out
 
 
 def attitude_demand(
-    batch: SetpointBatch, cfg: MavlinkConfig, mask: np.ndarray, counts: dict[str, int]
+    batch: SetpointBatch, cfg: MavlinkConfig, mask: np.ndarray, masks: dict[str, np.ndarray]
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """(roll, pitch, yaw [rad], thrust 0..1) per sample and UAV, clamped (see AttitudeMapping)."""
     m, env = cfg.mapping, cfg.envelope
     u = batch.u_mps2
     phi, n_load = bank_and_load_factor(u, m.g_mps2)
-    phi = _clip("bank", phi, -env.bank_max_rad, env.bank_max_rad, mask, counts)
+    phi = _clip("bank", phi, -env.bank_max_rad, env.bank_max_rad, mask, masks)
     v = np.maximum(batch.x[..., V], 1.0)
     gamma = batch.x[..., THETA]
     gamma_dot = (u[..., 1] - m.g_mps2 * np.cos(gamma)) / v
     alpha = m.alpha_1g_rad * n_load * (m.alpha_ref_speed_mps / v) ** 2
     pitch = gamma + m.pitch_lead_s * gamma_dot + alpha * np.cos(phi)
-    pitch = _clip("pitch", pitch, env.pitch_min_rad, env.pitch_max_rad, mask, counts)
+    pitch = _clip("pitch", pitch, env.pitch_min_rad, env.pitch_max_rad, mask, masks)
     a_req = u[..., 0] + m.induced_drag_mps2 * (n_load**2 - 1.0)
     thrust = np.where(
         a_req >= 0.0,
         m.thrust_cruise + (1.0 - m.thrust_cruise) * a_req / m.ax_full_mps2,
         m.thrust_cruise * (1.0 + a_req / m.ax_idle_mps2),
     )
-    thrust = _clip("thrust", thrust, env.thrust_min, env.thrust_max, mask, counts)
+    thrust = _clip("thrust", thrust, env.thrust_min, env.thrust_max, mask, masks)
     yaw = wrap_pi(np.asarray(course_from_psi(batch.x[..., PSI])))
     return phi, pitch, yaw, thrust
 
 
-def _clamp_speed(vel: FloatArray, cfg: MavlinkConfig, mask: np.ndarray, counts: dict[str, int]) -> FloatArray:
+def _clamp_speed(vel: FloatArray, cfg: MavlinkConfig, mask: np.ndarray, masks: dict[str, np.ndarray]) -> FloatArray:
     """Scale velocity vectors (..., 3) so |v| lies in the envelope's speed range."""
     env = cfg.envelope
     s = np.linalg.norm(vel, axis=-1)
     s_c = np.clip(s, env.speed_min_mps, env.speed_max_mps)
-    hit = s_c != s
-    counts["speed"] = counts.get("speed", 0) + int(hit.sum())
-    mask |= hit
+    _mark("speed", s_c != s, mask, masks)
     scale = np.where(s > 1e-9, s_c / np.maximum(s, 1e-9), 1.0)
     out = vel * scale[..., None]
     # a zero desired velocity has no direction: fall back to the current heading at the minimum speed
@@ -216,14 +228,12 @@ def _clamp_speed(vel: FloatArray, cfg: MavlinkConfig, mask: np.ndarray, counts: 
     return out
 
 
-def _clamp_bank_accel(u: FloatArray, cfg: MavlinkConfig, mask: np.ndarray, counts: dict[str, int]) -> FloatArray:
+def _clamp_bank_accel(u: FloatArray, cfg: MavlinkConfig, mask: np.ndarray, masks: dict[str, np.ndarray]) -> FloatArray:
     """Limit the lateral specific force so the implied bank atan2(a_z, a_y) stays inside bank_max."""
     env = cfg.envelope
     lim = np.maximum(u[..., 1], 0.5) * np.tan(env.bank_max_rad)
     az = np.clip(u[..., 2], -lim, lim)
-    hit = az != u[..., 2]
-    counts["bank"] = counts.get("bank", 0) + int(hit.sum())
-    mask |= hit
+    _mark("bank", az != u[..., 2], mask, masks)
     out = u.copy()
     out[..., 2] = az
     return out
@@ -233,27 +243,27 @@ def convert(batch: SetpointBatch, cfg: MavlinkConfig, origin: GeoOrigin) -> Conv
     """All field values of ``cfg.profile`` for every sample of ``batch``, clamped to the envelope."""
     shape = batch.x.shape[:2]
     mask = np.zeros(shape, dtype=bool)
-    counts: dict[str, int] = {}
-    out = Converted(cfg.profile, batch.t_s, mask, counts)
+    masks: dict[str, np.ndarray] = {}
+    out = Converted(cfg.profile, batch.t_s, mask, masks)
     if cfg.profile in ("ardupilot", "px4-attitude"):
-        roll, pitch, yaw, thrust = attitude_demand(batch, cfg, mask, counts)
+        roll, pitch, yaw, thrust = attitude_demand(batch, cfg, mask, masks)
         out.roll_rad, out.pitch_rad, out.yaw_rad, out.thrust = roll, pitch, yaw, thrust
         out.q_wxyz = quaternion_wxyz(roll, pitch, yaw)
         if cfg.profile == "ardupilot":
             env = cfg.envelope
             s = np.linalg.norm(batch.v_des_mps, axis=-1)
-            out.speed_mps = _clip("speed", s, env.speed_min_mps, env.speed_max_mps, mask, counts)
+            out.speed_mps = _clip("speed", s, env.speed_min_mps, env.speed_max_mps, mask, masks)
             out.alt_amsl_m = origin.alt_m + batch.p_des_m[..., 1]
     elif cfg.profile == "px4":
-        vel = _clamp_speed(batch.v_des_mps, cfg, mask, counts)
+        vel = _clamp_speed(batch.v_des_mps, cfg, mask, masks)
         carrot = batch.p_des_m + cfg.px4_lookahead_s * vel
         lat, lon, alt = global_from_paper(carrot, origin)
         if cfg.px4_frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT:
             alt = alt - origin.alt_m
         out.lat_e7, out.lon_e7, out.alt_m = lat, lon, alt
     else:  # raw
-        vel = _clamp_speed(batch.v_des_mps, cfg, mask, counts)
-        u = _clamp_bank_accel(batch.u_mps2, cfg, mask, counts)
+        vel = _clamp_speed(batch.v_des_mps, cfg, mask, masks)
+        u = _clamp_bank_accel(batch.u_mps2, cfg, mask, masks)
         out.pos_ned_m = ned_from_paper(batch.p_des_m)
         out.vel_ned_mps = ned_from_paper(vel)
         out.acc_ned_mps2 = kinematic_accel_ned(batch.x, u, cfg.mapping.g_mps2)

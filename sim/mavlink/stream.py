@@ -58,14 +58,11 @@ class StreamReport:
         self.bytes_sent += nbytes
         self.by_type[name] = self.by_type.get(name, 0) + 1
 
-    def add_clamps(self, conv: Converted, k: int | None = None) -> None:
-        """Add the clamp counters of a conversion (or of its sample k only)."""
-        if k is None:
-            self.clamped_messages += int(conv.clamped.sum())
-            for name, v in conv.clamp_counts.items():
-                self.clamp_counts[name] = self.clamp_counts.get(name, 0) + v
-        else:
-            self.clamped_messages += int(conv.clamped[k].sum())
+    def add_clamps(self, conv: Converted, k: int) -> None:
+        """Add the clamp counters of sample k of a conversion (counted when it is sent)."""
+        self.clamped_messages += int(conv.clamped[k].sum())
+        for name, v in conv.clamp_counts_at(k).items():
+            self.clamp_counts[name] = self.clamp_counts.get(name, 0) + v
 
     def jitter_us(self) -> tuple[float, float, float]:
         """(p50, p99, max) of the tick lateness [us]."""
@@ -218,7 +215,6 @@ class FormationStreamer:
             raise ValueError(f"speed={speed} must be > 0; e.g. 1 for real time, 10 for ten times faster")
         conv = convert(batch, self.cfg, self.origin)
         rep = self.report
-        rep.add_clamps(conv)
         t0_sim = float(batch.t_s[0])
         period = 1.0 / (self.cfg.setpoint_rate_hz * speed)
         t_prev: float | None = None
@@ -237,6 +233,7 @@ class FormationStreamer:
                     rep.late_ticks += 1
                 self.heartbeat_if_due(time.monotonic())
                 self.send_tick(conv, k, is_slow_tick(t_rel, t_prev, self.cfg.slow_rate_hz))
+                rep.add_clamps(conv, k)
                 self.poll()
                 rep.ticks += 1
                 rep.sim_s = t_rel
@@ -320,7 +317,7 @@ class MavlinkSink:
                 time.sleep(deadline - now)
             s.report.lateness_s.append(time.perf_counter() - deadline)
         conv = convert(SetpointBatch.from_frame(frame), self.cfg, s.origin)
-        s.report.add_clamps(conv)
+        s.report.add_clamps(conv, 0)
         s.heartbeat_if_due(time.monotonic())
         s.send_tick(conv, 0, is_slow_tick(t_rel, self._t_prev, self.cfg.slow_rate_hz))
         s.poll()
