@@ -76,6 +76,7 @@ def run(
     allow_remote: bool,
 ) -> None:
     """Fly SCENARIO (a .toml file or built-in name; default: the paper mission) and write its outputs."""
+    from planner.sparse_astar import PlanningError
     from sim.outputs import OutputError, check_out_dir, write_run_dir
     from sim.runner import run_scenario
 
@@ -119,6 +120,8 @@ def run(
         fail(str(exc))
     except OutputError as exc:
         fail(str(exc))
+    except PlanningError as exc:
+        fail(f"no leader path: {exc}", EXIT_BAD_RUN)
     except KeyboardInterrupt:
         fail("interrupted; no output directory written", 130)
     s = result.summary

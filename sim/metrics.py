@@ -73,6 +73,21 @@ def pair_distances_m(x: FloatArray) -> FloatArray:
     return d
 
 
+def obstacle_wall_distance_m(terrain: Any, x: FloatArray) -> FloatArray | None:
+    """(T, n) horizontal distance of each UAV to the nearest cylinder wall it is below the top of (None: no walls).
+
+    Vertical clearance alone hides how close a UAV passes beside a vertical obstacle (the gap's cylinders).
+    """
+    cyl = getattr(terrain, "cylinders", ())
+    if not cyl:
+        return None
+    best = np.full(x.shape[:-1], np.inf)
+    for c in cyl:
+        d = np.hypot(x[..., 0] - c.x_m, x[..., 2] - c.z_m) - c.radius_m
+        best = np.minimum(best, np.where(x[..., 1] < c.height_m, d, np.inf))
+    return best
+
+
 def summarize(
     res: SimResult,
     scn: Any,
@@ -98,12 +113,15 @@ def summarize(
     ends = starts[1:] + [float("inf")]
     for ev, a, b in zip(res.events, starts, ends, strict=True):
         t_f = first_true_time(t, all_formed, a, b)
+        dl = ev.get("deadline_s")
         events_out.append(
             {
                 "t_command_s": _r(a),
                 "formation": ev["formation"],
                 "formed_at_s": _r(t_f),
                 "forming_time_s": _r(None if t_f is None else t_f - a),
+                "deadline_s": _r(dl),
+                "formed_by_deadline": None if dl is None else bool(t_f is not None and t_f <= dl + 1e-9),
             }
         )
     first_cmd = starts[0] if starts else 0.0
@@ -118,6 +136,7 @@ def summarize(
     k_min = int(np.argmin(min_d_t))
     i_min, j_min = np.unravel_index(int(np.argmin(d[k_min])), d[k_min].shape)
     clearance = terrain.clearance_m(res.x[..., :3])
+    wall = obstacle_wall_distance_m(terrain, res.x)
     ratio = accel_ratio(res.u_cmd_mps2, res.x[..., THETA], limits)
     raw_ratio = accel_ratio(res.u_raw_mps2, res.x[..., THETA], limits)
     sat = np.any(raw_ratio > 1.0 + 1e-9, axis=-1)
@@ -168,6 +187,7 @@ def summarize(
         "safety_distance_kept": bool(d.min() >= r_safe),
         "min_terrain_clearance_m": _r(clearance.min()),
         "min_terrain_clearance_uav": int(np.unravel_index(int(np.argmin(clearance)), clearance.shape)[1]),
+        "min_obstacle_distance_m": _r(None if wall is None else float(wall.min())),
         "max_accel_ratio": _r(ratio.max()),
         "max_raw_accel_ratio": _r(raw_ratio.max()),
         "saturated_fraction": _r(sat[:, 1:].mean() if nf else 0.0),

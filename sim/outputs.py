@@ -176,6 +176,8 @@ def write_run_dir(
         run.result.save_npz(tmp)
         write_json(tmp / SCENARIO_JSON, scn.model_dump(mode="json"))
         write_json(tmp / MANIFEST_JSON, manifest())
+        if getattr(run.mission, "plan", None) is not None:
+            write_json(tmp / "plan.json", run.mission.plan.to_json_dict())
         for name, data in (extra_files or {}).items():
             write_json(tmp / name, data)
         if figures:

@@ -36,6 +36,8 @@ class FormationCommand:
 
     t_s: float
     formation: str
+    #: when the new formation must be formed (plan: the start of the leg that needs it; schedule: t + T_s)
+    deadline_s: float | None = None
 
 
 @dataclass(slots=True)
@@ -61,7 +63,8 @@ class RunOutput:
 def build_mission(scn: Scenario) -> Mission:
     """Leader reference and formation commands for a scenario."""
     lead = scn.leader
-    cmds = tuple(FormationCommand(e.t_s, e.formation) for e in scn.schedule)
+    ts = scn.controller.ppfc.ts_s
+    cmds = tuple(FormationCommand(e.t_s, e.formation, e.t_s + ts) for e in scn.schedule)
     if lead.path == "straight":
         ref = StraightReference(
             lead.position_m, lead.speed_mps, math.radians(lead.theta_deg), math.radians(lead.psi_deg)
@@ -207,7 +210,7 @@ def _fly(
             f_idx = names.index(cmd.formation)
             ctrl.command_formation(t, slots, rel)
             ref_funnel = Funnel.start(rel.x1_m - slots, t, funnel_params)
-            events.append({"t_s": round(t, 9), "formation": cmd.formation})
+            events.append({"t_s": round(t, 9), "formation": cmd.formation, "deadline_s": cmd.deadline_s})
             next_cmd += 1
         if next_cmd == 0:
             raise ScenarioError("schedule: no formation command at t = 0; add [[schedule]] t_s = 0.0")
@@ -293,6 +296,20 @@ def _fly(
         wall_time_s=wall,
         sim_time_s=(k_end - 1) * dt,
     )
+    summary["formation_command_times_s"] = [round(c.t_s, 4) for c in mission.commands]
+    if mission.plan is not None:
+        plan = mission.plan
+        summary["plan"] = {
+            "length_m": round(plan.length_m, 2),
+            "smoothed_length_m": round(plan.smoothed_length_m, 2),
+            "cost_c_m": plan.cost_c_m,
+            "step_m": plan.step_m,
+            "planning_time_s": round(plan.planning_time_s, 4),
+            "expansions": plan.expansions,
+            "legs": [leg.formation for leg in plan.legs],
+            "n_f2_legs": plan.n_f2_legs,
+            "smoothed_clearance_ok": plan.smoothing.clearance_ok,
+        }
     return RunOutput(result, summary, scn, mission)
 
 

@@ -24,7 +24,7 @@ from scenarios import SCENARIO_DIR
 from sim.frames import GeoOrigin
 
 #: The scenario `formflight run` flies when no file is given.
-DEFAULT_SCENARIO = "paper_scenario1"
+DEFAULT_SCENARIO = "paper_mission"
 
 Vec3 = tuple[float, float, float]
 
@@ -275,6 +275,29 @@ class TerrainSection(_Section):
         )
 
 
+class PlannerSection(_Section):
+    """[planner]: sparse A* leader planning (reconstruction section 7); start and heading come from [leader]."""
+
+    goal_m: Vec3 = (2000.0, 100.0, 2000.0)
+    cost_c_m: float = Field(default=0.0, ge=0)
+    step_m: float | None = Field(default=None, gt=0)
+    dpsi_step_max_deg: float = Field(default=15.0, gt=0, lt=180)
+    dtheta_step_max_deg: float = Field(default=15.0, gt=0, lt=90)
+    theta_max_deg: float = Field(default=15.0, gt=0, lt=90)
+    y_max_m: float = 400.0
+    m_theta: int = Field(default=1, ge=0, le=5)
+    m_psi: int = Field(default=3, ge=0, le=10)
+    max_expansions: int = Field(default=80000, ge=1)
+    goal_radius_factor: float = Field(default=1.5, ge=1)
+    footprint_raster_m: float | None = Field(default=None, gt=0)
+    closed_xyz_m: float = Field(default=20.0, gt=0)
+    closed_angle_deg: float = Field(default=5.0, gt=0)
+    check_spacing_m: float = Field(default=5.0, gt=0)
+    wide_formation: str = "F1"
+    narrow_formation: str = "F2"
+    psi0_from_leader: bool = True
+
+
 class OutputSection(_Section):
     """[output]: sampling of timeseries.csv and whether figures are drawn."""
 
@@ -294,6 +317,7 @@ class Scenario(_Section):
     controller: ControllerSection = ControllerSection()
     limits: LimitsSection = LimitsSection()
     terrain: TerrainSection = TerrainSection()
+    planner: PlannerSection = PlannerSection()
     output: OutputSection = OutputSection()
 
     # ---- derived views -------------------------------------------------------------------------------------
@@ -324,6 +348,32 @@ class Scenario(_Section):
         """Saturation limits for the guidance core."""
         lim = self.limits
         return OverloadLimits(lim.nx_max, lim.ny_max, lim.nz_max, lim.saturation, self.g_mps2)
+
+    def planner_config(self, *, cost_c_m: float | None = None, step_m: float | None = None) -> Any:
+        """PlannerConfig for planner.plan (start and heading from [leader]; degrees converted here)."""
+        from planner.plan import PlannerConfig
+
+        pl, lead = self.planner, self.leader
+        return PlannerConfig(
+            start_m=lead.position_m,
+            goal_m=pl.goal_m,
+            psi0_rad=math.radians(lead.psi_deg) if pl.psi0_from_leader else None,
+            theta0_rad=math.radians(lead.theta_deg),
+            cost_c_m=pl.cost_c_m if cost_c_m is None else cost_c_m,
+            step_m=pl.step_m if step_m is None else step_m,
+            dpsi_step_max_rad=math.radians(pl.dpsi_step_max_deg),
+            dtheta_step_max_rad=math.radians(pl.dtheta_step_max_deg),
+            theta_max_rad=math.radians(pl.theta_max_deg),
+            y_max_m=pl.y_max_m,
+            m_theta=pl.m_theta,
+            m_psi=pl.m_psi,
+            max_expansions=pl.max_expansions,
+            goal_radius_factor=pl.goal_radius_factor,
+            footprint_raster_m=pl.footprint_raster_m,
+            closed_xyz_m=pl.closed_xyz_m,
+            closed_angle_rad=math.radians(pl.closed_angle_deg),
+            check_spacing_m=pl.check_spacing_m,
+        )
 
     def geo_origin(self) -> GeoOrigin:
         """Geodetic origin of the paper frame."""
@@ -396,6 +446,11 @@ class Scenario(_Section):
             if entry.t_s < last:
                 raise ValueError(f"schedule[{k}].t_s = {entry.t_s:g}: entries must be in time order")
             last = entry.t_s
+        if self.leader.path == "plan":
+            for key in ("wide_formation", "narrow_formation"):
+                val = getattr(self.planner, key)
+                if val not in tables:
+                    raise ValueError(_unknown(f"planner.{key}", val, tables))
         if self.leader.path == "straight":
             if self.scenario.duration_s is None:
                 raise ValueError(

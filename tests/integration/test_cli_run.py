@@ -25,14 +25,17 @@ def run_cli(*args: str) -> int:
     return main(list(args))
 
 
+S1 = str(SCENARIO_DIR / "paper_scenario1.toml")
+
+
 @pytest.fixture(scope="module")
 def default_run(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("runs") / "default"
-    assert run_cli("run", "--out", str(out)) == 0
+    out = tmp_path_factory.mktemp("runs") / "s1"
+    assert run_cli("run", S1, "--out", str(out)) == 0
     return out
 
 
-def test_default_run_outputs_and_paper_targets(default_run: Path):
+def test_scenario1_outputs_and_paper_targets(default_run: Path):
     s = json.loads((default_run / "summary.json").read_text())
     assert REQUIRED <= s.keys()
     assert s["outcome"] == "completed" and s["model"] == "point-mass" and s["controller"] == "ppfc"
@@ -66,7 +69,7 @@ def test_timeseries_csv_columns(default_run: Path):
 
 def test_dsfc_shows_the_larger_overshoot(tmp_path):
     out = tmp_path / "d"
-    code = run_cli("run", "--controller", "dsfc", "--out", str(out), "--no-figures")
+    code = run_cli("run", S1, "--controller", "dsfc", "--out", str(out), "--no-figures")
     s = json.loads((out / "summary.json").read_text())
     assert code == 0 and s["controller"] == "dsfc"
     assert s["max_overshoot_m"] > 8.0  # paper 14 m; reconstruction 13.5-13.9 m
@@ -76,7 +79,7 @@ def test_dsfc_shows_the_larger_overshoot(tmp_path):
 def test_same_seed_same_outputs(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     for d in (a, b):
-        assert run_cli("run", "--out", str(d), "--no-figures", "--seed", "7") == 0
+        assert run_cli("run", S1, "--out", str(d), "--no-figures", "--seed", "7") == 0
     assert (a / "timeseries.csv").read_bytes() == (b / "timeseries.csv").read_bytes()
     sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
     for s in (sa, sb):
@@ -139,7 +142,7 @@ def test_failure_part_way_leaves_no_directory(tmp_path, monkeypatch, capsys):
 
     monkeypatch.setattr(sim.plots, "run_figures", boom)
     out = tmp_path / "r"
-    assert run_cli("run", "--out", str(out)) == 1
+    assert run_cli("run", S1, "--out", str(out)) == 1
     assert "disk full" in capsys.readouterr().err
     assert not out.exists() and not list(tmp_path.iterdir())
 
@@ -148,14 +151,14 @@ def test_refuses_foreign_directory(tmp_path, capsys):
     out = tmp_path / "mine"
     out.mkdir()
     (out / "thesis.tex").write_text("x")
-    assert run_cli("run", "--out", str(out), "--no-figures") == 2
+    assert run_cli("run", S1, "--out", str(out), "--no-figures") == 2
     assert (out / "thesis.tex").exists()
 
 
 def test_rerun_replaces_previous_run(tmp_path):
     out = tmp_path / "r"
-    assert run_cli("run", "--out", str(out), "--no-figures", "--duration", "5") == 0
-    assert run_cli("run", "--out", str(out), "--no-figures", "--duration", "6") == 0
+    assert run_cli("run", S1, "--out", str(out), "--no-figures", "--duration", "5") == 0
+    assert run_cli("run", S1, "--out", str(out), "--no-figures", "--duration", "6") == 0
     assert json.loads((out / "summary.json").read_text())["sim_time_s"] == 6.0
 
 
@@ -211,5 +214,5 @@ def test_check_bad_file_exit_2(tmp_path, capsys):
 
 def test_console_script_installed():
     exe = shutil.which("formflight") or str(Path(sys.executable).parent / "formflight")
-    r = subprocess.run([exe, "check"], capture_output=True, text=True, timeout=120)
+    r = subprocess.run([exe, "check", "paper_scenario1"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and "OK" in r.stdout

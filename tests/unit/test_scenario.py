@@ -33,8 +33,13 @@ def bad(raw: dict, *path_value) -> str:
     return msg
 
 
-def test_default_scenario_is_paper_scenario_1():
+def test_default_scenario_is_the_paper_mission():
     s = load_scenario()
+    assert s.name == "paper-mission" and s.leader.path == "plan" and s.planner.cost_c_m == 0.0
+
+
+def test_paper_scenario_1():
+    s = load_scenario("paper_scenario1")
     assert s.name == "paper-scenario-1"
     assert s.n_followers == 6
     assert s.leader.speed_mps == 40.0

@@ -1,0 +1,49 @@
+"""Planner-backed missions: plan the leader's path for a scenario and turn it into a reference and schedule."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from planner.plan import Plan, plan_leader_path
+from sim.runner import FormationCommand, Mission
+from sim.scenario import Scenario
+
+
+def plan_for(scn: Scenario, *, cost_c_m: float | None = None, step_m: float | None = None) -> Plan:
+    """Run the sparse A* planner on the scenario's terrain, formations and limits.
+
+    Raises planner.sparse_astar.PlanningError (with ``reason``) when no path exists.
+    """
+    pl = scn.planner
+    return plan_leader_path(
+        scn.terrain.build(),
+        scn.planner_config(cost_c_m=cost_c_m, step_m=step_m),
+        f1_offsets_m=scn.formation(pl.wide_formation).array(),
+        f2_offsets_m=scn.formation(pl.narrow_formation).array(),
+        safety_distance_m=scn.safety_distance_m,
+        speed_mps=scn.leader.speed_mps,
+        ts_s=scn.controller.ppfc.ts_s,
+        nz_max=scn.limits.nz_max,
+        ny_max=scn.limits.ny_max,
+        g_mps2=scn.g_mps2,
+    )
+
+
+def mission_from_plan(scn: Scenario, plan: Plan) -> Mission:
+    """Leader reference = the smoothed plan; commands = the scenario's schedule merged with the plan's switches."""
+    names = {1: scn.planner.wide_formation, 2: scn.planner.narrow_formation}
+    ts = scn.controller.ppfc.ts_s
+    leg_s = plan.step_m / plan.speed_mps  # a transition leg (A-B or C-D) lasts one step
+    cmds: dict[float, tuple[str, float]] = {round(e.t_s, 9): (e.formation, e.t_s + ts) for e in scn.schedule}
+    if not cmds or min(cmds) > 0.0:
+        cmds.setdefault(0.0, (names[1], ts))
+    for t_s, f in plan.formation_commands:
+        cmds[round(float(t_s), 9)] = (names[int(f)], float(t_s) + leg_s)
+    ordered = tuple(FormationCommand(t, *cmds[t]) for t in sorted(cmds))
+    duration = scn.scenario.duration_s or plan.reference.duration_s
+    return Mission(plan.reference, ordered, duration, plan)
+
+
+def planned_mission(scn: Scenario, **kw: Any) -> Mission:
+    """Plan, then build the mission (used by the runner when leader.path = "plan")."""
+    return mission_from_plan(scn, plan_for(scn, **kw))
