@@ -185,6 +185,8 @@ class FootprintChecker:
         self._cr = np.array([c.radius_m for c in cyl])
         self._ch = np.array([c.height_m for c in cyl])
         self.n_tests = 0
+        #: pyramid levels skipped per refinement (boxes split into 2^k x 2^k children)
+        self.refine_levels = 1
 
     # -- cylinders: exact --------------------------------------------------------------------------------------
     def _cylinders_safe(self, fp: LegFootprint) -> BoolArray:
@@ -233,39 +235,47 @@ class FootprintChecker:
         bc = fp.b_lo[leg] + (2 * ib + 1) * hb
         cpsi, spsi = np.cos(fp.psi_rad), np.sin(fp.psi_rad)
         acpsi, aspsi = np.abs(cpsi), np.abs(spsi)
-        for level in range(top, -1, -1):
+        step = self.refine_levels
+        sub = 1 << step  # children per axis on refinement
+        offs = (2.0 * np.arange(sub) - (sub - 1)) / sub  # child centre offsets in units of the parent half size
+        off_a = np.repeat(offs, sub)
+        off_b = np.tile(offs, sub)
+        level = top
+        while True:
             c, s = cpsi[leg], spsi[leg]
             qx = fp.p0_m[leg, 0] + ac * c + bc * s
             qz = fp.p0_m[leg, 2] - ac * s + bc * c
             ex = ha * acpsi[leg] + hb * aspsi[leg]
             ez = ha * aspsi[leg] + hb * acpsi[leg]
             tt = fp.tan_theta[leg]
-            a_low = np.where(tt >= 0.0, ac - ha, ac + ha)
             base = fp.y_base[leg]
             aref = fp.a_ref[leg]
             run = fp.run[leg]
-            y_min = base + tt * np.clip(a_low - aref, 0.0, run)
-            upper = r.upper_box_m(level, qx, qz, ex, ez)
-            undecided = y_min <= upper
-            if not np.any(undecided):
+            y_min = base + tt * np.clip(np.where(tt >= 0.0, ac - ha, ac + ha) - aref, 0.0, run)
+            undecided = y_min <= r.upper_box_m(level, qx, qz, ex, ez)
+            if not undecided.any():
                 break
-            # a certain violation at the box centre ends the leg early
-            y_c = base + tt * np.clip(ac - aref, 0.0, run)
-            certain = undecided & (y_c <= r.lower_point_m(level, qx, qz))
             if level == 0:
                 safe[leg[undecided]] = False
                 break
-            if np.any(certain):
+            # a certain violation at a box centre ends the leg early
+            y_c = base + tt * np.clip(ac - aref, 0.0, run)
+            certain = undecided & (y_c <= r.lower_point_m(level, qx, qz))
+            if certain.any():
                 safe[leg[certain]] = False
-            keep = undecided & safe[leg]
-            if not np.any(keep):
+                undecided &= safe[leg]
+            keep = np.flatnonzero(undecided)
+            if keep.size == 0:
                 break
-            leg, ac, bc, ha, hb = leg[keep], ac[keep], bc[keep], ha[keep] * 0.5, hb[keep] * 0.5
-            leg = np.repeat(leg, 4)
-            ac = np.repeat(ac, 4) + np.tile([-1.0, -1.0, 1.0, 1.0], keep.sum()) * np.repeat(ha, 4)
-            bc = np.repeat(bc, 4) + np.tile([-1.0, 1.0, -1.0, 1.0], keep.sum()) * np.repeat(hb, 4)
-            ha = np.repeat(ha, 4)
-            hb = np.repeat(hb, 4)
+            nk = keep.size
+            ha_k, hb_k = ha[keep], hb[keep]
+            leg = np.repeat(leg[keep], sub * sub)
+            ac = (ac[keep][:, None] + off_a[None, :] * ha_k[:, None]).ravel()
+            bc = (bc[keep][:, None] + off_b[None, :] * hb_k[:, None]).ravel()
+            ha = np.repeat(ha_k / sub, sub * sub)
+            hb = np.repeat(hb_k / sub, sub * sub)
+            del nk
+            level = max(0, level - step)
         return safe
 
     def safe(

@@ -55,6 +55,7 @@ class SearchParams:
     closed_angle_rad: float
     x_range_m: tuple[float, float]
     z_range_m: tuple[float, float]
+    expansion_batch: int = 128
 
     def __post_init__(self) -> None:
         for name in ("step_m", "goal_radius_m", "closed_xyz_m", "closed_angle_rad"):
@@ -153,7 +154,7 @@ def sparse_astar(
     start = np.asarray(start_m, dtype=float)
     goal = np.asarray(goal_m, dtype=float)
     check_endpoints(checker, start, goal, prm, psi0_rad)
-    l, c = prm.step_m, prm.cost_c_m
+    l, c = prm.step_m, prm.cost_c_m  # noqa: E741
     s1, s2 = shapes[1], shapes[2]
     tests0 = checker.n_tests
 
@@ -178,15 +179,23 @@ def sparse_astar(
         kp = np.rint(np.mod(ps, 2.0 * math.pi) / qang).astype(np.int64) % n_psi_bins
         return ((((kx << 14) | kz) << 12 | ky) << 7 | kt) << 7 | kp
 
-    # node arrays (python lists for cheap appends)
-    nx, ny, nz = [float(start[0])], [float(start[1])], [float(start[2])]
-    nth, nps, nf, ng, npar = [float(theta0_rad)], [float(psi0_rad)], [1], [0.0], [-1]
+    # Node table, columns: x, y, z, theta, psi, f (formation), g, h. Successor legs are tested when generated,
+    # for a whole batch of popped nodes at once (one vectorised footprint call per formation).
+    tab = np.empty((4096, 8))
     h0 = float(np.linalg.norm(goal - start))
+    tab[0] = (start[0], start[1], start[2], theta0_rad, psi0_rad, 1.0, 0.0, h0)
+    n_nodes = 1
+    npar: list[int] = [-1]
+    key1: list[int] = [
+        int(keys(start[0:1], start[1:2], start[2:3], np.array([float(theta0_rad)]), np.array([float(psi0_rad)]))[0])
+        * 2
+    ]
     heap: list[tuple[float, float, int]] = [(h0, 0.0, 0)]
     closed: set[int] = set()
     best_f: dict[int, float] = {}
     expansions = 0
     eps = 1e-9
+    inf = math.inf
 
     def backtrack(i: int) -> list[int]:
         out = []
@@ -195,100 +204,153 @@ def sparse_astar(
             i = npar[i]
         return out[::-1]
 
+    best: tuple[float, int, float, float] | None = None  # (cost, node, dist, psi of the goal leg)
+    batch_n = max(1, int(prm.expansion_batch))
     while heap:
-        f_n, _, i = heapq.heappop(heap)
-        p = np.array([nx[i], ny[i], nz[i]])
-        k_n = int(keys(p[0:1], p[1:2], p[2:3], np.array([nth[i]]), np.array([nps[i]]))[0]) * 2 + nf[i] - 1
-        if k_n in closed:
+        if best is not None and heap[0][0] >= best[0] - eps:
+            break
+        # pop a batch (A* order; the stopping rule above keeps the result exact). The batch grows with the
+        # search: small searches stay plain A*, large ones amortise the numpy overhead of the footprint test.
+        want_n = min(batch_n, max(1, expansions // 8))
+        batch: list[int] = []
+        while heap and len(batch) < want_n:
+            item = heapq.heappop(heap)
+            i = item[2]
+            if best is not None and item[0] >= best[0] - eps:
+                heapq.heappush(heap, item)
+                break
+            k = key1[i] + int(tab[i, 5]) - 1
+            if k in closed:
+                continue
+            if expansions >= prm.max_expansions:
+                raise PlanningError(
+                    "expansion_limit",
+                    f"no path within max_expansions={prm.max_expansions} (best f {item[0]:.0f} m); "
+                    f"raise max_expansions, coarsen closed_xyz_m/closed_angle_rad or reduce m_psi",
+                )
+            closed.add(k)
+            expansions += 1
+            batch.append(i)
+        if not batch:
             continue
-        if expansions >= prm.max_expansions:
-            raise PlanningError(
-                "expansion_limit",
-                f"no path within max_expansions={prm.max_expansions} (best f {f_n:.0f} m); raise max_expansions, "
-                f"coarsen closed_xyz_m/closed_angle_rad or reduce m_psi",
-            )
-        closed.add(k_n)
-        expansions += 1
-        th_n, ps_n, f_cur, g_n = nth[i], nps[i], nf[i], ng[i]
+        bi = np.array(batch)
+        rows = tab[bi]
+        P = rows[:, 0:3]
+        TH = rows[:, 3]
+        PS = rows[:, 4]
+        FC = rows[:, 5]
+        G = rows[:, 6]
 
-        # goal test: a direct F1 leg within the turn and climb limits
-        d = goal - p
-        dist = float(np.linalg.norm(d))
-        if dist <= prm.goal_radius_m + eps:
-            th_g, ps_g, _ = leg_angles(p, goal)
-            if dist < 1e-6 or (
-                abs(_wrap(ps_g - ps_n)) <= prm.dpsi_step_rad + eps
-                and abs(th_g - th_n) <= prm.dtheta_step_rad + eps
-                and abs(th_g) <= prm.theta_max_rad + eps
-                and checker.safe(s1, p[None, :], np.array([th_g]), np.array([ps_g]), dist)[0]
-            ):
-                idx = backtrack(i)
-                wps = np.array([[nx[j], ny[j], nz[j]] for j in idx] + ([list(goal)] if dist >= 1e-6 else []))
-                forms = [nf[j] for j in idx[1:]] + ([1] if dist >= 1e-6 else [])
-                seg = np.diff(wps, axis=0)
-                lens = np.linalg.norm(seg, axis=1)
-                ths = np.arcsin(np.clip(seg[:, 1] / np.maximum(lens, 1e-12), -1, 1))
-                pss = np.array([nps[j] for j in idx[1:]] + ([ps_g] if dist >= 1e-6 else []))
-                return SearchResult(wps, ths, pss, lens, np.array(forms, dtype=int), expansions,
-                                    g_n + dist + c * (f_cur != 1), checker.n_tests - tests0)
+        # goal test: a direct F1 leg within the turn and climb limits, batched over the popped nodes
+        d = goal[None, :] - P
+        dist = np.linalg.norm(d, axis=1)
+        near = np.flatnonzero(dist <= prm.goal_radius_m + eps)
+        if near.size:
+            dn = np.maximum(dist[near], 1e-12)
+            th_g = np.arcsin(np.clip(d[near, 1] / dn, -1.0, 1.0))
+            ps_g = np.arctan2(-d[near, 2], d[near, 0])
+            dpsi_g = (ps_g - PS[near] + math.pi) % (2.0 * math.pi) - math.pi
+            ang_ok = (
+                (np.abs(dpsi_g) <= prm.dpsi_step_rad + eps)
+                & (np.abs(th_g - TH[near]) <= prm.dtheta_step_rad + eps)
+                & (np.abs(th_g) <= prm.theta_max_rad + eps)
+            ) | (dist[near] < 1e-6)
+            cand = np.flatnonzero(ang_ok)
+            if cand.size:
+                sel = near[cand]
+                ok_g = checker.safe(s1, P[sel], th_g[cand], ps_g[cand], dist[sel])
+                for m in np.flatnonzero(ok_g).tolist():
+                    j = int(sel[m])
+                    cost = float(G[j] + dist[j] + c * (FC[j] != 1.0))
+                    if best is None or cost < best[0]:
+                        best = (cost, batch[j], float(dist[j]), float(ps_g[cand[m]]))
 
-        # fan of successors (R38)
-        th_c = th_n + dth
-        ps_c = ps_n + dps
+        # fan of successors (R38) of every popped node, pushed unverified
+        th_c = (TH[:, None] + dth[None, :]).ravel()
+        ps_c = (PS[:, None] + dps[None, :]).ravel()
+        par = np.repeat(np.arange(bi.size), dth.size)
         ct = np.cos(th_c)
-        cx = p[0] + l * ct * np.cos(ps_c)
-        cy = p[1] + l * np.sin(th_c)
-        cz = p[2] - l * ct * np.sin(ps_c)
+        cx = P[par, 0] + l * ct * np.cos(ps_c)
+        cy = P[par, 1] + l * np.sin(th_c)
+        cz = P[par, 2] - l * ct * np.sin(ps_c)
         ok = (np.abs(th_c) <= prm.theta_max_rad + eps) & (cx >= xlo) & (cx <= xhi) & (cz >= zlo) & (cz <= zhi) & (
             cy <= prm.y_max_m
         )
-        if not np.any(ok):
-            continue
         sel = np.flatnonzero(ok)
-        th_c, ps_c, cx, cy, cz = th_c[sel], ps_c[sel], cx[sel], cy[sel], cz[sel]
+        if sel.size == 0:
+            continue
+        th_c, ps_c, cx, cy, cz, par = th_c[sel], ps_c[sel], cx[sel], cy[sel], cz[sel], par[sel]
         hk = np.sqrt((cx - goal[0]) ** 2 + (cy - goal[1]) ** 2 + (cz - goal[2]) ** 2)
         base = keys(cx, cy, cz, th_c, ps_c) * 2
-        g_base = g_n + l
-        f1 = g_base + c * (f_cur != 1) + hk
-        f2 = g_base + c * (f_cur != 2) + hk + c
+        fpar = FC[par]
+        g1 = G[par] + l + c * (fpar != 1.0)
+        g2 = G[par] + l + c * (fpar != 2.0)
+        f1 = g1 + hk
+        f2 = g2 + hk + c
         k1 = base.tolist()
-        want1 = []
-        want2 = []
-        for m, kk in enumerate(k1):
-            want1.append(kk not in closed and best_f.get(kk, math.inf) > f1[m])
-            want2.append(kk + 1 not in closed and best_f.get(kk + 1, math.inf) > f2[m])
+        f1l = f1.tolist()
+        f2l = f2.tolist()
+        want1 = [False] * len(k1)
+        want2 = [False] * len(k1)
+        for m, k in enumerate(k1):
+            want1[m] = k not in closed and best_f.get(k, inf) > f1l[m]
+            want2[m] = k + 1 not in closed and best_f.get(k + 1, inf) > f2l[m]
         w1 = np.array(want1)
         w2 = np.array(want2)
         test = w1 | w2
-        if not np.any(test):
+        if not test.any():
             continue
         t_idx = np.flatnonzero(test)
-        p0 = np.broadcast_to(p, (t_idx.size, 3))
         safe1 = np.zeros(sel.size, dtype=bool)
-        safe1[t_idx] = checker.safe(s1, p0, th_c[t_idx], ps_c[t_idx], l)
+        safe1[t_idx] = checker.safe(s1, P[par[t_idx]], th_c[t_idx], ps_c[t_idx], l)
         need2 = np.flatnonzero(test & ~safe1 & w2)
         safe2 = np.zeros(sel.size, dtype=bool)
         if need2.size:
-            safe2[need2] = checker.safe(s2, p0[: need2.size], th_c[need2], ps_c[need2], l)
-        for m in np.flatnonzero((safe1 & w1) | safe2).tolist():
-            if safe1[m]:
-                fc, fv, kk = 1, float(f1[m]), k1[m]
-            else:
-                fc, fv, kk = 2, float(f2[m]), k1[m] + 1
-            best_f[kk] = fv
-            gc = g_base + c * (fc != f_cur)
-            nx.append(float(cx[m]))
-            ny.append(float(cy[m]))
-            nz.append(float(cz[m]))
-            nth.append(float(th_c[m]))
-            nps.append(float(ps_c[m]))
-            nf.append(fc)
-            ng.append(gc)
-            npar.append(i)
-            heapq.heappush(heap, (fv, -gc, len(nx) - 1))
+            safe2[need2] = checker.safe(s2, P[par[need2]], th_c[need2], ps_c[need2], l)
+        acc = np.flatnonzero((safe1 & w1) | safe2)
+        if acc.size == 0:
+            continue
+        is1 = safe1[acc]
+        fcs = np.where(is1, 1.0, 2.0)
+        fvs = np.where(is1, f1[acc], f2[acc])
+        kks = base[acc] + (~is1)
+        gcs = np.where(is1, g1[acc], g2[acc])
+        keep = []
+        for m, (k, fv) in enumerate(zip(kks.tolist(), fvs.tolist(), strict=True)):
+            if best_f.get(k, inf) > fv:  # a batch may hold several children of one cell
+                best_f[k] = fv
+                keep.append(m)
+        if not keep:
+            continue
+        kp = acc[np.array(keep)]
+        n_new = kp.size
+        while n_nodes + n_new > tab.shape[0]:
+            tab = np.concatenate([tab, np.empty_like(tab)])
+        tab[n_nodes:n_nodes + n_new] = np.column_stack(
+            [cx[kp], cy[kp], cz[kp], th_c[kp], ps_c[kp], fcs[keep], gcs[keep], hk[kp]]
+        )
+        npar.extend(bi[par[kp]].tolist())
+        key1.extend(base[kp].tolist())
+        for q, (fv, gc) in enumerate(zip(fvs[keep].tolist(), gcs[keep].tolist(), strict=True)):
+            heapq.heappush(heap, (fv, -gc, n_nodes + q))
+        n_nodes += n_new
+
+    if best is not None:
+        cost, i, dist_g, ps_g = best
+        idx = backtrack(i)
+        reach = dist_g >= 1e-6
+        wps = np.array([tab[j, 0:3].tolist() for j in idx] + ([list(goal)] if reach else []))
+        forms = [int(tab[j, 5]) for j in idx[1:]] + ([1] if reach else [])
+        seg = np.diff(wps, axis=0)
+        lens = np.linalg.norm(seg, axis=1)
+        ths = np.arcsin(np.clip(seg[:, 1] / np.maximum(lens, 1e-12), -1, 1))
+        pss = np.array([tab[j, 4] for j in idx[1:]] + ([ps_g] if reach else []))
+        return SearchResult(wps, ths, pss, lens, np.array(forms, dtype=int), expansions, cost,
+                            checker.n_tests - tests0)
 
     raise PlanningError(
         "blocked",
         f"no safe path after {expansions} expansions: every leg fan is blocked by terrain, the map box or the "
         f"ceiling y_max={prm.y_max_m:g} m; raise y_max, allow larger turns (dpsi/dtheta) or move start/goal",
     )
+
