@@ -1,7 +1,7 @@
-"""``formflight mavlink export|stream``: the run's setpoints as a .tlog, or streamed to autopilots in real time.
+"""``formflight mavlink export|stream``: a run's setpoints as a .tlog, or streamed to autopilots in real time.
 
-Exit codes: 0 success, 1 a stream that ended badly (link lost), 130 interrupted (Ctrl-C), 2 bad input (arguments, run
-directory, key, endpoint refused or unreachable, vehicles silent).
+Exit codes: 0 success, 1 a stream that ended badly (link lost), 130 interrupted (Ctrl-C), 2 bad input
+(arguments, run directory, key, endpoint refused or unreachable, vehicles silent).
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import sys
 from collections.abc import Callable
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -42,36 +42,85 @@ def _fail(msg: str, code: int = 2) -> None:
 def _config_options(f: Callable[..., Any]) -> Callable[..., Any]:
     """Options shared by export and stream: profile, rate, ids, envelope, signing."""
     opts = [
-        click.option("--profile", type=click.Choice(PROFILES), default="ardupilot", show_default=True,
-                     help=f"message set ({_PROFILE_HELP})"),
-        click.option("--rate-hz", type=float, default=None,
-                     help="setpoint rate [Hz] (default: ardupilot 25, px4 10, px4-attitude 25, raw 25)"),
-        click.option("--sysid-base", type=int, default=1, show_default=True,
-                     help="source system id of UAV i = base + i (row 0 = leader)"),
-        click.option("--target-sysid-base", type=int, default=None,
-                     help="vehicle system id of UAV i = base + i (default: same as the source id)"),
+        click.option(
+            "--profile",
+            type=click.Choice(PROFILES),
+            default="ardupilot",
+            show_default=True,
+            help=f"message set ({_PROFILE_HELP})",
+        ),
+        click.option(
+            "--rate-hz",
+            type=float,
+            default=None,
+            help="setpoint rate [Hz] (default: ardupilot 25, px4 10, px4-attitude 25, raw 25)",
+        ),
+        click.option(
+            "--sysid-base",
+            type=int,
+            default=1,
+            show_default=True,
+            help="source system id of UAV i = base + i (row 0 = leader)",
+        ),
+        click.option(
+            "--target-sysid-base",
+            type=int,
+            default=None,
+            help="vehicle system id of UAV i = base + i (default: same as the source id)",
+        ),
         click.option("--compid", type=int, default=191, show_default=True, help="source component id"),
         click.option("--target-compid", type=int, default=1, show_default=True, help="target component id"),
-        click.option("--origin", "origin_text", default=None,
-                     help="LAT,LON,ALT of the paper-frame origin (default: the run's scenario [origin])"),
+        click.option(
+            "--origin",
+            "origin_text",
+            default=None,
+            help="LAT,LON,ALT of the paper-frame origin (default: the run's scenario [origin])",
+        ),
         click.option("--bank-max-deg", type=float, default=45.0, show_default=True),
         click.option("--pitch-min-deg", type=float, default=-25.0, show_default=True),
         click.option("--pitch-max-deg", type=float, default=20.0, show_default=True),
         click.option("--thrust-min", type=float, default=0.0, show_default=True),
         click.option("--thrust-max", type=float, default=1.0, show_default=True),
-        click.option("--speed-min", "speed_min_mps", type=float, default=20.0, show_default=True, help="[m/s]"),
-        click.option("--speed-max", "speed_max_mps", type=float, default=60.0, show_default=True, help="[m/s]"),
-        click.option("--thrust-cruise", type=float, default=0.5, show_default=True,
-                     help="thrust that holds level cruise (a_x = 0)"),
-        click.option("--px4-frame", type=click.Choice(["amsl", "relative"]), default="amsl", show_default=True,
-                     help="px4: GLOBAL_INT (AMSL) or GLOBAL_RELATIVE_ALT_INT (above home = origin)"),
-        click.option("--px4-lookahead-s", type=float, default=2.0, show_default=True,
-                     help="px4: position setpoint = desired position + lookahead * desired velocity"),
-        click.option("--signing-key", type=click.Path(dir_okay=False, path_type=Path), default=None,
-                     help="sign with MAVLink 2 using this 32-byte key file (raw or 64 hex chars)"),
-        click.option("--passphrase", default=None, envvar="FORMFLIGHT_MAVLINK_PASSPHRASE",
-                     help="sign with sha256(passphrase), as MAVProxy's 'signing setup' (env "
-                          "FORMFLIGHT_MAVLINK_PASSPHRASE)"),
+        click.option(
+            "--speed-min", "speed_min_mps", type=float, default=20.0, show_default=True, help="[m/s]"
+        ),
+        click.option(
+            "--speed-max", "speed_max_mps", type=float, default=60.0, show_default=True, help="[m/s]"
+        ),
+        click.option(
+            "--thrust-cruise",
+            type=float,
+            default=0.5,
+            show_default=True,
+            help="thrust that holds level cruise (a_x = 0)",
+        ),
+        click.option(
+            "--px4-frame",
+            type=click.Choice(["amsl", "relative"]),
+            default="amsl",
+            show_default=True,
+            help="px4: GLOBAL_INT (AMSL) or GLOBAL_RELATIVE_ALT_INT (above home = origin)",
+        ),
+        click.option(
+            "--px4-lookahead-s",
+            type=float,
+            default=2.0,
+            show_default=True,
+            help="px4: position setpoint = desired position + lookahead * desired velocity",
+        ),
+        click.option(
+            "--signing-key",
+            type=click.Path(dir_okay=False, path_type=Path),
+            default=None,
+            help="sign with MAVLink 2 using this 32-byte key file (raw or 64 hex chars)",
+        ),
+        click.option(
+            "--passphrase",
+            default=None,
+            envvar="FORMFLIGHT_MAVLINK_PASSPHRASE",
+            help="sign with sha256(passphrase), as MAVProxy's 'signing setup' (env "
+            "FORMFLIGHT_MAVLINK_PASSPHRASE)",
+        ),
     ]
     for o in reversed(opts):
         f = o(f)
@@ -84,14 +133,22 @@ def _build_config(kw: dict[str, Any]) -> tuple[MavlinkConfig, bytes | None]:
             bank_max_rad=math.radians(kw["bank_max_deg"]),
             pitch_min_rad=math.radians(kw["pitch_min_deg"]),
             pitch_max_rad=math.radians(kw["pitch_max_deg"]),
-            thrust_min=kw["thrust_min"], thrust_max=kw["thrust_max"],
-            speed_min_mps=kw["speed_min_mps"], speed_max_mps=kw["speed_max_mps"],
+            thrust_min=kw["thrust_min"],
+            thrust_max=kw["thrust_max"],
+            speed_min_mps=kw["speed_min_mps"],
+            speed_max_mps=kw["speed_max_mps"],
         )
         cfg = MavlinkConfig(
-            profile=kw["profile"], rate_hz=kw["rate_hz"], sysid_base=kw["sysid_base"],
-            target_sysid_base=kw["target_sysid_base"], compid=kw["compid"], target_compid=kw["target_compid"],
-            px4_frame=5 if kw["px4_frame"] == "amsl" else 6, px4_lookahead_s=kw["px4_lookahead_s"],
-            envelope=env, mapping=AttitudeMapping(thrust_cruise=kw["thrust_cruise"]),
+            profile=kw["profile"],
+            rate_hz=kw["rate_hz"],
+            sysid_base=kw["sysid_base"],
+            target_sysid_base=kw["target_sysid_base"],
+            compid=kw["compid"],
+            target_compid=kw["target_compid"],
+            px4_frame=5 if kw["px4_frame"] == "amsl" else 6,
+            px4_lookahead_s=kw["px4_lookahead_s"],
+            envelope=env,
+            mapping=AttitudeMapping(thrust_cruise=kw["thrust_cruise"]),
         )
     except ValueError as exc:
         _fail(str(exc))
@@ -125,7 +182,7 @@ def _origin_from_run(run_dir: Path, override: str | None) -> GeoOrigin:
     from sim.results import load_resolved_scenario
 
     try:
-        o = load_resolved_scenario(run_dir).get("origin")
+        o: Any = load_resolved_scenario(run_dir).get("origin")
         return GeoOrigin(float(o["lat_deg"]), float(o["lon_deg"]), float(o.get("alt_m", 0.0)))
     except (OSError, ValueError, TypeError, KeyError, AttributeError):
         _fail(f"{run_dir}: no [origin] in scenario.resolved.json; pass --origin LAT,LON,ALT")
@@ -159,7 +216,7 @@ def _parse_start(text: str | None, run_dir: Path) -> float:
     except ValueError:
         _fail(f"--start-time '{text}' is neither Unix seconds nor ISO 8601 (e.g. 2026-05-01T12:00:00Z)")
     if dt.tzinfo is None:
-        dt = dt.replace(tzinfo=timezone.utc)
+        dt = dt.replace(tzinfo=UTC)
     return dt.timestamp()
 
 
@@ -170,15 +227,23 @@ def _clamp_line(counts: dict[str, int], total: int) -> str:
 
 @click.group("mavlink")
 def mavlink_cmd() -> None:
-    """Send a run's setpoints as MAVLink: a .tlog file, or a real-time stream to ArduPilot / PX4 / companions."""
+    """Send a run's setpoints as MAVLink: a .tlog file, or a real-time stream to ArduPilot / PX4."""
 
 
 @mavlink_cmd.command("export")
 @click.argument("run_dir", type=click.Path(path_type=Path))
-@click.option("--out", "out_path", type=click.Path(dir_okay=False, path_type=Path), required=True,
-              help="the .tlog to write (atomically)")
-@click.option("--start-time", default=None, help="timestamp of t = 0: Unix seconds or ISO 8601 "
-              "(default: when the run was written)")
+@click.option(
+    "--out",
+    "out_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="the .tlog to write (atomically)",
+)
+@click.option(
+    "--start-time",
+    default=None,
+    help="timestamp of t = 0: Unix seconds or ISO 8601 (default: when the run was written)",
+)
 @_config_options
 def export_cmd(run_dir: Path, out_path: Path, start_time: str | None, **kw: Any) -> None:
     """Write RUN_DIR's setpoints for the whole formation as a timestamped .tlog (one sysid per UAV)."""
@@ -197,10 +262,12 @@ def export_cmd(run_dir: Path, out_path: Path, start_time: str | None, **kw: Any)
     except OSError as exc:
         _fail(f"cannot write {out_path} ({exc.strerror}); check the directory")
     types = ", ".join(f"{k} {v}" for k, v in sorted(rep.by_type.items()))
-    click.echo(f"wrote {out_path}: {rep.packets} packets ({types}), {rep.bytes_written} B, {rep.n_uav} UAVs "
-               f"(sysids {cfg.source_sysids(rep.n_uav)[0]}..{cfg.source_sysids(rep.n_uav)[-1]}), "
-               f"{rep.duration_s:.2f} s at {cfg.setpoint_rate_hz:g} Hz, profile {cfg.profile}"
-               f"{', signed' if key else ''}")
+    click.echo(
+        f"wrote {out_path}: {rep.packets} packets ({types}), {rep.bytes_written} B, {rep.n_uav} UAVs "
+        f"(sysids {cfg.source_sysids(rep.n_uav)[0]}..{cfg.source_sysids(rep.n_uav)[-1]}), "
+        f"{rep.duration_s:.2f} s at {cfg.setpoint_rate_hz:g} Hz, profile {cfg.profile}"
+        f"{', signed' if key else ''}"
+    )
     click.echo(_clamp_line(rep.clamp_counts, rep.clamped_messages))
 
 
@@ -221,18 +288,38 @@ def _run_scenario_source(path: Path) -> tuple[Any, GeoOrigin]:
 
 @mavlink_cmd.command("stream")
 @click.argument("source", type=click.Path(path_type=Path))
-@click.option("--to", "endpoints", multiple=True, required=True,
-              help="udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT or /dev/ttyX[,BAUD]; once for all UAVs or "
-                   "once per UAV")
+@click.option(
+    "--to",
+    "endpoints",
+    multiple=True,
+    required=True,
+    help="udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT or /dev/ttyX[,BAUD]; once for all UAVs or "
+    "once per UAV",
+)
 @click.option("--speed", type=float, default=1.0, show_default=True, help="replay speed (x real time)")
 @click.option("--wait-heartbeat", is_flag=True, help="wait for every vehicle's autopilot HEARTBEAT first")
-@click.option("--timeout", "timeout_s", type=float, default=10.0, show_default=True,
-              help="seconds to wait for heartbeats / TCP connect")
-@click.option("--allow-remote", is_flag=True, help="allow non-loopback hosts and serial ports (real vehicles!)")
+@click.option(
+    "--timeout",
+    "timeout_s",
+    type=float,
+    default=10.0,
+    show_default=True,
+    help="seconds to wait for heartbeats / TCP connect",
+)
+@click.option(
+    "--allow-remote", is_flag=True, help="allow non-loopback hosts and serial ports (real vehicles!)"
+)
 @_config_options
-def stream_cmd(source: Path, endpoints: tuple[str, ...], speed: float, wait_heartbeat: bool, timeout_s: float,
-               allow_remote: bool, **kw: Any) -> None:
-    """Stream SOURCE (a run directory, or a scenario .toml that is run first) in real time to the endpoints."""
+def stream_cmd(
+    source: Path,
+    endpoints: tuple[str, ...],
+    speed: float,
+    wait_heartbeat: bool,
+    timeout_s: float,
+    allow_remote: bool,
+    **kw: Any,
+) -> None:
+    """Stream SOURCE (a run directory, or a scenario that is run first) in real time to the endpoints."""
     cfg, key = _build_config(kw)
     if not speed > 0:
         _fail(f"--speed {speed} must be > 0 (1 = real time)")
@@ -243,41 +330,61 @@ def stream_cmd(source: Path, endpoints: tuple[str, ...], speed: float, wait_hear
         origin = _origin_from_run(source, kw["origin_text"])
     else:  # a scenario file or a built-in scenario name: run it first
         if not source.is_file() and source.suffix:
-            _fail(f"{source} does not exist; give a run directory, a scenario .toml or a built-in scenario name")
+            _fail(
+                f"{source} does not exist; give a run directory, a scenario .toml or a built-in scenario name"
+            )
         result, origin = _run_scenario_source(source)
         if kw["origin_text"] is not None:
             origin = _parse_origin(kw["origin_text"])
     try:
         batch = SetpointBatch.from_result(result, cfg.setpoint_rate_hz)
-        streamer = FormationStreamer(list(endpoints), cfg, origin, result.n_uav, key=key,
-                                     allow_remote=allow_remote, connect_timeout_s=timeout_s)
+        streamer = FormationStreamer(
+            list(endpoints),
+            cfg,
+            origin,
+            result.n_uav,
+            key=key,
+            allow_remote=allow_remote,
+            connect_timeout_s=timeout_s,
+        )
     except (LinkError, ValueError) as exc:
         _fail(str(exc))
     ids = cfg.source_sysids(result.n_uav)
     where = ", ".join(endpoints)
     try:
         if wait_heartbeat:
-            click.echo(f"waiting up to {timeout_s:g} s for heartbeats of sysids {cfg.vehicle_sysids(result.n_uav)}",
-                       err=True)
+            click.echo(
+                f"waiting up to {timeout_s:g} s for heartbeats of sysids {cfg.vehicle_sysids(result.n_uav)}",
+                err=True,
+            )
             try:
                 streamer.wait_heartbeats(timeout_s)
             except LinkError as exc:
                 streamer.close()
                 _fail(str(exc))
-        click.echo(f"streaming {result.n_uav} UAVs (sysids {ids[0]}..{ids[-1]}) to {where}: profile {cfg.profile}, "
-                   f"{cfg.setpoint_rate_hz:g} Hz, speed x{speed:g}, {batch.t_s[-1] - batch.t_s[0]:.1f} s simulated"
-                   f"{', signed' if key else ''}; Ctrl-C stops", err=True)
+        click.echo(
+            f"streaming {result.n_uav} UAVs (sysids {ids[0]}..{ids[-1]}) to {where}: profile {cfg.profile}, "
+            f"{cfg.setpoint_rate_hz:g} Hz, speed x{speed:g}, {batch.t_s[-1] - batch.t_s[0]:.1f} s simulated"
+            f"{', signed' if key else ''}; Ctrl-C stops",
+            err=True,
+        )
         rep = streamer.stream(batch, speed=speed)
     except KeyboardInterrupt:
         streamer.close()
         r = streamer.report
-        click.echo(f"stream interrupted (Ctrl-C) at t = {r.sim_s:.2f} s; links closed; {r.summary()}", err=True)
-        click.echo("vehicles fall back on their own: ArduPlane after 3 s per axis, PX4 after COM_OF_LOSS_T", err=True)
+        click.echo(
+            f"stream interrupted (Ctrl-C) at t = {r.sim_s:.2f} s; links closed; {r.summary()}", err=True
+        )
+        click.echo(
+            "vehicles fall back on their own: ArduPlane after 3 s per axis, PX4 after COM_OF_LOSS_T", err=True
+        )
         sys.exit(130)
     except LinkError as exc:
         streamer.close()
         r = streamer.report
-        click.echo(f"error: stream stopped at t = {r.sim_s:.2f} s: {exc}; links closed; {r.summary()}", err=True)
+        click.echo(
+            f"error: stream stopped at t = {r.sim_s:.2f} s: {exc}; links closed; {r.summary()}", err=True
+        )
         sys.exit(1)
     streamer.close()
     click.echo(f"stream finished: {rep.summary()}")

@@ -1,4 +1,4 @@
-"""MAVLink adapter: formflight setpoints as ArduPilot / PX4 / raw MAVLink 2, streamed live or written as .tlog.
+"""MAVLink adapter: formflight setpoints as ArduPilot / PX4 / raw MAVLink 2, streamed live or as .tlog.
 
 The only package that imports pymavlink (via :mod:`sim.mavlink._pymav`, which sets MAVLINK20 first).
 Profiles and what each autopilot does with them: :data:`sim.mavlink.config.PROFILE_DOC`.

@@ -14,14 +14,16 @@ PROFILES = ("ardupilot", "px4", "px4-attitude", "raw")
 
 #: One line per profile: the messages and what the receiving autopilot does with them.
 PROFILE_DOC = {
-    "ardupilot": "ArduPlane GUIDED: SET_ATTITUDE_TARGET (type_mask 7: roll/pitch quaternion + thrust) at the "
-    "stream rate, COMMAND_INT GUIDED_CHANGE_SPEED 43000 / GUIDED_CHANGE_ALTITUDE 43001 at the slow rate; each "
-    "attitude axis falls back to L1/TECS 3 s after its last message",
-    "px4": "PX4 fixed-wing offboard: SET_POSITION_TARGET_GLOBAL_INT position only (type_mask 3576) at >= 2 Hz, "
-    "a carrot lookahead_s ahead of the desired position; loss of the stream triggers COM_OF_LOSS_T failsafe",
-    "px4-attitude": "PX4 offboard attitude: SET_ATTITUDE_TARGET (type_mask 7: quaternion + thrust) at the stream rate",
-    "raw": "SET_POSITION_TARGET_LOCAL_NED (frame LOCAL_NED 1, type_mask 3072): desired position, velocity and "
-    "kinematic acceleration (gravity removed) for companion code; autopilots do not fly this",
+    "ardupilot": "ArduPlane GUIDED: SET_ATTITUDE_TARGET (type_mask 7: roll/pitch quaternion + thrust) at "
+    "the stream rate, COMMAND_INT GUIDED_CHANGE_SPEED 43000 / GUIDED_CHANGE_ALTITUDE 43001 at the slow "
+    "rate; each attitude axis falls back to L1/TECS 3 s after its last message",
+    "px4": "PX4 fixed-wing offboard: SET_POSITION_TARGET_GLOBAL_INT position only (type_mask 3576) at "
+    ">= 2 Hz, a carrot lookahead_s ahead of the desired position; losing the stream triggers the "
+    "COM_OF_LOSS_T failsafe",
+    "px4-attitude": "PX4 offboard attitude: SET_ATTITUDE_TARGET (type_mask 7: quaternion + thrust) at "
+    "the stream rate",
+    "raw": "SET_POSITION_TARGET_LOCAL_NED (frame LOCAL_NED 1, type_mask 3072): desired position, velocity "
+    "and kinematic acceleration (gravity removed) for companion code; autopilots do not fly this",
 }
 
 #: Stream rate per profile when none is given [Hz].
@@ -39,7 +41,7 @@ def _bad(name: str, value: object, rule: str, fix: str) -> ValueError:
 
 @dataclass(frozen=True, slots=True)
 class Envelope:
-    """Airframe limits every setpoint is clamped to before it leaves (ArduPlane defaults; speed of formflight_uav).
+    """Airframe limits every setpoint is clamped to before it leaves (ArduPlane defaults, formflight_uav).
 
     bank_max_rad : |roll| limit (ArduPlane ROLL_LIMIT_DEG 45).
     pitch_min_rad, pitch_max_rad : pitch limits (PTCH_LIM_MIN_DEG -25, PTCH_LIM_MAX_DEG 20).
@@ -58,7 +60,9 @@ class Envelope:
 
     def __post_init__(self) -> None:
         if not 0.0 < self.bank_max_rad < math.radians(85.0):
-            raise _bad("Envelope.bank_max_rad", self.bank_max_rad, "must lie in (0, 85 deg)", "give e.g. 45 deg")
+            raise _bad(
+                "Envelope.bank_max_rad", self.bank_max_rad, "must lie in (0, 85 deg)", "give e.g. 45 deg"
+            )
         if not -math.pi / 2 < self.pitch_min_rad < self.pitch_max_rad < math.pi / 2:
             raise _bad(
                 "Envelope.pitch_min_rad/pitch_max_rad",
@@ -138,7 +142,7 @@ class MavlinkConfig:
     target_sysid_base, target_sysids : system id of the vehicle each UAV's setpoints are for; default = the
         source id (a companion computer shares its vehicle's system id).
     target_compid : target component (1 = autopilot).
-    px4_frame : 5 GLOBAL_INT (altitude AMSL) or 6 GLOBAL_RELATIVE_ALT_INT (altitude above home = above origin).
+    px4_frame : 5 GLOBAL_INT (altitude AMSL) or 6 GLOBAL_RELATIVE_ALT_INT (above home = above origin).
     px4_lookahead_s : the px4 position setpoint is p_des + lookahead * v_des (a carrot the L1/NPFG chases).
     alt_rate_mps, speed_accel_mps2 : param3 of GUIDED_CHANGE_ALTITUDE / _SPEED (0 = the autopilot's maximum).
     link_id : MAVLink 2 signing link id.
@@ -189,9 +193,13 @@ class MavlinkConfig:
         if self.sysids is not None and len(set(self.sysids)) != len(self.sysids):
             raise _bad("MavlinkConfig.sysids", self.sysids, "has repeated ids", "give each UAV its own id")
         if self.px4_frame not in (MAV_FRAME_GLOBAL_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
-            raise _bad("MavlinkConfig.px4_frame", self.px4_frame, "must be 5 or 6", "use 5 (AMSL) or 6 (relative)")
+            raise _bad(
+                "MavlinkConfig.px4_frame", self.px4_frame, "must be 5 or 6", "use 5 (AMSL) or 6 (relative)"
+            )
         if not 0.0 <= self.px4_lookahead_s <= 30.0:
-            raise _bad("MavlinkConfig.px4_lookahead_s", self.px4_lookahead_s, "must lie in [0, 30] s", "e.g. 2")
+            raise _bad(
+                "MavlinkConfig.px4_lookahead_s", self.px4_lookahead_s, "must lie in [0, 30] s", "e.g. 2"
+            )
         if self.alt_rate_mps < 0 or self.speed_accel_mps2 < 0:
             raise _bad(
                 "MavlinkConfig.alt_rate_mps/speed_accel_mps2",
@@ -211,26 +219,42 @@ class MavlinkConfig:
         """Source system id of every UAV (row order)."""
         if self.sysids is not None:
             if len(self.sysids) != n_uav:
-                raise _bad("MavlinkConfig.sysids", self.sysids, f"has {len(self.sysids)} ids for {n_uav} UAVs",
-                           "give one id per UAV")
+                raise _bad(
+                    "MavlinkConfig.sysids",
+                    self.sysids,
+                    f"has {len(self.sysids)} ids for {n_uav} UAVs",
+                    "give one id per UAV",
+                )
             return self.sysids
         ids = tuple(self.sysid_base + i for i in range(n_uav))
         if ids[-1] > 255:
-            raise _bad("MavlinkConfig.sysid_base", self.sysid_base, f"+ {n_uav - 1} UAVs exceeds 255",
-                       "lower sysid_base")
+            raise _bad(
+                "MavlinkConfig.sysid_base",
+                self.sysid_base,
+                f"+ {n_uav - 1} UAVs exceeds 255",
+                "lower sysid_base",
+            )
         return ids
 
     def vehicle_sysids(self, n_uav: int) -> tuple[int, ...]:
         """System id of the vehicle each UAV's setpoints target (row order)."""
         if self.target_sysids is not None:
             if len(self.target_sysids) != n_uav:
-                raise _bad("MavlinkConfig.target_sysids", self.target_sysids,
-                           f"has {len(self.target_sysids)} ids for {n_uav} UAVs", "give one id per UAV")
+                raise _bad(
+                    "MavlinkConfig.target_sysids",
+                    self.target_sysids,
+                    f"has {len(self.target_sysids)} ids for {n_uav} UAVs",
+                    "give one id per UAV",
+                )
             return self.target_sysids
         if self.target_sysid_base is not None:
             ids = tuple(self.target_sysid_base + i for i in range(n_uav))
             if ids[-1] > 255:
-                raise _bad("MavlinkConfig.target_sysid_base", self.target_sysid_base,
-                           f"+ {n_uav - 1} UAVs exceeds 255", "lower it")
+                raise _bad(
+                    "MavlinkConfig.target_sysid_base",
+                    self.target_sysid_base,
+                    f"+ {n_uav - 1} UAVs exceeds 255",
+                    "lower it",
+                )
             return ids
         return self.source_sysids(n_uav)

@@ -1,4 +1,4 @@
-"""Setpoints -> MAVLink field values: every frame and unit conversion of the adapter, written once (pure numpy).
+"""Setpoints -> MAVLink field values: every frame and unit conversion of the adapter, once (pure numpy).
 
 Paper frame (x north, y up, z east) -> NED via :func:`sim.frames.ned_from_paper`; local origin -> WGS-84 via
 :func:`sim.frames.geodetic_from_ned` and then int32 degE7; attitude as a body-FRD -> NED quaternion in MAVLink
@@ -20,7 +20,8 @@ from sim.frames import (
     trajectory_rotation,
 )
 from sim.mavlink.config import MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MavlinkConfig
-from sim.state import PSI, THETA, V, FloatArray, SetpointFrame
+from sim.results import SimResult
+from sim.state import PSI, THETA, FloatArray, SetpointFrame, V
 
 DEG_E7 = 1e7
 
@@ -62,7 +63,12 @@ class SetpointBatch:
 
     @classmethod
     def from_arrays(
-        cls, t_s: FloatArray, x: FloatArray, u_mps2: FloatArray, p_des_m: FloatArray, v_des_mps: FloatArray,
+        cls,
+        t_s: FloatArray,
+        x: FloatArray,
+        u_mps2: FloatArray,
+        p_des_m: FloatArray,
+        v_des_mps: FloatArray,
         rate_hz: float | None = None,
     ) -> SetpointBatch:
         """Full-rate run arrays, zero-order-hold resampled at ``rate_hz`` (None keeps every sample).
@@ -80,14 +86,19 @@ class SetpointBatch:
             ts = t[0] + np.arange(n_out) / rate_hz
             # tolerance: a run sample at k*dt that should coincide with ts[j] is not missed by rounding
             idx = np.searchsorted(t, ts + 1e-9, side="right") - 1
-        return cls(ts, np.asarray(x, float)[idx], np.asarray(u_mps2, float)[idx],
-                   np.asarray(p_des_m, float)[idx], np.asarray(v_des_mps, float)[idx])
+        return cls(
+            ts,
+            np.asarray(x, float)[idx],
+            np.asarray(u_mps2, float)[idx],
+            np.asarray(p_des_m, float)[idx],
+            np.asarray(v_des_mps, float)[idx],
+        )
 
     @classmethod
-    def from_result(cls, result: object, rate_hz: float | None = None) -> SetpointBatch:
+    def from_result(cls, result: SimResult, rate_hz: float | None = None) -> SetpointBatch:
         """A :class:`sim.results.SimResult`, ZOH-resampled (see :meth:`from_arrays`)."""
         r = result
-        return cls.from_arrays(r.t_s, r.x, r.u_cmd_mps2, r.p_des_m, r.v_des_mps, rate_hz)  # type: ignore[attr-defined]
+        return cls.from_arrays(r.t_s, r.x, r.u_cmd_mps2, r.p_des_m, r.v_des_mps, rate_hz)
 
 
 @dataclass(slots=True)
@@ -98,7 +109,8 @@ class Converted:
     Slow group (ardupilot): speed_mps (K, n) airspeed target, alt_amsl_m (K, n) altitude target.
     Global group (px4): lat_e7, lon_e7 (K, n) int64, alt_m (K, n) in the frame of ``cfg.px4_frame``.
     Local group (raw): pos_ned_m, vel_ned_mps, acc_ned_mps2 (K, n, 3).
-    clamped (K, n) bool: a value of that sample was moved onto the envelope; clamp_masks: the same per quantity
+    clamped (K, n) bool: a value of that sample was moved onto the envelope; clamp_masks: the same per
+    quantity
     (bank, pitch, thrust, speed).
     """
 
@@ -136,8 +148,12 @@ def quaternion_wxyz(roll_rad: FloatArray, pitch_rad: FloatArray, yaw_rad: FloatA
     cp, sp = np.cos(0.5 * pitch_rad), np.sin(0.5 * pitch_rad)
     cy, sy = np.cos(0.5 * yaw_rad), np.sin(0.5 * yaw_rad)
     return np.stack(
-        [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-         cr * cp * sy - sr * sp * cy],
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ],
         axis=-1,
     )
 
@@ -181,8 +197,9 @@ def _mark(name: str, hit: np.ndarray, mask: np.ndarray, masks: dict[str, np.ndar
     mask |= hit
 
 
-def _clip(name: str, v: FloatArray, lo: float, hi: float, mask: np.ndarray,
-          masks: dict[str, np.ndarray]) -> FloatArray:
+def _clip(
+    name: str, v: FloatArray, lo: float, hi: float, mask: np.ndarray, masks: dict[str, np.ndarray]
+) -> FloatArray:
     out = np.clip(v, lo, hi)
     _mark(name, out != v, mask, masks)
     return out
@@ -213,7 +230,9 @@ def attitude_demand(
     return phi, pitch, yaw, thrust
 
 
-def _clamp_speed(vel: FloatArray, cfg: MavlinkConfig, mask: np.ndarray, masks: dict[str, np.ndarray]) -> FloatArray:
+def _clamp_speed(
+    vel: FloatArray, cfg: MavlinkConfig, mask: np.ndarray, masks: dict[str, np.ndarray]
+) -> FloatArray:
     """Scale velocity vectors (..., 3) so |v| lies in the envelope's speed range."""
     env = cfg.envelope
     s = np.linalg.norm(vel, axis=-1)
@@ -228,7 +247,9 @@ def _clamp_speed(vel: FloatArray, cfg: MavlinkConfig, mask: np.ndarray, masks: d
     return out
 
 
-def _clamp_bank_accel(u: FloatArray, cfg: MavlinkConfig, mask: np.ndarray, masks: dict[str, np.ndarray]) -> FloatArray:
+def _clamp_bank_accel(
+    u: FloatArray, cfg: MavlinkConfig, mask: np.ndarray, masks: dict[str, np.ndarray]
+) -> FloatArray:
     """Limit the lateral specific force so the implied bank atan2(a_z, a_y) stays inside bank_max."""
     env = cfg.envelope
     lim = np.maximum(u[..., 1], 0.5) * np.tan(env.bank_max_rad)

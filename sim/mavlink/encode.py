@@ -1,6 +1,6 @@
 """Converted field values -> packed MAVLink 2 packets (per-UAV system ids, sequence numbers and signing).
 
-Each UAV has its own :class:`UavEncoder` (its own source system id, sequence counter and signing stream), so one
+Each UAV has its own :class:`UavEncoder` (source system id, sequence counter and signing stream), so one
 socket or one ``.tlog`` can carry the whole formation.
 """
 
@@ -11,6 +11,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from sim.mavlink._pymav import mavlink
 from sim.mavlink.config import MavlinkConfig
@@ -38,19 +39,23 @@ def key_from_passphrase(passphrase: str) -> bytes:
     try:
         raw = passphrase.encode("ascii")
     except UnicodeEncodeError:
-        raise SigningKeyError("--passphrase must be ASCII (MAVProxy hashes the ASCII bytes); pick another") from None
+        raise SigningKeyError(
+            "--passphrase must be ASCII (MAVProxy hashes the ASCII bytes); pick another"
+        ) from None
     if not raw:
         raise SigningKeyError("--passphrase is empty; give a non-empty passphrase or use --signing-key FILE")
     return hashlib.sha256(raw).digest()
 
 
 def load_signing_key(path: Path | str) -> bytes:
-    """Read a 32-byte key: a file of exactly 32 raw bytes, or 64 hexadecimal characters (whitespace ignored)."""
+    """Read a 32-byte key: a file of exactly 32 raw bytes, or 64 hex characters (whitespace ignored)."""
     p = Path(path)
     try:
         data = p.read_bytes()
     except OSError as exc:
-        raise SigningKeyError(f"--signing-key {p}: cannot read ({exc.strerror}); give an existing key file") from None
+        raise SigningKeyError(
+            f"--signing-key {p}: cannot read ({exc.strerror}); give an existing key file"
+        ) from None
     if len(data) == 32:
         return data
     text = b"".join(data.split())
@@ -75,8 +80,16 @@ class UavEncoder:
 
     __slots__ = ("mav", "target_system", "target_component", "signed")
 
-    def __init__(self, sysid: int, compid: int, target_system: int, target_component: int,
-                 key: bytes | None = None, link_id: int = 0, start_unix_s: float | None = None) -> None:
+    def __init__(
+        self,
+        sysid: int,
+        compid: int,
+        target_system: int,
+        target_component: int,
+        key: bytes | None = None,
+        link_id: int = 0,
+        start_unix_s: float | None = None,
+    ) -> None:
         self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
         self.target_system = target_system
@@ -102,8 +115,11 @@ class UavEncoder:
 
     def heartbeat(self) -> bytes:
         """HEARTBEAT as an onboard controller (MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, ACTIVE)."""
-        return self.pack(self.mav.heartbeat_encode(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0,
-                                                   MAV_STATE_ACTIVE))
+        return self.pack(
+            self.mav.heartbeat_encode(
+                MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE
+            )
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,13 +131,16 @@ class Packet:
     buf: bytes
 
 
-def make_encoders(cfg: MavlinkConfig, n_uav: int, key: bytes | None = None,
-                  start_unix_s: float | None = None) -> list[UavEncoder]:
+def make_encoders(
+    cfg: MavlinkConfig, n_uav: int, key: bytes | None = None, start_unix_s: float | None = None
+) -> list[UavEncoder]:
     """One encoder per UAV with the configured source ids and targets."""
     src = cfg.source_sysids(n_uav)
     dst = cfg.vehicle_sysids(n_uav)
-    return [UavEncoder(src[i], cfg.compid, dst[i], cfg.target_compid, key, cfg.link_id, start_unix_s)
-            for i in range(n_uav)]
+    return [
+        UavEncoder(src[i], cfg.compid, dst[i], cfg.target_compid, key, cfg.link_id, start_unix_s)
+        for i in range(n_uav)
+    ]
 
 
 def is_slow_tick(t_s: float, t_prev_s: float | None, rate_hz: float) -> bool:
@@ -131,39 +150,116 @@ def is_slow_tick(t_s: float, t_prev_s: float | None, rate_hz: float) -> bool:
     return int(t_s * rate_hz + 1e-9) > int(t_prev_s * rate_hz + 1e-9)
 
 
-def tick_messages(conv: Converted, k: int, i: int, enc: UavEncoder, cfg: MavlinkConfig,
-                  time_boot_ms: int, slow: bool) -> list[object]:
+def tick_messages(
+    conv: Converted, k: int, i: int, enc: UavEncoder, cfg: MavlinkConfig, time_boot_ms: int, slow: bool
+) -> list[object]:
     """The messages of sample k for UAV i (not yet packed): the profile's setpoint, plus slow channels."""
     m = enc.mav
     ts, tc = enc.target_system, enc.target_component
     msgs: list[object] = []
     tb = int(time_boot_ms) & 0xFFFFFFFF
     if conv.q_wxyz is not None:
+        assert conv.thrust is not None
         q = conv.q_wxyz[k, i]
-        msgs.append(m.set_attitude_target_encode(tb, ts, tc, ATT_MASK_QUAT_THRUST,
-                                                 [float(q[0]), float(q[1]), float(q[2]), float(q[3])],
-                                                 0.0, 0.0, 0.0, float(conv.thrust[k, i])))  # type: ignore[index]
+        msgs.append(
+            m.set_attitude_target_encode(
+                tb,
+                ts,
+                tc,
+                ATT_MASK_QUAT_THRUST,
+                [float(q[0]), float(q[1]), float(q[2]), float(q[3])],
+                0.0,
+                0.0,
+                0.0,
+                float(conv.thrust[k, i]),
+            )
+        )
         if slow and conv.speed_mps is not None and conv.alt_amsl_m is not None:
-            msgs.append(m.command_int_encode(ts, tc, MAV_FRAME_GLOBAL, mavlink.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0,
-                                             float(SPEED_TYPE_AIRSPEED), float(conv.speed_mps[k, i]),
-                                             float(cfg.speed_accel_mps2), 0.0, 0, 0, 0.0))
-            msgs.append(m.command_int_encode(ts, tc, MAV_FRAME_GLOBAL, mavlink.MAV_CMD_GUIDED_CHANGE_ALTITUDE, 0,
-                                             0, 0.0, 0.0, float(cfg.alt_rate_mps), 0.0, 0, 0,
-                                             float(conv.alt_amsl_m[k, i])))
+            msgs.append(
+                m.command_int_encode(
+                    ts,
+                    tc,
+                    MAV_FRAME_GLOBAL,
+                    mavlink.MAV_CMD_GUIDED_CHANGE_SPEED,
+                    0,
+                    0,
+                    float(SPEED_TYPE_AIRSPEED),
+                    float(conv.speed_mps[k, i]),
+                    float(cfg.speed_accel_mps2),
+                    0.0,
+                    0,
+                    0,
+                    0.0,
+                )
+            )
+            msgs.append(
+                m.command_int_encode(
+                    ts,
+                    tc,
+                    MAV_FRAME_GLOBAL,
+                    mavlink.MAV_CMD_GUIDED_CHANGE_ALTITUDE,
+                    0,
+                    0,
+                    0.0,
+                    0.0,
+                    float(cfg.alt_rate_mps),
+                    0.0,
+                    0,
+                    0,
+                    float(conv.alt_amsl_m[k, i]),
+                )
+            )
     elif conv.lat_e7 is not None:
-        msgs.append(m.set_position_target_global_int_encode(
-            tb, ts, tc, cfg.px4_frame, POS_MASK_POSITION_ONLY, int(conv.lat_e7[k, i]), int(conv.lon_e7[k, i]),  # type: ignore[index]
-            float(conv.alt_m[k, i]), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))  # type: ignore[index]
+        assert conv.lon_e7 is not None and conv.alt_m is not None
+        msgs.append(
+            m.set_position_target_global_int_encode(
+                tb,
+                ts,
+                tc,
+                cfg.px4_frame,
+                POS_MASK_POSITION_ONLY,
+                int(conv.lat_e7[k, i]),
+                int(conv.lon_e7[k, i]),
+                float(conv.alt_m[k, i]),
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            )
+        )
     else:
-        p, v, a = conv.pos_ned_m[k, i], conv.vel_ned_mps[k, i], conv.acc_ned_mps2[k, i]  # type: ignore[index]
-        msgs.append(m.set_position_target_local_ned_encode(
-            tb, ts, tc, MAV_FRAME_LOCAL_NED, POS_MASK_POS_VEL_ACC, float(p[0]), float(p[1]), float(p[2]),
-            float(v[0]), float(v[1]), float(v[2]), float(a[0]), float(a[1]), float(a[2]), 0.0, 0.0))
+        assert conv.pos_ned_m is not None and conv.vel_ned_mps is not None and conv.acc_ned_mps2 is not None
+        p, v, a = conv.pos_ned_m[k, i], conv.vel_ned_mps[k, i], conv.acc_ned_mps2[k, i]
+        msgs.append(
+            m.set_position_target_local_ned_encode(
+                tb,
+                ts,
+                tc,
+                MAV_FRAME_LOCAL_NED,
+                POS_MASK_POS_VEL_ACC,
+                float(p[0]),
+                float(p[1]),
+                float(p[2]),
+                float(v[0]),
+                float(v[1]),
+                float(v[2]),
+                float(a[0]),
+                float(a[1]),
+                float(a[2]),
+                0.0,
+                0.0,
+            )
+        )
     return msgs
 
 
-def iter_tick_packets(conv: Converted, k: int, encoders: list[UavEncoder], cfg: MavlinkConfig,
-                      time_boot_ms: int, slow: bool) -> Iterator[Packet]:
+def iter_tick_packets(
+    conv: Converted, k: int, encoders: list[UavEncoder], cfg: MavlinkConfig, time_boot_ms: int, slow: bool
+) -> Iterator[Packet]:
     """Packed messages of sample k for every UAV, in UAV order."""
     for i, enc in enumerate(encoders):
         for msg in tick_messages(conv, k, i, enc, cfg, time_boot_ms, slow):
@@ -171,7 +267,7 @@ def iter_tick_packets(conv: Converted, k: int, encoders: list[UavEncoder], cfg: 
 
 
 def new_parser() -> object:
-    """A tolerant MAVLink 2 parser for incoming bytes (bad data becomes BAD_DATA messages, never an exception)."""
+    """A tolerant MAVLink 2 parser for incoming bytes (bad data becomes BAD_DATA, never an exception)."""
     p = mavlink.MAVLink(None)
     p.robust_parsing = True
     return p
@@ -187,10 +283,10 @@ def parse_bytes(parser: object, data: bytes) -> tuple[list[object], int]:
     return good, len(msgs) - len(good)
 
 
-def is_vehicle_heartbeat(msg: object, sysid: int) -> bool:
+def is_vehicle_heartbeat(msg: Any, sysid: int) -> bool:
     """A HEARTBEAT from system ``sysid`` sent by an autopilot (not by a GCS or another onboard controller)."""
-    return (
-        msg.get_type() == "HEARTBEAT"  # type: ignore[attr-defined]
-        and msg.get_srcSystem() == sysid  # type: ignore[attr-defined]
-        and msg.autopilot != MAV_AUTOPILOT_INVALID  # type: ignore[attr-defined]
+    return bool(
+        msg.get_type() == "HEARTBEAT"
+        and msg.get_srcSystem() == sysid
+        and msg.autopilot != MAV_AUTOPILOT_INVALID
     )

@@ -22,7 +22,7 @@ class LinkError(RuntimeError):
 
 @dataclass(frozen=True, slots=True)
 class Endpoint:
-    """A parsed endpoint. kind: udpout | udpin | tcp | serial; host/port for sockets, device/baud for serial."""
+    """A parsed endpoint. kind: udpout | udpin | tcp | serial; host/port for sockets, device/baud else."""
 
     text: str
     kind: str
@@ -33,7 +33,7 @@ class Endpoint:
 
     @property
     def is_loopback(self) -> bool:
-        """True only for sockets on 127.0.0.0/8, ::1 or ``localhost`` (a serial port reaches real hardware)."""
+        """True only for sockets on 127.0.0.0/8, ::1 or ``localhost`` (serial reaches real hardware)."""
         if self.kind == "serial":
             return False
         if self.host == "localhost":
@@ -47,12 +47,16 @@ class Endpoint:
 def _host_port(text: str, rest: str) -> tuple[str, int]:
     host, sep, port = rest.rpartition(":")
     if not sep or not host:
-        raise LinkError(f"endpoint '{text}': expected HOST:PORT after the prefix, e.g. udpout:127.0.0.1:14550")
+        raise LinkError(
+            f"endpoint '{text}': expected HOST:PORT after the prefix, e.g. udpout:127.0.0.1:14550"
+        )
     host = host.strip("[]")
     try:
         p = int(port)
     except ValueError:
-        raise LinkError(f"endpoint '{text}': port '{port}' is not a number; e.g. udpout:127.0.0.1:14550") from None
+        raise LinkError(
+            f"endpoint '{text}': port '{port}' is not a number; e.g. udpout:127.0.0.1:14550"
+        ) from None
     if not 0 < p < 65536:
         raise LinkError(f"endpoint '{text}': port {p} is outside 1..65535")
     return host, p
@@ -60,14 +64,15 @@ def _host_port(text: str, rest: str) -> tuple[str, int]:
 
 def parse_endpoint(text: str) -> Endpoint:
     """Parse ``udpout:H:P`` (send to H:P), ``udpin:H:P`` / ``udp:H:P`` (listen on H:P, reply to the sender),
-    ``tcp:H:P`` (connect), or a serial device ``/dev/ttyUSB0[:BAUD|,BAUD]`` / ``serial:/dev/ttyACM0:57600``."""
+    ``tcp:H:P`` (connect), or a serial device ``/dev/ttyUSB0[:BAUD|,BAUD]`` / ``serial:/dev/ttyACM0:57600``.
+    """
     t = text.strip()
     low = t.lower()
     for prefix, kind in (("udpout:", "udpout"), ("udpin:", "udpin"), ("udp:", "udpin"), ("tcp:", "tcp")):
         if low.startswith(prefix):
-            host, port = _host_port(t, t[len(prefix):])
+            host, port = _host_port(t, t[len(prefix) :])
             return Endpoint(t, kind, host=host, port=port)
-    dev = t[len("serial:"):] if low.startswith("serial:") else t
+    dev = t[len("serial:") :] if low.startswith("serial:") else t
     if dev.startswith("/dev/") or low.startswith("serial:") or low.startswith("com"):
         baud = 57600
         for sep in (",", ":"):
@@ -79,7 +84,8 @@ def parse_endpoint(text: str) -> Endpoint:
             raise LinkError(f"endpoint '{t}': baud {baud} is not one of {SERIAL_BAUDS}")
         return Endpoint(t, "serial", device=dev, baud=baud)
     raise LinkError(
-        f"endpoint '{t}' not understood: use udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT or /dev/ttyX[,BAUD]"
+        f"endpoint '{t}' not understood: use udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT "
+        "or /dev/ttyX[,BAUD]"
     )
 
 
@@ -87,11 +93,17 @@ def check_allowed(ep: Endpoint, allow_remote: bool) -> None:
     """Refuse endpoints that can reach another machine or real hardware unless ``allow_remote``."""
     if ep.is_loopback or allow_remote:
         return
-    what = f"serial port {ep.device} reaches real hardware" if ep.kind == "serial" else (
-        f"host {ep.host} is not loopback" + (" (0.0.0.0 listens on every interface)" if ep.host == "0.0.0.0" else "")
+    what = (
+        f"serial port {ep.device} reaches real hardware"
+        if ep.kind == "serial"
+        else (
+            f"host {ep.host} is not loopback"
+            + (" (0.0.0.0 listens on every interface)" if ep.host == "0.0.0.0" else "")
+        )
     )
     raise LinkError(
-        f"endpoint '{ep.text}' refused: {what}; pass --allow-remote to stream to other machines or real vehicles"
+        f"endpoint '{ep.text}' refused: {what}; pass --allow-remote to stream to other machines or "
+        "real vehicles"
     )
 
 
@@ -120,8 +132,10 @@ def _resolve(ep: Endpoint, kind: int) -> tuple[int, tuple[object, ...]]:
     try:
         infos = socket.getaddrinfo(ep.host, ep.port, type=kind)
     except socket.gaierror as exc:
-        raise LinkError(f"endpoint '{ep.text}': cannot resolve host '{ep.host}' ({exc.strerror}); "
-                        "check the name or use an IP address") from None
+        raise LinkError(
+            f"endpoint '{ep.text}': cannot resolve host '{ep.host}' ({exc.strerror}); "
+            "check the name or use an IP address"
+        ) from None
     fam, _, _, _, addr = infos[0]
     return fam, addr
 
@@ -148,10 +162,14 @@ class UdpOutLink:
             except BlockingIOError:
                 self.dropped += 1
             except ConnectionRefusedError:
-                self.dropped += 1  # ICMP port unreachable from an earlier datagram: the receiver may start later
+                self.dropped += (
+                    1  # ICMP port unreachable from an earlier datagram: the receiver may start later
+                )
             except OSError as exc:
-                raise LinkError(f"endpoint '{self.endpoint.text}': send failed ({exc.strerror}); "
-                                "is the network/host reachable?") from None
+                raise LinkError(
+                    f"endpoint '{self.endpoint.text}': send failed ({exc.strerror}); "
+                    "is the network/host reachable?"
+                ) from None
 
     def read(self) -> list[bytes]:
         chunks = []
@@ -184,7 +202,9 @@ class UdpInLink:
             self.sock.bind(addr)
         except OSError as exc:
             self.sock.close()
-            raise LinkError(f"endpoint '{ep.text}': cannot listen ({exc.strerror}); is the port in use?") from None
+            raise LinkError(
+                f"endpoint '{ep.text}': cannot listen ({exc.strerror}); is the port in use?"
+            ) from None
         self.sock.setblocking(False)
         self.peer: tuple[object, ...] | None = None
 
@@ -198,8 +218,9 @@ class UdpInLink:
             except (BlockingIOError, ConnectionRefusedError):
                 self.dropped += 1
             except OSError as exc:
-                raise LinkError(f"endpoint '{self.endpoint.text}': send to {self.peer} failed ({exc.strerror})") \
-                    from None
+                raise LinkError(
+                    f"endpoint '{self.endpoint.text}': send to {self.peer} failed ({exc.strerror})"
+                ) from None
 
     def read(self) -> list[bytes]:
         chunks = []
@@ -228,11 +249,15 @@ class TcpLink:
         self.dropped = 0
         try:
             self.sock = socket.create_connection((ep.host, ep.port), timeout=timeout_s)
-        except (ConnectionRefusedError, TimeoutError, socket.timeout) as exc:
-            raise LinkError(f"endpoint '{ep.text}': cannot connect ({exc.__class__.__name__}); is the vehicle or "
-                            "SITL listening on that port?") from None
+        except (ConnectionRefusedError, TimeoutError) as exc:
+            raise LinkError(
+                f"endpoint '{ep.text}': cannot connect ({exc.__class__.__name__}); is the vehicle or "
+                "SITL listening on that port?"
+            ) from None
         except OSError as exc:
-            raise LinkError(f"endpoint '{ep.text}': cannot connect ({exc.strerror}); check host and port") from None
+            raise LinkError(
+                f"endpoint '{ep.text}': cannot connect ({exc.strerror}); check host and port"
+            ) from None
         self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.sock.settimeout(timeout_s)
 
@@ -240,7 +265,9 @@ class TcpLink:
         try:
             self.sock.sendall(b"".join(packets))
         except OSError as exc:
-            raise LinkError(f"endpoint '{self.endpoint.text}': connection lost ({exc.strerror or exc})") from None
+            raise LinkError(
+                f"endpoint '{self.endpoint.text}': connection lost ({exc.strerror or exc})"
+            ) from None
 
     def read(self) -> list[bytes]:
         chunks = []
@@ -252,7 +279,9 @@ class TcpLink:
                 except (BlockingIOError, InterruptedError):
                     break
                 except OSError as exc:
-                    raise LinkError(f"endpoint '{self.endpoint.text}': connection lost ({exc.strerror})") from None
+                    raise LinkError(
+                        f"endpoint '{self.endpoint.text}': connection lost ({exc.strerror})"
+                    ) from None
                 if not data:
                     raise LinkError(f"endpoint '{self.endpoint.text}': connection closed by the peer")
                 chunks.append(data)
@@ -281,8 +310,14 @@ class SerialLink:
         try:
             self.fd = os.open(ep.device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         except OSError as exc:
-            hint = "is the radio/autopilot plugged in?" if exc.errno == errno.ENOENT else "check permissions (dialout)"
-            raise LinkError(f"endpoint '{ep.text}': cannot open {ep.device} ({exc.strerror}); {hint}") from None
+            hint = (
+                "is the radio/autopilot plugged in?"
+                if exc.errno == errno.ENOENT
+                else "check permissions (dialout)"
+            )
+            raise LinkError(
+                f"endpoint '{ep.text}': cannot open {ep.device} ({exc.strerror}); {hint}"
+            ) from None
         try:
             tty.setraw(self.fd)
             attrs = termios.tcgetattr(self.fd)
@@ -291,7 +326,9 @@ class SerialLink:
             termios.tcsetattr(self.fd, termios.TCSANOW, attrs)
         except (termios.error, AttributeError, OSError) as exc:
             os.close(self.fd)
-            raise LinkError(f"endpoint '{ep.text}': {ep.device} is not a usable serial port ({exc})") from None
+            raise LinkError(
+                f"endpoint '{ep.text}': {ep.device} is not a usable serial port ({exc})"
+            ) from None
 
     def write(self, packets: list[bytes]) -> None:
         data = b"".join(packets)

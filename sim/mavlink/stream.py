@@ -1,8 +1,9 @@
 """Real-time paced streaming of the formation's setpoints to one endpoint, or one endpoint per UAV.
 
 :class:`FormationStreamer` owns the links and encoders; :meth:`FormationStreamer.stream` paces a resampled run
-at ``speed`` times real time; :class:`MavlinkSink` is the :class:`sim.model.SetpointSink` that streams live while a
-simulation runs. Incoming bytes are drained every tick and only parsed (for vehicle heartbeats); garbage is counted.
+at ``speed`` times real time; :class:`MavlinkSink` is the :class:`sim.model.SetpointSink` that streams live
+while a simulation runs. Incoming bytes are drained every tick and only parsed (for vehicle heartbeats);
+garbage is counted.
 """
 
 from __future__ import annotations
@@ -76,10 +77,13 @@ class StreamReport:
         p50, p99, _ = self.jitter_us()
         types = ", ".join(f"{k} {v}" for k, v in sorted(self.by_type.items()))
         clamps = ", ".join(f"{k} {v}" for k, v in sorted(self.clamp_counts.items()) if v) or "none"
-        return (f"{self.packets} packets ({types}), {self.bytes_sent} B in {self.wall_s:.1f} s wall for "
-                f"{self.sim_s:.1f} s simulated; clamped setpoints {self.clamped_messages} ({clamps}); "
-                f"dropped {self.dropped}; late ticks {self.late_ticks}; jitter p50 {p50:.0f} us p99 {p99:.0f} us; "
-                f"received {self.rx_messages} messages, {self.rx_bad} bad chunks")
+        return (
+            f"{self.packets} packets ({types}), {self.bytes_sent} B in {self.wall_s:.1f} s wall for "
+            f"{self.sim_s:.1f} s simulated; clamped setpoints {self.clamped_messages} ({clamps}); "
+            f"dropped {self.dropped}; late ticks {self.late_ticks}; "
+            f"jitter p50 {p50:.0f} us p99 {p99:.0f} us; "
+            f"received {self.rx_messages} messages, {self.rx_bad} bad chunks"
+        )
 
 
 def assign_endpoints(endpoints: Sequence[str], n_uav: int) -> list[Endpoint]:
@@ -88,7 +92,9 @@ def assign_endpoints(endpoints: Sequence[str], n_uav: int) -> list[Endpoint]:
         raise LinkError("no endpoint given: pass --to udpout:127.0.0.1:14550 (or one --to per UAV)")
     eps = [parse_endpoint(e) for e in endpoints]
     if len(eps) not in (1, n_uav):
-        raise LinkError(f"{len(eps)} endpoints for {n_uav} UAVs: give one --to for all UAVs or exactly {n_uav}")
+        raise LinkError(
+            f"{len(eps)} endpoints for {n_uav} UAVs: give one --to for all UAVs or exactly {n_uav}"
+        )
     return eps
 
 
@@ -97,7 +103,7 @@ class FormationStreamer:
 
     Parameters
     ----------
-    endpoints : endpoint strings, one for all UAVs or one per UAV (see :func:`sim.mavlink.link.parse_endpoint`).
+    endpoints : endpoint strings, one for all UAVs or one per UAV (:func:`sim.mavlink.link.parse_endpoint`).
     cfg : the stream's :class:`MavlinkConfig`.
     origin : geodetic origin of the paper frame.
     n_uav : formation size.
@@ -105,8 +111,17 @@ class FormationStreamer:
     allow_remote : accept non-loopback hosts and serial ports.
     """
 
-    def __init__(self, endpoints: Sequence[str], cfg: MavlinkConfig, origin: GeoOrigin, n_uav: int, *,
-                 key: bytes | None = None, allow_remote: bool = False, connect_timeout_s: float = 5.0) -> None:
+    def __init__(
+        self,
+        endpoints: Sequence[str],
+        cfg: MavlinkConfig,
+        origin: GeoOrigin,
+        n_uav: int,
+        *,
+        key: bytes | None = None,
+        allow_remote: bool = False,
+        connect_timeout_s: float = 5.0,
+    ) -> None:
         self.cfg, self.origin, self.n_uav = cfg, origin, n_uav
         eps = assign_endpoints(endpoints, n_uav)
         for ep in eps:
@@ -170,7 +185,9 @@ class FormationStreamer:
         out: list[object] = []
         for li, link in enumerate(self.links):
             for chunk in link.read():
-                if link.datagram:  # one datagram = whole packets: a fresh parser keeps garbage from spilling over
+                if (
+                    link.datagram
+                ):  # one datagram = whole packets: a fresh parser keeps garbage from spilling over
                     msgs, bad = parse_bytes(new_parser(), chunk)
                 else:
                     msgs, bad = parse_bytes(self.parsers[li], chunk)
@@ -198,15 +215,18 @@ class FormationStreamer:
                 i = missing[0]
                 more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
                 raise HeartbeatTimeout(
-                    f"no autopilot HEARTBEAT from sysid {targets[i]} on '{self.link_of[i].endpoint.text}' within "
-                    f"{timeout_s:g} s{more}: is the vehicle running with SYSID_THISMAV/MAV_SYS_ID = {targets[i]} "
+                    f"no autopilot HEARTBEAT from sysid {targets[i]} on "
+                    f"'{self.link_of[i].endpoint.text}' within "
+                    f"{timeout_s:g} s{more}: is the vehicle running with "
+                    f"SYSID_THISMAV/MAV_SYS_ID = {targets[i]} "
                     "and sending to this endpoint?"
                 )
             time.sleep(0.01)
 
     # ---- paced stream ----------------------------------------------------------------------------------
-    def stream(self, batch: SetpointBatch, *, speed: float = 1.0,
-               on_tick: Callable[[int], None] | None = None) -> StreamReport:
+    def stream(
+        self, batch: SetpointBatch, *, speed: float = 1.0, on_tick: Callable[[int], None] | None = None
+    ) -> StreamReport:
         """Send every sample of ``batch`` at its simulated time / ``speed``; heartbeats at 1 Hz of wall time.
 
         Raises KeyboardInterrupt / LinkError to the caller after recording ``stopped_by``; call :meth:`close`.
@@ -274,9 +294,18 @@ class MavlinkSink:
     wait_heartbeat_s : if given, wait up to this long for every vehicle's heartbeat when constructed.
     """
 
-    def __init__(self, endpoints: Sequence[str] | str, origin: GeoOrigin, n_uav: int,
-                 cfg: MavlinkConfig | None = None, *, key: bytes | None = None, allow_remote: bool = False,
-                 speed: float | None = 1.0, wait_heartbeat_s: float | None = None) -> None:
+    def __init__(
+        self,
+        endpoints: Sequence[str] | str,
+        origin: GeoOrigin,
+        n_uav: int,
+        cfg: MavlinkConfig | None = None,
+        *,
+        key: bytes | None = None,
+        allow_remote: bool = False,
+        speed: float | None = 1.0,
+        wait_heartbeat_s: float | None = None,
+    ) -> None:
         eps = [endpoints] if isinstance(endpoints, str) else list(endpoints)
         self.cfg = cfg or MavlinkConfig()
         if speed is not None and not speed > 0:
@@ -330,5 +359,5 @@ class MavlinkSink:
         self._next_t = self._t0_sim + j * self._period_s
 
     def close(self) -> None:
-        """Close the links (the vehicles fall back after their own timeouts: ArduPlane 3 s, PX4 COM_OF_LOSS_T)."""
+        """Close the links (vehicles fall back after their own timeouts: ArduPlane 3 s, PX4 COM_OF_LOSS_T)."""
         self.streamer.close()

@@ -37,12 +37,20 @@ class ExportReport:
     duration_s: float = 0.0
 
 
-def export_tlog(batch: SetpointBatch, cfg: MavlinkConfig, origin: GeoOrigin, out_path: Path | str, *,
-                start_unix_s: float, key: bytes | None = None) -> ExportReport:
+def export_tlog(
+    batch: SetpointBatch,
+    cfg: MavlinkConfig,
+    origin: GeoOrigin,
+    out_path: Path | str,
+    *,
+    start_unix_s: float,
+    key: bytes | None = None,
+) -> ExportReport:
     """Write ``batch`` (already resampled at the stream rate) as a .tlog at simulated timestamps.
 
     Sample k is stamped start_unix_s + (t_k - t_0); HEARTBEATs are emitted per UAV at ``cfg.heartbeat_hz`` and
-    the ArduPilot slow channels at ``cfg.slow_rate_hz`` of simulated time. The file appears only when complete.
+    the ArduPilot slow channels at ``cfg.slow_rate_hz`` of simulated time. The file appears only when
+    complete.
     """
     out = Path(out_path)
     n = batch.n_uav

@@ -17,7 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
 from sim.cli import cli  # noqa: E402
 from sim.mavlink import read_tlog  # noqa: E402
-from sim.results import NPZ_NAME, SCENARIO_JSON, SimResult  # noqa: E402
+from sim.results import SCENARIO_JSON, SimResult  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -47,11 +47,26 @@ def _invoke(*args: str) -> tuple[int, str]:
 
 
 def test_export_profiles_and_clamp_report(run_dir: Path, tmp_path: Path) -> None:
-    for prof, typ in (("ardupilot", "SET_ATTITUDE_TARGET"), ("px4", "SET_POSITION_TARGET_GLOBAL_INT"),
-                      ("raw", "SET_POSITION_TARGET_LOCAL_NED")):
+    for prof, typ in (
+        ("ardupilot", "SET_ATTITUDE_TARGET"),
+        ("px4", "SET_POSITION_TARGET_GLOBAL_INT"),
+        ("raw", "SET_POSITION_TARGET_LOCAL_NED"),
+    ):
         out = tmp_path / f"{prof}.tlog"
-        code, text = _invoke("export", str(run_dir), "--profile", prof, "--out", str(out), "--rate-hz", "20",
-                             "--start-time", "2026-05-01T12:00:00Z", "--sysid-base", "40")
+        code, text = _invoke(
+            "export",
+            str(run_dir),
+            "--profile",
+            prof,
+            "--out",
+            str(out),
+            "--rate-hz",
+            "20",
+            "--start-time",
+            "2026-05-01T12:00:00Z",
+            "--sysid-base",
+            "40",
+        )
         assert code == 0, text
         assert "clamped setpoints:" in text
         msgs = read_tlog(out, (typ,))
@@ -118,8 +133,18 @@ def test_stream_run_dir_to_loopback_signed(run_dir: Path, tmp_path: Path) -> Non
     th = threading.Thread(target=drain, daemon=True)
     th.start()
     port = rx.getsockname()[1]
-    code, text = _invoke("stream", str(run_dir), "--to", f"udpout:127.0.0.1:{port}", "--profile", "raw",
-                         "--speed", "10", "--passphrase", "formation")
+    code, text = _invoke(
+        "stream",
+        str(run_dir),
+        "--to",
+        f"udpout:127.0.0.1:{port}",
+        "--profile",
+        "raw",
+        "--speed",
+        "10",
+        "--passphrase",
+        "formation",
+    )
     th.join(3.0)
     rx.close()
     assert code == 0, text
@@ -136,14 +161,20 @@ def test_stream_run_dir_to_loopback_signed(run_dir: Path, tmp_path: Path) -> Non
 def test_stream_scenario_runs_it_first(tmp_path: Path) -> None:
     from scenarios import SCENARIO_DIR
 
-    text = (Path(SCENARIO_DIR) / "paper_scenario1.toml").read_text().replace("duration_s = 30.0", "duration_s = 1.0")
+    text = (
+        (Path(SCENARIO_DIR) / "paper_scenario1.toml")
+        .read_text()
+        .replace("duration_s = 30.0", "duration_s = 1.0")
+    )
     scn = tmp_path / "short.toml"
     scn.write_text(text)
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rx.bind(("127.0.0.1", 0))
     rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
     port = rx.getsockname()[1]
-    code, out = _invoke("stream", str(scn), "--to", f"udpout:127.0.0.1:{port}", "--profile", "px4", "--speed", "20")
+    code, out = _invoke(
+        "stream", str(scn), "--to", f"udpout:127.0.0.1:{port}", "--profile", "px4", "--speed", "20"
+    )
     rx.close()
     assert code == 0, out
     assert "stream finished:" in out and "SET_POSITION_TARGET_GLOBAL_INT 77" in out  # 7 UAVs x 11 at 10 Hz

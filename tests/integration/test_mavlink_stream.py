@@ -1,5 +1,5 @@
-"""MAVLink adapter against real pymavlink receivers on loopback: decoding, ids, masks, rates, signing, garbage,
-heartbeat wait, TCP/udpin links, and the .tlog round trip (also through mavlogdump.py)."""
+"""MAVLink adapter against real pymavlink receivers on loopback: decoding, ids, masks, rates, signing,
+garbage, heartbeat wait, TCP/udpin links, and the .tlog round trip (also through mavlogdump.py)."""
 
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ from sim.mavlink import (  # noqa: E402
     export_tlog,
     read_tlog,
 )
-from sim.state import PSI, THETA, V, SetpointFrame  # noqa: E402
+from sim.state import PSI, THETA, SetpointFrame, V  # noqa: E402
 
 ORIGIN = GeoOrigin(47.397742, 8.545594, 300.0)
 KEY = bytes(range(1, 33))
@@ -74,7 +74,9 @@ class Receiver:
         self.conn = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=250)
         self.port = self.conn.port.getsockname()[1]
         if key is not None:  # verify every packet; the callback only counts unsigned ones (reject_count)
-            self.conn.setup_signing(key, sign_outgoing=False, allow_unsigned_callback=lambda mav, msgid: False)
+            self.conn.setup_signing(
+                key, sign_outgoing=False, allow_unsigned_callback=lambda mav, msgid: False
+            )
         self.msgs: list[tuple[float, object]] = []
         self._stop = threading.Event()
         self._th = threading.Thread(target=self._run, daemon=True)
@@ -133,8 +135,10 @@ def test_every_message_decodes_with_ids_and_masks(profile: str) -> None:
         cmds = Counter(m.command for m in msgs if m.get_type() == "COMMAND_INT")
         assert cmds[43000] == cmds[43001] == 7 * 3  # 1 Hz slow channel over [0, 2] s: t = 0, 1, 2
         assert rep.clamped_messages > 0 and rep.clamp_counts["bank"] > 0  # the test path exceeds 45 deg
-        bank = [abs(np.arctan2(2 * (m.q[0] * m.q[1] + m.q[2] * m.q[3]), 1 - 2 * (m.q[1] ** 2 + m.q[2] ** 2)))
-                for m in sp]
+        bank = [
+            abs(np.arctan2(2 * (m.q[0] * m.q[1] + m.q[2] * m.q[3]), 1 - 2 * (m.q[1] ** 2 + m.q[2] ** 2)))
+            for m in sp
+        ]
         assert max(bank) <= cfg.envelope.bank_max_rad + 1e-6
     if profile == "px4":
         assert {m.coordinate_frame for m in sp} == {5}
@@ -160,7 +164,9 @@ def test_rates_within_5_percent() -> None:
         fs.close()
     msgs = rx.stop()
     for sid in range(1, 8):
-        ts = np.array([t for t, m in msgs if m.get_srcSystem() == sid and m.get_type() == "SET_ATTITUDE_TARGET"])
+        ts = np.array(
+            [t for t, m in msgs if m.get_srcSystem() == sid and m.get_type() == "SET_ATTITUDE_TARGET"]
+        )
         rate = (ts.size - 1) / (ts[-1] - ts[0])
         assert rate == pytest.approx(50.0 * 4.0, rel=0.05)
     # heartbeat: 1 Hz of wall time on a longer, slower stream of a single UAV
@@ -363,10 +369,10 @@ def _tlog_packets(data: bytes) -> list[tuple[int, bytes]]:
     """Split a tlog by hand: [8-byte big-endian us][MAVLink 2 packet] records, nothing else in between."""
     out, i = [], 0
     while i < len(data):
-        usec = int.from_bytes(data[i:i + 8], "big")
+        usec = int.from_bytes(data[i : i + 8], "big")
         assert data[i + 8] == 0xFD
         n = 12 + data[i + 9] + (13 if data[i + 10] & 1 else 0)
-        out.append((usec, data[i + 8:i + 8 + n]))
+        out.append((usec, data[i + 8 : i + 8 + n]))
         i += 8 + n
     return out
 
@@ -381,8 +387,12 @@ def test_mavlogdump_reads_export(tmp_path: Path) -> None:
     batch = _batch(cfg, n=3, duration_s=1.0)
     out = tmp_path / "px4.tlog"
     export_tlog(batch, cfg, ORIGIN, out, start_unix_s=1_767_225_600.0)
-    res = subprocess.run([*_mavlogdump(), "--types", "SET_POSITION_TARGET_GLOBAL_INT", str(out)],
-                         capture_output=True, text=True, timeout=60)
+    res = subprocess.run(
+        [*_mavlogdump(), "--types", "SET_POSITION_TARGET_GLOBAL_INT", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert res.returncode == 0, res.stderr
     lines = [ln for ln in res.stdout.splitlines() if "SET_POSITION_TARGET_GLOBAL_INT" in ln]
     assert len(lines) == 3 * batch.n_samples

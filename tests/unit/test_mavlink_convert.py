@@ -1,4 +1,4 @@
-"""MAVLink adapter, pure parts: frame conversions, quaternion order, envelope clamps, resampling, config, keys."""
+"""MAVLink adapter, pure parts: frames, quaternion order, envelope clamps, resampling, config, keys."""
 
 from __future__ import annotations
 
@@ -33,8 +33,14 @@ G = 9.8
 ORIGIN = GeoOrigin(47.397742, 8.545594, 400.0)
 
 
-def _batch(n: int = 3, k: int = 5, u: tuple[float, float, float] = (0.0, G, 0.0), v: float = 40.0,
-           theta: float = 0.0, psi: float = 0.0) -> SetpointBatch:
+def _batch(
+    n: int = 3,
+    k: int = 5,
+    u: tuple[float, float, float] = (0.0, G, 0.0),
+    v: float = 40.0,
+    theta: float = 0.0,
+    psi: float = 0.0,
+) -> SetpointBatch:
     t = np.arange(k) * 0.04
     x = np.zeros((k, n, 6))
     x[..., 1] = 100.0
@@ -202,8 +208,10 @@ def test_endpoint_parse_and_loopback_refusal(text: str, kind: str, loop: bool) -
         check_allowed(ep, allow_remote=True)
 
 
-@pytest.mark.parametrize("text", ["udpout:127.0.0.1", "udpout:127.0.0.1:http", "tcp:1.2.3.4:70000", "carrier-pigeon",
-                                  "/dev/ttyS0,1234"])
+@pytest.mark.parametrize(
+    "text",
+    ["udpout:127.0.0.1", "udpout:127.0.0.1:http", "tcp:1.2.3.4:70000", "carrier-pigeon", "/dev/ttyS0,1234"],
+)
 def test_bad_endpoints(text: str) -> None:
     with pytest.raises(LinkError):
         parse_endpoint(text)
