@@ -12,8 +12,11 @@ so the state means what the point-mass state means. JSBSim's ground is the plane
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Sequence
+import os
+import sys
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import jsbsim
@@ -68,6 +71,24 @@ class ModelLoadError(ValueError):
 
 class TrimError(ValueError):
     """An aircraft cannot be trimmed at its initial state (names speed, altitude and the likely cause)."""
+
+
+@contextlib.contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """Silence C++ writes to fd 1 (JSBSim prints "Sorry, udot doesn't appear to be trimmable" at any debug level)."""
+    try:
+        sys.stdout.flush()
+        saved = os.dup(1)
+    except (OSError, ValueError):  # no real fd 1 (embedded interpreters): just run
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def _search_dirs(aircraft_dirs: Sequence[str | Path] | None) -> list[Path]:
@@ -157,7 +178,8 @@ def trim_sweep(
         JsbsimFleetModel._start_engines(fdm)
         row = {"speed_mps": float(v)}
         try:
-            fdm[jp.DO_SIMPLE_TRIM] = jp.TRIM_FULL
+            with _quiet_stdout():
+                fdm[jp.DO_SIMPLE_TRIM] = jp.TRIM_FULL
             row["ok"] = 1.0
         except jsbsim.TrimFailureError:
             row["ok"] = 0.0
@@ -295,21 +317,21 @@ class JsbsimFleetModel:
             fdm[jp.IC_LON_GC_DEG] = float(lon[i])
             fdm[jp.IC_TERRAIN_ELEVATION_FT] = jp.ft_from_m(self.origin.alt_m)
             fdm[jp.IC_H_SL_FT] = jp.ft_from_m(float(alt[i]))
-            fdm[jp.IC_VW_NORTH_FPS] = wn
-            fdm[jp.IC_VW_EAST_FPS] = we
-            fdm[jp.IC_VW_DOWN_FPS] = wd
-            fdm[jp.IC_VT_FPS] = jp.fps_from_mps(v_air)
-            fdm[jp.IC_GAMMA_DEG] = jp.deg_from_rad(gamma_air)
-            fdm[jp.IC_PSI_TRUE_DEG] = jp.deg_from_rad(heading_air) % 360.0
             fdm[jp.IC_PHI_DEG] = 0.0
+            # heading along the air-relative velocity (no sideslip), then the ground velocity, then the wind
+            # (JSBSim keeps the ground velocity when the wind is set after it)
+            fdm[jp.IC_PSI_TRUE_DEG] = jp.deg_from_rad(heading_air) % 360.0
+            fdm[jp.IC_VN_FPS] = jp.fps_from_mps(float(v_ground_ned[0]))
+            fdm[jp.IC_VE_FPS] = jp.fps_from_mps(float(v_ground_ned[1]))
+            fdm[jp.IC_VD_FPS] = jp.fps_from_mps(float(v_ground_ned[2]))
+            fdm[jp.IC_VW_MAG_FPS] = math.hypot(wn, we)
+            fdm[jp.IC_VW_DIR_DEG] = math.degrees(math.atan2(we, wn)) % 360.0
+            fdm[jp.IC_VW_DOWN_FPS] = wd
             fdm[jp.TURB_TYPE] = jp.TURB_TYPE_NONE
             for name in jp.CONTROL_PROPS:
                 fdm[name] = 0.0
             fdm[jp.PITCH_TRIM_CMD] = 0.0
             fdm.run_ic()
-            fdm[jp.WIND_NORTH_FPS] = wn
-            fdm[jp.WIND_EAST_FPS] = we
-            fdm[jp.WIND_DOWN_FPS] = wd
             self._start_engines(fdm)
             self._trim(i, fdm, v_air, float(alt[i]), gamma_air)
             for k, name in enumerate(jp.TRIM_READS):
@@ -351,7 +373,8 @@ class JsbsimFleetModel:
                  f"flight-path angle {math.degrees(gamma_rad):.1f} deg")
         p = self.params
         try:
-            fdm[jp.DO_SIMPLE_TRIM] = jp.TRIM_FULL
+            with _quiet_stdout():
+                fdm[jp.DO_SIMPLE_TRIM] = jp.TRIM_FULL
         except jsbsim.TrimFailureError:
             thr = fdm[jp.THROTTLE_CMD]
             if v_air > p.speed_max_mps or thr > 0.95:

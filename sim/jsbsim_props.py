@@ -25,8 +25,14 @@ IC_GAMMA_DEG = "ic/gamma-deg"
 IC_PSI_TRUE_DEG = "ic/psi-true-deg"
 IC_PHI_DEG = "ic/phi-deg"
 IC_TARGET_NLF = "ic/targetNlf"
-IC_VW_NORTH_FPS = "ic/vw-north-fps"
-IC_VW_EAST_FPS = "ic/vw-east-fps"
+IC_VN_FPS = "ic/vn-fps"  # ground velocity, NED
+IC_VE_FPS = "ic/ve-fps"
+IC_VD_FPS = "ic/vd-fps"
+# Steady wind at the IC (kept through the trim): horizontal magnitude and the direction it blows TOWARD
+# (measured: dir = atan2(east, north)); ic/vw-north-fps etc. silently do not stick in jsbsim 1.3.3, and the
+# trim resets atmosphere/wind-* to the IC's wind.
+IC_VW_MAG_FPS = "ic/vw-mag-fps"
+IC_VW_DIR_DEG = "ic/vw-dir-deg"
 IC_VW_DOWN_FPS = "ic/vw-down-fps"
 
 # ---- simulation control ------------------------------------------------------------------------------------

@@ -1,0 +1,182 @@
+"""Acceleration autopilot (guidance/autopilot.py): configuration loading, signs, limits, anti-windup, batching."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+
+import numpy as np
+import pytest
+
+from aircraft import AIRCRAFT_DIR
+from guidance.autopilot import (
+    M_GAMMA,
+    M_NZ,
+    M_PHI,
+    M_VAIR,
+    M_VG,
+    N_MEAS,
+    FleetAutopilot,
+    TrimFeedforward,
+    autopilot_params_from_dict,
+    load_autopilot_params,
+)
+
+G = 9.8
+CONFIGS = sorted(p.parent.name for p in AIRCRAFT_DIR.glob("*/autopilot.toml"))
+
+
+def _level_meas(n: int, v: float = 40.0) -> np.ndarray:
+    m = np.zeros((N_MEAS, n))
+    m[M_VAIR] = v
+    m[M_VG] = v
+    m[M_NZ] = 1.0
+    return m
+
+
+def _trim(n: int) -> TrimFeedforward:
+    return TrimFeedforward(
+        elevator=np.full(n, 0.02), aileron=np.full(n, -0.01), rudder=np.full(n, 0.015),
+        throttle=np.full(n, 0.3), a_x_mps2=np.zeros(n),
+    )
+
+
+def _autopilot(name: str, n: int, v: float = 40.0) -> FleetAutopilot:
+    ap = FleetAutopilot(load_autopilot_params(AIRCRAFT_DIR / name / "autopilot.toml"), n, G)
+    ap.reset(_trim(n), np.full(n, v))
+    return ap
+
+
+def test_both_airframes_ship_a_configuration() -> None:
+    assert {"formflight_uav", "c172p"} <= set(CONFIGS)
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_configuration_loads_with_degrees_converted(name: str) -> None:
+    path = AIRCRAFT_DIR / name / "autopilot.toml"
+    raw = tomllib.loads(path.read_text())
+    p = load_autopilot_params(path)
+    assert p.bank_max_rad == pytest.approx(math.radians(raw["limits"]["bank_max_deg"]))
+    assert p.alpha_fault_rad == pytest.approx(math.radians(raw["limits"]["alpha_fault_deg"]))
+    assert len(p.trim_speeds_mps) == len(p.trim_throttle) == len(p.trim_elevator)
+
+
+def _raw(name: str = "formflight_uav") -> dict:
+    return tomllib.loads((AIRCRAFT_DIR / name / "autopilot.toml").read_text())
+
+
+def test_typo_in_key_suggests_the_valid_one() -> None:
+    raw = _raw()
+    raw["roll"]["roll_kpp"] = raw["roll"].pop("roll_kp")
+    with pytest.raises(ValueError, match="roll_kpp.*did you mean 'roll_kp'"):
+        autopilot_params_from_dict(raw)
+
+
+def test_missing_key_is_named() -> None:
+    raw = _raw()
+    del raw["yaw"]["yaw_k_beta"]
+    with pytest.raises(ValueError, match="missing keys yaw_k_beta"):
+        autopilot_params_from_dict(raw)
+
+
+@pytest.mark.parametrize(
+    ("section", "key", "value", "match"),
+    [
+        ("signs", "elevator_nose_up_sign", 0.5, "must be \\+1 or -1"),
+        ("limits", "bank_max_deg", 89.0, "must be < 85 deg"),
+        ("limits", "load_factor_max", -1.0, "load_factor_max"),
+        ("trim", "trim_speeds_mps", [40.0, 30.0, 50.0, 55.0, 60.0, 65.0, 70.0, 75.0, 80.0], "increase strictly"),
+    ],
+)
+def test_invalid_values_are_rejected(section: str, key: str, value: object, match: str) -> None:
+    raw = _raw()
+    raw[section][key] = value
+    with pytest.raises(ValueError, match=match):
+        autopilot_params_from_dict(raw)
+
+
+def test_missing_file_names_the_fix(tmp_path) -> None:
+    with pytest.raises(ValueError, match="not found.*copy aircraft/formflight_uav/autopilot.toml"):
+        load_autopilot_params(tmp_path / "nope" / "autopilot.toml")
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_trim_state_and_trim_command_return_the_trim_controls(name: str) -> None:
+    ap = _autopilot(name, 3)
+    out = ap.step(np.tile([0.0, G, 0.0], (3, 1)), _level_meas(3), 1 / 40)
+    np.testing.assert_allclose(out[0], 0.02, atol=1e-12)
+    np.testing.assert_allclose(out[1], -0.01, atol=1e-12)
+    np.testing.assert_allclose(out[2], 0.015, atol=1e-12)
+    np.testing.assert_allclose(out[3], 0.3, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_right_turn_and_pull_up_move_the_surfaces_the_configured_way(name: str) -> None:
+    ap = _autopilot(name, 2)
+    p = ap.params
+    u = np.array([[0.0, G, 3.0], [0.0, 1.4 * G, 0.0]])
+    out = ap.step(u, _level_meas(2), 1 / 40)
+    # roll right: aileron moves in the sign that gives positive p
+    assert np.sign(out[1, 0] - (-0.01)) == p.aileron_roll_right_sign
+    # pull up: elevator moves in the sign that gives positive q
+    assert np.sign(out[0, 1] - 0.02) == p.elevator_nose_up_sign
+    assert ap.phi_cmd_rad[0] == pytest.approx(math.atan2(3.0, G))
+
+
+def test_bank_and_load_factor_demands_are_limited() -> None:
+    ap = _autopilot("formflight_uav", 2)
+    p = ap.params
+    u = np.array([[0.0, G, 50.0], [0.0, 6.0 * G, 0.0]])
+    for _ in range(100):  # let the load-factor prefilter settle
+        ap.step(u, _level_meas(2), 1 / 40)
+    assert ap.phi_cmd_rad[0] == pytest.approx(p.bank_max_rad)
+    assert ap.n_cmd[1] == pytest.approx(p.load_factor_max, rel=1e-6)
+
+
+def test_integrators_do_not_wind_up_while_saturated() -> None:
+    p = _autopilot("formflight_uav", 1).params
+    meas = _level_meas(1)
+    meas[M_PHI] = -1.0  # large bank error and a roll rate the wrong way: the aileron saturates
+    meas[5] = -2.0  # M_P
+    u = np.array([[0.0, G, G * math.tan(p.bank_max_rad)]])
+    released = []
+    for n_saturated in (80, 800):  # 2 s and 20 s at the limit
+        ap = _autopilot("formflight_uav", 1)
+        for _ in range(n_saturated):
+            out = ap.step(u, meas, 1 / 40)
+        assert out[1, 0] == pytest.approx(p.aileron_max)
+        released.append(ap.step(np.array([[0.0, G, 0.0]]), _level_meas(1), 1 / 40)[1, 0])
+    # no accumulation while saturated: the output after release does not depend on how long it lasted
+    assert released[0] == pytest.approx(released[1], abs=1e-12)
+    assert abs(released[0] - (-0.01)) <= p.roll_imax + 1e-9
+
+
+def test_speed_reference_follows_the_commanded_tangential_force() -> None:
+    ap = _autopilot("formflight_uav", 1)
+    u = np.array([[1.0, G, 0.0]])
+    for _ in range(40):
+        ap.step(u, _level_meas(1), 1 / 40)
+    # 1 s at dV/dt = 1 m/s^2 (level): +1 m/s, inside the reference lead limit
+    assert ap.speed_ref_mps[0] == pytest.approx(41.0, abs=1e-9)
+    # climbing at gamma: dV/dt = a_x - g sin(gamma); a_x = g sin(gamma) holds the speed
+    ap2 = _autopilot("formflight_uav", 1)
+    meas = _level_meas(1)
+    meas[M_GAMMA] = 0.1
+    for _ in range(40):
+        ap2.step(np.array([[G * math.sin(0.1), G, 0.0]]), meas, 1 / 40)
+    assert ap2.speed_ref_mps[0] == pytest.approx(40.0, abs=1e-9)
+
+
+def test_fleet_step_equals_single_aircraft_steps() -> None:
+    rng = np.random.default_rng(7)
+    n = 5
+    fleet = _autopilot("formflight_uav", n)
+    singles = [_autopilot("formflight_uav", 1) for _ in range(n)]
+    for _ in range(20):
+        u = np.column_stack([rng.normal(0, 1, n), G + rng.normal(0, 3, n), rng.normal(0, 4, n)])
+        meas = _level_meas(n) + rng.normal(0, 0.02, (N_MEAS, n))
+        meas[M_VAIR] = meas[M_VG] = 35.0 + 10 * rng.random(n)
+        out = fleet.step(u, meas, 1 / 40)
+        for i, s in enumerate(singles):
+            np.testing.assert_allclose(out[:, i], s.step(u[i : i + 1], meas[:, i : i + 1], 1 / 40)[:, 0],
+                                       rtol=1e-12, atol=1e-14)

@@ -1,0 +1,196 @@
+"""JSBSim fleet model (sim/jsbsim_model.py): loading, trim, frames, faults, determinism. Fast cases only."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim.frames import GeoOrigin
+from sim.jsbsim_model import (
+    JsbsimFleetModel,
+    ModelLoadError,
+    TrimError,
+    available_aircraft,
+    trim_sweep,
+)
+from sim.state import PSI, THETA, V, Outcome, VehicleFault
+
+pytestmark = pytest.mark.jsbsim
+
+G = 9.8
+ORIGIN = GeoOrigin(lat_deg=45.0, lon_deg=7.0, alt_m=200.0)
+
+
+def _x0(n: int, v: float = 40.0, y: float = 300.0) -> np.ndarray:
+    x = np.zeros((n, 6))
+    x[:, 0] = -40.0 * np.arange(n)
+    x[:, 2] = 30.0 * np.arange(n)
+    x[:, 1] = y
+    x[:, V] = v
+    return x
+
+
+def _level(n: int) -> np.ndarray:
+    return np.tile([0.0, G, 0.0], (n, 1))
+
+
+def _model(n: int = 2, **kw) -> JsbsimFleetModel:
+    return JsbsimFleetModel(n, origin=ORIGIN, **kw)
+
+
+def test_both_aircraft_are_available() -> None:
+    assert {"formflight_uav", "c172p"} <= set(available_aircraft())
+
+
+def test_unknown_aircraft_lists_the_available_ones() -> None:
+    with pytest.raises(ModelLoadError, match="unknown aircraft 'b52'.*available: .*c172p.*formflight_uav"):
+        _model(aircraft="b52")
+
+
+def test_user_aircraft_directory_is_searched(tmp_path) -> None:
+    (tmp_path / "myplane").mkdir()
+    (tmp_path / "myplane" / "autopilot.toml").write_text("")
+    # autopilot config without a JSBSim XML anywhere: not available, and the error says which part is missing
+    assert "myplane" not in available_aircraft([tmp_path])
+    with pytest.raises(ModelLoadError, match="no JSBSim model"):
+        _model(aircraft="myplane", aircraft_dirs=[tmp_path])
+
+
+def test_guidance_step_must_be_a_multiple_of_the_physics_step() -> None:
+    m = _model(1)
+    m.reset(_x0(1), _level(1), rng=np.random.default_rng(0))
+    with pytest.raises(ValueError, match=r"dt_s=0.105 .*1/physics_hz = 1/120"):
+        m.step(_level(1), 0.105)
+
+
+def test_autopilot_rate_must_divide_the_physics_rate() -> None:
+    with pytest.raises(ValueError, match="autopilot_hz=50.*physics_hz=120"):
+        _model(1, autopilot_hz=50.0)
+
+
+@pytest.mark.parametrize("v", [30.0, 40.0, 45.0])
+def test_formflight_uav_trims_across_the_mission_speeds(v: float) -> None:
+    m = _model(1)
+    x = m.reset(_x0(1, v), _level(1), rng=np.random.default_rng(0))
+    assert -2.0 < math.degrees(m.trim_alpha_rad[0]) < 4.0
+    assert 0.05 < m.trim_controls["throttle"][0] < 0.5
+    assert abs(m.trim_controls["pitch_trim"][0] + m.trim_controls["elevator"][0]) < 0.4
+    assert x[0, V] == pytest.approx(v, abs=0.05)
+
+
+def test_trim_failure_names_speed_altitude_and_cause() -> None:
+    m = _model(2)
+    x0 = _x0(2)
+    x0[1, V] = 80.0
+    with pytest.raises(TrimError, match=r"UAV 1 .*80\.0 m/s, altitude 500 m MSL.*too fast"):
+        m.reset(x0, _level(2), rng=np.random.default_rng(0))
+
+
+def test_trim_sweep_reports_failures_as_rows() -> None:
+    rows = trim_sweep("formflight_uav", [40.0, 80.0])
+    assert rows[0]["ok"] == 1.0 and rows[1]["ok"] == 0.0
+    assert rows[0]["throttle"] == pytest.approx(0.239, abs=0.01)
+
+
+def test_reset_places_every_aircraft_at_its_paper_state() -> None:
+    x0 = _x0(3)
+    x0[:, PSI] = [0.0, 0.7, -2.5]  # heading positive left
+    x0[:, THETA] = [0.0, 0.03, -0.02]
+    m = _model(3)
+    x = m.reset(x0, _level(3), rng=np.random.default_rng(0))
+    np.testing.assert_allclose(x[:, :3], x0[:, :3], atol=0.3)
+    np.testing.assert_allclose(x[:, V], x0[:, V], atol=0.05)
+    np.testing.assert_allclose(x[:, THETA], x0[:, THETA], atol=2e-3)
+    np.testing.assert_allclose(x[:, PSI], x0[:, PSI], atol=2e-3)
+
+
+def test_steady_wind_keeps_the_ground_track() -> None:
+    x0 = _x0(1)
+    m = _model(1, wind_ned_mps=(3.0, -4.0, 0.0))
+    x = m.reset(x0, _level(1), rng=np.random.default_rng(0))
+    np.testing.assert_allclose(x[0, [V, THETA, PSI]], x0[0, [V, THETA, PSI]], atol=0.05)
+    for _ in range(20):
+        x = m.step(_level(1), 0.1)
+    # straight and level over ground: heading (course) and climb unchanged, north-going track, no sideslip
+    assert abs(x[0, PSI]) < 0.02 and abs(x[0, 2]) < 1.5 and abs(x[0, 1] - 300.0) < 2.0
+    tel = m.telemetry()
+    assert tel is not None and abs(tel.beta_rad[0]) < math.radians(1.0)
+
+
+def test_moving_state_matches_the_kinematics() -> None:
+    """Paper-frame position advances as dx/dt = V cos(theta) cos(psi), dz/dt = -V cos(theta) sin(psi)."""
+    x0 = _x0(1)
+    x0[0, PSI] = 0.6
+    m = _model(1)
+    x = m.reset(x0, _level(1), rng=np.random.default_rng(0))
+    x1 = m.step(_level(1), 1.0)
+    np.testing.assert_allclose(x1[0, 0] - x[0, 0], 40.0 * math.cos(0.6), atol=0.2)
+    np.testing.assert_allclose(x1[0, 2] - x[0, 2], -40.0 * math.sin(0.6), atol=0.2)
+
+
+def test_trimmed_level_flight_holds_altitude_and_speed() -> None:
+    m = _model(2)
+    x = m.reset(_x0(2), _level(2), rng=np.random.default_rng(0))
+    for _ in range(100):
+        x = m.step(_level(2), 0.1)
+    assert np.all(np.abs(x[:, 1] - 300.0) < 2.0)
+    assert np.all(np.abs(x[:, V] - 40.0) < 0.3)
+    tel = m.telemetry()
+    assert tel is not None and tel.accel_achieved_mps2.shape == (2, 3)
+    np.testing.assert_allclose(tel.accel_achieved_mps2, _level(2), atol=0.1)
+
+
+def _turbulent_run(seed: int) -> np.ndarray:
+    m = _model(2, turbulence="milspec", turbulence_severity=3, turbulence_wind_20ft_mps=7.5)
+    m.reset(_x0(2), _level(2), rng=np.random.default_rng(seed))
+    out = [m.step(_level(2), 0.1) for _ in range(30)]
+    return np.array(out)
+
+
+def test_same_seed_gives_identical_runs_and_another_seed_differs() -> None:
+    a, b, c = _turbulent_run(5), _turbulent_run(5), _turbulent_run(6)
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a - c).max() > 0.05
+
+
+def test_ground_contact_is_a_fault() -> None:
+    m = _model(1)
+    m.reset(_x0(1, y=8.0), _level(1), rng=np.random.default_rng(0))
+    with pytest.raises(VehicleFault) as info:
+        for _ in range(50):
+            m.step(np.array([[0.0, 0.4 * G, 0.0]]), 0.1)
+    assert info.value.outcome is Outcome.GROUND_CONTACT and info.value.uav == 0
+
+
+def test_stall_is_a_fault() -> None:
+    m = _model(2)
+    m.reset(_x0(2), _level(2), rng=np.random.default_rng(0))
+    u = _level(2)
+    u[1] = [-8.0, 2.5 * G, 0.0]  # idle power and a sustained pull: the follower bleeds speed until it stalls
+    with pytest.raises(VehicleFault, match="UAV 1 stalled") as info:
+        for _ in range(300):
+            m.step(u, 0.1)
+    assert info.value.outcome is Outcome.STALL and info.value.uav == 1
+
+
+def test_non_finite_state_is_a_fault() -> None:
+    m = _model(2)
+    m.reset(_x0(2), _level(2), rng=np.random.default_rng(0))
+    f = m._fast.copy()
+    f[:, 1] = np.nan
+    with pytest.raises(VehicleFault) as info:
+        m._check(f)
+    assert info.value.outcome is Outcome.DIVERGED and info.value.uav == 1
+
+
+def test_bad_commands_and_unset_model_are_rejected() -> None:
+    m = _model(1)
+    with pytest.raises(RuntimeError, match="before reset"):
+        m.step(_level(1), 0.1)
+    m.reset(_x0(1), _level(1), rng=np.random.default_rng(0))
+    with pytest.raises(ValueError, match="u_cmd shape"):
+        m.step(np.full((1, 3), np.nan), 0.1)
+    with pytest.raises(ValueError, match="turbulence='gusty'"):
+        _model(1, turbulence="gusty")
