@@ -10,7 +10,13 @@ from sim.mavlink.config import PROFILE_DOC, PROFILES, AttitudeMapping, Envelope,
 from sim.mavlink.convert import Converted, SetpointBatch, convert
 from sim.mavlink.encode import SigningKeyError, key_from_passphrase, load_signing_key
 from sim.mavlink.link import Endpoint, LinkError, check_allowed, parse_endpoint
-from sim.mavlink.stream import FormationStreamer, HeartbeatTimeout, MavlinkSink, StreamReport
+from sim.mavlink.stream import (
+    FormationStreamer,
+    HeartbeatTimeout,
+    MavlinkSink,
+    StreamReport,
+    live_sink_for_run,
+)
 from sim.mavlink.tlog import ExportReport, export_tlog, read_tlog
 
 __all__ = [
@@ -33,6 +39,7 @@ __all__ = [
     "convert",
     "export_tlog",
     "key_from_passphrase",
+    "live_sink_for_run",
     "load_signing_key",
     "parse_endpoint",
     "read_tlog",

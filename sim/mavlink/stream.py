@@ -11,11 +11,12 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from sim.frames import GeoOrigin
-from sim.mavlink.config import MavlinkConfig
+from sim.mavlink.config import AttitudeMapping, MavlinkConfig
 from sim.mavlink.convert import Converted, SetpointBatch, convert
 from sim.mavlink.encode import (
     is_slow_tick,
@@ -361,3 +362,38 @@ class MavlinkSink:
     def close(self) -> None:
         """Close the links (vehicles fall back after their own timeouts: ArduPlane 3 s, PX4 COM_OF_LOSS_T)."""
         self.streamer.close()
+
+
+def live_sink_for_run(
+    endpoints: Sequence[str],
+    *,
+    scenario: Any,
+    profile: str = "raw",
+    allow_remote: bool = False,
+    speed: float | None = 1.0,
+    key: bytes | None = None,
+    rate_hz: float | None = None,
+    wait_heartbeat_s: float | None = None,
+) -> MavlinkSink:
+    """The :class:`MavlinkSink` ``formflight run --mavlink`` hands to the runner, built from the scenario.
+
+    Formation size, origin and gravity come from ``scenario`` (a :class:`sim.scenario.Scenario`). Any
+    refusal (non-loopback endpoint without ``allow_remote``, unreachable endpoint, bad profile) is a
+    ``ValueError`` with a one-line message, so the CLI can exit 2.
+    """
+    try:
+        cfg = MavlinkConfig(
+            profile=profile, rate_hz=rate_hz, mapping=AttitudeMapping(g_mps2=float(scenario.g_mps2))
+        )
+        return MavlinkSink(
+            list(endpoints),
+            scenario.geo_origin(),
+            1 + int(scenario.n_followers),
+            cfg,
+            key=key,
+            allow_remote=allow_remote,
+            speed=speed,
+            wait_heartbeat_s=wait_heartbeat_s,
+        )
+    except LinkError as exc:
+        raise ValueError(str(exc)) from None

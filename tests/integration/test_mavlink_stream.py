@@ -397,3 +397,27 @@ def test_mavlogdump_reads_export(tmp_path: Path) -> None:
     lines = [ln for ln in res.stdout.splitlines() if "SET_POSITION_TARGET_GLOBAL_INT" in ln]
     assert len(lines) == 3 * batch.n_samples
     assert lines[0].startswith("2026-01-01 ")
+
+
+def test_live_sink_through_the_runner() -> None:
+    """``formflight run --mavlink``: the runner feeds the sink every guidance step; 25 Hz arrives per UAV."""
+    from sim.mavlink import live_sink_for_run
+    from sim.runner import run_scenario
+    from sim.scenario import load_scenario, with_overrides
+
+    scn = with_overrides(load_scenario("paper_scenario1"), **{"scenario.duration_s": 1.0})
+    rx = Receiver()
+    sink = live_sink_for_run([rx.endpoint], scenario=scn, profile="raw", speed=None)
+    out = run_scenario(scn, sinks=(sink,))
+    msgs = [m for _, m in rx.stop()]
+    n = out.result.n_uav
+    sp = [m for m in msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+    assert len(sp) == n * sink.report.ticks and sink.report.ticks >= 25
+    first = {m.get_srcSystem(): m for m in reversed(sp)}  # the first message of every UAV
+    for i in range(n):
+        p = out.result.p_des_m[0, i]
+        assert [first[i + 1].x, first[i + 1].y, first[i + 1].z] == pytest.approx(
+            [p[0], p[2], -p[1]], abs=1e-3
+        )
+    with pytest.raises(ValueError, match="--allow-remote"):
+        live_sink_for_run(["udpout:192.0.2.1:14550"], scenario=scn)
