@@ -75,7 +75,7 @@ class PlannerConfig:
     m_psi: int = 3
     max_expansions: int = 80000
     goal_radius_factor: float = 1.5
-    footprint_raster_m: float | None = 2.5
+    footprint_raster_m: float | None = None
     closed_xyz_m: float = 20.0
     closed_angle_rad: float = math.radians(5.0)
     check_spacing_m: float = 5.0
