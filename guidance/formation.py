@@ -34,12 +34,18 @@ class Formation:
     def closest_pair(self) -> tuple[float, int, int]:
         """Smallest distance between two members (leader = 0) and their indices."""
         pts = self.with_leader()
-        best = (float("inf"), 0, 0)
-        for i, j in itertools.combinations(range(len(pts)), 2):
-            d = float(np.linalg.norm(pts[i] - pts[j]))
-            if d < best[0]:
-                best = (d, i, j)
-        return best
+        n = len(pts)
+        if n <= 200:
+            d = np.sqrt(((pts[:, None, :] - pts[None, :, :]) ** 2).sum(-1))
+            d[np.tril_indices(n)] = np.inf
+            i, j = divmod(int(np.argmin(d)), n)
+            return float(d[i, j]), i, j
+        from scipy.spatial import cKDTree
+
+        dd, ii = cKDTree(pts).query(pts, k=2)
+        i = int(np.argmin(dd[:, 1]))
+        j = int(ii[i, 1])
+        return float(dd[i, 1]), min(i, j), max(i, j)
 
     def contains(self, other: Formation) -> bool:
         """R31: every slot of ``other`` lies component-wise between the leader and this formation's slot."""

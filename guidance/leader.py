@@ -41,6 +41,16 @@ class LeaderReference(Protocol):
         ...
 
 
+def sample_reference(ref: LeaderReference, t_s: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Positions, velocities and accelerations (N, 3) of a reference at times t (N,), vectorised when possible."""
+    many = getattr(ref, "sample_many", None)
+    if many is not None:
+        p, v, a = many(t_s)
+        return np.asarray(p, dtype=float), np.asarray(v, dtype=float), np.asarray(a, dtype=float)
+    pts = [ref.sample(float(t)) for t in t_s]
+    return (np.array([q.p_m for q in pts]), np.array([q.v_mps for q in pts]), np.array([q.a_mps2 for q in pts]))
+
+
 @dataclass(frozen=True, slots=True)
 class StraightReference:
     """Constant-velocity straight line from p0_m at speed_mps along (theta_rad, psi_rad) (paper scenario 1)."""
@@ -62,6 +72,14 @@ class StraightReference:
             [ct * math.cos(self.psi_rad), math.sin(self.theta_rad), -ct * math.sin(self.psi_rad)]
         )
         return ReferencePoint(np.asarray(self.p0_m, dtype=float) + v * t_s, v, np.zeros(3))
+
+    def sample_many(self, t_s: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Vectorised :meth:`sample`: p, v, a of shape (N, 3)."""
+        t = np.asarray(t_s, dtype=float)[:, None]
+        v = self.sample(0.0).v_mps
+        return np.asarray(self.p0_m, dtype=float) + v * t, np.broadcast_to(v, (t.shape[0], 3)).copy(), np.zeros(
+            (t.shape[0], 3)
+        )
 
 
 @dataclass(frozen=True, slots=True)

@@ -87,9 +87,9 @@ class Funnel:
         decay = (self.varpi0_m - inf) * np.exp(-self.params.decay_per_s * (t_s - self.t0_s))
         return decay + inf, -self.params.decay_per_s * decay
 
-    def bounds(self, t_s: float) -> tuple[FloatArray, FloatArray]:
+    def bounds(self, t_s: float, varpi_m: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
         """Lower and upper bounds (-l_down varpi, l_up varpi) at t, each (nf, 3) [m]."""
-        w, _ = self.varpi(t_s)
+        w = self.varpi(t_s)[0] if varpi_m is None else varpi_m
         return -self.l_down * w, self.l_up * w
 
 

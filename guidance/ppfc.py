@@ -66,6 +66,7 @@ class ControlOutput:
     u_mps2: FloatArray
     e1_m: FloatArray
     clamped: np.ndarray
+    varpi_m: FloatArray | None = None  # PPFC envelope at this step (reused by the runner)
 
 
 class FormationController(Protocol):
@@ -133,7 +134,7 @@ class PpfcController(_Cascade):
         p = self.params
         x2c = -rel.f1_mps + (varpi_dot / varpi) * e1 - p.k1 * eps / r - p.k2 * r * eps
         cross = r * eps if p.cross_term else None
-        return ControlOutput(self._finish(x2c, dt_s, rel, cross), e1, clamped)
+        return ControlOutput(self._finish(x2c, dt_s, rel, cross), e1, clamped, varpi)
 
 
 class DsfcController(_Cascade):

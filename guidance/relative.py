@@ -70,6 +70,7 @@ class RelativeState:
     c_l: FloatArray
     theta_f_rad: FloatArray
     psi_f_rad: FloatArray
+    trig_f: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None  # cos/sin theta_f, cos/sin psi_f
 
 
 def relative_state(leader: LeaderInfo, x_f: FloatArray, g_mps2: float) -> RelativeState:
@@ -77,11 +78,12 @@ def relative_state(leader: LeaderInfo, x_f: FloatArray, g_mps2: float) -> Relati
     c_l = leader.rotation()
     w_t = skew(leader.omega()).T
     v, th, ps = x_f[:, 3], x_f[:, 4], x_f[:, 5]
-    ct = np.cos(th)
+    ct, st, cp, sp = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
     vel = np.empty((x_f.shape[0], 3))
-    vel[:, 0] = v * ct * np.cos(ps)
-    vel[:, 1] = v * np.sin(th)
-    vel[:, 2] = -v * ct * np.sin(ps)
+    vct = v * ct
+    vel[:, 0] = vct * cp
+    vel[:, 1] = v * st
+    vel[:, 2] = -vct * sp
     x1 = (x_f[:, :3] - leader.p_m) @ c_l.T
     x2 = vel @ c_l.T
     f1 = -(x1 @ w_t)
@@ -89,7 +91,7 @@ def relative_state(leader: LeaderInfo, x_f: FloatArray, g_mps2: float) -> Relati
     f2 = -(x2 @ w_t)
     f2[:, 0] -= g_mps2 * math.sin(leader.theta_rad)
     f2[:, 1] -= g_mps2 * math.cos(leader.theta_rad)
-    return RelativeState(x1, x2, f1, f2, c_l, th, ps)
+    return RelativeState(x1, x2, f1, f2, c_l, th, ps, (ct, st, cp, sp))
 
 
 def follower_force_from_leader_axes(w_l: FloatArray, rel: RelativeState) -> FloatArray:
@@ -98,8 +100,11 @@ def follower_force_from_leader_axes(w_l: FloatArray, rel: RelativeState) -> Floa
     w_l (nf, 3) -> (nf, 3). Written element-wise (no batched 3x3 products) because it is in the hot loop.
     """
     q = w_l @ rel.c_l  # rows: C_L^T w, inertial components
-    th, ps = rel.theta_f_rad, rel.psi_f_rad
-    ct, st, cp, sp = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
+    if rel.trig_f is not None:
+        ct, st, cp, sp = rel.trig_f
+    else:
+        th, ps = rel.theta_f_rad, rel.psi_f_rad
+        ct, st, cp, sp = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
     u = np.empty_like(q)
     u[:, 0] = ct * cp * q[:, 0] + st * q[:, 1] - ct * sp * q[:, 2]
     u[:, 1] = -st * cp * q[:, 0] + ct * q[:, 1] + st * sp * q[:, 2]

@@ -8,6 +8,7 @@ Box saturation, component-wise, in each UAV's own trajectory axes.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -62,6 +63,19 @@ def saturate(u_mps2: FloatArray, theta_rad: FloatArray, limits: OverloadLimits) 
     np.minimum(d, box, out=d)
     d += c
     return d
+
+
+def saturate_one(u_mps2: FloatArray, theta_rad: float, limits: OverloadLimits) -> tuple[float, float, float]:
+    """Scalar :func:`saturate` for one UAV (the leader, in the hot loop)."""
+    g = limits.g_mps2
+    cx, cy = (g * math.sin(theta_rad), g * math.cos(theta_rad)) if limits.reading == "manoeuvre" else (0.0, 0.0)
+    bx, by, bz = limits.nx_max * g, limits.ny_max * g, limits.nz_max * g
+    ux, uy, uz = float(u_mps2[0]), float(u_mps2[1]), float(u_mps2[2])
+    return (
+        cx + min(max(ux - cx, -bx), bx),
+        cy + min(max(uy - cy, -by), by),
+        min(max(uz, -bz), bz),
+    )
 
 
 def accel_ratio(u_mps2: FloatArray, theta_rad: FloatArray, limits: OverloadLimits) -> FloatArray:

@@ -64,13 +64,59 @@ def overshoot_m(res: SimResult, tol_m: float) -> FloatArray:
     return out
 
 
-def pair_distances_m(x: FloatArray) -> FloatArray:
-    """(T, n, n) distances between every pair of UAVs (diagonal = inf)."""
-    p = x[..., :3]
-    d = np.sqrt(((p[:, :, None, :] - p[:, None, :, :]) ** 2).sum(-1))
-    idx = np.arange(p.shape[1])
-    d[:, idx, idx] = np.inf
-    return d
+#: Above this many UAVs, closest pairs come from a k-d tree instead of the full distance matrix.
+_DENSE_MAX_N = 48
+
+
+def closest_pair(p: FloatArray) -> tuple[float, int, int]:
+    """Closest pair among points (n, 3): (distance, i, j) with i < j; (inf, 0, 0) for fewer than two."""
+    n = p.shape[0]
+    if n < 2:
+        return float("inf"), 0, 0
+    if n <= _DENSE_MAX_N:
+        d = np.sqrt(((p[:, None, :] - p[None, :, :]) ** 2).sum(-1))
+        np.fill_diagonal(d, np.inf)
+        k = int(np.argmin(d))
+        i, j = divmod(k, n)
+        return float(d[i, j]), min(i, j), max(i, j)
+    from scipy.spatial import cKDTree
+
+    dd, ii = cKDTree(p).query(p, k=2)
+    i = int(np.argmin(dd[:, 1]))
+    j = int(ii[i, 1])
+    return float(dd[i, 1]), min(i, j), max(i, j)
+
+
+def closest_pairs(p: FloatArray) -> tuple[FloatArray, np.ndarray, np.ndarray]:
+    """Closest pair at every sample of p (T, n, 3): distances (T,), indices i (T,), j (T,)."""
+    t_n = p.shape[0]
+    n = p.shape[1]
+    if n < 2:
+        return np.full(t_n, np.inf), np.zeros(t_n, int), np.zeros(t_n, int)
+    if n <= _DENSE_MAX_N:
+        d = np.sqrt(((p[:, :, None, :] - p[:, None, :, :]) ** 2).sum(-1))
+        idx = np.arange(n)
+        d[:, idx, idx] = np.inf
+        flat = d.reshape(t_n, -1).argmin(axis=1)
+        i, j = np.divmod(flat, n)
+        return d.reshape(t_n, -1)[np.arange(t_n), flat], np.minimum(i, j), np.maximum(i, j)
+    out = [closest_pair(p[k]) for k in range(t_n)]
+    return np.array([o[0] for o in out]), np.array([o[1] for o in out]), np.array([o[2] for o in out])
+
+
+def nearest_neighbour_m(p: FloatArray) -> FloatArray:
+    """(T, n) distance from each UAV to its nearest other UAV."""
+    t_n, n = p.shape[0], p.shape[1]
+    if n < 2:
+        return np.full((t_n, n), np.inf)
+    if n <= _DENSE_MAX_N:
+        d = np.sqrt(((p[:, :, None, :] - p[:, None, :, :]) ** 2).sum(-1))
+        idx = np.arange(n)
+        d[:, idx, idx] = np.inf
+        return d.min(axis=2)
+    from scipy.spatial import cKDTree
+
+    return np.array([cKDTree(p[k]).query(p[k], k=2)[0][:, 1] for k in range(t_n)])
 
 
 def obstacle_wall_distance_m(terrain: Any, x: FloatArray) -> FloatArray | None:
@@ -131,10 +177,10 @@ def summarize(
 
     viol = bound_violation_m(res)
     over = overshoot_m(res, tol)
-    d = pair_distances_m(res.x)
-    min_d_t = d.min(axis=(1, 2))
-    k_min = int(np.argmin(min_d_t))
-    i_min, j_min = np.unravel_index(int(np.argmin(d[k_min])), d[k_min].shape)
+    dmin, pi, pj = closest_pairs(res.x[..., :3])
+    nn = nearest_neighbour_m(res.x[..., :3])
+    k_min = int(np.argmin(dmin))
+    i_min, j_min = int(pi[k_min]), int(pj[k_min])
     clearance = terrain.clearance_m(res.x[..., :3])
     wall = obstacle_wall_distance_m(terrain, res.x)
     ratio = accel_ratio(res.u_cmd_mps2, res.x[..., THETA], limits)
@@ -151,7 +197,7 @@ def summarize(
                 "formation_time_s": _r(t_f),
                 "max_bound_violation_m": _r(viol[:, f].max() if viol.size else 0.0),
                 "max_overshoot_m": _r(over[f].max()),
-                "min_separation_m": _r(d[:, i, :].min()),
+                "min_separation_m": _r(nn[:, i].min()),
                 "min_terrain_clearance_m": _r(clearance[:, i].min()),
                 "max_accel_ratio": _r(ratio[:, i].max()),
                 "max_raw_accel_ratio": _r(raw_ratio[:, i].max()),
@@ -180,11 +226,11 @@ def summarize(
         "max_bound_violation_m": _r(viol.max() if viol.size else 0.0),
         "bound_violation_time_s": _r(float(np.any(viol > 0, axis=(1, 2)).sum()) * scn.scenario.dt_s),
         "max_overshoot_m": _r(over.max() if over.size else 0.0),
-        "min_separation_m": _r(d.min()),
+        "min_separation_m": _r(dmin.min()),
         "min_separation_pair": [int(i_min), int(j_min)],
         "min_separation_t_s": _r(t[k_min]),
         "safety_distance_m": r_safe,
-        "safety_distance_kept": bool(d.min() >= r_safe),
+        "safety_distance_kept": bool(dmin.min() >= r_safe),
         "min_terrain_clearance_m": _r(clearance.min()),
         "min_terrain_clearance_uav": int(np.unravel_index(int(np.argmin(clearance)), clearance.shape)[1]),
         "min_obstacle_distance_m": _r(None if wall is None else float(wall.min())),

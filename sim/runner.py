@@ -13,13 +13,20 @@ from typing import Any
 
 import numpy as np
 
-from guidance.leader import LeaderReference, LeaderTrackingParams, StraightReference, leader_command
+from guidance.leader import (
+    LeaderReference,
+    LeaderTrackingParams,
+    ReferencePoint,
+    StraightReference,
+    leader_command,
+    sample_reference,
+)
 from guidance.performance import Funnel
 from guidance.ppfc import DsfcController, FormationController, PpfcController
-from guidance.relative import LeaderInfo, relative_state, skew
-from guidance.saturation import saturate
+from guidance.relative import LeaderInfo, relative_state
+from guidance.saturation import saturate, saturate_one
 from sim.frames import trajectory_rotation
-from sim.metrics import summarize
+from sim.metrics import closest_pair, closest_pairs, summarize
 from sim.model import SetpointSink, VehicleModel
 from sim.point_mass import PointMassModel
 from sim.results import SimResult
@@ -173,6 +180,7 @@ def _fly(
     rec_lo = np.empty((n_steps, nf, 3))
     rec_up = np.empty((n_steps, nf, 3))
     rec_f = np.zeros(n_steps, dtype=np.int16)
+    rec_w = np.zeros((n_steps, 2))  # leader theta_dot, psi_dot [rad/s] as broadcast
     extra: dict[str, FloatArray] = {}
 
     commands = list(mission.commands)
@@ -182,12 +190,15 @@ def _fly(
     ref_funnel: Funnel | None = None
     events: list[dict[str, Any]] = []
     outcome, detail, fault_uav = Outcome.COMPLETED, "", None
-    check_every = max(1, int(round(0.2 / dt)))  # early-stop checks; exact ones run after the loop
+    # early-stop checks only; the exact terrain/collision pass runs on every step after the loop
+    check_every = max(1, int(round((0.2 if n <= 48 else 1.0) / dt)))
     terrain = scn.terrain.build()
     coll = scn.formations.collision_distance_m
     v0 = scn.leader.speed_mps
     e_zero = np.zeros((nf, 3))
 
+    ref_p, ref_v, ref_a = sample_reference(mission.reference, np.arange(n_steps) * dt)
+    u_all = np.empty((n, 3))
     bar = _progress_bar(n_steps, scn.name) if progress else None
     wall0 = time.perf_counter()
     k_end = n_steps
@@ -196,10 +207,10 @@ def _fly(
         th_l, ps_l, v_l = float(x[0, THETA]), float(x[0, PSI]), float(x[0, V])
         c_l = trajectory_rotation(th_l, ps_l)
         vel_l = c_l[0] * v_l
-        ref = mission.reference.sample(t)
-        u_l = leader_command(ref, x[0, :3], vel_l, c_l, track, g)
-        u_l_sat = saturate(u_l[None, :], x[:1, THETA], limits)[0]
+        ref = ReferencePoint(ref_p[k], ref_v[k], ref_a[k])
+        u_all[0] = leader_command(ref, x[0, :3], vel_l, c_l, track, g)
         ct_l = math.cos(th_l)
+        u_l_sat = saturate_one(u_all[0], th_l, limits)
         leader = LeaderInfo(
             x[0, :3].copy(), v_l, th_l, ps_l, (u_l_sat[1] - g * ct_l) / v_l, -u_l_sat[2] / (v_l * ct_l), c_l
         )
@@ -215,25 +226,23 @@ def _fly(
         if next_cmd == 0:
             raise ScenarioError("schedule: no formation command at t = 0; add [[schedule]] t_s = 0.0")
         out = ctrl.step(t, dt, rel)
-        u_f = saturate(out.u_mps2, x[1:, THETA], limits)
+        u_all[1:] = out.u_mps2
+        u = saturate(u_all, x[:, THETA], limits)
         funnel = getattr(ctrl, "funnel", None) or ref_funnel
         assert funnel is not None
-        lo, up = funnel.bounds(t)
+        lo, up = funnel.bounds(t, out.varpi_m)
 
         rec_x[k] = x
-        rec_u[k, 0] = u_l_sat
-        rec_u[k, 1:] = u_f
-        rec_raw[k, 0] = u_l
-        rec_raw[k, 1:] = out.u_mps2
+        rec_u[k] = u
+        rec_raw[k] = u_all
         rec_e[k] = out.e1_m
         rec_lo[k] = lo
         rec_up[k] = up
         rec_f[k] = f_idx
-        rec_pd[k, 0] = ref.p_m
-        rec_pd[k, 1:] = x[0, :3] + slots @ c_l
-        rec_vd[k, 0] = ref.v_mps
-        rec_vd[k, 1:] = vel_l + (slots @ skew(leader.omega()).T) @ c_l
+        rec_w[k] = leader.theta_dot_rps, leader.psi_dot_rps
         if sinks:
+            desired_setpoints(rec_pd[k : k + 1], rec_vd[k : k + 1], rec_x[k : k + 1], rec_w[k : k + 1],
+                              ref_p[k : k + 1], ref_v[k : k + 1], slots[None])
             frame = SetpointFrame(t, rec_x[k], rec_u[k], rec_pd[k], rec_vd[k])
             for s in sinks:
                 s.send(frame)
@@ -255,7 +264,7 @@ def _fly(
         if k == n_steps - 1:
             break
         try:
-            x = vehicle.step(rec_u[k], dt)
+            x = vehicle.step(u, dt)
         except VehicleFault as fault:
             outcome, detail, fault_uav = fault.outcome, str(fault), fault.uav
             k_end = k + 1
@@ -267,6 +276,11 @@ def _fly(
     if bar is not None:
         bar.close()
 
+    if not sinks:
+        slots_k = np.stack([tables[names[i]] if i >= 0 else np.asarray(scn.initial_offsets_m(), float)
+                            for i in rec_f[:k_end]]) if nf else np.zeros((k_end, 0, 3))
+        desired_setpoints(rec_pd[:k_end], rec_vd[:k_end], rec_x[:k_end], rec_w[:k_end], ref_p[:k_end],
+                          ref_v[:k_end], slots_k)
     k_end, outcome, detail = _exact_outcome(rec_x[:k_end], terrain, coll, k_end, outcome, detail, dt)
     ks = slice(0, k_end)
     result = SimResult(
@@ -313,17 +327,39 @@ def _fly(
     return RunOutput(result, summary, scn, mission)
 
 
+def desired_setpoints(
+    p_des: FloatArray,
+    v_des: FloatArray,
+    x: FloatArray,
+    w: FloatArray,
+    ref_p: FloatArray,
+    ref_v: FloatArray,
+    slots: FloatArray,
+) -> None:
+    """Fill desired positions/velocities (T, n, 3): leader = its reference; follower = leader + C_L^T slot.
+
+    v_des of a follower is v_l + C_L^T (omega_L x slot), the velocity of its slot point (R4).
+    """
+    th, ps, v = x[:, 0, THETA], x[:, 0, PSI], x[:, 0, V]
+    c_l = trajectory_rotation(th, ps)  # (T, 3, 3)
+    st, ct = np.sin(th), np.cos(th)
+    om = np.stack([w[:, 1] * st, w[:, 1] * ct, w[:, 0]], axis=-1)  # (T, 3)
+    p_des[:, 0] = ref_p
+    v_des[:, 0] = ref_v
+    p_des[:, 1:] = x[:, :1, :3] + np.einsum("tfi,tij->tfj", slots, c_l)
+    wx = np.cross(om[:, None, :], slots)
+    v_des[:, 1:] = (c_l[:, 0, :] * v[:, None])[:, None, :] + np.einsum("tfi,tij->tfj", wx, c_l)
+
+
 def _exact_outcome(
     xs: FloatArray, terrain: Any, coll_m: float, k_end: int, outcome: Outcome, detail: str, dt_s: float
 ) -> tuple[int, Outcome, str]:
     """Re-check terrain and collisions at every step (the loop only checks periodically); earliest event wins."""
     clr = terrain.clearance_m(xs[..., :3])
     p = xs[..., :3]
-    d = np.sqrt(((p[:, :, None, :] - p[:, None, :, :]) ** 2).sum(-1))
-    idx = np.arange(p.shape[1])
-    d[:, idx, idx] = np.inf
+    dmin, pi, pj = closest_pairs(p)
     bad_t = np.flatnonzero(clr.min(axis=1) < 0)
-    bad_c = np.flatnonzero(d.min(axis=(1, 2)) < coll_m)
+    bad_c = np.flatnonzero(dmin < coll_m)
     first_t = int(bad_t[0]) if bad_t.size else k_end
     first_c = int(bad_c[0]) if bad_c.size else k_end
     k = min(first_t, first_c)
@@ -338,8 +374,8 @@ def _exact_outcome(
             f"({-clr[k, i]:.1f} m below the surface)"
         )
         return k + 1, Outcome.TERRAIN_STRIKE, msg
-    i, j = np.unravel_index(int(np.argmin(d[k])), d[k].shape)
-    msg = f"UAVs {i} and {j} came within {d[k, i, j]:.2f} m at t={k * dt_s:.2f} s (collision distance {coll_m:g} m)"
+    i, j = int(pi[k]), int(pj[k])
+    msg = f"UAVs {i} and {j} came within {dmin[k]:.2f} m at t={k * dt_s:.2f} s (collision distance {coll_m:g} m)"
     return k + 1, Outcome.COLLISION, msg
 
 
@@ -368,12 +404,9 @@ def _terrain_strike(terrain: Any, x: FloatArray) -> str:
 
 
 def _collision(x: FloatArray, dist_m: float) -> str:
-    p = x[:, :3]
-    d = np.sqrt(((p[:, None, :] - p[None, :, :]) ** 2).sum(-1))
-    np.fill_diagonal(d, np.inf)
-    if d.min() < dist_m:
-        i, j = np.unravel_index(int(np.argmin(d)), d.shape)
-        return f"UAVs {i} and {j} came within {d[i, j]:.2f} m (collision distance {dist_m:g} m)"
+    d, i, j = closest_pair(x[:, :3])
+    if d < dist_m:
+        return f"UAVs {i} and {j} came within {d:.2f} m (collision distance {dist_m:g} m)"
     return ""
 
 
