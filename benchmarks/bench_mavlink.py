@@ -1,7 +1,7 @@
 """MAVLink adapter speed: pack/send throughput, CPU share of a paced 7 UAV x 50 Hz stream, pacing jitter.
 
-Run: ``python benchmarks/bench_mavlink.py [--seconds 10]``. Prints figures and ratios against baselines measured
-in the same process (a bare ``socket.sendto`` of a pre-packed buffer; pymavlink's own encode+pack).
+Run: ``python benchmarks/bench_mavlink.py [--seconds 10]``. Prints figures and ratios against baselines
+measured in the same process (a bare ``socket.sendto`` of a pre-packed buffer; pymavlink's own encode+pack).
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ def formation(n: int, duration_s: float, dt: float = 0.025) -> SetpointBatch:
 
 
 def sink_socket() -> tuple[socket.socket, str]:
-    """A bound loopback UDP socket nobody reads (the kernel drops overflow; the sender's cost is unchanged)."""
+    """A bound loopback UDP socket nobody reads (the kernel drops overflow; the sender's cost is the same)."""
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
     return s, f"udpout:127.0.0.1:{s.getsockname()[1]}"
@@ -77,7 +77,8 @@ def main() -> None:
     base_send = rate(lambda: tx.sendto(pre, addr), 20000)
     base_pack = rate(lambda: msg.pack(mav), 20000)
     enc_pack = rate(
-        lambda: mav.set_attitude_target_encode(0, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5).pack(mav), 20000
+        lambda: mav.set_attitude_target_encode(0, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5).pack(mav),
+        20000,
     )
     mav_s = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
     mav_s.signing.secret_key, mav_s.signing.sign_outgoing = KEY, True
@@ -90,8 +91,9 @@ def main() -> None:
         for key in (None, KEY):
             cfg = MavlinkConfig(profile=prof, rate_hz=args.rate_hz)
             batch = formation(n, 20.0)
-            batch = SetpointBatch.from_arrays(batch.t_s, batch.x, batch.u_mps2, batch.p_des_m, batch.v_des_mps,
-                                              args.rate_hz)
+            batch = SetpointBatch.from_arrays(
+                batch.t_s, batch.x, batch.u_mps2, batch.p_des_m, batch.v_des_mps, args.rate_hz
+            )
             t0 = time.perf_counter()
             conv = convert(batch, cfg, ORIGIN)
             t_conv = time.perf_counter() - t0
@@ -103,9 +105,11 @@ def main() -> None:
                     tx.sendto(pkt.buf, addr)
                     n_msg += 1
             dt = time.perf_counter() - t0
-            print(f"adapter {prof:9s} {'signed  ' if key else 'unsigned'}: convert {t_conv / batch.n_samples * 1e6:6.1f}"
-                  f" us/tick ({n} UAVs), encode+pack+send {n_msg / dt:8.0f} msg/s = {n_msg / dt / base_send:.2f} x "
-                  "bare sendto")
+            print(
+                f"adapter {prof:9s} {'signed  ' if key else 'unsigned'}: convert "
+                f"{t_conv / batch.n_samples * 1e6:6.1f} us/tick ({n} UAVs), encode+pack+send "
+                f"{n_msg / dt:8.0f} msg/s = {n_msg / dt / base_send:.2f} x bare sendto"
+            )
     tx.close()
 
     print(f"\n== paced stream: {n} UAVs x {args.rate_hz:g} Hz, real time, {args.seconds:g} s window ==")
@@ -120,9 +124,11 @@ def main() -> None:
         fs.close()
         p50, p99, mx = rep.jitter_us()
         msg_rate = rep.packets / wall
-        print(f"{prof:9s} {'signed  ' if key else 'unsigned'}: {rep.packets} packets in {wall:.2f} s "
-              f"({msg_rate:.0f} msg/s), CPU {100 * cpu / wall:.2f} % of one core (target <= 5 %), "
-              f"tick lateness p50 {p50:.0f} us, p99 {p99:.0f} us, max {mx:.0f} us, late ticks {rep.late_ticks}")
+        print(
+            f"{prof:9s} {'signed  ' if key else 'unsigned'}: {rep.packets} packets in {wall:.2f} s "
+            f"({msg_rate:.0f} msg/s), CPU {100 * cpu / wall:.2f} % of one core (target <= 5 %), "
+            f"tick lateness p50 {p50:.0f} us, p99 {p99:.0f} us, max {mx:.0f} us, late ticks {rep.late_ticks}"
+        )
     rx.close()
 
 
