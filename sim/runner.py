@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -88,9 +89,22 @@ def build_model(scn: Scenario) -> VehicleModel:
     n = scn.n_followers + 1
     if scn.scenario.model == "point-mass":
         return PointMassModel(n, scn.g_mps2)
-    from sim.jsbsim_model import model_from_scenario  # 6-DOF fleet (issue 4); imports jsbsim
+    from sim.jsbsim_model import JsbsimFleetModel  # 6-DOF fleet; the only module importing jsbsim
 
-    return model_from_scenario(scn, n)
+    j = scn.jsbsim
+    return JsbsimFleetModel(
+        n,
+        aircraft=j.aircraft,
+        physics_hz=j.physics_hz,
+        origin=scn.geo_origin(),
+        wind_ned_mps=j.wind_ned_mps,
+        turbulence=j.turbulence,
+        turbulence_severity=j.turbulence_severity,
+        turbulence_wind_20ft_mps=j.turbulence_wind_20ft_mps,
+        g_mps2=scn.g_mps2,
+        aircraft_dirs=[Path(d) for d in j.aircraft_dirs] or None,
+        autopilot_hz=j.autopilot_hz,
+    )
 
 
 def initial_state(scn: Scenario, rng: np.random.Generator) -> FloatArray:

@@ -298,6 +298,19 @@ class PlannerSection(_Section):
     psi0_from_leader: bool = True
 
 
+class JsbsimSection(_Section):
+    """[jsbsim]: the 6-DOF fleet (used when scenario.model = "jsbsim" or --model jsbsim)."""
+
+    aircraft: str = "formflight_uav"
+    physics_hz: float = Field(default=120.0, ge=10, le=2000)
+    autopilot_hz: float = Field(default=40.0, gt=0)
+    wind_ned_mps: Vec3 = (0.0, 0.0, 0.0)
+    turbulence: Literal["none", "milspec"] = "none"
+    turbulence_severity: int = Field(default=3, ge=0, le=7)
+    turbulence_wind_20ft_mps: float = Field(default=7.5, ge=0, le=50)
+    aircraft_dirs: tuple[str, ...] = ()
+
+
 class OutputSection(_Section):
     """[output]: sampling of timeseries.csv and whether figures are drawn."""
 
@@ -318,6 +331,7 @@ class Scenario(_Section):
     limits: LimitsSection = LimitsSection()
     terrain: TerrainSection = TerrainSection()
     planner: PlannerSection = PlannerSection()
+    jsbsim: JsbsimSection = JsbsimSection()
     output: OutputSection = OutputSection()
 
     # ---- derived views -------------------------------------------------------------------------------------
@@ -466,6 +480,13 @@ class Scenario(_Section):
                     "move the command earlier or lengthen the run"
                 )
         dt = self.scenario.dt_s
+        if self.scenario.model == "jsbsim":
+            sub = dt * self.jsbsim.physics_hz
+            if abs(sub - round(sub)) > 1e-6 or round(sub) < 1:
+                raise ValueError(
+                    f"scenario.dt_s = {dt:g} s must be a whole number of JSBSim steps (jsbsim.physics_hz = "
+                    f"{self.jsbsim.physics_hz:g} Hz); use e.g. dt_s = {max(1, round(sub)) / self.jsbsim.physics_hz:g}"
+                )
         ratio = self.output.sample_dt_s / dt
         if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
             raise ValueError(
