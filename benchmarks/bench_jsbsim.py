@@ -1,0 +1,89 @@
+"""Benchmark: 7 JSBSim UAVs, bare JSBSim stepping vs the full fleet model (autopilot + property I/O).
+
+Both run in this process for the same simulated time at 120 Hz; printed: microseconds per 120 Hz tick,
+real-time factor (simulated / wall time) and the ratio full / bare. Targets (issue 4): full RTF >= 100x,
+ratio <= 2.0. The ratio compares figures measured seconds apart in one process, so machine load cancels
+mostly; absolute RTFs vary 30-50 % between runs on shared machines.
+
+Run:  python benchmarks/bench_jsbsim.py [--sim-s 60] [--repeats 3] [--aircraft formflight_uav]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from sim.frames import GeoOrigin
+from sim.jsbsim_model import JsbsimFleetModel
+from sim.state import THETA, V
+
+G = 9.8
+N_UAV = 7
+GUIDANCE_DT_S = 0.1
+
+
+def _fleet(aircraft: str, autopilot_hz: float) -> tuple[JsbsimFleetModel, np.ndarray]:
+    m = JsbsimFleetModel(N_UAV, aircraft=aircraft, origin=GeoOrigin(45.0, 7.0, 200.0), autopilot_hz=autopilot_hz)
+    x0 = np.zeros((N_UAV, 6))
+    x0[:, 0] = -30.0 * np.arange(N_UAV)
+    x0[:, 2] = 25.0 * np.arange(N_UAV)
+    x0[:, 1] = 400.0
+    x0[:, V] = 40.0
+    return m, m.reset(x0, np.tile([0.0, G, 0.0], (N_UAV, 1)), rng=np.random.default_rng(0))
+
+
+def bare_run(m: JsbsimFleetModel, sim_s: float) -> float:
+    """Wall time of run() on every instance for sim_s simulated seconds (controls frozen at trim)."""
+    runs = [f.run for f in m._fdms]
+    n = round(sim_s * m.physics_hz)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        for run in runs:
+            run()
+    return time.perf_counter() - t0
+
+
+def full_run(m: JsbsimFleetModel, x: np.ndarray, sim_s: float) -> float:
+    """Wall time of JsbsimFleetModel.step at 10 Hz guidance with gently manoeuvring commands."""
+    extra = np.zeros((N_UAV, 3))
+    extra[1::2, 2] = 2.0
+    extra[2::2, 2] = -2.0
+    t0 = time.perf_counter()
+    for _ in range(round(sim_s / GUIDANCE_DT_S)):
+        u = extra.copy()
+        u[:, 0] += G * np.sin(x[:, THETA]) + 0.2 * (40.0 - x[:, V])
+        u[:, 1] += G * np.cos(x[:, THETA]) - 0.4 * x[:, V] * x[:, THETA]
+        x = m.step(u, GUIDANCE_DT_S)
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sim-s", type=float, default=60.0)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--aircraft", default="formflight_uav")
+    ap.add_argument("--autopilot-hz", type=float, nargs="*", default=[40.0, 60.0, 120.0])
+    args = ap.parse_args()
+    ticks = args.sim_s * 120.0
+    print(f"{N_UAV} x {args.aircraft}, {args.sim_s:g} s simulated at 120 Hz, guidance 10 Hz, "
+          f"median of {args.repeats}")
+    print(f"{'variant':<26}{'us/tick':>10}{'RTF':>10}{'ratio':>8}")
+    for hz in args.autopilot_hz:
+        bare, full = [], []
+        for _ in range(args.repeats):
+            m, x = _fleet(args.aircraft, hz)
+            full.append(full_run(m, x, args.sim_s))
+            m2, _ = _fleet(args.aircraft, hz)
+            bare.append(bare_run(m2, args.sim_s))
+            m.close()
+            m2.close()
+        b, f = statistics.median(bare), statistics.median(full)
+        print(f"{'bare JSBSim run()':<26}{b / ticks * 1e6:>10.1f}{args.sim_s / b:>9.0f}x{'':>8}")
+        print(f"{f'full, autopilot {hz:g} Hz':<26}{f / ticks * 1e6:>10.1f}{args.sim_s / f:>9.0f}x{f / b:>8.2f}")
+
+
+if __name__ == "__main__":
+    main()
