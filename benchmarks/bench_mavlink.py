@@ -112,6 +112,27 @@ def main() -> None:
             )
     tx.close()
 
+    print("\n== live sink (MavlinkSink.send per 40 Hz guidance step, unpaced, 25 Hz stream) ==")
+    from sim.mavlink import MavlinkSink
+    from sim.state import SetpointFrame
+
+    b = formation(n, 20.0)
+    frames = [
+        SetpointFrame(float(b.t_s[k]), b.x[k], b.u_mps2[k], b.p_des_m[k], b.v_des_mps[k])
+        for k in range(b.n_samples)
+    ]
+    for prof in ("ardupilot", "raw"):
+        sink = MavlinkSink(ep, ORIGIN, n, MavlinkConfig(profile=prof), speed=None)
+        c0 = time.process_time()
+        for f in frames:
+            sink.send(f)
+        cpu = time.process_time() - c0
+        sink.close()
+        print(
+            f"{prof:9s}: {cpu / len(frames) * 1e6:6.1f} us CPU per guidance step ({sink.report.ticks} of "
+            f"{len(frames)} steps streamed) = {100 * cpu / b.t_s[-1]:.2f} % of one core at real time"
+        )
+
     print(f"\n== paced stream: {n} UAVs x {args.rate_hz:g} Hz, real time, {args.seconds:g} s window ==")
     for prof, key in (("ardupilot", None), ("ardupilot", KEY), ("raw", KEY)):
         cfg = MavlinkConfig(profile=prof, rate_hz=args.rate_hz)
