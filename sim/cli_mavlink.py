@@ -282,7 +282,10 @@ def _run_scenario_source(path: Path) -> tuple[Any, GeoOrigin]:
     except (ScenarioError, FileNotFoundError) as exc:
         _fail(f"{path}: not a run directory, and as a scenario: {exc}")
     click.echo(f"running scenario {path} before streaming ...", err=True)
-    out = run_scenario(scn)
+    try:
+        out = run_scenario(scn)
+    except ScenarioError as exc:
+        _fail(str(exc))
     return out.result, scn.geo_origin()
 
 
@@ -351,6 +354,12 @@ def stream_cmd(
         _fail(str(exc))
     ids = cfg.source_sysids(result.n_uav)
     where = ", ".join(endpoints)
+    if not wait_heartbeat and any(e.strip().lower().startswith(("udpin:", "udp:")) for e in endpoints):
+        click.echo(
+            "note: udpin endpoints send nothing until the vehicle (or MAVProxy) has sent a packet; "
+            "add --wait-heartbeat to start only once it has",
+            err=True,
+        )
     try:
         if wait_heartbeat:
             click.echo(
