@@ -1,0 +1,32 @@
+"""``formflight reproduce``: the paper's experiments and a table of paper vs formflight numbers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+
+@click.command("reproduce")
+@click.option("--out", "out_dir", type=click.Path(path_type=Path), default=Path("runs/reproduction"),
+              show_default=True, help="Output directory.")
+@click.option("--dt", "dt_s", type=click.FloatRange(min=0.0005, max=0.05), default=None,
+              help="Guidance/integration step for every run [s] (default: the scenarios' 0.025 s).")
+@click.option("--figures/--no-figures", default=True, show_default=True)
+def reproduce(out_dir: Path, dt_s: float | None, figures: bool) -> None:
+    """Run the paper's experiments; write reproduction.json, reproduction.md, the runs and the figures."""
+    from sim.cli import fail
+    from sim.outputs import OutputError, check_out_dir
+    from sim.reproduce import write_reproduction
+
+    try:
+        check_out_dir(out_dir)
+        rows = write_reproduction(out_dir, dt_s, figures)
+    except OutputError as exc:
+        fail(str(exc))
+        return
+    for r in rows:
+        mark = " - " if r.within is None else ("ok " if r.within else "NO ")
+        click.echo(f"{mark} {r.id:4s} {r.item}: paper {r.paper} | ours {r.ours} {r.unit}")
+    judged = [r for r in rows if r.within is not None]
+    click.echo(f"{sum(r.within for r in judged)} of {len(judged)} within tolerance -> {out_dir}/reproduction.md")
