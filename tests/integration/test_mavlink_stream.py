@@ -167,8 +167,7 @@ def test_rates_within_5_percent() -> None:
         ts = np.array(
             [t for t, m in msgs if m.get_srcSystem() == sid and m.get_type() == "SET_ATTITUDE_TARGET"]
         )
-        rate = (ts.size - 1) / (ts[-1] - ts[0])
-        assert rate == pytest.approx(50.0 * 4.0, rel=0.05)
+        assert _rate_hz(ts) == pytest.approx(50.0 * 4.0, rel=0.05)
     # heartbeat: 1 Hz of wall time on a longer, slower stream of a single UAV
     cfg1 = MavlinkConfig(profile="px4", rate_hz=20.0)
     rx = Receiver()
@@ -179,7 +178,13 @@ def test_rates_within_5_percent() -> None:
         fs.close()
     hb = np.array([t for t, m in rx.stop() if m.get_type() == "HEARTBEAT"])
     assert hb.size == 3
-    assert np.diff(hb).mean() == pytest.approx(1.0, rel=0.05)
+    assert _rate_hz(hb) == pytest.approx(1.0, rel=0.05)
+
+
+def _rate_hz(arrival_s: np.ndarray) -> float:
+    """Rate from a least-squares fit of arrival time against message index (one late wake-up cannot skew it)."""
+    k = np.arange(arrival_s.size)
+    return float(1.0 / np.polyfit(k, arrival_s, 1)[0])
 
 
 def test_signed_stream_verifies_and_wrong_or_missing_key_rejected() -> None:
