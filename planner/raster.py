@@ -113,44 +113,39 @@ class HeightRaster:
         return lv.lower[i, j]
 
 
-def _smooth_heights(terrain: TerrainMap, xs: FloatArray, zs: FloatArray) -> tuple[FloatArray, float]:
-    """Smooth terrain (base, peaks; no cylinders) on the grid xs x zs, peaks evaluated in local patches.
+def _smooth_heights(terrain: TerrainMap, xs: FloatArray, zs: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Upper and lower bounds of the smooth terrain (base, peaks; no cylinders) at the nodes xs x zs.
 
-    Returns the (nx, nz) node heights and the truncation error bound [m].
+    Peaks are evaluated only in local patches; outside, each contributes at most PEAK_TRUNCATION_M (upper bound)
+    and at least 0 (lower bound, for positive heights). Returns (upper, lower), each (nx, nz) [m].
     """
-    smooth = dataclasses.replace(terrain, cylinders=(), peaks=())
-    if terrain.base is None:
-        h = np.zeros((xs.size, zs.size))
-    else:
-        h = smooth.height_m(xs[:, None], zs[None, :])
-    trunc = 0.0
-    if terrain.peaks:
-        acc = np.zeros_like(h) if terrain.peaks_combine == "sum" else None
-        dx = xs[1] - xs[0]
-        for p in terrain.peaks:
-            if p.height_m <= PEAK_TRUNCATION_M:
-                continue
-            r = math.sqrt(math.log(p.height_m / PEAK_TRUNCATION_M))
-            i0 = max(0, int(np.searchsorted(xs, p.x_m - r * p.sigma_x_m)) - 1)
-            i1 = min(xs.size, int(np.searchsorted(xs, p.x_m + r * p.sigma_x_m)) + 1)
-            j0 = max(0, int(np.searchsorted(zs, p.z_m - r * p.sigma_z_m)) - 1)
-            j1 = min(zs.size, int(np.searchsorted(zs, p.z_m + r * p.sigma_z_m)) + 1)
-            if i0 >= i1 or j0 >= j1:
-                continue
-            u = ((xs[i0:i1] - p.x_m) / p.sigma_x_m) ** 2
-            v = ((zs[j0:j1] - p.z_m) / p.sigma_z_m) ** 2
-            g = p.height_m * np.exp(-u)[:, None] * np.exp(-v)[None, :]
-            if acc is None:
-                np.maximum(h[i0:i1, j0:j1], g, out=h[i0:i1, j0:j1])
-            else:
-                acc[i0:i1, j0:j1] += g
-        del dx
-        if acc is not None:
-            h = np.maximum(h, acc)
-            trunc = PEAK_TRUNCATION_M * len(terrain.peaks)
+    base = dataclasses.replace(terrain, cylinders=(), peaks=())
+    b = np.zeros((xs.size, zs.size)) if terrain.base is None else base.height_m(xs[:, None], zs[None, :])
+    if not terrain.peaks:
+        return b, b
+    layer = np.zeros_like(b)
+    add = terrain.peaks_combine == "sum"
+    for p in terrain.peaks:
+        if p.height_m <= PEAK_TRUNCATION_M:
+            continue
+        r = math.sqrt(math.log(p.height_m / PEAK_TRUNCATION_M))
+        i0 = max(0, int(np.searchsorted(xs, p.x_m - r * p.sigma_x_m)) - 1)
+        i1 = min(xs.size, int(np.searchsorted(xs, p.x_m + r * p.sigma_x_m)) + 1)
+        j0 = max(0, int(np.searchsorted(zs, p.z_m - r * p.sigma_z_m)) - 1)
+        j1 = min(zs.size, int(np.searchsorted(zs, p.z_m + r * p.sigma_z_m)) + 1)
+        if i0 >= i1 or j0 >= j1:
+            continue
+        u = ((xs[i0:i1] - p.x_m) / p.sigma_x_m) ** 2
+        v = ((zs[j0:j1] - p.z_m) / p.sigma_z_m) ** 2
+        g = p.height_m * np.exp(-u)[:, None] * np.exp(-v)[None, :]
+        if add:
+            layer[i0:i1, j0:j1] += g
         else:
-            trunc = PEAK_TRUNCATION_M
-    return h, trunc
+            np.maximum(layer[i0:i1, j0:j1], g, out=layer[i0:i1, j0:j1])
+    trunc = PEAK_TRUNCATION_M * (len(terrain.peaks) if add else 1)
+    upper = np.maximum(b, layer + trunc)
+    lower = b if any(p.height_m < 0 for p in terrain.peaks) else np.maximum(b, layer)
+    return upper, lower
 
 
 def _block(a: FloatArray, op: np.ufunc) -> FloatArray:
@@ -190,10 +185,10 @@ def build_raster(terrain: TerrainMap, cell_m: float, pad_m: float, top_cell_m: f
     nz = int(math.ceil((z_hi - z_lo) / cell_m))
     xs = x_lo + cell_m * np.arange(nx + 1)
     zs = z_lo + cell_m * np.arange(nz + 1)
-    h, trunc = _smooth_heights(terrain, xs, zs)
-    margin = curvature_margin_m(terrain, cell_m) + trunc + 1e-9 * (1.0 + float(np.max(np.abs(h))))
-    cmax = np.maximum(np.maximum(h[:-1, :-1], h[1:, :-1]), np.maximum(h[:-1, 1:], h[1:, 1:])) + margin
-    cmin = np.minimum(np.minimum(h[:-1, :-1], h[1:, :-1]), np.minimum(h[:-1, 1:], h[1:, 1:])) - margin
+    hu, hl = _smooth_heights(terrain, xs, zs)
+    margin = curvature_margin_m(terrain, cell_m) + 1e-9 * (1.0 + float(np.max(np.abs(hu))))
+    cmax = np.maximum(np.maximum(hu[:-1, :-1], hu[1:, :-1]), np.maximum(hu[:-1, 1:], hu[1:, 1:])) + margin
+    cmin = np.minimum(np.minimum(hl[:-1, :-1], hl[1:, :-1]), np.minimum(hl[:-1, 1:], hl[1:, 1:])) - margin
     levels = [RasterLevel(cell_m, _pair_max(cmax), cmin)]
     c = cell_m
     while c < top_cell_m and min(cmax.shape) > 2:

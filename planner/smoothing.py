@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.interpolate import BSpline
+from scipy.interpolate import BSpline, CubicSpline
 
 from guidance.leader import ReferencePoint
 
@@ -58,11 +58,12 @@ class SmoothedPath:
         speed = np.linalg.norm(self.d1(u), axis=1)
         s = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(u))])
         self._u, self._s = u, s
+        self._u_of_s = CubicSpline(s, u)  # smooth inverse: velocities stay consistent with positions
         self.length_m = float(s[-1])
 
     def u_of_s(self, s_m: FloatArray) -> FloatArray:
         """Spline parameter at arc lengths s (clipped to [0, length])."""
-        return np.interp(np.clip(s_m, 0.0, self.length_m), self._s, self._u)
+        return np.clip(self._u_of_s(np.clip(s_m, 0.0, self.length_m)), 0.0, 1.0)
 
     def s_of_u(self, u: FloatArray) -> FloatArray:
         """Arc length [m] at spline parameters u."""
@@ -88,7 +89,9 @@ class SmoothedPath:
         for q in np.atleast_2d(points_m):
             d = np.linalg.norm(p[lo:] - q, axis=1)
             j = lo + int(np.argmin(d))
-            out.append(s[j])
+            fine = np.linspace(max(0.0, s[j] - spacing_m), min(self.length_m, s[j] + spacing_m), 201)
+            pf = self.spline(self.u_of_s(fine))
+            out.append(float(fine[int(np.argmin(np.linalg.norm(pf - q, axis=1)))]))
             lo = j
         return np.array(out)
 

@@ -1,0 +1,180 @@
+"""Sparse A* planner: paper example (gap vs detour), constraints on every leg, monotonicity in c, failures."""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from planner.footprint import FormationShape, bruteforce_margin_m
+from planner.maps import random_map
+from planner.plan import (
+    PAPER_F1_OFFSETS_M,
+    PAPER_F2_OFFSETS_M,
+    PAPER_KW,
+    Plan,
+    PlannerConfig,
+    plan_leader_path,
+    plan_paper_example,
+)
+from planner.sparse_astar import REASONS, PlanningError
+from planner.terrain import Cylinder, TerrainMap, default_map
+
+F1 = FormationShape.of(PAPER_F1_OFFSETS_M)
+F2 = FormationShape.of(PAPER_F2_OFFSETS_M)
+GAP_CENTRE = np.array([1000.0, 1000.0])
+
+
+@functools.lru_cache(maxsize=8)
+def _paper(c: float) -> Plan:
+    return plan_paper_example(cfg=PlannerConfig(cost_c_m=c))
+
+
+def _passes_gap(plan: Plan) -> bool:
+    """True when some leg passes within 60 m of the gap centre (between the two cylinders)."""
+    for leg in plan.legs:
+        a, b = np.array(leg.start_m)[[0, 2]], np.array(leg.end_m)[[0, 2]]
+        t = np.clip(np.dot(GAP_CENTRE - a, b - a) / np.dot(b - a, b - a), 0, 1)
+        if np.linalg.norm(a + t * (b - a) - GAP_CENTRE) < 60.0:
+            return True
+    return False
+
+
+def test_c0_goes_through_the_gap_with_f2() -> None:
+    p = _paper(0.0)
+    assert _passes_gap(p)
+    assert p.n_f2_legs >= 1
+    assert [leg.raw_formation for leg in p.legs] == [1, 1, 1, 2, 1, 1, 1]  # reconstruction prototype
+    assert p.length_m == pytest.approx(2828.4, abs=1.0)
+    # F2 commanded at the start of the leg before the gap leg (20 s), F1 at the end of the gap leg (40 s)
+    assert [f for _, f in p.formation_commands] == [2, 1]
+    assert [t for t, _ in p.formation_commands] == pytest.approx([20.0, 40.0], abs=0.1)
+
+
+def test_c400_detours_in_f1() -> None:
+    p = _paper(400.0)
+    assert not _passes_gap(p)
+    assert p.n_f2_legs == 0
+    assert p.formation_commands == ()
+    assert 3000.0 < p.length_m < 3400.0
+
+
+def test_length_ratio_within_paper_band() -> None:
+    ratio = _paper(0.0).length_m / _paper(400.0).length_m
+    assert 0.80 <= ratio <= 0.92  # paper 0.859, reconstruction prototype 0.891
+
+
+def test_increasing_c_never_increases_f2_legs() -> None:
+    counts = [_paper(c).n_f2_legs for c in (0.0, 100.0, 200.0, 400.0)]
+    assert all(a >= b for a, b in zip(counts, counts[1:], strict=False))
+    assert counts[0] >= 1 and counts[-1] == 0
+
+
+def _assert_constraints(plan: Plan, terrain: TerrainMap, cfg: PlannerConfig, r_safe: float) -> None:
+    eps = 1e-6
+    prev_th = cfg.theta0_rad
+    prev_ps = plan.extra["psi0_rad"]
+    for leg in plan.legs:
+        p0, p1 = np.array(leg.start_m), np.array(leg.end_m)
+        d = p1 - p0
+        th = math.asin(d[1] / np.linalg.norm(d))
+        ps = math.atan2(-d[2], d[0])
+        assert abs(th) <= cfg.theta_max_rad + eps
+        assert abs(th - prev_th) <= plan.dtheta_step_rad + eps
+        assert abs((ps - prev_ps + math.pi) % (2 * math.pi) - math.pi) <= plan.dpsi_step_rad + eps
+        assert np.linalg.norm(d) <= plan.step_m * cfg.goal_radius_factor + eps
+        for q in (p0, p1):
+            assert terrain.x_range_m[0] - eps <= q[0] <= terrain.x_range_m[1] + eps
+            assert terrain.z_range_m[0] - eps <= q[2] <= terrain.z_range_m[1] + eps
+            assert q[1] <= cfg.y_max_m + eps
+        shape = F1 if leg.raw_formation == 1 else F2
+        margin = bruteforce_margin_m(terrain, shape, p0, th, ps, float(np.linalg.norm(d)), r_safe, spacing_m=2.5)
+        assert margin > 0.0, f"leg {leg.index} pierces the terrain by {-margin:.2f} m"
+        prev_th, prev_ps = th, ps
+    assert plan.legs[-1].raw_formation == 1
+    assert np.allclose(plan.waypoints_m[0], cfg.start_m) and np.allclose(plan.waypoints_m[-1], cfg.goal_m)
+
+
+@pytest.mark.parametrize("c", [0.0, 400.0])
+def test_paper_plans_satisfy_constraints(c: float) -> None:
+    _assert_constraints(_paper(c), default_map(), PlannerConfig(cost_c_m=c), PAPER_KW["safety_distance_m"])
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 10_000), c=st.sampled_from([0.0, 400.0]))
+def test_random_map_plans_satisfy_constraints(seed: int, c: float) -> None:
+    """Property: on random maps every planned leg respects turn, climb, bounds and footprint clearance."""
+    tm = random_map(np.random.default_rng(seed), size_m=2000.0, n_obstacles=6, cylinder_fraction=0.5,
+                    clear_points_m=((0.0, 0.0), (2000.0, 2000.0)), clear_radius_m=200.0)
+    cfg = PlannerConfig(cost_c_m=c, max_expansions=6000, footprint_raster_m=5.0, closed_xyz_m=40.0)
+    try:
+        plan = plan_leader_path(tm, cfg, f1_offsets_m=PAPER_F1_OFFSETS_M, f2_offsets_m=PAPER_F2_OFFSETS_M,
+                                **PAPER_KW)
+    except PlanningError as exc:
+        assert exc.reason in {"blocked", "expansion_limit"}
+        return
+    _assert_constraints(plan, tm, cfg, PAPER_KW["safety_distance_m"])
+
+
+def _plan(tm: TerrainMap, **kw: object) -> Plan:
+    return plan_leader_path(tm, PlannerConfig(**kw), f1_offsets_m=PAPER_F1_OFFSETS_M,  # type: ignore[arg-type]
+                            f2_offsets_m=PAPER_F2_OFFSETS_M, **PAPER_KW)
+
+
+def _reason(tm: TerrainMap, **kw: object) -> PlanningError:
+    with pytest.raises(PlanningError) as info:
+        _plan(tm, **kw)
+    err = info.value
+    assert err.reason in REASONS
+    assert "\n" not in str(err) and len(str(err)) > 20
+    return err
+
+
+def test_start_inside_cylinder() -> None:
+    tm = TerrainMap(base=None, cylinders=(Cylinder(20.0, 20.0, 50.0, 300.0),))
+    assert _reason(tm).reason == "start_in_terrain"
+
+
+def test_goal_inside_cylinder() -> None:
+    tm = TerrainMap(base=None, cylinders=(Cylinder(1980.0, 1980.0, 50.0, 300.0),))
+    assert _reason(tm).reason == "goal_in_terrain"
+
+
+def test_start_and_goal_out_of_bounds() -> None:
+    tm = TerrainMap(base=None)
+    assert _reason(tm, start_m=(-10.0, 100.0, 0.0)).reason == "start_out_of_bounds"
+    assert _reason(tm, goal_m=(2000.0, 500.0, 2000.0)).reason == "goal_out_of_bounds"
+
+
+def test_goal_walled_off_is_blocked() -> None:
+    wall = tuple(Cylinder(600.0, z, 60.0, 1000.0) for z in np.arange(-40.0, 1100.0, 100.0))
+    tm = TerrainMap(base=None, cylinders=wall, x_range_m=(0.0, 1000.0), z_range_m=(0.0, 1000.0))
+    err = _reason(tm, goal_m=(1000.0, 100.0, 1000.0), m_psi=1, y_max_m=150.0, closed_xyz_m=60.0,
+                  closed_angle_rad=math.radians(15.0))
+    assert err.reason == "blocked"
+
+
+def test_expansion_limit() -> None:
+    err = _reason(default_map(), cost_c_m=400.0, max_expansions=50)
+    assert err.reason == "expansion_limit"
+    assert "max_expansions=50" in str(err)
+
+
+def test_step_override_changes_leg_length() -> None:
+    p = _plan(TerrainMap(base=None), step_m=200.0)
+    assert p.step_m == 200.0
+    assert all(leg.length_m <= 300.0 + 1e-6 for leg in p.legs)
+    assert [leg.length_m for leg in p.legs[:-1]] == pytest.approx([200.0] * (len(p.legs) - 1))
+
+
+def test_config_validation_names_the_field() -> None:
+    with pytest.raises(ValueError, match="cost_c_m"):
+        PlannerConfig(cost_c_m=-1.0)
+    with pytest.raises(ValueError, match="theta_max_rad"):
+        PlannerConfig(theta_max_rad=2.0)
+    with pytest.raises(ValueError, match="start_m"):
+        PlannerConfig(start_m=(0.0, 1.0))  # type: ignore[arg-type]
