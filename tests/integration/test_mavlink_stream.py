@@ -182,7 +182,7 @@ def test_rates_within_5_percent() -> None:
 
 
 def _rate_hz(arrival_s: np.ndarray) -> float:
-    """Rate from a least-squares fit of arrival time against message index (one late wake-up cannot skew it)."""
+    """Rate from a least-squares fit of arrival time against index (one late wake-up cannot skew it)."""
     k = np.arange(arrival_s.size)
     return float(1.0 / np.polyfit(k, arrival_s, 1)[0])
 
