@@ -17,7 +17,6 @@ import click
 
 from sim.frames import GeoOrigin
 from sim.mavlink import (
-    PROFILE_DOC,
     PROFILES,
     AttitudeMapping,
     Envelope,
@@ -31,7 +30,10 @@ from sim.mavlink import (
 )
 from sim.mavlink.stream import FormationStreamer
 
-_PROFILE_HELP = "; ".join(f"{k}: {v.split(':')[0]}" for k, v in PROFILE_DOC.items())
+_PROFILE_HELP = (
+    "ardupilot: ArduPlane GUIDED attitude+thrust and speed/altitude commands; px4: PX4 fixed-wing offboard "
+    "position; px4-attitude: PX4 offboard attitude+thrust; raw: LOCAL_NED position+velocity+acceleration"
+)
 
 
 def _fail(msg: str, code: int = 2) -> None:
