@@ -57,6 +57,37 @@ def plot_trajectories_3d(path: Path, run: Any, *, terrain: Any = None, plan_xyz:
     return _save(fig, path)
 
 
+def plot_trajectories_top(path: Path, run: Any, *, terrain: Any = None) -> str:
+    """Top view (x north up the page is the paper's x; z east) of every UAV over the terrain contours."""
+    res = run.result
+    terrain = terrain if terrain is not None else run.scenario.terrain.build()
+    x = res.x
+    pad = 120.0
+    x_lo, x_hi = x[..., 0].min() - pad, x[..., 0].max() + pad
+    z_lo, z_hi = x[..., 2].min() - pad, x[..., 2].max() + pad
+    gx = np.linspace(x_lo, x_hi, 240)
+    gz = np.linspace(z_lo, z_hi, 240)
+    X, Z = np.meshgrid(gx, gz)
+    H = terrain.height_m(X, Z)
+    fig, ax = plt.subplots(figsize=(7.5, 6.5))
+    cs = ax.contourf(X, Z, H, levels=20, cmap="terrain", alpha=0.8)
+    fig.colorbar(cs, ax=ax, label="terrain height / m")
+    for i in range(res.n_uav):
+        ax.plot(x[:, i, 0], x[:, i, 2], color="k" if i == 0 else COLORS[i % 10], lw=1.2 if i else 1.8,
+                label="leader" if i == 0 else f"F{i}")
+    for ev in res.events:
+        k = min(int(round(ev["t_s"] / max(res.t_s[1] - res.t_s[0], 1e-9))), len(res.t_s) - 1) if len(res.t_s) > 1 else 0
+        ax.plot(x[k, 0, 0], x[k, 0, 2], "^", color="r" if ev["formation"] != res.formation_names[0] else "k", ms=9)
+        ax.annotate(f"{ev['formation']} @ {ev['t_s']:.0f} s", (x[k, 0, 0], x[k, 0, 2]), fontsize=8,
+                    xytext=(6, 6), textcoords="offset points")
+    ax.set_xlabel("x / m")
+    ax.set_ylabel("z / m")
+    ax.set_aspect("equal")
+    ax.set_title(f"{run.scenario.name}: top view ({run.summary['controller'].upper()}, {run.summary['model']})")
+    ax.legend(fontsize=7, loc="best")
+    return _save(fig, path)
+
+
 def plot_errors(path: Path, run: Any) -> str:
     """Each follower's error per axis with its prescribed envelope (paper Figs. 12-14, 21-22)."""
     res = run.result
@@ -152,6 +183,7 @@ def run_figures(out: Path, run: Any, companion: Any = None) -> list[str]:
     """Every figure of a run; returns the file names written."""
     names = [
         plot_trajectories_3d(out / "trajectories_3d.png", run),
+        plot_trajectories_top(out / "trajectories_top.png", run),
         plot_errors(out / "errors.png", run),
         plot_states(out / "states.png", run),
         plot_accels(out / "accels.png", run),
