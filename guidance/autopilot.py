@@ -3,14 +3,15 @@
 The layer that lets the paper's point-mass guidance fly a 6-DOF airframe. Vectorised over the fleet (arrays of
 n aircraft), pure numpy, no simulator import. Chain (shared docs, jsbsim-autopilot-mavlink.md section C):
 
-1. lift-vector inversion (:func:`guidance.attitude.bank_and_load_factor`): (a_y, a_z) -> bank phi_c, load factor n_c,
-   clamped to the airframe's bank and load-factor limits (the direction of the lift vector is kept);
+1. lift-vector inversion (:func:`guidance.attitude.bank_and_load_factor`): (a_y, a_z) -> bank phi_c, clamped to
+   the bank limit; load factor n_c = a_y / (g cos(phi)) at the measured bank (equal to |(a_y, a_z)|/g once the
+   bank is reached; keeps the vertical-plane force right while rolling), clamped to the load-factor limits;
 2. normal channel: q_c = (g/V)(n_c - cos(gamma) cos(phi)) + k_n (g/V)(n_c - Nz), elevator = trim + feedforward per g
    + PI on the pitch-rate error (plus a load-factor term);
 3. lateral channel: p_c = k_phi (phi_c - phi), limited; aileron = trim + FF p_c + PI on the roll-rate error;
 4. yaw: coordinated-turn yaw rate r_c = (g/V) sin(phi) cos(theta) and sideslip feedback -> rudder;
-5. speed/energy: V_ref integrates the commanded dV/dt = a_x - g sin(gamma); throttle = trim
-   + K_ff (a_x - a_x_trim)/g + PI on (V_ref - V).
+5. speed/energy: V_ref integrates the commanded dV/dt = a_x - g sin(gamma); thrust command = trim
+   + K_ff (a_x - a_x_trim)/g + PI on (V_ref - V); below idle it deploys the speed brake (if configured).
 
 Gains are scheduled with (V_sched / V_air)^k (k from the configuration); integrators use conditional integration
 (frozen while the output saturates in the error's direction) plus a clamp. Every airframe-specific number (signs,
@@ -31,6 +32,10 @@ import numpy.typing as npt
 from guidance.attitude import bank_and_load_factor
 
 FloatArray = npt.NDArray[np.float64]
+
+#: Above this bank angle the load-factor floor is at least _BANKED_N_MIN (blended from wings level).
+_PUSH_BANK_RAD = math.radians(15.0)
+_BANKED_N_MIN = 0.2
 
 #: Rows of the measurement block passed to :meth:`FleetAutopilot.step`, shape (N_MEAS, n_uav).
 M_VAIR, M_VG, M_GAMMA, M_PHI, M_THETA, M_P, M_Q, M_R, M_NZ, M_BETA = range(10)
@@ -96,6 +101,7 @@ class AutopilotParams:
     speed_kp: float
     speed_ki: float
     speed_imax: float
+    speed_brake_per_throttle: float
     # command shaping
     pitch_n_tau_s: float
     # trim feedforward tables (from JSBSim trims of the airframe): the autopilot adds the change of the
@@ -131,6 +137,8 @@ class AutopilotParams:
         for name in positive:
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"autopilot {name}={getattr(self, name)} must be > 0; fix it in autopilot.toml")
+        if not -1.0 <= self.load_factor_min <= 1.0:
+            raise ValueError(f"autopilot load_factor_min={self.load_factor_min} must lie in [-1, 1] g")
         if not self.bank_max_rad < math.radians(85.0):
             raise ValueError(f"autopilot bank_max={math.degrees(self.bank_max_rad):.1f} deg must be < 85 deg")
         for lo, hi in (("load_factor_min", "load_factor_max"), ("elevator_min", "elevator_max"),
@@ -144,7 +152,7 @@ class AutopilotParams:
             raise ValueError(f"autopilot pitch_n_tau_s={self.pitch_n_tau_s} must be > 0 (0.1-0.2 s typical)")
         for name in ("roll_kp", "roll_ki", "roll_ff", "roll_imax", "pitch_kp", "pitch_ki", "pitch_imax",
                      "pitch_k_n", "pitch_k_nz", "yaw_k_r", "yaw_k_beta", "speed_k_ff_per_g", "speed_kp",
-                     "speed_ki", "speed_imax", "speed_ref_lead_max_mps", "load_factor_min"):
+                     "speed_ki", "speed_imax", "speed_ref_lead_max_mps", "speed_brake_per_throttle"):
             if getattr(self, name) < 0.0:
                 raise ValueError(f"autopilot {name}={getattr(self, name)} must be >= 0 (signs go in [signs])")
 
@@ -243,11 +251,14 @@ class FleetAutopilot:
         self._k_i_buf = np.ones((3, n_uav))
         self._ki = np.array([[params.pitch_ki], [params.roll_ki], [params.speed_ki]])
         self._imax = np.array([[params.pitch_imax], [params.roll_imax], [params.speed_imax]])
-        self._lo = np.array([[params.elevator_min], [params.aileron_min], [params.throttle_min]])
+        # the speed channel's range extends below idle into the speed brake (if the airframe has one)
+        brake_range = 1.0 / params.speed_brake_per_throttle if params.speed_brake_per_throttle > 0 else 0.0
+        self._lo = np.array([[params.elevator_min], [params.aileron_min], [params.throttle_min - brake_range]])
         self._hi = np.array([[params.elevator_max], [params.aileron_max], [params.throttle_max]])
         self._v_ref = z.copy()
         self._thr = z.copy()
         self._n_f = np.ones(n_uav)
+        self._cos_bank_max = math.cos(params.bank_max_rad)
         self._tab_v = np.array(params.trim_speeds_mps)
         self._tab_thr = np.array(params.trim_throttle)
         self._tab_elev = np.array(params.trim_elevator)
@@ -292,7 +303,8 @@ class FleetAutopilot:
 
         Returns
         -------
-        (4, n_uav) normalised commands: elevator, aileron, rudder, throttle (a new array).
+        (5, n_uav) normalised commands: elevator, aileron, rudder, throttle, speed brake (0..1; zero unless
+        the configuration has ``speed_brake_per_throttle`` > 0 and the speed loop wants less than idle thrust).
         """
         # Written for few small-array numpy calls: at n = 7 each call costs about as much as the arithmetic.
         p = self.params
@@ -306,9 +318,17 @@ class FleetAutopilot:
         phi = meas[M_PHI]
 
         # 1. lift-vector inversion and envelope limits (clamping n keeps the lift direction)
-        phi_c, n_c = bank_and_load_factor(u_cmd_mps2, g)
+        phi_c, _ = bank_and_load_factor(u_cmd_mps2, g)
         phi_c = mn(mx(phi_c, -p.bank_max_rad), p.bank_max_rad)
-        n_c = mn(mx(n_c, p.load_factor_min), p.load_factor_max)
+        # load factor for the commanded vertical-plane component at the CURRENT bank: while the aircraft rolls
+        # into a turn, n = |(a_y, a_z)|/g along a still-level lift vector would climb it (n -> hypot once the
+        # bank is reached); this keeps a_y right during the roll and leaves the lateral lag to the roll loop
+        cos_phi = np.cos(phi)
+        n_c = u_cmd_mps2[:, 1] / (g * mx(cos_phi, self._cos_bank_max))
+        # negative lift is only for wings-level push-overs: banked, it would push the wrong way sideways
+        bank = mn(mx(np.abs(phi_c), np.abs(phi)) * (1.0 / _PUSH_BANK_RAD), 1.0)
+        n_lo = p.load_factor_min + (mx(p.load_factor_min, _BANKED_N_MIN) - p.load_factor_min) * bank
+        n_c = mn(mx(n_c, n_lo), p.load_factor_max)
         # first-order shaping of the load-factor demand: the bare airframe's short period is lightly damped
         # (zeta ~ 0.4) and a step in n_c would overshoot by ~20 %
         self._n_f = n_c = self._n_f + (n_c - self._n_f) * min(1.0, dt_s / p.pitch_n_tau_s)
@@ -317,7 +337,7 @@ class FleetAutopilot:
 
         # 2. normal channel: pitch-rate demand from the load-factor demand
         n_err = n_c - meas[M_NZ]
-        q_c = g_over_v * (n_c - np.cos(meas[M_GAMMA]) * np.cos(phi) + p.pitch_k_n * n_err)
+        q_c = g_over_v * (n_c - np.cos(meas[M_GAMMA]) * cos_phi + p.pitch_k_n * n_err)
         q_c = mn(mx(q_c, -p.pitch_rate_max_radps), p.pitch_rate_max_radps)
         e_q = q_c - meas[M_Q] + p.pitch_k_nz * n_err
         # 3. lateral channel: roll-rate demand from the bank error
@@ -361,13 +381,15 @@ class FleetAutopilot:
         yaw_right = p.yaw_k_r * (r_c - meas[M_R]) + p.yaw_k_beta * meas[M_BETA]
         rud = mn(mx(trim.rudder + p.rudder_yaw_right_sign * sched * yaw_right, p.rudder_min), p.rudder_max)
 
-        # throttle slew limit (motor spool-up)
+        # thrust below idle goes to the speed brake; throttle slew limit (motor spool-up)
+        thrust = clipped[2]
         step_max = p.throttle_rate_per_s * dt_s
-        self._thr = self._thr + mn(mx(clipped[2] - self._thr, -step_max), step_max)
+        self._thr = self._thr + mn(mx(mx(thrust, p.throttle_min) - self._thr, -step_max), step_max)
 
-        res = np.empty((4, self.n_uav))
+        res = np.empty((5, self.n_uav))
         res[0] = clipped[0]
         res[1] = clipped[1]
         res[2] = rud
         res[3] = self._thr
+        res[4] = mx(p.throttle_min - thrust, 0.0) * p.speed_brake_per_throttle
         return res

@@ -266,7 +266,7 @@ class JsbsimFleetModel:
         self._ctrl_nodes = [self._node(pm, name) for name in jp.CONTROL_PROPS for pm in pms]
         self._runs = [f.run for f in self._fdms]
         self._fast = np.zeros((len(_FAST_LAYOUT), n_uav))
-        self._ctrl = np.zeros((4, n_uav))
+        self._ctrl = np.zeros((jp.N_CONTROLS, n_uav))
         self._x = np.zeros((n_uav, 6))
         self._telemetry: Telemetry | None = None
         self._ready = False
@@ -352,7 +352,8 @@ class JsbsimFleetModel:
                               enumerate(("elevator", "aileron", "rudder", "throttle", "pitch_trim"))}
         self.trim_alpha_rad = self._fast[F_ALPHA].copy()
         self.autopilot.reset(ff, x[:, V], self._fast[F_VT].copy())
-        self._ctrl[:] = trims[:4]
+        self._ctrl[:] = 0.0
+        self._ctrl[:4] = trims[:4]
         self._x = x
         self._telemetry = None
         self._ready = True

@@ -61,9 +61,10 @@ ELEVATOR_CMD = "fcs/elevator-cmd-norm"
 AILERON_CMD = "fcs/aileron-cmd-norm"
 RUDDER_CMD = "fcs/rudder-cmd-norm"
 THROTTLE_CMD = "fcs/throttle-cmd-norm"
+SPEEDBRAKE_CMD = "fcs/speedbrake-cmd-norm"  # a standard JSBSim FCS property; models without a brake ignore it
 PITCH_TRIM_CMD = "fcs/pitch-trim-cmd-norm"
 #: autopilot output row order (guidance.autopilot.FleetAutopilot.step) -> property
-CONTROL_PROPS = (ELEVATOR_CMD, AILERON_CMD, RUDDER_CMD, THROTTLE_CMD)
+CONTROL_PROPS = (ELEVATOR_CMD, AILERON_CMD, RUDDER_CMD, THROTTLE_CMD, SPEEDBRAKE_CMD)
 
 # ---- state reads: (property, factor to SI) ----------------------------------------------------------------
 #: read every autopilot period (sim.jsbsim_model arranges them in the autopilot's measurement layout)
@@ -94,6 +95,7 @@ S_LAT, S_LON, S_HSL, S_HAGL = range(len(SLOW_READS))
 
 #: normalised command readbacks written by the trim (feedforward capture)
 TRIM_READS = (ELEVATOR_CMD, AILERON_CMD, RUDDER_CMD, THROTTLE_CMD, PITCH_TRIM_CMD)
+N_CONTROLS = len(CONTROL_PROPS)
 
 
 def ft_from_m(x_m: float) -> float:

@@ -17,7 +17,9 @@
         - the motor/propeller model is replaced by a smooth, monotonic thrust force
           T = 160 N * throttle * (1 - V/100 m/s): a propeller table windmills at part throttle and JSBSim's trim
           cannot handle it (see shared docs, JSBSim issue 1440). Static thrust/weight = 1.2.
-        - control surfaces limited to +-30 deg with 300 deg/s rate limits.
+        - control surfaces limited to +-30 deg with 300 deg/s rate limits;
+        - a speed brake (split flaperons), dCD = 0.12 at full deployment (fcs/speedbrake-cmd-norm 0..1), so the
+          aircraft can decelerate at about 0.6 g at 40 m/s instead of 0.18 g with idle thrust.
   Sign conventions (Beard & McLain): +elevator = trailing edge down = nose down; +aileron = roll right;
   +rudder = yaw left. The autopilot reads these from aircraft/formflight_uav/autopilot.toml.
   Coordinates: JSBSim structural frame (x aft, y right, z up) in metres; CG, aero reference point and
@@ -169,6 +171,15 @@
     <output> fcs/rudder-pos-rad </output>
    </actuator>
   </channel>
+  <channel name="Speedbrake">
+   <!-- split flaperons ("crow") used as a drag device: the autopilot's only way to decelerate faster than drag -->
+   <actuator name="fcs/speedbrake-actuator">
+    <input> fcs/speedbrake-cmd-norm </input>
+    <rate_limit> 2.0 </rate_limit>
+    <clipto> <min> 0 </min> <max> 1 </max> </clipto>
+    <output> fcs/speedbrake-pos-norm </output>
+   </actuator>
+  </channel>
   <channel name="Drag">
    <fcs_function name="fcs/elevator-abs-rad">
     <function> <abs> <property> fcs/elevator-pos-rad </property> </abs> </function>
@@ -317,6 +328,13 @@
     <product>
      <property> aero/qbar-psf </property> <property> metrics/Sw-sqft </property>
      <property> aero/beta-rad </property> <property> aero/beta-rad </property> <value> 0.2 </value>
+    </product>
+   </function>
+   <function name="aero/force/drag_speedbrake">
+    <description> Drag of the deployed speed brake, dCD = 0.12 at full deflection (formflight assumption) </description>
+    <product>
+     <property> aero/qbar-psf </property> <property> metrics/Sw-sqft </property>
+     <property> fcs/speedbrake-pos-norm </property> <value> 0.12 </value>
     </product>
    </function>
    <function name="aero/force/drag_de">

@@ -180,3 +180,14 @@ def test_fleet_step_equals_single_aircraft_steps() -> None:
         for i, s in enumerate(singles):
             np.testing.assert_allclose(out[:, i], s.step(u[i : i + 1], meas[:, i : i + 1], 1 / 40)[:, 0],
                                        rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_hard_deceleration_uses_the_speed_brake_only_where_configured(name: str) -> None:
+    ap = _autopilot(name, 1)
+    out = ap.step(np.array([[-0.8 * G, G, 0.0]]), _level_meas(1), 1 / 40)
+    assert out[3, 0] < 0.3  # throttle reduced (slew-limited) toward idle
+    if ap.params.speed_brake_per_throttle > 0:
+        assert 0.0 < out[4, 0] <= 1.0 + 1e-12
+    else:
+        assert out[4, 0] == 0.0
