@@ -92,9 +92,17 @@ def _config_options(f: Callable[..., Any]) -> Callable[..., Any]:
         click.option(
             "--thrust-cruise",
             type=float,
-            default=0.5,
+            default=0.239,
             show_default=True,
-            help="thrust that holds level cruise (a_x = 0)",
+            help="thrust that holds level cruise (a_x = 0); a real ArduPlane: TRIM_THROTTLE / 100",
+        ),
+        click.option(
+            "--ax-per-thrust",
+            "ax_per_thrust_mps2",
+            type=float,
+            default=7.1,
+            show_default=True,
+            help="specific force per unit thrust [m/s^2] (max thrust / mass)",
         ),
         click.option(
             "--px4-frame",
@@ -150,7 +158,9 @@ def _build_config(kw: dict[str, Any]) -> tuple[MavlinkConfig, bytes | None]:
             px4_frame=5 if kw["px4_frame"] == "amsl" else 6,
             px4_lookahead_s=kw["px4_lookahead_s"],
             envelope=env,
-            mapping=AttitudeMapping(thrust_cruise=kw["thrust_cruise"]),
+            mapping=AttitudeMapping(
+                thrust_cruise=kw["thrust_cruise"], ax_per_thrust_mps2=kw["ax_per_thrust_mps2"]
+            ),
         )
     except ValueError as exc:
         _fail(str(exc))

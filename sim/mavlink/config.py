@@ -90,35 +90,46 @@ class Envelope:
 class AttitudeMapping:
     """How a trajectory-frame specific force becomes (roll, pitch, thrust) for the attitude profiles.
 
-    roll  = phi from :func:`guidance.attitude.bank_and_load_factor` (lift-vector inversion).
+    roll  = phi from :func:`guidance.attitude.bank_and_load_factor` (lift-vector inversion), n its load factor.
     pitch = gamma + pitch_lead_s * gamma_dot_cmd + alpha_est * cos(phi), with
-            gamma_dot_cmd = (a_y - g cos gamma) / V (the point-mass flight-path rate the command asks for) and
-            alpha_est = alpha_1g_rad * n * (alpha_ref_speed_mps / V)^2 (lift coefficient ~ n / V^2).
-    thrust = thrust_cruise + (1 - thrust_cruise) * a_req / ax_full_mps2   for a_req >= 0,
-             thrust_cruise * (1 + a_req / ax_idle_mps2)                   for a_req < 0,
-            with a_req = a_x + induced_drag_mps2 * (n^2 - 1) (induced drag grows with the load factor).
+            gamma_dot_cmd = (a_y - g cos gamma) / V (the flight-path rate the command asks for) and
+            alpha_est = alpha_0_rad + (alpha_1g_rad - alpha_0_rad) * n * (alpha_ref_speed_mps / V)^2
+            (lift coefficient ~ n / V^2, linear lift curve through the zero-lift body angle alpha_0).
+    thrust = thrust_cruise + (a_x + induced_drag_mps2 * (n^2 - 1)) / ax_per_thrust_mps2
+            (thrust_cruise holds level flight at a_x = 0; induced drag grows with n^2).
+
+    Defaults are formflight_uav's JSBSim trims at 40 m/s, 500 m (alpha 0.27 deg at 1 g, -2.5 deg zero-lift
+    from the 30/40 m/s trims, throttle 0.239, dT/dthrottle 96 N over 13.5 kg = 7.1 m/s^2). For a real vehicle
+    use its TRIM_THROTTLE / 100 and max thrust / mass.
     """
 
-    thrust_cruise: float = 0.5
-    ax_full_mps2: float = 3.0
-    ax_idle_mps2: float = 1.5
-    induced_drag_mps2: float = 0.4
-    alpha_1g_rad: float = math.radians(2.0)
+    thrust_cruise: float = 0.239
+    ax_per_thrust_mps2: float = 7.1
+    induced_drag_mps2: float = 0.3
+    alpha_0_rad: float = math.radians(-2.5)
+    alpha_1g_rad: float = math.radians(0.27)
     alpha_ref_speed_mps: float = 40.0
     pitch_lead_s: float = 1.0
     g_mps2: float = 9.8
 
     def __post_init__(self) -> None:
         if not 0.0 < self.thrust_cruise < 1.0:
-            raise _bad("AttitudeMapping.thrust_cruise", self.thrust_cruise, "must lie in (0, 1)", "e.g. 0.5")
-        for name in ("ax_full_mps2", "ax_idle_mps2", "alpha_ref_speed_mps", "g_mps2"):
+            raise _bad("AttitudeMapping.thrust_cruise", self.thrust_cruise, "must lie in (0, 1)", "e.g. 0.24")
+        for name in ("ax_per_thrust_mps2", "alpha_ref_speed_mps", "g_mps2"):
             v = getattr(self, name)
             if not v > 0.0:
                 raise _bad(f"AttitudeMapping.{name}", v, "must be > 0", "give a positive value")
-        for name in ("induced_drag_mps2", "alpha_1g_rad", "pitch_lead_s"):
+        for name in ("induced_drag_mps2", "pitch_lead_s"):
             v = getattr(self, name)
             if not v >= 0.0:
                 raise _bad(f"AttitudeMapping.{name}", v, "must be >= 0", "give 0 or a positive value")
+        if not -0.5 < self.alpha_0_rad <= self.alpha_1g_rad < 0.5:
+            raise _bad(
+                "AttitudeMapping.alpha_0_rad/alpha_1g_rad",
+                (self.alpha_0_rad, self.alpha_1g_rad),
+                "must satisfy -0.5 < alpha_0 <= alpha_1g < 0.5 rad",
+                "alpha_0 is the zero-lift body angle, alpha_1g the 1 g angle at alpha_ref_speed_mps",
+            )
 
 
 def _check_id(name: str, v: int, lo: int) -> None:

@@ -216,15 +216,11 @@ def attitude_demand(
     v = np.maximum(batch.x[..., V], 1.0)
     gamma = batch.x[..., THETA]
     gamma_dot = (u[..., 1] - m.g_mps2 * np.cos(gamma)) / v
-    alpha = m.alpha_1g_rad * n_load * (m.alpha_ref_speed_mps / v) ** 2
+    alpha = m.alpha_0_rad + (m.alpha_1g_rad - m.alpha_0_rad) * n_load * (m.alpha_ref_speed_mps / v) ** 2
     pitch = gamma + m.pitch_lead_s * gamma_dot + alpha * np.cos(phi)
     pitch = _clip("pitch", pitch, env.pitch_min_rad, env.pitch_max_rad, mask, masks)
     a_req = u[..., 0] + m.induced_drag_mps2 * (n_load**2 - 1.0)
-    thrust = np.where(
-        a_req >= 0.0,
-        m.thrust_cruise + (1.0 - m.thrust_cruise) * a_req / m.ax_full_mps2,
-        m.thrust_cruise * (1.0 + a_req / m.ax_idle_mps2),
-    )
+    thrust = m.thrust_cruise + a_req / m.ax_per_thrust_mps2
     thrust = _clip("thrust", thrust, env.thrust_min, env.thrust_max, mask, masks)
     yaw = wrap_pi(np.asarray(course_from_psi(batch.x[..., PSI])))
     return phi, pitch, yaw, thrust

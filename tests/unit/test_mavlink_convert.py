@@ -231,3 +231,17 @@ def test_signing_keys(tmp_path) -> None:  # type: ignore[no-untyped-def]
         load_signing_key(tmp_path / "missing")
     with pytest.raises(SigningKeyError, match="ASCII"):
         key_from_passphrase("pässword")
+
+
+def test_default_mapping_matches_formflight_uav_trims() -> None:
+    """Level 1 g flight: the pitch estimate reproduces the JSBSim trim alpha of formflight_uav at 30 and 40 m/s
+    (aircraft/formflight_uav/autopilot.toml [trim]: alpha 2.435 and 0.273 deg), thrust its trim throttle at 40."""
+    cfg = MavlinkConfig(profile="ardupilot")
+    for v, alpha_deg in ((30.0, 2.435), (40.0, 0.273)):
+        c = convert(_batch(v=v), cfg, ORIGIN)
+        assert math.degrees(float(c.pitch_rad[0, 0])) == pytest.approx(alpha_deg, abs=0.1)
+    c = convert(_batch(v=40.0), cfg, ORIGIN)
+    assert float(c.thrust[0, 0]) == pytest.approx(0.239, abs=1e-9)
+    # a 60 deg banked 2 g turn asks for more thrust (induced drag) and more pitch than level flight
+    t = convert(_batch(v=40.0, u=(0.0, G, G * math.sqrt(3))), cfg, ORIGIN)
+    assert float(t.thrust[0, 0]) > 0.239 and float(t.pitch_rad[0, 0]) > float(c.pitch_rad[0, 0])
