@@ -50,9 +50,13 @@ def cli() -> None:
 @click.argument("scenario", required=False)
 @click.option("--controller", type=click.Choice(["ppfc", "dsfc"]), help="Formation controller (overrides the file).")
 @click.option("--model", type=click.Choice(["point-mass", "jsbsim"]), help="Vehicle model (overrides the file).")
-@click.option("--out", "out_dir", type=click.Path(path_type=Path), help="Output directory [runs/<scenario>-<controller>-<model>].")
+@click.option(
+    "--out", "out_dir", type=click.Path(path_type=Path), help="Output directory [runs/<scenario>-<controller>-<model>]."
+)
 @click.option("--seed", type=click.IntRange(min=0), help="Random seed (overrides the file).")
-@click.option("--duration", "duration_s", type=click.FloatRange(min=0, min_open=True), help="Simulated time [s] (overrides).")
+@click.option(
+    "--duration", "duration_s", type=click.FloatRange(min=0, min_open=True), help="Simulated time [s] (overrides)."
+)
 @click.option("--figures/--no-figures", default=None, help="Draw the PNG figures [from the file: output.figures].")
 @click.option(
     "--compare-controller/--no-compare-controller",
@@ -195,7 +199,9 @@ def describe(scn: Scenario) -> list[str]:
             if a != b and scn.formation(a).contains(scn.formation(b)):
                 dd, i, j = transition_clearance_m(scn.formation(a), scn.formation(b))
                 lines.append(f"          {b} lies inside {a} (R31); {a}<->{b} transition clearance >= {dd:.1f} m")
-    lines.append(f"          safety distance {scn.safety_distance_m:g} m, formed within {scn.formations.formed_tolerance_m:g} m")
+    lines.append(
+        f"          safety distance {scn.safety_distance_m:g} m, formed within {scn.formations.formed_tolerance_m:g} m"
+    )
     for e in scn.schedule:
         lines.append(f"schedule  t={e.t_s:g} s -> {e.formation}")
     if c.type == "ppfc":
@@ -215,7 +221,9 @@ def describe(scn: Scenario) -> list[str]:
             )
     else:
         d = c.dsfc.params()
-        lines.append(f"controller DSFC ({c.dsfc.preset}) k1={d.k1_per_s:g} 1/s k3={d.k3_per_s:g} 1/s tau2={d.tau2_s:g} s")
+        lines.append(
+            f"controller DSFC ({c.dsfc.preset}) k1={d.k1_per_s:g} 1/s k3={d.k3_per_s:g} 1/s tau2={d.tau2_s:g} s"
+        )
     lim = scn.limits
     lines.append(f"limits    n_x={lim.nx_max:g} n_y={lim.ny_max:g} n_z={lim.nz_max:g} ({lim.saturation})")
     lines.append(f"terrain   {scn.terrain.map}")
@@ -293,9 +301,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 - last resort: one line, no traceback unless asked
         if os.environ.get("FORMFLIGHT_DEBUG"):
             raise
-        click.echo(
-            f"formflight: error: {type(exc).__name__}: {exc} (set FORMFLIGHT_DEBUG=1 for a traceback)", err=True
-        )
+        click.echo(f"formflight: error: {type(exc).__name__}: {exc} (set FORMFLIGHT_DEBUG=1 for a traceback)", err=True)
         return EXIT_BAD_RUN
     return EXIT_OK
 

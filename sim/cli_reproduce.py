@@ -8,10 +8,21 @@ import click
 
 
 @click.command("reproduce")
-@click.option("--out", "out_dir", type=click.Path(path_type=Path), default=Path("runs/reproduction"),
-              show_default=True, help="Output directory.")
-@click.option("--dt", "dt_s", type=click.FloatRange(min=0.0005, max=0.05), default=None,
-              help="Guidance/integration step for every run [s] (default: the scenarios' 0.025 s).")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(path_type=Path),
+    default=Path("runs/reproduction"),
+    show_default=True,
+    help="Output directory.",
+)
+@click.option(
+    "--dt",
+    "dt_s",
+    type=click.FloatRange(min=0.0005, max=0.05),
+    default=None,
+    help="Guidance/integration step for every run [s] (default: the scenarios' 0.025 s).",
+)
 @click.option("--figures/--no-figures", default=True, show_default=True)
 def reproduce(out_dir: Path, dt_s: float | None, figures: bool) -> None:
     """Run the paper's experiments; write reproduction.json, reproduction.md, the runs and the figures."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from sim.integrate import rk4_step
-from sim.state import PSI, THETA, V, FloatArray, Telemetry
+from sim.state import PSI, THETA, FloatArray, Telemetry, V
 
 
 def point_mass_rhs(x: FloatArray, u: FloatArray, g_mps2: float) -> FloatArray:

@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import math
 import time
-from pathlib import Path
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -32,7 +32,7 @@ from sim.model import SetpointSink, VehicleModel
 from sim.point_mass import PointMassModel
 from sim.results import SimResult
 from sim.scenario import Scenario, ScenarioError, with_overrides
-from sim.state import PSI, THETA, V, FloatArray, Outcome, SetpointFrame, VehicleFault
+from sim.state import PSI, THETA, FloatArray, Outcome, SetpointFrame, V, VehicleFault
 
 #: A run is declared diverged when a follower's formation error exceeds this [m].
 DIVERGENCE_ERROR_M = 2000.0
