@@ -100,3 +100,14 @@ def test_funnel_reset_option_reopens_violated_channels():
     t, e, (lo, up), _ = fly(ctrl, [(-35, 0, 0)], [(-60, 0, 0)], duration_s=15)
     assert np.all(np.isfinite(e))
     assert settle(t, e) < 15
+
+
+def test_cross_term_keeps_longitudinal_20m_error_inside_envelope():
+    """Reconstruction 12: e_x0 = 20 m marginally violates the funnel; the cross term -R eps fixes it (6.23 s)."""
+    t, e, (lo, up), _ = fly(PpfcController(PpfcParams()), [(-40, 0, 0)], [(-60, 0, 0)], duration_s=15)
+    plain_violation = float(np.max(np.maximum(e - up, lo - e)))
+    t, e, (lo, up), _ = fly(PpfcController(PpfcParams(cross_term=True)), [(-40, 0, 0)], [(-60, 0, 0)],
+                            duration_s=15)
+    assert np.all(e >= lo - 1e-9) and np.all(e <= up + 1e-9)
+    assert plain_violation > 0.0
+    assert 5.5 <= settle(t, e) <= 7.5
