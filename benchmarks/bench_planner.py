@@ -1,0 +1,238 @@
+"""Planner benchmark: sparse A* planning time and path length vs baselines measured in the same process.
+
+Cases: the default map (c = 0 through the gap, c = 400 detour; target <= 50 ms median each) and a generated
+20 km x 20 km map with 100 obstacles (target <= 1 s). Baselines, given the SAME footprint clearance test
+(Formation 1 on every edge, |theta| <= theta_max; they cannot switch formations):
+
+- OMPL RRT* (the optional ``ompl`` wheel), with the sparse A*'s own time and 10x that time as budget;
+- a plain 3-D grid A* (26-connected, 50 m x 25 m x 50 m cells), always run on the default map.
+
+Run:  python benchmarks/bench_planner.py [--repeat 7] [--no-big] [--no-ompl]
+"""
+
+from __future__ import annotations
+
+import argparse
+import heapq
+import math
+import statistics
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from planner.footprint import FootprintChecker, FormationShape
+from planner.maps import benchmark_map
+from planner.plan import PAPER_F1_OFFSETS_M, PAPER_F2_OFFSETS_M, PAPER_KW, Plan, PlannerConfig, plan_leader_path
+from planner.terrain import TerrainMap, default_map
+
+F1 = FormationShape.of(PAPER_F1_OFFSETS_M)
+THETA_MAX = math.radians(15.0)
+
+
+def sparse(tm: TerrainMap, cfg: PlannerConfig) -> Plan:
+    return plan_leader_path(tm, cfg, f1_offsets_m=PAPER_F1_OFFSETS_M, f2_offsets_m=PAPER_F2_OFFSETS_M, **PAPER_KW)
+
+
+def edge_ok_fn(checker: FootprintChecker, y_max: float) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """Batched edge test shared by the baselines: F1 footprint of the straight leg p0 -> p1 clears the terrain."""
+
+    def ok(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
+        d = p1 - p0
+        n = np.linalg.norm(d, axis=1)
+        th = np.arcsin(np.clip(d[:, 1] / np.maximum(n, 1e-12), -1, 1))
+        ps = np.arctan2(-d[:, 2], d[:, 0])
+        good = (np.abs(th) <= THETA_MAX + 1e-9) & (p1[:, 1] <= y_max)
+        out = np.zeros(p0.shape[0], dtype=bool)
+        idx = np.flatnonzero(good)
+        if idx.size:
+            out[idx] = checker.safe(F1, p0[idx], th[idx], ps[idx], n[idx])
+        return out
+
+    return ok
+
+
+def grid_astar(tm: TerrainMap, start: np.ndarray, goal: np.ndarray, checker: FootprintChecker,
+               cell: tuple[float, float, float] = (50.0, 25.0, 50.0), y_max: float = 400.0,
+               max_expansions: int = 200_000) -> tuple[float, float, int]:
+    """Plain 26-connected grid A* with the F1 edge test: (length_m, time_s, expansions); nan length on failure."""
+    t0 = time.perf_counter()
+    ok = edge_ok_fn(checker, y_max)
+    c = np.array(cell)
+    lo = np.array([tm.x_range_m[0], 0.0, tm.z_range_m[0]])
+    hi = np.array([tm.x_range_m[1], y_max, tm.z_range_m[1]])
+    s_idx = tuple(np.rint((start - lo) / c).astype(int))
+    g_idx = tuple(np.rint((goal - lo) / c).astype(int))
+    nmax = np.floor((hi - lo) / c).astype(int)
+    moves = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)])
+    move_len = np.linalg.norm(moves * c, axis=1)
+
+    def pos(ix: tuple[int, int, int]) -> np.ndarray:
+        return lo + np.array(ix) * c
+
+    gpos = pos(g_idx)
+    g_best = {s_idx: 0.0}
+    heap = [(float(np.linalg.norm(pos(s_idx) - gpos)), 0.0, s_idx)]
+    closed: set[tuple[int, int, int]] = set()
+    exp = 0
+    while heap and exp < max_expansions:
+        _, g, node = heapq.heappop(heap)
+        if node in closed:
+            continue
+        closed.add(node)
+        exp += 1
+        if node == g_idx:
+            return g, time.perf_counter() - t0, exp
+        nb = np.array(node) + moves
+        inb = np.all((nb >= 0) & (nb <= nmax), axis=1)
+        nb, ml = nb[inb], move_len[inb]
+        p0 = np.broadcast_to(pos(node), nb.shape).astype(float)
+        p1 = lo + nb * c
+        good = ok(p0, p1)
+        for q, m in zip(map(tuple, nb[good].tolist()), ml[good].tolist(), strict=True):
+            gq = g + m
+            if q not in closed and gq < g_best.get(q, math.inf):
+                g_best[q] = gq
+                heapq.heappush(heap, (gq + float(np.linalg.norm(pos(q) - gpos)), gq, q))
+    return math.nan, time.perf_counter() - t0, exp
+
+
+def ompl_rrtstar(tm: TerrainMap, start: np.ndarray, goal: np.ndarray, checker: FootprintChecker, budget_s: float,
+                 seed: int, y_max: float = 400.0, step_m: float = 400.0) -> tuple[float, float]:
+    """OMPL RRT* in (x, y, z) with the F1 footprint edge test: (length_m or nan, wall time s)."""
+    from ompl import base as ob
+    from ompl import geometric as og
+    from ompl import util as ou
+
+    ou.setLogLevel(ou.LogLevel.LOG_NONE)
+    ou.RNG.setSeed(seed)
+    ok = edge_ok_fn(checker, y_max)
+    space = ob.RealVectorStateSpace(3)
+    b = ob.RealVectorBounds(3)
+    for i, (lo_, hi_) in enumerate(((tm.x_range_m[0], tm.x_range_m[1]), (0.0, y_max),
+                                     (tm.z_range_m[0], tm.z_range_m[1]))):
+        b.setLow(i, lo_)
+        b.setHigh(i, hi_)
+    space.setBounds(b)
+    si = ob.SpaceInformation(space)
+    si.setStateValidityChecker(lambda s: True)  # all the clearance is in the edge (leg footprint) test
+
+    class FootprintMotion(ob.MotionValidator):  # type: ignore[misc]
+        def checkMotion(self, s1, s2, *args):  # noqa: N802 - OMPL API
+            p0 = np.array([[s1[0], s1[1], s1[2]]])
+            p1 = np.array([[s2[0], s2[1], s2[2]]])
+            return bool(ok(p0, p1)[0])
+
+    mv = FootprintMotion(si)
+    si.setMotionValidator(mv)
+    si.setup()
+    s, g = si.allocState(), si.allocState()
+    for i in range(3):
+        s[i] = float(start[i])
+        g[i] = float(goal[i])
+    pdef = ob.ProblemDefinition(si)
+    pdef.setStartAndGoalStates(s, g, 1.0)
+    pdef.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
+    planner = og.RRTstar(si)
+    planner.setProblemDefinition(pdef)
+    planner.setRange(step_m)
+    planner.setup()
+    t0 = time.perf_counter()
+    solved = planner.solve(budget_s)
+    dt = time.perf_counter() - t0
+    if not solved or not pdef.hasExactSolution():
+        return math.nan, dt
+    return float(pdef.getSolutionPath().length()), dt
+
+
+def _median_plan(tm: TerrainMap, cfg: PlannerConfig, repeat: int) -> tuple[Plan, float]:
+    times = []
+    plan = None
+    for _ in range(repeat):
+        plan = sparse(tm, cfg)
+        times.append(plan.planning_time_s)
+    assert plan is not None
+    return plan, statistics.median(times)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--no-big", action="store_true", help="skip the 20 km map")
+    ap.add_argument("--no-ompl", action="store_true", help="skip the OMPL RRT* baseline")
+    ap.add_argument("--seeds", type=int, default=3, help="RRT* seeds per budget")
+    args = ap.parse_args()
+    try:
+        import ompl  # noqa: F401
+
+        have_ompl = not args.no_ompl
+    except ImportError:
+        have_ompl = False
+        print("ompl not installed (pip install ompl): RRT* baseline skipped")
+
+    rows: list[tuple[str, str, float, float, str]] = []
+    tm = default_map()
+    t0 = time.perf_counter()
+    p_gap, t_gap = _median_plan(tm, PlannerConfig(cost_c_m=0.0), 1)  # builds and caches the raster
+    pre = time.perf_counter() - t0
+    p_gap, t_gap = _median_plan(tm, PlannerConfig(cost_c_m=0.0), args.repeat)
+    p_det, t_det = _median_plan(tm, PlannerConfig(cost_c_m=400.0), args.repeat)
+    print(f"default map: raster build + first plan {pre * 1e3:.0f} ms (one-time per map, cached)")
+    rows.append(("default c=0", "sparse A*", t_gap, p_gap.length_m, f"{p_gap.n_f2_legs} F2 legs, "
+                 f"{p_gap.expansions} exp"))
+    rows.append(("default c=400", "sparse A*", t_det, p_det.length_m, f"{p_det.n_f2_legs} F2 legs, "
+                 f"{p_det.expansions} exp"))
+    start, goal = np.array([0.0, 100.0, 0.0]), np.array([2000.0, 100.0, 2000.0])
+    checker = FootprintChecker(tm, PAPER_KW["safety_distance_m"], F1.extent_m, 2.5)
+    gl, gt, ge = grid_astar(tm, start, goal, checker)
+    rows.append(("default F1-only", "grid A* 50/25 m", gt, gl, f"{ge} exp"))
+    if have_ompl:
+        for mult in (1.0, 10.0):
+            budget = max(t_det * mult, 0.01)
+            res = [ompl_rrtstar(tm, start, goal, checker, budget, seed) for seed in range(args.seeds)]
+            lens = [r[0] for r in res if math.isfinite(r[0])]
+            med = statistics.median(lens) if lens else math.nan
+            rows.append(("default F1-only", f"RRT* {mult:g}x budget", statistics.median(r[1] for r in res), med,
+                         f"{len(lens)}/{len(res)} solved"))
+    if not args.no_big:
+        big = benchmark_map()
+        cfg_big = PlannerConfig(goal_m=(20000.0, 100.0, 20000.0))
+        t0 = time.perf_counter()
+        sparse(big, cfg_big)
+        pre_big = time.perf_counter() - t0
+        reps = max(1, min(args.repeat, 3))
+        pb0, tb0 = _median_plan(big, cfg_big, reps)
+        pb4, tb4 = _median_plan(big, PlannerConfig(goal_m=(20000.0, 100.0, 20000.0), cost_c_m=400.0), reps)
+        print(f"20 km map ({len(big.peaks)} peaks, {len(big.cylinders)} cylinders): raster build + first plan "
+              f"{pre_big:.2f} s, raster {pb0.extra['raster_m']:g} m")
+        rows.append(("20 km c=0", "sparse A*", tb0, pb0.length_m, f"{pb0.n_f2_legs} F2 legs, {pb0.expansions} exp"))
+        rows.append(("20 km c=400", "sparse A*", tb4, pb4.length_m, f"{pb4.n_f2_legs} F2 legs, "
+                     f"{pb4.expansions} exp"))
+        if have_ompl:
+            checker_b = FootprintChecker(big, PAPER_KW["safety_distance_m"], F1.extent_m, pb0.extra["raster_m"])
+            gb = np.array([20000.0, 100.0, 20000.0])
+            for mult in (1.0, 10.0):
+                budget = tb4 * mult
+                res = [ompl_rrtstar(big, start, gb, checker_b, budget, seed) for seed in range(args.seeds)]
+                lens = [r[0] for r in res if math.isfinite(r[0])]
+                med = statistics.median(lens) if lens else math.nan
+                rows.append(("20 km F1-only", f"RRT* {mult:g}x budget", statistics.median(r[1] for r in res), med,
+                             f"{len(lens)}/{len(res)} solved"))
+
+    print(f"\n{'case':18s} {'planner':20s} {'time [ms]':>10s} {'length [m]':>11s}  note")
+    for case, name, t, length, note in rows:
+        print(f"{case:18s} {name:20s} {t * 1e3:10.1f} {length:11.1f}  {note}")
+    print("\nratios (baseline / sparse A* c=400 on the same map; F1-only paths are comparable to c=400):")
+    ref = {r[0].split()[0]: r for r in rows if r[1] == "sparse A*" and "c=400" in r[0]}
+    for case, name, t, length, _ in rows:
+        if name == "sparse A*":
+            continue
+        base = ref[case.split()[0]]
+        print(f"  {case:16s} {name:20s} time x{t / base[2]:6.2f}   length x{length / base[3]:6.3f}")
+    print(f"\nlength(c=0) / length(c=400) on the default map: {p_gap.length_m / p_det.length_m:.3f} "
+          f"(paper 0.859, reconstruction 0.891)")
+    print(f"targets: default-map median <= 50 ms: c=0 {t_gap * 1e3:.1f} ms, c=400 {t_det * 1e3:.1f} ms")
+
+
+if __name__ == "__main__":
+    main()
