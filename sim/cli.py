@@ -64,7 +64,13 @@ def cli() -> None:
     help="Also fly the other controller (point-mass only) for the PPFC-vs-DSFC figure.",
 )
 @click.option("--mavlink", "mavlink_to", multiple=True, help="Also stream the setpoints live to this MAVLink endpoint.")
-@click.option("--mavlink-profile", type=click.Choice(["ardupilot", "px4", "raw"]), default="raw", show_default=True)
+@click.option(
+    "--mavlink-profile",
+    type=click.Choice(["ardupilot", "px4", "px4-attitude", "raw"]),
+    default="raw",
+    show_default=True,
+    help="MAVLink profile of the live stream (see README, MAVLink).",
+)
 @click.option("--allow-remote", is_flag=True, help="Allow non-loopback MAVLink endpoints.")
 def run(
     scenario: str | None,
@@ -126,6 +132,10 @@ def run(
         fail(str(exc))
     except PlanningError as exc:
         fail(f"no leader path: {exc}", EXIT_BAD_RUN)
+    except RuntimeError as exc:
+        if type(exc).__name__ != "LinkError":
+            raise
+        fail(f"MAVLink link lost: {exc}; no output directory written", EXIT_BAD_RUN)
     except KeyboardInterrupt:
         fail("interrupted; no output directory written", 130)
     s = result.summary
@@ -137,6 +147,10 @@ def run(
         f"RTF {s['real_time_factor']}x"
     )
     click.echo(f"outputs: {out}")
+    for sink in sinks:
+        report = getattr(sink, "report", None)
+        if report is not None:
+            click.echo(f"mavlink: {report.summary()}")
     sys.exit(EXIT_OK if s["outcome"] == "completed" else EXIT_BAD_RUN)
 
 
