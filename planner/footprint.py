@@ -258,9 +258,9 @@ class FootprintChecker:
             if level == 0:
                 safe[leg[undecided]] = False
                 break
-            # a certain violation at a box centre ends the leg early
+            # a certain violation at a box centre (finest lower bound there) ends the leg early
             y_c = base + tt * np.clip(ac - aref, 0.0, run)
-            certain = undecided & (y_c <= r.lower_point_m(level, qx, qz))
+            certain = undecided & (y_c <= r.lower_point_m(0, qx, qz))
             if certain.any():
                 safe[leg[certain]] = False
                 undecided &= safe[leg]
