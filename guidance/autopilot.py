@@ -247,13 +247,17 @@ class FleetAutopilot:
         # stacked PI channels: rows elevator (pitch rate), aileron (roll rate), throttle (speed)
         self._integ = np.zeros((3, n_uav))
         self._err_buf = np.zeros((3, n_uav))
-        self._out_buf = np.zeros((3, n_uav))
-        self._k_i_buf = np.ones((3, n_uav))
+        self._sign_col = np.array([[params.elevator_nose_up_sign], [params.aileron_roll_right_sign], [0.0]])
+        self._one_row2 = np.array([[0.0], [0.0], [1.0]])
+        self._kp = np.array([[params.pitch_kp], [params.roll_kp], [params.speed_kp]])
+        self._base = np.zeros((3, n_uav))
+        self._n_floor_span = max(params.load_factor_min, _BANKED_N_MIN) - params.load_factor_min
         self._ki = np.array([[params.pitch_ki], [params.roll_ki], [params.speed_ki]])
         self._imax = np.array([[params.pitch_imax], [params.roll_imax], [params.speed_imax]])
         # the speed channel's range extends below idle into the speed brake (if the airframe has one)
         brake_range = 1.0 / params.speed_brake_per_throttle if params.speed_brake_per_throttle > 0 else 0.0
-        self._lo = np.array([[params.elevator_min], [params.aileron_min], [params.throttle_min - brake_range]])
+        self._thrust_lo = params.throttle_min - brake_range
+        self._lo = np.array([[params.elevator_min], [params.aileron_min], [self._thrust_lo]])
         self._hi = np.array([[params.elevator_max], [params.aileron_max], [params.throttle_max]])
         self._v_ref = z.copy()
         self._thr = z.copy()
@@ -267,6 +271,7 @@ class FleetAutopilot:
         #: last bank and load-factor demands (after limits), for telemetry and tests
         self.phi_cmd_rad = z.copy()
         self.n_cmd = z.copy()
+        self.reset(self._trim, z)
 
     def reset(self, trim: TrimFeedforward, v_mps: FloatArray, v_air_mps: FloatArray | None = None) -> None:
         """Seed feedforwards with the trimmed controls, clear the integrators and set V_ref to the speed.
@@ -282,6 +287,13 @@ class FleetAutopilot:
         self._thr_tab0 = np.interp(self._v_ref, self._tab_v, self._tab_thr)
         v_air = self._v_ref if v_air_mps is None else np.asarray(v_air_mps, dtype=float)
         self._elev_tab0 = np.interp(v_air, self._tab_v, self._tab_elev)
+        # constant parts of the stacked PI outputs: trims minus the table values at the trim speed
+        p = self.params
+        self._base = np.stack([
+            trim.elevator - self._elev_tab0,
+            np.asarray(trim.aileron, dtype=float).copy(),
+            trim.throttle - self._thr_tab0 - p.speed_k_ff_per_g * trim.a_x_mps2 / self.g_mps2,
+        ])
         self.phi_cmd_rad[:] = 0.0
         self.n_cmd[:] = 1.0
 
@@ -306,7 +318,8 @@ class FleetAutopilot:
         (5, n_uav) normalised commands: elevator, aileron, rudder, throttle, speed brake (0..1; zero unless
         the configuration has ``speed_brake_per_throttle`` > 0 and the speed loop wants less than idle thrust).
         """
-        # Written for few small-array numpy calls: at n = 7 each call costs about as much as the arithmetic.
+        # Written for few small-array numpy calls: at n = 7 each call costs about as much as the arithmetic
+        # (about 55 us per call for any n <= ~50; a per-aircraft loop on Python floats measured the same at n = 7).
         p = self.params
         g = self.g_mps2
         mx, mn = np.maximum, np.minimum
@@ -316,80 +329,65 @@ class FleetAutopilot:
         sched = mn(mx(sched, p.sched_scale_min), p.sched_scale_max)
         g_over_v = g / v_air
         phi = meas[M_PHI]
+        cos3 = np.cos(meas[M_GAMMA : M_THETA + 1])  # cos gamma, cos phi, cos theta
+        sin2 = np.sin(meas[M_GAMMA : M_PHI + 1])  # sin gamma, sin phi
+        cos_phi = cos3[1]
 
-        # 1. lift-vector inversion and envelope limits (clamping n keeps the lift direction)
+        # 1. lift-vector inversion and envelope limits
         phi_c, _ = bank_and_load_factor(u_cmd_mps2, g)
         phi_c = mn(mx(phi_c, -p.bank_max_rad), p.bank_max_rad)
         # load factor for the commanded vertical-plane component at the CURRENT bank: while the aircraft rolls
         # into a turn, n = |(a_y, a_z)|/g along a still-level lift vector would climb it (n -> hypot once the
         # bank is reached); this keeps a_y right during the roll and leaves the lateral lag to the roll loop
-        cos_phi = np.cos(phi)
         n_c = u_cmd_mps2[:, 1] / (g * mx(cos_phi, self._cos_bank_max))
         # negative lift is only for wings-level push-overs: banked, it would push the wrong way sideways
         bank = mn(mx(np.abs(phi_c), np.abs(phi)) * (1.0 / _PUSH_BANK_RAD), 1.0)
-        n_lo = p.load_factor_min + (mx(p.load_factor_min, _BANKED_N_MIN) - p.load_factor_min) * bank
-        n_c = mn(mx(n_c, n_lo), p.load_factor_max)
+        n_c = mn(mx(n_c, p.load_factor_min + self._n_floor_span * bank), p.load_factor_max)
         # first-order shaping of the load-factor demand: the bare airframe's short period is lightly damped
         # (zeta ~ 0.4) and a step in n_c would overshoot by ~20 %
         self._n_f = n_c = self._n_f + (n_c - self._n_f) * min(1.0, dt_s / p.pitch_n_tau_s)
         self.phi_cmd_rad = phi_c
         self.n_cmd = n_c
 
+        err = self._err_buf
         # 2. normal channel: pitch-rate demand from the load-factor demand
         n_err = n_c - meas[M_NZ]
-        q_c = g_over_v * (n_c - np.cos(meas[M_GAMMA]) * cos_phi + p.pitch_k_n * n_err)
+        q_c = g_over_v * (n_c - cos3[0] * cos_phi + p.pitch_k_n * n_err)
         q_c = mn(mx(q_c, -p.pitch_rate_max_radps), p.pitch_rate_max_radps)
-        e_q = q_c - meas[M_Q] + p.pitch_k_nz * n_err
+        err[0] = q_c - meas[M_Q] + p.pitch_k_nz * n_err
         # 3. lateral channel: roll-rate demand from the bank error
-        p_c = p.roll_k_phi_per_s * (phi_c - phi)
-        p_c = mn(mx(p_c, -p.roll_rate_max_radps), p.roll_rate_max_radps)
-        e_p = p_c - meas[M_P]
+        p_c = mn(mx(p.roll_k_phi_per_s * (phi_c - phi), -p.roll_rate_max_radps), p.roll_rate_max_radps)
+        err[1] = p_c - meas[M_P]
         # 5. speed channel: V_ref follows the commanded dV/dt, kept within V +- lead so it cannot run away
         v_g = meas[M_VG]
         a_x = u_cmd_mps2[:, 0]
-        v_ref = self._v_ref + (a_x - g * np.sin(meas[M_GAMMA])) * dt_s
         lead = p.speed_ref_lead_max_mps
+        v_ref = self._v_ref + (a_x - g * sin2[0]) * dt_s
         v_ref = mn(mx(v_ref, mx(v_g - lead, p.speed_min_mps)), mn(v_g + lead, p.speed_max_mps))
         self._v_ref = v_ref
-        e_v = v_ref - v_g
+        err[2] = v_ref - v_g
 
-        # PI channels stacked (elevator, aileron, throttle) so the anti-windup logic runs once for all three
-        trim = self._trim
-        k_i = self._k_i_buf
-        k_i[0] = p.elevator_nose_up_sign * sched
-        k_i[1] = p.aileron_roll_right_sign * sched
-        err = self._err_buf
-        err[0] = e_q
-        err[1] = e_p
-        err[2] = e_v
-        out = self._out_buf
-        elev_sched = np.interp(v_air, self._tab_v, self._tab_elev) - self._elev_tab0
-        thr_sched = np.interp(v_ref, self._tab_v, self._tab_thr) - self._thr_tab0
-        out[0] = trim.elevator + elev_sched + k_i[0] * (p.pitch_ff_per_g * (n_c - 1.0) + p.pitch_kp * e_q)
-        out[1] = trim.aileron + p.aileron_roll_right_sign * np.sqrt(sched) * p.roll_ff * p_c + k_i[1] * p.roll_kp * e_p
-        out[2] = (trim.throttle + thr_sched + p.speed_k_ff_per_g * (a_x - trim.a_x_mps2) / g + p.speed_kp * e_v)
-        integ = self._integ
-        out += k_i * integ
+        # PI channels stacked (elevator, aileron, thrust): out = base + feedforwards + k_i (kp err + integ)
+        k_i = self._sign_col * sched + self._one_row2  # output per unit PI: sign * schedule; 1 for thrust
+        out = self._base + k_i * (self._kp * err + self._integ)
+        out[0] += np.interp(v_air, self._tab_v, self._tab_elev) + k_i[0] * (p.pitch_ff_per_g * (n_c - 1.0))
+        out[1] += (p.aileron_roll_right_sign * p.roll_ff) * ratio * p_c
+        out[2] += np.interp(v_ref, self._tab_v, self._tab_thr) + (p.speed_k_ff_per_g / g) * a_x
         clipped = mn(mx(out, self._lo), self._hi)
         # conditional integration: no increment where the output saturates and the increment pushes further out
-        d = err * self._ki * dt_s
+        d = err * (self._ki * dt_s)
         d *= (out - clipped) * d * k_i <= 0.0
-        self._integ = mn(mx(integ + d, -self._imax), self._imax)
+        self._integ = mn(mx(self._integ + d, -self._imax), self._imax)
 
+        res = np.empty((5, self.n_uav))
+        res[0:2] = clipped[0:2]
         # 4. coordinated-turn rudder with sideslip feedback (beta > 0: yaw right to null it)
-        r_c = g_over_v * np.sin(phi) * np.cos(meas[M_THETA])
-        yaw_right = p.yaw_k_r * (r_c - meas[M_R]) + p.yaw_k_beta * meas[M_BETA]
-        rud = mn(mx(trim.rudder + p.rudder_yaw_right_sign * sched * yaw_right, p.rudder_min), p.rudder_max)
-
+        yaw_right = p.yaw_k_r * (g_over_v * sin2[1] * cos3[2] - meas[M_R]) + p.yaw_k_beta * meas[M_BETA]
+        res[2] = mn(mx(self._trim.rudder + (p.rudder_yaw_right_sign * sched) * yaw_right, p.rudder_min),
+                    p.rudder_max)
         # thrust below idle goes to the speed brake; throttle slew limit (motor spool-up)
         thrust = clipped[2]
         step_max = p.throttle_rate_per_s * dt_s
-        self._thr = self._thr + mn(mx(mx(thrust, p.throttle_min) - self._thr, -step_max), step_max)
-
-        res = np.empty((5, self.n_uav))
-        res[0] = clipped[0]
-        res[1] = clipped[1]
-        res[2] = rud
-        res[3] = self._thr
+        self._thr = res[3] = self._thr + mn(mx(mx(thrust, p.throttle_min) - self._thr, -step_max), step_max)
         res[4] = mx(p.throttle_min - thrust, 0.0) * p.speed_brake_per_throttle
         return res

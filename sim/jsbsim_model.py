@@ -5,7 +5,8 @@ The only module importing ``jsbsim``; property names and imperial units come fro
 
 Frames: JSBSim flies on the WGS-84 earth; every aircraft starts at the geodetic point that
 :func:`sim.frames.geodetic_from_ned` gives for its paper-frame position about the scenario origin, and its
-state is mapped back with :func:`sim.frames.ned_from_geodetic` -> :func:`sim.frames.paper_from_ned`.
+state is mapped back with :func:`sim.frames.ned_from_geodetic` (its affine coefficients) and NED -> paper
+(north, up = -down, east).
 V, theta and psi come from the ground velocity (V = |v_ground|, theta = asin(-v_d/V), psi = -atan2(v_e, v_n)),
 so the state means what the point-mass state means. JSBSim's ground is the plane y = 0 (the origin altitude).
 """
@@ -46,8 +47,6 @@ from sim.frames import (
     geodetic_from_ned,
     ned_from_geodetic,
     ned_from_paper,
-    paper_from_ned,
-    trajectory_rotation,
 )
 from sim.state import PSI, THETA, V, FloatArray, Outcome, Telemetry, VehicleFault
 
@@ -270,6 +269,10 @@ class JsbsimFleetModel:
         self._x = np.zeros((n_uav, 6))
         self._telemetry: Telemetry | None = None
         self._ready = False
+        # affine coefficients of frames.ned_from_geodetic: north = n0 + kn * lat, east = e0 + ke * lon
+        base = ned_from_geodetic(0.0, 0.0, origin.alt_m, origin)
+        unit = ned_from_geodetic(1.0, 1.0, origin.alt_m, origin)
+        self._geo_affine = (float(base[0]), float(unit[0] - base[0]), float(base[1]), float(unit[1] - base[1]))
 
     @staticmethod
     def _node(pm: jsbsim.FGPropertyManager, name: str) -> jsbsim.FGPropertyNode:
@@ -406,16 +409,20 @@ class JsbsimFleetModel:
         return f
 
     def _read_state(self) -> FloatArray:
+        """Paper-frame state (n_uav, 6) from the last fast read plus the position nodes."""
         s = np.array([nd.get_double_value() for nd in self._slow_nodes]).reshape(self._slow_scale.shape)
         s *= self._slow_scale
         f = self._fast
-        p_ned = ned_from_geodetic(s[jp.S_LAT], s[jp.S_LON], s[jp.S_HSL], self.origin)
         x = np.empty((self._n, 6))
-        x[:, :3] = paper_from_ned(p_ned)
+        # frames.ned_from_geodetic is affine in (lat, lon, alt): its coefficients, taken from it once in
+        # __init__, give the paper position without re-deriving the radii every step (test_jsbsim_model checks)
+        g = self._geo_affine
+        x[:, 0] = g[0] + g[1] * s[jp.S_LAT]  # north
+        x[:, 1] = s[jp.S_HSL] - self.origin.alt_m  # up = -down
+        x[:, 2] = g[2] + g[3] * s[jp.S_LON]  # east
         vn, ve, vd = f[F_VN], f[F_VE], f[F_VD]
-        vg = np.sqrt(vn * vn + ve * ve + vd * vd)
-        x[:, V] = vg
-        x[:, THETA] = np.arcsin(np.clip(-vd / np.maximum(vg, 1e-6), -1.0, 1.0))
+        x[:, V] = f[M_VG]
+        x[:, THETA] = f[M_GAMMA]
         x[:, PSI] = -np.arctan2(ve, vn)
         self._h_agl_m = s[jp.S_HAGL]
         return x
@@ -456,7 +463,7 @@ class JsbsimFleetModel:
         if u.shape != (self._n, 3) or not np.all(np.isfinite(u)):
             raise ValueError(f"jsbsim step u_cmd shape {u.shape} must be ({self._n}, 3) and finite")
         f = self._fast
-        v0_ned = np.stack([f[F_VN], f[F_VE], f[F_VD]], axis=-1)
+        v0_ned = f[F_VN:].T.copy()
         dt_ap = self.autopilot_every / self.physics_hz
         ctrl_nodes, runs, every = self._ctrl_nodes, self._runs, self.autopilot_every
         ap_step, read_fast, check = self.autopilot.step, self._read_fast, self._check
@@ -478,7 +485,7 @@ class JsbsimFleetModel:
             i = int(np.argmax(low))
             raise VehicleFault(Outcome.GROUND_CONTACT, i,
                                f"UAV {i} touched the ground (height {self._h_agl_m[i]:.1f} m above the y = 0 plane)")
-        v1_ned = np.stack([f[F_VN], f[F_VE], f[F_VD]], axis=-1)
+        v1_ned = f[F_VN:].T
         a_ned = (v1_ned - v0_ned) / (n_sub / self.physics_hz)
         self._telemetry = Telemetry(
             accel_achieved_mps2=self._trajectory_specific_force(a_ned, self._x, x),
@@ -494,14 +501,23 @@ class JsbsimFleetModel:
         return x.copy()
 
     def _trajectory_specific_force(self, a_ned: FloatArray, x_prev: FloatArray, x_new: FloatArray) -> FloatArray:
-        """Mean specific force over the step in the trajectory frame at mid-step (same convention as commands)."""
-        f_paper = paper_from_ned(a_ned)
-        f_paper[:, 1] += self.g_mps2
-        theta = 0.5 * (x_prev[:, THETA] + x_new[:, THETA])
-        dpsi = np.angle(np.exp(1j * (x_new[:, PSI] - x_prev[:, PSI])))
-        psi = x_prev[:, PSI] + 0.5 * dpsi
-        c = trajectory_rotation(theta, psi)
-        return np.einsum("nij,nj->ni", c, f_paper)
+        """Mean specific force over the step in the trajectory frame at mid-step (same convention as commands).
+
+        Rows of frames.trajectory_rotation (R1) written out: x (c_th c_ps, s_th, -c_th s_ps),
+        y (-s_th c_ps, c_th, s_th s_ps), z (s_ps, 0, c_ps); inlined for speed, checked against it in a test.
+        """
+        fx, fz = a_ned[:, 0], a_ned[:, 1]
+        fy = self.g_mps2 - a_ned[:, 2]  # paper y is up; specific force = acceleration - gravity
+        th = 0.5 * (x_prev[:, THETA] + x_new[:, THETA])
+        dpsi = (x_new[:, PSI] - x_prev[:, PSI] + math.pi) % (2.0 * math.pi) - math.pi
+        ps = x_prev[:, PSI] + 0.5 * dpsi
+        ct, st, cp, sp = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
+        h = fx * cp - fz * sp  # horizontal component along the heading
+        out = np.empty((self._n, 3))
+        out[:, 0] = ct * h + st * fy
+        out[:, 1] = ct * fy - st * h
+        out[:, 2] = sp * fx + cp * fz
+        return out
 
     def telemetry(self) -> Telemetry | None:
         """Achieved accelerations (trajectory frame), phi, alpha, beta, surface and throttle commands."""

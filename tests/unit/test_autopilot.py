@@ -191,3 +191,4 @@ def test_hard_deceleration_uses_the_speed_brake_only_where_configured(name: str)
         assert 0.0 < out[4, 0] <= 1.0 + 1e-12
     else:
         assert out[4, 0] == 0.0
+

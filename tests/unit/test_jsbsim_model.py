@@ -194,3 +194,21 @@ def test_bad_commands_and_unset_model_are_rejected() -> None:
         m.step(np.full((1, 3), np.nan), 0.1)
     with pytest.raises(ValueError, match="turbulence='gusty'"):
         _model(1, turbulence="gusty")
+
+
+def test_inlined_frame_maps_agree_with_sim_frames() -> None:
+    """The hot-loop position map and trajectory projection equal frames.ned_from_geodetic / trajectory_rotation."""
+    from sim.frames import ned_from_geodetic, paper_from_ned, trajectory_rotation
+
+    m = _model(3)
+    x0 = _x0(3)
+    x0[:, PSI] = [0.3, -1.2, 2.9]
+    x0[:, THETA] = [0.05, -0.04, 0.0]
+    x = m.reset(x0, _level(3), rng=np.random.default_rng(0))
+    s = np.array([nd.get_double_value() for nd in m._slow_nodes]).reshape(m._slow_scale.shape) * m._slow_scale
+    ref = paper_from_ned(ned_from_geodetic(s[0], s[1], s[2], ORIGIN))
+    np.testing.assert_allclose(x[:, :3], ref, atol=1e-6)
+    a_ned = np.random.default_rng(1).normal(0, 3, (3, 3))
+    f_paper = paper_from_ned(a_ned) + np.array([0.0, G, 0.0])
+    want = np.einsum("nij,nj->ni", trajectory_rotation(x[:, THETA], x[:, PSI]), f_paper)
+    np.testing.assert_allclose(m._trajectory_specific_force(a_ned, x, x), want, atol=1e-12)
