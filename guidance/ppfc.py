@@ -113,6 +113,8 @@ class PpfcController(_Cascade):
         super().__init__(params.k3_per_s, params.tau2_s)
         self.params = params
         self.funnel: Funnel | None = None
+        #: channel re-openings done by the funnel reset (0 unless ``funnel_reset`` and a bound was hit)
+        self.n_resets = 0
 
     def command_formation(self, t_s: float, slots_m: FloatArray, rel: RelativeState) -> None:
         """New slots; funnel opened at e(t0) = X1 - X1c, filter re-initialised to X2c(t0) at the next step."""
@@ -129,6 +131,7 @@ class PpfcController(_Cascade):
         eps, r, clamped = transform(e1, varpi, funnel)
         if self.params.funnel_reset and clamped.any():
             funnel.restart_channels(clamped, e1, t_s)
+            self.n_resets += int(clamped.sum())
             varpi, varpi_dot = funnel.varpi(t_s)
             eps, r, _ = transform(e1, varpi, funnel)
         p = self.params

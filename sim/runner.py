@@ -242,9 +242,9 @@ def _fly(
         out = ctrl.step(t, dt, rel)
         u_all[1:] = out.u_mps2
         u = saturate(u_all, x[:, THETA], limits)
-        funnel = getattr(ctrl, "funnel", None) or ref_funnel
-        assert funnel is not None
-        lo, up = funnel.bounds(t, out.varpi_m)
+        # the envelope prescribed at the last command; a funnel reset inside PPFC does not move it
+        assert ref_funnel is not None
+        lo, up = ref_funnel.bounds(t, out.varpi_m if getattr(ctrl, "n_resets", 1) == 0 else None)
 
         rec_x[k] = x
         rec_u[k] = u
@@ -325,6 +325,7 @@ def _fly(
         sim_time_s=(k_end - 1) * dt,
     )
     summary["formation_command_times_s"] = [round(c.t_s, 4) for c in mission.commands]
+    summary["funnel_resets"] = int(getattr(ctrl, "n_resets", 0))
     if mission.plan is not None:
         plan = mission.plan
         summary["plan"] = {
