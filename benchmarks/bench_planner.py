@@ -52,9 +52,15 @@ def edge_ok_fn(checker: FootprintChecker, y_max: float) -> Callable[[np.ndarray,
     return ok
 
 
-def grid_astar(tm: TerrainMap, start: np.ndarray, goal: np.ndarray, checker: FootprintChecker,
-               cell: tuple[float, float, float] = (50.0, 25.0, 50.0), y_max: float = 400.0,
-               max_expansions: int = 200_000) -> tuple[float, float, int]:
+def grid_astar(
+    tm: TerrainMap,
+    start: np.ndarray,
+    goal: np.ndarray,
+    checker: FootprintChecker,
+    cell: tuple[float, float, float] = (50.0, 25.0, 50.0),
+    y_max: float = 400.0,
+    max_expansions: int = 200_000,
+) -> tuple[float, float, int]:
     """Plain 26-connected grid A* with the F1 edge test: (length_m, time_s, expansions); nan length on failure."""
     t0 = time.perf_counter()
     ok = edge_ok_fn(checker, y_max)
@@ -97,8 +103,16 @@ def grid_astar(tm: TerrainMap, start: np.ndarray, goal: np.ndarray, checker: Foo
     return math.nan, time.perf_counter() - t0, exp
 
 
-def ompl_rrtstar(tm: TerrainMap, start: np.ndarray, goal: np.ndarray, checker: FootprintChecker, budget_s: float,
-                 seed: int, y_max: float = 400.0, step_m: float = 400.0) -> tuple[float, float]:
+def ompl_rrtstar(
+    tm: TerrainMap,
+    start: np.ndarray,
+    goal: np.ndarray,
+    checker: FootprintChecker,
+    budget_s: float,
+    seed: int,
+    y_max: float = 400.0,
+    step_m: float = 400.0,
+) -> tuple[float, float]:
     """OMPL RRT* in (x, y, z) with the F1 footprint edge test: (length_m or nan, wall time s)."""
     from ompl import base as ob
     from ompl import geometric as og
@@ -109,8 +123,9 @@ def ompl_rrtstar(tm: TerrainMap, start: np.ndarray, goal: np.ndarray, checker: F
     ok = edge_ok_fn(checker, y_max)
     space = ob.RealVectorStateSpace(3)
     b = ob.RealVectorBounds(3)
-    for i, (lo_, hi_) in enumerate(((tm.x_range_m[0], tm.x_range_m[1]), (0.0, y_max),
-                                     (tm.z_range_m[0], tm.z_range_m[1]))):
+    for i, (lo_, hi_) in enumerate(
+        ((tm.x_range_m[0], tm.x_range_m[1]), (0.0, y_max), (tm.z_range_m[0], tm.z_range_m[1]))
+    ):
         b.setLow(i, lo_)
         b.setHigh(i, hi_)
     space.setBounds(b)
@@ -178,10 +193,12 @@ def main() -> None:
     p_gap, t_gap = _median_plan(tm, PlannerConfig(cost_c_m=0.0), args.repeat)
     p_det, t_det = _median_plan(tm, PlannerConfig(cost_c_m=400.0), args.repeat)
     print(f"default map: raster build + first plan {pre * 1e3:.0f} ms (one-time per map, cached)")
-    rows.append(("default c=0", "sparse A*", t_gap, p_gap.length_m, f"{p_gap.n_f2_legs} F2 legs, "
-                 f"{p_gap.expansions} exp"))
-    rows.append(("default c=400", "sparse A*", t_det, p_det.length_m, f"{p_det.n_f2_legs} F2 legs, "
-                 f"{p_det.expansions} exp"))
+    rows.append(
+        ("default c=0", "sparse A*", t_gap, p_gap.length_m, f"{p_gap.n_f2_legs} F2 legs, {p_gap.expansions} exp")
+    )
+    rows.append(
+        ("default c=400", "sparse A*", t_det, p_det.length_m, f"{p_det.n_f2_legs} F2 legs, {p_det.expansions} exp")
+    )
     start, goal = np.array([0.0, 100.0, 0.0]), np.array([2000.0, 100.0, 2000.0])
     checker = FootprintChecker(tm, PAPER_KW["safety_distance_m"], F1.extent_m, 2.5)
     gl, gt, ge = grid_astar(tm, start, goal, checker)
@@ -192,8 +209,15 @@ def main() -> None:
             res = [ompl_rrtstar(tm, start, goal, checker, budget, seed) for seed in range(args.seeds)]
             lens = [r[0] for r in res if math.isfinite(r[0])]
             med = statistics.median(lens) if lens else math.nan
-            rows.append(("default F1-only", f"RRT* {mult:g}x budget", statistics.median(r[1] for r in res), med,
-                         f"{len(lens)}/{len(res)} solved"))
+            rows.append(
+                (
+                    "default F1-only",
+                    f"RRT* {mult:g}x budget",
+                    statistics.median(r[1] for r in res),
+                    med,
+                    f"{len(lens)}/{len(res)} solved",
+                )
+            )
     if not args.no_big:
         big = benchmark_map()
         cfg_big = PlannerConfig(goal_m=(20000.0, 100.0, 20000.0))
@@ -203,11 +227,12 @@ def main() -> None:
         reps = max(1, min(args.repeat, 3))
         pb0, tb0 = _median_plan(big, cfg_big, reps)
         pb4, tb4 = _median_plan(big, PlannerConfig(goal_m=(20000.0, 100.0, 20000.0), cost_c_m=400.0), reps)
-        print(f"20 km map ({len(big.peaks)} peaks, {len(big.cylinders)} cylinders): raster build + first plan "
-              f"{pre_big:.2f} s, raster {pb0.extra['raster_m']:g} m")
+        print(
+            f"20 km map ({len(big.peaks)} peaks, {len(big.cylinders)} cylinders): raster build + first plan "
+            f"{pre_big:.2f} s, raster {pb0.extra['raster_m']:g} m"
+        )
         rows.append(("20 km c=0", "sparse A*", tb0, pb0.length_m, f"{pb0.n_f2_legs} F2 legs, {pb0.expansions} exp"))
-        rows.append(("20 km c=400", "sparse A*", tb4, pb4.length_m, f"{pb4.n_f2_legs} F2 legs, "
-                     f"{pb4.expansions} exp"))
+        rows.append(("20 km c=400", "sparse A*", tb4, pb4.length_m, f"{pb4.n_f2_legs} F2 legs, {pb4.expansions} exp"))
         if have_ompl:
             checker_b = FootprintChecker(big, PAPER_KW["safety_distance_m"], F1.extent_m, pb0.extra["raster_m"])
             gb = np.array([20000.0, 100.0, 20000.0])
@@ -216,8 +241,15 @@ def main() -> None:
                 res = [ompl_rrtstar(big, start, gb, checker_b, budget, seed) for seed in range(args.seeds)]
                 lens = [r[0] for r in res if math.isfinite(r[0])]
                 med = statistics.median(lens) if lens else math.nan
-                rows.append(("20 km F1-only", f"RRT* {mult:g}x budget", statistics.median(r[1] for r in res), med,
-                             f"{len(lens)}/{len(res)} solved"))
+                rows.append(
+                    (
+                        "20 km F1-only",
+                        f"RRT* {mult:g}x budget",
+                        statistics.median(r[1] for r in res),
+                        med,
+                        f"{len(lens)}/{len(res)} solved",
+                    )
+                )
 
     print(f"\n{'case':18s} {'planner':20s} {'time [ms]':>10s} {'length [m]':>11s}  note")
     for case, name, t, length, note in rows:
@@ -229,8 +261,10 @@ def main() -> None:
             continue
         base = ref[case.split()[0]]
         print(f"  {case:16s} {name:20s} time x{t / base[2]:6.2f}   length x{length / base[3]:6.3f}")
-    print(f"\nlength(c=0) / length(c=400) on the default map: {p_gap.length_m / p_det.length_m:.3f} "
-          f"(paper 0.859, reconstruction 0.891)")
+    print(
+        f"\nlength(c=0) / length(c=400) on the default map: {p_gap.length_m / p_det.length_m:.3f} "
+        f"(paper 0.859, reconstruction 0.891)"
+    )
     print(f"targets: default-map median <= 50 ms: c=0 {t_gap * 1e3:.1f} ms, c=400 {t_det * 1e3:.1f} ms")
 
 

@@ -88,13 +88,13 @@ class LegFootprint:
     run: FloatArray  # l cos(theta)
     tan_theta: FloatArray
 
-    def lower_y_m(self, a: FloatArray, leg: npt.NDArray[np.intp] | slice = slice(None)) -> FloatArray:
+    def lower_y_m(self, a: FloatArray, leg: npt.NDArray[np.intp] | slice | int = slice(None)) -> FloatArray:
         """Inertial height [m] of the lower envelope at along-track a for legs ``leg``."""
         return self.y_base[leg] + self.tan_theta[leg] * np.clip(a - self.a_ref[leg], 0.0, self.run[leg])
 
-    def to_xz(self, a: FloatArray, b: FloatArray, leg: npt.NDArray[np.intp] | slice = slice(None)) -> tuple[
-        FloatArray, FloatArray
-    ]:
+    def to_xz(
+        self, a: FloatArray, b: FloatArray, leg: npt.NDArray[np.intp] | slice | int = slice(None)
+    ) -> tuple[FloatArray, FloatArray]:
         """Horizontal inertial (x, z) of leg coordinates (R36)."""
         c, s = np.cos(self.psi_rad[leg]), np.sin(self.psi_rad[leg])
         return self.p0_m[leg, 0] + a * c + b * s, self.p0_m[leg, 2] - a * s + b * c
@@ -143,8 +143,12 @@ def bruteforce_margin_m(
 ) -> float:
     """min over a dense sample of S4 of (lower envelope - h) [m], analytic terrain; > 0 means clear (reference)."""
     fp = leg_footprint(
-        shape, np.asarray(p0_m, dtype=float)[None, :], np.array([theta_rad]), np.array([psi_rad]),
-        np.array([length_m]), safety_distance_m,
+        shape,
+        np.asarray(p0_m, dtype=float)[None, :],
+        np.array([theta_rad]),
+        np.array([psi_rad]),
+        np.array([length_m]),
+        safety_distance_m,
     )
     na = max(2, int(math.ceil((fp.a_hi[0] - fp.a_lo[0]) / spacing_m)) + 1)
     nb = max(2, int(math.ceil((fp.b_hi[0] - fp.b_lo[0]) / spacing_m)) + 1)
@@ -205,10 +209,9 @@ class FootprintChecker:
         hi = np.minimum(fp.a_hi[:, None], ac + w)
         hit = (w2 >= 0.0) & (lo <= hi)
         a_low = np.where(fp.tan_theta[:, None] >= 0.0, lo, hi)
-        y_min = fp.y_base[:, None] + fp.tan_theta[:, None] * np.clip(
-            a_low - fp.a_ref[:, None], 0.0, fp.run[:, None]
-        )
-        return ~np.any(hit & (y_min <= self._ch[None, :]), axis=1)
+        y_min = fp.y_base[:, None] + fp.tan_theta[:, None] * np.clip(a_low - fp.a_ref[:, None], 0.0, fp.run[:, None])
+        out: BoolArray = ~np.any(hit & (y_min <= self._ch[None, :]), axis=1)
+        return out
 
     # -- smooth terrain: raster pyramid with adaptive refinement -----------------------------------------------
     def _smooth_safe(self, fp: LegFootprint, legs: npt.NDArray[np.intp]) -> BoolArray:
@@ -287,8 +290,7 @@ class FootprintChecker:
         length_m: FloatArray | float,
     ) -> BoolArray:
         """(k,) True where the leg's S4 clears the terrain (R37). p0_m (k, 3); angles, lengths (k,) or scalar."""
-        fp = leg_footprint(shape, p0_m, theta_rad, psi_rad, np.asarray(length_m, dtype=float),
-                           self.safety_distance_m)
+        fp = leg_footprint(shape, p0_m, theta_rad, psi_rad, np.asarray(length_m, dtype=float), self.safety_distance_m)
         self.n_tests += fp.p0_m.shape[0]
         ok = self._cylinders_safe(fp)
         idx = np.flatnonzero(ok)

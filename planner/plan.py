@@ -23,23 +23,52 @@ from planner.transition import commanded_formations, formation_commands
 FloatArray = npt.NDArray[np.float64]
 
 #: Formation tables of reconstruction section 9 (followers 1..6, leader trajectory axes [m]).
-PAPER_F1_OFFSETS_M = ((-30.0, 0.0, -30.0), (-30.0, 0.0, 30.0), (-60.0, 0.0, 45.0), (-60.0, 20.0, 0.0),
-                      (-60.0, 0.0, -45.0), (-90.0, -20.0, 0.0))
-PAPER_F2_OFFSETS_M = ((-30.0, 0.0, -15.0), (-30.0, 0.0, 15.0), (-60.0, 0.0, 25.0), (-60.0, 0.0, 0.0),
-                      (-60.0, 0.0, -25.0), (-90.0, 0.0, 0.0))
+PAPER_F1_OFFSETS_M = (
+    (-30.0, 0.0, -30.0),
+    (-30.0, 0.0, 30.0),
+    (-60.0, 0.0, 45.0),
+    (-60.0, 20.0, 0.0),
+    (-60.0, 0.0, -45.0),
+    (-90.0, -20.0, 0.0),
+)
+PAPER_F2_OFFSETS_M = (
+    (-30.0, 0.0, -15.0),
+    (-30.0, 0.0, 15.0),
+    (-60.0, 0.0, 25.0),
+    (-60.0, 0.0, 0.0),
+    (-60.0, 0.0, -25.0),
+    (-90.0, 0.0, 0.0),
+)
 #: Paper example constants (R_safe, V, T_s, overloads, g).
-PAPER_KW: dict[str, float] = {"safety_distance_m": 10.0, "speed_mps": 40.0, "ts_s": 10.0, "nz_max": 1.5,
-                              "ny_max": 1.5, "g_mps2": 9.8}
+PAPER_KW: dict[str, float] = {
+    "safety_distance_m": 10.0,
+    "speed_mps": 40.0,
+    "ts_s": 10.0,
+    "nz_max": 1.5,
+    "ny_max": 1.5,
+    "g_mps2": 9.8,
+}
 
-__all__ = ["PlannerConfig", "Plan", "PlanLeg", "SmoothingCheck", "PlanningError", "plan_leader_path",
-           "turn_limits_rad", "PAPER_F1_OFFSETS_M", "PAPER_F2_OFFSETS_M", "PAPER_KW", "plan_paper_example"]
+__all__ = [
+    "PlannerConfig",
+    "Plan",
+    "PlanLeg",
+    "SmoothingCheck",
+    "PlanningError",
+    "plan_leader_path",
+    "turn_limits_rad",
+    "PAPER_F1_OFFSETS_M",
+    "PAPER_F2_OFFSETS_M",
+    "PAPER_KW",
+    "plan_paper_example",
+]
 
 
 def _vec3(name: str, v: Any) -> tuple[float, float, float]:
     t = tuple(float(x) for x in v)
     if len(t) != 3 or not all(math.isfinite(x) for x in t):
         raise ValueError(f"PlannerConfig.{name}={v!r} must be three finite numbers (x, y, z) [m]")
-    return t  # type: ignore[return-value]
+    return (t[0], t[1], t[2])
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,8 +131,10 @@ class PlannerConfig:
         if self.theta_max_rad >= math.pi / 2:
             raise ValueError(f"PlannerConfig.theta_max_rad={self.theta_max_rad} must be < pi/2 (try radians(15))")
         if self.goal_radius_factor < 1.0:
-            raise ValueError(f"PlannerConfig.goal_radius_factor={self.goal_radius_factor} must be >= 1 "
-                             "(the goal must be reachable by one leg of up to this many steps)")
+            raise ValueError(
+                f"PlannerConfig.goal_radius_factor={self.goal_radius_factor} must be >= 1 "
+                "(the goal must be reachable by one leg of up to this many steps)"
+            )
         if not (math.isfinite(self.cost_c_m) and self.cost_c_m >= 0):
             raise ValueError(f"PlannerConfig.cost_c_m={self.cost_c_m} must be finite and >= 0 [m]")
         if self.psi0_rad is not None and not math.isfinite(self.psi0_rad):
@@ -235,9 +266,9 @@ class Plan:
         }
 
 
-def turn_limits_rad(step_m: float, speed_mps: float, g_mps2: float, nz_max: float, ny_max: float) -> tuple[
-    float, float
-]:
+def turn_limits_rad(
+    step_m: float, speed_mps: float, g_mps2: float, nz_max: float, ny_max: float
+) -> tuple[float, float]:
     """Overload limits on the per-step heading and climb change (R27-R29): (dpsi_lim, dtheta_lim) [rad]."""
     r_h = speed_mps**2 / (g_mps2 * nz_max)
     dpsi = 2.0 * math.atan(step_m / r_h)
@@ -322,8 +353,14 @@ def plan_leader_path(
     ------
     PlanningError : no path (``reason`` says why). ValueError : invalid inputs.
     """
-    for name, v in (("safety_distance_m", safety_distance_m), ("speed_mps", speed_mps), ("ts_s", ts_s),
-                    ("nz_max", nz_max), ("ny_max", ny_max), ("g_mps2", g_mps2)):
+    for name, v in (
+        ("safety_distance_m", safety_distance_m),
+        ("speed_mps", speed_mps),
+        ("ts_s", ts_s),
+        ("nz_max", nz_max),
+        ("ny_max", ny_max),
+        ("g_mps2", g_mps2),
+    ):
         if not (math.isfinite(v) and (v >= 0 if name == "safety_distance_m" else v > 0)):
             raise ValueError(f"plan_leader_path {name}={v} must be finite and > 0")
     shapes = {1: FormationShape.of(f1_offsets_m), 2: FormationShape.of(f2_offsets_m)}
@@ -342,11 +379,20 @@ def plan_leader_path(
     if psi0 is None:
         psi0 = math.atan2(-(goal[2] - start[2]), goal[0] - start[0])
     prm = SearchParams(
-        step_m=step, dpsi_step_rad=dpsi, dtheta_step_rad=dth, theta_max_rad=cfg.theta_max_rad,
-        y_max_m=cfg.y_max_m, m_theta=cfg.m_theta, m_psi=cfg.m_psi, cost_c_m=cfg.cost_c_m,
-        max_expansions=cfg.max_expansions, goal_radius_m=cfg.goal_radius_factor * step,
-        closed_xyz_m=cfg.closed_xyz_m, closed_angle_rad=cfg.closed_angle_rad,
-        x_range_m=terrain.x_range_m, z_range_m=terrain.z_range_m,
+        step_m=step,
+        dpsi_step_rad=dpsi,
+        dtheta_step_rad=dth,
+        theta_max_rad=cfg.theta_max_rad,
+        y_max_m=cfg.y_max_m,
+        m_theta=cfg.m_theta,
+        m_psi=cfg.m_psi,
+        cost_c_m=cfg.cost_c_m,
+        max_expansions=cfg.max_expansions,
+        goal_radius_m=cfg.goal_radius_factor * step,
+        closed_xyz_m=cfg.closed_xyz_m,
+        closed_angle_rad=cfg.closed_angle_rad,
+        x_range_m=terrain.x_range_m,
+        z_range_m=terrain.z_range_m,
     )
     res: SearchResult = sparse_astar(checker, shapes, start, goal, cfg.theta0_rad, psi0, prm)
     t2 = time.perf_counter()
@@ -375,8 +421,17 @@ def plan_leader_path(
         )
         for j in range(raw.size)
     )
-    check = _check_smoothed(checker, path, shapes, bounds_s, raw, res.waypoints_m, speed_mps,
-                            nz_max * g_mps2 / speed_mps**2, cfg.check_spacing_m)
+    check = _check_smoothed(
+        checker,
+        path,
+        shapes,
+        bounds_s,
+        raw,
+        res.waypoints_m,
+        speed_mps,
+        nz_max * g_mps2 / speed_mps**2,
+        cfg.check_spacing_m,
+    )
     return Plan(
         waypoints_m=res.waypoints_m,
         legs=legs,

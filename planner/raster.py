@@ -54,11 +54,7 @@ def curvature_margin_m(terrain: TerrainMap, cell_m: float) -> float:
     lip = 0.0
     b = terrain.base
     if b is not None:
-        m += (
-            abs(b.amplitude_m)
-            / b.scale_m**2
-            * (1.0 + abs(b.b) + abs(b.c) * b.d**2 + abs(b.e + b.g) + abs(b.f) ** 3)
-        )
+        m += abs(b.amplitude_m) / b.scale_m**2 * (1.0 + abs(b.b) + abs(b.c) * b.d**2 + abs(b.e + b.g) + abs(b.f) ** 3)
         lip += abs(b.amplitude_m) * b.f**2 / b.scale_m
     if terrain.peaks:
         per_peak = [3.0 * abs(p.height_m) / min(p.sigma_x_m, p.sigma_z_m) ** 2 for p in terrain.peaks]
@@ -154,7 +150,8 @@ def _block(a: FloatArray, op: np.ufunc) -> FloatArray:
         a = np.concatenate([a, a[-1:]], axis=0)
     if a.shape[1] % 2:
         a = np.concatenate([a, a[:, -1:]], axis=1)
-    return op.reduce(op.reduce(a.reshape(a.shape[0] // 2, 2, a.shape[1] // 2, 2), axis=3), axis=1)
+    out: FloatArray = op.reduce(op.reduce(a.reshape(a.shape[0] // 2, 2, a.shape[1] // 2, 2), axis=3), axis=1)
+    return out
 
 
 def _pair_max(u: FloatArray) -> FloatArray:
@@ -183,8 +180,8 @@ def build_raster(terrain: TerrainMap, cell_m: float, pad_m: float, top_cell_m: f
     z_lo, z_hi = terrain.z_range_m[0] - pad_m, terrain.z_range_m[1] + pad_m
     nx = int(math.ceil((x_hi - x_lo) / cell_m))
     nz = int(math.ceil((z_hi - z_lo) / cell_m))
-    xs = x_lo + cell_m * np.arange(nx + 1)
-    zs = z_lo + cell_m * np.arange(nz + 1)
+    xs: FloatArray = (x_lo + cell_m * np.arange(nx + 1)).astype(np.float64)
+    zs: FloatArray = (z_lo + cell_m * np.arange(nz + 1)).astype(np.float64)
     hu, hl = _smooth_heights(terrain, xs, zs)
     margin = curvature_margin_m(terrain, cell_m) + 1e-9 * (1.0 + float(np.max(np.abs(hu))))
     cmax = np.maximum(np.maximum(hu[:-1, :-1], hu[1:, :-1]), np.maximum(hu[:-1, 1:], hu[1:, 1:])) + margin

@@ -63,11 +63,11 @@ class SmoothedPath:
 
     def u_of_s(self, s_m: FloatArray) -> FloatArray:
         """Spline parameter at arc lengths s (clipped to [0, length])."""
-        return np.clip(self._u_of_s(np.clip(s_m, 0.0, self.length_m)), 0.0, 1.0)
+        return np.asarray(np.clip(self._u_of_s(np.clip(s_m, 0.0, self.length_m)), 0.0, 1.0), dtype=float)
 
     def s_of_u(self, u: FloatArray) -> FloatArray:
         """Arc length [m] at spline parameters u."""
-        return np.interp(u, self._u, self._s)
+        return np.asarray(np.interp(u, self._u, self._s), dtype=float)
 
     def geometry(self, s_m: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Position (N, 3), unit tangent T = dp/ds (N, 3) and d2p/ds2 (N, 3) [1/m] at arc lengths s (N,)."""
@@ -96,9 +96,9 @@ class SmoothedPath:
         return np.array(out)
 
 
-def angles_from_tangent(tan: FloatArray, k: FloatArray, speed_mps: float) -> tuple[
-    FloatArray, FloatArray, FloatArray, FloatArray
-]:
+def angles_from_tangent(
+    tan: FloatArray, k: FloatArray, speed_mps: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """(theta, psi (unwrapped), theta_dot, psi_dot) from unit tangents and d2p/ds2 at speed V (section 10)."""
     theta = np.arcsin(np.clip(tan[:, 1], -1.0, 1.0))
     psi = np.unwrap(np.arctan2(-tan[:, 2], tan[:, 0]))
@@ -163,4 +163,4 @@ def polyline_distance_m(points_m: FloatArray, waypoints_m: FloatArray) -> FloatA
     d = np.diff(waypoints_m, axis=0)[None, :, :]
     q = points_m[:, None, :]
     t = np.clip(np.sum((q - a) * d, axis=2) / np.maximum(np.sum(d * d, axis=2), 1e-12), 0.0, 1.0)
-    return np.min(np.linalg.norm(q - (a + t[..., None] * d), axis=2), axis=1)
+    return np.asarray(np.min(np.linalg.norm(q - (a + t[..., None] * d), axis=2), axis=1), dtype=float)

@@ -158,8 +158,7 @@ def sparse_astar(
     s1, s2 = shapes[1], shapes[2]
     tests0 = checker.n_tests
 
-    di, dj = np.meshgrid(np.arange(-prm.m_theta, prm.m_theta + 1), np.arange(-prm.m_psi, prm.m_psi + 1),
-                         indexing="ij")
+    di, dj = np.meshgrid(np.arange(-prm.m_theta, prm.m_theta + 1), np.arange(-prm.m_psi, prm.m_psi + 1), indexing="ij")
     dth = di.ravel() * (prm.dtheta_step_rad / max(prm.m_theta, 1))
     dps = dj.ravel() * (prm.dpsi_step_rad / max(prm.m_psi, 1))
     if prm.m_theta == 0:
@@ -171,7 +170,7 @@ def sparse_astar(
     xlo, xhi = prm.x_range_m
     zlo, zhi = prm.z_range_m
 
-    def keys(px: FloatArray, py: FloatArray, pz: FloatArray, th: FloatArray, ps: FloatArray) -> FloatArray:
+    def keys(px: FloatArray, py: FloatArray, pz: FloatArray, th: FloatArray, ps: FloatArray) -> npt.NDArray[np.int64]:
         kx = np.rint(px / qxyz).astype(np.int64) + (1 << 13)
         kz = np.rint(pz / qxyz).astype(np.int64) + (1 << 13)
         ky = np.rint(py / qxyz).astype(np.int64) + (1 << 11)
@@ -187,8 +186,7 @@ def sparse_astar(
     n_nodes = 1
     npar: list[int] = [-1]
     key1: list[int] = [
-        int(keys(start[0:1], start[1:2], start[2:3], np.array([float(theta0_rad)]), np.array([float(psi0_rad)]))[0])
-        * 2
+        int(keys(start[0:1], start[1:2], start[2:3], np.array([float(theta0_rad)]), np.array([float(psi0_rad)]))[0]) * 2
     ]
     heap: list[tuple[float, float, int]] = [(h0, 0.0, 0)]
     closed: set[int] = set()
@@ -273,8 +271,13 @@ def sparse_astar(
         cx = P[par, 0] + l * ct * np.cos(ps_c)
         cy = P[par, 1] + l * np.sin(th_c)
         cz = P[par, 2] - l * ct * np.sin(ps_c)
-        ok = (np.abs(th_c) <= prm.theta_max_rad + eps) & (cx >= xlo) & (cx <= xhi) & (cz >= zlo) & (cz <= zhi) & (
-            cy <= prm.y_max_m
+        ok = (
+            (np.abs(th_c) <= prm.theta_max_rad + eps)
+            & (cx >= xlo)
+            & (cx <= xhi)
+            & (cz >= zlo)
+            & (cz <= zhi)
+            & (cy <= prm.y_max_m)
         )
         sel = np.flatnonzero(ok)
         if sel.size == 0:
@@ -326,7 +329,7 @@ def sparse_astar(
         n_new = kp.size
         while n_nodes + n_new > tab.shape[0]:
             tab = np.concatenate([tab, np.empty_like(tab)])
-        tab[n_nodes:n_nodes + n_new] = np.column_stack(
+        tab[n_nodes : n_nodes + n_new] = np.column_stack(
             [cx[kp], cy[kp], cz[kp], th_c[kp], ps_c[kp], fcs[keep], gcs[keep], hk[kp]]
         )
         npar.extend(bi[par[kp]].tolist())
@@ -345,12 +348,10 @@ def sparse_astar(
         lens = np.linalg.norm(seg, axis=1)
         ths = np.arcsin(np.clip(seg[:, 1] / np.maximum(lens, 1e-12), -1, 1))
         pss = np.array([tab[j, 4] for j in idx[1:]] + ([ps_g] if reach else []))
-        return SearchResult(wps, ths, pss, lens, np.array(forms, dtype=int), expansions, cost,
-                            checker.n_tests - tests0)
+        return SearchResult(wps, ths, pss, lens, np.array(forms, dtype=int), expansions, cost, checker.n_tests - tests0)
 
     raise PlanningError(
         "blocked",
         f"no safe path after {expansions} expansions: every leg fan is blocked by terrain, the map box or the "
         f"ceiling y_max={prm.y_max_m:g} m; raise y_max, allow larger turns (dpsi/dtheta) or move start/goal",
     )
-

@@ -14,15 +14,29 @@ import click
 
 @click.command("plan")
 @click.argument("scenario", required=False)
-@click.option("--cost-c", "cost_c", type=float, default=None,
-              help="Cost c of each formation switch [m] (default: the scenario's planner.cost_c_m).")
-@click.option("--step-m", "step_m", type=float, default=None,
-              help="Leg length l [m] (default: the scenario's planner.step_m, else leader speed * T_s).")
-@click.option("--out", "out_dir", type=click.Path(path_type=Path), default=None,
-              help="Output directory (default: runs/plan-<scenario>-c<C>).")
+@click.option(
+    "--cost-c",
+    "cost_c",
+    type=float,
+    default=None,
+    help="Cost c of each formation switch [m] (default: the scenario's planner.cost_c_m).",
+)
+@click.option(
+    "--step-m",
+    "step_m",
+    type=float,
+    default=None,
+    help="Leg length l [m] (default: the scenario's planner.step_m, else leader speed * T_s).",
+)
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Output directory (default: runs/plan-<scenario>-c<C>).",
+)
 @click.option("--figures/--no-figures", default=True, show_default=True, help="Draw plan_top.png and plan_3d.png.")
-def plan(scenario: str | None, cost_c: float | None, step_m: float | None, out_dir: Path | None,
-         figures: bool) -> None:
+def plan(scenario: str | None, cost_c: float | None, step_m: float | None, out_dir: Path | None, figures: bool) -> None:
     """Plan the leader path of SCENARIO (a .toml file or built-in name; default: the paper mission)."""
     from planner.sparse_astar import PlanningError
     from sim.cli import EXIT_BAD_RUN, _slug, fail, load_or_fail

@@ -31,8 +31,10 @@ def _curve(plan: Plan, n: int = 800) -> np.ndarray:
 
 def _title(plan: Plan) -> str:
     cmds = ", ".join(f"F{f} @ {t:.1f} s" for t, f in plan.formation_commands) or "no switch"
-    return (f"c = {plan.cost_c_m:g} m: {plan.length_m:.0f} m polyline, {plan.smoothed_length_m:.0f} m smoothed, "
-            f"{plan.n_f2_legs} F2 leg(s); {cmds}")
+    return (
+        f"c = {plan.cost_c_m:g} m: {plan.length_m:.0f} m polyline, {plan.smoothed_length_m:.0f} m smoothed, "
+        f"{plan.n_f2_legs} F2 leg(s); {cmds}"
+    )
 
 
 def plot_plan_top(plan: Plan, terrain: TerrainMap, path: Path, *, grid_n: int = 300) -> Path:
@@ -44,8 +46,9 @@ def plot_plan_top(plan: Plan, terrain: TerrainMap, path: Path, *, grid_n: int = 
     curve = _curve(plan)
     ax.plot(curve[:, 0], curve[:, 2], color="tab:blue", lw=1.0, ls="--", label="B-spline (flown)")
     for leg in plan.legs:
-        ax.plot([leg.start_m[0], leg.end_m[0]], [leg.start_m[2], leg.end_m[2]],
-                color=LEG_COLOURS[leg.raw_formation], lw=2.2)
+        ax.plot(
+            [leg.start_m[0], leg.end_m[0]], [leg.start_m[2], leg.end_m[2]], color=LEG_COLOURS[leg.raw_formation], lw=2.2
+        )
     w = plan.waypoints_m
     ax.plot(w[:, 0], w[:, 2], "o", color="white", mec="black", ms=4, zorder=5)
     for t_s, f in plan.formation_commands:
@@ -58,10 +61,12 @@ def plot_plan_top(plan: Plan, terrain: TerrainMap, path: Path, *, grid_n: int = 
     ax.set_xlabel("x [m] (north)")
     ax.set_ylabel("z [m] (east)")
     ax.set_title(_title(plan), fontsize=9)
-    handles = [Line2D([], [], color="black", lw=2.2, label="Formation 1 leg"),
-               Line2D([], [], color="red", lw=2.2, label="Formation 2 leg"),
-               Line2D([], [], color="tab:blue", lw=1.0, ls="--", label="smoothed path"),
-               Line2D([], [], color="grey", marker="^", ls="", label="formation command")]
+    handles = [
+        Line2D([], [], color="black", lw=2.2, label="Formation 1 leg"),
+        Line2D([], [], color="red", lw=2.2, label="Formation 2 leg"),
+        Line2D([], [], color="tab:blue", lw=1.0, ls="--", label="smoothed path"),
+        Line2D([], [], color="grey", marker="^", ls="", label="formation command"),
+    ]
     ax.legend(handles=handles, loc="lower left", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -75,13 +80,20 @@ def plot_plan_3d(plan: Plan, terrain: TerrainMap, path: Path, *, grid_n: int = 1
     fig = plt.figure(figsize=(8.5, 6.5))
     ax = fig.add_subplot(projection="3d")
     ax.computed_zorder = False  # draw the path over the surface (mplot3d's depth sort hides it otherwise)
-    ax.plot_surface(xx, zz, hh, cmap="terrain", linewidth=0, antialiased=False, alpha=0.5, rstride=1, cstride=1,
-                    zorder=1)
+    ax.plot_surface(
+        xx, zz, hh, cmap="terrain", linewidth=0, antialiased=False, alpha=0.5, rstride=1, cstride=1, zorder=1
+    )
     curve = _curve(plan)
     ax.plot(curve[:, 0], curve[:, 2], curve[:, 1], color="tab:blue", lw=1.0, ls="--", zorder=9)
     for leg in plan.legs:
-        ax.plot([leg.start_m[0], leg.end_m[0]], [leg.start_m[2], leg.end_m[2]], [leg.start_m[1], leg.end_m[1]],
-                color=LEG_COLOURS[leg.raw_formation], lw=2.5, zorder=10)
+        ax.plot(
+            [leg.start_m[0], leg.end_m[0]],
+            [leg.start_m[2], leg.end_m[2]],
+            [leg.start_m[1], leg.end_m[1]],
+            color=LEG_COLOURS[leg.raw_formation],
+            lw=2.5,
+            zorder=10,
+        )
     ax.set_xlabel("x [m]")
     ax.set_ylabel("z [m]")
     ax.set_zlabel("y (height) [m]")
@@ -100,4 +112,7 @@ def plot_plan_3d(plan: Plan, terrain: TerrainMap, path: Path, *, grid_n: int = 1
 def write_plan_figures(plan: Plan, terrain: TerrainMap, out_dir: Path) -> list[Path]:
     """plan_top.png and plan_3d.png in ``out_dir``."""
     out_dir = Path(out_dir)
-    return [plot_plan_top(plan, terrain, out_dir / "plan_top.png"), plot_plan_3d(plan, terrain, out_dir / "plan_3d.png")]
+    return [
+        plot_plan_top(plan, terrain, out_dir / "plan_top.png"),
+        plot_plan_3d(plan, terrain, out_dir / "plan_3d.png"),
+    ]

@@ -108,12 +108,17 @@ def test_paper_plans_satisfy_constraints(c: float) -> None:
 @given(seed=st.integers(0, 10_000), c=st.sampled_from([0.0, 400.0]))
 def test_random_map_plans_satisfy_constraints(seed: int, c: float) -> None:
     """Property: on random maps every planned leg respects turn, climb, bounds and footprint clearance."""
-    tm = random_map(np.random.default_rng(seed), size_m=2000.0, n_obstacles=6, cylinder_fraction=0.5,
-                    clear_points_m=((0.0, 0.0), (2000.0, 2000.0)), clear_radius_m=200.0)
+    tm = random_map(
+        np.random.default_rng(seed),
+        size_m=2000.0,
+        n_obstacles=6,
+        cylinder_fraction=0.5,
+        clear_points_m=((0.0, 0.0), (2000.0, 2000.0)),
+        clear_radius_m=200.0,
+    )
     cfg = PlannerConfig(cost_c_m=c, max_expansions=6000, footprint_raster_m=5.0, closed_xyz_m=40.0)
     try:
-        plan = plan_leader_path(tm, cfg, f1_offsets_m=PAPER_F1_OFFSETS_M, f2_offsets_m=PAPER_F2_OFFSETS_M,
-                                **PAPER_KW)
+        plan = plan_leader_path(tm, cfg, f1_offsets_m=PAPER_F1_OFFSETS_M, f2_offsets_m=PAPER_F2_OFFSETS_M, **PAPER_KW)
     except PlanningError as exc:
         assert exc.reason in {"blocked", "expansion_limit"}
         return
@@ -121,8 +126,13 @@ def test_random_map_plans_satisfy_constraints(seed: int, c: float) -> None:
 
 
 def _plan(tm: TerrainMap, **kw: object) -> Plan:
-    return plan_leader_path(tm, PlannerConfig(**kw), f1_offsets_m=PAPER_F1_OFFSETS_M,  # type: ignore[arg-type]
-                            f2_offsets_m=PAPER_F2_OFFSETS_M, **PAPER_KW)
+    return plan_leader_path(
+        tm,
+        PlannerConfig(**kw),
+        f1_offsets_m=PAPER_F1_OFFSETS_M,  # type: ignore[arg-type]
+        f2_offsets_m=PAPER_F2_OFFSETS_M,
+        **PAPER_KW,
+    )
 
 
 def _reason(tm: TerrainMap, **kw: object) -> PlanningError:
@@ -153,8 +163,14 @@ def test_start_and_goal_out_of_bounds() -> None:
 def test_goal_walled_off_is_blocked() -> None:
     wall = tuple(Cylinder(600.0, z, 60.0, 1000.0) for z in np.arange(-40.0, 1100.0, 100.0))
     tm = TerrainMap(base=None, cylinders=wall, x_range_m=(0.0, 1000.0), z_range_m=(0.0, 1000.0))
-    err = _reason(tm, goal_m=(1000.0, 100.0, 1000.0), m_psi=1, y_max_m=150.0, closed_xyz_m=60.0,
-                  closed_angle_rad=math.radians(15.0))
+    err = _reason(
+        tm,
+        goal_m=(1000.0, 100.0, 1000.0),
+        m_psi=1,
+        y_max_m=150.0,
+        closed_xyz_m=60.0,
+        closed_angle_rad=math.radians(15.0),
+    )
     assert err.reason == "blocked"
 
 

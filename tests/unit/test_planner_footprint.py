@@ -80,8 +80,9 @@ def test_cylinder_below_footprint_is_safe_and_above_is_not() -> None:
 
 
 def test_raster_bounds_enclose_terrain() -> None:
-    tm = TerrainMap(base=BaseTerrain(), peaks=(GaussianPeak(300, 400, 500, 80, 120),),
-                    x_range_m=(0, 800), z_range_m=(0, 800))
+    tm = TerrainMap(
+        base=BaseTerrain(), peaks=(GaussianPeak(300, 400, 500, 80, 120),), x_range_m=(0, 800), z_range_m=(0, 800)
+    )
     r = build_raster(tm, 5.0, 50.0)
     rng = np.random.default_rng(3)
     x = rng.uniform(-40, 840, 20000)
