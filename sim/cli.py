@@ -275,6 +275,7 @@ def _register_optional() -> None:
         ("sim.cli_compare", "compare"),
         ("sim.cli_mavlink", "mavlink"),
         ("sim.cli_reproduce", "reproduce"),
+        ("sim.cli_sweep", "sweep"),
     ):
         try:
             mod = importlib.import_module(module)

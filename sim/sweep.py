@@ -1,0 +1,139 @@
+"""Parameter sweeps: the Cartesian product of scenario overrides x seeds, flown in a process pool.
+
+Each case is the base scenario with dotted-key overrides (``controller.ppfc.p_per_s=0.6``), re-validated before
+anything runs, so a bad key or value fails the whole sweep up front with the usual one-line error.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import tomllib
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+from sim.scenario import Scenario, ScenarioError, with_overrides
+
+#: summary.json fields copied into sweep.csv, in this order.
+METRICS = (
+    "outcome",
+    "formation_time_s",
+    "settling_time_s",
+    "max_bound_violation_m",
+    "max_overshoot_m",
+    "min_separation_m",
+    "min_terrain_clearance_m",
+    "min_obstacle_distance_m",
+    "max_accel_ratio",
+    "saturated_fraction",
+    "funnel_resets",
+    "sim_time_s",
+    "wall_time_s",
+)
+
+
+@dataclass(frozen=True, slots=True)
+class Case:
+    """One sweep case: its index, overrides (dotted key -> value) and seed."""
+
+    index: int
+    overrides: tuple[tuple[str, Any], ...]
+    seed: int
+
+
+def parse_set(spec: str) -> tuple[str, list[Any]]:
+    """``KEY=V1,V2,...`` -> (key, values); values are read as TOML scalars (numbers, true/false, strings)."""
+    if "=" not in spec:
+        raise ScenarioError(f"--set {spec!r}: expected KEY=V1,V2,... e.g. controller.ppfc.p_per_s=0.5,0.6")
+    key, _, vals = spec.partition("=")
+    key = key.strip()
+    if not key or not vals.strip():
+        raise ScenarioError(f"--set {spec!r}: expected KEY=V1,V2,... e.g. planner.cost_c_m=0,400")
+    out = []
+    for raw in vals.split(","):
+        raw = raw.strip()
+        try:
+            out.append(tomllib.loads(f"v = {raw}")["v"])
+        except tomllib.TOMLDecodeError:
+            out.append(raw)  # bare word: a string such as ppfc or manoeuvre
+    return key, out
+
+
+def parse_seeds(spec: str | None, default: int) -> list[int]:
+    """``3``, ``0-4`` or ``1,5,9`` -> list of seeds; None -> [default]."""
+    if spec is None:
+        return [default]
+    try:
+        if "-" in spec and "," not in spec:
+            a, b = (int(v) for v in spec.split("-", 1))
+            if b < a:
+                raise ValueError
+            return list(range(a, b + 1))
+        return [int(v) for v in spec.split(",")]
+    except ValueError:
+        raise ScenarioError(f"--seeds {spec!r}: give N, A-B (A <= B) or a comma list of whole numbers") from None
+
+
+def build_cases(base: Scenario, sets: Sequence[tuple[str, list[Any]]], seeds: Sequence[int]) -> list[Case]:
+    """Every combination, validated now (raises ScenarioError naming the key for the first bad case)."""
+    keys = [k for k, _ in sets]
+    cases = []
+    for i, (combo, seed) in enumerate(itertools.product(itertools.product(*[v for _, v in sets]), seeds)):
+        ov = tuple(zip(keys, combo, strict=True))
+        with_overrides(base, **dict(ov), **{"scenario.seed": seed})
+        cases.append(Case(i, ov, seed))
+    return cases
+
+
+def _run_case(args: tuple[dict[str, Any], Case, str | None]) -> dict[str, Any]:
+    from sim.runner import run_scenario
+    from sim.scenario import parse_scenario
+
+    data, case, model = args
+    scn = with_overrides(parse_scenario(data, source="sweep"), **dict(case.overrides), **{"scenario.seed": case.seed})
+    try:
+        summary = run_scenario(scn, model=model).summary
+    except Exception as exc:  # noqa: BLE001 - one failing case must not lose the others
+        summary = {"outcome": "error", "outcome_detail": f"{type(exc).__name__}: {exc}"}
+    return {"case": case.index, "seed": case.seed, **{k: v for k, v in case.overrides}, "summary": summary}
+
+
+def run_sweep(
+    base: Scenario, cases: Sequence[Case], *, jobs: int = 1, model: str | None = None, progress: bool = False
+) -> list[dict[str, Any]]:
+    """Fly every case (in ``jobs`` processes) and return one record per case, in case order."""
+    data = base.model_dump(mode="python")
+    work = [(data, c, model) for c in cases]
+    jobs = max(1, min(jobs, len(work), os.cpu_count() or 1))
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(work), desc="sweep", unit="case", disable=None)
+    out: list[dict[str, Any]] = []
+    if jobs == 1:
+        for w in work:
+            out.append(_run_case(w))
+            if bar is not None:
+                bar.update()
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            for rec in pool.map(_run_case, work):
+                out.append(rec)
+                if bar is not None:
+                    bar.update()
+    if bar is not None:
+        bar.close()
+    return sorted(out, key=lambda r: r["case"])
+
+
+def rows_for_csv(records: Sequence[dict[str, Any]], keys: Sequence[str]) -> tuple[list[str], list[list[Any]]]:
+    """Header and rows of sweep.csv: case, seed, the swept keys, then :data:`METRICS`."""
+    head = ["case", "seed", *keys, *METRICS]
+    rows = []
+    for r in records:
+        s = r["summary"]
+        rows.append([r["case"], r["seed"], *[r[k] for k in keys], *[s.get(m, "") for m in METRICS]])
+    return head, rows
