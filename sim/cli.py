@@ -276,6 +276,7 @@ def _register_optional() -> None:
         ("sim.cli_mavlink", "mavlink"),
         ("sim.cli_reproduce", "reproduce"),
         ("sim.cli_sweep", "sweep"),
+        ("sim.cli_export", "export"),
     ):
         try:
             mod = importlib.import_module(module)

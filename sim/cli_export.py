@@ -1,0 +1,25 @@
+"""``formflight export``: a run's trajectories as Tacview ACMI or Google Earth KML."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+
+@click.command("export")
+@click.argument("run_dir", type=click.Path(path_type=Path))
+@click.option("--format", "fmt", type=click.Choice(["acmi", "kml"]), required=True)
+@click.option("--out", "out", type=click.Path(path_type=Path), required=True, help="Output file (.acmi / .kml).")
+@click.option("--rate-hz", type=float, default=None, help="Sample rate (default: 10 Hz ACMI, 2 Hz KML).")
+def export(run_dir: Path, fmt: str, out: Path, rate_hz: float | None) -> None:
+    """Write RUN_DIR (from formflight run --out) as a replay file for Tacview or Google Earth."""
+    from sim.cli import fail
+    from sim.export import export_run
+
+    try:
+        path = export_run(run_dir, fmt, out, rate_hz=rate_hz)
+    except (FileNotFoundError, ValueError) as exc:
+        fail(str(exc))
+        return
+    click.echo(f"wrote {path}")
