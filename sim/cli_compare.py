@@ -1,0 +1,72 @@
+"""``formflight compare``: fly a scenario with the point-mass and the JSBSim 6-DOF model and report the difference.
+
+Exit codes: 0 both runs completed, 1 either ended badly (the report is still written), 2 bad input.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+
+@click.command("compare")
+@click.argument("scenario", required=False)
+@click.option(
+    "--out", "out_dir", type=click.Path(path_type=Path), default=None,
+    help="Output directory [runs/compare-<scenario>-<controller>]; holds point-mass/, jsbsim/ and the report.",
+)
+@click.option("--controller", type=click.Choice(["ppfc", "dsfc"]), help="Formation controller (overrides the file).")
+@click.option("--seed", type=click.IntRange(min=0), help="Random seed for both runs (overrides the file).")
+@click.option(
+    "--duration", "duration_s", type=click.FloatRange(min=0, min_open=True), help="Simulated time [s] (overrides)."
+)
+@click.option("--figures/--no-figures", default=True, show_default=True, help="Draw run and comparison figures.")
+def compare(
+    scenario: str | None, out_dir: Path | None, controller: str | None, seed: int | None,
+    duration_s: float | None, figures: bool,
+) -> None:
+    """Fly SCENARIO (file or built-in name; default: the paper mission) with both models; write comparison.md."""
+    from planner.sparse_astar import PlanningError
+    from sim.cli import EXIT_BAD_RUN, EXIT_OK, _slug, fail, load_or_fail
+    from sim.compare import run_comparison, write_comparison
+    from sim.jsbsim_model import ModelLoadError, TrimError
+    from sim.outputs import OutputError, check_out_dir
+    from sim.scenario import ScenarioError
+
+    scn = load_or_fail(
+        scenario, **{"controller.type": controller, "scenario.seed": seed, "scenario.duration_s": duration_s}
+    )
+    out = out_dir or Path("runs") / f"compare-{_slug(scn.name)}-{scn.controller.type}"
+    try:
+        check_out_dir(out)
+    except OutputError as exc:
+        fail(str(exc))
+    try:
+        comp = run_comparison(scn, progress=sys.stderr.isatty())
+        write_comparison(out, comp, figures=figures)
+    except (ScenarioError, OutputError, ModelLoadError, TrimError) as exc:
+        fail(str(exc))
+        raise AssertionError from exc  # unreachable
+    except PlanningError as exc:
+        fail(f"no leader path: {exc}", EXIT_BAD_RUN)
+        raise AssertionError from exc  # unreachable
+    except KeyboardInterrupt:
+        fail("interrupted; no output directory written", 130)
+        raise
+    m = comp.report["models"]
+    acc = comp.report.get("acceleration_tracking_jsbsim") or {}
+    ld = comp.report["leader_path_deviation"]
+    for name in ("point-mass", "jsbsim"):
+        r = m[name]
+        click.echo(
+            f"{name:>10}: {r['outcome']} | formed {r['formation_time_s']} s | "
+            f"envelope violation {r['max_bound_violation_m']} m | min separation {r['min_separation_m']} m | "
+            f"min clearance {r['min_terrain_clearance_m']} m | RTF {r['real_time_factor']}x"
+        )
+    click.echo(f"leader path deviation: max {ld['max_m']} m | 6-DOF acceleration tracking RMS {acc.get('rms_mps2')} "
+               f"m/s^2 ({acc.get('rms_outside_transients_mps2')} outside formation transients)")
+    click.echo(f"outputs: {out}")
+    ok = all(m[n]["outcome"] == "completed" for n in ("point-mass", "jsbsim"))
+    sys.exit(EXIT_OK if ok else EXIT_BAD_RUN)
