@@ -2,7 +2,7 @@
 
 A small harness stands in for the runner: leader straight and level, followers under constant commands.
 Stated bounds (formflight_uav, autopilot at 40 Hz, JSBSim at 120 Hz):
-* bank step 0 -> 30 deg: 63 % rise <= 0.6 s, overshoot <= 10 %, |beta| <= 2 deg;
+* bank step 0 -> 30 deg: 63 % rise <= 0.35 s, overshoot <= 10 %, |beta| <= 2 deg;
 * load factor step 1 -> 1.5 g: 63 % rise <= 0.4 s, overshoot <= 10 %;
 * tangential step a_x 0 -> 2 m/s^2: 63 % rise <= 0.4 s, overshoot <= 30 %;
 * constant commands: achieved vs commanded RMS <= 0.2 m/s^2 per axis after a 2 s transient.
@@ -65,7 +65,7 @@ def _step_responses(v: float) -> dict[str, float]:
 
 
 def _check_steps(r: dict[str, float]) -> None:
-    assert r["bank_rise_s"] <= 0.6 and r["bank_overshoot"] <= 0.10, r
+    assert r["bank_rise_s"] <= 0.35 and r["bank_overshoot"] <= 0.10, r
     assert abs(r["bank_final_deg"] - 30.0) < 1.5, r
     assert r["beta_max_deg"] <= 2.0, r
     assert r["n_rise_s"] <= 0.4 and r["n_overshoot"] <= 0.10, r
