@@ -9,7 +9,6 @@ discretisation. The search ends when the goal is reachable safely from the poppe
 
 from __future__ import annotations
 
-import heapq
 import math
 from dataclasses import dataclass
 
@@ -178,57 +177,92 @@ def sparse_astar(
         kp = np.rint(np.mod(ps, 2.0 * math.pi) / qang).astype(np.int64) % n_psi_bins
         return ((((kx << 14) | kz) << 12 | ky) << 7 | kt) << 7 | kp
 
-    # Node table, columns: x, y, z, theta, psi, f (formation), g, h. Successor legs are tested when generated,
-    # for a whole batch of popped nodes at once (one vectorised footprint call per formation).
-    tab = np.empty((4096, 8))
+    # Node table, columns: x, y, z, theta, psi, f (formation), g, h, f-value. Successor legs are tested for F1 when
+    # generated, for a whole batch of popped nodes at once (one vectorised footprint call); a leg that is not
+    # F1-safe is queued as an F2 candidate with its exact F2 cost and tested for F2 only if it is popped.
+    # The open list is an index array; a batch = its smallest f-values (np.argpartition), popped together.
+    tab = np.empty((4096, 9))
     h0 = float(np.linalg.norm(goal - start))
-    tab[0] = (start[0], start[1], start[2], theta0_rad, psi0_rad, 1.0, 0.0, h0)
+    tab[0] = (start[0], start[1], start[2], theta0_rad, psi0_rad, 1.0, 0.0, h0, h0)
     n_nodes = 1
-    npar: list[int] = [-1]
-    key1: list[int] = [
-        int(keys(start[0:1], start[1:2], start[2:3], np.array([float(theta0_rad)]), np.array([float(psi0_rad)]))[0]) * 2
-    ]
-    heap: list[tuple[float, float, int]] = [(h0, 0.0, 0)]
+    npar = np.full(4096, -1, dtype=np.int64)
+    key1 = np.empty(4096, dtype=np.int64)
+    verified = np.ones(4096, dtype=bool)
+    key1[0] = (
+        keys(start[0:1], start[1:2], start[2:3], np.array([float(theta0_rad)]), np.array([float(psi0_rad)]))[0] * 2
+    )
+    open_ids = np.array([0], dtype=np.int64)
     closed: set[int] = set()
-    best_f: dict[int, float] = {}
     expansions = 0
     eps = 1e-9
-    inf = math.inf
 
     def backtrack(i: int) -> list[int]:
         out = []
         while i >= 0:
             out.append(i)
-            i = npar[i]
+            i = int(npar[i])
         return out[::-1]
 
     best: tuple[float, int, float, float] | None = None  # (cost, node, dist, psi of the goal leg)
     batch_n = max(1, int(prm.expansion_batch))
-    while heap:
-        if best is not None and heap[0][0] >= best[0] - eps:
-            break
-        # pop a batch (A* order; the stopping rule above keeps the result exact). The batch grows with the
-        # search: small searches stay plain A*, large ones amortise the numpy overhead of the footprint test.
-        want_n = min(batch_n, max(1, expansions // 8))
-        batch: list[int] = []
-        while heap and len(batch) < want_n:
-            item = heapq.heappop(heap)
-            i = item[2]
-            if best is not None and item[0] >= best[0] - eps:
-                heapq.heappush(heap, item)
+    while open_ids.size:
+        fv_open = tab[open_ids, 8]
+        if best is not None:
+            live = fv_open < best[0] - eps
+            if not live.any():
                 break
-            k = key1[i] + int(tab[i, 5]) - 1
+            open_ids, fv_open = open_ids[live], fv_open[live]
+        # The batch grows with the search: small searches stay plain A*, large ones amortise the numpy overhead.
+        # Ties prefer the deeper node (larger g). Exactness: the loop stops only when no open node beats best.
+        want_n = min(batch_n, max(1, expansions // 2), open_ids.size)
+        rank = fv_open - 1e-9 * tab[open_ids, 6]
+        if want_n < open_ids.size:
+            part = np.argpartition(rank, want_n - 1)
+            take, rest = part[:want_n], part[want_n:]
+        else:
+            take, rest = np.arange(open_ids.size), np.empty(0, dtype=np.intp)
+        take = take[np.argsort(rank[take], kind="stable")]
+        popped = open_ids[take]
+        open_ids = open_ids[rest]
+        kp_all = (key1[popped] + tab[popped, 5].astype(np.int64) - 1).tolist()
+        batch: list[int] = []
+        pend: list[int] = []
+        pend_k: list[int] = []
+        for i, k in zip(popped.tolist(), kp_all, strict=True):
             if k in closed:
+                continue
+            if not verified[i]:
+                pend.append(i)
+                pend_k.append(k)
                 continue
             if expansions >= prm.max_expansions:
                 raise PlanningError(
                     "expansion_limit",
-                    f"no path within max_expansions={prm.max_expansions} (best f {item[0]:.0f} m); "
+                    f"no path within max_expansions={prm.max_expansions} (best f {tab[i, 8]:.0f} m); "
                     f"raise max_expansions, coarsen closed_xyz_m/closed_angle_rad or reduce m_psi",
                 )
             closed.add(k)
             expansions += 1
             batch.append(i)
+        if pend:
+            # F2 legs are tested only when their node is popped: with a large c they never are
+            ui = np.array(pend)
+            pi = npar[ui]
+            ok2 = checker.safe(s2, tab[pi, 0:3], tab[ui, 3], tab[ui, 4], l)
+            for m in np.flatnonzero(ok2).tolist():
+                i, k = pend[m], pend_k[m]
+                if k in closed:
+                    continue
+                if expansions >= prm.max_expansions:
+                    raise PlanningError(
+                        "expansion_limit",
+                        f"no path within max_expansions={prm.max_expansions} (best f {tab[i, 8]:.0f} m); "
+                        f"raise max_expansions, coarsen closed_xyz_m/closed_angle_rad or reduce m_psi",
+                    )
+                verified[i] = True
+                closed.add(k)
+                expansions += 1
+                batch.append(i)
         if not batch:
             continue
         bi = np.array(batch)
@@ -263,7 +297,7 @@ def sparse_astar(
                     if best is None or cost < best[0]:
                         best = (cost, batch[j], float(dist[j]), float(ps_g[cand[m]]))
 
-        # fan of successors (R38) of every popped node, pushed unverified
+        # fan of successors (R38) of every popped node
         th_c = (TH[:, None] + dth[None, :]).ravel()
         ps_c = (PS[:, None] + dps[None, :]).ravel()
         par = np.repeat(np.arange(bi.size), dth.size)
@@ -283,59 +317,37 @@ def sparse_astar(
         if sel.size == 0:
             continue
         th_c, ps_c, cx, cy, cz, par = th_c[sel], ps_c[sel], cx[sel], cy[sel], cz[sel], par[sel]
-        hk = np.sqrt((cx - goal[0]) ** 2 + (cy - goal[1]) ** 2 + (cz - goal[2]) ** 2)
         base = keys(cx, cy, cz, th_c, ps_c) * 2
-        fpar = FC[par]
-        g1 = G[par] + l + c * (fpar != 1.0)
-        g2 = G[par] + l + c * (fpar != 2.0)
-        f1 = g1 + hk
-        f2 = g2 + hk + c
         k1 = base.tolist()
-        f1l = f1.tolist()
-        f2l = f2.tolist()
-        want1 = [False] * len(k1)
-        want2 = [False] * len(k1)
-        for m, k in enumerate(k1):
-            want1[m] = k not in closed and best_f.get(k, inf) > f1l[m]
-            want2[m] = k + 1 not in closed and best_f.get(k + 1, inf) > f2l[m]
-        w1 = np.array(want1)
-        w2 = np.array(want2)
+        w1 = np.array([k not in closed for k in k1])
+        w2 = np.array([k + 1 not in closed for k in k1])
         test = w1 | w2
         if not test.any():
             continue
+        hk = np.sqrt((cx - goal[0]) ** 2 + (cy - goal[1]) ** 2 + (cz - goal[2]) ** 2)
+        fpar = FC[par]
         t_idx = np.flatnonzero(test)
         safe1 = np.zeros(sel.size, dtype=bool)
         safe1[t_idx] = checker.safe(s1, P[par[t_idx]], th_c[t_idx], ps_c[t_idx], l)
-        need2 = np.flatnonzero(test & ~safe1 & w2)
-        safe2 = np.zeros(sel.size, dtype=bool)
-        if need2.size:
-            safe2[need2] = checker.safe(s2, P[par[need2]], th_c[need2], ps_c[need2], l)
-        acc = np.flatnonzero((safe1 & w1) | safe2)
+        acc = np.flatnonzero((safe1 & w1) | (test & ~safe1 & w2))
         if acc.size == 0:
             continue
         is1 = safe1[acc]
         fcs = np.where(is1, 1.0, 2.0)
-        fvs = np.where(is1, f1[acc], f2[acc])
-        kks = base[acc] + (~is1)
-        gcs = np.where(is1, g1[acc], g2[acc])
-        keep = []
-        for m, (k, fv) in enumerate(zip(kks.tolist(), fvs.tolist(), strict=True)):
-            if best_f.get(k, inf) > fv:  # a batch may hold several children of one cell
-                best_f[k] = fv
-                keep.append(m)
-        if not keep:
-            continue
-        kp = acc[np.array(keep)]
-        n_new = kp.size
+        gcs = G[par[acc]] + l + c * (fpar[acc] != fcs)
+        fvs = gcs + hk[acc] + c * (fcs == 2.0)
+        n_new = acc.size
         while n_nodes + n_new > tab.shape[0]:
             tab = np.concatenate([tab, np.empty_like(tab)])
-        tab[n_nodes : n_nodes + n_new] = np.column_stack(
-            [cx[kp], cy[kp], cz[kp], th_c[kp], ps_c[kp], fcs[keep], gcs[keep], hk[kp]]
-        )
-        npar.extend(bi[par[kp]].tolist())
-        key1.extend(base[kp].tolist())
-        for q, (fv, gc) in enumerate(zip(fvs[keep].tolist(), gcs[keep].tolist(), strict=True)):
-            heapq.heappush(heap, (fv, -gc, n_nodes + q))
+            npar = np.concatenate([npar, np.full_like(npar, -1)])
+            key1 = np.concatenate([key1, np.empty_like(key1)])
+            verified = np.concatenate([verified, np.ones_like(verified)])
+        new = slice(n_nodes, n_nodes + n_new)
+        tab[new] = np.column_stack([cx[acc], cy[acc], cz[acc], th_c[acc], ps_c[acc], fcs, gcs, hk[acc], fvs])
+        npar[new] = bi[par[acc]]
+        key1[new] = base[acc]
+        verified[new] = is1
+        open_ids = np.concatenate([open_ids, np.arange(n_nodes, n_nodes + n_new)])
         n_nodes += n_new
 
     if best is not None:
