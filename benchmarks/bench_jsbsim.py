@@ -5,7 +5,9 @@ real-time factor (simulated / wall time) and the ratio full / bare. Targets (iss
 ratio <= 2.0. The ratio compares figures measured seconds apart in one process, so machine load cancels
 mostly; absolute RTFs vary 30-50 % between runs on shared machines.
 
-Run:  python benchmarks/bench_jsbsim.py [--sim-s 60] [--repeats 3] [--aircraft formflight_uav]
+Run:  python benchmarks/bench_jsbsim.py [--sim-s 60] [--repeats 3] [--aircraft formflight_uav] [--mission]
+``--mission`` also flies the default 7-UAV mission (``run_scenario(..., model="jsbsim")``: guidance, metrics and
+the 6-DOF fleet) and compares its wall time with bare JSBSim stepping for the same simulated time.
 """
 
 from __future__ import annotations
@@ -60,12 +62,32 @@ def full_run(m: JsbsimFleetModel, x: np.ndarray, sim_s: float) -> float:
     return time.perf_counter() - t0
 
 
+def mission_run(repeats: int) -> None:
+    """Default mission in 6-DOF vs bare run() of 7 aircraft for the same simulated time."""
+    from sim.runner import run_scenario
+    from sim.scenario import load_scenario
+
+    scn = load_scenario(None)
+    walls, sims, bares = [], [], []
+    for _ in range(repeats):
+        out = run_scenario(scn, model="jsbsim")
+        walls.append(out.summary["wall_time_s"])
+        sims.append(out.summary["sim_time_s"])
+        m, _ = _fleet(scn.jsbsim.aircraft, scn.jsbsim.autopilot_hz)
+        bares.append(bare_run(m, out.summary["sim_time_s"]))
+        m.close()
+    w, b, t = statistics.median(walls), statistics.median(bares), statistics.median(sims)
+    print(f"default mission ({out.summary['outcome']}, {t:g} s simulated, guidance dt {scn.scenario.dt_s} s): "
+          f"wall {w:.2f} s, RTF {t / w:.0f}x; bare JSBSim {b:.2f} s (RTF {t / b:.0f}x); ratio {w / b:.2f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sim-s", type=float, default=60.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--aircraft", default="formflight_uav")
     ap.add_argument("--autopilot-hz", type=float, nargs="*", default=[40.0, 60.0, 120.0])
+    ap.add_argument("--mission", action="store_true", help="also fly the default mission in 6-DOF")
     args = ap.parse_args()
     ticks = args.sim_s * 120.0
     print(f"{N_UAV} x {args.aircraft}, {args.sim_s:g} s simulated at 120 Hz, guidance 10 Hz, "
@@ -83,6 +105,8 @@ def main() -> None:
         b, f = statistics.median(bare), statistics.median(full)
         print(f"{'bare JSBSim run()':<26}{b / ticks * 1e6:>10.1f}{args.sim_s / b:>9.0f}x{'':>8}")
         print(f"{f'full, autopilot {hz:g} Hz':<26}{f / ticks * 1e6:>10.1f}{args.sim_s / f:>9.0f}x{f / b:>8.2f}")
+    if args.mission:
+        mission_run(args.repeats)
 
 
 if __name__ == "__main__":

@@ -242,7 +242,7 @@ def comparison_figures(out: Path, pm: Any, six: Any) -> list[str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    colors = plt.get_cmap("tab10").colors
+    colors = plt.get_cmap("tab10").colors  # type: ignore[attr-defined]
     names = []
 
     fig, ax = plt.subplots(figsize=(7, 7))

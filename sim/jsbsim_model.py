@@ -48,7 +48,7 @@ from sim.frames import (
     ned_from_geodetic,
     ned_from_paper,
 )
-from sim.state import PSI, THETA, V, FloatArray, Outcome, Telemetry, VehicleFault
+from sim.state import PSI, THETA, FloatArray, Outcome, Telemetry, V, VehicleFault
 
 AUTOPILOT_FILE = "autopilot.toml"
 
@@ -61,7 +61,7 @@ assert (M_VAIR, M_VG, M_GAMMA, M_PHI, M_THETA, M_P, M_Q, M_R, M_NZ, M_BETA) == t
 TURBULENCE_KINDS = ("none", "milspec")
 
 # JSBSim prints a banner and load reports unless the class-wide debug level is lowered before instances exist.
-jsbsim.FGJSBBase().debug_lvl = 0
+jsbsim.FGJSBBase().debug_lvl = 0  # type: ignore[no-untyped-call]
 
 
 class ModelLoadError(ValueError):
@@ -420,10 +420,9 @@ class JsbsimFleetModel:
         x[:, 0] = g[0] + g[1] * s[jp.S_LAT]  # north
         x[:, 1] = s[jp.S_HSL] - self.origin.alt_m  # up = -down
         x[:, 2] = g[2] + g[3] * s[jp.S_LON]  # east
-        vn, ve, vd = f[F_VN], f[F_VE], f[F_VD]
         x[:, V] = f[M_VG]
         x[:, THETA] = f[M_GAMMA]
-        x[:, PSI] = -np.arctan2(ve, vn)
+        x[:, PSI] = -np.arctan2(f[F_VE], f[F_VN])
         self._h_agl_m = s[jp.S_HAGL]
         return x
 

@@ -15,7 +15,7 @@ from sim.jsbsim_model import (
     available_aircraft,
     trim_sweep,
 )
-from sim.state import PSI, THETA, V, Outcome, VehicleFault
+from sim.state import PSI, THETA, Outcome, V, VehicleFault
 
 pytestmark = pytest.mark.jsbsim
 
