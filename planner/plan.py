@@ -88,6 +88,7 @@ class PlannerConfig:
         doubled per doubling of the map extent beyond 5 km (10 m at 20 km).
     closed_xyz_m, closed_angle_rad : closed-set discretisation.
     check_spacing_m : sample spacing of the clearance re-check along the smoothed curve [m].
+    expansion_batch : most open nodes expanded together (1 = plain one-by-one A*; same path, slower).
     """
 
     start_m: tuple[float, float, float] = (0.0, 100.0, 0.0)
@@ -108,6 +109,7 @@ class PlannerConfig:
     closed_xyz_m: float = 20.0
     closed_angle_rad: float = math.radians(5.0)
     check_spacing_m: float = 5.0
+    expansion_batch: int = 128
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "start_m", _vec3("start_m", self.start_m))
@@ -143,10 +145,11 @@ class PlannerConfig:
             raise ValueError(f"PlannerConfig.theta0_rad={self.theta0_rad} exceeds theta_max_rad={self.theta_max_rad}")
         if not math.isfinite(self.y_max_m):
             raise ValueError(f"PlannerConfig.y_max_m={self.y_max_m} must be finite [m]")
-        for k in ("m_theta", "m_psi", "max_expansions"):
+        for k in ("m_theta", "m_psi", "max_expansions", "expansion_batch"):
             v = getattr(self, k)
-            if int(v) != v or v < (1 if k == "max_expansions" else 0):
-                raise ValueError(f"PlannerConfig.{k}={v} must be an integer >= {1 if k == 'max_expansions' else 0}")
+            lo = 0 if k in ("m_theta", "m_psi") else 1
+            if int(v) != v or v < lo:
+                raise ValueError(f"PlannerConfig.{k}={v} must be an integer >= {lo}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -393,6 +396,7 @@ def plan_leader_path(
         closed_angle_rad=cfg.closed_angle_rad,
         x_range_m=terrain.x_range_m,
         z_range_m=terrain.z_range_m,
+        expansion_batch=cfg.expansion_batch,
     )
     res: SearchResult = sparse_astar(checker, shapes, start, goal, cfg.theta0_rad, psi0, prm)
     t2 = time.perf_counter()

@@ -194,3 +194,11 @@ def test_config_validation_names_the_field() -> None:
         PlannerConfig(theta_max_rad=2.0)
     with pytest.raises(ValueError, match="start_m"):
         PlannerConfig(start_m=(0.0, 1.0))  # type: ignore[arg-type]
+
+
+def test_batched_expansion_finds_the_plain_astar_path() -> None:
+    tm = TerrainMap(base=None, cylinders=(Cylinder(1000.0, 1000.0, 150.0, 600.0),))
+    plain = _plan(tm, expansion_batch=1, cost_c_m=0.0)
+    batched = _plan(tm, cost_c_m=0.0)
+    assert batched.length_m == pytest.approx(plain.length_m, abs=1e-6)
+    assert batched.expansions >= plain.expansions
