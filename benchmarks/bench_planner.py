@@ -18,6 +18,7 @@ import math
 import statistics
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -73,8 +74,8 @@ def grid_astar(
     moves = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)])
     move_len = np.linalg.norm(moves * c, axis=1)
 
-    def pos(ix: tuple[int, int, int]) -> np.ndarray:
-        return lo + np.array(ix) * c
+    def pos(ix: tuple[int, ...]) -> np.ndarray:
+        return np.asarray(lo + np.array(ix) * c, dtype=float)
 
     gpos = pos(g_idx)
     g_best = {s_idx: 0.0}
@@ -114,7 +115,7 @@ def ompl_rrtstar(
     step_m: float = 400.0,
 ) -> tuple[float, float]:
     """OMPL RRT* in (x, y, z) with the F1 footprint edge test: (length_m or nan, wall time s)."""
-    from ompl import base as ob
+    from ompl import base as ob  # type: ignore[import-untyped]
     from ompl import geometric as og
     from ompl import util as ou
 
@@ -133,7 +134,7 @@ def ompl_rrtstar(
     si.setStateValidityChecker(lambda s: True)  # all the clearance is in the edge (leg footprint) test
 
     class FootprintMotion(ob.MotionValidator):  # type: ignore[misc]
-        def checkMotion(self, s1, s2, *args):  # noqa: N802 - OMPL API
+        def checkMotion(self, s1: Any, s2: Any, *args: Any) -> bool:  # noqa: N802 - OMPL API
             p0 = np.array([[s1[0], s1[1], s1[2]]])
             p1 = np.array([[s2[0], s2[1], s2[2]]])
             return bool(ok(p0, p1)[0])
