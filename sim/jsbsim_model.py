@@ -269,6 +269,7 @@ class JsbsimFleetModel:
         self._x = np.zeros((n_uav, 6))
         self._telemetry: Telemetry | None = None
         self._ready = False
+        self._tick = 0
         # affine coefficients of frames.ned_from_geodetic: north = n0 + kn * lat, east = e0 + ke * lon
         base = ned_from_geodetic(0.0, 0.0, origin.alt_m, origin)
         unit = ned_from_geodetic(1.0, 1.0, origin.alt_m, origin)
@@ -359,6 +360,7 @@ class JsbsimFleetModel:
         self._ctrl[:4] = trims[:4]
         self._x = x
         self._telemetry = None
+        self._tick = 0
         self._ready = True
         return x.copy()
 
@@ -466,8 +468,9 @@ class JsbsimFleetModel:
         dt_ap = self.autopilot_every / self.physics_hz
         ctrl_nodes, runs, every = self._ctrl_nodes, self._runs, self.autopilot_every
         ap_step, read_fast, check = self.autopilot.step, self._read_fast, self._check
+        tick0 = self._tick  # the autopilot keeps its own phase across guidance steps
         for k in range(n_sub):
-            if k % every == 0:
+            if (tick0 + k) % every == 0:
                 if k:
                     f = read_fast()
                     check(f)
@@ -476,6 +479,7 @@ class JsbsimFleetModel:
                     node.set_double_value(value)
             for run in runs:
                 run()
+        self._tick = tick0 + n_sub
         f = self._read_fast()
         self._check(f)
         x = self._read_state()

@@ -212,3 +212,15 @@ def test_inlined_frame_maps_agree_with_sim_frames() -> None:
     f_paper = paper_from_ned(a_ned) + np.array([0.0, G, 0.0])
     want = np.einsum("nij,nj->ni", trajectory_rotation(x[:, THETA], x[:, PSI]), f_paper)
     np.testing.assert_allclose(m._trajectory_specific_force(a_ned, x, x), want, atol=1e-12)
+
+
+def test_autopilot_rate_is_kept_across_guidance_steps(monkeypatch) -> None:
+    """A 30 Hz autopilot (every 4 physics steps) under a 40 Hz guidance step (3 physics steps) runs 30 times/s."""
+    m = _model(1, autopilot_hz=30.0)
+    m.reset(_x0(1), _level(1), rng=np.random.default_rng(0))
+    calls = []
+    step = m.autopilot.step
+    monkeypatch.setattr(m.autopilot, "step", lambda u, f, dt: calls.append(dt) or step(u, f, dt))
+    for _ in range(40):  # 1 s
+        m.step(_level(1), 0.025)
+    assert len(calls) == 30 and all(dt == pytest.approx(1 / 30) for dt in calls)
