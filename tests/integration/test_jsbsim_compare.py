@@ -56,7 +56,6 @@ def test_unknown_aircraft_is_bad_input_listing_the_available_ones(tmp_path: Path
     assert "available: c172p, formflight_uav" in capsys.readouterr().err
 
 
-@pytest.mark.slow
 def test_default_mission_in_6dof_completes_and_tracks(tmp_path: Path) -> None:
     out = tmp_path / "cmp"
     assert main(["compare", "--out", str(out)]) == 0
@@ -71,7 +70,6 @@ def test_default_mission_in_6dof_completes_and_tracks(tmp_path: Path) -> None:
     assert (out / "compare_trajectories.png").is_file() and (out / "compare_errors.png").is_file()
 
 
-@pytest.mark.slow
 def test_same_seed_gives_identical_6dof_runs_with_turbulence(tmp_path: Path) -> None:
     import numpy as np
 
@@ -88,7 +86,6 @@ def test_same_seed_gives_identical_6dof_runs_with_turbulence(tmp_path: Path) -> 
     np.testing.assert_array_equal(xa, xb)
 
 
-@pytest.mark.slow
 def test_c172p_flies_the_mission_under_guidance_matched_to_it(tmp_path: Path) -> None:
     """The second airframe with the same autopilot: the paper mission with guidance slowed to a Cessna's
     roll rate (60 deg/s), thrust lag (~1.1 s) and acceleration limits completes without a close pair."""
