@@ -14,13 +14,16 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from planner.footprint import FootprintChecker, FormationShape
+from planner.footprint import FootprintChecker, FormationShape, bruteforce_margin_m
 from planner.smoothing import SmoothedPath, SplineLeaderReference, angles_from_tangent, polyline_distance_m
 from planner.sparse_astar import PlanningError, SearchParams, SearchResult, sparse_astar
 from planner.terrain import TerrainMap
 from planner.transition import commanded_formations, formation_commands
 
 FloatArray = npt.NDArray[np.float64]
+
+#: At most this many smoothed-curve samples flagged by the raster test are re-tested by brute force.
+BRUTE_FORCE_RECHECK_MAX = 200
 
 #: Formation tables of reconstruction section 9 (followers 1..6, leader trajectory axes [m]).
 PAPER_F1_OFFSETS_M = (
@@ -179,9 +182,11 @@ class PlanLeg:
 class SmoothingCheck:
     """Properties of the smoothed path (section 10).
 
-    clearance_ok : every sample of the curve clears the terrain with the footprint of the formation guaranteed on
-        its leg (raw formation), by the same conservative test the search uses; n_unsafe_samples of n_samples fail,
-        the first at arc length first_unsafe_s_m (nan if none).
+    clearance_ok : every sample of the curve (one short leg per ``check_spacing_m``, local heading and climb) clears
+        the terrain with the footprint of the formation guaranteed on its leg (raw formation). Samples are tested
+        with the search's conservative raster test; the n_flagged_samples it rejects are re-tested by dense
+        sampling of the analytic terrain (their smallest clearance margin: min_flagged_margin_m); n_unsafe_samples
+        of n_samples fail that too, the first at arc length first_unsafe_s_m (nan if none).
     """
 
     max_deviation_m: float
@@ -192,6 +197,8 @@ class SmoothingCheck:
     n_samples: int
     n_unsafe_samples: int
     first_unsafe_s_m: float
+    n_flagged_samples: int = 0
+    min_flagged_margin_m: float = math.nan
 
 
 @dataclass(frozen=True, slots=True)
@@ -265,6 +272,8 @@ class Plan:
                 "n_samples": sm.n_samples,
                 "n_unsafe_samples": sm.n_unsafe_samples,
                 "first_unsafe_s_m": None if math.isnan(sm.first_unsafe_s_m) else sm.first_unsafe_s_m,
+                "n_flagged_samples": sm.n_flagged_samples,
+                "min_flagged_margin_m": None if math.isnan(sm.min_flagged_margin_m) else sm.min_flagged_margin_m,
             },
         }
 
@@ -315,7 +324,22 @@ def _check_smoothed(
         sel = np.flatnonzero(form == f)
         if sel.size:
             ok[sel] = checker.safe(shape, p[:-1][sel], seg_th[sel], seg_ps[sel], seg_len[sel])
-    bad = np.flatnonzero(~ok)
+    flagged = np.flatnonzero(~ok)
+    # The raster test is conservative by about one cell; samples it flags are re-tested against the analytic
+    # terrain by dense sampling (1.5 m), up to BRUTE_FORCE_RECHECK_MAX of them (the rest count as unsafe).
+    margins = np.full(flagged.size, -math.inf)
+    for q, i in enumerate(flagged[:BRUTE_FORCE_RECHECK_MAX].tolist()):
+        margins[q] = bruteforce_margin_m(
+            checker.terrain,
+            shapes[int(form[i])],
+            p[i],
+            float(seg_th[i]),
+            float(seg_ps[i]),
+            float(seg_len[i]),
+            checker.safety_distance_m,
+            spacing_m=1.5,
+        )
+    bad = flagged[margins <= 0.0]
     return SmoothingCheck(
         max_deviation_m=float(dev.max()),
         max_curvature_per_m=float(np.linalg.norm(k, axis=1).max()),
@@ -325,6 +349,8 @@ def _check_smoothed(
         n_samples=int(n - 1),
         n_unsafe_samples=int(bad.size),
         first_unsafe_s_m=float(s[bad[0]]) if bad.size else math.nan,
+        n_flagged_samples=int(flagged.size),
+        min_flagged_margin_m=float(margins.min()) if flagged.size else math.nan,
     )
 
 

@@ -67,3 +67,11 @@ def test_detour_smoothing_matches_reconstruction_checks() -> None:
     assert sm.max_curvature_per_m < sm.curvature_limit_per_m  # reconstruction: 0.0038 < 0.0092 1/m
     assert math.degrees(sm.max_abs_theta_rad) < 15.5  # reconstruction: 15.1 deg
     assert sm.clearance_ok
+
+
+def test_recheck_resolves_raster_pessimism_by_brute_force() -> None:
+    """A coarser raster flags curve samples near the peaks; dense sampling of the analytic map clears them."""
+    sm = plan_paper_example(cfg=PlannerConfig(cost_c_m=400.0, footprint_raster_m=5.0)).smoothing
+    assert sm.n_flagged_samples > 0
+    assert sm.min_flagged_margin_m > 0.0
+    assert sm.clearance_ok and sm.n_unsafe_samples == 0
