@@ -121,10 +121,7 @@ def _map(seed: int) -> tuple[TerrainMap, FootprintChecker]:
     return _MAPS[seed]
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(_legs())
-def test_raster_test_never_optimistic(leg: tuple[int, int, float, float, float, float, float, float]) -> None:
-    """Property: a leg the fast test calls safe has positive clearance under dense brute-force sampling."""
+def _check_never_optimistic(leg: tuple[int, int, float, float, float, float, float, float]) -> None:
     seed, which, dx, dz, y, th_deg, psi_deg, length = leg
     tm, ch = _map(seed)
     obstacles = [(p.x_m, p.z_m) for p in tm.peaks] + [(c.x_m, c.z_m) for c in tm.cylinders]
@@ -135,6 +132,21 @@ def test_raster_test_never_optimistic(leg: tuple[int, int, float, float, float, 
         if ch.safe(shape, p0[None], np.array([th]), np.array([ps]), length)[0]:
             margin = bruteforce_margin_m(tm, shape, p0, th, ps, length, R_SAFE, spacing_m=2.0)
             assert margin > -1e-6, f"raster test said safe but brute force finds {margin:.3f} m"
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_legs())
+def test_raster_test_never_optimistic(leg: tuple[int, int, float, float, float, float, float, float]) -> None:
+    """Property: a leg the fast test calls safe has positive clearance under dense brute-force sampling."""
+    _check_never_optimistic(leg)
+
+
+@pytest.mark.slow
+@settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_legs())
+def test_raster_test_never_optimistic_long(leg: tuple[int, int, float, float, float, float, float, float]) -> None:
+    """The same property over many more legs (pytest -m slow)."""
+    _check_never_optimistic(leg)
 
 
 def test_raster_test_pessimism_is_bounded_on_smooth_terrain() -> None:
