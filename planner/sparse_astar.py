@@ -169,13 +169,30 @@ def sparse_astar(
     xlo, xhi = prm.x_range_m
     zlo, zhi = prm.z_range_m
 
+    # closed-set key: the bins packed into one int64; field widths from the map box and the angle limits
+    def _bits(n: int) -> int:
+        return max(1, int(n).bit_length())
+
+    ox = 1 - math.floor(xlo / qxyz)
+    oz = 1 - math.floor(zlo / qxyz)
+    bx = _bits(math.ceil(xhi / qxyz) + ox + 1)
+    bz = _bits(math.ceil(zhi / qxyz) + oz + 1)
+    by = 24  # heights within +-2^23 bins
+    ot = math.ceil(prm.theta_max_rad / qang) + 1
+    bt = _bits(2 * ot + 1)
+    bp = _bits(n_psi_bins)
+    if bx + bz + by + bt + bp + 1 > 62:
+        raise ValueError(
+            f"closed_xyz_m={qxyz:g} / closed_angle_rad={qang:g} are too fine for this map box; coarsen them"
+        )
+
     def keys(px: FloatArray, py: FloatArray, pz: FloatArray, th: FloatArray, ps: FloatArray) -> npt.NDArray[np.int64]:
-        kx = np.rint(px / qxyz).astype(np.int64) + (1 << 13)
-        kz = np.rint(pz / qxyz).astype(np.int64) + (1 << 13)
-        ky = np.rint(py / qxyz).astype(np.int64) + (1 << 11)
-        kt = np.rint(th / qang).astype(np.int64) + (1 << 6)
+        kx = np.rint(px / qxyz).astype(np.int64) + ox
+        kz = np.rint(pz / qxyz).astype(np.int64) + oz
+        ky = np.rint(py / qxyz).astype(np.int64) + (1 << (by - 1))
+        kt = np.rint(th / qang).astype(np.int64) + ot
         kp = np.rint(np.mod(ps, 2.0 * math.pi) / qang).astype(np.int64) % n_psi_bins
-        return ((((kx << 14) | kz) << 12 | ky) << 7 | kt) << 7 | kp
+        return ((((kx << bz) | kz) << by | ky) << bt | kt) << bp | kp
 
     # Node table, columns: x, y, z, theta, psi, f (formation), g, h, f-value. Successor legs are tested for F1 when
     # generated, for a whole batch of popped nodes at once (one vectorised footprint call); a leg that is not
