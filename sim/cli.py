@@ -136,6 +136,11 @@ def run(
         if type(exc).__name__ != "LinkError":
             raise
         fail(f"MAVLink link lost: {exc}; no output directory written", EXIT_BAD_RUN)
+    except ValueError as exc:
+        # the 6-DOF model's input errors: unknown aircraft (lists those available), trim failure (speed, altitude)
+        if type(exc).__name__ not in ("ModelLoadError", "TrimError"):
+            raise
+        fail(str(exc))
     except KeyboardInterrupt:
         fail("interrupted; no output directory written", 130)
     s = result.summary

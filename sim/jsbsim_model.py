@@ -499,6 +499,7 @@ class JsbsimFleetModel:
             aileron_norm=self._ctrl[1].copy(),
             rudder_norm=self._ctrl[2].copy(),
             throttle_norm=self._ctrl[3].copy(),
+            speedbrake_norm=self._ctrl[4].copy() if self._ctrl.shape[0] > 4 else None,
         )
         self._x = x
         return x.copy()

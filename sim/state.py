@@ -44,6 +44,7 @@ class Telemetry:
     aileron_norm: FloatArray | None = None
     rudder_norm: FloatArray | None = None
     throttle_norm: FloatArray | None = None
+    speedbrake_norm: FloatArray | None = None
 
 
 @dataclass(frozen=True, slots=True)

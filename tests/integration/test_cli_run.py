@@ -216,3 +216,23 @@ def test_console_script_installed():
     exe = shutil.which("formflight") or str(Path(sys.executable).parent / "formflight")
     r = subprocess.run([exe, "check", "paper_scenario1"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and "OK" in r.stdout
+
+
+@pytest.mark.jsbsim
+@pytest.mark.parametrize(
+    ("edit", "needle"),
+    [
+        (("[terrain]", '[jsbsim]\naircraft = "cessna"\n\n[terrain]'), "available: c172p, formflight_uav"),
+        (("speed_mps = 40.0", "speed_mps = 80.0"), "trim failed for UAV 0"),
+    ],
+    ids=["unknown_aircraft", "trim_failure"],
+)
+def test_jsbsim_input_errors_exit_2_without_output(tmp_path, capsys, edit, needle):
+    src = (SCENARIO_DIR / "paper_scenario1.toml").read_text().replace(edit[0], edit[1], 1)
+    p = tmp_path / "s.toml"
+    p.write_text(src)
+    out = tmp_path / "out"
+    assert run_cli("run", str(p), "--model", "jsbsim", "--out", str(out)) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1
+    assert not out.exists()
