@@ -117,6 +117,11 @@ class PlannerConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "start_m", _vec3("start_m", self.start_m))
         object.__setattr__(self, "goal_m", _vec3("goal_m", self.goal_m))
+        if math.dist(self.start_m, self.goal_m) < 1.0:
+            raise ValueError(
+                f"PlannerConfig.goal_m={self.goal_m} is within 1 m of start_m={self.start_m}: nothing to plan; "
+                "move the goal"
+            )
         pos = {
             "dpsi_step_max_rad": self.dpsi_step_max_rad,
             "dtheta_step_max_rad": self.dtheta_step_max_rad,

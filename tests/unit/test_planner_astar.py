@@ -194,6 +194,8 @@ def test_config_validation_names_the_field() -> None:
         PlannerConfig(theta_max_rad=2.0)
     with pytest.raises(ValueError, match="start_m"):
         PlannerConfig(start_m=(0.0, 1.0))  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="nothing to plan"):
+        PlannerConfig(start_m=(5.0, 100.0, 5.0), goal_m=(5.0, 100.0, 5.0))
 
 
 def test_batched_expansion_finds_the_plain_astar_path() -> None:
