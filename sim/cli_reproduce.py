@@ -20,8 +20,9 @@ import click
     "--dt",
     "dt_s",
     type=click.FloatRange(min=0.0005, max=0.05),
-    default=None,
-    help="Guidance/integration step for every run [s] (default: the scenarios' 0.025 s).",
+    default=0.01,
+    show_default=True,
+    help="Guidance/integration step for every run [s] (the scenarios fly 0.05 s; finer is closer to the paper).",
 )
 @click.option("--figures/--no-figures", default=True, show_default=True)
 def reproduce(out_dir: Path, dt_s: float | None, figures: bool) -> None:

@@ -50,7 +50,7 @@ def _channel(run: RunOutput, follower: int, axis: int) -> np.ndarray:
     return run.result.err_m[:, follower - 1, axis]
 
 
-def reproduce(dt_s: float | None = None) -> tuple[list[Row], dict[str, Any]]:
+def reproduce(dt_s: float | None = 0.01) -> tuple[list[Row], dict[str, Any]]:
     """Run every experiment; return the rows and the runs/plans (for figures)."""
     s1 = load_scenario("paper_scenario1")
     s2 = load_scenario("paper_mission")
@@ -473,7 +473,7 @@ def to_markdown(rows: list[Row]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_reproduction(out: Path, dt_s: float | None = None, figures: bool = True) -> list[Row]:
+def write_reproduction(out: Path, dt_s: float | None = 0.01, figures: bool = True) -> list[Row]:
     """Run everything and write reproduction.json, reproduction.md, the runs and figures into ``out``."""
     from sim.outputs import atomic_dir, manifest, write_json, write_run_dir
 

@@ -205,7 +205,7 @@ def _fly(
     events: list[dict[str, Any]] = []
     outcome, detail, fault_uav = Outcome.COMPLETED, "", None
     # early-stop checks only; the exact terrain/collision pass runs on every step after the loop
-    check_every = max(1, int(round((0.2 if n <= 48 else 1.0) / dt)))
+    check_every = max(1, int(round((0.5 if n <= 48 else 1.0) / dt)))
     terrain = scn.terrain.build()
     coll = scn.formations.collision_distance_m
     v0 = scn.leader.speed_mps
@@ -426,16 +426,16 @@ def _collision(x: FloatArray, dist_m: float) -> str:
 
 
 def _record_telemetry(extra: dict[str, FloatArray], tel: Any, k: int, n_steps: int) -> None:
-    for name in tel.__slots__:
-        val = getattr(tel, name)
-        if val is None:
-            continue
-        arr = extra.get(name)
-        if arr is None:
-            arr = extra[name] = np.full((n_steps, *np.shape(val)), np.nan)
-        # telemetry after step k describes the state at sample k + 1
-        if k + 1 < n_steps:
-            arr[k + 1] = val
+    # telemetry after step k describes the state at sample k + 1
+    if k + 1 >= n_steps:
+        return
+    if not extra:
+        for name in tel.__slots__:
+            val = getattr(tel, name)
+            if val is not None:
+                extra[name] = np.full((n_steps, *np.shape(val)), np.nan)
+    for name, arr in extra.items():
+        arr[k + 1] = getattr(tel, name)
 
 
 def _progress_bar(total: int, name: str) -> Any:

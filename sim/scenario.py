@@ -43,7 +43,7 @@ class RunSection(_Section):
     name: str = "unnamed"
     description: str = ""
     duration_s: float | None = Field(default=None, gt=0)
-    dt_s: float = Field(default=0.025, gt=0, le=0.1)
+    dt_s: float = Field(default=0.05, gt=0, le=0.1)
     seed: int = Field(default=0, ge=0)
     model: Literal["point-mass", "jsbsim"] = "point-mass"
     g_mps2: float = Field(default=9.8, gt=0)
@@ -303,7 +303,7 @@ class JsbsimSection(_Section):
 
     aircraft: str = "formflight_uav"
     physics_hz: float = Field(default=120.0, ge=10, le=2000)
-    autopilot_hz: float = Field(default=40.0, gt=0)
+    autopilot_hz: float = Field(default=30.0, gt=0)
     wind_ned_mps: Vec3 = (0.0, 0.0, 0.0)
     turbulence: Literal["none", "milspec"] = "none"
     turbulence_severity: int = Field(default=3, ge=0, le=7)

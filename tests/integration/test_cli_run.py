@@ -107,7 +107,7 @@ def test_seed_changes_perturbed_start(tmp_path):
     ("edit", "needle"),
     [
         (("speed_mps = 40.0", "speed_mps = -1.0"), "leader.speed_mps"),
-        (("dt_s = 0.025", "dt_s = 0.0"), "scenario.dt_s"),
+        (("dt_s = 0.05 ", "dt_s = 0.0 "), "scenario.dt_s"),
         (("p_per_s = 0.6", "p_per_s = 0.3"), "minimum is 0.5700"),
         (('type = "ppfc"', 'type = "lqr"'), "controller.type"),
         (("speed_mps = 40.0", "sped_mps = 40.0"), "Did you mean 'speed_mps'"),
@@ -185,7 +185,7 @@ def test_diverging_simulation_is_reported(monkeypatch, scenario1):
     def bad_step(self, u, dt):
         calls["n"] += 1
         x = real(self, u, dt)
-        if calls["n"] > 40:
+        if calls["n"] > 10:
             x = x.copy()
             x[2, 1] = np.nan
             self.x = x
@@ -195,7 +195,7 @@ def test_diverging_simulation_is_reported(monkeypatch, scenario1):
     out = runner.run_scenario(scenario1)
     assert out.summary["outcome"] == "diverged"
     assert "non-finite" in out.summary["outcome_detail"]
-    assert out.summary["sim_time_s"] < 2.0
+    assert out.summary["sim_time_s"] <= 0.5 + 10 * 0.05  # caught at the next periodic check
 
 
 def test_check_prints_plan_of_run(capsys):

@@ -410,7 +410,10 @@ def test_live_sink_through_the_runner() -> None:
     from sim.runner import run_scenario
     from sim.scenario import load_scenario, with_overrides
 
-    scn = with_overrides(load_scenario("paper_scenario1"), **{"scenario.duration_s": 1.0})
+    # 40 Hz guidance so the 25 Hz stream is not limited by the guidance rate
+    scn = with_overrides(
+        load_scenario("paper_scenario1"), **{"scenario.duration_s": 1.0, "scenario.dt_s": 0.025}
+    )
     rx = Receiver()
     sink = live_sink_for_run([rx.endpoint], scenario=scn, profile="raw", speed=None)
     out = run_scenario(scn, sinks=(sink,))
