@@ -87,18 +87,12 @@ def test_same_seed_gives_identical_6dof_runs_with_turbulence(tmp_path: Path) -> 
 
 
 def test_c172p_flies_the_mission_under_guidance_matched_to_it(tmp_path: Path) -> None:
-    """The second airframe with the same autopilot: the paper mission with guidance slowed to a Cessna's
-    roll rate (60 deg/s), thrust lag (~1.1 s) and acceleration limits completes without a close pair."""
+    """The second airframe with the same autopilot (scenarios/c172p_mission.toml): the paper mission with guidance
+    slowed to a Cessna's roll rate (60 deg/s), thrust lag (~1.1 s) and acceleration limits completes without a
+    close pair."""
     from scenarios import SCENARIO_DIR
 
-    text = (SCENARIO_DIR / "paper_mission.toml").read_text()
-    for old, new in (("p_per_s = 0.6", "p_per_s = 0.25"), ("k3_per_s = 3.0", "k3_per_s = 0.5"),
-                     ("ts_s = 10.0", "ts_s = 30.0"), ("nx_max = 0.8", "nx_max = 0.15"),
-                     ("ny_max = 1.5", "ny_max = 0.6"), ("nz_max = 1.5", "nz_max = 0.8")):
-        assert old in text
-        text = text.replace(old, new)
-    scn = tmp_path / "c172p_mission.toml"
-    scn.write_text(text + '\n[jsbsim]\naircraft = "c172p"\n')
+    scn = SCENARIO_DIR / "c172p_mission.toml"
     out = tmp_path / "run"
     assert main(["run", str(scn), "--model", "jsbsim", "--out", str(out), "--no-figures"]) == 0
     s = json.loads((out / "summary.json").read_text())
