@@ -95,11 +95,9 @@ class Funnel:
 
 def transform(e_m: FloatArray, varpi_m: FloatArray, funnel: Funnel) -> tuple[FloatArray, FloatArray, np.ndarray]:
     """Transformed error eps, gain r = d eps / d e and the mask of channels whose lambda had to be clamped."""
-    lam = e_m / varpi_m
-    lo = -funnel.l_down + LAMBDA_MARGIN
-    hi = funnel.l_up - LAMBDA_MARGIN
-    clamped = (lam < lo) | (lam > hi)
-    lam = np.minimum(np.maximum(lam, lo), hi)
+    raw = e_m / varpi_m
+    lam = np.minimum(np.maximum(raw, LAMBDA_MARGIN - funnel.l_down), funnel.l_up - LAMBDA_MARGIN)
+    clamped = lam != raw
     a = lam + funnel.l_down
     b = funnel.l_up - lam
     eps = 0.5 * np.log(a / b)

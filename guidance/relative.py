@@ -76,7 +76,9 @@ class RelativeState:
 def relative_state(leader: LeaderInfo, x_f: FloatArray, g_mps2: float) -> RelativeState:
     """Compute X1, X2, F1, F2 (R6-R9) for followers with states x_f (nf, 6) [x, y, z, V, theta, psi]."""
     c_l = leader.rotation()
-    w_t = skew(leader.omega()).T
+    st_l, ct_l = math.sin(leader.theta_rad), math.cos(leader.theta_rad)
+    w1, w2, w3 = leader.psi_dot_rps * st_l, leader.psi_dot_rps * ct_l, leader.theta_dot_rps
+    w_t = np.array([[0.0, w3, -w2], [-w3, 0.0, w1], [w2, -w1, 0.0]])  # skew(omega_L).T, R4
     v, th, ps = x_f[:, 3], x_f[:, 4], x_f[:, 5]
     ct, st, cp, sp = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
     vel = np.empty((x_f.shape[0], 3))
@@ -89,8 +91,8 @@ def relative_state(leader: LeaderInfo, x_f: FloatArray, g_mps2: float) -> Relati
     f1 = -(x1 @ w_t)
     f1[:, 0] -= leader.v_mps
     f2 = -(x2 @ w_t)
-    f2[:, 0] -= g_mps2 * math.sin(leader.theta_rad)
-    f2[:, 1] -= g_mps2 * math.cos(leader.theta_rad)
+    f2[:, 0] -= g_mps2 * st_l
+    f2[:, 1] -= g_mps2 * ct_l
     return RelativeState(x1, x2, f1, f2, c_l, th, ps, (ct, st, cp, sp))
 
 

@@ -52,12 +52,25 @@ def trim_force(theta_rad: FloatArray, limits: OverloadLimits) -> FloatArray:
     return c
 
 
-def saturate(u_mps2: FloatArray, theta_rad: FloatArray, limits: OverloadLimits) -> FloatArray:
-    """Clip commands u (n, 3) into the overload box around :func:`trim_force`."""
+def saturate(
+    u_mps2: FloatArray,
+    theta_rad: FloatArray,
+    limits: OverloadLimits,
+    sin_cos_theta: tuple[FloatArray, FloatArray] | None = None,
+) -> FloatArray:
+    """Clip commands u (n, 3) into the overload box around :func:`trim_force`.
+
+    ``sin_cos_theta`` may pass (sin theta, cos theta) when the caller already has them (hot loop).
+    """
     box = limits.box_mps2
     if limits.reading == "total":
         return np.minimum(np.maximum(u_mps2, -box), box)
-    c = trim_force(theta_rad, limits)
+    if sin_cos_theta is None:
+        c = trim_force(theta_rad, limits)
+    else:
+        c = np.zeros(np.shape(u_mps2))
+        c[:, 0] = limits.g_mps2 * sin_cos_theta[0]
+        c[:, 1] = limits.g_mps2 * sin_cos_theta[1]
     d = u_mps2 - c
     np.maximum(d, -box, out=d)
     np.minimum(d, box, out=d)

@@ -241,7 +241,11 @@ def _fly(
             raise ScenarioError("schedule: no formation command at t = 0; add [[schedule]] t_s = 0.0")
         out = ctrl.step(t, dt, rel)
         u_all[1:] = out.u_mps2
-        u = saturate(u_all, x[:, THETA], limits)
+        u = np.empty((n, 3))
+        u[0] = u_l_sat
+        if nf:
+            trig = rel.trig_f
+            u[1:] = saturate(out.u_mps2, x[1:, THETA], limits, None if trig is None else (trig[1], trig[0]))
         # the envelope prescribed at the last command; a funnel reset inside PPFC does not move it
         assert ref_funnel is not None
         lo, up = ref_funnel.bounds(t, out.varpi_m if getattr(ctrl, "n_resets", 1) == 0 else None)
