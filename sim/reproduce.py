@@ -7,7 +7,7 @@ a note where the paper cannot be matched (and why, per the reconstruction).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -404,7 +404,7 @@ def reproduce(dt_s: float | None = 0.01) -> tuple[list[Row], dict[str, Any]]:
             "scenario 2: every pair >= safety distance, no terrain strike",
             "yes",
             f"{r2.summary['min_separation_m']:.1f} m / {r2.summary['min_terrain_clearance_m']:.1f} m",
-            "m",
+            "",
             "",
             r2.summary["outcome"] == "completed" and r2.summary["safety_distance_kept"],
         )
@@ -444,6 +444,7 @@ def reproduce(dt_s: float | None = 0.01) -> tuple[list[Row], dict[str, Any]]:
             + "; the paper's path turns often so it never settles, ours is straight so the failure shows as lateness",
         )
     )
+    rows = [replace(r, ours=round(r.ours, 4)) if isinstance(r.ours, float) else r for r in rows]
     return rows, {
         "s1_ppfc": r_p,
         "s1_dsfc": r_d,
