@@ -239,9 +239,9 @@ def describe(scn: Scenario) -> list[str]:
                 f"after {_fmt(t_env, 's')}"
             )
     else:
-        d = c.dsfc.params()
+        dp = c.dsfc.params()
         lines.append(
-            f"controller DSFC ({c.dsfc.preset}) k1={d.k1_per_s:g} 1/s k3={d.k3_per_s:g} 1/s tau2={d.tau2_s:g} s"
+            f"controller DSFC ({c.dsfc.preset}) k1={dp.k1_per_s:g} 1/s k3={dp.k3_per_s:g} 1/s tau2={dp.tau2_s:g} s"
         )
     lim = scn.limits
     lines.append(f"limits    n_x={lim.nx_max:g} n_y={lim.ny_max:g} n_z={lim.nz_max:g} ({lim.saturation})")

@@ -20,14 +20,14 @@ def formed_mask(err_m: FloatArray, tol_m: float) -> np.ndarray:
     return np.all(np.abs(err_m) <= tol_m, axis=-1)
 
 
-def first_true_time(t_s: FloatArray, mask: np.ndarray, start_s: float, end_s: float) -> float | None:
+def first_true_time(t_s: FloatArray, mask: Any, start_s: float, end_s: float) -> float | None:
     """First time in [start, end) where ``mask`` (T,) is True, else None."""
     sel = (t_s >= start_s - 1e-9) & (t_s < end_s - 1e-9) & mask
     idx = np.flatnonzero(sel)
     return float(t_s[idx[0]]) if idx.size else None
 
 
-def settle_time(t_s: FloatArray, mask: np.ndarray, start_s: float, end_s: float) -> float | None:
+def settle_time(t_s: FloatArray, mask: Any, start_s: float, end_s: float) -> float | None:
     """Time after which ``mask`` stays True until ``end_s`` (or the run's end); None if it never settles."""
     sel = (t_s >= start_s - 1e-9) & (t_s < end_s - 1e-9)
     idx = np.flatnonzero(sel)

@@ -15,7 +15,7 @@ import numpy as np  # noqa: E402
 from sim.state import PSI, THETA, V  # noqa: E402
 
 AXES = ("x", "y", "z")
-COLORS = plt.get_cmap("tab10").colors
+COLORS = plt.get_cmap("tab10").colors  # type: ignore[attr-defined]
 
 
 def _save(fig: Any, path: Path) -> str:

@@ -211,7 +211,7 @@ def _fly(
     v0 = scn.leader.speed_mps
     e_zero = np.zeros((nf, 3))
 
-    ref_p, ref_v, ref_a = sample_reference(mission.reference, np.arange(n_steps) * dt)
+    ref_p, ref_v, ref_a = sample_reference(mission.reference, np.arange(n_steps, dtype=np.float64) * dt)
     u_all = np.empty((n, 3))
     bar = _progress_bar(n_steps, scn.name) if progress else None
     wall0 = time.perf_counter()
@@ -302,7 +302,7 @@ def _fly(
     k_end, outcome, detail = _exact_outcome(rec_x[:k_end], terrain, coll, k_end, outcome, detail, dt)
     ks = slice(0, k_end)
     result = SimResult(
-        t_s=np.arange(k_end) * dt,
+        t_s=np.arange(k_end, dtype=np.float64) * dt,
         x=rec_x[ks],
         u_cmd_mps2=rec_u[ks],
         u_raw_mps2=rec_raw[ks],
