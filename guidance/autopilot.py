@@ -1,7 +1,8 @@
 """Acceleration-command autopilot: trajectory-frame specific force -> elevator, aileron, rudder, throttle.
 
-The layer that lets the paper's point-mass guidance fly a 6-DOF airframe. Vectorised over the fleet (arrays of
-n aircraft), pure numpy, no simulator import. Chain (shared docs, jsbsim-autopilot-mavlink.md section C):
+The layer that lets the paper's point-mass guidance fly a 6-DOF airframe. One object flies the whole fleet
+(array interface over n aircraft; inside, a per-aircraft loop on Python floats, which is faster than numpy at
+these sizes), no simulator import. Chain (shared docs, jsbsim-autopilot-mavlink.md section C):
 
 1. lift-vector inversion (:func:`guidance.attitude.bank_and_load_factor`): (a_y, a_z) -> bank phi_c, clamped to
    the bank limit; load factor n_c = a_y / (g cos(phi)) at the measured bank (equal to |(a_y, a_z)|/g once the
@@ -20,16 +21,16 @@ gains, limits) comes from ``aircraft/<name>/autopilot.toml`` through :func:`load
 
 from __future__ import annotations
 
+import bisect
 import difflib
 import math
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
-
-from guidance.attitude import bank_and_load_factor
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -227,7 +228,12 @@ class TrimFeedforward:
 
 
 class FleetAutopilot:
-    """Stateful, vectorised autopilot for n aircraft; call :meth:`reset` after trimming, then :meth:`step`.
+    """Stateful autopilot for n aircraft; call :meth:`reset` after trimming, then :meth:`step` (or :meth:`step_rows`).
+
+    The arithmetic runs per aircraft on Python floats (:meth:`step_rows`): at fleet sizes of a few to a few tens
+    every numpy call on (n,) arrays costs about 1 us whatever n, and the chain needs about 80 of them, so the plain
+    float loop is 3-4x cheaper at n = 7 (measured: 16 us against 55 us per call). :meth:`step` is the array
+    interface over the same code.
 
     Parameters
     ----------
@@ -242,35 +248,41 @@ class FleetAutopilot:
         self.params = params
         self.n_uav = n_uav
         self.g_mps2 = g_mps2
+        p = params
+        g = float(g_mps2)
+        # the speed channel's range extends below idle into the speed brake (if the airframe has one)
+        brake_range = 1.0 / p.speed_brake_per_throttle if p.speed_brake_per_throttle > 0 else 0.0
+        self._tab_v = tuple(float(v) for v in p.trim_speeds_mps)
+        self._tab_thr = tuple(float(v) for v in p.trim_throttle)
+        self._tab_elev = tuple(float(v) for v in p.trim_elevator)
+        #: constants of the per-aircraft loop, unpacked once per call (order = the unpacking in step_rows)
+        self._k = (
+            g, float(p.sched_speed_mps), float(p.sched_exponent), float(p.sched_scale_min),
+            float(p.sched_scale_max), math.cos(p.bank_max_rad), float(p.bank_max_rad),
+            float(p.load_factor_min), max(p.load_factor_min, _BANKED_N_MIN) - p.load_factor_min,
+            float(p.load_factor_max), 1.0 / _PUSH_BANK_RAD, float(p.pitch_n_tau_s),
+            float(p.pitch_k_n), float(p.pitch_rate_max_radps), float(p.pitch_k_nz),
+            float(p.roll_k_phi_per_s), float(p.roll_rate_max_radps), float(p.speed_ref_lead_max_mps),
+            float(p.speed_min_mps), float(p.speed_max_mps),
+            float(p.elevator_nose_up_sign), float(p.aileron_roll_right_sign),
+            float(p.pitch_kp), float(p.roll_kp), float(p.speed_kp),
+            float(p.pitch_ki), float(p.roll_ki), float(p.speed_ki),
+            float(p.pitch_imax), float(p.roll_imax), float(p.speed_imax),
+            float(p.pitch_ff_per_g), p.aileron_roll_right_sign * p.roll_ff, p.speed_k_ff_per_g / g,
+            float(p.elevator_min), float(p.elevator_max), float(p.aileron_min), float(p.aileron_max),
+            p.throttle_min - brake_range, float(p.throttle_max),
+            float(p.yaw_k_r), float(p.yaw_k_beta), float(p.rudder_yaw_right_sign),
+            float(p.rudder_min), float(p.rudder_max),
+            float(p.throttle_min), float(p.throttle_rate_per_s), float(p.speed_brake_per_throttle),
+        )
         z = np.zeros(n_uav)
         self._trim = TrimFeedforward(z.copy(), z.copy(), z.copy(), z.copy(), z.copy())
-        # stacked PI channels: rows elevator (pitch rate), aileron (roll rate), throttle (speed)
-        self._integ = np.zeros((3, n_uav))
-        self._err_buf = np.zeros((3, n_uav))
-        self._sign_col = np.array([[params.elevator_nose_up_sign], [params.aileron_roll_right_sign], [0.0]])
-        self._one_row2 = np.array([[0.0], [0.0], [1.0]])
-        self._kp = np.array([[params.pitch_kp], [params.roll_kp], [params.speed_kp]])
-        self._base = np.zeros((3, n_uav))
-        self._n_floor_span = max(params.load_factor_min, _BANKED_N_MIN) - params.load_factor_min
-        self._ki = np.array([[params.pitch_ki], [params.roll_ki], [params.speed_ki]])
-        self._imax = np.array([[params.pitch_imax], [params.roll_imax], [params.speed_imax]])
-        # the speed channel's range extends below idle into the speed brake (if the airframe has one)
-        brake_range = 1.0 / params.speed_brake_per_throttle if params.speed_brake_per_throttle > 0 else 0.0
-        self._thrust_lo = params.throttle_min - brake_range
-        self._lo = np.array([[params.elevator_min], [params.aileron_min], [self._thrust_lo]])
-        self._hi = np.array([[params.elevator_max], [params.aileron_max], [params.throttle_max]])
-        self._v_ref = z.copy()
-        self._thr = z.copy()
-        self._n_f = np.ones(n_uav)
-        self._cos_bank_max = math.cos(params.bank_max_rad)
-        self._tab_v = np.array(params.trim_speeds_mps)
-        self._tab_thr = np.array(params.trim_throttle)
-        self._tab_elev = np.array(params.trim_elevator)
-        self._thr_tab0 = z.copy()
-        self._elev_tab0 = z.copy()
-        #: last bank and load-factor demands (after limits), for telemetry and tests
-        self.phi_cmd_rad = z.copy()
-        self.n_cmd = z.copy()
+        # per-aircraft state (Python floats): PI integrators (elevator, aileron, thrust), speed reference,
+        # slew-limited throttle, filtered load-factor demand; constant output parts (see reset)
+        self._s: list[list[float]] = []
+        self._base: list[tuple[float, float, float, float]] = []
+        self._phi_c = [0.0] * n_uav
+        self._n_c = [1.0] * n_uav
         self.reset(self._trim, z)
 
     def reset(self, trim: TrimFeedforward, v_mps: FloatArray, v_air_mps: FloatArray | None = None) -> None:
@@ -280,30 +292,42 @@ class FleetAutopilot:
         (defaults to v_mps; differs in wind), where the elevator trim table is anchored.
         """
         self._trim = trim
-        self._integ = np.zeros((3, self.n_uav))
-        self._v_ref[:] = np.asarray(v_mps, dtype=float)
-        self._thr[:] = trim.throttle
-        self._n_f[:] = 1.0
-        self._thr_tab0 = np.interp(self._v_ref, self._tab_v, self._tab_thr)
-        v_air = self._v_ref if v_air_mps is None else np.asarray(v_air_mps, dtype=float)
-        self._elev_tab0 = np.interp(v_air, self._tab_v, self._tab_elev)
-        # constant parts of the stacked PI outputs: trims minus the table values at the trim speed
-        p = self.params
-        self._base = np.stack([
-            trim.elevator - self._elev_tab0,
-            np.asarray(trim.aileron, dtype=float).copy(),
-            trim.throttle - self._thr_tab0 - p.speed_k_ff_per_g * trim.a_x_mps2 / self.g_mps2,
+        n = self.n_uav
+        v_ref = np.broadcast_to(np.asarray(v_mps, dtype=float), (n,))
+        v_air = v_ref if v_air_mps is None else np.broadcast_to(np.asarray(v_air_mps, dtype=float), (n,))
+        thr_tab0 = np.interp(v_ref, self._tab_v, self._tab_thr)
+        elev_tab0 = np.interp(v_air, self._tab_v, self._tab_elev)
+        k_ff_per_g = self.params.speed_k_ff_per_g
+        thr = np.broadcast_to(np.asarray(trim.throttle, dtype=float), (n,))
+        # constant parts of the PI outputs: trims minus the table values at the trim speed
+        base = np.stack([
+            np.asarray(trim.elevator, dtype=float) - elev_tab0,
+            np.broadcast_to(np.asarray(trim.aileron, dtype=float), (n,)),
+            thr - thr_tab0 - k_ff_per_g * np.asarray(trim.a_x_mps2, dtype=float) / self.g_mps2,
+            np.broadcast_to(np.asarray(trim.rudder, dtype=float), (n,)),
         ])
-        self.phi_cmd_rad[:] = 0.0
-        self.n_cmd[:] = 1.0
+        self._base = [tuple(col) for col in base.T.tolist()]
+        self._s = [[0.0, 0.0, 0.0, vr, th, 1.0] for vr, th in zip(v_ref.tolist(), thr.tolist(), strict=True)]
+        self._phi_c = [0.0] * n
+        self._n_c = [1.0] * n
 
     @property
     def speed_ref_mps(self) -> FloatArray:
         """Current speed reference (n_uav,) [m/s]."""
-        return self._v_ref.copy()
+        return np.array([s[3] for s in self._s])
+
+    @property
+    def phi_cmd_rad(self) -> FloatArray:
+        """Last bank demand (n_uav,) [rad] after limits (telemetry and tests)."""
+        return np.array(self._phi_c)
+
+    @property
+    def n_cmd(self) -> FloatArray:
+        """Last load-factor demand (n_uav,) after limits and shaping (telemetry and tests)."""
+        return np.array(self._n_c)
 
     def step(self, u_cmd_mps2: FloatArray, meas: FloatArray, dt_s: float) -> FloatArray:
-        """Surface and throttle commands for one autopilot period.
+        """Surface and throttle commands for one autopilot period (array interface of :meth:`step_rows`).
 
         Parameters
         ----------
@@ -318,76 +342,133 @@ class FleetAutopilot:
         (5, n_uav) normalised commands: elevator, aileron, rudder, throttle, speed brake (0..1; zero unless
         the configuration has ``speed_brake_per_throttle`` > 0 and the speed loop wants less than idle thrust).
         """
-        # Written for few small-array numpy calls: at n = 7 each call costs about as much as the arithmetic
-        # (about 55 us per call for any n <= ~50; a per-aircraft loop on Python floats measured the same at n = 7).
-        p = self.params
-        g = self.g_mps2
-        mx, mn = np.maximum, np.minimum
-        v_air = mx(meas[M_VAIR], 1.0)
-        ratio = p.sched_speed_mps / v_air
-        sched = ratio * ratio if p.sched_exponent == 2.0 else ratio**p.sched_exponent
-        sched = mn(mx(sched, p.sched_scale_min), p.sched_scale_max)
-        g_over_v = g / v_air
-        phi = meas[M_PHI]
-        cos3 = np.cos(meas[M_GAMMA : M_THETA + 1])  # cos gamma, cos phi, cos theta
-        sin2 = np.sin(meas[M_GAMMA : M_PHI + 1])  # sin gamma, sin phi
-        cos_phi = cos3[1]
+        u = np.asarray(u_cmd_mps2, dtype=float).tolist()
+        m = np.asarray(meas, dtype=float)[:N_MEAS].T.tolist()
+        return np.array(self.step_rows(u, m, dt_s)).T
 
-        # 1. lift-vector inversion and envelope limits
-        phi_c, _ = bank_and_load_factor(u_cmd_mps2, g)
-        phi_c = mn(mx(phi_c, -p.bank_max_rad), p.bank_max_rad)
-        # load factor for the commanded vertical-plane component at the CURRENT bank: while the aircraft rolls
-        # into a turn, n = |(a_y, a_z)|/g along a still-level lift vector would climb it (n -> hypot once the
-        # bank is reached); this keeps a_y right during the roll and leaves the lateral lag to the roll loop
-        n_c = u_cmd_mps2[:, 1] / (g * mx(cos_phi, self._cos_bank_max))
-        # negative lift is only for wings-level push-overs: banked, it would push the wrong way sideways
-        bank = mn(mx(np.abs(phi_c), np.abs(phi)) * (1.0 / _PUSH_BANK_RAD), 1.0)
-        n_c = mn(mx(n_c, p.load_factor_min + self._n_floor_span * bank), p.load_factor_max)
-        # first-order shaping of the load-factor demand: the bare airframe's short period is lightly damped
-        # (zeta ~ 0.4) and a step in n_c would overshoot by ~20 %
-        self._n_f = n_c = self._n_f + (n_c - self._n_f) * min(1.0, dt_s / p.pitch_n_tau_s)
-        self.phi_cmd_rad = phi_c
-        self.n_cmd = n_c
+    def step_rows(self, u_rows: Sequence[Sequence[float]], meas_rows: Sequence[Sequence[float]],
+                  dt_s: float) -> list[tuple[float, float, float, float, float]]:
+        """:meth:`step` on Python sequences: u_rows[i] = (a_x, a_y, a_z), meas_rows[i] = the N_MEAS
+        (or more; further entries are ignored) measurements of aircraft i in M_* order; returns per aircraft
+        (elevator, aileron, rudder, throttle, speed brake).
+        """
+        (g, v_sched, sched_exp, sched_lo, sched_hi, cos_bank_max, bank_max, n_min, n_floor_span, n_max,
+         inv_push_bank, n_tau, k_n, q_max, k_nz, k_phi, p_max, lead, v_min, v_max, sign_e, sign_a,
+         kp_e, kp_a, kp_t, ki_e, ki_a, ki_t, imax_e, imax_a, imax_t, ff_e, ff_a, ff_t,
+         lo_e, hi_e, lo_a, hi_a, lo_t, hi_t, k_r, k_beta, sign_r, lo_r, hi_r, thr_min, thr_rate,
+         brake_per) = self._k
+        tab_v, tab_thr, tab_elev = self._tab_v, self._tab_thr, self._tab_elev
+        n_tab = len(tab_v)
+        bisect_right = bisect.bisect_right
+        n_gain = min(1.0, dt_s / n_tau)
+        step_max = thr_rate * dt_s
+        dki_e, dki_a, dki_t = ki_e * dt_s, ki_a * dt_s, ki_t * dt_s
+        sqr = sched_exp == 2.0
+        cos, sin = math.cos, math.sin
+        out: list[tuple[float, float, float, float, float]] = []
+        phi_cs, n_cs = self._phi_c, self._n_c
+        for i, (u, m, s, b) in enumerate(zip(u_rows, meas_rows, self._s, self._base, strict=True)):
+            a_x, a_y, a_z = u
+            v_air, v_g, gamma, phi, theta, p, q, r, nz, beta = m[:N_MEAS]
+            if v_air < 1.0:
+                v_air = 1.0
+            ratio = v_sched / v_air
+            sched = ratio * ratio if sqr else ratio**sched_exp
+            sched = sched_lo if sched < sched_lo else (sched_hi if sched > sched_hi else sched)
+            g_over_v = g / v_air
+            cos_phi = cos(phi)
+            sin_gamma = sin(gamma)
 
-        err = self._err_buf
-        # 2. normal channel: pitch-rate demand from the load-factor demand
-        n_err = n_c - meas[M_NZ]
-        q_c = g_over_v * (n_c - cos3[0] * cos_phi + p.pitch_k_n * n_err)
-        q_c = mn(mx(q_c, -p.pitch_rate_max_radps), p.pitch_rate_max_radps)
-        err[0] = q_c - meas[M_Q] + p.pitch_k_nz * n_err
-        # 3. lateral channel: roll-rate demand from the bank error
-        p_c = mn(mx(p.roll_k_phi_per_s * (phi_c - phi), -p.roll_rate_max_radps), p.roll_rate_max_radps)
-        err[1] = p_c - meas[M_P]
-        # 5. speed channel: V_ref follows the commanded dV/dt, kept within V +- lead so it cannot run away
-        v_g = meas[M_VG]
-        a_x = u_cmd_mps2[:, 0]
-        lead = p.speed_ref_lead_max_mps
-        v_ref = self._v_ref + (a_x - g * sin2[0]) * dt_s
-        v_ref = mn(mx(v_ref, mx(v_g - lead, p.speed_min_mps)), mn(v_g + lead, p.speed_max_mps))
-        self._v_ref = v_ref
-        err[2] = v_ref - v_g
+            # 1. lift-vector inversion (guidance.attitude.bank_and_load_factor, scalar; a unit test checks it
+            # against that function) and envelope limits
+            phi_c = math.atan2(a_z, a_y if a_y > 0.5 else 0.5)
+            phi_c = -bank_max if phi_c < -bank_max else (bank_max if phi_c > bank_max else phi_c)
+            # load factor for the commanded vertical-plane component at the CURRENT bank: while the aircraft
+            # rolls into a turn, n = |(a_y, a_z)|/g along a still-level lift vector would climb it (n -> hypot
+            # once the bank is reached); this keeps a_y right during the roll, the lateral lag is the roll loop's
+            n_c = a_y / (g * (cos_phi if cos_phi > cos_bank_max else cos_bank_max))
+            # negative lift is only for wings-level push-overs: banked, it would push the wrong way sideways
+            bank = max(abs(phi_c), abs(phi)) * inv_push_bank
+            n_lo = n_min + n_floor_span * (bank if bank < 1.0 else 1.0)
+            n_c = n_lo if n_c < n_lo else n_c
+            n_c = n_max if n_c > n_max else n_c
+            # first-order shaping of the load-factor demand: the bare airframe's short period is lightly damped
+            # (zeta ~ 0.4) and a step in n_c would overshoot by ~20 %
+            n_f = s[5]
+            n_c = n_f + (n_c - n_f) * n_gain
+            s[5] = n_c
+            phi_cs[i] = phi_c
+            n_cs[i] = n_c
 
-        # PI channels stacked (elevator, aileron, thrust): out = base + feedforwards + k_i (kp err + integ)
-        k_i = self._sign_col * sched + self._one_row2  # output per unit PI: sign * schedule; 1 for thrust
-        out = self._base + k_i * (self._kp * err + self._integ)
-        out[0] += np.interp(v_air, self._tab_v, self._tab_elev) + k_i[0] * (p.pitch_ff_per_g * (n_c - 1.0))
-        out[1] += (p.aileron_roll_right_sign * p.roll_ff) * ratio * p_c
-        out[2] += np.interp(v_ref, self._tab_v, self._tab_thr) + (p.speed_k_ff_per_g / g) * a_x
-        clipped = mn(mx(out, self._lo), self._hi)
-        # conditional integration: no increment where the output saturates and the increment pushes further out
-        d = err * (self._ki * dt_s)
-        d *= (out - clipped) * d * k_i <= 0.0
-        self._integ = mn(mx(self._integ + d, -self._imax), self._imax)
+            # 2. normal channel: pitch-rate demand from the load-factor demand
+            n_err = n_c - nz
+            q_c = g_over_v * (n_c - cos(gamma) * cos_phi + k_n * n_err)
+            q_c = -q_max if q_c < -q_max else (q_max if q_c > q_max else q_c)
+            e_e = q_c - q + k_nz * n_err
+            # 3. lateral channel: roll-rate demand from the bank error
+            p_c = k_phi * (phi_c - phi)
+            p_c = -p_max if p_c < -p_max else (p_max if p_c > p_max else p_c)
+            e_a = p_c - p
+            # 5. speed channel: V_ref follows the commanded dV/dt, kept within V +- lead so it cannot run away
+            v_ref = s[3] + (a_x - g * sin_gamma) * dt_s
+            lo = v_g - lead
+            hi = v_g + lead
+            lo = v_min if lo < v_min else lo
+            hi = v_max if hi > v_max else hi
+            v_ref = lo if v_ref < lo else v_ref
+            v_ref = hi if v_ref > hi else v_ref
+            s[3] = v_ref
+            e_t = v_ref - v_g
 
-        res = np.empty((5, self.n_uav))
-        res[0:2] = clipped[0:2]
-        # 4. coordinated-turn rudder with sideslip feedback (beta > 0: yaw right to null it)
-        yaw_right = p.yaw_k_r * (g_over_v * sin2[1] * cos3[2] - meas[M_R]) + p.yaw_k_beta * meas[M_BETA]
-        res[2] = mn(mx(self._trim.rudder + (p.rudder_yaw_right_sign * sched) * yaw_right, p.rudder_min),
-                    p.rudder_max)
-        # thrust below idle goes to the speed brake; throttle slew limit (motor spool-up)
-        thrust = clipped[2]
-        step_max = p.throttle_rate_per_s * dt_s
-        self._thr = res[3] = self._thr + mn(mx(mx(thrust, p.throttle_min) - self._thr, -step_max), step_max)
-        res[4] = mx(p.throttle_min - thrust, 0.0) * p.speed_brake_per_throttle
-        return res
+            # PI channels: out = base + feedforwards + k (kp err + integ), k = sign * schedule (1 for thrust)
+            k_e = sign_e * sched
+            k_a = sign_a * sched
+            i_e, i_a, i_t = s[0], s[1], s[2]
+            # trim-table feedforwards: np.interp written out (constant beyond the table ends)
+            j = bisect_right(tab_v, v_air)
+            if 0 < j < n_tab:
+                x0 = tab_v[j - 1]
+                y0 = tab_elev[j - 1]
+                elev_tab = (tab_elev[j] - y0) / (tab_v[j] - x0) * (v_air - x0) + y0
+            else:
+                elev_tab = tab_elev[0] if j == 0 else tab_elev[-1]
+            j = bisect_right(tab_v, v_ref)
+            if 0 < j < n_tab:
+                x0 = tab_v[j - 1]
+                y0 = tab_thr[j - 1]
+                thr_tab = (tab_thr[j] - y0) / (tab_v[j] - x0) * (v_ref - x0) + y0
+            else:
+                thr_tab = tab_thr[0] if j == 0 else tab_thr[-1]
+            o_e = (b[0] + k_e * (kp_e * e_e + i_e)) + (elev_tab + k_e * (ff_e * (n_c - 1.0)))
+            o_a = (b[1] + k_a * (kp_a * e_a + i_a)) + ff_a * ratio * p_c
+            o_t = (b[2] + (kp_t * e_t + i_t)) + (thr_tab + ff_t * a_x)
+            c_e = lo_e if o_e < lo_e else (hi_e if o_e > hi_e else o_e)
+            c_a = lo_a if o_a < lo_a else (hi_a if o_a > hi_a else o_a)
+            c_t = lo_t if o_t < lo_t else (hi_t if o_t > hi_t else o_t)
+            # conditional integration: no increment where the output saturates and the increment pushes further
+            d = e_e * dki_e
+            if (o_e - c_e) * d * k_e <= 0.0:
+                i_e += d
+                s[0] = -imax_e if i_e < -imax_e else (imax_e if i_e > imax_e else i_e)
+            d = e_a * dki_a
+            if (o_a - c_a) * d * k_a <= 0.0:
+                i_a += d
+                s[1] = -imax_a if i_a < -imax_a else (imax_a if i_a > imax_a else i_a)
+            d = e_t * dki_t
+            if (o_t - c_t) * d <= 0.0:
+                i_t += d
+                s[2] = -imax_t if i_t < -imax_t else (imax_t if i_t > imax_t else i_t)
+
+            # 4. coordinated-turn rudder with sideslip feedback (beta > 0: yaw right to null it)
+            yaw_right = k_r * (g_over_v * sin(phi) * cos(theta) - r) + k_beta * beta
+            rud = b[3] + (sign_r * sched) * yaw_right
+            rud = lo_r if rud < lo_r else (hi_r if rud > hi_r else rud)
+            # thrust below idle goes to the speed brake; throttle slew limit (motor spool-up)
+            thr = s[4]
+            dthr = (c_t if c_t > thr_min else thr_min) - thr
+            thr += -step_max if dthr < -step_max else (step_max if dthr > step_max else dthr)
+            s[4] = thr
+            brake = (thr_min - c_t) * brake_per if c_t < thr_min else 0.0
+            out.append((c_e, c_a, rud, thr, brake))
+        return out
+

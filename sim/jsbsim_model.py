@@ -52,12 +52,20 @@ from sim.state import PSI, THETA, FloatArray, Outcome, Telemetry, V, VehicleFaul
 
 AUTOPILOT_FILE = "autopilot.toml"
 
-# Rows of the per-autopilot-period read block: the autopilot's measurement rows (guidance.autopilot M_*) first,
-# so the block is passed to it as is; rows M_VG and M_GAMMA are placeholders overwritten from the ground velocity.
-_FAST_LAYOUT = (jp.VT, jp.VT, jp.VT, jp.PHI, jp.THETA, jp.P, jp.Q, jp.R, jp.NZ, jp.BETA, jp.ALPHA,
-                jp.V_NORTH, jp.V_EAST, jp.V_DOWN)
+# Per-aircraft row of the per-autopilot-period read: the autopilot's measurement rows (guidance.autopilot M_*)
+# first, so the row is passed to it as is (M_VG and M_GAMMA come from the ground velocity), then alpha and the
+# ground velocity (north, east, down).
+_FAST_LAYOUT = ("vt", "vg", "gamma", "phi", "theta", "p", "q", "r", "nz", "beta", "alpha", "vn", "ve", "vd")
 F_VT, F_PHI, F_THETA, F_NZ, F_BETA, F_ALPHA, F_VN, F_VE, F_VD = 0, 3, 4, 8, 9, 10, 11, 12, 13
 assert (M_VAIR, M_VG, M_GAMMA, M_PHI, M_THETA, M_P, M_Q, M_R, M_NZ, M_BETA) == tuple(range(N_MEAS))
+#: properties read per autopilot period, in the order the hot loop unpacks them
+_FAST_READS = (jp.VT, jp.PHI, jp.THETA, jp.P, jp.Q, jp.R, jp.NZ, jp.BETA, jp.ALPHA, jp.V_NORTH, jp.V_EAST, jp.V_DOWN)
+# the hot loop applies one factor to the speeds and none to the angles, rates and load factor: check that this is
+# what jsbsim_props says
+_SPEED_FT = jp.VT[1]
+assert jp.N_CONTROLS == 5  # the hot loop writes elevator, aileron, rudder, throttle, speed brake
+assert all(f == _SPEED_FT for _, f in (jp.VT, jp.V_NORTH, jp.V_EAST, jp.V_DOWN))
+assert all(f == 1.0 for _, f in (jp.PHI, jp.THETA, jp.P, jp.Q, jp.R, jp.NZ, jp.BETA, jp.ALPHA))
 TURBULENCE_KINDS = ("none", "milspec")
 
 # JSBSim prints a banner and load reports unless the class-wide debug level is lowered before instances exist.
@@ -258,15 +266,19 @@ class JsbsimFleetModel:
         self.autopilot = FleetAutopilot(self.params, n_uav, g_mps2)
         self._fdms = [_load_fdm(aircraft, xml_dir, self.physics_hz) for _ in range(n_uav)]
         pms = [f.get_property_manager() for f in self._fdms]
-        self._fast_nodes = [self._node(pm, name) for name, _ in _FAST_LAYOUT for pm in pms]
-        self._fast_scale = np.repeat([s for _, s in _FAST_LAYOUT], n_uav).reshape(len(_FAST_LAYOUT), n_uav)
-        self._slow_nodes = [self._node(pm, name) for name, _ in jp.SLOW_READS for pm in pms]
-        self._slow_scale = np.repeat([s for _, s in jp.SLOW_READS], n_uav).reshape(len(jp.SLOW_READS), n_uav)
-        self._ctrl_nodes = [self._node(pm, name) for name in jp.CONTROL_PROPS for pm in pms]
+        # per aircraft: bound getters of the fast reads (_FAST_READS order) and the position reads
+        # (jp.SLOW_READS), bound setters of the controls (jp.CONTROL_PROPS); cached nodes, no name lookups
+        self._get_fast = [tuple(self._node(pm, name).get_double_value for name, _ in _FAST_READS) for pm in pms]
+        self._get_slow = [tuple(self._node(pm, name).get_double_value for name, _ in jp.SLOW_READS) for pm in pms]
+        self._set_ctrl = [tuple(self._node(pm, name).set_double_value for name in jp.CONTROL_PROPS) for pm in pms]
         self._runs = [f.run for f in self._fdms]
-        self._fast = np.zeros((len(_FAST_LAYOUT), n_uav))
-        self._ctrl = np.zeros((jp.N_CONTROLS, n_uav))
-        self._x = np.zeros((n_uav, 6))
+        #: last fast read per aircraft, _FAST_LAYOUT order (the autopilot's N_MEAS rows first)
+        self._rows: list[list[float]] = [[0.0] * len(_FAST_LAYOUT) for _ in range(n_uav)]
+        #: last controls written per aircraft (jp.CONTROL_PROPS order)
+        self._ctrl_rows: list[tuple[float, float, float, float, float]] = [(0.0,) * 5 for _ in range(n_uav)]
+        #: last paper-frame state per aircraft (x, y, z, V, theta, psi) and height above the y = 0 plane
+        self._x_rows: list[list[float]] = [[0.0] * 6 for _ in range(n_uav)]
+        self._h_agl_m = [0.0] * n_uav
         self._telemetry: Telemetry | None = None
         self._ready = False
         self._tick = 0
@@ -347,6 +359,7 @@ class JsbsimFleetModel:
                 fdm[jp.TURB_MILSPEC_W20_FPS] = jp.fps_from_mps(self.turbulence_wind_20ft_mps)
         self._read_fast()
         x = self._read_state()
+        f = self._fast
         ff = TrimFeedforward(
             elevator=trims[0].copy(), aileron=trims[1].copy(), rudder=trims[2].copy(), throttle=trims[3].copy(),
             a_x_mps2=self.g_mps2 * np.sin(x[:, THETA]),
@@ -354,11 +367,9 @@ class JsbsimFleetModel:
         #: trimmed controls (n_uav,) per channel, plus the pitch trim JSBSim keeps; for reports and tests
         self.trim_controls = {k: trims[j].copy() for j, k in
                               enumerate(("elevator", "aileron", "rudder", "throttle", "pitch_trim"))}
-        self.trim_alpha_rad = self._fast[F_ALPHA].copy()
-        self.autopilot.reset(ff, x[:, V], self._fast[F_VT].copy())
-        self._ctrl[:] = 0.0
-        self._ctrl[:4] = trims[:4]
-        self._x = x
+        self.trim_alpha_rad = f[F_ALPHA].copy()
+        self.autopilot.reset(ff, x[:, V], f[F_VT].copy())
+        self._ctrl_rows = [(*col, 0.0) for col in trims[:4].T.tolist()]
         self._telemetry = None
         self._tick = 0
         self._ready = True
@@ -400,33 +411,50 @@ class JsbsimFleetModel:
                             f"stall limit {math.degrees(p.alpha_fault_rad):.1f} deg: likely below the stall speed")
 
     # ---- stepping -------------------------------------------------------------------------------------
-    def _read_fast(self) -> FloatArray:
-        f = np.array([nd.get_double_value() for nd in self._fast_nodes]).reshape(self._fast_scale.shape)
-        f *= self._fast_scale
-        v = f[F_VN:]
-        vg = np.sqrt((v * v).sum(axis=0))
-        f[M_VG] = vg
-        f[M_GAMMA] = np.arcsin(np.minimum(np.maximum(-f[F_VD] / np.maximum(vg, 1e-6), -1.0), 1.0))
-        self._fast = f
-        return f
+    # Per-aircraft Python floats throughout: at fleet sizes of a few to a few tens a numpy call costs ~1 us
+    # whatever its size, more than the arithmetic; property reads and writes are bound-method calls (~40 ns).
+    def _read_fast(self) -> None:
+        """Read the per-autopilot-period properties of every aircraft into ``self._rows``; stall/NaN check."""
+        a_max, v_fault = self.params.alpha_fault_rad, self.params.speed_fault_mps
+        ok = True
+        sqrt, asin = math.sqrt, math.asin
+        rows = self._rows
+        for i, (g_vt, g_phi, g_th, g_p, g_q, g_r, g_nz, g_beta, g_alpha, g_vn, g_ve, g_vd) in enumerate(
+                self._get_fast):
+            vt = g_vt() * _SPEED_FT
+            alpha = g_alpha()
+            vn = g_vn() * _SPEED_FT
+            ve = g_ve() * _SPEED_FT
+            vd = g_vd() * _SPEED_FT
+            vg = sqrt(vn * vn + ve * ve + vd * vd)
+            sg = -vd / (vg if vg > 1e-6 else 1e-6)
+            rows[i] = [vt, vg, asin(-1.0 if sg < -1.0 else (1.0 if sg > 1.0 else sg)), g_phi(), g_th(), g_p(),
+                       g_q(), g_r(), g_nz(), g_beta(), alpha, vn, ve, vd]
+            if not (-a_max < alpha < a_max and vt > v_fault):  # NaN fails too
+                ok = False
+        if not ok:
+            self._check(self._fast)
+
+    @property
+    def _fast(self) -> FloatArray:
+        """The last fast read as an array (len(_FAST_LAYOUT), n_uav) (diagnostics, reset, tests)."""
+        return np.array(self._rows).T
 
     def _read_state(self) -> FloatArray:
-        """Paper-frame state (n_uav, 6) from the last fast read plus the position nodes."""
-        s = np.array([nd.get_double_value() for nd in self._slow_nodes]).reshape(self._slow_scale.shape)
-        s *= self._slow_scale
-        f = self._fast
-        x = np.empty((self._n, 6))
+        """Paper-frame state (n_uav, 6) from the last fast read plus the position reads."""
         # frames.ned_from_geodetic is affine in (lat, lon, alt): its coefficients, taken from it once in
         # __init__, give the paper position without re-deriving the radii every step (test_jsbsim_model checks)
-        g = self._geo_affine
-        x[:, 0] = g[0] + g[1] * s[jp.S_LAT]  # north
-        x[:, 1] = s[jp.S_HSL] - self.origin.alt_m  # up = -down
-        x[:, 2] = g[2] + g[3] * s[jp.S_LON]  # east
-        x[:, V] = f[M_VG]
-        x[:, THETA] = f[M_GAMMA]
-        x[:, PSI] = -np.arctan2(f[F_VE], f[F_VN])
-        self._h_agl_m = s[jp.S_HAGL]
-        return x
+        n0, kn, e0, ke = self._geo_affine
+        alt0 = self.origin.alt_m
+        (_, f_lat), (_, f_lon), (_, f_hsl), (_, f_hagl) = jp.SLOW_READS
+        x_rows = self._x_rows
+        h_agl = self._h_agl_m
+        atan2 = math.atan2
+        for i, (row, (g_lat, g_lon, g_hsl, g_hagl)) in enumerate(zip(self._rows, self._get_slow, strict=True)):
+            x_rows[i] = [n0 + kn * (g_lat() * f_lat), g_hsl() * f_hsl - alt0, e0 + ke * (g_lon() * f_lon),
+                         row[1], row[2], -atan2(row[F_VE], row[F_VN])]
+            h_agl[i] = g_hagl() * f_hagl
+        return np.array(x_rows)
 
     def _check(self, f: FloatArray) -> None:
         p = self.params
@@ -461,67 +489,51 @@ class JsbsimFleetModel:
             raise ValueError(f"guidance step dt_s={dt_s} s must be an integer multiple of the JSBSim physics step "
                              f"1/physics_hz = 1/{self.physics_hz:g} s; change dt_s or physics_hz")
         u = np.asarray(u_cmd_mps2, dtype=float)
-        if u.shape != (self._n, 3) or not np.all(np.isfinite(u)):
+        if u.shape != (self._n, 3) or not np.isfinite(u).all():
             raise ValueError(f"jsbsim step u_cmd shape {u.shape} must be ({self._n}, 3) and finite")
-        f = self._fast
-        v0_ned = f[F_VN:].T.copy()
+        u_rows = u.tolist()
+        v0 = [(row[F_VN], row[F_VE], row[F_VD]) for row in self._rows]
+        x0 = [(row[THETA], row[PSI]) for row in self._x_rows]
         dt_ap = self.autopilot_every / self.physics_hz
-        ctrl_nodes, runs, every = self._ctrl_nodes, self._runs, self.autopilot_every
-        ap_step, read_fast, check = self.autopilot.step, self._read_fast, self._check
+        runs, every, setters = self._runs, self.autopilot_every, self._set_ctrl
         tick0 = self._tick  # the autopilot keeps its own phase across guidance steps
         for k in range(n_sub):
             if (tick0 + k) % every == 0:
-                if k:
-                    f = read_fast()
-                    check(f)
-                self._ctrl = ap_step(u, f, dt_ap)
-                for node, value in zip(ctrl_nodes, self._ctrl.ravel().tolist(), strict=True):
-                    node.set_double_value(value)
+                if k:  # at k = 0 the read that ended the previous step is current
+                    self._read_fast()
+                ctrl = self._ctrl_rows = self.autopilot.step_rows(u_rows, self._rows, dt_ap)
+                for (s_e, s_a, s_r, s_t, s_b), (c_e, c_a, c_r, c_t, c_b) in zip(setters, ctrl, strict=True):
+                    s_e(c_e)
+                    s_a(c_a)
+                    s_r(c_r)
+                    s_t(c_t)
+                    s_b(c_b)
             for run in runs:
                 run()
         self._tick = tick0 + n_sub
-        f = self._read_fast()
-        self._check(f)
+        self._read_fast()
         x = self._read_state()
-        low = self._h_agl_m < 0.3
-        if low.any():
-            i = int(np.argmax(low))
+        h_agl = self._h_agl_m
+        if min(h_agl) < 0.3:
+            i = next(j for j, h in enumerate(h_agl) if h < 0.3)
             raise VehicleFault(Outcome.GROUND_CONTACT, i,
-                               f"UAV {i} touched the ground (height {self._h_agl_m[i]:.1f} m above the y = 0 plane)")
-        v1_ned = f[F_VN:].T
-        a_ned = (v1_ned - v0_ned) / (n_sub / self.physics_hz)
+                               f"UAV {i} touched the ground (height {h_agl[i]:.1f} m above the y = 0 plane)")
+        # telemetry: one (n_uav, 11) array, the fields are views of its columns
+        inv_t = self.physics_hz / n_sub
+        g = self.g_mps2
+        tel = []
+        for row, (vn0, ve0, vd0), (th0, ps0), xr, c in zip(self._rows, v0, x0, self._x_rows, self._ctrl_rows,
+                                                         strict=True):
+            a = _trajectory_specific_force((row[F_VN] - vn0) * inv_t, (row[F_VE] - ve0) * inv_t,
+                                           (row[F_VD] - vd0) * inv_t, th0, ps0, xr[THETA], xr[PSI], g)
+            tel.append((*a, row[F_PHI], row[F_ALPHA], row[F_BETA], *c))
+        t = np.array(tel)
         self._telemetry = Telemetry(
-            accel_achieved_mps2=self._trajectory_specific_force(a_ned, self._x, x),
-            phi_rad=f[F_PHI].copy(),
-            alpha_rad=f[F_ALPHA].copy(),
-            beta_rad=f[F_BETA].copy(),
-            elevator_norm=self._ctrl[0].copy(),
-            aileron_norm=self._ctrl[1].copy(),
-            rudder_norm=self._ctrl[2].copy(),
-            throttle_norm=self._ctrl[3].copy(),
-            speedbrake_norm=self._ctrl[4].copy() if self._ctrl.shape[0] > 4 else None,
+            accel_achieved_mps2=t[:, 0:3], phi_rad=t[:, 3], alpha_rad=t[:, 4], beta_rad=t[:, 5],
+            elevator_norm=t[:, 6], aileron_norm=t[:, 7], rudder_norm=t[:, 8], throttle_norm=t[:, 9],
+            speedbrake_norm=t[:, 10],
         )
-        self._x = x
-        return x.copy()
-
-    def _trajectory_specific_force(self, a_ned: FloatArray, x_prev: FloatArray, x_new: FloatArray) -> FloatArray:
-        """Mean specific force over the step in the trajectory frame at mid-step (same convention as commands).
-
-        Rows of frames.trajectory_rotation (R1) written out: x (c_th c_ps, s_th, -c_th s_ps),
-        y (-s_th c_ps, c_th, s_th s_ps), z (s_ps, 0, c_ps); inlined for speed, checked against it in a test.
-        """
-        fx, fz = a_ned[:, 0], a_ned[:, 1]
-        fy = self.g_mps2 - a_ned[:, 2]  # paper y is up; specific force = acceleration - gravity
-        th = 0.5 * (x_prev[:, THETA] + x_new[:, THETA])
-        dpsi = (x_new[:, PSI] - x_prev[:, PSI] + math.pi) % (2.0 * math.pi) - math.pi
-        ps = x_prev[:, PSI] + 0.5 * dpsi
-        ct, st, cp, sp = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
-        h = fx * cp - fz * sp  # horizontal component along the heading
-        out = np.empty((self._n, 3))
-        out[:, 0] = ct * h + st * fy
-        out[:, 1] = ct * fy - st * h
-        out[:, 2] = sp * fx + cp * fz
-        return out
+        return x
 
     def telemetry(self) -> Telemetry | None:
         """Achieved accelerations (trajectory frame), phi, alpha, beta, surface and throttle commands."""
@@ -534,9 +546,27 @@ class JsbsimFleetModel:
 
     def close(self) -> None:
         """Drop the JSBSim instances."""
-        self._fast_nodes = []
-        self._slow_nodes = []
-        self._ctrl_nodes = []
+        self._get_fast = []
+        self._get_slow = []
+        self._set_ctrl = []
         self._runs = []
         self._fdms = []
         self._ready = False
+
+
+def _trajectory_specific_force(
+    a_n: float, a_e: float, a_d: float, th0: float, ps0: float, th1: float, ps1: float, g: float
+) -> tuple[float, float, float]:
+    """Mean specific force over a step in the trajectory frame at mid-step (same convention as commands).
+
+    a_n, a_e, a_d : mean NED acceleration over the step [m/s^2]; th0, ps0 / th1, ps1 : flight-path angle and
+    heading (paper convention) at the start / end [rad]. Rows of frames.trajectory_rotation (R1) written out:
+    x (c_th c_ps, s_th, -c_th s_ps), y (-s_th c_ps, c_th, s_th s_ps), z (s_ps, 0, c_ps); checked against it in
+    a test.
+    """
+    fy = g - a_d  # paper y is up; specific force = acceleration - gravity
+    th = 0.5 * (th0 + th1)
+    ps = ps0 + 0.5 * ((ps1 - ps0 + math.pi) % (2.0 * math.pi) - math.pi)
+    ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+    h = a_n * cp - a_e * sp  # horizontal component along the heading
+    return ct * h + st * fy, ct * fy - st * h, sp * a_n + cp * a_e

@@ -192,3 +192,28 @@ def test_hard_deceleration_uses_the_speed_brake_only_where_configured(name: str)
     else:
         assert out[4, 0] == 0.0
 
+
+
+def test_scalar_lift_vector_inversion_equals_the_shared_one() -> None:
+    """step_rows inlines guidance.attitude.bank_and_load_factor per aircraft: same bank demand."""
+    from guidance.attitude import bank_and_load_factor
+
+    rng = np.random.default_rng(3)
+    n = 6
+    ap = _autopilot("formflight_uav", n)
+    u = np.column_stack([np.zeros(n), rng.normal(G, 8.0, n), rng.normal(0.0, 6.0, n)])
+    u[0, 1] = -3.0  # negative lift demand: kept lift-up
+    ap.step(u, _level_meas(n), 1 / 40)
+    want = np.clip(bank_and_load_factor(u, G)[0], -ap.params.bank_max_rad, ap.params.bank_max_rad)
+    np.testing.assert_allclose(ap.phi_cmd_rad, want, rtol=0, atol=1e-12)
+
+
+def test_step_rows_equals_the_array_interface() -> None:
+    rng = np.random.default_rng(11)
+    n = 4
+    a, b = _autopilot("c172p", n), _autopilot("c172p", n)
+    for _ in range(30):
+        u = np.column_stack([rng.normal(0, 2, n), G + rng.normal(0, 3, n), rng.normal(0, 4, n)])
+        meas = _level_meas(n) + rng.normal(0, 0.05, (N_MEAS, n))
+        rows = b.step_rows(u.tolist(), [[*col, 123.0] for col in meas.T.tolist()], 1 / 30)  # extra entries ignored
+        np.testing.assert_array_equal(a.step(u, meas, 1 / 30), np.array(rows).T)

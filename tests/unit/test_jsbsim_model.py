@@ -7,11 +7,13 @@ import math
 import numpy as np
 import pytest
 
+from sim import jsbsim_props as jp
 from sim.frames import GeoOrigin
 from sim.jsbsim_model import (
     JsbsimFleetModel,
     ModelLoadError,
     TrimError,
+    _trajectory_specific_force,
     available_aircraft,
     trim_sweep,
 )
@@ -205,13 +207,38 @@ def test_inlined_frame_maps_agree_with_sim_frames() -> None:
     x0[:, PSI] = [0.3, -1.2, 2.9]
     x0[:, THETA] = [0.05, -0.04, 0.0]
     x = m.reset(x0, _level(3), rng=np.random.default_rng(0))
-    s = np.array([nd.get_double_value() for nd in m._slow_nodes]).reshape(m._slow_scale.shape) * m._slow_scale
-    ref = paper_from_ned(ned_from_geodetic(s[0], s[1], s[2], ORIGIN))
+    s = np.array([[g() * f for g, (_, f) in zip(getters, jp.SLOW_READS, strict=True)] for getters in m._get_slow])
+    ref = paper_from_ned(ned_from_geodetic(s[:, 0], s[:, 1], s[:, 2], ORIGIN))
     np.testing.assert_allclose(x[:, :3], ref, atol=1e-6)
-    a_ned = np.random.default_rng(1).normal(0, 3, (3, 3))
+    rng = np.random.default_rng(1)
+    a_ned = rng.normal(0, 3, (3, 3))
     f_paper = paper_from_ned(a_ned) + np.array([0.0, G, 0.0])
     want = np.einsum("nij,nj->ni", trajectory_rotation(x[:, THETA], x[:, PSI]), f_paper)
-    np.testing.assert_allclose(m._trajectory_specific_force(a_ned, x, x), want, atol=1e-12)
+    got = [_trajectory_specific_force(*a_ned[i], x[i, THETA], x[i, PSI], x[i, THETA], x[i, PSI], G) for i in range(3)]
+    np.testing.assert_allclose(got, want, atol=1e-12)
+    # mid-step frame: half-way heading across the +-pi cut, mean flight-path angle
+    th0, th1, ps0, ps1 = 0.1, 0.3, 3.0, -3.0
+    mid = trajectory_rotation(0.2, 3.0 + 0.5 * (2.0 * np.pi - 6.0))
+    want = mid @ (paper_from_ned(a_ned[0]) + np.array([0.0, G, 0.0]))
+    np.testing.assert_allclose(_trajectory_specific_force(*a_ned[0], th0, ps0, th1, ps1, G), want, atol=1e-12)
+
+
+def test_telemetry_reports_the_commands_written_and_the_state_read() -> None:
+    """Telemetry after a step: the controls last written to JSBSim and the attitude/air data just read."""
+    m = _model(2)
+    m.reset(_x0(2), _level(2), rng=np.random.default_rng(0))
+    u = _level(2)
+    u[1, 2] = 3.0
+    for _ in range(5):
+        m.step(u, 0.1)
+    tel = m.telemetry()
+    assert tel is not None
+    for k, name in enumerate(("elevator_norm", "aileron_norm", "rudder_norm", "throttle_norm", "speedbrake_norm")):
+        written = [m._fdms[i][jp.CONTROL_PROPS[k]] for i in range(2)]
+        np.testing.assert_allclose(getattr(tel, name), written, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(tel.phi_rad, [m._fdms[i][jp.PHI[0]] for i in range(2)], atol=1e-12)
+    np.testing.assert_allclose(tel.alpha_rad, [m._fdms[i][jp.ALPHA[0]] for i in range(2)], atol=1e-12)
+    assert tel.phi_rad[1] > 0.1 > abs(tel.phi_rad[0])  # the follower banks right, the leader stays level
 
 
 def test_autopilot_rate_is_kept_across_guidance_steps(monkeypatch) -> None:
@@ -219,8 +246,8 @@ def test_autopilot_rate_is_kept_across_guidance_steps(monkeypatch) -> None:
     m = _model(1, autopilot_hz=30.0)
     m.reset(_x0(1), _level(1), rng=np.random.default_rng(0))
     calls = []
-    step = m.autopilot.step
-    monkeypatch.setattr(m.autopilot, "step", lambda u, f, dt: calls.append(dt) or step(u, f, dt))
+    step = m.autopilot.step_rows
+    monkeypatch.setattr(m.autopilot, "step_rows", lambda u, f, dt: calls.append(dt) or step(u, f, dt))
     for _ in range(40):  # 1 s
         m.step(_level(1), 0.025)
     assert len(calls) == 30 and all(dt == pytest.approx(1 / 30) for dt in calls)
