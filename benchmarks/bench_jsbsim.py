@@ -1,11 +1,13 @@
 """Benchmark: 7 JSBSim UAVs, bare JSBSim stepping vs the full fleet model (autopilot + property I/O).
 
-Both run in this process for the same simulated time at 120 Hz; printed: microseconds per 120 Hz tick,
+Both run in this process for the same simulated time at 120 Hz (guidance step 0.05 s, the default scenario's,
+unless --guidance-dt); printed: microseconds per 120 Hz tick,
 real-time factor (simulated / wall time) and the ratio full / bare. Targets (issue 4): full RTF >= 100x,
 ratio <= 2.0. The ratio compares figures measured seconds apart in one process, so machine load cancels
 mostly; absolute RTFs vary 30-50 % between runs on shared machines.
 
 Run:  python benchmarks/bench_jsbsim.py [--sim-s 60] [--repeats 3] [--aircraft formflight_uav] [--mission]
+          [--guidance-dt 0.05] [--autopilot-hz 30 40 120]
 ``--mission`` also flies the default 7-UAV mission (``run_scenario(..., model="jsbsim")``: guidance, metrics and
 the 6-DOF fleet) and compares its wall time with bare JSBSim stepping for the same simulated time.
 """
@@ -24,7 +26,7 @@ from sim.state import THETA, V
 
 G = 9.8
 N_UAV = 7
-GUIDANCE_DT_S = 0.1
+GUIDANCE_DT_S = 0.05  # the default scenario's formation-guidance step (20 Hz)
 
 
 def _fleet(aircraft: str, autopilot_hz: float) -> tuple[JsbsimFleetModel, np.ndarray]:
@@ -48,37 +50,62 @@ def bare_run(m: JsbsimFleetModel, sim_s: float) -> float:
     return time.perf_counter() - t0
 
 
-def full_run(m: JsbsimFleetModel, x: np.ndarray, sim_s: float) -> float:
-    """Wall time of JsbsimFleetModel.step at 10 Hz guidance with gently manoeuvring commands."""
+def full_run(m: JsbsimFleetModel, x: np.ndarray, sim_s: float, dt_s: float = GUIDANCE_DT_S) -> float:
+    """Wall time of JsbsimFleetModel.step every dt_s with gently manoeuvring commands."""
     extra = np.zeros((N_UAV, 3))
     extra[1::2, 2] = 2.0
     extra[2::2, 2] = -2.0
     t0 = time.perf_counter()
-    for _ in range(round(sim_s / GUIDANCE_DT_S)):
+    for _ in range(round(sim_s / dt_s)):
         u = extra.copy()
         u[:, 0] += G * np.sin(x[:, THETA]) + 0.2 * (40.0 - x[:, V])
         u[:, 1] += G * np.cos(x[:, THETA]) - 0.4 * x[:, V] * x[:, THETA]
-        x = m.step(u, GUIDANCE_DT_S)
+        x = m.step(u, dt_s)
     return time.perf_counter() - t0
 
 
 def mission_run(repeats: int) -> None:
-    """Default mission in 6-DOF vs bare run() of 7 aircraft for the same simulated time."""
+    """Default mission in 6-DOF vs bare run() of 7 aircraft for the same simulated time.
+
+    Also splits the mission's wall time into the fleet model's step (JSBSim + autopilot + property I/O) and the
+    rest (the runner: guidance, saturation, recording), timing JsbsimFleetModel.step from outside.
+    """
     from sim.runner import run_scenario
     from sim.scenario import load_scenario
 
     scn = load_scenario(None)
-    walls, sims, bares = [], [], []
+    walls, sims, bares, models = [], [], [], []
+    step = JsbsimFleetModel.step
+    spent = [0.0]
+
+    def timed_step(self: JsbsimFleetModel, u: np.ndarray, dt_s: float) -> np.ndarray:
+        t0 = time.perf_counter()
+        try:
+            return step(self, u, dt_s)
+        finally:
+            spent[0] += time.perf_counter() - t0
+
     for _ in range(repeats):
-        out = run_scenario(scn, model="jsbsim")
+        spent[0] = 0.0
+        JsbsimFleetModel.step = timed_step  # type: ignore[method-assign,assignment]
+        try:
+            out = run_scenario(scn, model="jsbsim")
+        finally:
+            JsbsimFleetModel.step = step  # type: ignore[method-assign,assignment]
         walls.append(out.summary["wall_time_s"])
         sims.append(out.summary["sim_time_s"])
+        models.append(spent[0])
         m, _ = _fleet(scn.jsbsim.aircraft, scn.jsbsim.autopilot_hz)
         bares.append(bare_run(m, out.summary["sim_time_s"]))
         m.close()
     w, b, t = statistics.median(walls), statistics.median(bares), statistics.median(sims)
-    print(f"default mission ({out.summary['outcome']}, {t:g} s simulated, guidance dt {scn.scenario.dt_s} s): "
-          f"wall {w:.2f} s, RTF {t / w:.0f}x; bare JSBSim {b:.2f} s (RTF {t / b:.0f}x); ratio {w / b:.2f}")
+    md = statistics.median(models)
+    n_steps = round(t / scn.scenario.dt_s)
+    print(f"default mission ({out.summary['outcome']}, {t:g} s simulated, guidance dt {scn.scenario.dt_s} s, "
+          f"autopilot {scn.jsbsim.autopilot_hz:g} Hz): wall {w:.3f} s, RTF {t / w:.0f}x; bare JSBSim {b:.3f} s "
+          f"(RTF {t / b:.0f}x); ratio {w / b:.2f}")
+    print(f"  per guidance step: bare JSBSim {b / n_steps * 1e6:.0f} us, fleet model {md / n_steps * 1e6:.0f} us "
+          f"(overhead {(md - b) / n_steps * 1e6:.0f} us), runner {(w - md) / n_steps * 1e6:.0f} us")
 
 
 def main() -> None:
@@ -86,18 +113,19 @@ def main() -> None:
     ap.add_argument("--sim-s", type=float, default=60.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--aircraft", default="formflight_uav")
-    ap.add_argument("--autopilot-hz", type=float, nargs="*", default=[40.0, 60.0, 120.0])
+    ap.add_argument("--autopilot-hz", type=float, nargs="*", default=[30.0, 40.0, 120.0])
+    ap.add_argument("--guidance-dt", type=float, default=GUIDANCE_DT_S, help="guidance step of the bench variants [s]")
     ap.add_argument("--mission", action="store_true", help="also fly the default mission in 6-DOF")
     args = ap.parse_args()
     ticks = args.sim_s * 120.0
-    print(f"{N_UAV} x {args.aircraft}, {args.sim_s:g} s simulated at 120 Hz, guidance 10 Hz, "
+    print(f"{N_UAV} x {args.aircraft}, {args.sim_s:g} s simulated at 120 Hz, guidance step {args.guidance_dt:g} s, "
           f"median of {args.repeats}")
     print(f"{'variant':<26}{'us/tick':>10}{'RTF':>10}{'ratio':>8}")
     for hz in args.autopilot_hz:
         bare, full = [], []
         for _ in range(args.repeats):
             m, x = _fleet(args.aircraft, hz)
-            full.append(full_run(m, x, args.sim_s))
+            full.append(full_run(m, x, args.sim_s, args.guidance_dt))
             m2, _ = _fleet(args.aircraft, hz)
             bare.append(bare_run(m2, args.sim_s))
             m.close()

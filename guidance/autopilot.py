@@ -388,7 +388,9 @@ class FleetAutopilot:
             # once the bank is reached); this keeps a_y right during the roll, the lateral lag is the roll loop's
             n_c = a_y / (g * (cos_phi if cos_phi > cos_bank_max else cos_bank_max))
             # negative lift is only for wings-level push-overs: banked, it would push the wrong way sideways
-            bank = max(abs(phi_c), abs(phi)) * inv_push_bank
+            bank = phi_c if phi_c > 0.0 else -phi_c
+            abs_phi = phi if phi > 0.0 else -phi
+            bank = (bank if bank > abs_phi else abs_phi) * inv_push_bank
             n_lo = n_min + n_floor_span * (bank if bank < 1.0 else 1.0)
             n_c = n_lo if n_c < n_lo else n_c
             n_c = n_max if n_c > n_max else n_c

@@ -276,8 +276,8 @@ class JsbsimFleetModel:
         self._rows: list[list[float]] = [[0.0] * len(_FAST_LAYOUT) for _ in range(n_uav)]
         #: last controls written per aircraft (jp.CONTROL_PROPS order)
         self._ctrl_rows: list[tuple[float, float, float, float, float]] = [(0.0,) * 5 for _ in range(n_uav)]
-        #: last paper-frame state per aircraft (x, y, z, V, theta, psi) and height above the y = 0 plane
-        self._x_rows: list[list[float]] = [[0.0] * 6 for _ in range(n_uav)]
+        #: last (theta, psi) per aircraft (the start of the next step's mid-step frame) and height above y = 0
+        self._att: list[tuple[float, float]] = [(0.0, 0.0)] * n_uav
         self._h_agl_m = [0.0] * n_uav
         self._telemetry: Telemetry | None = None
         self._ready = False
@@ -447,14 +447,73 @@ class JsbsimFleetModel:
         n0, kn, e0, ke = self._geo_affine
         alt0 = self.origin.alt_m
         (_, f_lat), (_, f_lon), (_, f_hsl), (_, f_hagl) = jp.SLOW_READS
-        x_rows = self._x_rows
+        x_rows = []
         h_agl = self._h_agl_m
         atan2 = math.atan2
         for i, (row, (g_lat, g_lon, g_hsl, g_hagl)) in enumerate(zip(self._rows, self._get_slow, strict=True)):
-            x_rows[i] = [n0 + kn * (g_lat() * f_lat), g_hsl() * f_hsl - alt0, e0 + ke * (g_lon() * f_lon),
-                         row[1], row[2], -atan2(row[F_VE], row[F_VN])]
+            x_rows.append((n0 + kn * (g_lat() * f_lat), g_hsl() * f_hsl - alt0, e0 + ke * (g_lon() * f_lon),
+                           row[1], row[2], -atan2(row[F_VE], row[F_VN])))
             h_agl[i] = g_hagl() * f_hagl
+        self._att = [(r[4], r[5]) for r in x_rows]
         return np.array(x_rows)
+
+    def _read_end(self, v0: list[tuple[float, float, float]], x0: list[tuple[float, float]],
+                  inv_t: float) -> tuple[FloatArray, FloatArray]:
+        """End of a guidance step: :meth:`_read_fast` + :meth:`_read_state` fused, plus the telemetry rows.
+
+        v0 / x0 : per aircraft the ground velocity NED and (theta, psi) at the start of the step; inv_t : 1 / step.
+        Returns the state (n_uav, 6) and (n_uav, 11) telemetry columns: achieved specific force (3), phi, alpha,
+        beta, then the controls last written (jp.CONTROL_PROPS order).
+
+        The achieved specific force is the mean over the step in the trajectory frame at mid-step (same
+        convention as the commands): rows of frames.trajectory_rotation (R1) written out, x (c_th c_ps, s_th,
+        -c_th s_ps), y (-s_th c_ps, c_th, s_th s_ps), z (s_ps, 0, c_ps), applied to (north, up, east) NED
+        acceleration minus gravity; test_jsbsim_model checks it against trajectory_rotation.
+        """
+        a_max, v_fault = self.params.alpha_fault_rad, self.params.speed_fault_mps
+        n0, kn, e0, ke = self._geo_affine
+        alt0 = self.origin.alt_m
+        (_, f_lat), (_, f_lon), (_, f_hsl), (_, f_hagl) = jp.SLOW_READS
+        g = self.g_mps2
+        ok = True
+        sqrt, asin, atan2, cos, sin = math.sqrt, math.asin, math.atan2, math.cos, math.sin
+        pi, two_pi = math.pi, 2.0 * math.pi
+        rows, h_agl = self._rows, self._h_agl_m
+        out = []
+        for i, ((g_vt, g_phi, g_th, g_p, g_q, g_r, g_nz, g_beta, g_alpha, g_vn, g_ve, g_vd),
+                (g_lat, g_lon, g_hsl, g_hagl), (vn0, ve0, vd0), (th0, ps0), c) in enumerate(
+                zip(self._get_fast, self._get_slow, v0, x0, self._ctrl_rows, strict=True)):
+            vt = g_vt() * _SPEED_FT
+            alpha = g_alpha()
+            phi = g_phi()
+            beta = g_beta()
+            vn = g_vn() * _SPEED_FT
+            ve = g_ve() * _SPEED_FT
+            vd = g_vd() * _SPEED_FT
+            vg = sqrt(vn * vn + ve * ve + vd * vd)
+            sg = -vd / (vg if vg > 1e-6 else 1e-6)
+            gamma = asin(-1.0 if sg < -1.0 else (1.0 if sg > 1.0 else sg))
+            psi = -atan2(ve, vn)
+            rows[i] = [vt, vg, gamma, phi, g_th(), g_p(), g_q(), g_r(), g_nz(), beta, alpha, vn, ve, vd]
+            h_agl[i] = g_hagl() * f_hagl
+            if not (-a_max < alpha < a_max and vt > v_fault):  # NaN fails too
+                ok = False
+            # achieved specific force (see docstring); paper y is up: specific force = acceleration - gravity
+            a_n = (vn - vn0) * inv_t
+            a_e = (ve - ve0) * inv_t
+            f_up = g - (vd - vd0) * inv_t
+            th = 0.5 * (th0 + gamma)
+            ps = ps0 + 0.5 * ((psi - ps0 + pi) % two_pi - pi)
+            ct, st, cp, sp = cos(th), sin(th), cos(ps), sin(ps)
+            h = a_n * cp - a_e * sp  # horizontal component along the heading
+            out.append((n0 + kn * (g_lat() * f_lat), g_hsl() * f_hsl - alt0, e0 + ke * (g_lon() * f_lon),
+                        vg, gamma, psi, ct * h + st * f_up, ct * f_up - st * h, sp * a_n + cp * a_e,
+                        phi, alpha, beta) + c)
+        if not ok:
+            self._check(self._fast)
+        arr = np.array(out)
+        self._att = [(r[4], r[5]) for r in out]
+        return arr[:, :6].copy(), arr[:, 6:]
 
     def _check(self, f: FloatArray) -> None:
         p = self.params
@@ -493,7 +552,7 @@ class JsbsimFleetModel:
             raise ValueError(f"jsbsim step u_cmd shape {u.shape} must be ({self._n}, 3) and finite")
         u_rows = u.tolist()
         v0 = [(row[F_VN], row[F_VE], row[F_VD]) for row in self._rows]
-        x0 = [(row[THETA], row[PSI]) for row in self._x_rows]
+        x0 = self._att
         dt_ap = self.autopilot_every / self.physics_hz
         runs, every, setters = self._runs, self.autopilot_every, self._set_ctrl
         tick0 = self._tick  # the autopilot keeps its own phase across guidance steps
@@ -511,23 +570,13 @@ class JsbsimFleetModel:
             for run in runs:
                 run()
         self._tick = tick0 + n_sub
-        self._read_fast()
-        x = self._read_state()
+        x, t = self._read_end(v0, x0, self.physics_hz / n_sub)
         h_agl = self._h_agl_m
         if min(h_agl) < 0.3:
             i = next(j for j, h in enumerate(h_agl) if h < 0.3)
             raise VehicleFault(Outcome.GROUND_CONTACT, i,
                                f"UAV {i} touched the ground (height {h_agl[i]:.1f} m above the y = 0 plane)")
-        # telemetry: one (n_uav, 11) array, the fields are views of its columns
-        inv_t = self.physics_hz / n_sub
-        g = self.g_mps2
-        tel = []
-        for row, (vn0, ve0, vd0), (th0, ps0), xr, c in zip(self._rows, v0, x0, self._x_rows, self._ctrl_rows,
-                                                         strict=True):
-            a = _trajectory_specific_force((row[F_VN] - vn0) * inv_t, (row[F_VE] - ve0) * inv_t,
-                                           (row[F_VD] - vd0) * inv_t, th0, ps0, xr[THETA], xr[PSI], g)
-            tel.append((*a, row[F_PHI], row[F_ALPHA], row[F_BETA], *c))
-        t = np.array(tel)
+        # the telemetry fields are views of the columns of one fresh array
         self._telemetry = Telemetry(
             accel_achieved_mps2=t[:, 0:3], phi_rad=t[:, 3], alpha_rad=t[:, 4], beta_rad=t[:, 5],
             elevator_norm=t[:, 6], aileron_norm=t[:, 7], rudder_norm=t[:, 8], throttle_norm=t[:, 9],
@@ -553,20 +602,3 @@ class JsbsimFleetModel:
         self._fdms = []
         self._ready = False
 
-
-def _trajectory_specific_force(
-    a_n: float, a_e: float, a_d: float, th0: float, ps0: float, th1: float, ps1: float, g: float
-) -> tuple[float, float, float]:
-    """Mean specific force over a step in the trajectory frame at mid-step (same convention as commands).
-
-    a_n, a_e, a_d : mean NED acceleration over the step [m/s^2]; th0, ps0 / th1, ps1 : flight-path angle and
-    heading (paper convention) at the start / end [rad]. Rows of frames.trajectory_rotation (R1) written out:
-    x (c_th c_ps, s_th, -c_th s_ps), y (-s_th c_ps, c_th, s_th s_ps), z (s_ps, 0, c_ps); checked against it in
-    a test.
-    """
-    fy = g - a_d  # paper y is up; specific force = acceleration - gravity
-    th = 0.5 * (th0 + th1)
-    ps = ps0 + 0.5 * ((ps1 - ps0 + math.pi) % (2.0 * math.pi) - math.pi)
-    ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
-    h = a_n * cp - a_e * sp  # horizontal component along the heading
-    return ct * h + st * fy, ct * fy - st * h, sp * a_n + cp * a_e

@@ -13,7 +13,6 @@ from sim.jsbsim_model import (
     JsbsimFleetModel,
     ModelLoadError,
     TrimError,
-    _trajectory_specific_force,
     available_aircraft,
     trim_sweep,
 )
@@ -210,17 +209,31 @@ def test_inlined_frame_maps_agree_with_sim_frames() -> None:
     s = np.array([[g() * f for g, (_, f) in zip(getters, jp.SLOW_READS, strict=True)] for getters in m._get_slow])
     ref = paper_from_ned(ned_from_geodetic(s[:, 0], s[:, 1], s[:, 2], ORIGIN))
     np.testing.assert_allclose(x[:, :3], ref, atol=1e-6)
-    rng = np.random.default_rng(1)
-    a_ned = rng.normal(0, 3, (3, 3))
+    # achieved specific force after a manoeuvring step: the mean NED acceleration minus gravity, rotated by
+    # trajectory_rotation at the mid-step angles (the hot loop writes the rotation out)
+    u = _level(3)
+    u[:, 2] = [3.0, -4.0, 2.0]
+    u[:, 1] += [2.0, -1.5, 0.0]
+    for _ in range(3):
+        x = m.step(u, 0.1)
+
+    def v_ned() -> np.ndarray:
+        return np.array([[fdm[name] * f for name, f in (jp.V_NORTH, jp.V_EAST, jp.V_DOWN)] for fdm in m._fdms])
+
+    v0 = v_ned()
+    x1 = m.step(u, 0.1)
+    a_ned = (v_ned() - v0) / 0.1
+    th = 0.5 * (x[:, THETA] + x1[:, THETA])
+    ps = x[:, PSI] + 0.5 * ((x1[:, PSI] - x[:, PSI] + np.pi) % (2 * np.pi) - np.pi)
     f_paper = paper_from_ned(a_ned) + np.array([0.0, G, 0.0])
-    want = np.einsum("nij,nj->ni", trajectory_rotation(x[:, THETA], x[:, PSI]), f_paper)
-    got = [_trajectory_specific_force(*a_ned[i], x[i, THETA], x[i, PSI], x[i, THETA], x[i, PSI], G) for i in range(3)]
-    np.testing.assert_allclose(got, want, atol=1e-12)
-    # mid-step frame: half-way heading across the +-pi cut, mean flight-path angle
-    th0, th1, ps0, ps1 = 0.1, 0.3, 3.0, -3.0
-    mid = trajectory_rotation(0.2, 3.0 + 0.5 * (2.0 * np.pi - 6.0))
-    want = mid @ (paper_from_ned(a_ned[0]) + np.array([0.0, G, 0.0]))
-    np.testing.assert_allclose(_trajectory_specific_force(*a_ned[0], th0, ps0, th1, ps1, G), want, atol=1e-12)
+    want = np.einsum("nij,nj->ni", trajectory_rotation(th, ps), f_paper)
+    tel = m.telemetry()
+    assert tel is not None and np.abs(want[:, 2]).min() > 0.5  # the turns show in a_z
+    np.testing.assert_allclose(tel.accel_achieved_mps2, want, atol=1e-9)
+    # the state's position equals the affine map of the geodetic position, also after stepping
+    s = np.array([[g() * f for g, (_, f) in zip(getters, jp.SLOW_READS, strict=True)] for getters in m._get_slow])
+    np.testing.assert_allclose(x1[:, :3], paper_from_ned(ned_from_geodetic(s[:, 0], s[:, 1], s[:, 2], ORIGIN)),
+                               atol=1e-6)
 
 
 def test_telemetry_reports_the_commands_written_and_the_state_read() -> None:
