@@ -62,14 +62,60 @@ class FormationShape:
         return float(np.max(np.linalg.norm(self.offsets_m, axis=1)))
 
     def extents(self, theta_rad: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-        """(X_F, X_B, Z_L, Z_R, Y_D) of the heading-horizontal frame (R32-R33) for each theta, each (k,) [m]."""
-        th = np.asarray(theta_rad, dtype=float)[:, None]
-        x, y, z = self.offsets_m[:, 0], self.offsets_m[:, 1], self.offsets_m[:, 2]
+        """(X_F, X_B, Z_L, Z_R, Y_D) of the heading-horizontal frame (R32-R33) for each theta, each (k,) [m].
+
+        The extremes of the linear maps x cos - y sin and x sin + y cos over the slots are attained at vertices of
+        the convex hull of the slots' (x, y), so only those are evaluated (2 for a level formation).
+        """
+        th = np.asarray(theta_rad, dtype=float)
         ct, st = np.cos(th), np.sin(th)
-        xp = x * ct - y * st
-        yp = x * st + y * ct
+        xf = xb = yd = None
+        for x, y in _xy_hull(self.offsets_m).tolist():  # a few vertices: elementwise max/min beat axis reductions
+            xp = x * ct - y * st
+            yp = x * st + y * ct
+            if xf is None or xb is None or yd is None:
+                xf, xb, yd = xp, xp.copy(), yp
+            else:
+                np.maximum(xf, xp, out=xf)
+                np.minimum(xb, xp, out=xb)
+                np.minimum(yd, yp, out=yd)
+        assert xf is not None and xb is not None and yd is not None
         k = th.shape[0]
-        return xp.max(axis=1), xp.min(axis=1), np.full(k, z.min()), np.full(k, z.max()), yp.min(axis=1)
+        z = self.offsets_m[:, 2]
+        return xf, xb, np.full(k, z.min()), np.full(k, z.max()), yd
+
+
+_HULLS: dict[bytes, FloatArray] = {}
+
+
+def _xy_hull(offsets_m: FloatArray) -> FloatArray:
+    """Vertices (m, 2) of the convex hull of the slots' (x, y) (Andrew's monotone chain), cached per shape."""
+    key = offsets_m.tobytes()
+    hull = _HULLS.get(key)
+    if hull is None:
+        pts = sorted({(float(a), float(b)) for a, b in offsets_m[:, 0:2]})
+        if len(pts) <= 2:
+            hull = np.array(pts)
+        else:
+
+            def cross(o: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
+                return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+            lower: list[tuple[float, float]] = []
+            for q in pts:
+                while len(lower) >= 2 and cross(lower[-2], lower[-1], q) <= 0:
+                    lower.pop()
+                lower.append(q)
+            upper: list[tuple[float, float]] = []
+            for q in reversed(pts):
+                while len(upper) >= 2 and cross(upper[-2], upper[-1], q) <= 0:
+                    upper.pop()
+                upper.append(q)
+            hull = np.array(lower[:-1] + upper[:-1])
+        if len(_HULLS) > 64:
+            _HULLS.clear()
+        _HULLS[key] = hull
+    return hull
 
 
 @dataclass(frozen=True, slots=True)
@@ -189,6 +235,10 @@ class FootprintChecker:
         self._cr = np.array([c.radius_m for c in cyl])
         self._ch = np.array([c.height_m for c in cyl])
         self.n_tests = 0
+        # every box whose axis-aligned hull lies in [0, lim) (raster coordinates) indexes all levels in range
+        lv = self.raster.levels
+        self._x_lim = min([lv[0].lower.shape[0] * lv[0].cell_m] + [v.upper2.shape[0] * v.cell_m for v in lv])
+        self._z_lim = min([lv[0].lower.shape[1] * lv[0].cell_m] + [v.upper2.shape[1] * v.cell_m for v in lv])
         #: pyramid levels skipped per refinement (boxes split into 2^k x 2^k children)
         self.refine_levels = 1
 
@@ -215,6 +265,12 @@ class FootprintChecker:
 
     # -- smooth terrain: raster pyramid with adaptive refinement -----------------------------------------------
     def _smooth_safe(self, fp: LegFootprint, legs: npt.NDArray[np.intp]) -> BoolArray:
+        """Adaptive box test of legs ``legs`` against the smooth terrain (see the module docstring).
+
+        Boxes carry their centre in raster coordinates (qx, qz, relative to the raster origin) and their along-track
+        centre u relative to the envelope kink a_ref; per-leg constants are packed in one (n, 11) array and
+        gathered once per level. Children of a box are its 2 x 2 (or 2^k x 2^k) quarters.
+        """
         k = fp.p0_m.shape[0]
         safe = np.ones(k, dtype=bool)
         if legs.size == 0:
@@ -222,63 +278,120 @@ class FootprintChecker:
         r = self.raster
         top = len(r.levels) - 1
         side = r.levels[top].cell_m * _SQRT1_2
+        nl = legs.size
         length_a = fp.a_hi[legs] - fp.a_lo[legs]
         length_b = fp.b_hi[legs] - fp.b_lo[legs]
         na = np.maximum(1, np.ceil(length_a / side).astype(np.intp))
         nb = np.maximum(1, np.ceil(length_b / side).astype(np.intp))
+        ha0 = length_a / (2 * na)
+        hb0 = length_b / (2 * nb)
+        cpsi, spsi = np.cos(fp.psi_rad[legs]), np.sin(fp.psi_rad[legs])
+        tt = fp.tan_theta[legs]
+        # per-leg constants; columns 0 and 4..10 scale with the box half sizes (halved on each refinement)
+        par = np.empty((nl, 11))
+        par[:, 0] = np.where(tt >= 0.0, ha0, -ha0)  # along-track offset of the box's lowest envelope point
+        par[:, 1] = fp.run[legs]
+        par[:, 2] = fp.y_base[legs]
+        par[:, 3] = tt
+        par[:, 4] = ha0 * np.abs(cpsi) + hb0 * np.abs(spsi)  # axis-aligned half extents of the box
+        par[:, 5] = ha0 * np.abs(spsi) + hb0 * np.abs(cpsi)
+        par[:, 6] = ha0
+        par[:, 7] = ha0 * cpsi  # x, z of the box's half-size vectors along a and b
+        par[:, 8] = -ha0 * spsi
+        par[:, 9] = hb0 * spsi
+        par[:, 10] = hb0 * cpsi
         counts = na * nb
-        leg = np.repeat(legs, counts)
+        L = np.repeat(np.arange(nl), counts)
         first = np.repeat(np.cumsum(counts) - counts, counts)
-        m = np.arange(leg.size) - first
-        nbr = np.repeat(nb, counts)
+        m = np.arange(L.size) - first
+        nbr = nb[L]
         ia, ib = m // nbr, m % nbr
-        ha = np.repeat(length_a / (2 * na), counts)
-        hb = np.repeat(length_b / (2 * nb), counts)
-        ac = fp.a_lo[leg] + (2 * ia + 1) * ha
-        bc = fp.b_lo[leg] + (2 * ib + 1) * hb
-        cpsi, spsi = np.cos(fp.psi_rad), np.sin(fp.psi_rad)
-        acpsi, aspsi = np.abs(cpsi), np.abs(spsi)
+        ac = fp.a_lo[legs][L] + (2 * ia + 1) * ha0[L]
+        bc = fp.b_lo[legs][L] + (2 * ib + 1) * hb0[L]
+        u = ac - fp.a_ref[legs][L]
+        qx = fp.p0_m[legs, 0][L] - r.x0_m + ac * cpsi[L] + bc * spsi[L]
+        qz = fp.p0_m[legs, 2][L] - r.z0_m - ac * spsi[L] + bc * cpsi[L]
         step = self.refine_levels
         sub = 1 << step  # children per axis on refinement
         offs = (2.0 * np.arange(sub) - (sub - 1)) / sub  # child centre offsets in units of the parent half size
         off_a = np.repeat(offs, sub)
         off_b = np.tile(offs, sub)
+        scale = np.ones(11)
+        scale[[0, 4, 5, 6, 7, 8, 9, 10]] = 1.0 / sub
+        lv0 = r.levels[0]
+        low0 = lv0.lower.ravel()
+        n0i, n0j = lv0.lower.shape
+        inv0 = 1.0 / lv0.cell_m
         level = top
+        leg_ok = np.ones(nl, dtype=bool)
+        run_l, base_l, tt_l = par[:, 1].copy(), par[:, 2].copy(), par[:, 3].copy()
+        # Index clipping is needed only when some top-level box reaches the raster's edge (children lie inside their
+        # parents, so their axis-aligned hulls do too); inside, truncation toward zero is the floor.
+        ex_t, ez_t = par[:, 4].take(L), par[:, 5].take(L)
+        clip = not (
+            float(np.min(qx - ex_t)) >= 0.0
+            and float(np.min(qz - ez_t)) >= 0.0
+            and float(np.max(qx + ex_t)) < self._x_lim
+            and float(np.max(qz + ez_t)) < self._z_lim
+        )
         while True:
-            c, s = cpsi[leg], spsi[leg]
-            qx = fp.p0_m[leg, 0] + ac * c + bc * s
-            qz = fp.p0_m[leg, 2] - ac * s + bc * c
-            ex = ha * acpsi[leg] + hb * aspsi[leg]
-            ez = ha * aspsi[leg] + hb * acpsi[leg]
-            tt = fp.tan_theta[leg]
-            base = fp.y_base[leg]
-            aref = fp.a_ref[leg]
-            run = fp.run[leg]
-            y_min = base + tt * np.clip(np.where(tt >= 0.0, ac - ha, ac + ha) - aref, 0.0, run)
-            undecided = y_min <= r.upper_box_m(level, qx, qz, ex, ez)
+            lv = r.levels[level]
+            inv = 1.0 / lv.cell_m
+            ni, nj = lv.upper2.shape
+            run_b = run_l.take(L)
+            base_b = base_l.take(L)
+            tt_b = tt_l.take(L)
+            x = u - par[:, 0].take(L)
+            np.maximum(x, 0.0, out=x)
+            np.minimum(x, run_b, out=x)
+            x *= tt_b
+            x += base_b
+            i = qx - par[:, 4].take(L)
+            i *= inv
+            i = i.astype(np.intp)  # truncation = floor after clipping at 0
+            j = qz - par[:, 5].take(L)
+            j *= inv
+            j = j.astype(np.intp)
+            if clip:
+                np.clip(i, 0, ni - 1, out=i)
+                np.clip(j, 0, nj - 1, out=j)
+            i *= nj
+            i += j
+            undecided = x <= lv.upper2.ravel().take(i)
             if not undecided.any():
                 break
             if level == 0:
-                safe[leg[undecided]] = False
+                leg_ok[L[undecided]] = False
                 break
             # a certain violation at a box centre (finest lower bound there) ends the leg early
-            y_c = base + tt * np.clip(ac - aref, 0.0, run)
-            certain = undecided & (y_c <= r.lower_point_m(0, qx, qz))
+            x = np.maximum(u, 0.0)
+            np.minimum(x, run_b, out=x)
+            x *= tt_b
+            x += base_b
+            i = (qx * inv0).astype(np.intp)
+            j = (qz * inv0).astype(np.intp)
+            if clip:
+                np.clip(i, 0, n0i - 1, out=i)
+                np.clip(j, 0, n0j - 1, out=j)
+            i *= n0j
+            i += j
+            certain = x <= low0.take(i)
+            certain &= undecided
             if certain.any():
-                safe[leg[certain]] = False
-                undecided &= safe[leg]
+                leg_ok[L[certain]] = False
+                undecided &= leg_ok.take(L)
             keep = np.flatnonzero(undecided)
             if keep.size == 0:
                 break
-            nk = keep.size
-            ha_k, hb_k = ha[keep], hb[keep]
-            leg = np.repeat(leg[keep], sub * sub)
-            ac = (ac[keep][:, None] + off_a[None, :] * ha_k[:, None]).ravel()
-            bc = (bc[keep][:, None] + off_b[None, :] * hb_k[:, None]).ravel()
-            ha = np.repeat(ha_k / sub, sub * sub)
-            hb = np.repeat(hb_k / sub, sub * sub)
-            del nk
+            Lk = L.take(keep)
+            L = np.repeat(Lk, sub * sub)
+            Pk = par[Lk]
+            u = (u.take(keep)[:, None] + Pk[:, 6:7] * off_a[None, :]).ravel()
+            qx = (qx.take(keep)[:, None] + Pk[:, 7:8] * off_a[None, :] + Pk[:, 9:10] * off_b[None, :]).ravel()
+            qz = (qz.take(keep)[:, None] + Pk[:, 8:9] * off_a[None, :] + Pk[:, 10:11] * off_b[None, :]).ravel()
+            par *= scale
             level = max(0, level - step)
+        safe[legs] = leg_ok
         return safe
 
     def safe(

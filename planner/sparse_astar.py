@@ -23,6 +23,9 @@ REASONS = frozenset(
     {"start_in_terrain", "goal_in_terrain", "start_out_of_bounds", "goal_out_of_bounds", "blocked", "expansion_limit"}
 )
 
+#: nodes popped per batch relative to expansion_batch: with lazy leg evaluation most popped legs turn out unsafe
+#: (or in a closed bin) and are not expanded, and a footprint call pays off from about 1000 legs
+_POP_FACTOR = 8
 _LEADER_ONLY = FormationShape(np.zeros((1, 3)))
 
 
@@ -85,6 +88,79 @@ class SearchResult:
     expansions: int
     cost: float
     footprint_tests: int
+
+
+class _OpenList:
+    """Open list of node ids by rank, popped in batches of the smallest ranks (two-level, amortised O(batch)).
+
+    ``front`` holds ranks <= ``thr``, ``back`` (unsorted chunks) ranks >= ``thr``, so the smallest n ranks of the
+    front are the smallest n of the whole list while the front has >= n entries. The front is refilled from the
+    back (np.argpartition) when it runs short and trimmed back when it grows large, so a pop never scans the
+    whole list.
+    """
+
+    FRONT = 4096
+
+    def __init__(self) -> None:
+        self.f_ids = np.empty(0, dtype=np.int64)
+        self.f_rank = np.empty(0)
+        self.b_ids: list[npt.NDArray[np.int64]] = []
+        self.b_rank: list[FloatArray] = []
+        self.thr = math.inf
+
+    def push(self, ids: npt.NDArray[np.int64], rank: FloatArray) -> None:
+        lo = rank <= self.thr
+        if lo.all():
+            self.f_ids = np.concatenate([self.f_ids, ids])
+            self.f_rank = np.concatenate([self.f_rank, rank])
+            if self.f_ids.size > 8 * self.FRONT:
+                self._trim()
+            return
+        hi = ~lo
+        self.b_ids.append(ids[hi])
+        self.b_rank.append(rank[hi])
+        if lo.any():
+            self.f_ids = np.concatenate([self.f_ids, ids[lo]])
+            self.f_rank = np.concatenate([self.f_rank, rank[lo]])
+
+    def _split(self, ids: npt.NDArray[np.int64], rank: FloatArray, keep: int) -> None:
+        """Front = entries with rank <= the keep-th smallest of (ids, rank), back += the rest."""
+        part = np.argpartition(rank, keep)
+        t = float(rank[part[keep]])
+        lo = rank <= t
+        self.f_ids, self.f_rank = ids[lo], rank[lo]
+        hi = ~lo
+        if hi.any():
+            self.b_ids.append(ids[hi])
+            self.b_rank.append(rank[hi])
+        self.thr = t
+
+    def _trim(self) -> None:
+        self._split(self.f_ids, self.f_rank, self.FRONT)
+
+    def pop(self, n: int) -> npt.NDArray[np.int64]:
+        """Remove and return the n smallest-rank ids (fewer if the list is shorter), in rank order."""
+        if self.f_ids.size < n and self.b_ids:
+            ids = np.concatenate([self.f_ids, *self.b_ids])
+            rank = np.concatenate([self.f_rank, *self.b_rank])
+            self.b_ids, self.b_rank = [], []
+            keep = max(self.FRONT, 2 * n)
+            if ids.size <= keep + 1:
+                self.f_ids, self.f_rank, self.thr = ids, rank, math.inf
+            else:
+                self._split(ids, rank, keep)
+        fr = self.f_rank
+        if n < fr.size:
+            part = np.argpartition(fr, n - 1)
+            take, rest = part[:n], part[n:]
+            take = take[np.argsort(fr[take], kind="stable")]
+            out = self.f_ids[take]
+            self.f_ids, self.f_rank = self.f_ids[rest], fr[rest]
+            return out
+        order = np.argsort(fr, kind="stable")
+        out = self.f_ids[order]
+        self.f_ids, self.f_rank = np.empty(0, dtype=np.int64), np.empty(0)
+        return out
 
 
 def leg_angles(p0_m: FloatArray, p1_m: FloatArray) -> tuple[float, float, float]:
@@ -194,22 +270,30 @@ def sparse_astar(
         kp = np.rint(np.mod(ps, 2.0 * math.pi) / qang).astype(np.int64) % n_psi_bins
         return ((((kx << bz) | kz) << by | ky) << bt | kt) << bp | kp
 
-    # Node table, columns: x, y, z, theta, psi, f (formation), g, h, f-value. Successor legs are tested for F1 when
-    # generated, for a whole batch of popped nodes at once (one vectorised footprint call); a leg that is not
-    # F1-safe is queued as an F2 candidate with its exact F2 cost and tested for F2 only if it is popped.
-    # The open list is an index array; a batch = its smallest f-values (np.argpartition), popped together.
-    tab = np.empty((4096, 9))
+    # Node table, columns: x, y, z, theta, psi, f (formation), g, h, f-value. Lazy leg evaluation: a successor is
+    # queued UNTESTED with its Formation 1 cost (stage 0), a lower bound of its f-value in either formation
+    # (f2 - f1 = 2 c [parent in F1] >= 0), and its leg is tested for F1 only when it is popped, for a whole batch
+    # at once (one vectorised footprint call). An F1-unsafe leg is re-queued with its exact F2 cost (stage 1) and
+    # tested for F2 when popped again; only tested legs (stage 2) are expanded. Legs whose node is never popped
+    # (f above the optimum) are never tested. Closed-set bins get dense ids (dict from the packed key) so that the
+    # closed flags of (bin, formation) are a numpy array and a popped batch is processed without Python loops.
+    cap = 4096
+    tab = np.empty((cap, 9))
     h0 = float(np.linalg.norm(goal - start))
     tab[0] = (start[0], start[1], start[2], theta0_rad, psi0_rad, 1.0, 0.0, h0, h0)
     n_nodes = 1
-    npar = np.full(4096, -1, dtype=np.int64)
-    key1 = np.empty(4096, dtype=np.int64)
-    verified = np.ones(4096, dtype=bool)
-    key1[0] = (
-        keys(start[0:1], start[1:2], start[2:3], np.array([float(theta0_rad)]), np.array([float(psi0_rad)]))[0] * 2
-    )
-    open_ids = np.array([0], dtype=np.int64)
-    closed: set[int] = set()
+    npar = np.full(cap, -1, dtype=np.int64)
+    nbin = np.empty(cap, dtype=np.int64)  # dense closed-set bin id of the node
+    stage = np.zeros(cap, dtype=np.int8)
+    stage[0] = 2
+    bin_of: dict[int, int] = {}
+    k0 = int(keys(start[0:1], start[1:2], start[2:3], np.array([float(theta0_rad)]), np.array([float(psi0_rad)]))[0])
+    nbin[0] = bin_of.setdefault(k0, 0)
+    n_ids = 1
+    closed = np.zeros(2 * cap, dtype=bool)  # closed[2 bin + f - 1]
+    # rank = f-value, ties prefer the deeper node (larger g)
+    queue = _OpenList()
+    queue.push(np.array([0], dtype=np.int64), np.array([h0]))
     expansions = 0
     eps = 1e-9
 
@@ -222,67 +306,86 @@ def sparse_astar(
 
     best: tuple[float, int, float, float] | None = None  # (cost, node, dist, psi of the goal leg)
     batch_n = max(1, int(prm.expansion_batch))
-    while open_ids.size:
-        fv_open = tab[open_ids, 8]
-        if best is not None:
-            live = fv_open < best[0] - eps
-            if not live.any():
-                break
-            open_ids, fv_open = open_ids[live], fv_open[live]
+    while True:
         # The batch grows with the search: small searches stay plain A*, large ones amortise the numpy overhead.
-        # Ties prefer the deeper node (larger g). Exactness: the loop stops only when no open node beats best.
-        want_n = min(batch_n, max(1, expansions // 2), open_ids.size)
-        rank = fv_open - 1e-9 * tab[open_ids, 6]
-        if want_n < open_ids.size:
-            part = np.argpartition(rank, want_n - 1)
-            take, rest = part[:want_n], part[want_n:]
-        else:
-            take, rest = np.arange(open_ids.size), np.empty(0, dtype=np.intp)
-        take = take[np.argsort(rank[take], kind="stable")]
-        popped = open_ids[take]
-        open_ids = open_ids[rest]
-        kp_all = (key1[popped] + tab[popped, 5].astype(np.int64) - 1).tolist()
-        batch: list[int] = []
-        pend: list[int] = []
-        pend_k: list[int] = []
-        for i, k in zip(popped.tolist(), kp_all, strict=True):
-            if k in closed:
-                continue
-            if not verified[i]:
-                pend.append(i)
-                pend_k.append(k)
-                continue
-            if expansions >= prm.max_expansions:
+        # Exactness: the loop stops only when no open node's (lower-bound) f-value beats the best goal found.
+        # Legs are tested for _POP_FACTOR times as many popped nodes as are expanded: tested nodes beyond the
+        # expansion batch go back to the queue (stage 2, same rank), so the expansion order is that of the
+        # one-vectorised-test-per-batch search while a footprint call still covers about 1000 legs.
+        want = min(batch_n, max(1, expansions // 2))
+        popped = queue.pop(_POP_FACTOR * want)
+        if popped.size == 0:
+            break
+        if best is not None:
+            popped = popped[tab[popped, 8] < best[0] - eps]
+            if popped.size == 0:
+                break
+        st = stage[popped]
+        b2 = 2 * nbin[popped]
+        c1 = closed[b2]
+        c2 = closed[b2 + 1]
+        s0, s1m, s3 = st == 0, st == 1, st == 3
+        # Stage 0 whose F1 bin is closed: only its F2 outcome can matter (F1-safe -> dropped), so it is re-queued
+        # untested at its F2 cost (stage 3: needs F1-unsafe and F2-safe). Tests: F1 for stage 0 with an open F1
+        # bin and for stage 3, F2 for stages 1 and 3 with an open F2 bin.
+        need1 = (s0 & ~c1) | (s3 & ~c2)
+        need2 = (s1m | s3) & ~c2
+        defer = s0 & c1 & ~c2
+        ok1 = np.zeros(popped.size, dtype=bool)
+        ok2 = np.zeros(popped.size, dtype=bool)
+        for need, shape, ok_out in ((need1, s1, ok1), (need2, s2, ok2)):
+            tl = np.flatnonzero(need)
+            if tl.size:
+                ui = popped[tl]
+                ok_out[tl] = checker.safe(shape, tab[npar[ui], 0:3], tab[ui, 3], tab[ui, 4], l)
+        e1 = s0 & ok1 & ~c1
+        e2 = (s1m | s3) & ok2 & ~ok1 & ~c2
+        er = (st == 2) & ~closed[b2 + tab[popped, 5].astype(np.int64) - 1]
+        requeue = s0 & need1 & ~ok1 & ~c2  # not F1-safe: an F2 candidate (formation choice F1, else F2)
+        # The expansion batch: the popped nodes up to the want-th one that the eagerly tested search would have
+        # had in its open list at this rank (F1-safe, F2 candidates, tested nodes); later expandable ones are
+        # re-queued tested (stage 2, same rank), so the expansion order follows that search.
+        vis = (s0 & ok1) | s1m | (s3 & ~ok1) | (st == 2)
+        cum = np.cumsum(vis)
+        cut = int(np.searchsorted(cum, want, side="left")) + 1 if cum[-1] > want else popped.size
+        expandable = e1 | e2 | er
+        cand = np.flatnonzero(expandable[:cut])
+        spill = cut + np.flatnonzero(expandable[cut:])
+        if cand.size:
+            ck = b2[cand] + np.where(e1[cand], 0, np.where(e2[cand], 1, tab[popped[cand], 5].astype(np.int64) - 1))
+            # several popped nodes in one bin: the first in rank order claims it
+            _, first = np.unique(ck, return_index=True)
+            if first.size < cand.size:
+                first.sort()
+                cand, ck = cand[first], ck[first]
+            if expansions + cand.size > prm.max_expansions:
+                i = int(popped[cand[max(0, prm.max_expansions - expansions)]])
                 raise PlanningError(
                     "expansion_limit",
                     f"no path within max_expansions={prm.max_expansions} (best f {tab[i, 8]:.0f} m); "
                     f"raise max_expansions, coarsen closed_xyz_m/closed_angle_rad or reduce m_psi",
                 )
-            closed.add(k)
-            expansions += 1
-            batch.append(i)
-        if pend:
-            # F2 legs are tested only when their node is popped: with a large c they never are
-            ui = np.array(pend)
-            pi = npar[ui]
-            ok2 = checker.safe(s2, tab[pi, 0:3], tab[ui, 3], tab[ui, 4], l)
-            for m in np.flatnonzero(ok2).tolist():
-                i, k = pend[m], pend_k[m]
-                if k in closed:
-                    continue
-                if expansions >= prm.max_expansions:
-                    raise PlanningError(
-                        "expansion_limit",
-                        f"no path within max_expansions={prm.max_expansions} (best f {tab[i, 8]:.0f} m); "
-                        f"raise max_expansions, coarsen closed_xyz_m/closed_angle_rad or reduce m_psi",
-                    )
-                verified[i] = True
-                closed.add(k)
-                expansions += 1
-                batch.append(i)
-        if not batch:
+            closed[ck] = True
+            expansions += cand.size
+        if spill.size:
+            si = popped[spill]
+            stage[si] = 2  # tested, formation in tab[:, 5]; its bin is checked again when it is popped
+            queue.push(si, tab[si, 8] - 1e-9 * tab[si, 6])
+        for msk, st_new in ((requeue, 1), (defer, 3)):
+            ri = popped[msk]
+            if ri.size:
+                fpar = tab[npar[ri], 5]
+                g2 = tab[npar[ri], 6] + l + c * (fpar != 2.0)
+                tab[ri, 5] = 2.0
+                tab[ri, 6] = g2
+                tab[ri, 8] = g2 + tab[ri, 7] + c
+                stage[ri] = st_new
+                queue.push(ri, tab[ri, 8] - 1e-9 * g2)
+        if cand.size == 0:
             continue
-        bi = np.array(batch)
+        bi = popped[cand]
+        stage[bi] = 2
+        batch = bi.tolist()
         rows = tab[bi]
         P = rows[:, 0:3]
         TH = rows[:, 3]
@@ -314,7 +417,7 @@ def sparse_astar(
                     if best is None or cost < best[0]:
                         best = (cost, batch[j], float(dist[j]), float(ps_g[cand[m]]))
 
-        # fan of successors (R38) of every popped node
+        # fan of successors (R38) of every popped node, queued untested with their F1 cost
         th_c = (TH[:, None] + dth[None, :]).ravel()
         ps_c = (PS[:, None] + dps[None, :]).ravel()
         par = np.repeat(np.arange(bi.size), dth.size)
@@ -334,37 +437,35 @@ def sparse_astar(
         if sel.size == 0:
             continue
         th_c, ps_c, cx, cy, cz, par = th_c[sel], ps_c[sel], cx[sel], cy[sel], cz[sel], par[sel]
-        base = keys(cx, cy, cz, th_c, ps_c) * 2
-        k1 = base.tolist()
-        w1 = np.array([k not in closed for k in k1])
-        w2 = np.array([k + 1 not in closed for k in k1])
-        test = w1 | w2
-        if not test.any():
-            continue
-        hk = np.sqrt((cx - goal[0]) ** 2 + (cy - goal[1]) ** 2 + (cz - goal[2]) ** 2)
-        fpar = FC[par]
-        t_idx = np.flatnonzero(test)
-        safe1 = np.zeros(sel.size, dtype=bool)
-        safe1[t_idx] = checker.safe(s1, P[par[t_idx]], th_c[t_idx], ps_c[t_idx], l)
-        acc = np.flatnonzero((safe1 & w1) | (test & ~safe1 & w2))
+        # bin ids: a new bin takes the id n_ids + its position (ids are unique, not dense: < children generated)
+        n_k = cx.size
+        bins = np.fromiter(
+            map(bin_of.setdefault, keys(cx, cy, cz, th_c, ps_c).tolist(), range(n_ids, n_ids + n_k)),
+            dtype=np.int64,
+            count=n_k,
+        )
+        n_ids += n_k
+        if 2 * n_ids > closed.size:
+            closed = np.concatenate([closed, np.zeros(max(closed.size, 2 * n_ids - closed.size), dtype=bool)])
+        acc = np.flatnonzero(~(closed[2 * bins] & closed[2 * bins + 1]))
         if acc.size == 0:
             continue
-        is1 = safe1[acc]
-        fcs = np.where(is1, 1.0, 2.0)
-        gcs = G[par[acc]] + l + c * (fpar[acc] != fcs)
-        fvs = gcs + hk[acc] + c * (fcs == 2.0)
+        par_a = par[acc]
+        hk = np.sqrt((cx[acc] - goal[0]) ** 2 + (cy[acc] - goal[1]) ** 2 + (cz[acc] - goal[2]) ** 2)
+        gcs = G[par_a] + l + c * (FC[par_a] != 1.0)
+        fvs = gcs + hk
         n_new = acc.size
         while n_nodes + n_new > tab.shape[0]:
             tab = np.concatenate([tab, np.empty_like(tab)])
             npar = np.concatenate([npar, np.full_like(npar, -1)])
-            key1 = np.concatenate([key1, np.empty_like(key1)])
-            verified = np.concatenate([verified, np.ones_like(verified)])
+            nbin = np.concatenate([nbin, np.empty_like(nbin)])
+            stage = np.concatenate([stage, np.zeros_like(stage)])
         new = slice(n_nodes, n_nodes + n_new)
-        tab[new] = np.column_stack([cx[acc], cy[acc], cz[acc], th_c[acc], ps_c[acc], fcs, gcs, hk[acc], fvs])
-        npar[new] = bi[par[acc]]
-        key1[new] = base[acc]
-        verified[new] = is1
-        open_ids = np.concatenate([open_ids, np.arange(n_nodes, n_nodes + n_new)])
+        tab[new] = np.column_stack([cx[acc], cy[acc], cz[acc], th_c[acc], ps_c[acc], np.ones(n_new), gcs, hk, fvs])
+        npar[new] = bi[par_a]
+        nbin[new] = bins[acc]
+        stage[new] = 0
+        queue.push(np.arange(n_nodes, n_nodes + n_new), fvs - 1e-9 * gcs)
         n_nodes += n_new
 
     if best is not None:
