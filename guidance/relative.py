@@ -107,10 +107,13 @@ def follower_force_from_leader_axes(w_l: FloatArray, rel: RelativeState) -> Floa
     else:
         th, ps = rel.theta_f_rad, rel.psi_f_rad
         ct, st, cp, sp = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
+    # C_F = R_z(theta) R_y(psi) (R1): rotate about y by psi, then about z by theta
+    q0, q1, q2 = q[:, 0], q[:, 1], q[:, 2]
+    a = cp * q0 - sp * q2
     u = np.empty_like(q)
-    u[:, 0] = ct * cp * q[:, 0] + st * q[:, 1] - ct * sp * q[:, 2]
-    u[:, 1] = -st * cp * q[:, 0] + ct * q[:, 1] + st * sp * q[:, 2]
-    u[:, 2] = sp * q[:, 0] + cp * q[:, 2]
+    u[:, 0] = ct * a + st * q1
+    u[:, 1] = ct * q1 - st * a
+    u[:, 2] = sp * q0 + cp * q2
     return u
 
 
