@@ -88,8 +88,9 @@ def test_same_seed_gives_identical_6dof_runs_with_turbulence(tmp_path: Path) -> 
 
 def test_c172p_flies_the_mission_under_guidance_matched_to_it(tmp_path: Path) -> None:
     """The second airframe with the same autopilot (scenarios/c172p_mission.toml): the paper mission with guidance
-    slowed to a Cessna's roll rate (60 deg/s), thrust lag (~1.1 s) and acceleration limits completes without a
-    close pair."""
+    slowed to a Cessna's roll rate (60 deg/s), thrust lag (~1 s) and acceleration limits completes without a
+    close pair, every formation command is met by its deadline and the followers stay near the envelope
+    (stated bound 4 m; measured 2.5 m)."""
     from scenarios import SCENARIO_DIR
 
     scn = SCENARIO_DIR / "c172p_mission.toml"
@@ -97,4 +98,7 @@ def test_c172p_flies_the_mission_under_guidance_matched_to_it(tmp_path: Path) ->
     assert main(["run", str(scn), "--model", "jsbsim", "--out", str(out), "--no-figures"]) == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["outcome"] == "completed" and s["min_separation_m"] >= 10.0
-    assert s["formation_events"][0]["formed_by_deadline"]
+    assert len(s["formation_events"]) >= 2 and all(e["formed_by_deadline"] for e in s["formation_events"]), s[
+        "formation_events"]
+    assert s["max_bound_violation_m"] <= 4.0, s["max_bound_violation_m"]
+    assert s["min_terrain_clearance_m"] > 0.0
