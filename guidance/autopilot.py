@@ -278,11 +278,10 @@ class FleetAutopilot:
         z = np.zeros(n_uav)
         self._trim = TrimFeedforward(z.copy(), z.copy(), z.copy(), z.copy(), z.copy())
         # per-aircraft state (Python floats): PI integrators (elevator, aileron, thrust), speed reference,
-        # slew-limited throttle, filtered load-factor demand; constant output parts (see reset)
+        # slew-limited throttle, filtered load-factor demand (= last n demand), last bank demand; constant output
+        # parts (see reset)
         self._s: list[list[float]] = []
         self._base: list[tuple[float, float, float, float]] = []
-        self._phi_c = [0.0] * n_uav
-        self._n_c = [1.0] * n_uav
         self.reset(self._trim, z)
 
     def reset(self, trim: TrimFeedforward, v_mps: FloatArray, v_air_mps: FloatArray | None = None) -> None:
@@ -307,9 +306,7 @@ class FleetAutopilot:
             np.broadcast_to(np.asarray(trim.rudder, dtype=float), (n,)),
         ])
         self._base = [tuple(col) for col in base.T.tolist()]
-        self._s = [[0.0, 0.0, 0.0, vr, th, 1.0] for vr, th in zip(v_ref.tolist(), thr.tolist(), strict=True)]
-        self._phi_c = [0.0] * n
-        self._n_c = [1.0] * n
+        self._s = [[0.0, 0.0, 0.0, vr, th, 1.0, 0.0] for vr, th in zip(v_ref.tolist(), thr.tolist(), strict=True)]
 
     @property
     def speed_ref_mps(self) -> FloatArray:
@@ -319,12 +316,12 @@ class FleetAutopilot:
     @property
     def phi_cmd_rad(self) -> FloatArray:
         """Last bank demand (n_uav,) [rad] after limits (telemetry and tests)."""
-        return np.array(self._phi_c)
+        return np.array([s[6] for s in self._s])
 
     @property
     def n_cmd(self) -> FloatArray:
         """Last load-factor demand (n_uav,) after limits and shaping (telemetry and tests)."""
-        return np.array(self._n_c)
+        return np.array([s[5] for s in self._s])
 
     def step(self, u_cmd_mps2: FloatArray, meas: FloatArray, dt_s: float) -> FloatArray:
         """Surface and throttle commands for one autopilot period (array interface of :meth:`step_rows`).
@@ -366,8 +363,7 @@ class FleetAutopilot:
         sqr = sched_exp == 2.0
         cos, sin = math.cos, math.sin
         out: list[tuple[float, float, float, float, float]] = []
-        phi_cs, n_cs = self._phi_c, self._n_c
-        for i, (u, m, s, b) in enumerate(zip(u_rows, meas_rows, self._s, self._base, strict=True)):
+        for u, m, s, b in zip(u_rows, meas_rows, self._s, self._base, strict=True):
             a_x, a_y, a_z = u
             v_air, v_g, gamma, phi, theta, p, q, r, nz, beta = m[:N_MEAS]
             if v_air < 1.0:
@@ -399,8 +395,7 @@ class FleetAutopilot:
             n_f = s[5]
             n_c = n_f + (n_c - n_f) * n_gain
             s[5] = n_c
-            phi_cs[i] = phi_c
-            n_cs[i] = n_c
+            s[6] = phi_c
 
             # 2. normal channel: pitch-rate demand from the load-factor demand
             n_err = n_c - nz
