@@ -161,6 +161,10 @@ def ompl_rrtstar(
     return float(pdef.getSolutionPath().length()), dt
 
 
+def _note(p: Plan) -> str:
+    return f"{p.n_f2_legs} F2 legs, {p.expansions} exp, {p.footprint_tests} leg tests"
+
+
 def _median_plan(tm: TerrainMap, cfg: PlannerConfig, repeat: int) -> tuple[Plan, float]:
     times = []
     plan = None
@@ -189,17 +193,16 @@ def main() -> None:
     rows: list[tuple[str, str, float, float, str]] = []
     tm = default_map()
     t0 = time.perf_counter()
-    p_gap, t_gap = _median_plan(tm, PlannerConfig(cost_c_m=0.0), 1)  # builds and caches the raster
+    p_first, _ = _median_plan(tm, PlannerConfig(cost_c_m=0.0), 1)  # builds and caches the raster
     pre = time.perf_counter() - t0
     p_gap, t_gap = _median_plan(tm, PlannerConfig(cost_c_m=0.0), args.repeat)
     p_det, t_det = _median_plan(tm, PlannerConfig(cost_c_m=400.0), args.repeat)
-    print(f"default map: raster build + first plan {pre * 1e3:.0f} ms (one-time per map, cached)")
-    rows.append(
-        ("default c=0", "sparse A*", t_gap, p_gap.length_m, f"{p_gap.n_f2_legs} F2 legs, {p_gap.expansions} exp")
+    print(
+        f"default map: raster build {p_first.preprocess_time_s * 1e3:.0f} ms (preprocess: one-time per map, cached; "
+        f"not in the planning times below), first plan in all {pre * 1e3:.0f} ms"
     )
-    rows.append(
-        ("default c=400", "sparse A*", t_det, p_det.length_m, f"{p_det.n_f2_legs} F2 legs, {p_det.expansions} exp")
-    )
+    rows.append(("default c=0", "sparse A*", t_gap, p_gap.length_m, _note(p_gap)))
+    rows.append(("default c=400", "sparse A*", t_det, p_det.length_m, _note(p_det)))
     start, goal = np.array([0.0, 100.0, 0.0]), np.array([2000.0, 100.0, 2000.0])
     checker = FootprintChecker(tm, PAPER_KW["safety_distance_m"], F1.extent_m, 2.5)
     gl, gt, ge = grid_astar(tm, start, goal, checker)
@@ -223,17 +226,18 @@ def main() -> None:
         big = benchmark_map()
         cfg_big = PlannerConfig(goal_m=(20000.0, 100.0, 20000.0))
         t0 = time.perf_counter()
-        sparse(big, cfg_big)
+        p_first_big = sparse(big, cfg_big)
         pre_big = time.perf_counter() - t0
         reps = max(1, min(args.repeat, 3))
         pb0, tb0 = _median_plan(big, cfg_big, reps)
         pb4, tb4 = _median_plan(big, PlannerConfig(goal_m=(20000.0, 100.0, 20000.0), cost_c_m=400.0), reps)
         print(
-            f"20 km map ({len(big.peaks)} peaks, {len(big.cylinders)} cylinders): raster build + first plan "
-            f"{pre_big:.2f} s, raster {pb0.extra['raster_m']:g} m"
+            f"20 km map ({len(big.peaks)} peaks, {len(big.cylinders)} cylinders): raster build "
+            f"{p_first_big.preprocess_time_s:.2f} s (preprocess, cached), first plan in all {pre_big:.2f} s, "
+            f"raster {pb0.extra['raster_m']:g} m"
         )
-        rows.append(("20 km c=0", "sparse A*", tb0, pb0.length_m, f"{pb0.n_f2_legs} F2 legs, {pb0.expansions} exp"))
-        rows.append(("20 km c=400", "sparse A*", tb4, pb4.length_m, f"{pb4.n_f2_legs} F2 legs, {pb4.expansions} exp"))
+        rows.append(("20 km c=0", "sparse A*", tb0, pb0.length_m, _note(pb0)))
+        rows.append(("20 km c=400", "sparse A*", tb4, pb4.length_m, _note(pb4)))
         if have_ompl:
             checker_b = FootprintChecker(big, PAPER_KW["safety_distance_m"], F1.extent_m, pb0.extra["raster_m"])
             gb = np.array([20000.0, 100.0, 20000.0])

@@ -184,7 +184,9 @@ def check_endpoints(
     checker: FootprintChecker, start_m: FloatArray, goal_m: FloatArray, prm: SearchParams, psi0_rad: float
 ) -> None:
     """Raise PlanningError when the start or goal is outside the box/ceiling or within R_safe of the terrain."""
-    for name, p in (("start", start_m), ("goal", goal_m)):
+    pts = np.vstack([start_m, goal_m])
+    clear = checker.safe(_LEADER_ONLY, pts, np.zeros(2), np.full(2, psi0_rad), 0.0)  # one call for both
+    for q, (name, p) in enumerate((("start", start_m), ("goal", goal_m))):
         x_ok = prm.x_range_m[0] <= p[0] <= prm.x_range_m[1]
         z_ok = prm.z_range_m[0] <= p[2] <= prm.z_range_m[1]
         if not (x_ok and z_ok and p[1] <= prm.y_max_m):
@@ -193,7 +195,7 @@ def check_endpoints(
                 f"{name} {_fmt(p)} m is outside the map box x {prm.x_range_m}, z {prm.z_range_m}, "
                 f"y <= y_max {prm.y_max_m:g} m; move it inside or raise y_max",
             )
-        if not checker.safe(_LEADER_ONLY, p[None, :], np.zeros(1), np.array([psi0_rad]), 0.0)[0]:
+        if not clear[q]:
             clr = float(checker.terrain.clearance_m(p))
             raise PlanningError(
                 f"{name}_in_terrain",
@@ -277,7 +279,7 @@ def sparse_astar(
     # tested for F2 when popped again; only tested legs (stage 2) are expanded. Legs whose node is never popped
     # (f above the optimum) are never tested. Closed-set bins get dense ids (dict from the packed key) so that the
     # closed flags of (bin, formation) are a numpy array and a popped batch is processed without Python loops.
-    cap = 4096
+    cap = 16384
     tab = np.empty((cap, 9))
     h0 = float(np.linalg.norm(goal - start))
     tab[0] = (start[0], start[1], start[2], theta0_rad, psi0_rad, 1.0, 0.0, h0, h0)
@@ -312,7 +314,7 @@ def sparse_astar(
         # Legs are tested for _POP_FACTOR times as many popped nodes as are expanded: tested nodes beyond the
         # expansion batch go back to the queue (stage 2, same rank), so the expansion order is that of the
         # one-vectorised-test-per-batch search while a footprint call still covers about 1000 legs.
-        want = min(batch_n, max(1, expansions // 2))
+        want = min(batch_n, max(1, expansions))
         popped = queue.pop(_POP_FACTOR * want)
         if popped.size == 0:
             break
@@ -461,7 +463,9 @@ def sparse_astar(
             nbin = np.concatenate([nbin, np.empty_like(nbin)])
             stage = np.concatenate([stage, np.zeros_like(stage)])
         new = slice(n_nodes, n_nodes + n_new)
-        tab[new] = np.column_stack([cx[acc], cy[acc], cz[acc], th_c[acc], ps_c[acc], np.ones(n_new), gcs, hk, fvs])
+        rows_new = tab[new]
+        for col, v in enumerate((cx[acc], cy[acc], cz[acc], th_c[acc], ps_c[acc], 1.0, gcs, hk, fvs)):
+            rows_new[:, col] = v
         npar[new] = bi[par_a]
         nbin[new] = bins[acc]
         stage[new] = 0
