@@ -480,6 +480,8 @@ class JsbsimFleetModel:
         pi, two_pi = math.pi, 2.0 * math.pi
         rows, h_agl = self._rows, self._h_agl_m
         out = []
+        # all of the autopilot's row only if the next guidance step starts with an autopilot update
+        full = self._tick % self.autopilot_every == 0
         for i, ((g_vt, g_phi, g_th, g_p, g_q, g_r, g_nz, g_beta, g_alpha, g_vn, g_ve, g_vd),
                 (g_lat, g_lon, g_hsl, g_hagl), (vn0, ve0, vd0), (th0, ps0), c) in enumerate(
                 zip(self._get_fast, self._get_slow, v0, x0, self._ctrl_rows, strict=True)):
@@ -494,7 +496,12 @@ class JsbsimFleetModel:
             sg = -vd / (vg if vg > 1e-6 else 1e-6)
             gamma = asin(-1.0 if sg < -1.0 else (1.0 if sg > 1.0 else sg))
             psi = -atan2(ve, vn)
-            rows[i] = [vt, vg, gamma, phi, g_th(), g_p(), g_q(), g_r(), g_nz(), beta, alpha, vn, ve, vd]
+            if full:
+                rows[i] = [vt, vg, gamma, phi, g_th(), g_p(), g_q(), g_r(), g_nz(), beta, alpha, vn, ve, vd]
+            else:  # the next autopilot update reads its own row first; keep what the state needs
+                row = rows[i]
+                row[0], row[1], row[2], row[3], row[9], row[10], row[11], row[12], row[13] = (
+                    vt, vg, gamma, phi, beta, alpha, vn, ve, vd)
             h_agl[i] = g_hagl() * f_hagl
             if not (-a_max < alpha < a_max and vt > v_fault):  # NaN fails too
                 ok = False
@@ -510,6 +517,8 @@ class JsbsimFleetModel:
                         vg, gamma, psi, ct * h + st * f_up, ct * f_up - st * h, sp * a_n + cp * a_e,
                         phi, alpha, beta) + c)
         if not ok:
+            if not full:
+                self._read_fast()  # complete rows for the diagnosis (raises)
             self._check(self._fast)
         arr = np.array(out)
         self._att = [(r[4], r[5]) for r in out]
