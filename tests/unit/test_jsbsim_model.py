@@ -165,14 +165,16 @@ def test_ground_contact_is_a_fault() -> None:
     assert info.value.outcome is Outcome.GROUND_CONTACT and info.value.uav == 0
 
 
-def test_stall_is_a_fault() -> None:
-    m = _model(2)
+@pytest.mark.parametrize(("autopilot_hz", "dt_s"), [(40.0, 0.1), (30.0, 0.05)])
+def test_stall_is_a_fault(autopilot_hz: float, dt_s: float) -> None:
+    """Also at 30 Hz under 20 Hz guidance, where every other step ends with a partial property read."""
+    m = _model(2, autopilot_hz=autopilot_hz)
     m.reset(_x0(2), _level(2), rng=np.random.default_rng(0))
     u = _level(2)
     u[1] = [-8.0, 2.5 * G, 0.0]  # idle power and a sustained pull: the follower bleeds speed until it stalls
     with pytest.raises(VehicleFault, match="UAV 1 stalled") as info:
-        for _ in range(300):
-            m.step(u, 0.1)
+        for _ in range(round(30.0 / dt_s)):
+            m.step(u, dt_s)
     assert info.value.outcome is Outcome.STALL and info.value.uav == 1
 
 
