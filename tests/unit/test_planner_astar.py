@@ -204,3 +204,25 @@ def test_batched_expansion_finds_the_plain_astar_path() -> None:
     batched = _plan(tm, cost_c_m=0.0)
     assert batched.length_m == pytest.approx(plain.length_m, abs=1e-6)
     assert batched.expansions >= plain.expansions
+
+
+def test_open_list_pops_smallest_ranks_in_order() -> None:
+    from planner.sparse_astar import _OpenList
+
+    rng = np.random.default_rng(5)
+    q = _OpenList()
+    ref: dict[int, float] = {}
+    nxt = 0
+    for _ in range(120):
+        n_push = int(rng.integers(0, 2000))
+        ids = np.arange(nxt, nxt + n_push, dtype=np.int64)
+        rank = np.round(rng.uniform(0.0, 1000.0, n_push) + nxt * 0.01, 3)
+        nxt += n_push
+        q.push(ids, rank)
+        ref.update(zip(ids.tolist(), rank.tolist(), strict=True))
+        n_pop = int(rng.integers(1, 1400))
+        got = q.pop(n_pop)
+        want = sorted(ref.values())[: min(n_pop, len(ref))]
+        assert [ref[i] for i in got.tolist()] == want
+        for i in got.tolist():
+            del ref[i]

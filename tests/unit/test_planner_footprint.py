@@ -13,7 +13,7 @@ from planner.footprint import FootprintChecker, FormationShape, bruteforce_margi
 from planner.maps import random_map
 from planner.plan import PAPER_F1_OFFSETS_M, PAPER_F2_OFFSETS_M
 from planner.raster import build_raster
-from planner.terrain import BaseTerrain, Cylinder, GaussianPeak, TerrainMap, flat_map
+from planner.terrain import BaseTerrain, Cylinder, GaussianPeak, TerrainMap, default_map, flat_map
 
 F1 = FormationShape.of(PAPER_F1_OFFSETS_M)
 F2 = FormationShape.of(PAPER_F2_OFFSETS_M)
@@ -173,3 +173,39 @@ def test_flat_ground_threshold() -> None:
     p0 = np.column_stack([np.full(2, 500.0), ys, np.full(2, 500.0)])
     ok = ch.safe(F2, p0, np.zeros(2), np.zeros(2), 400.0)
     assert ok.tolist() == [True, False]
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    offsets=st.lists(st.tuples(st.floats(-120, 60), st.floats(-40, 40), st.floats(-80, 80)), min_size=1, max_size=9),
+    level=st.booleans(),
+)
+def test_extents_from_hull_match_every_slot(offsets: list[tuple[float, float, float]], level: bool) -> None:
+    """The extents evaluated on the convex hull of the slots' (x, y) equal those over all slots."""
+    o = np.array(offsets)
+    if level:
+        o[:, 1] = 0.0
+    shape = FormationShape(o)
+    th = np.linspace(-0.4, 0.4, 17)
+    x, y, z = (shape.offsets_m[:, i] for i in range(3))
+    ct, st_ = np.cos(th)[:, None], np.sin(th)[:, None]
+    xp, yp = x * ct - y * st_, x * st_ + y * ct
+    xf, xb, zl, zr, yd = shape.extents(th)
+    assert np.allclose(xf, xp.max(axis=1), atol=1e-9) and np.allclose(xb, xp.min(axis=1), atol=1e-9)
+    assert np.allclose(yd, yp.min(axis=1), atol=1e-9)
+    assert np.all(zl == z.min()) and np.all(zr == z.max())
+
+
+def test_raster_edge_clipping_does_not_change_verdicts() -> None:
+    """Legs well inside the raster are judged the same with and without the edge-clipping path."""
+    tm = default_map()
+    chk = FootprintChecker(tm, R_SAFE, F1.extent_m, 5.0)
+    rng = np.random.default_rng(3)
+    k = 300
+    p0 = np.column_stack([rng.uniform(200, 1800, k), rng.uniform(60, 320, k), rng.uniform(200, 1800, k)])
+    th, ps = rng.uniform(-0.25, 0.25, k), rng.uniform(-math.pi, math.pi, k)
+    inside = chk.safe(F1, p0, th, ps, 400.0)
+    far = np.vstack([p0, [[-50_000.0, 200.0, -50_000.0]]])  # a leg far outside forces index clipping
+    both = chk.safe(F1, far, np.append(th, 0.0), np.append(ps, 0.0), 400.0)
+    assert 0 < inside.sum() < k
+    assert np.array_equal(inside, both[:k])
