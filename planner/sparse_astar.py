@@ -5,6 +5,8 @@ are a fan of fixed-length legs (R38); each leg is flown in Formation 1 when its 
 Formation 2 when F2-safe, else pruned. Cost g + h with g += l + c [f changes] (R39) and
 h = |p - goal| + c [f = 2] (R40): admissible, so the result is optimal on the lattice up to the closed-set
 discretisation. The search ends when the goal is reachable safely from the popped node by one direct F1 leg.
+Legs are tested lazily, when their node is popped (its F1 cost bounds its f-value from below in either formation),
+so legs of nodes that are never popped are never tested.
 """
 
 from __future__ import annotations
