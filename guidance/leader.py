@@ -110,3 +110,35 @@ def leader_command(
     a_i = ref.a_mps2 - params.kp_per_s2 * (p_m - ref.p_m) - params.kd_per_s * (v_mps - ref.v_mps)
     a_i = a_i + np.array([0.0, g_mps2, 0.0])
     return c_traj @ a_i
+
+
+def reference_feedforward(
+    ref_p: FloatArray, ref_v: FloatArray, ref_a: FloatArray, params: LeaderTrackingParams, g_mps2: float
+) -> FloatArray:
+    """The state-independent part of :func:`leader_command` for many samples: a_ref + kp p_ref + kd v_ref + g y.
+
+    (N, 3) inputs -> (N, 3); the hot loop then only subtracts kp p + kd v and rotates (:func:`leader_command_floats`).
+    """
+    out = ref_a + params.kp_per_s2 * ref_p + params.kd_per_s * ref_v
+    out[:, 1] += g_mps2
+    return out
+
+
+def leader_command_floats(
+    a_ff: list[float], p_m: list[float], theta_rad: float, psi_rad: float, v_mps: float, params: LeaderTrackingParams
+) -> tuple[float, float, float]:
+    """:func:`leader_command` on plain floats, given the sample's :func:`reference_feedforward` (hot loop).
+
+    The leader's velocity is V times the first row of C(theta, psi) (R1); the result is C a_I.
+    """
+    ct, st, cp, sp = math.cos(theta_rad), math.sin(theta_rad), math.cos(psi_rad), math.sin(psi_rad)
+    kp, kd = params.kp_per_s2, params.kd_per_s
+    vx, vy, vz = v_mps * ct * cp, v_mps * st, -v_mps * ct * sp
+    a0 = a_ff[0] - kp * p_m[0] - kd * vx
+    a1 = a_ff[1] - kp * p_m[1] - kd * vy
+    a2 = a_ff[2] - kp * p_m[2] - kd * vz
+    return (
+        ct * cp * a0 + st * a1 - ct * sp * a2,
+        -st * cp * a0 + ct * a1 + st * sp * a2,
+        sp * a0 + cp * a2,
+    )

@@ -78,7 +78,9 @@ def saturate(
     return d
 
 
-def saturate_one(u_mps2: FloatArray, theta_rad: float, limits: OverloadLimits) -> tuple[float, float, float]:
+def saturate_one(
+    u_mps2: FloatArray | tuple[float, float, float], theta_rad: float, limits: OverloadLimits
+) -> tuple[float, float, float]:
     """Scalar :func:`saturate` for one UAV (the leader, in the hot loop)."""
     g = limits.g_mps2
     cx, cy = (g * math.sin(theta_rad), g * math.cos(theta_rad)) if limits.reading == "manoeuvre" else (0.0, 0.0)

@@ -17,9 +17,9 @@ import numpy as np
 from guidance.leader import (
     LeaderReference,
     LeaderTrackingParams,
-    ReferencePoint,
     StraightReference,
-    leader_command,
+    leader_command_floats,
+    reference_feedforward,
     sample_reference,
 )
 from guidance.performance import Funnel
@@ -195,36 +195,38 @@ def _fly(
     rec_up = np.empty((n_steps, nf, 3))
     rec_f = np.zeros(n_steps, dtype=np.int16)
     rec_w = np.zeros((n_steps, 2))  # leader theta_dot, psi_dot [rad/s] as broadcast
-    extra: dict[str, FloatArray] = {}
 
     commands = list(mission.commands)
     next_cmd = 0
     slots = np.asarray(scn.initial_offsets_m(), dtype=float)
     f_idx = names.index(scn.followers.initial) if scn.followers.initial in names else -1
     ref_funnel: Funnel | None = None
+    funnels: list[tuple[int, Funnel]] = []  # (first step, envelope prescribed at that command)
+    tels: list[Any] = []
     events: list[dict[str, Any]] = []
     outcome, detail, fault_uav = Outcome.COMPLETED, "", None
     # early-stop checks only; the exact terrain/collision pass runs on every step after the loop
-    check_every = max(1, int(round((0.5 if n <= 48 else 1.0) / dt)))
+    check_every = max(1, int(round(1.0 / dt)))
     terrain = scn.terrain.build()
     coll = scn.formations.collision_distance_m
     v0 = scn.leader.speed_mps
     e_zero = np.zeros((nf, 3))
 
     ref_p, ref_v, ref_a = sample_reference(mission.reference, np.arange(n_steps, dtype=np.float64) * dt)
+    ff = reference_feedforward(ref_p, ref_v, ref_a, track, g).tolist()
     u_all = np.empty((n, 3))
     bar = _progress_bar(n_steps, scn.name) if progress else None
     wall0 = time.perf_counter()
     k_end = n_steps
     for k in range(n_steps):
         t = k * dt
-        th_l, ps_l, v_l = float(x[0, THETA]), float(x[0, PSI]), float(x[0, V])
+        x0l = x[0].tolist()
+        th_l, ps_l, v_l = x0l[THETA], x0l[PSI], x0l[V]
         c_l = trajectory_rotation(th_l, ps_l)
-        vel_l = c_l[0] * v_l
-        ref = ReferencePoint(ref_p[k], ref_v[k], ref_a[k])
-        u_all[0] = leader_command(ref, x[0, :3], vel_l, c_l, track, g)
+        u_l_raw = leader_command_floats(ff[k], x0l, th_l, ps_l, v_l, track)
+        u_all[0] = u_l_raw
         ct_l = math.cos(th_l)
-        u_l_sat = saturate_one(u_all[0], th_l, limits)
+        u_l_sat = saturate_one(u_l_raw, th_l, limits)
         leader = LeaderInfo(
             x[0, :3].copy(), v_l, th_l, ps_l, (u_l_sat[1] - g * ct_l) / v_l, -u_l_sat[2] / (v_l * ct_l), c_l
         )
@@ -235,6 +237,7 @@ def _fly(
             f_idx = names.index(cmd.formation)
             ctrl.command_formation(t, slots, rel)
             ref_funnel = Funnel.start(rel.x1_m - slots, t, funnel_params)
+            funnels.append((k, ref_funnel))
             events.append({"t_s": round(t, 9), "formation": cmd.formation, "deadline_s": cmd.deadline_s})
             next_cmd += 1
         if next_cmd == 0:
@@ -247,15 +250,11 @@ def _fly(
             trig = rel.trig_f
             u[1:] = saturate(out.u_mps2, x[1:, THETA], limits, None if trig is None else (trig[1], trig[0]))
         # the envelope prescribed at the last command; a funnel reset inside PPFC does not move it
-        assert ref_funnel is not None
-        lo, up = ref_funnel.bounds(t, out.varpi_m if getattr(ctrl, "n_resets", 1) == 0 else None)
 
         rec_x[k] = x
         rec_u[k] = u
         rec_raw[k] = u_all
         rec_e[k] = out.e1_m
-        rec_lo[k] = lo
-        rec_up[k] = up
         rec_f[k] = f_idx
         rec_w[k] = leader.theta_dot_rps, leader.psi_dot_rps
         if sinks:
@@ -289,7 +288,7 @@ def _fly(
             break
         tel = vehicle.telemetry()
         if tel is not None:
-            _record_telemetry(extra, tel, k, n_steps)
+            tels.append(tel)
     wall = time.perf_counter() - wall0
     if bar is not None:
         bar.close()
@@ -299,6 +298,8 @@ def _fly(
                             for i in rec_f[:k_end]]) if nf else np.zeros((k_end, 0, 3))
         desired_setpoints(rec_pd[:k_end], rec_vd[:k_end], rec_x[:k_end], rec_w[:k_end], ref_p[:k_end],
                           ref_v[:k_end], slots_k)
+    _envelope_bounds(rec_lo, rec_up, funnels, k_end, dt)
+    extra = _stack_telemetry(tels, k_end)
     k_end, outcome, detail = _exact_outcome(rec_x[:k_end], terrain, coll, k_end, outcome, detail, dt)
     ks = slice(0, k_end)
     result = SimResult(
@@ -429,17 +430,38 @@ def _collision(x: FloatArray, dist_m: float) -> str:
     return ""
 
 
-def _record_telemetry(extra: dict[str, FloatArray], tel: Any, k: int, n_steps: int) -> None:
-    # telemetry after step k describes the state at sample k + 1
-    if k + 1 >= n_steps:
-        return
-    if not extra:
-        for name in tel.__slots__:
-            val = getattr(tel, name)
-            if val is not None:
-                extra[name] = np.full((n_steps, *np.shape(val)), np.nan)
-    for name, arr in extra.items():
-        arr[k + 1] = getattr(tel, name)
+def _envelope_bounds(
+    lo: FloatArray, up: FloatArray, funnels: list[tuple[int, Funnel]], k_end: int, dt_s: float
+) -> None:
+    """Fill the prescribed envelope (T, nf, 3) after the run: each command's funnel until the next command.
+
+    A PPFC funnel reset moves the controller's own funnel, not this one, so violations stay measured against
+    the envelope prescribed at the command.
+    """
+    bounds = [k for k, _ in funnels[1:]] + [k_end]
+    for (k0, funnel), k1 in zip(funnels, bounds, strict=True):
+        if k1 <= k0:
+            continue
+        t = (np.arange(k0, k1, dtype=np.float64) * dt_s)[:, None, None]
+        inf, p = funnel.params.varpi_inf_m, funnel.params.decay_per_s
+        w = (funnel.varpi0_m - inf) * np.exp(-p * (t - funnel.t0_s)) + inf
+        lo[k0:k1] = -funnel.l_down * w
+        up[k0:k1] = funnel.l_up * w
+
+
+def _stack_telemetry(tels: list[Any], k_end: int) -> dict[str, FloatArray]:
+    """Telemetry after step k describes sample k + 1; sample 0 (before any step) is NaN."""
+    if not tels:
+        return {}
+    out: dict[str, FloatArray] = {}
+    for name in tels[0].__slots__:
+        if getattr(tels[0], name) is None:
+            continue
+        vals = np.stack([getattr(tm, name) for tm in tels[: k_end - 1]])
+        arr = np.full((k_end, *vals.shape[1:]), np.nan)
+        arr[1 : 1 + len(vals)] = vals
+        out[name] = arr
+    return out
 
 
 def _progress_bar(total: int, name: str) -> Any:

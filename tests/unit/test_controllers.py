@@ -111,3 +111,25 @@ def test_cross_term_keeps_longitudinal_20m_error_inside_envelope():
     assert np.all(e >= lo - 1e-9) and np.all(e <= up + 1e-9)
     assert plain_violation > 0.0
     assert 5.5 <= settle(t, e) <= 7.5
+
+
+def test_leader_float_command_equals_vector_form(rng):
+    from guidance.leader import (
+        LeaderTrackingParams,
+        ReferencePoint,
+        leader_command,
+        leader_command_floats,
+        reference_feedforward,
+    )
+    from sim.frames import trajectory_rotation
+
+    prm = LeaderTrackingParams()
+    for _ in range(20):
+        rp, rv, ra = rng.normal(0, 100, 3), rng.normal(0, 40, 3), rng.normal(0, 3, 3)
+        p = rp + rng.normal(0, 5, 3)
+        th, ps, v = rng.uniform(-0.3, 0.3), rng.uniform(-3, 3), rng.uniform(30, 45)
+        c = trajectory_rotation(th, ps)
+        want = leader_command(ReferencePoint(rp, rv, ra), p, c[0] * v, c, prm, G)
+        ff = reference_feedforward(rp[None], rv[None], ra[None], prm, G)[0].tolist()
+        got = leader_command_floats(ff, p.tolist(), th, ps, v, prm)
+        np.testing.assert_allclose(got, want, atol=1e-10)
