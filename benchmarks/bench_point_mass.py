@@ -18,7 +18,7 @@ import numpy as np
 from sim.integrate import rk4_step
 from sim.point_mass import point_mass_rhs
 from sim.runner import build_mission, run_scenario
-from sim.scenario import load_scenario, parse_scenario
+from sim.scenario import load_scenario, parse_scenario, with_overrides
 
 
 def dynamics_only(n_uav: int, n_steps: int, dt_s: float) -> float:
@@ -57,17 +57,20 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=1000, help="followers in the big-fleet case")
     args = ap.parse_args()
 
-    scn = load_scenario()
-    mission = build_mission(scn)
-    run_scenario(scn, mission=mission)  # warm-up
-    walls = [run_scenario(scn, mission=mission).summary["wall_time_s"] for _ in range(args.repeats)]
-    n_steps = int(round(mission.duration_s / scn.scenario.dt_s)) + 1
-    base = statistics.median(dynamics_only(scn.n_followers + 1, n_steps, scn.scenario.dt_s) for _ in range(3))
-    w = statistics.median(walls)
-    print(f"default scenario '{scn.name}': {mission.duration_s:.1f} s simulated, {n_steps} steps, 7 UAVs")
-    print(f"  full loop     median {w * 1e3:7.1f} ms  -> {mission.duration_s / w:6.0f}x real time  (target >= 200x)")
-    print(f"  dynamics only median {base * 1e3:7.1f} ms  -> {mission.duration_s / base:6.0f}x real time")
-    print(f"  ratio full / dynamics-only: {w / base:.2f}")
+    base_scn = load_scenario()
+    mission = build_mission(base_scn)
+    for dt in (base_scn.scenario.dt_s, 0.025):
+        scn = with_overrides(base_scn, **{"scenario.dt_s": dt, "output.sample_dt_s": 0.05})
+        run_scenario(scn, mission=mission)  # warm-up
+        walls = [run_scenario(scn, mission=mission).summary["wall_time_s"] for _ in range(args.repeats)]
+        n_steps = int(round(mission.duration_s / dt)) + 1
+        base = statistics.median(dynamics_only(scn.n_followers + 1, n_steps, dt) for _ in range(3))
+        w = statistics.median(walls)
+        tag = "default" if dt == base_scn.scenario.dt_s else "finer"
+        print(f"{tag} '{scn.name}' at dt {dt:g} s: {mission.duration_s:.1f} s simulated, {n_steps} steps, 7 UAVs")
+        print(f"  full loop     median {w * 1e3:7.1f} ms  -> {mission.duration_s / w:6.0f}x real time  (target >= 200x)")
+        print(f"  dynamics only median {base * 1e3:7.1f} ms  -> {mission.duration_s / base:6.0f}x real time")
+        print(f"  ratio full / dynamics-only: {w / base:.2f}")
 
     big = big_fleet_scenario(args.n, 5.0)
     bm = build_mission(big)
