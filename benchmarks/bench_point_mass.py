@@ -68,7 +68,8 @@ def main() -> None:
         w = statistics.median(walls)
         tag = "default" if dt == base_scn.scenario.dt_s else "finer"
         print(f"{tag} '{scn.name}' at dt {dt:g} s: {mission.duration_s:.1f} s simulated, {n_steps} steps, 7 UAVs")
-        print(f"  full loop     median {w * 1e3:7.1f} ms  -> {mission.duration_s / w:6.0f}x real time  (target >= 200x)")
+        rtf = mission.duration_s / w
+        print(f"  full loop     median {w * 1e3:7.1f} ms  -> {rtf:6.0f}x real time  (target >= 200x)")
         print(f"  dynamics only median {base * 1e3:7.1f} ms  -> {mission.duration_s / base:6.0f}x real time")
         print(f"  ratio full / dynamics-only: {w / base:.2f}")
 

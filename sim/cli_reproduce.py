@@ -41,4 +41,5 @@ def reproduce(out_dir: Path, dt_s: float | None, figures: bool) -> None:
         mark = " - " if r.within is None else ("ok " if r.within else "NO ")
         click.echo(f"{mark} {r.id:4s} {r.item}: paper {r.paper} | ours {r.ours} {r.unit}")
     judged = [r for r in rows if r.within is not None]
-    click.echo(f"{sum(r.within for r in judged)} of {len(judged)} within tolerance -> {out_dir}/reproduction.md")
+    n_ok = sum(1 for r in judged if r.within)
+    click.echo(f"{n_ok} of {len(judged)} within tolerance -> {out_dir}/reproduction.md")

@@ -11,14 +11,20 @@ import click
 
 @click.command("sweep")
 @click.argument("scenario", required=False)
-@click.option("--set", "sets", multiple=True, metavar="KEY=V1,V2,...",
-              help="Dotted scenario key and the values to sweep (repeat for a grid), e.g. controller.ppfc.p_per_s=0.5,0.6")
+@click.option(
+    "--set",
+    "sets",
+    multiple=True,
+    metavar="KEY=V1,V2,...",
+    help="Dotted scenario key and the values to sweep (repeat for a grid), e.g. controller.ppfc.p_per_s=0.5,0.6",
+)
 @click.option("--seeds", default=None, help="Seeds: N, A-B or a comma list (default: the scenario's seed).")
 @click.option("--model", type=click.Choice(["point-mass", "jsbsim"]), default=None)
 @click.option("--jobs", type=click.IntRange(min=1), default=2, show_default=True, help="Worker processes.")
 @click.option("--out", "out_dir", type=click.Path(path_type=Path), required=True, help="Output directory.")
-def sweep(scenario: str | None, sets: tuple[str, ...], seeds: str | None, model: str | None, jobs: int,
-          out_dir: Path) -> None:
+def sweep(
+    scenario: str | None, sets: tuple[str, ...], seeds: str | None, model: str | None, jobs: int, out_dir: Path
+) -> None:
     """Fly SCENARIO for every combination of --set values and seeds; write sweep.csv and sweep.json."""
     from sim.cli import EXIT_BAD_RUN, EXIT_OK, fail, load_or_fail
     from sim.outputs import OutputError, atomic_dir, check_out_dir, manifest, write_json
@@ -43,16 +49,19 @@ def sweep(scenario: str | None, sets: tuple[str, ...], seeds: str | None, model:
             w = csv.writer(fh)
             w.writerow(head)
             w.writerows(rows)
-        write_json(tmp / "sweep.json", {"scenario": base.name, "keys": keys, "records": records,
-                                        "manifest": manifest()})
+        write_json(
+            tmp / "sweep.json", {"scenario": base.name, "keys": keys, "records": records, "manifest": manifest()}
+        )
 
     atomic_dir(out_dir, fill)
     bad = [r for r in records if r["summary"].get("outcome") != "completed"]
     for r in records:
         s = r["summary"]
         params = " ".join(f"{k}={r[k]}" for k in keys)
-        click.echo(f"  #{r['case']:<3} seed {r['seed']:<3} {params}: {s.get('outcome')} "
-                   f"formed {s.get('formation_time_s')} s, violation {s.get('max_bound_violation_m')} m, "
-                   f"min separation {s.get('min_separation_m')} m")
+        click.echo(
+            f"  #{r['case']:<3} seed {r['seed']:<3} {params}: {s.get('outcome')} "
+            f"formed {s.get('formation_time_s')} s, violation {s.get('max_bound_violation_m')} m, "
+            f"min separation {s.get('min_separation_m')} m"
+        )
     click.echo(f"{len(records) - len(bad)} of {len(records)} completed -> {out_dir}/sweep.csv")
     sys.exit(EXIT_OK if not bad else EXIT_BAD_RUN)

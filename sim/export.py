@@ -86,8 +86,10 @@ def acmi_text(res: SimResult, scn: dict[str, Any], *, rate_hz: float = 10.0, sta
             if k == 0:
                 role = "Leader" if i == 0 else f"F{i}"
                 color = "Red" if i == 0 else "Blue"
-                lines.append(f"{oid},{t_field},Type=Air+FixedWing,Name=UAV-{i},Pilot={role},Color={color},"
-                             "Group=formflight formation")
+                lines.append(
+                    f"{oid},{t_field},Type=Air+FixedWing,Name=UAV-{i},Pilot={role},Color={color},"
+                    "Group=formflight formation"
+                )
             else:
                 lines.append(f"{oid},{t_field}")
         for kk in range(k, min(k + every, len(res.t_s))):
@@ -112,8 +114,10 @@ def kml_text(res: SimResult, scn: dict[str, Any], *, rate_hz: float = 2.0, start
         f"<name>{name}</name>",
     ]
     for i in range(res.n_uav):
-        out.append(f"<Placemark><name>{'leader' if i == 0 else f'follower {i}'}</name><gx:Track>"
-                   "<altitudeMode>absolute</altitudeMode>")
+        out.append(
+            f"<Placemark><name>{'leader' if i == 0 else f'follower {i}'}</name><gx:Track>"
+            "<altitudeMode>absolute</altitudeMode>"
+        )
         for k in ks:
             when = datetime.fromtimestamp(t0 + float(res.t_s[k]), UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
             out.append(f"<when>{when}</when>")
