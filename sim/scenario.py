@@ -29,6 +29,10 @@ DEFAULT_SCENARIO = "paper_mission"
 Vec3 = tuple[float, float, float]
 
 
+# the core parameter classes hold the defaults; the schema reads them from there
+_FUNNEL, _PPFC, _BASE = FunnelParams(), PpfcParams(), BaseTerrain()
+
+
 class ScenarioError(ValueError):
     """A scenario file (or a command-line override) is invalid; the message is one line with the fix."""
 
@@ -130,16 +134,16 @@ class ScheduleEntry(_Section):
 class PpfcSection(_Section):
     """[controller.ppfc]: prescribed-performance controller (paper values as defaults)."""
 
-    varpi0_factor: float = Field(default=1.5, gt=1)
-    varpi_inf_m: float = Field(default=0.1, gt=0)
-    varpi0_min_m: float = Field(default=1.5, gt=0)
-    p_per_s: float = Field(default=0.6, gt=0)
-    l_up: float = Field(default=1.0, gt=0)
-    l_down: float = Field(default=0.01, gt=0)
-    k1: float = Field(default=0.1, gt=0)
-    k2: float = Field(default=5e-5, ge=0)
-    k3_per_s: float = Field(default=3.0, gt=0)
-    tau2_s: float = Field(default=0.1, gt=0)
+    varpi0_factor: float = Field(default=_FUNNEL.varpi0_factor, gt=1)
+    varpi_inf_m: float = Field(default=_FUNNEL.varpi_inf_m, gt=0)
+    varpi0_min_m: float = Field(default=_FUNNEL.varpi0_min_m, gt=0)
+    p_per_s: float = Field(default=_FUNNEL.decay_per_s, gt=0)
+    l_up: float = Field(default=_FUNNEL.l_up, gt=0)
+    l_down: float = Field(default=_FUNNEL.l_down, gt=0)
+    k1: float = Field(default=_PPFC.k1, gt=0)
+    k2: float = Field(default=_PPFC.k2, ge=0)
+    k3_per_s: float = Field(default=_PPFC.k3_per_s, gt=0)
+    tau2_s: float = Field(default=_PPFC.tau2_s, gt=0)
     delta: float = Field(default=0.02, gt=0, lt=1)
     ts_s: float = Field(default=10.0, gt=0)
     p_bound: Literal["paper", "natural"] = "paper"
@@ -206,15 +210,15 @@ class LimitsSection(_Section):
 class BaseTerrainSection(_Section):
     """[terrain.base]: coefficients of the base terrain R43."""
 
-    amplitude_m: float = 4.0
-    scale_m: float = Field(default=120.0, gt=0)
-    a: float = math.pi / 2
-    b: float = 0.6
-    c: float = 0.8
-    d: float = 0.7
-    e: float = 0.5
-    f: float = 0.3
-    g: float = 0.4
+    amplitude_m: float = _BASE.amplitude_m
+    scale_m: float = Field(default=_BASE.scale_m, gt=0)
+    a: float = _BASE.a
+    b: float = _BASE.b
+    c: float = _BASE.c
+    d: float = _BASE.d
+    e: float = _BASE.e
+    f: float = _BASE.f
+    g: float = _BASE.g
 
 
 class PeakSection(_Section):
