@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from sim.frames import GeoOrigin
-from sim.jsbsim_model import JsbsimFleetModel
+from sim.models.jsbsim import JsbsimFleetModel
 from sim.state import THETA, V
 
 G = 9.8

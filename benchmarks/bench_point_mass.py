@@ -15,8 +15,8 @@ import time
 
 import numpy as np
 
-from sim.integrate import rk4_step
-from sim.point_mass import point_mass_rhs
+from sim.models.integrate import rk4_step
+from sim.models.point_mass import point_mass_rhs
 from sim.runner import build_mission, run_scenario
 from sim.scenario import load_scenario, parse_scenario, with_overrides
 

@@ -27,37 +27,6 @@ _WGS84_A_M = 6378137.0
 _WGS84_E2 = 6.69437999014e-3
 
 
-def trajectory_rotation(theta_rad: FloatArray | float, psi_rad: FloatArray | float) -> FloatArray:
-    """Rotation inertial -> trajectory frame, C(theta, psi) = R_z(theta) R_y(psi) (reconstruction R1).
-
-    Rows are the trajectory axes (x along velocity, y up-normal, z right) in inertial components.
-    Scalars give (3, 3); arrays of shape (n,) give (n, 3, 3).
-    """
-    if isinstance(theta_rad, float | int) and isinstance(psi_rad, float | int):
-        ct, st, cp, sp = math.cos(theta_rad), math.sin(theta_rad), math.cos(psi_rad), math.sin(psi_rad)
-        return np.array([[ct * cp, st, -ct * sp], [-st * cp, ct, st * sp], [sp, 0.0, cp]])
-    th = np.asarray(theta_rad, dtype=float)
-    ps = np.asarray(psi_rad, dtype=float)
-    ct, st, cp, sp = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
-    zero = np.zeros_like(ct)
-    c = np.array(
-        [
-            [ct * cp, st, -ct * sp],
-            [-st * cp, ct, st * sp],
-            [sp, zero, cp],
-        ]
-    )
-    return np.moveaxis(c, (0, 1), (-2, -1)) if c.ndim > 2 else c
-
-
-def velocity_paper(v_mps: FloatArray, theta_rad: FloatArray, psi_rad: FloatArray) -> FloatArray:
-    """Inertial velocity (..., 3) [m/s] in the paper frame from speed and trajectory angles (R2)."""
-    ct = np.cos(theta_rad)
-    return np.stack(
-        [v_mps * ct * np.cos(psi_rad), v_mps * np.sin(theta_rad), -v_mps * ct * np.sin(psi_rad)], axis=-1
-    )
-
-
 def ned_from_paper(p_paper: FloatArray) -> FloatArray:
     """Map vectors (..., 3) from the paper frame (x fwd/north, y up, z right/east) to NED: (x, z, -y)."""
     p = np.asarray(p_paper, dtype=float)

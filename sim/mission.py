@@ -1,12 +1,48 @@
-"""Planner-backed missions: plan the leader's path for a scenario and turn it into a reference and schedule."""
+"""What the leader flies and when formations are commanded: a straight reference, or the plan and its switches."""
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from typing import Any
 
+from guidance.leader import LeaderReference, StraightReference
 from planner.plan import Plan, plan_leader_path
-from sim.runner import FormationCommand, Mission
 from sim.scenario import Scenario
+
+
+@dataclass(frozen=True, slots=True)
+class FormationCommand:
+    """A formation switch at t_s (from the schedule or the plan)."""
+
+    t_s: float
+    formation: str
+    #: when the new formation must be formed (plan: the start of the leg that needs it; schedule: t + T_s)
+    deadline_s: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Mission:
+    """What the leader flies and when formations are commanded; built from the scenario (and planner)."""
+
+    reference: LeaderReference
+    commands: tuple[FormationCommand, ...]
+    duration_s: float
+    plan: Plan | None = None  # planner output when leader.path = "plan"
+
+
+def build_mission(scn: Scenario) -> Mission:
+    """Leader reference and formation commands for a scenario."""
+    lead = scn.leader
+    ts = scn.controller.ppfc.ts_s
+    cmds = tuple(FormationCommand(e.t_s, e.formation, e.t_s + ts) for e in scn.schedule)
+    if lead.path == "straight":
+        ref = StraightReference(
+            lead.position_m, lead.speed_mps, math.radians(lead.theta_deg), math.radians(lead.psi_deg)
+        )
+        assert scn.scenario.duration_s is not None
+        return Mission(ref, cmds, scn.scenario.duration_s)
+    return planned_mission(scn)
 
 
 def plan_for(scn: Scenario, *, cost_c_m: float | None = None, step_m: float | None = None) -> Plan:

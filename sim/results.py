@@ -1,6 +1,7 @@
 """Results as data: the arrays a run produces, saved to and loaded from a run directory.
 
-Presentation (CSV, figures) lives in :mod:`sim.outputs` and :mod:`sim.plots`; this module only holds arrays.
+Presentation (CSV, figures) lives in :mod:`sim.output.rundir` and :mod:`sim.output.plots`; this module only
+holds arrays.
 """
 
 from __future__ import annotations

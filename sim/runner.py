@@ -14,10 +14,9 @@ from typing import Any
 
 import numpy as np
 
+from guidance.frames import trajectory_rotation
 from guidance.leader import (
-    LeaderReference,
     LeaderTrackingParams,
-    StraightReference,
     leader_command_floats,
     reference_feedforward,
     sample_reference,
@@ -26,36 +25,14 @@ from guidance.performance import Funnel
 from guidance.ppfc import DsfcController, FormationController, PpfcController
 from guidance.relative import LeaderInfo, relative_state
 from guidance.saturation import saturate, saturate_one
-from sim.frames import trajectory_rotation
-from sim.metrics import closest_pair, closest_pairs, summarize
-from sim.model import SetpointSink, VehicleModel
-from sim.point_mass import PointMassModel
+from sim.checks import collision, exact_outcome, health, terrain_strike
+from sim.metrics import summarize
+from sim.mission import Mission, build_mission
+from sim.models.base import SetpointSink, VehicleModel
+from sim.models.point_mass import PointMassModel
 from sim.results import SimResult
 from sim.scenario import Scenario, ScenarioError, with_overrides
 from sim.state import PSI, THETA, FloatArray, Outcome, SetpointFrame, V, VehicleFault
-
-#: A run is declared diverged when a follower's formation error exceeds this [m].
-DIVERGENCE_ERROR_M = 2000.0
-
-
-@dataclass(frozen=True, slots=True)
-class FormationCommand:
-    """A formation switch at t_s (from the schedule or the plan)."""
-
-    t_s: float
-    formation: str
-    #: when the new formation must be formed (plan: the start of the leg that needs it; schedule: t + T_s)
-    deadline_s: float | None = None
-
-
-@dataclass(slots=True)
-class Mission:
-    """What the leader flies and when formations are commanded; built from the scenario (and planner)."""
-
-    reference: LeaderReference
-    commands: tuple[FormationCommand, ...]
-    duration_s: float
-    plan: Any = None  # planner output when leader.path = "plan"
 
 
 @dataclass(slots=True)
@@ -68,28 +45,12 @@ class RunOutput:
     mission: Mission
 
 
-def build_mission(scn: Scenario) -> Mission:
-    """Leader reference and formation commands for a scenario."""
-    lead = scn.leader
-    ts = scn.controller.ppfc.ts_s
-    cmds = tuple(FormationCommand(e.t_s, e.formation, e.t_s + ts) for e in scn.schedule)
-    if lead.path == "straight":
-        ref = StraightReference(
-            lead.position_m, lead.speed_mps, math.radians(lead.theta_deg), math.radians(lead.psi_deg)
-        )
-        assert scn.scenario.duration_s is not None
-        return Mission(ref, cmds, scn.scenario.duration_s)
-    from sim.mission import planned_mission  # planner-backed missions (issue 3)
-
-    return planned_mission(scn)
-
-
 def build_model(scn: Scenario) -> VehicleModel:
     """The vehicle model named by ``scenario.model``."""
     n = scn.n_followers + 1
     if scn.scenario.model == "point-mass":
         return PointMassModel(n, scn.g_mps2)
-    from sim.jsbsim_model import JsbsimFleetModel  # 6-DOF fleet; the only module importing jsbsim
+    from sim.models.jsbsim import JsbsimFleetModel  # 6-DOF fleet; the only module importing jsbsim
 
     j = scn.jsbsim
     return JsbsimFleetModel(
@@ -267,13 +228,13 @@ def _fly(
             bar.update(min(50, n_steps - k))
 
         if k % check_every == 0:
-            bad = _health(x, out.e1_m if out.e1_m.size else e_zero, v0)
+            bad = health(x, out.e1_m if out.e1_m.size else e_zero, v0)
             if bad:
                 outcome, detail, fault_uav = Outcome.DIVERGED, bad, None
                 k_end = k + 1
                 break
-            strike = _terrain_strike(terrain, x)
-            hit = _collision(x, coll)
+            strike = terrain_strike(terrain, x)
+            hit = collision(x, coll)
             if strike or hit:
                 outcome, detail = (Outcome.TERRAIN_STRIKE, strike) if strike else (Outcome.COLLISION, hit)
                 k_end = k + 1
@@ -300,7 +261,7 @@ def _fly(
                           ref_v[:k_end], slots_k)
     _envelope_bounds(rec_lo, rec_up, funnels, k_end, dt)
     extra = _stack_telemetry(tels, k_end)
-    k_end, outcome, detail = _exact_outcome(rec_x[:k_end], terrain, coll, k_end, outcome, detail, dt)
+    k_end, outcome, detail = exact_outcome(rec_x[:k_end], terrain, coll, k_end, outcome, detail, dt)
     ks = slice(0, k_end)
     result = SimResult(
         t_s=np.arange(k_end, dtype=np.float64) * dt,
@@ -369,65 +330,6 @@ def desired_setpoints(
     p_des[:, 1:] = x[:, :1, :3] + np.einsum("tfi,tij->tfj", slots, c_l)
     wx = np.cross(om[:, None, :], slots)
     v_des[:, 1:] = (c_l[:, 0, :] * v[:, None])[:, None, :] + np.einsum("tfi,tij->tfj", wx, c_l)
-
-
-def _exact_outcome(
-    xs: FloatArray, terrain: Any, coll_m: float, k_end: int, outcome: Outcome, detail: str, dt_s: float
-) -> tuple[int, Outcome, str]:
-    """Re-check terrain and collisions at every step (the loop only checks periodically); earliest event wins."""
-    clr = terrain.clearance_m(xs[..., :3])
-    p = xs[..., :3]
-    dmin, pi, pj = closest_pairs(p)
-    bad_t = np.flatnonzero(clr.min(axis=1) < 0)
-    bad_c = np.flatnonzero(dmin < coll_m)
-    first_t = int(bad_t[0]) if bad_t.size else k_end
-    first_c = int(bad_c[0]) if bad_c.size else k_end
-    k = min(first_t, first_c)
-    if k >= k_end - 1 and outcome is not Outcome.COMPLETED:
-        return k_end, outcome, detail
-    if k >= k_end:
-        return k_end, outcome, detail
-    if first_t <= first_c:
-        i = int(np.argmin(clr[k]))
-        msg = (
-            f"UAV {i} hit the terrain at t={k * dt_s:.2f} s, x={p[k, i, 0]:.0f} m, z={p[k, i, 2]:.0f} m "
-            f"({-clr[k, i]:.1f} m below the surface)"
-        )
-        return k + 1, Outcome.TERRAIN_STRIKE, msg
-    i, j = int(pi[k]), int(pj[k])
-    msg = f"UAVs {i} and {j} came within {dmin[k]:.2f} m at t={k * dt_s:.2f} s (collision distance {coll_m:g} m)"
-    return k + 1, Outcome.COLLISION, msg
-
-
-def _health(x: FloatArray, e: FloatArray, v0: float) -> str:
-    """Empty when the state is sane, else why the run diverged."""
-    if not np.isfinite(x).all():
-        return "non-finite state (NaN or inf) in the fleet"
-    v = x[:, V]
-    if v.min() < 0.25 * v0 or v.max() > 3.0 * v0:
-        i = int(np.argmax(np.abs(v - v0)))
-        return f"UAV {i} speed {v[i]:.1f} m/s left [{0.25 * v0:.0f}, {3 * v0:.0f}] m/s"
-    if np.abs(x[:, THETA]).max() > math.radians(80.0):
-        i = int(np.argmax(np.abs(x[:, THETA])))
-        return f"UAV {i} flight-path angle {math.degrees(x[i, THETA]):.0f} deg beyond +-80 deg"
-    if e.size and np.abs(e).max() > DIVERGENCE_ERROR_M:
-        return f"formation error above {DIVERGENCE_ERROR_M:.0f} m"
-    return ""
-
-
-def _terrain_strike(terrain: Any, x: FloatArray) -> str:
-    clr = terrain.clearance_m(x[:, :3])
-    if clr.min() < 0:
-        i = int(np.argmin(clr))
-        return f"UAV {i} hit the terrain at x={x[i, 0]:.0f} m, z={x[i, 2]:.0f} m ({clr[i]:.1f} m below the surface)"
-    return ""
-
-
-def _collision(x: FloatArray, dist_m: float) -> str:
-    d, i, j = closest_pair(x[:, :3])
-    if d < dist_m:
-        return f"UAVs {i} and {j} came within {d:.2f} m (collision distance {dist_m:g} m)"
-    return ""
 
 
 def _envelope_bounds(

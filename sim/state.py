@@ -49,7 +49,7 @@ class Telemetry:
 
 @dataclass(frozen=True, slots=True)
 class SetpointFrame:
-    """What guidance asks of every UAV at one guidance step; the payload of a :class:`sim.model.SetpointSink`.
+    """What guidance asks of every UAV at one guidance step; the payload of a :class:`sim.models.base.SetpointSink`.
 
     Attributes
     ----------

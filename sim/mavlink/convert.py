@@ -12,12 +12,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from guidance.attitude import bank_and_load_factor
+from guidance.frames import trajectory_rotation
 from sim.frames import (
     GeoOrigin,
     course_from_psi,
     geodetic_from_ned,
     ned_from_paper,
-    trajectory_rotation,
 )
 from sim.mavlink.config import MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MavlinkConfig
 from sim.results import SimResult

@@ -1,7 +1,7 @@
 """Real-time paced streaming of the formation's setpoints to one endpoint, or one endpoint per UAV.
 
 :class:`FormationStreamer` owns the links and encoders; :meth:`FormationStreamer.stream` paces a resampled run
-at ``speed`` times real time; :class:`MavlinkSink` is the :class:`sim.model.SetpointSink` that streams live
+at ``speed`` times real time; :class:`MavlinkSink` is the :class:`sim.models.base.SetpointSink` that streams live
 while a simulation runs. Incoming bytes are drained every tick and only parsed (for vehicle heartbeats);
 garbage is counted.
 """
@@ -281,7 +281,7 @@ class FormationStreamer:
 
 
 class MavlinkSink:
-    """A :class:`sim.model.SetpointSink` that streams each guidance step live (ZOH-downsampled to the rate).
+    """A :class:`sim.models.base.SetpointSink` that streams each guidance step live (ZOH-downsampled to the rate).
 
     Parameters
     ----------

@@ -135,12 +135,12 @@ def test_bad_cli_option_is_one_line_exit_2(capsys):
 
 
 def test_failure_part_way_leaves_no_directory(tmp_path, monkeypatch, capsys):
-    import sim.plots
+    import sim.output.plots
 
     def boom(*a, **k):
         raise RuntimeError("disk full while drawing")
 
-    monkeypatch.setattr(sim.plots, "run_figures", boom)
+    monkeypatch.setattr(sim.output.plots, "run_figures", boom)
     out = tmp_path / "r"
     assert run_cli("run", S1, "--out", str(out)) == 1
     assert "disk full" in capsys.readouterr().err
@@ -177,7 +177,7 @@ def test_terrain_strike_outcome_exit_1(tmp_path):
 
 def test_diverging_simulation_is_reported(monkeypatch, scenario1):
     from sim import runner
-    from sim.point_mass import PointMassModel
+    from sim.models.point_mass import PointMassModel
 
     real = PointMassModel.step
     calls = {"n": 0}

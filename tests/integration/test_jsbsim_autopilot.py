@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from sim.frames import GeoOrigin
-from sim.jsbsim_model import JsbsimFleetModel
+from sim.models.jsbsim import JsbsimFleetModel
 from sim.state import PSI, THETA, V
 
 pytestmark = pytest.mark.jsbsim

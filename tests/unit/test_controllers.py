@@ -8,7 +8,7 @@ import pytest
 from guidance.ppfc import DsfcController, DsfcParams, PpfcController, PpfcParams
 from guidance.relative import LeaderInfo, relative_state
 from guidance.saturation import OverloadLimits, accel_ratio, saturate
-from sim.point_mass import PointMassModel
+from sim.models.point_mass import PointMassModel
 
 G = 9.8
 
@@ -114,6 +114,7 @@ def test_cross_term_keeps_longitudinal_20m_error_inside_envelope():
 
 
 def test_leader_float_command_equals_vector_form(rng):
+    from guidance.frames import trajectory_rotation
     from guidance.leader import (
         LeaderTrackingParams,
         ReferencePoint,
@@ -121,7 +122,6 @@ def test_leader_float_command_equals_vector_form(rng):
         leader_command_floats,
         reference_feedforward,
     )
-    from sim.frames import trajectory_rotation
 
     prm = LeaderTrackingParams()
     for _ in range(20):

@@ -8,6 +8,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from guidance.frames import trajectory_rotation, velocity_paper
 from sim.frames import (
     GeoOrigin,
     course_from_psi,
@@ -16,8 +17,6 @@ from sim.frames import (
     ned_from_paper,
     paper_from_ned,
     psi_from_course,
-    trajectory_rotation,
-    velocity_paper,
 )
 
 angles = st.floats(-1.4, 1.4)

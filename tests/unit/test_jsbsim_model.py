@@ -7,15 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from sim import jsbsim_props as jp
 from sim.frames import GeoOrigin
-from sim.jsbsim_model import (
+from sim.models.jsbsim import (
     JsbsimFleetModel,
     ModelLoadError,
     TrimError,
     available_aircraft,
     trim_sweep,
 )
+from sim.models.jsbsim import props as jp
 from sim.state import PSI, THETA, Outcome, V, VehicleFault
 
 pytestmark = pytest.mark.jsbsim
@@ -201,7 +201,8 @@ def test_bad_commands_and_unset_model_are_rejected() -> None:
 
 def test_inlined_frame_maps_agree_with_sim_frames() -> None:
     """The hot-loop position map and trajectory projection equal frames.ned_from_geodetic / trajectory_rotation."""
-    from sim.frames import ned_from_geodetic, paper_from_ned, trajectory_rotation
+    from guidance.frames import trajectory_rotation
+    from sim.frames import ned_from_geodetic, paper_from_ned
 
     m = _model(3)
     x0 = _x0(3)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from sim.integrate import rk4_step
-from sim.point_mass import PointMassModel, point_mass_rhs
+from sim.models.integrate import rk4_step
+from sim.models.point_mass import PointMassModel, point_mass_rhs
 
 G = 9.8
 

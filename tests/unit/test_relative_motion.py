@@ -7,8 +7,8 @@ import math
 import numpy as np
 
 from guidance.relative import LeaderInfo, follower_force_from_leader_axes, g2_matrix, relative_state
-from sim.integrate import rk4_step
-from sim.point_mass import angle_rates, point_mass_rhs
+from sim.models.integrate import rk4_step
+from sim.models.point_mass import angle_rates, point_mass_rhs
 
 G = 9.8
 

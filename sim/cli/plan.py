@@ -39,9 +39,9 @@ import click
 def plan(scenario: str | None, cost_c: float | None, step_m: float | None, out_dir: Path | None, figures: bool) -> None:
     """Plan the leader path of SCENARIO (a .toml file or built-in name; default: the paper mission)."""
     from planner.sparse_astar import PlanningError
-    from sim.cli import EXIT_BAD_RUN, _slug, fail, load_or_fail
+    from sim.cli.common import EXIT_BAD_RUN, fail, load_or_fail, slug
     from sim.mission import plan_for
-    from sim.outputs import OutputError, atomic_dir, check_out_dir, manifest, write_json
+    from sim.output.rundir import OutputError, atomic_dir, check_out_dir, manifest, write_json
 
     if cost_c is not None and not (math.isfinite(cost_c) and cost_c >= 0):
         fail(f"--cost-c {cost_c}: must be a finite number >= 0 [m] (e.g. 0 or 400)")
@@ -49,7 +49,7 @@ def plan(scenario: str | None, cost_c: float | None, step_m: float | None, out_d
         fail(f"--step-m {step_m}: must be a finite number > 0 [m] (e.g. 400 or 200)")
     scn = load_or_fail(scenario)
     c_used = scn.planner.cost_c_m if cost_c is None else cost_c
-    out = out_dir or Path("runs") / f"plan-{_slug(scn.name)}-c{c_used:g}"
+    out = out_dir or Path("runs") / f"plan-{slug(scn.name)}-c{c_used:g}"
     try:
         check_out_dir(out)
     except OutputError as exc:
@@ -68,7 +68,7 @@ def plan(scenario: str | None, cost_c: float | None, step_m: float | None, out_d
     def fill(tmp: Path) -> None:
         write_json(tmp / "plan.json", data)
         if figures:
-            from sim.plan_plots import write_plan_figures
+            from sim.output.plan_plots import write_plan_figures
 
             write_plan_figures(result, terrain, tmp)
 

@@ -27,9 +27,9 @@ import click
 @click.option("--figures/--no-figures", default=True, show_default=True)
 def reproduce(out_dir: Path, dt_s: float | None, figures: bool) -> None:
     """Run the paper's experiments; write reproduction.json, reproduction.md, the runs and the figures."""
-    from sim.cli import fail
-    from sim.outputs import OutputError, check_out_dir
-    from sim.reproduce import write_reproduction
+    from sim.cli.common import fail
+    from sim.experiments.reproduce import write_reproduction
+    from sim.output.rundir import OutputError, check_out_dir
 
     try:
         check_out_dir(out_dir)

@@ -181,7 +181,7 @@ def write_run_dir(
         for name, data in (extra_files or {}).items():
             write_json(tmp / name, data)
         if figures:
-            from sim.plots import run_figures
+            from sim.output.plots import run_figures
 
             run.summary["figures"] = run_figures(tmp, run, companion)
         write_json(tmp / SUMMARY_JSON, run.summary)

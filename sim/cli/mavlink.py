@@ -412,7 +412,7 @@ def stream_cmd(
     click.echo(_clamp_line(rep.clamp_counts, rep.clamped_messages))
 
 
-#: the group sim/cli.py registers (``main.add_command(sim.cli_mavlink.mavlink)``)
+#: the group sim/cli.py registers (``main.add_command(sim.cli.mavlink.mavlink)``)
 mavlink = mavlink_cmd
 cmd = mavlink_cmd
 

@@ -1,7 +1,7 @@
 """JSBSim 6-DOF fleet: N FGFDMExec instances stepped in lockstep, flown by the acceleration autopilot.
 
-Implements :class:`sim.model.VehicleModel` (``name = "jsbsim"``) so the runner swaps it for the point-mass model.
-The only module importing ``jsbsim``; property names and imperial units come from :mod:`sim.jsbsim_props`.
+Implements :class:`sim.models.base.VehicleModel` (``name = "jsbsim"``) so the runner swaps it for the point-mass model.
+The only module importing ``jsbsim``; property names and imperial units come from :mod:`sim.models.jsbsim.props`.
 
 Frames: JSBSim flies on the WGS-84 earth; every aircraft starts at the geodetic point that
 :func:`sim.frames.geodetic_from_ned` gives for its paper-frame position about the scenario origin, and its
@@ -13,17 +13,13 @@ so the state means what the point-mass state means. JSBSim's ground is the plane
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
-import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
-import jsbsim
 import numpy as np
 
-from aircraft import AIRCRAFT_DIR
+import jsbsim
 from guidance.autopilot import (
     M_BETA,
     M_GAMMA,
@@ -41,16 +37,16 @@ from guidance.autopilot import (
     TrimFeedforward,
     load_autopilot_params,
 )
-from sim import jsbsim_props as jp
 from sim.frames import (
     GeoOrigin,
     geodetic_from_ned,
     ned_from_geodetic,
     ned_from_paper,
 )
+from sim.models.jsbsim import props as jp
+from sim.models.jsbsim.loading import ModelLoadError, load_fdm, resolve_aircraft, start_engines
+from sim.models.jsbsim.trim import TrimError, trim_level
 from sim.state import PSI, THETA, FloatArray, Outcome, Telemetry, V, VehicleFault
-
-AUTOPILOT_FILE = "autopilot.toml"
 
 # Per-aircraft row of the per-autopilot-period read: the autopilot's measurement rows (guidance.autopilot M_*)
 # first, so the row is passed to it as is (M_VG and M_GAMMA come from the ground velocity), then alpha and the
@@ -68,137 +64,8 @@ assert all(f == _SPEED_FT for _, f in (jp.VT, jp.V_NORTH, jp.V_EAST, jp.V_DOWN))
 assert all(f == 1.0 for _, f in (jp.PHI, jp.THETA, jp.P, jp.Q, jp.R, jp.NZ, jp.BETA, jp.ALPHA))
 TURBULENCE_KINDS = ("none", "milspec")
 
-# JSBSim prints a banner and load reports unless the class-wide debug level is lowered before instances exist.
-jsbsim.FGJSBBase().debug_lvl = 0  # type: ignore[no-untyped-call]
-
-
-class ModelLoadError(ValueError):
-    """The aircraft cannot be found or loaded (bad input: names the aircraft and lists the available ones)."""
-
-
-class TrimError(ValueError):
-    """An aircraft cannot be trimmed at its initial state (names speed, altitude and the likely cause)."""
-
-
-@contextlib.contextmanager
-def _quiet_stdout() -> Iterator[None]:
-    """Silence C++ writes to fd 1 (JSBSim prints "Sorry, udot doesn't appear to be trimmable" at any debug level)."""
-    try:
-        sys.stdout.flush()
-        saved = os.dup(1)
-    except (OSError, ValueError):  # no real fd 1 (embedded interpreters): just run
-        yield
-        return
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
-            yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-
-
-def _search_dirs(aircraft_dirs: Sequence[str | Path] | None) -> list[Path]:
-    return [Path(d).resolve() for d in (aircraft_dirs or ())] + [AIRCRAFT_DIR]
-
-
-def _jsbsim_root() -> Path:
-    return Path(jsbsim.get_default_root_dir())
-
-
-def available_aircraft(aircraft_dirs: Sequence[str | Path] | None = None) -> list[str]:
-    """Aircraft the JSBSim model can fly: those with an ``autopilot.toml`` in a search directory and a JSBSim XML
-    either beside it or among the models shipped with JSBSim (sorted names)."""
-    shipped = _jsbsim_root() / "aircraft"
-    names: set[str] = set()
-    for d in _search_dirs(aircraft_dirs):
-        if not d.is_dir():
-            continue
-        for sub in d.iterdir():
-            if (sub / AUTOPILOT_FILE).is_file() and (
-                (sub / f"{sub.name}.xml").is_file() or (shipped / sub.name / f"{sub.name}.xml").is_file()
-            ):
-                names.add(sub.name)
-    return sorted(names)
-
-
-def resolve_aircraft(name: str, aircraft_dirs: Sequence[str | Path] | None = None) -> tuple[Path, Path]:
-    """Locate an aircraft: (directory holding ``<name>/<name>.xml``, path of its ``autopilot.toml``).
-
-    The XML is looked up in the user's directories, then formflight's ``aircraft/``, then JSBSim's shipped
-    aircraft; the autopilot configuration only in the first two. Raises :class:`ModelLoadError` listing the
-    available aircraft when either is missing.
-    """
-    dirs = _search_dirs(aircraft_dirs)
-    config = next((d / name / AUTOPILOT_FILE for d in dirs if (d / name / AUTOPILOT_FILE).is_file()), None)
-    xml_dirs = [*dirs, _jsbsim_root() / "aircraft"]
-    xml_dir = next((d for d in xml_dirs if (d / name / f"{name}.xml").is_file()), None)
-    if config is None or xml_dir is None:
-        what = "JSBSim model" if xml_dir is None else f"autopilot configuration ({AUTOPILOT_FILE})"
-        raise ModelLoadError(
-            f"unknown aircraft {name!r} (no {what} found); available: {', '.join(available_aircraft(aircraft_dirs))}"
-            f"; to add one see aircraft/README.md"
-        )
-    return xml_dir, config
-
-
-def _find_xml_dir(name: str, aircraft_dirs: Sequence[str | Path] | None) -> Path:
-    for d in [*_search_dirs(aircraft_dirs), _jsbsim_root() / "aircraft"]:
-        if (d / name / f"{name}.xml").is_file():
-            return d
-    raise ModelLoadError(f"unknown aircraft {name!r} (no {name}/{name}.xml found); available: "
-                         f"{', '.join(available_aircraft(aircraft_dirs))}")
-
-
-def _load_fdm(name: str, xml_dir: Path, physics_hz: float) -> jsbsim.FGFDMExec:
-    """One quiet FGFDMExec with the model loaded; engines/systems from JSBSim's tree (own ones in <name>/Engines)."""
-    root = _jsbsim_root()
-    fdm = jsbsim.FGFDMExec(None)
-    fdm.set_debug_level(0)
-    if not fdm.load_model_with_paths(name, str(xml_dir), str(root / "engine"), str(root / "systems")):
-        raise ModelLoadError(f"JSBSim could not load aircraft {name!r} from {xml_dir / name}; check the XML "
-                             "(engine files go in <name>/Engines/ or JSBSim's engine/ directory)")
-    fdm.disable_output()
-    fdm.set_dt(1.0 / physics_hz)
-    return fdm
-
-
-def trim_sweep(
-    aircraft: str, speeds_mps: Sequence[float], *, alt_m: float = 500.0,
-    aircraft_dirs: Sequence[str | Path] | None = None,
-) -> list[dict[str, float]]:
-    """Trim an aircraft in level flight at each airspeed; the data behind ``[trim]`` in autopilot.toml.
-
-    Returns one dict per speed: speed_mps, ok (1/0), alpha_deg, throttle, elevator (total pitch command:
-    pitch trim + elevator command), aileron, rudder. Needs only the JSBSim XML, so it also serves a new aircraft
-    before its autopilot.toml exists.
-    """
-    fdm = _load_fdm(aircraft, _find_xml_dir(aircraft, aircraft_dirs), 120.0)
-    rows = []
-    for v in speeds_mps:
-        fdm[jp.IC_H_SL_FT] = jp.ft_from_m(alt_m)
-        fdm[jp.IC_VT_FPS] = jp.fps_from_mps(float(v))
-        fdm[jp.IC_GAMMA_DEG] = 0.0
-        for name in (*jp.CONTROL_PROPS, jp.PITCH_TRIM_CMD):
-            fdm[name] = 0.0
-        fdm.run_ic()
-        JsbsimFleetModel._start_engines(fdm)
-        row = {"speed_mps": float(v)}
-        try:
-            with _quiet_stdout():
-                fdm[jp.DO_SIMPLE_TRIM] = jp.TRIM_FULL
-            row["ok"] = 1.0
-        except jsbsim.TrimFailureError:
-            row["ok"] = 0.0
-        row.update(alpha_deg=math.degrees(fdm[jp.ALPHA[0]]), throttle=fdm[jp.THROTTLE_CMD],
-                   elevator=fdm[jp.PITCH_TRIM_CMD] + fdm[jp.ELEVATOR_CMD], aileron=fdm[jp.AILERON_CMD],
-                   rudder=fdm[jp.RUDDER_CMD])
-        rows.append(row)
-    return rows
-
-
 class JsbsimFleetModel:
-    """N JSBSim aircraft in lockstep under one vectorised autopilot (a :class:`sim.model.VehicleModel`).
+    """N JSBSim aircraft in lockstep under one vectorised autopilot (a :class:`sim.models.base.VehicleModel`).
 
     Parameters
     ----------
@@ -264,7 +131,7 @@ class JsbsimFleetModel:
         xml_dir, config_path = resolve_aircraft(aircraft, aircraft_dirs)
         self.params: AutopilotParams = load_autopilot_params(config_path)
         self.autopilot = FleetAutopilot(self.params, n_uav, g_mps2)
-        self._fdms = [_load_fdm(aircraft, xml_dir, self.physics_hz) for _ in range(n_uav)]
+        self._fdms = [load_fdm(aircraft, xml_dir, self.physics_hz) for _ in range(n_uav)]
         pms = [f.get_property_manager() for f in self._fdms]
         # per aircraft: bound getters of the fast reads (_FAST_READS order) and the position reads
         # (jp.SLOW_READS), bound setters of the controls (jp.CONTROL_PROPS); cached nodes, no name lookups
@@ -348,7 +215,7 @@ class JsbsimFleetModel:
                 fdm[name] = 0.0
             fdm[jp.PITCH_TRIM_CMD] = 0.0
             fdm.run_ic()
-            self._start_engines(fdm)
+            start_engines(fdm)
             self._trim(i, fdm, v_air, float(alt[i]), gamma_air)
             for k, name in enumerate(jp.TRIM_READS):
                 trims[k, i] = fdm[name]
@@ -375,40 +242,10 @@ class JsbsimFleetModel:
         self._ready = True
         return x.copy()
 
-    @staticmethod
-    def _start_engines(fdm: jsbsim.FGFDMExec) -> None:
-        # piston engines (c172p) also need mixture and magnetos; harmless on electric ones
-        pm = fdm.get_property_manager()
-        if pm.hasNode(jp.MIXTURE_CMD):
-            fdm[jp.MIXTURE_CMD] = 1.0
-        if pm.hasNode(jp.MAGNETO_CMD):
-            fdm[jp.MAGNETO_CMD] = 3
-        fdm[jp.SET_RUNNING] = -1
-
     def _trim(self, i: int, fdm: jsbsim.FGFDMExec, v_air: float, alt_m: float, gamma_rad: float) -> None:
         where = (f"UAV {i} ({self.aircraft}) at airspeed {v_air:.1f} m/s, altitude {alt_m:.0f} m MSL, "
                  f"flight-path angle {math.degrees(gamma_rad):.1f} deg")
-        p = self.params
-        try:
-            with _quiet_stdout():
-                fdm[jp.DO_SIMPLE_TRIM] = jp.TRIM_FULL
-        except jsbsim.TrimFailureError:
-            thr = fdm[jp.THROTTLE_CMD]
-            if v_air > p.speed_max_mps or thr > 0.95:
-                cause = (f"likely too fast: the thrust cannot hold this speed (the autopilot's speed range is "
-                         f"{p.speed_min_mps:.0f}-{p.speed_max_mps:.0f} m/s)")
-            elif v_air < p.speed_min_mps:
-                cause = (f"likely below the stall/minimum speed (speed range {p.speed_min_mps:.0f}-"
-                         f"{p.speed_max_mps:.0f} m/s)")
-            elif abs(gamma_rad) > math.radians(5.0):
-                cause = "likely the climb/descent angle is more than the thrust or drag can hold"
-            else:
-                cause = "likely the engine did not start or the model is not trimmable (check its XML)"
-            raise TrimError(f"JSBSim trim failed for {where}: {cause}") from None
-        alpha = fdm[jp.ALPHA[0]]
-        if not abs(alpha) < p.alpha_fault_rad:
-            raise TrimError(f"JSBSim trim for {where} ended at alpha {math.degrees(alpha):.1f} deg beyond the "
-                            f"stall limit {math.degrees(p.alpha_fault_rad):.1f} deg: likely below the stall speed")
+        trim_level(fdm, self.params, where, v_air, gamma_rad)
 
     # ---- stepping -------------------------------------------------------------------------------------
     # Per-aircraft Python floats throughout: at fleet sizes of a few to a few tens a numpy call costs ~1 us

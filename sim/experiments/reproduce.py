@@ -476,7 +476,7 @@ def to_markdown(rows: list[Row]) -> str:
 
 def write_reproduction(out: Path, dt_s: float | None = 0.01, figures: bool = True) -> list[Row]:
     """Run everything and write reproduction.json, reproduction.md, the runs and figures into ``out``."""
-    from sim.outputs import atomic_dir, manifest, write_json, write_run_dir
+    from sim.output.rundir import atomic_dir, manifest, write_json, write_run_dir
 
     rows, runs = reproduce(dt_s)
 
@@ -487,7 +487,7 @@ def write_reproduction(out: Path, dt_s: float | None = 0.01, figures: bool = Tru
         write_run_dir(tmp / "scenario1-dsfc", runs["s1_dsfc"], figures=figures)
         write_run_dir(tmp / "mission-ppfc", runs["s2_ppfc"], figures=figures, companion=runs["s2_dsfc"])
         if figures:
-            from sim.plan_plots import write_plan_figures
+            from sim.output.plan_plots import write_plan_figures
 
             terrain = runs["s2"].terrain.build()
             for key in ("plan_c0", "plan_c400"):

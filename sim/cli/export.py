@@ -14,8 +14,8 @@ import click
 @click.option("--rate-hz", type=float, default=None, help="Sample rate (default: 10 Hz ACMI, 2 Hz KML).")
 def export(run_dir: Path, fmt: str, out: Path, rate_hz: float | None) -> None:
     """Write RUN_DIR (from formflight run --out) as a replay file for Tacview or Google Earth."""
-    from sim.cli import fail
-    from sim.export import export_run
+    from sim.cli.common import fail
+    from sim.output.export import export_run
 
     try:
         path = export_run(run_dir, fmt, out, rate_hz=rate_hz)

@@ -26,10 +26,10 @@ def sweep(
     scenario: str | None, sets: tuple[str, ...], seeds: str | None, model: str | None, jobs: int, out_dir: Path
 ) -> None:
     """Fly SCENARIO for every combination of --set values and seeds; write sweep.csv and sweep.json."""
-    from sim.cli import EXIT_BAD_RUN, EXIT_OK, fail, load_or_fail
-    from sim.outputs import OutputError, atomic_dir, check_out_dir, manifest, write_json
+    from sim.cli.common import EXIT_BAD_RUN, EXIT_OK, fail, load_or_fail
+    from sim.experiments.sweep import build_cases, parse_seeds, parse_set, rows_for_csv, run_sweep
+    from sim.output.rundir import OutputError, atomic_dir, check_out_dir, manifest, write_json
     from sim.scenario import ScenarioError
-    from sim.sweep import build_cases, parse_seeds, parse_set, rows_for_csv, run_sweep
 
     base = load_or_fail(scenario)
     try:

@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import difflib
 import math
-import tomllib
-from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -20,21 +18,14 @@ from guidance.performance import FunnelParams, min_decay_rate_per_s
 from guidance.ppfc import DsfcParams, PpfcParams
 from guidance.saturation import OverloadLimits
 from planner.terrain import BaseTerrain, Cylinder, GaussianPeak, TerrainMap, default_map, flat_map
-from scenarios import SCENARIO_DIR
 from sim.frames import GeoOrigin
-
-#: The scenario `formflight run` flies when no file is given.
-DEFAULT_SCENARIO = "paper_mission"
+from sim.scenario.errors import format_validation_error
 
 Vec3 = tuple[float, float, float]
 
 
 # the core parameter classes hold the defaults; the schema reads them from there
 _FUNNEL, _PPFC, _BASE = FunnelParams(), PpfcParams(), BaseTerrain()
-
-
-class ScenarioError(ValueError):
-    """A scenario file (or a command-line override) is invalid; the message is one line with the fix."""
 
 
 class _Section(BaseModel):
@@ -119,7 +110,7 @@ class FormationsSection(_Section):
             try:
                 out[key] = FormationTable.model_validate(val)
             except ValidationError as exc:
-                raise ValueError(_format_first(exc, f"formations.{key}")) from None
+                raise ValueError(format_validation_error(FormationTable, exc, f"formations.{key}")) from None
         return out
 
 
@@ -523,147 +514,3 @@ def _unknown(field: str, value: str, options: dict[str, Any]) -> str:
     hint = difflib.get_close_matches(value, list(options), n=1)
     tail = f" Did you mean '{hint[0]}'?" if hint else ""
     return f"{field} = '{value}' is not a formation; known: {', '.join(options)}.{tail}"
-
-
-def _model_for_loc(loc: tuple[Any, ...]) -> type[BaseModel] | None:
-    model: Any = Scenario
-    for part in loc:
-        if isinstance(part, int):
-            continue
-        fields = getattr(model, "model_fields", None)
-        if fields is None or part not in fields:
-            return None
-        ann = fields[part].annotation
-        model = _first_model(ann)
-        if model is None:
-            return None
-    return model
-
-
-def _first_model(ann: Any) -> Any:
-    if isinstance(ann, type) and issubclass(ann, BaseModel):
-        return ann
-    for arg in getattr(ann, "__args__", ()) or ():
-        found = _first_model(arg)
-        if found is not None:
-            return found
-    return None
-
-
-def _format_error(err: Any, prefix: str = "") -> str:
-    loc = tuple(err["loc"])
-    where = ".".join(
-        f"[{p}]" if isinstance(p, int) else str(p) for p in loc
-    ).replace(".[", "[")
-    where = f"{prefix}.{where}" if prefix and where else (prefix or where)
-    etype = err["type"]
-    msg = str(err["msg"])
-    if etype == "extra_forbidden":
-        parent = _model_for_loc(loc[:-1])
-        allowed = sorted(parent.model_fields) if parent is not None else []
-        hint = difflib.get_close_matches(str(loc[-1]), allowed, n=1)
-        tail = f" Did you mean '{hint[0]}'?" if hint else (f" Known keys: {', '.join(allowed)}." if allowed else "")
-        return f"{where}: unknown key.{tail}"
-    if etype == "missing":
-        return f"{where}: required but missing; add it to the file"
-    if etype == "value_error":
-        msg = msg.removeprefix("Value error, ")
-        return f"{where}: {msg}" if where else msg
-    if etype == "assertion_error":
-        return f"{where}: {msg.removeprefix('Assertion failed, ')}"
-    got = err.get("input")
-    got_txt = f" (got {got!r})" if not isinstance(got, dict | list) else ""
-    fix = {
-        "greater_than": "use a larger value",
-        "greater_than_equal": "use a larger value",
-        "less_than": "use a smaller value",
-        "less_than_equal": "use a smaller value",
-        "literal_error": "use one of the listed values",
-        "float_parsing": "give a number without quotes",
-        "float_type": "give a number",
-        "int_type": "give a whole number",
-        "int_parsing": "give a whole number",
-        "int_from_float": "give a whole number",
-        "bool_type": "use true or false",
-        "bool_parsing": "use true or false",
-        "string_type": "give a quoted string",
-        "tuple_type": "give a list, e.g. [0.0, 100.0, 0.0]",
-        "too_short": "give more items",
-        "too_long": "give fewer items",
-        "model_type": "give a table",
-    }.get(etype, "fix the value")
-    return f"{where}: {msg}{got_txt}; {fix}"
-
-
-def _format_first(exc: ValidationError, prefix: str = "") -> str:
-    errs = exc.errors()
-    first = _format_error(errs[0], prefix)
-    more = len(errs) - 1
-    return first + (f" (and {more} more problem{'s' if more > 1 else ''})" if more else "")
-
-
-def parse_scenario(data: dict[str, Any], *, source: str = "<scenario>") -> Scenario:
-    """Validate a scenario given as a TOML-shaped dict; raise :class:`ScenarioError` with one line."""
-    try:
-        return Scenario.model_validate(data)
-    except ValidationError as exc:
-        raise ScenarioError(f"{source}: {_format_first(exc)}") from None
-
-
-def builtin_scenarios() -> dict[str, Path]:
-    """Scenario files shipped with formflight, by name (file stem)."""
-    return {p.stem: p for p in sorted(SCENARIO_DIR.glob("*.toml"))}
-
-
-def resolve_scenario_path(spec: str | Path | None) -> Path:
-    """A file path, a built-in scenario name, or None for the default scenario."""
-    if spec is None:
-        return builtin_scenarios()[DEFAULT_SCENARIO]
-    path = Path(spec)
-    if path.is_file():
-        return path
-    builtin = builtin_scenarios()
-    if str(spec) in builtin:
-        return builtin[str(spec)]
-    if path.exists():
-        raise ScenarioError(f"{spec}: not a file; give a scenario .toml file")
-    hint = difflib.get_close_matches(str(spec), list(builtin), n=1)
-    tail = f" Did you mean '{hint[0]}'?" if hint else f" Built-in scenarios: {', '.join(builtin)}."
-    raise ScenarioError(f"{spec}: no such file or built-in scenario.{tail}")
-
-
-def load_scenario(spec: str | Path | None = None) -> Scenario:
-    """Read and validate a scenario file (or built-in name; None = the default scenario)."""
-    path = resolve_scenario_path(spec)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML ({exc}); fix the syntax at that line") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(f"{path}: not a UTF-8 text file; give a TOML scenario file") from None
-    return parse_scenario(data, source=str(path))
-
-
-def with_overrides(scn: Scenario, **changes: Any) -> Scenario:
-    """Re-validate ``scn`` with dotted-path overrides, e.g. ``{"controller.type": "dsfc"}``."""
-    data = scn.model_dump(mode="python", exclude_none=False)
-    data = _strip_none(data)
-    for dotted, value in changes.items():
-        if value is None:
-            continue
-        node = data
-        parts = dotted.split(".")
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-        node[parts[-1]] = value
-    return parse_scenario(data, source=f"{scn.name} (command-line overrides)")
-
-
-def _strip_none(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {k: _strip_none(v) for k, v in obj.items() if v is not None}
-    if isinstance(obj, list | tuple):
-        return [_strip_none(v) for v in obj]
-    return obj
-
-

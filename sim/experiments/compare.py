@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.outputs import atomic_dir, manifest, write_json, write_run_dir
+from sim.output.rundir import atomic_dir, manifest, write_json, write_run_dir
 from sim.state import FloatArray
 
 MODELS = ("point-mass", "jsbsim")

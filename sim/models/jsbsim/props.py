@@ -1,6 +1,6 @@
 """JSBSim property names and their unit conversions: the only file that knows JSBSim's ft/kts/deg names.
 
-:mod:`sim.jsbsim_model` reads and writes JSBSim exclusively through the names and factors defined here, so a
+:mod:`sim.models.jsbsim` reads and writes JSBSim exclusively through the names and factors defined here, so a
 property typo (JSBSim silently creates unknown properties on write) or a unit slip has exactly one place to live.
 Each read channel is a ``(property, factor)`` pair: SI value = JSBSim value * factor.
 """
@@ -67,7 +67,7 @@ PITCH_TRIM_CMD = "fcs/pitch-trim-cmd-norm"
 CONTROL_PROPS = (ELEVATOR_CMD, AILERON_CMD, RUDDER_CMD, THROTTLE_CMD, SPEEDBRAKE_CMD)
 
 # ---- state reads: (property, factor to SI) ----------------------------------------------------------------
-#: read every autopilot period (sim.jsbsim_model arranges them in the autopilot's measurement layout)
+#: read every autopilot period (sim.models.jsbsim arranges them in the autopilot's measurement layout)
 VT = ("velocities/vt-fps", FT_TO_M)  # true airspeed [m/s]
 V_NORTH = ("velocities/v-north-fps", FT_TO_M)  # ground velocity NED [m/s]
 V_EAST = ("velocities/v-east-fps", FT_TO_M)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.integrate import rk4_step
+from sim.models.integrate import rk4_step
 from sim.state import PSI, THETA, FloatArray, Telemetry, V
 
 

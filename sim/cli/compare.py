@@ -29,16 +29,16 @@ def compare(
 ) -> None:
     """Fly SCENARIO (file or built-in name; default: the paper mission) with both models; write comparison.md."""
     from planner.sparse_astar import PlanningError
-    from sim.cli import EXIT_BAD_RUN, EXIT_OK, _slug, fail, load_or_fail
-    from sim.compare import run_comparison, write_comparison
-    from sim.jsbsim_model import ModelLoadError, TrimError
-    from sim.outputs import OutputError, check_out_dir
+    from sim.cli.common import EXIT_BAD_RUN, EXIT_OK, fail, load_or_fail, slug
+    from sim.experiments.compare import run_comparison, write_comparison
+    from sim.models.jsbsim import ModelLoadError, TrimError
+    from sim.output.rundir import OutputError, check_out_dir
     from sim.scenario import ScenarioError
 
     scn = load_or_fail(
         scenario, **{"controller.type": controller, "scenario.seed": seed, "scenario.duration_s": duration_s}
     )
-    out = out_dir or Path("runs") / f"compare-{_slug(scn.name)}-{scn.controller.type}"
+    out = out_dir or Path("runs") / f"compare-{slug(scn.name)}-{scn.controller.type}"
     try:
         check_out_dir(out)
     except OutputError as exc:

@@ -1,0 +1,91 @@
+"""Run-time checks: fleet health (divergence), terrain strike and collision, early in the loop and exact after it."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.terrain import TerrainMap
+from sim.metrics import closest_pair, closest_pairs
+from sim.state import THETA, FloatArray, Outcome, V
+
+
+@dataclass(frozen=True, slots=True)
+class HealthLimits:
+    """When a run is declared diverged: speeds outside [min, max] x the leader's initial speed, |theta| beyond
+    ``theta_max_rad``, or a formation error above ``error_max_m``."""
+
+    speed_min_ratio: float = 0.25
+    speed_max_ratio: float = 3.0
+    theta_max_rad: float = math.radians(80.0)
+    error_max_m: float = 2000.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.speed_min_ratio < 1.0 < self.speed_max_ratio:
+            raise ValueError(f"HealthLimits: need 0 < speed_min_ratio < 1 < speed_max_ratio, got "
+                             f"{self.speed_min_ratio}, {self.speed_max_ratio}")
+        if not 0.0 < self.theta_max_rad < math.pi / 2 or not self.error_max_m > 0.0:
+            raise ValueError("HealthLimits: theta_max_rad must be in (0, pi/2) and error_max_m > 0")
+
+
+def exact_outcome(
+    xs: FloatArray, terrain: TerrainMap, coll_m: float, k_end: int, outcome: Outcome, detail: str, dt_s: float
+) -> tuple[int, Outcome, str]:
+    """Re-check terrain and collisions at every step (the loop only checks periodically); earliest event wins."""
+    clr = terrain.clearance_m(xs[..., :3])
+    p = xs[..., :3]
+    dmin, pi, pj = closest_pairs(p)
+    bad_t = np.flatnonzero(clr.min(axis=1) < 0)
+    bad_c = np.flatnonzero(dmin < coll_m)
+    first_t = int(bad_t[0]) if bad_t.size else k_end
+    first_c = int(bad_c[0]) if bad_c.size else k_end
+    k = min(first_t, first_c)
+    if k >= k_end - 1 and outcome is not Outcome.COMPLETED:
+        return k_end, outcome, detail
+    if k >= k_end:
+        return k_end, outcome, detail
+    if first_t <= first_c:
+        i = int(np.argmin(clr[k]))
+        msg = (
+            f"UAV {i} hit the terrain at t={k * dt_s:.2f} s, x={p[k, i, 0]:.0f} m, z={p[k, i, 2]:.0f} m "
+            f"({-clr[k, i]:.1f} m below the surface)"
+        )
+        return k + 1, Outcome.TERRAIN_STRIKE, msg
+    i, j = int(pi[k]), int(pj[k])
+    msg = f"UAVs {i} and {j} came within {dmin[k]:.2f} m at t={k * dt_s:.2f} s (collision distance {coll_m:g} m)"
+    return k + 1, Outcome.COLLISION, msg
+
+
+def health(x: FloatArray, e: FloatArray, v0_mps: float, limits: HealthLimits = HealthLimits()) -> str:
+    """Empty when the state is sane, else why the run diverged (checked periodically inside the loop)."""
+    if not np.isfinite(x).all():
+        return "non-finite state (NaN or inf) in the fleet"
+    v = x[:, V]
+    v_lo, v_hi = limits.speed_min_ratio * v0_mps, limits.speed_max_ratio * v0_mps
+    if v.min() < v_lo or v.max() > v_hi:
+        i = int(np.argmax(np.abs(v - v0_mps)))
+        return f"UAV {i} speed {v[i]:.1f} m/s left [{v_lo:.0f}, {v_hi:.0f}] m/s"
+    if np.abs(x[:, THETA]).max() > limits.theta_max_rad:
+        i = int(np.argmax(np.abs(x[:, THETA])))
+        return (f"UAV {i} flight-path angle {math.degrees(x[i, THETA]):.0f} deg beyond "
+                f"+-{math.degrees(limits.theta_max_rad):.0f} deg")
+    if e.size and np.abs(e).max() > limits.error_max_m:
+        return f"formation error above {limits.error_max_m:.0f} m"
+    return ""
+
+
+def terrain_strike(terrain: TerrainMap, x: FloatArray) -> str:
+    clr = terrain.clearance_m(x[:, :3])
+    if clr.min() < 0:
+        i = int(np.argmin(clr))
+        return f"UAV {i} hit the terrain at x={x[i, 0]:.0f} m, z={x[i, 2]:.0f} m ({clr[i]:.1f} m below the surface)"
+    return ""
+
+
+def collision(x: FloatArray, dist_m: float) -> str:
+    d, i, j = closest_pair(x[:, :3])
+    if d < dist_m:
+        return f"UAVs {i} and {j} came within {d:.2f} m (collision distance {dist_m:g} m)"
+    return ""

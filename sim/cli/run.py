@@ -1,0 +1,138 @@
+"""``formflight run``: fly a scenario and write its run directory."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from sim.cli.common import EXIT_BAD_RUN, EXIT_INTERRUPTED, EXIT_OK, fail, fmt_value, load_or_fail, slug
+from sim.scenario import Scenario, ScenarioError
+
+
+@click.command()
+@click.argument("scenario", required=False)
+@click.option("--controller", type=click.Choice(["ppfc", "dsfc"]), help="Formation controller (overrides the file).")
+@click.option("--model", type=click.Choice(["point-mass", "jsbsim"]), help="Vehicle model (overrides the file).")
+@click.option(
+    "--out", "out_dir", type=click.Path(path_type=Path), help="Output directory [runs/<scenario>-<controller>-<model>]."
+)
+@click.option("--seed", type=click.IntRange(min=0), help="Random seed (overrides the file).")
+@click.option(
+    "--duration", "duration_s", type=click.FloatRange(min=0, min_open=True), help="Simulated time [s] (overrides)."
+)
+@click.option("--figures/--no-figures", default=None, help="Draw the PNG figures [from the file: output.figures].")
+@click.option(
+    "--compare-controller/--no-compare-controller",
+    default=True,
+    help="Also fly the other controller (point-mass only) for the PPFC-vs-DSFC figure.",
+)
+@click.option("--mavlink", "mavlink_to", multiple=True, help="Also stream the setpoints live to this MAVLink endpoint.")
+@click.option(
+    "--mavlink-profile",
+    type=click.Choice(["ardupilot", "px4", "px4-attitude", "raw"]),
+    default="raw",
+    show_default=True,
+    help="MAVLink profile of the live stream (see README, MAVLink).",
+)
+@click.option("--allow-remote", is_flag=True, help="Allow non-loopback MAVLink endpoints.")
+def run(
+    scenario: str | None,
+    controller: str | None,
+    model: str | None,
+    out_dir: Path | None,
+    seed: int | None,
+    duration_s: float | None,
+    figures: bool | None,
+    compare_controller: bool,
+    mavlink_to: tuple[str, ...],
+    mavlink_profile: str,
+    allow_remote: bool,
+) -> None:
+    """Fly SCENARIO (a .toml file or built-in name; default: the paper mission) and write its outputs."""
+    from planner.sparse_astar import PlanningError
+    from sim.output.rundir import OutputError, check_out_dir, write_run_dir
+    from sim.runner import run_scenario
+
+    scn = load_or_fail(
+        scenario,
+        **{
+            "controller.type": controller,
+            "scenario.model": model,
+            "scenario.seed": seed,
+            "scenario.duration_s": duration_s,
+        },
+    )
+    out = out_dir or Path("runs") / f"{slug(scn.name)}-{scn.controller.type}-{scn.scenario.model}"
+    try:
+        check_out_dir(out)
+    except OutputError as exc:
+        fail(str(exc))
+    draw = scn.output.figures if figures is None else figures
+    sinks = _mavlink_sinks(mavlink_to, mavlink_profile, allow_remote, scn) if mavlink_to else ()
+    try:
+        result = run_scenario(scn, sinks=sinks, progress=sys.stderr.isatty())
+        companion = None
+        if draw and compare_controller and scn.scenario.model == "point-mass":
+            other = "dsfc" if scn.controller.type == "ppfc" else "ppfc"
+            companion = run_scenario(scn, controller=other, mission=result.mission)
+            s = companion.summary
+            result.summary["other_controller"] = {
+                k: s[k]
+                for k in (
+                    "controller",
+                    "outcome",
+                    "formation_time_s",
+                    "settling_time_s",
+                    "max_overshoot_m",
+                    "max_bound_violation_m",
+                    "min_separation_m",
+                )
+            }
+        write_run_dir(out, result, figures=draw, companion=companion)
+    except ScenarioError as exc:
+        fail(str(exc))
+    except OutputError as exc:
+        fail(str(exc))
+    except PlanningError as exc:
+        fail(f"no leader path: {exc}", EXIT_BAD_RUN)
+    except RuntimeError as exc:
+        if type(exc).__name__ != "LinkError":
+            raise
+        fail(f"MAVLink link lost: {exc}; no output directory written", EXIT_BAD_RUN)
+    except ValueError as exc:
+        # the 6-DOF model's input errors: unknown aircraft (lists those available), trim failure (speed, altitude)
+        if type(exc).__name__ not in ("ModelLoadError", "TrimError"):
+            raise
+        fail(str(exc))
+    except KeyboardInterrupt:
+        fail("interrupted; no output directory written", EXIT_INTERRUPTED)
+    s = result.summary
+    click.echo(
+        f"{scn.name}: {s['outcome']}{' (' + s['outcome_detail'] + ')' if s['outcome_detail'] else ''} | "
+        f"{s['controller']} on {s['model']} | formed {fmt_value(s['formation_time_s'], 's')} | "
+        f"bound violation {s['max_bound_violation_m']:.3g} m | overshoot {s['max_overshoot_m']:.3g} m | "
+        f"min separation {s['min_separation_m']:.1f} m | min clearance {s['min_terrain_clearance_m']:.1f} m | "
+        f"RTF {s['real_time_factor']}x"
+    )
+    click.echo(f"outputs: {out}")
+    for sink in sinks:
+        report = getattr(sink, "report", None)
+        if report is not None:
+            click.echo(f"mavlink: {report.summary()}")
+    sys.exit(EXIT_OK if s["outcome"] == "completed" else EXIT_BAD_RUN)
+
+
+def _mavlink_sinks(endpoints: tuple[str, ...], profile: str, allow_remote: bool, scn: Scenario) -> tuple[Any, ...]:
+    try:
+        from sim.mavlink import live_sink_for_run
+    except ImportError:
+        fail("the MAVLink adapter is not available in this build")
+        raise
+    try:
+        return (live_sink_for_run(list(endpoints), profile=profile, allow_remote=allow_remote, scenario=scn),)
+    except (ValueError, OSError) as exc:
+        fail(str(exc))
+        raise
