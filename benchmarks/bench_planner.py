@@ -234,12 +234,12 @@ def main() -> None:
         print(
             f"20 km map ({len(big.peaks)} peaks, {len(big.cylinders)} cylinders): raster build "
             f"{p_first_big.preprocess_time_s:.2f} s (preprocess, cached), first plan in all {pre_big:.2f} s, "
-            f"raster {pb0.extra['raster_m']:g} m"
+            f"raster {pb0.raster_m:g} m"
         )
         rows.append(("20 km c=0", "sparse A*", tb0, pb0.length_m, _note(pb0)))
         rows.append(("20 km c=400", "sparse A*", tb4, pb4.length_m, _note(pb4)))
         if have_ompl:
-            checker_b = FootprintChecker(big, PAPER_KW["safety_distance_m"], F1.extent_m, pb0.extra["raster_m"])
+            checker_b = FootprintChecker(big, PAPER_KW["safety_distance_m"], F1.extent_m, pb0.raster_m)
             gb = np.array([20000.0, 100.0, 20000.0])
             for mult in (1.0, 10.0):
                 budget = tb4 * mult

@@ -227,6 +227,117 @@ class TrimFeedforward:
     a_x_mps2: FloatArray
 
 
+@dataclass(frozen=True, slots=True)
+class LoopConstants:
+    """The per-aircraft loop's constants, derived once from :class:`AutopilotParams` (named, not positional)."""
+
+    g: float  #: gravity [m/s^2]
+    v_sched: float  #: gain-schedule reference airspeed [m/s]
+    sched_exp: float  #: gain-schedule exponent
+    sched_lo: float  #: gain-schedule scale, lower clamp
+    sched_hi: float  #: gain-schedule scale, upper clamp
+    cos_bank_max: float  #: cos of the bank limit
+    bank_max: float  #: bank limit [rad]
+    n_min: float  #: load-factor floor (wings level)
+    n_floor_span: float  #: rise of the load-factor floor when banked
+    n_max: float  #: load-factor ceiling
+    inv_push_bank: float  #: 1 / bank above which push-overs are not allowed [1/rad]
+    n_tau: float  #: load-factor demand shaping time constant [s]
+    k_n: float  #: load-factor error gain in the pitch-rate demand
+    q_max: float  #: pitch-rate limit [rad/s]
+    k_nz: float  #: load-factor feedback in the elevator error [rad/s]
+    k_phi: float  #: bank-error gain [1/s]
+    p_max: float  #: roll-rate limit [rad/s]
+    lead: float  #: speed reference lead limit [m/s]
+    v_min: float  #: speed range, min [m/s]
+    v_max: float  #: speed range, max [m/s]
+    sign_e: float  #: elevator sign (+1: positive command pitches nose up)
+    sign_a: float  #: aileron sign (+1: positive rolls right)
+    kp_e: float  #: elevator proportional gain
+    kp_a: float  #: aileron proportional gain
+    kp_t: float  #: throttle proportional gain [1/(m/s)]
+    ki_e: float  #: elevator integral gain
+    ki_a: float  #: aileron integral gain
+    ki_t: float  #: throttle integral gain
+    imax_e: float  #: elevator integrator limit
+    imax_a: float  #: aileron integrator limit
+    imax_t: float  #: throttle integrator limit
+    ff_e: float  #: elevator feedforward per g of load factor
+    ff_a: float  #: signed aileron feedforward per roll-rate demand
+    ff_t: float  #: throttle feedforward per (m/s^2) of a_x
+    lo_e: float  #: elevator min
+    hi_e: float  #: elevator max
+    lo_a: float  #: aileron min
+    hi_a: float  #: aileron max
+    lo_t: float  #: speed-channel output min (below idle = speed brake)
+    hi_t: float  #: throttle max
+    k_r: float  #: yaw-rate gain of the coordinated-turn rudder
+    k_beta: float  #: sideslip gain of the rudder
+    sign_r: float  #: rudder sign (+1: positive yaws right)
+    lo_r: float  #: rudder min
+    hi_r: float  #: rudder max
+    thr_min: float  #: idle throttle
+    thr_rate: float  #: throttle slew limit [1/s]
+    brake_per: float  #: speed brake per unit of throttle below idle
+
+    @classmethod
+    def from_params(cls, p: AutopilotParams, g_mps2: float) -> LoopConstants:
+        """Constants of :meth:`FleetAutopilot.step_rows` for an airframe configuration."""
+        g = float(g_mps2)
+        # the speed channel's range extends below idle into the speed brake (if the airframe has one)
+        brake_range = 1.0 / p.speed_brake_per_throttle if p.speed_brake_per_throttle > 0 else 0.0
+        return cls(
+            g=g,
+            v_sched=float(p.sched_speed_mps),
+            sched_exp=float(p.sched_exponent),
+            sched_lo=float(p.sched_scale_min),
+            sched_hi=float(p.sched_scale_max),
+            cos_bank_max=math.cos(p.bank_max_rad),
+            bank_max=float(p.bank_max_rad),
+            n_min=float(p.load_factor_min),
+            n_floor_span=max(p.load_factor_min, _BANKED_N_MIN) - p.load_factor_min,
+            n_max=float(p.load_factor_max),
+            inv_push_bank=1.0 / _PUSH_BANK_RAD,
+            n_tau=float(p.pitch_n_tau_s),
+            k_n=float(p.pitch_k_n),
+            q_max=float(p.pitch_rate_max_radps),
+            k_nz=float(p.pitch_k_nz),
+            k_phi=float(p.roll_k_phi_per_s),
+            p_max=float(p.roll_rate_max_radps),
+            lead=float(p.speed_ref_lead_max_mps),
+            v_min=float(p.speed_min_mps),
+            v_max=float(p.speed_max_mps),
+            sign_e=float(p.elevator_nose_up_sign),
+            sign_a=float(p.aileron_roll_right_sign),
+            kp_e=float(p.pitch_kp),
+            kp_a=float(p.roll_kp),
+            kp_t=float(p.speed_kp),
+            ki_e=float(p.pitch_ki),
+            ki_a=float(p.roll_ki),
+            ki_t=float(p.speed_ki),
+            imax_e=float(p.pitch_imax),
+            imax_a=float(p.roll_imax),
+            imax_t=float(p.speed_imax),
+            ff_e=float(p.pitch_ff_per_g),
+            ff_a=p.aileron_roll_right_sign * p.roll_ff,
+            ff_t=p.speed_k_ff_per_g / g,
+            lo_e=float(p.elevator_min),
+            hi_e=float(p.elevator_max),
+            lo_a=float(p.aileron_min),
+            hi_a=float(p.aileron_max),
+            lo_t=p.throttle_min - brake_range,
+            hi_t=float(p.throttle_max),
+            k_r=float(p.yaw_k_r),
+            k_beta=float(p.yaw_k_beta),
+            sign_r=float(p.rudder_yaw_right_sign),
+            lo_r=float(p.rudder_min),
+            hi_r=float(p.rudder_max),
+            thr_min=float(p.throttle_min),
+            thr_rate=float(p.throttle_rate_per_s),
+            brake_per=float(p.speed_brake_per_throttle),
+        )
+
+
 class FleetAutopilot:
     """Stateful autopilot for n aircraft; call :meth:`reset` after trimming, then :meth:`step` (or :meth:`step_rows`).
 
@@ -249,32 +360,11 @@ class FleetAutopilot:
         self.n_uav = n_uav
         self.g_mps2 = g_mps2
         p = params
-        g = float(g_mps2)
-        # the speed channel's range extends below idle into the speed brake (if the airframe has one)
-        brake_range = 1.0 / p.speed_brake_per_throttle if p.speed_brake_per_throttle > 0 else 0.0
         self._tab_v = tuple(float(v) for v in p.trim_speeds_mps)
         self._tab_thr = tuple(float(v) for v in p.trim_throttle)
         self._tab_elev = tuple(float(v) for v in p.trim_elevator)
-        #: constants of the per-aircraft loop, unpacked once per call (order = the unpacking in step_rows)
-        self._k = (
-            g, float(p.sched_speed_mps), float(p.sched_exponent), float(p.sched_scale_min),
-            float(p.sched_scale_max), math.cos(p.bank_max_rad), float(p.bank_max_rad),
-            float(p.load_factor_min), max(p.load_factor_min, _BANKED_N_MIN) - p.load_factor_min,
-            float(p.load_factor_max), 1.0 / _PUSH_BANK_RAD, float(p.pitch_n_tau_s),
-            float(p.pitch_k_n), float(p.pitch_rate_max_radps), float(p.pitch_k_nz),
-            float(p.roll_k_phi_per_s), float(p.roll_rate_max_radps), float(p.speed_ref_lead_max_mps),
-            float(p.speed_min_mps), float(p.speed_max_mps),
-            float(p.elevator_nose_up_sign), float(p.aileron_roll_right_sign),
-            float(p.pitch_kp), float(p.roll_kp), float(p.speed_kp),
-            float(p.pitch_ki), float(p.roll_ki), float(p.speed_ki),
-            float(p.pitch_imax), float(p.roll_imax), float(p.speed_imax),
-            float(p.pitch_ff_per_g), p.aileron_roll_right_sign * p.roll_ff, p.speed_k_ff_per_g / g,
-            float(p.elevator_min), float(p.elevator_max), float(p.aileron_min), float(p.aileron_max),
-            p.throttle_min - brake_range, float(p.throttle_max),
-            float(p.yaw_k_r), float(p.yaw_k_beta), float(p.rudder_yaw_right_sign),
-            float(p.rudder_min), float(p.rudder_max),
-            float(p.throttle_min), float(p.throttle_rate_per_s), float(p.speed_brake_per_throttle),
-        )
+        #: constants of the per-aircraft loop, read into locals once per call
+        self._k = LoopConstants.from_params(p, g_mps2)
         z = np.zeros(n_uav)
         self._trim = TrimFeedforward(z.copy(), z.copy(), z.copy(), z.copy(), z.copy())
         # per-aircraft state (Python floats): PI integrators (elevator, aileron, thrust), speed reference,
@@ -349,11 +439,55 @@ class FleetAutopilot:
         (or more; further entries are ignored) measurements of aircraft i in M_* order; returns per aircraft
         (elevator, aileron, rudder, throttle, speed brake).
         """
-        (g, v_sched, sched_exp, sched_lo, sched_hi, cos_bank_max, bank_max, n_min, n_floor_span, n_max,
-         inv_push_bank, n_tau, k_n, q_max, k_nz, k_phi, p_max, lead, v_min, v_max, sign_e, sign_a,
-         kp_e, kp_a, kp_t, ki_e, ki_a, ki_t, imax_e, imax_a, imax_t, ff_e, ff_a, ff_t,
-         lo_e, hi_e, lo_a, hi_a, lo_t, hi_t, k_r, k_beta, sign_r, lo_r, hi_r, thr_min, thr_rate,
-         brake_per) = self._k
+        k = self._k
+        g = k.g
+        v_sched = k.v_sched
+        sched_exp = k.sched_exp
+        sched_lo = k.sched_lo
+        sched_hi = k.sched_hi
+        cos_bank_max = k.cos_bank_max
+        bank_max = k.bank_max
+        n_min = k.n_min
+        n_floor_span = k.n_floor_span
+        n_max = k.n_max
+        inv_push_bank = k.inv_push_bank
+        n_tau = k.n_tau
+        k_n = k.k_n
+        q_max = k.q_max
+        k_nz = k.k_nz
+        k_phi = k.k_phi
+        p_max = k.p_max
+        lead = k.lead
+        v_min = k.v_min
+        v_max = k.v_max
+        sign_e = k.sign_e
+        sign_a = k.sign_a
+        kp_e = k.kp_e
+        kp_a = k.kp_a
+        kp_t = k.kp_t
+        ki_e = k.ki_e
+        ki_a = k.ki_a
+        ki_t = k.ki_t
+        imax_e = k.imax_e
+        imax_a = k.imax_a
+        imax_t = k.imax_t
+        ff_e = k.ff_e
+        ff_a = k.ff_a
+        ff_t = k.ff_t
+        lo_e = k.lo_e
+        hi_e = k.hi_e
+        lo_a = k.lo_a
+        hi_a = k.hi_a
+        lo_t = k.lo_t
+        hi_t = k.hi_t
+        k_r = k.k_r
+        k_beta = k.k_beta
+        sign_r = k.sign_r
+        lo_r = k.lo_r
+        hi_r = k.hi_r
+        thr_min = k.thr_min
+        thr_rate = k.thr_rate
+        brake_per = k.brake_per
         tab_v, tab_thr, tab_elev = self._tab_v, self._tab_thr, self._tab_elev
         n_tab = len(tab_v)
         bisect_right = bisect.bisect_right

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -227,7 +227,10 @@ class Plan:
     dtheta_step_rad: float
     speed_mps: float
     cost_c_m: float
-    extra: dict[str, Any] = field(default_factory=dict)
+    #: cell size of the footprint height raster the search used [m]
+    raster_m: float
+    #: the leader's initial heading the fan of legs starts from [rad]
+    psi0_rad: float
 
     @property
     def n_f2_legs(self) -> int:
@@ -485,7 +488,8 @@ def plan_leader_path(
         dtheta_step_rad=dth,
         speed_mps=speed_mps,
         cost_c_m=cfg.cost_c_m,
-        extra={"raster_m": raster, "psi0_rad": psi0},
+        raster_m=float(raster),
+        psi0_rad=float(psi0),
     )
 
 

@@ -91,8 +91,8 @@ def test_trim_failure_names_speed_altitude_and_cause() -> None:
 
 def test_trim_sweep_reports_failures_as_rows() -> None:
     rows = trim_sweep("formflight_uav", [40.0, 80.0])
-    assert rows[0]["ok"] == 1.0 and rows[1]["ok"] == 0.0
-    assert rows[0]["throttle"] == pytest.approx(0.239, abs=0.01)
+    assert rows[0].ok and not rows[1].ok
+    assert rows[0].throttle == pytest.approx(0.239, abs=0.01)
 
 
 def test_reset_places_every_aircraft_at_its_paper_state() -> None:

@@ -77,7 +77,7 @@ def test_increasing_c_never_increases_f2_legs() -> None:
 def _assert_constraints(plan: Plan, terrain: TerrainMap, cfg: PlannerConfig, r_safe: float) -> None:
     eps = 1e-6
     prev_th = cfg.theta0_rad
-    prev_ps = plan.extra["psi0_rad"]
+    prev_ps = plan.psi0_rad
     for leg in plan.legs:
         p0, p1 = np.array(leg.start_m), np.array(leg.end_m)
         d = p1 - p0

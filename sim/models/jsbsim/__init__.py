@@ -6,7 +6,7 @@ trims them, ``fleet`` flies N of them in lockstep behind the :class:`~sim.models
 
 from sim.models.jsbsim.fleet import TURBULENCE_KINDS, JsbsimFleetModel
 from sim.models.jsbsim.loading import AUTOPILOT_FILE, ModelLoadError, available_aircraft, resolve_aircraft
-from sim.models.jsbsim.trim import TrimError, trim_sweep
+from sim.models.jsbsim.trim import TrimError, TrimRow, trim_sweep
 
 __all__ = [
     "AUTOPILOT_FILE",
@@ -14,6 +14,7 @@ __all__ = [
     "JsbsimFleetModel",
     "ModelLoadError",
     "TrimError",
+    "TrimRow",
     "available_aircraft",
     "resolve_aircraft",
     "trim_sweep",

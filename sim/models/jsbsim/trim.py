@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import jsbsim
@@ -40,15 +41,27 @@ def trim_level(fdm: jsbsim.FGFDMExec, p: AutopilotParams, where: str, v_air: flo
                         f"stall limit {math.degrees(p.alpha_fault_rad):.1f} deg: likely below the stall speed")
 
 
+@dataclass(frozen=True, slots=True)
+class TrimRow:
+    """One level-flight trim point: the data behind ``[trim]`` in autopilot.toml (controls normalised)."""
+
+    speed_mps: float
+    ok: bool  #: JSBSim's trim converged
+    alpha_deg: float
+    throttle: float
+    elevator: float  #: total pitch command: pitch trim + elevator command
+    aileron: float
+    rudder: float
+
+
 def trim_sweep(
     aircraft: str, speeds_mps: Sequence[float], *, alt_m: float = 500.0,
     aircraft_dirs: Sequence[str | Path] | None = None,
-) -> list[dict[str, float]]:
+) -> list[TrimRow]:
     """Trim an aircraft in level flight at each airspeed; the data behind ``[trim]`` in autopilot.toml.
 
-    Returns one dict per speed: speed_mps, ok (1/0), alpha_deg, throttle, elevator (total pitch command:
-    pitch trim + elevator command), aileron, rudder. Needs only the JSBSim XML, so it also serves a new aircraft
-    before its autopilot.toml exists.
+    Returns one :class:`TrimRow` per speed (failed trims included, ``ok`` false). Needs only the JSBSim XML,
+    so it also serves a new aircraft before its autopilot.toml exists.
     """
     fdm = load_fdm(aircraft, find_xml_dir(aircraft, aircraft_dirs), 120.0)
     rows = []
@@ -60,15 +73,13 @@ def trim_sweep(
             fdm[name] = 0.0
         fdm.run_ic()
         start_engines(fdm)
-        row = {"speed_mps": float(v)}
         try:
             with quiet_stdout():
                 fdm[jp.DO_SIMPLE_TRIM] = jp.TRIM_FULL
-            row["ok"] = 1.0
+            ok = True
         except jsbsim.TrimFailureError:
-            row["ok"] = 0.0
-        row.update(alpha_deg=math.degrees(fdm[jp.ALPHA[0]]), throttle=fdm[jp.THROTTLE_CMD],
-                   elevator=fdm[jp.PITCH_TRIM_CMD] + fdm[jp.ELEVATOR_CMD], aileron=fdm[jp.AILERON_CMD],
-                   rudder=fdm[jp.RUDDER_CMD])
-        rows.append(row)
+            ok = False
+        rows.append(TrimRow(speed_mps=float(v), ok=ok, alpha_deg=math.degrees(fdm[jp.ALPHA[0]]),
+                            throttle=fdm[jp.THROTTLE_CMD], elevator=fdm[jp.PITCH_TRIM_CMD] + fdm[jp.ELEVATOR_CMD],
+                            aileron=fdm[jp.AILERON_CMD], rudder=fdm[jp.RUDDER_CMD]))
     return rows
