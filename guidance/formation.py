@@ -42,7 +42,8 @@ class Formation:
             return float(d[i, j]), i, j
         from scipy.spatial import cKDTree
 
-        dd, ii = cKDTree(pts).query(pts, k=2)
+        dist, idx = cKDTree(pts).query(pts, k=2)  # k=2 always returns (n, 2) arrays
+        dd, ii = np.asarray(dist, dtype=float), np.asarray(idx)
         i = int(np.argmin(dd[:, 1]))
         j = int(ii[i, 1])
         return float(dd[i, 1]), min(i, j), max(i, j)

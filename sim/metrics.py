@@ -81,7 +81,8 @@ def closest_pair(p: FloatArray) -> tuple[float, int, int]:
         return float(d[i, j]), min(i, j), max(i, j)
     from scipy.spatial import cKDTree
 
-    dd, ii = cKDTree(p).query(p, k=2)
+    dist, idx = cKDTree(p).query(p, k=2)  # k=2 always returns (n, 2) arrays
+    dd, ii = np.asarray(dist, dtype=float), np.asarray(idx)
     i = int(np.argmin(dd[:, 1]))
     j = int(ii[i, 1])
     return float(dd[i, 1]), min(i, j), max(i, j)
@@ -116,7 +117,7 @@ def nearest_neighbour_m(p: FloatArray) -> FloatArray:
         return d.min(axis=2)
     from scipy.spatial import cKDTree
 
-    return np.array([cKDTree(p[k]).query(p[k], k=2)[0][:, 1] for k in range(t_n)])
+    return np.array([np.asarray(cKDTree(p[k]).query(p[k], k=2)[0])[:, 1] for k in range(t_n)])
 
 
 def obstacle_wall_distance_m(terrain: Any, x: FloatArray) -> FloatArray | None:
