@@ -17,9 +17,9 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
+import jsbsim
 import numpy as np
 
-import jsbsim
 from guidance.autopilot import (
     M_BETA,
     M_GAMMA,

@@ -9,6 +9,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import jsbsim
+
 from aircraft import AIRCRAFT_DIR
 from sim.models.jsbsim import props as jp
 

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import jsbsim
+
 from guidance.autopilot import AutopilotParams
 from sim.models.jsbsim import props as jp
 from sim.models.jsbsim.loading import find_xml_dir, load_fdm, quiet_stdout, start_engines
