@@ -15,7 +15,8 @@ from sim.state import THETA, FloatArray, Outcome, V
 @dataclass(frozen=True, slots=True)
 class HealthLimits:
     """When a run is declared diverged: speeds outside [min, max] x the leader's initial speed, |theta| beyond
-    ``theta_max_rad``, or a formation error above ``error_max_m``."""
+    ``theta_max_rad``, or a formation error above ``error_max_m``.
+    """
 
     speed_min_ratio: float = 0.25
     speed_max_ratio: float = 3.0
@@ -77,6 +78,7 @@ def health(x: FloatArray, e: FloatArray, v0_mps: float, limits: HealthLimits = H
 
 
 def terrain_strike(terrain: TerrainMap, x: FloatArray) -> str:
+    """Why the fleet state x (n_uav, 6) is below the terrain (UAV, position, depth), or "" when it is not."""
     clr = terrain.clearance_m(x[:, :3])
     if clr.min() < 0:
         i = int(np.argmin(clr))
@@ -85,6 +87,7 @@ def terrain_strike(terrain: TerrainMap, x: FloatArray) -> str:
 
 
 def collision(x: FloatArray, dist_m: float) -> str:
+    """Why two UAVs of x (n_uav, 6) are closer than dist_m (the pair and distance), or "" when none are."""
     d, i, j = closest_pair(x[:, :3])
     if d < dist_m:
         return f"UAVs {i} and {j} came within {d:.2f} m (collision distance {dist_m:g} m)"

@@ -1,0 +1,1 @@
+"""Studies built from many runs: controller comparison, the paper reproduction, parameter sweeps (see README.md)."""

@@ -48,7 +48,8 @@ def _jsbsim_root() -> Path:
 
 def available_aircraft(aircraft_dirs: Sequence[str | Path] | None = None) -> list[str]:
     """Aircraft the JSBSim model can fly: those with an ``autopilot.toml`` in a search directory and a JSBSim XML
-    either beside it or among the models shipped with JSBSim (sorted names)."""
+    either beside it or among the models shipped with JSBSim (sorted names).
+    """
     shipped = _jsbsim_root() / "aircraft"
     names: set[str] = set()
     for d in _search_dirs(aircraft_dirs):
@@ -83,6 +84,7 @@ def resolve_aircraft(name: str, aircraft_dirs: Sequence[str | Path] | None = Non
 
 
 def find_xml_dir(name: str, aircraft_dirs: Sequence[str | Path] | None) -> Path:
+    """The directory holding ``<name>/<name>.xml`` (search directories, then JSBSim's own); ModelLoadError if none."""
     for d in [*_search_dirs(aircraft_dirs), _jsbsim_root() / "aircraft"]:
         if (d / name / f"{name}.xml").is_file():
             return d
