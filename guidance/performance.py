@@ -25,14 +25,14 @@ LAMBDA_MARGIN = 1e-9
 class FunnelParams:
     """Envelope parameters (paper values as defaults).
 
-    varpi0_factor: varpi0 = factor * |e(t0)|; varpi_inf_m: steady bound; decay_per_s: p;
+    varpi0_factor: varpi0 = factor * |e(t0)|; varpi_inf_m: steady bound; p_per_s: p;
     l_up, l_down: bound scalings for e(t0) > 0 (mirrored for e(t0) < 0);
     varpi0_min_m: varpi0 for channels whose |e(t0)| <= varpi_inf_m, with l_up = l_down = 1 (reconstruction [G]).
     """
 
     varpi0_factor: float = 1.5
     varpi_inf_m: float = 0.1
-    decay_per_s: float = 0.6
+    p_per_s: float = 0.6
     l_up: float = 1.0
     l_down: float = 0.01
     varpi0_min_m: float = 1.5
@@ -44,8 +44,8 @@ class FunnelParams:
             )
         if self.varpi_inf_m <= 0:
             raise ValueError(f"varpi_inf_m={self.varpi_inf_m} must be > 0")
-        if self.decay_per_s <= 0:
-            raise ValueError(f"p_per_s={self.decay_per_s} must be > 0")
+        if self.p_per_s <= 0:
+            raise ValueError(f"p_per_s={self.p_per_s} must be > 0")
         if not (0 < self.l_down <= self.l_up):
             raise ValueError(f"need 0 < l_down ({self.l_down}) <= l_up ({self.l_up})")
         if self.varpi0_min_m <= self.varpi_inf_m:
@@ -84,8 +84,8 @@ class Funnel:
     def varpi(self, t_s: float) -> tuple[FloatArray, FloatArray]:
         """Envelope varpi(t) and its rate (nf, 3) [m, m/s]."""
         inf = self.params.varpi_inf_m
-        decay = (self.varpi0_m - inf) * np.exp(-self.params.decay_per_s * (t_s - self.t0_s))
-        return decay + inf, -self.params.decay_per_s * decay
+        decay = (self.varpi0_m - inf) * np.exp(-self.params.p_per_s * (t_s - self.t0_s))
+        return decay + inf, -self.params.p_per_s * decay
 
     def bounds(self, t_s: float, varpi_m: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
         """Lower and upper bounds (-l_down varpi, l_up varpi) at t, each (nf, 3) [m]."""

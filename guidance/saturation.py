@@ -17,25 +17,26 @@ import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 
-Reading = Literal["manoeuvre", "total"]
+#: how the overload limits are read: "manoeuvre" (reading B) or "total" (reading A); TOML [limits] saturation
+SaturationMode = Literal["manoeuvre", "total"]
 
 
 @dataclass(frozen=True, slots=True)
 class OverloadLimits:
-    """Available overloads n_x, n_y, n_z (paper: 0.8, 1.5, 1.5) and how they are read."""
+    """Available overloads n_x, n_y, n_z (paper: 0.8, 1.5, 1.5) and how they are read (``saturation``)."""
 
     nx_max: float = 0.8
     ny_max: float = 1.5
     nz_max: float = 1.5
-    reading: Reading = "manoeuvre"
+    saturation: SaturationMode = "manoeuvre"
     g_mps2: float = 9.8
 
     def __post_init__(self) -> None:
         for name in ("nx_max", "ny_max", "nz_max", "g_mps2"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"limits.{name}={getattr(self, name)} must be > 0")
-        if self.reading not in ("manoeuvre", "total"):
-            raise ValueError(f"limits.saturation={self.reading!r} must be 'manoeuvre' (reading B) or 'total' (A)")
+        if self.saturation not in ("manoeuvre", "total"):
+            raise ValueError(f"limits.saturation={self.saturation!r} must be 'manoeuvre' (reading B) or 'total' (A)")
 
     @property
     def box_mps2(self) -> FloatArray:
@@ -46,7 +47,7 @@ class OverloadLimits:
 def trim_force(theta_rad: FloatArray, limits: OverloadLimits) -> FloatArray:
     """Centre of the admissible box (n, 3): (g sin theta, g cos theta, 0) for reading B, zero for A."""
     c = np.zeros((np.shape(theta_rad)[0], 3))
-    if limits.reading == "manoeuvre":
+    if limits.saturation == "manoeuvre":
         c[:, 0] = limits.g_mps2 * np.sin(theta_rad)
         c[:, 1] = limits.g_mps2 * np.cos(theta_rad)
     return c
@@ -63,7 +64,7 @@ def saturate(
     ``sin_cos_theta`` may pass (sin theta, cos theta) when the caller already has them (hot loop).
     """
     box = limits.box_mps2
-    if limits.reading == "total":
+    if limits.saturation == "total":
         return np.minimum(np.maximum(u_mps2, -box), box)
     if sin_cos_theta is None:
         c = trim_force(theta_rad, limits)
@@ -83,7 +84,7 @@ def saturate_one(
 ) -> tuple[float, float, float]:
     """Scalar :func:`saturate` for one UAV (the leader, in the hot loop)."""
     g = limits.g_mps2
-    cx, cy = (g * math.sin(theta_rad), g * math.cos(theta_rad)) if limits.reading == "manoeuvre" else (0.0, 0.0)
+    cx, cy = (g * math.sin(theta_rad), g * math.cos(theta_rad)) if limits.saturation == "manoeuvre" else (0.0, 0.0)
     bx, by, bz = limits.nx_max * g, limits.ny_max * g, limits.nz_max * g
     ux, uy, uz = float(u_mps2[0]), float(u_mps2[1]), float(u_mps2[2])
     return (
@@ -100,7 +101,7 @@ def accel_ratio(u_mps2: FloatArray, theta_rad: FloatArray, limits: OverloadLimit
     """
     th = np.asarray(theta_rad, dtype=float)
     c = np.zeros(np.shape(u_mps2))
-    if limits.reading == "manoeuvre":
+    if limits.saturation == "manoeuvre":
         c[..., 0] = limits.g_mps2 * np.sin(th)
         c[..., 1] = limits.g_mps2 * np.cos(th)
     return np.abs(np.asarray(u_mps2) - c) / limits.box_mps2

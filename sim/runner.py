@@ -345,7 +345,7 @@ def _envelope_bounds(
         if k1 <= k0:
             continue
         t = (np.arange(k0, k1, dtype=np.float64) * dt_s)[:, None, None]
-        inf, p = funnel.params.varpi_inf_m, funnel.params.decay_per_s
+        inf, p = funnel.params.varpi_inf_m, funnel.params.p_per_s
         w = (funnel.varpi0_m - inf) * np.exp(-p * (t - funnel.t0_s)) + inf
         lo[k0:k1] = -funnel.l_down * w
         up[k0:k1] = funnel.l_up * w

@@ -144,7 +144,7 @@ def plot_accels(path: Path, run: Any) -> str:
     box = lim.box_mps2
     th = res.x[:, 1:, THETA].mean(axis=1) if res.n_uav > 1 else res.x[:, 0, THETA]
     centre = np.zeros((len(t), 3))
-    if lim.reading == "manoeuvre":
+    if lim.saturation == "manoeuvre":
         centre[:, 0] = lim.g_mps2 * np.sin(th)
         centre[:, 1] = lim.g_mps2 * np.cos(th)
     for a in range(3):
@@ -154,7 +154,7 @@ def plot_accels(path: Path, run: Any) -> str:
         axs[a].plot(t, centre[:, a] - box[a], "r--", lw=0.9)
         axs[a].set_ylabel(f"a_{AXES[a]} / (m/s^2)")
         axs[a].grid(alpha=0.3)
-    axs[0].set_title(f"Applied commands and overload limits (reading '{lim.reading}')")
+    axs[0].set_title(f"Applied commands and overload limits (saturation '{lim.saturation}')")
     axs[2].set_xlabel("t / s")
     return _save(fig, path)
 

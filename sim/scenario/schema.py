@@ -128,7 +128,7 @@ class PpfcSection(_Section):
     varpi0_factor: float = Field(default=_FUNNEL.varpi0_factor, gt=1)
     varpi_inf_m: float = Field(default=_FUNNEL.varpi_inf_m, gt=0)
     varpi0_min_m: float = Field(default=_FUNNEL.varpi0_min_m, gt=0)
-    p_per_s: float = Field(default=_FUNNEL.decay_per_s, gt=0)
+    p_per_s: float = Field(default=_FUNNEL.p_per_s, gt=0)
     l_up: float = Field(default=_FUNNEL.l_up, gt=0)
     l_down: float = Field(default=_FUNNEL.l_down, gt=0)
     k1: float = Field(default=_PPFC.k1, gt=0)

@@ -71,7 +71,7 @@ def test_ppfc_paper_case_inside_envelope_and_forms_in_time(start, target):
 def test_ppfc_reading_a_violates_for_climbing_follower():
     """Reconstruction 2.3: under reading A, follower 6 (must climb 20 m) leaves its funnel."""
     t, e, (lo, up), _ = fly(PpfcController(PpfcParams()), [(-90, -20, 0)], [(-90, 0, 0)],
-                           limits=OverloadLimits(reading="total"))
+                           limits=OverloadLimits(saturation="total"))
     assert np.any(e < lo - 1e-6) or np.any(e > up + 1e-6)
 
 

@@ -21,7 +21,7 @@ def test_reading_b_is_centred_on_gravity_trim():
 
 
 def test_reading_a_limits_total_force():
-    lim = OverloadLimits(reading="total")
+    lim = OverloadLimits(saturation="total")
     s = saturate(np.array([[0.0, 30.0, 0.0]]), np.array([0.0]), lim)
     np.testing.assert_allclose(s, [[0.0, 1.5 * G, 0.0]])
     # level flight already uses n_y = 1 of the 1.5 available
