@@ -6,18 +6,101 @@ import math
 
 import click
 
-from sim.cli.common import fmt_value, load_or_fail
+from sim.cli.common import ERROR_PREFIX, fail, fmt_value, load_or_fail
 from sim.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
+from sim.scenario.budget import WARN_WALL_S
+
+WARNING_PREFIX = ERROR_PREFIX.replace("error", "warning")
 
 
 @click.command()
 @click.argument("scenario", required=False)
-def check(scenario: str | None) -> None:
-    """Validate SCENARIO (file or built-in name) and print what it will run."""
-    scn = load_or_fail(scenario)
+@click.option("--model", type=click.Choice(["point-mass", "jsbsim"]), help="Vehicle model (overrides the file).")
+@click.option(
+    "--quick", is_flag=True, help="Validate the file only: do not plan the leader path or trim the 6-DOF aircraft."
+)
+def check(scenario: str | None, model: str | None, quick: bool) -> None:
+    """Validate SCENARIO (file or built-in name), plan and trim as `run` would, and print what it will run.
+
+    Exit 0 when `run` can start it; 2 with one line when it cannot (bad value, no leader path, unknown aircraft,
+    trim failure, a run too large for memory).
+    """
+    scn = load_or_fail(scenario, **{"scenario.model": model})
     for line in describe(scn):
         click.echo(line)
+    duration_s = None
+    if scn.leader.path == "plan":
+        if quick:
+            click.echo("plan      not checked (--quick): `run` plans first and exits 2 if there is no path")
+        else:
+            line, duration_s = _check_plan(scn)
+            click.echo(line)
+    cost = scn.run_cost(duration_s)
+    problem = cost.problem()
+    if problem is not None:
+        fail(problem)
+    click.echo(cost.line())
+    if cost.wall_s > WARN_WALL_S:
+        click.echo(f"{WARNING_PREFIX}this run would take about {cost.wall_s / 60:.0f} min", err=True)
+    if scn.scenario.model == "jsbsim":
+        if quick:
+            click.echo("6-DOF     aircraft not loaded or trimmed (--quick)")
+        else:
+            click.echo(_check_trim(scn))
     click.echo("OK")
+
+
+def _check_plan(scn: Scenario) -> tuple[str, float]:
+    """Plan as `run` does; one summary line and the mission duration, or exit 2 naming why there is no path.
+
+    A missing path is a property of the input (goal or start inside terrain, a blocked map, a box too small),
+    so `check` reports it as bad input (exit 2); `run` reports the same failure as exit 1 (the mission failed).
+    """
+    from planner.sparse_astar import PlanningError
+    from sim.mission import mission_from_plan, plan_for
+
+    try:
+        plan = plan_for(scn)
+    except PlanningError as exc:
+        fail(f"no leader path ({exc.reason}): {exc}")
+    except ValueError as exc:  # inputs the planner itself refuses (e.g. a goal above planner.y_max_m)
+        fail(f"planner: {exc}")
+    mission = mission_from_plan(scn, plan)
+    n_f2 = sum(1 for leg in plan.legs if leg.raw_formation == 2)
+    line = (
+        f"plan      {len(plan.legs)} legs ({n_f2} in {scn.planner.narrow_formation}), length {plan.length_m:.0f} m "
+        f"(smoothed {plan.smoothed_length_m:.0f} m), {len(mission.commands)} formation commands, flight "
+        f"{mission.duration_s:.1f} s; planned in {plan.planning_time_s * 1000:.0f} ms"
+    )
+    return line, mission.duration_s
+
+
+def _check_trim(scn: Scenario) -> str:
+    """Load the aircraft and trim every UAV at its initial state as `run` does; exit 2 with the reason if not."""
+    import numpy as np
+
+    from sim.runner import build_model, initial_state
+    from sim.state import THETA
+
+    try:
+        vehicle = build_model(scn)
+    except ValueError as exc:  # ModelLoadError (unknown aircraft, lists those available) and bad model settings
+        fail(str(exc))
+    try:
+        rng = np.random.default_rng(scn.scenario.seed)
+        x0 = initial_state(scn, rng)
+        g = scn.g_mps2
+        u0 = np.column_stack([g * np.sin(x0[:, THETA]), g * np.cos(x0[:, THETA]), np.zeros(len(x0))])
+        vehicle.reset(x0, u0, rng=rng)
+    except ValueError as exc:  # TrimError names the UAV, its speed, altitude and the likely cause
+        fail(str(exc))
+    finally:
+        vehicle.close()
+    j = scn.jsbsim
+    return (
+        f"6-DOF     {j.aircraft}: {len(x0)} UAVs trimmed at their initial states (physics {j.physics_hz:g} Hz, "
+        f"autopilot {j.autopilot_hz:g} Hz, wind {list(j.wind_ned_mps)} m/s NED, turbulence {j.turbulence})"
+    )
 
 
 def describe(scn: Scenario) -> list[str]:

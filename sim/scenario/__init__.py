@@ -2,7 +2,13 @@
 
 from sim.scenario.builtin import DEFAULT_SCENARIO, builtin_scenarios, resolve_scenario_path
 from sim.scenario.errors import ScenarioError
-from sim.scenario.load import load_scenario, parse_scenario, with_overrides
+from sim.scenario.load import (
+    load_scenario,
+    parse_override_value,
+    parse_override_values,
+    parse_scenario,
+    with_overrides,
+)
 from sim.scenario.schema import Scenario
 
 __all__ = [
@@ -11,6 +17,8 @@ __all__ = [
     "ScenarioError",
     "builtin_scenarios",
     "load_scenario",
+    "parse_override_value",
+    "parse_override_values",
     "parse_scenario",
     "resolve_scenario_path",
     "with_overrides",

@@ -7,6 +7,8 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
+from sim.scenario.types import BAD_TEXT, NOT_FINITE, OUT_OF_RANGE, In
+
 
 class ScenarioError(ValueError):
     """A scenario file (or a command-line override) is invalid; the message is one line with the fix."""
@@ -25,6 +27,29 @@ def _model_for_loc(root: type[BaseModel], loc: tuple[Any, ...]) -> type[BaseMode
         if model is None:
             return None
     return model
+
+
+def _range_for_loc(root: type[BaseModel], loc: tuple[Any, ...]) -> In | None:
+    """The :class:`In` range of the field at ``loc`` (a tuple element's range for an index), if it has one."""
+    names = [p for p in loc if isinstance(p, str)]
+    if not names:
+        return None
+    parent = _model_for_loc(root, tuple(names[:-1]))
+    fields = getattr(parent, "model_fields", None)
+    if fields is None or names[-1] not in fields:
+        return None
+    info = fields[names[-1]]
+    return _find_in(tuple(info.metadata)) or _find_in((info.annotation,))
+
+
+def _find_in(items: tuple[Any, ...]) -> In | None:
+    for item in items:
+        if isinstance(item, In):
+            return item
+        found = _find_in(tuple(getattr(item, "__metadata__", ()))) or _find_in(tuple(getattr(item, "__args__", ())))
+        if found is not None:
+            return found
+    return None
 
 
 def _first_model(ann: Any) -> Any:
@@ -55,10 +80,32 @@ def _format_error(root: type[BaseModel], err: Any, prefix: str = "") -> str:
         return f"{where}: required but missing; add it to the file"
     if etype == "value_error":
         msg = msg.removeprefix("Value error, ")
-        return f"{where}: {msg}" if where else msg
+        if not where or msg.startswith((f"{where}.", f"{where}:", f"{where}[")):
+            return msg  # the message already names the key (a nested table validated on its own)
+        return f"{where}: {msg}"
     if etype == "assertion_error":
         return f"{where}: {msg.removeprefix('Assertion failed, ')}"
     got = err.get("input")
+    rng = _range_for_loc(root, loc)
+    in_range = f" in {rng.text()}" if rng is not None else ""
+    if etype in (OUT_OF_RANGE, NOT_FINITE):
+        return f"{where} = {got!r}: {msg}; set a value{in_range}"
+    if etype == BAD_TEXT:
+        return f"{where} = {got!r}: {msg}"
+    if etype in ("float_type", "int_type", "int_from_float", "float_parsing", "int_parsing"):
+        whole = "a whole number" if etype.startswith("int") else "a number"
+        if isinstance(got, bool):
+            return f"{where} = {str(got).lower()}: a boolean is not a number; give {whole}{in_range}"
+        if isinstance(got, str):
+            return f"{where} = {got!r}: a quoted string is not a number; give {whole}{in_range} without quotes"
+        if etype == "int_from_float" or (etype == "int_type" and isinstance(got, float)):
+            return f"{where} = {got!r}: not a whole number; give a whole number{in_range}"
+    if etype in ("tuple_type", "list_type") and isinstance(got, dict):
+        table = where.split("[", 1)[0]
+        return (
+            f"{where}: a single table [{table}] where a list of entries is needed; write each entry as "
+            f"[[{table}]] (double brackets)"
+        )
     got_txt = f" (got {got!r})" if not isinstance(got, dict | list) else ""
     fix = {
         "greater_than": "use a larger value",

@@ -25,7 +25,8 @@ def load_scenario(spec: str | Path | None = None) -> Scenario:
     """Read and validate a scenario file (or built-in name; None = the default scenario)."""
     path = resolve_scenario_path(spec)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        # utf-8-sig: a UTF-8 byte-order mark (written by some Windows editors) is dropped, not a TOML error
+        data = tomllib.loads(path.read_text(encoding="utf-8-sig"))
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML ({exc}); fix the syntax at that line") from None
     except UnicodeDecodeError:
@@ -46,6 +47,48 @@ def with_overrides(scn: Scenario, **changes: Any) -> Scenario:
             node = node.setdefault(p, {})
         node[parts[-1]] = value
     return parse_scenario(data, source=f"{scn.name} (command-line overrides)")
+
+
+def parse_override_value(text: str) -> Any:
+    """One command-line override value read as a TOML literal: ``0.5``, ``true``, ``"ppfc"``, ``[0, 5, 0]``.
+
+    A bare word that is not a TOML literal (``ppfc``, ``manoeuvre``) is taken as a string; the scenario schema
+    then validates it like any file value (so ``nan``, ``inf`` and ``"0.5"`` for a number are refused there).
+    """
+    raw = text.strip()
+    if not raw:
+        raise ScenarioError("empty override value; give e.g. 0.5, true, ppfc or [0.0, 5.0, 0.0]")
+    try:
+        return tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        if raw[0] in "[{\"'" or not all(c.isalnum() or c in "-_./:+" for c in raw):
+            raise ScenarioError(
+                f"override value {raw!r} is not a TOML literal; write numbers as 0.5, lists as [0.0, 5.0, 0.0], "
+                "strings as ppfc or \"ppfc\""
+            ) from None
+        return raw  # bare word: a string such as ppfc or manoeuvre
+
+
+def parse_override_values(text: str) -> list[Any]:
+    """A comma-separated list of override values (``0.5,0.6`` or ``[0,5,0],[0,10,0]``).
+
+    Commas inside brackets, braces or quotes do not split; each item is read by :func:`parse_override_value`.
+    """
+    items, depth, quote, start = [], 0, "", 0
+    for i, c in enumerate(text):
+        if quote:
+            quote = "" if c == quote else quote
+        elif c in "\"'":
+            quote = c
+        elif c in "[{":
+            depth += 1
+        elif c in "]}":
+            depth -= 1
+        elif c == "," and depth == 0:
+            items.append(text[start:i])
+            start = i + 1
+    items.append(text[start:])
+    return [parse_override_value(item) for item in items]
 
 
 def _strip_none(obj: Any) -> Any:

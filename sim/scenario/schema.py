@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import difflib
 import math
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, model_validator
 
 from guidance.formation import Formation
 from guidance.performance import FunnelParams, min_decay_rate_per_s
@@ -19,9 +19,24 @@ from guidance.ppfc import DsfcParams, PpfcParams
 from guidance.saturation import OverloadLimits
 from planner.terrain import BaseTerrain, Cylinder, GaussianPeak, TerrainMap, default_map, flat_map
 from sim.frames import GeoOrigin
+from sim.scenario.budget import RunCost, run_cost
 from sim.scenario.errors import format_validation_error
+from sim.scenario.types import In, Text, check_name
 
-Vec3 = tuple[float, float, float]
+# Every number is strict, finite and ranged (sim.scenario.types.In); the ranges are physical, not numerical.
+#: a coordinate in the scenario frame [m] (100 km either way of the origin)
+Pos = Annotated[float, In(-1e5, 1e5, "m")]
+Vec3 = tuple[Pos, Pos, Pos]
+#: a follower offset in the leader trajectory frame [m]
+Offset = Annotated[float, In(-2000.0, 2000.0, "m")]
+Offset3 = tuple[Offset, Offset, Offset]
+#: a name (scenario, formation, aircraft): non-empty, no control characters
+Name = Annotated[str, Text(1, 64)]
+Flag = Annotated[bool, Strict()]
+#: a steady wind component [m/s] (north, east, down)
+Wind = Annotated[float, In(-50.0, 50.0, "m/s")]
+#: longest scenario the schema accepts [s] (one day)
+MAX_DURATION_S = 86400.0
 
 
 # the core parameter classes hold the defaults; the schema reads them from there
@@ -29,53 +44,53 @@ _FUNNEL, _PPFC, _BASE = FunnelParams(), PpfcParams(), BaseTerrain()
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
 
 
 class RunSection(_Section):
     """[scenario]: identity, timing, model and seed."""
 
-    name: str = "unnamed"
-    description: str = ""
-    duration_s: float | None = Field(default=None, gt=0)
-    dt_s: float = Field(default=0.05, gt=0, le=0.1)
-    seed: int = Field(default=0, ge=0)
+    name: Name = "unnamed"
+    description: Annotated[str, Text(0, 1000)] = ""
+    duration_s: Annotated[float, In(0.0, MAX_DURATION_S, "s", lo_open=True)] | None = None
+    dt_s: Annotated[float, In(1e-4, 0.1, "s")] = 0.05
+    seed: Annotated[int, In(0, 2**63 - 1)] = 0
     model: Literal["point-mass", "jsbsim"] = "point-mass"
-    g_mps2: float = Field(default=9.8, gt=0)
+    g_mps2: Annotated[float, In(1.0, 30.0, "m/s^2")] = 9.8
 
 
 class OriginSection(_Section):
     """[origin]: geodetic position of the paper frame origin (y = 0 at alt_m above mean sea level)."""
 
-    lat_deg: float = Field(default=47.397742, ge=-89, le=89)
-    lon_deg: float = Field(default=8.545594, ge=-180, le=180)
-    alt_m: float = 0.0
+    lat_deg: Annotated[float, In(-89.0, 89.0, "deg")] = 47.397742
+    lon_deg: Annotated[float, In(-180.0, 180.0, "deg")] = 8.545594
+    alt_m: Annotated[float, In(-500.0, 9000.0, "m")] = 0.0
 
 
 class LeaderSection(_Section):
     """[leader]: initial state and how the leader's path is made."""
 
     position_m: Vec3 = (0.0, 100.0, 0.0)
-    speed_mps: float = Field(default=40.0, gt=0)
-    theta_deg: float = Field(default=0.0, gt=-60, lt=60)
-    psi_deg: float = 0.0
+    speed_mps: Annotated[float, In(10.0, 150.0, "m/s")] = 40.0
+    theta_deg: Annotated[float, In(-60.0, 60.0, "deg", lo_open=True, hi_open=True)] = 0.0
+    psi_deg: Annotated[float, In(-360.0, 360.0, "deg")] = 0.0
     path: Literal["straight", "plan"] = "straight"
-    tracking_kp_per_s2: float = Field(default=0.04, ge=0)
-    tracking_kd_per_s: float = Field(default=0.4, ge=0)
+    tracking_kp_per_s2: Annotated[float, In(0.0, 10.0, "1/s^2")] = 0.04
+    tracking_kd_per_s: Annotated[float, In(0.0, 10.0, "1/s")] = 0.4
 
 
 class FollowersSection(_Section):
     """[followers]: where the followers start (a formation's slots or explicit offsets)."""
 
-    initial: str = "F1"
-    initial_offsets_m: tuple[Vec3, ...] | None = None
-    initial_sigma_m: float = Field(default=0.0, ge=0)
+    initial: Name = "F1"
+    initial_offsets_m: tuple[Offset3, ...] | None = None
+    initial_sigma_m: Annotated[float, In(0.0, 100.0, "m")] = 0.0
 
 
 class FormationTable(_Section):
     """[formations.NAME]: follower slots (x fwd, y up, z right) [m] in the leader trajectory frame."""
 
-    offsets_m: tuple[Vec3, ...] = Field(min_length=1)
+    offsets_m: tuple[Offset3, ...] = Field(min_length=1)
 
 
 class FormationsSection(_Section):
@@ -83,9 +98,9 @@ class FormationsSection(_Section):
 
     model_config = ConfigDict(extra="allow", frozen=True)
 
-    safety_distance_m: float = Field(default=10.0, gt=0)
-    formed_tolerance_m: float = Field(default=0.4, gt=0)
-    collision_distance_m: float = Field(default=3.0, gt=0)
+    safety_distance_m: Annotated[float, In(0.0, 1000.0, "m", lo_open=True)] = 10.0
+    formed_tolerance_m: Annotated[float, In(0.0, 100.0, "m", lo_open=True)] = 0.4
+    collision_distance_m: Annotated[float, In(0.0, 1000.0, "m", lo_open=True)] = 3.0
 
     def tables(self) -> dict[str, FormationTable]:
         """Named formation tables (every extra sub-table of [formations])."""
@@ -101,6 +116,9 @@ class FormationsSection(_Section):
         for key, val in data.items():
             if key in known:
                 continue
+            bad_name = check_name(key, "formation table name")
+            if bad_name is not None:
+                raise ValueError(bad_name)
             if not isinstance(val, dict):
                 hint = difflib.get_close_matches(key, sorted(known), n=1)
                 extra = f" Did you mean '{hint[0]}'?" if hint else ""
@@ -117,29 +135,29 @@ class FormationsSection(_Section):
 class ScheduleEntry(_Section):
     """[[schedule]]: command a formation at a time."""
 
-    t_s: float = Field(ge=0)
-    formation: str
+    t_s: Annotated[float, In(0.0, MAX_DURATION_S, "s")]
+    formation: Name
 
 
 
 class PpfcSection(_Section):
     """[controller.ppfc]: prescribed-performance controller (paper values as defaults)."""
 
-    varpi0_factor: float = Field(default=_FUNNEL.varpi0_factor, gt=1)
-    varpi_inf_m: float = Field(default=_FUNNEL.varpi_inf_m, gt=0)
-    varpi0_min_m: float = Field(default=_FUNNEL.varpi0_min_m, gt=0)
-    p_per_s: float = Field(default=_FUNNEL.p_per_s, gt=0)
-    l_up: float = Field(default=_FUNNEL.l_up, gt=0)
-    l_down: float = Field(default=_FUNNEL.l_down, gt=0)
-    k1: float = Field(default=_PPFC.k1, gt=0)
-    k2: float = Field(default=_PPFC.k2, ge=0)
-    k3_per_s: float = Field(default=_PPFC.k3_per_s, gt=0)
-    tau2_s: float = Field(default=_PPFC.tau2_s, gt=0)
-    delta: float = Field(default=0.02, gt=0, lt=1)
-    ts_s: float = Field(default=10.0, gt=0)
+    varpi0_factor: Annotated[float, In(1.0, 100.0, lo_open=True)] = _FUNNEL.varpi0_factor
+    varpi_inf_m: Annotated[float, In(0.0, 100.0, "m", lo_open=True)] = _FUNNEL.varpi_inf_m
+    varpi0_min_m: Annotated[float, In(0.0, 1000.0, "m", lo_open=True)] = _FUNNEL.varpi0_min_m
+    p_per_s: Annotated[float, In(0.0, 100.0, "1/s", lo_open=True)] = _FUNNEL.p_per_s
+    l_up: Annotated[float, In(0.0, 100.0, lo_open=True)] = _FUNNEL.l_up
+    l_down: Annotated[float, In(0.0, 100.0, lo_open=True)] = _FUNNEL.l_down
+    k1: Annotated[float, In(0.0, 1000.0, lo_open=True)] = _PPFC.k1
+    k2: Annotated[float, In(0.0, 1000.0)] = _PPFC.k2
+    k3_per_s: Annotated[float, In(0.0, 1000.0, "1/s", lo_open=True)] = _PPFC.k3_per_s
+    tau2_s: Annotated[float, In(0.0, 100.0, "s", lo_open=True)] = _PPFC.tau2_s
+    delta: Annotated[float, In(0.0, 1.0, lo_open=True, hi_open=True)] = 0.02
+    ts_s: Annotated[float, In(0.0, 3600.0, "s", lo_open=True)] = 10.0
     p_bound: Literal["paper", "natural"] = "paper"
-    cross_term: bool = False
-    funnel_reset: bool = False
+    cross_term: Flag = False
+    funnel_reset: Flag = False
 
     def funnel_params(self) -> FunnelParams:
         """Envelope parameters for the guidance core."""
@@ -166,10 +184,10 @@ class DsfcSection(_Section):
     """[controller.dsfc]: dynamic-surface baseline; a preset, optionally overridden per gain."""
 
     preset: Literal["paper-like", "paper-gains"] = "paper-like"
-    k1_per_s: float | None = Field(default=None, gt=0)
-    k3_per_s: float | None = Field(default=None, gt=0)
-    tau2_s: float | None = Field(default=None, gt=0)
-    cross_term: bool = False
+    k1_per_s: Annotated[float, In(0.0, 1000.0, "1/s", lo_open=True)] | None = None
+    k3_per_s: Annotated[float, In(0.0, 1000.0, "1/s", lo_open=True)] | None = None
+    tau2_s: Annotated[float, In(0.0, 100.0, "s", lo_open=True)] | None = None
+    cross_term: Flag = False
 
     def params(self) -> DsfcParams:
         """Preset values with any explicit override applied."""
@@ -192,43 +210,43 @@ class ControllerSection(_Section):
 class LimitsSection(_Section):
     """[limits]: available overloads and how they saturate the commands (reconstruction 2.3)."""
 
-    nx_max: float = Field(default=0.8, gt=0)
-    ny_max: float = Field(default=1.5, gt=0)
-    nz_max: float = Field(default=1.5, gt=0)
+    nx_max: Annotated[float, In(0.0, 10.0, "g", lo_open=True)] = 0.8
+    ny_max: Annotated[float, In(0.0, 10.0, "g", lo_open=True)] = 1.5
+    nz_max: Annotated[float, In(0.0, 10.0, "g", lo_open=True)] = 1.5
     saturation: Literal["manoeuvre", "total"] = "manoeuvre"
 
 
 class BaseTerrainSection(_Section):
     """[terrain.base]: coefficients of the base terrain R43."""
 
-    amplitude_m: float = _BASE.amplitude_m
-    scale_m: float = Field(default=_BASE.scale_m, gt=0)
-    a: float = _BASE.a
-    b: float = _BASE.b
-    c: float = _BASE.c
-    d: float = _BASE.d
-    e: float = _BASE.e
-    f: float = _BASE.f
-    g: float = _BASE.g
+    amplitude_m: Annotated[float, In(-1000.0, 1000.0, "m")] = _BASE.amplitude_m
+    scale_m: Annotated[float, In(0.0, 1e5, "m", lo_open=True)] = _BASE.scale_m
+    a: Annotated[float, In(-100.0, 100.0)] = _BASE.a
+    b: Annotated[float, In(-100.0, 100.0)] = _BASE.b
+    c: Annotated[float, In(-100.0, 100.0)] = _BASE.c
+    d: Annotated[float, In(-100.0, 100.0)] = _BASE.d
+    e: Annotated[float, In(-100.0, 100.0)] = _BASE.e
+    f: Annotated[float, In(-100.0, 100.0)] = _BASE.f
+    g: Annotated[float, In(-100.0, 100.0)] = _BASE.g
 
 
 class PeakSection(_Section):
     """[[terrain.peaks]]: one Gaussian peak (R44)."""
 
-    x_m: float
-    z_m: float
-    height_m: float = Field(gt=0)
-    sigma_x_m: float = Field(gt=0)
-    sigma_z_m: float = Field(gt=0)
+    x_m: Pos
+    z_m: Pos
+    height_m: Annotated[float, In(0.0, 9000.0, "m", lo_open=True)]
+    sigma_x_m: Annotated[float, In(0.0, 1e5, "m", lo_open=True)]
+    sigma_z_m: Annotated[float, In(0.0, 1e5, "m", lo_open=True)]
 
 
 class CylinderSection(_Section):
     """[[terrain.cylinders]]: one cylinder (R45)."""
 
-    x_m: float
-    z_m: float
-    radius_m: float = Field(gt=0)
-    height_m: float = Field(gt=0)
+    x_m: Pos
+    z_m: Pos
+    radius_m: Annotated[float, In(0.0, 1e4, "m", lo_open=True)]
+    height_m: Annotated[float, In(0.0, 9000.0, "m", lo_open=True)]
 
 
 class TerrainSection(_Section):
@@ -239,8 +257,8 @@ class TerrainSection(_Section):
     peaks: tuple[PeakSection, ...] = ()
     cylinders: tuple[CylinderSection, ...] = ()
     peaks_combine: Literal["max", "sum"] = "max"
-    x_range_m: tuple[float, float] = (0.0, 2000.0)
-    z_range_m: tuple[float, float] = (0.0, 2000.0)
+    x_range_m: tuple[Pos, Pos] = (0.0, 2000.0)
+    z_range_m: tuple[Pos, Pos] = (0.0, 2000.0)
 
     @model_validator(mode="after")
     def _custom_only(self) -> TerrainSection:
@@ -273,44 +291,45 @@ class TerrainSection(_Section):
 class PlannerSection(_Section):
     """[planner]: sparse A* leader planning (reconstruction section 7); start and heading come from [leader]."""
 
-    goal_m: Vec3 = (2000.0, 100.0, 2000.0)
-    cost_c_m: float = Field(default=0.0, ge=0)
-    step_m: float | None = Field(default=None, gt=0)
-    dpsi_step_max_deg: float = Field(default=15.0, gt=0, lt=180)
-    dtheta_step_max_deg: float = Field(default=15.0, gt=0, lt=90)
-    theta_max_deg: float = Field(default=15.0, gt=0, lt=90)
-    y_max_m: float = 400.0
-    m_theta: int = Field(default=1, ge=0, le=5)
-    m_psi: int = Field(default=3, ge=0, le=10)
-    max_expansions: int = Field(default=80000, ge=1)
-    goal_radius_factor: float = Field(default=1.5, ge=1)
-    footprint_raster_m: float | None = Field(default=None, gt=0)
-    closed_xyz_m: float = Field(default=20.0, gt=0)
-    closed_angle_deg: float = Field(default=5.0, gt=0)
-    check_spacing_m: float = Field(default=5.0, gt=0)
-    wide_formation: str = "F1"
-    narrow_formation: str = "F2"
-    psi0_from_leader: bool = True
+    #: required when leader.path = "plan" (no silent default goal)
+    goal_m: Vec3 | None = None
+    cost_c_m: Annotated[float, In(0.0, 1e5, "m")] = 0.0
+    step_m: Annotated[float, In(0.0, 1e4, "m", lo_open=True)] | None = None
+    dpsi_step_max_deg: Annotated[float, In(0.0, 180.0, "deg", lo_open=True, hi_open=True)] = 15.0
+    dtheta_step_max_deg: Annotated[float, In(0.0, 90.0, "deg", lo_open=True, hi_open=True)] = 15.0
+    theta_max_deg: Annotated[float, In(0.0, 90.0, "deg", lo_open=True, hi_open=True)] = 15.0
+    y_max_m: Annotated[float, In(0.0, 20000.0, "m", lo_open=True)] = 400.0
+    m_theta: Annotated[int, In(0, 5)] = 1
+    m_psi: Annotated[int, In(0, 10)] = 3
+    max_expansions: Annotated[int, In(1, 10_000_000)] = 80000
+    goal_radius_factor: Annotated[float, In(1.0, 10.0)] = 1.5
+    footprint_raster_m: Annotated[float, In(0.0, 1000.0, "m", lo_open=True)] | None = None
+    closed_xyz_m: Annotated[float, In(0.0, 1000.0, "m", lo_open=True)] = 20.0
+    closed_angle_deg: Annotated[float, In(0.0, 180.0, "deg", lo_open=True)] = 5.0
+    check_spacing_m: Annotated[float, In(0.0, 1000.0, "m", lo_open=True)] = 5.0
+    wide_formation: Name = "F1"
+    narrow_formation: Name = "F2"
+    psi0_from_leader: Flag = True
 
 
 class JsbsimSection(_Section):
     """[jsbsim]: the 6-DOF fleet (used when scenario.model = "jsbsim" or --model jsbsim)."""
 
-    aircraft: str = "formflight_uav"
-    physics_hz: float = Field(default=120.0, ge=10, le=2000)
-    autopilot_hz: float = Field(default=30.0, gt=0)
-    wind_ned_mps: Vec3 = (0.0, 0.0, 0.0)
+    aircraft: Name = "formflight_uav"
+    physics_hz: Annotated[float, In(10.0, 2000.0, "Hz")] = 120.0
+    autopilot_hz: Annotated[float, In(0.0, 2000.0, "Hz", lo_open=True)] = 30.0
+    wind_ned_mps: tuple[Wind, Wind, Wind] = (0.0, 0.0, 0.0)
     turbulence: Literal["none", "milspec"] = "none"
-    turbulence_severity: int = Field(default=3, ge=0, le=7)
-    turbulence_wind_20ft_mps: float = Field(default=7.5, ge=0, le=50)
-    aircraft_dirs: tuple[str, ...] = ()
+    turbulence_severity: Annotated[int, In(0, 7)] = 3
+    turbulence_wind_20ft_mps: Annotated[float, In(0.0, 50.0, "m/s")] = 7.5
+    aircraft_dirs: tuple[Annotated[str, Text(1, 4096)], ...] = ()
 
 
 class OutputSection(_Section):
     """[output]: sampling of timeseries.csv and whether figures are drawn."""
 
-    sample_dt_s: float = Field(default=0.05, gt=0)
-    figures: bool = True
+    sample_dt_s: Annotated[float, In(1e-4, 60.0, "s")] = 0.05
+    figures: Flag = True
 
 
 class Scenario(_Section):
@@ -363,6 +382,8 @@ class Scenario(_Section):
         from planner.plan import PlannerConfig
 
         pl, lead = self.planner, self.leader
+        if pl.goal_m is None:
+            raise ValueError("planner.goal_m is required to plan; set e.g. goal_m = [2000.0, 100.0, 2000.0]")
         return PlannerConfig(
             start_m=lead.position_m,
             goal_m=pl.goal_m,
@@ -412,6 +433,21 @@ class Scenario(_Section):
             prev = new
         return worst
 
+    def run_cost(self, duration_s: float | None = None) -> RunCost:
+        """Estimated steps, memory and wall time of this run.
+
+        A planned run without duration_s gets a lower bound from the straight line to the goal, unless
+        ``duration_s`` gives the plan's duration.
+        """
+        s, lead = self.scenario, self.leader
+        dur, lower = duration_s or s.duration_s, False
+        if dur is None:
+            goal = self.planner.goal_m or lead.position_m
+            dur, lower = max(math.dist(lead.position_m, goal) / lead.speed_mps, s.dt_s), True
+        return run_cost(
+            dur, s.dt_s, self.n_followers + 1, model=s.model, physics_hz=self.jsbsim.physics_hz, lower_bound=lower
+        )
+
     def p_min_per_s(self) -> float:
         """Smallest p meeting the settling time T_s for the worst initial error of the schedule."""
         pp = self.controller.ppfc
@@ -456,6 +492,11 @@ class Scenario(_Section):
                 raise ValueError(f"schedule[{k}].t_s = {entry.t_s:g}: entries must be in time order")
             last = entry.t_s
         if self.leader.path == "plan":
+            if self.planner.goal_m is None:
+                raise ValueError(
+                    "planner.goal_m is required when leader.path = 'plan' (there is no default goal); "
+                    "add [planner] goal_m = [x, y, z] in metres, e.g. [2000.0, 100.0, 2000.0]"
+                )
             for key in ("wide_formation", "narrow_formation"):
                 val = getattr(self.planner, key)
                 if val not in tables:
@@ -487,6 +528,12 @@ class Scenario(_Section):
             raise ValueError(
                 f"output.sample_dt_s = {self.output.sample_dt_s:g} must be a whole multiple of "
                 f"scenario.dt_s = {dt:g}; e.g. {dt * max(1, round(ratio)):g}"
+            )
+        too_costly = self.run_cost().problem()
+        if too_costly is not None:
+            dur = self.scenario.duration_s
+            raise ValueError(
+                f"scenario (dt_s = {dt:g} s, duration_s = {'the plan' if dur is None else f'{dur:g} s'}): {too_costly}"
             )
         pp = self.controller.ppfc
         if pp.l_down > pp.l_up:

@@ -73,7 +73,7 @@ def test_wrong_types(raw):
 
 def test_non_positive_speed_and_dt(raw):
     m = bad(raw, "leader", "speed_mps", 0.0)
-    assert "leader.speed_mps" in m and "greater than 0" in m
+    assert "leader.speed_mps = 0.0" in m and "[10, 150] m/s" in m
     assert "scenario.dt_s" in bad(raw, "scenario", "dt_s", -0.01)
 
 
