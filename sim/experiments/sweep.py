@@ -10,10 +10,10 @@ import itertools
 import os
 import tomllib
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
+from sim.experiments.pool import worker_pool
 from sim.scenario import Scenario, ScenarioError, with_overrides
 
 #: summary.json fields copied into sweep.csv, in this order.
@@ -119,7 +119,7 @@ def run_sweep(
             if bar is not None:
                 bar.update()
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        with worker_pool(jobs) as pool:  # workers die with this process, and on Ctrl-C / SIGTERM
             for rec in pool.map(_run_case, work):
                 out.append(rec)
                 if bar is not None:

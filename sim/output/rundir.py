@@ -1,72 +1,31 @@
 """Run directories: summary.json, timeseries.csv/.npz, the resolved scenario and figures, written atomically.
 
-Everything is written into a hidden sibling directory first and renamed into place at the end, so a run that
-fails part-way never leaves a directory that looks complete.
+Written through :func:`sim.output.atomic.atomic_dir`: into a hidden sibling first, then moved into place, so a
+run that fails part-way never leaves a directory that looks complete, and a re-run replaces only the files
+formflight wrote (the marker's manifest), never a user's own files in the directory.
 """
 
 from __future__ import annotations
 
 import csv
 import json
-import os
-import shutil
 import subprocess
-import tempfile
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+# re-exported: they lived here before sim.output.atomic
+from sim.output.atomic import MARKER as MARKER
+from sim.output.atomic import OutputError as OutputError
+from sim.output.atomic import atomic_dir as atomic_dir
+from sim.output.atomic import check_out_dir as check_out_dir
 from sim.results import SCENARIO_JSON, SimResult
 from sim.state import STATE_COLUMNS
 
 SUMMARY_JSON = "summary.json"
 TIMESERIES_CSV = "timeseries.csv"
 MANIFEST_JSON = "manifest.json"
-#: A directory holding this file is a formflight output and may be replaced by a new run.
-MARKER = ".formflight"
-
-
-class OutputError(RuntimeError):
-    """The output directory cannot be used (exists with foreign content, not writable)."""
-
-
-def check_out_dir(out_dir: Path) -> None:
-    """Refuse directories that exist with content not written by formflight (before any work is done)."""
-    out_dir = Path(out_dir)
-    if out_dir.exists():
-        if not out_dir.is_dir():
-            raise OutputError(f"--out {out_dir}: exists and is not a directory; choose another path")
-        if any(out_dir.iterdir()) and not (out_dir / MARKER).exists():
-            raise OutputError(
-                f"--out {out_dir}: exists and holds files formflight did not write; choose an empty or new directory"
-            )
-    parent = out_dir.resolve().parent
-    if parent.exists() and not os.access(parent, os.W_OK):
-        raise OutputError(f"--out {out_dir}: cannot write in {parent}; choose a writable location")
-
-
-def atomic_dir(out_dir: Path, fill: Callable[[Path], None]) -> Path:
-    """Call ``fill(tmp)`` on a fresh sibling temp dir, then move it to ``out_dir`` (replacing an old run)."""
-    out_dir = Path(out_dir)
-    check_out_dir(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial-", dir=out_dir.parent))
-    try:
-        fill(tmp)
-        (tmp / MARKER).write_text("formflight output directory\n")
-        if out_dir.exists():
-            old = out_dir.with_name(f".{out_dir.name}.old-{os.getpid()}")
-            out_dir.rename(old)
-            tmp.rename(out_dir)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            tmp.rename(out_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return out_dir
 
 
 def git_sha() -> str | None:
