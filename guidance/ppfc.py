@@ -8,6 +8,7 @@ The dynamic-surface baseline (DSFC, R23) shares the filter and the control law; 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -27,7 +28,13 @@ class PpfcParams:
 
     k2 is applied as the optional nonlinear damping -k2 R eps; the reconstruction found it has no effect.
     cross_term adds the backstepping term -R eps to u (default off to match the paper's 6.65 s).
-    funnel_reset re-opens a channel's envelope at its current error when it is violated (2.2 b).
+    funnel_reset re-opens a channel's envelope at its current error, with the same decay p, when the error
+    leaves it (2.2 b). On by default: an error pushed out by saturation or autopilot lag otherwise stays
+    outside a funnel that keeps shrinking, and the follower limit-cycles (on both models).
+    barrier_limit_mps bounds the barrier terms k1 R^-1 eps + k2 R eps of X2c per channel. The log barrier
+    grows without bound at the envelope edge (outside it lambda is clamped 1e-9 inside, which made these terms
+    1e5-1e9 m/s and every command a saturated bang-bang); clipped, the controller pushes the error back at
+    most this fast, continuously across the edge. 5 m/s lies above what the built-in scenarios use (<= 4.5).
     """
 
     funnel: FunnelParams = field(default_factory=FunnelParams)
@@ -36,13 +43,16 @@ class PpfcParams:
     k3_per_s: float = 3.0
     tau2_s: float = 0.1
     cross_term: bool = False
-    funnel_reset: bool = False
+    funnel_reset: bool = True
+    barrier_limit_mps: float = 5.0
 
     def __post_init__(self) -> None:
         if self.k1 <= 0 or self.k3_per_s <= 0 or self.k2 < 0:
             raise ValueError("PPFC gains need k1 > 0, k3_per_s > 0, k2 >= 0")
         if self.tau2_s <= 0:
             raise ValueError(f"tau2_s={self.tau2_s} must be > 0")
+        if not 0 < self.barrier_limit_mps < math.inf:
+            raise ValueError(f"barrier_limit_mps={self.barrier_limit_mps} must be finite and > 0")
 
 
 @dataclass(frozen=True, slots=True)
@@ -135,8 +145,15 @@ class PpfcController(_Cascade):
             varpi, varpi_dot = funnel.varpi(t_s)
             eps, r, _ = transform(e1, varpi, funnel)
         p = self.params
-        x2c = -rel.f1_mps + (varpi_dot / varpi) * e1 - p.k1 * eps / r - p.k2 * r * eps
-        cross = r * eps if p.cross_term else None
+        lim = p.barrier_limit_mps
+        follow = -rel.f1_mps + (varpi_dot / varpi) * e1
+        barrier_1, barrier_2 = p.k1 * eps / r, p.k2 * r * eps
+        x2c = follow - barrier_1 - barrier_2  # (this order keeps the unclipped values bit-identical)
+        over = np.abs(barrier_1 + barrier_2) > lim
+        if over.any():
+            x2c = np.where(over, follow - np.copysign(lim, eps), x2c)
+        # the cross term R eps [m/s^2] is bounded like the barrier: at most what k3 makes of lim
+        cross = np.clip(r * eps, -lim * p.k3_per_s, lim * p.k3_per_s) if p.cross_term else None
         return ControlOutput(self._finish(x2c, dt_s, rel, cross), e1, clamped, varpi)
 
 

@@ -157,7 +157,8 @@ class PpfcSection(_Section):
     ts_s: Annotated[float, In(0.0, 3600.0, "s", lo_open=True)] = 10.0
     p_bound: Literal["paper", "natural"] = "paper"
     cross_term: Flag = False
-    funnel_reset: Flag = False
+    funnel_reset: Flag = _PPFC.funnel_reset
+    barrier_limit_mps: Annotated[float, In(0.0, 1000.0, "m/s", lo_open=True)] = _PPFC.barrier_limit_mps
 
     def funnel_params(self) -> FunnelParams:
         """Envelope parameters for the guidance core."""
@@ -168,7 +169,8 @@ class PpfcSection(_Section):
     def params(self) -> PpfcParams:
         """PPFC parameters for the guidance core."""
         return PpfcParams(
-            self.funnel_params(), self.k1, self.k2, self.k3_per_s, self.tau2_s, self.cross_term, self.funnel_reset
+            self.funnel_params(), self.k1, self.k2, self.k3_per_s, self.tau2_s, self.cross_term, self.funnel_reset,
+            self.barrier_limit_mps,
         )
 
 

@@ -69,8 +69,8 @@ def test_ppfc_paper_case_inside_envelope_and_forms_in_time(start, target):
 
 
 def test_ppfc_reading_a_violates_for_climbing_follower():
-    """Reconstruction 2.3: under reading A, follower 6 (must climb 20 m) leaves its funnel."""
-    t, e, (lo, up), _ = fly(PpfcController(PpfcParams()), [(-90, -20, 0)], [(-90, 0, 0)],
+    """Reconstruction 2.3: under reading A, follower 6 (must climb 20 m) leaves its funnel (paper PPFC, no reset)."""
+    t, e, (lo, up), _ = fly(PpfcController(PpfcParams(funnel_reset=False)), [(-90, -20, 0)], [(-90, 0, 0)],
                            limits=OverloadLimits(saturation="total"))
     assert np.any(e < lo - 1e-6) or np.any(e > up + 1e-6)
 
@@ -104,10 +104,11 @@ def test_funnel_reset_option_reopens_violated_channels():
 
 def test_cross_term_keeps_longitudinal_20m_error_inside_envelope():
     """Reconstruction 12: e_x0 = 20 m marginally violates the funnel; the cross term -R eps fixes it (6.23 s)."""
-    t, e, (lo, up), _ = fly(PpfcController(PpfcParams()), [(-40, 0, 0)], [(-60, 0, 0)], duration_s=15)
+    no_reset = PpfcParams(funnel_reset=False)  # the paper's PPFC: its own funnel is the prescribed one
+    t, e, (lo, up), _ = fly(PpfcController(no_reset), [(-40, 0, 0)], [(-60, 0, 0)], duration_s=15)
     plain_violation = float(np.max(np.maximum(e - up, lo - e)))
-    t, e, (lo, up), _ = fly(PpfcController(PpfcParams(cross_term=True)), [(-40, 0, 0)], [(-60, 0, 0)],
-                            duration_s=15)
+    t, e, (lo, up), _ = fly(PpfcController(PpfcParams(cross_term=True, funnel_reset=False)), [(-40, 0, 0)],
+                            [(-60, 0, 0)], duration_s=15)
     assert np.all(e >= lo - 1e-9) and np.all(e <= up + 1e-9)
     assert plain_violation > 0.0
     assert 5.5 <= settle(t, e) <= 7.5
