@@ -15,6 +15,7 @@ from typing import Any
 
 import click
 
+from sim.cli.common import ERROR_PREFIX, fail
 from sim.frames import GeoOrigin
 from sim.mavlink import (
     PROFILES,
@@ -28,6 +29,7 @@ from sim.mavlink import (
     key_from_passphrase,
     load_signing_key,
 )
+from sim.mavlink.config import DEFAULT_PROFILE
 from sim.mavlink.stream import FormationStreamer
 
 _PROFILE_HELP = (
@@ -37,8 +39,7 @@ _PROFILE_HELP = (
 
 
 def _fail(msg: str, code: int = 2) -> None:
-    click.echo(f"error: {msg}", err=True)
-    sys.exit(code)
+    fail(msg, code)
 
 
 def _config_options(f: Callable[..., Any]) -> Callable[..., Any]:
@@ -47,7 +48,7 @@ def _config_options(f: Callable[..., Any]) -> Callable[..., Any]:
         click.option(
             "--profile",
             type=click.Choice(PROFILES),
-            default="ardupilot",
+            default=DEFAULT_PROFILE,
             show_default=True,
             help=f"message set ({_PROFILE_HELP})",
         ),
@@ -78,16 +79,48 @@ def _config_options(f: Callable[..., Any]) -> Callable[..., Any]:
             default=None,
             help="LAT,LON,ALT of the paper-frame origin (default: the run's scenario [origin])",
         ),
-        click.option("--bank-max-deg", type=float, default=45.0, show_default=True),
-        click.option("--pitch-min-deg", type=float, default=-25.0, show_default=True),
-        click.option("--pitch-max-deg", type=float, default=20.0, show_default=True),
-        click.option("--thrust-min", type=float, default=0.0, show_default=True),
-        click.option("--thrust-max", type=float, default=1.0, show_default=True),
         click.option(
-            "--speed-min", "speed_min_mps", type=float, default=20.0, show_default=True, help="[m/s]"
+            "--bank-max-deg",
+            type=float,
+            default=45.0,
+            show_default=True,
+            help="clamp |roll| setpoints to this [deg] (ArduPlane ROLL_LIMIT_DEG)",
         ),
         click.option(
-            "--speed-max", "speed_max_mps", type=float, default=60.0, show_default=True, help="[m/s]"
+            "--pitch-min-deg",
+            type=float,
+            default=-25.0,
+            show_default=True,
+            help="clamp pitch setpoints from below [deg] (ArduPlane PTCH_LIM_MIN_DEG)",
+        ),
+        click.option(
+            "--pitch-max-deg",
+            type=float,
+            default=20.0,
+            show_default=True,
+            help="clamp pitch setpoints from above [deg] (ArduPlane PTCH_LIM_MAX_DEG)",
+        ),
+        click.option(
+            "--thrust-min", type=float, default=0.0, show_default=True, help="lowest thrust sent (0..1)"
+        ),
+        click.option(
+            "--thrust-max", type=float, default=1.0, show_default=True, help="highest thrust sent (0..1)"
+        ),
+        click.option(
+            "--speed-min",
+            "speed_min_mps",
+            type=float,
+            default=20.0,
+            show_default=True,
+            help="lowest airspeed sent [m/s]; keep it inside the vehicle's AIRSPEED_MIN..MAX",
+        ),
+        click.option(
+            "--speed-max",
+            "speed_max_mps",
+            type=float,
+            default=60.0,
+            show_default=True,
+            help="highest airspeed sent [m/s]; keep it inside the vehicle's AIRSPEED_MIN..MAX",
         ),
         click.option(
             "--thrust-cruise",
@@ -122,14 +155,15 @@ def _config_options(f: Callable[..., Any]) -> Callable[..., Any]:
             "--signing-key",
             type=click.Path(dir_okay=False, path_type=Path),
             default=None,
-            help="sign with MAVLink 2 using this 32-byte key file (raw or 64 hex chars)",
+            help="sign with MAVLink 2 using this 32-byte key file (raw or 64 hex chars); incoming packets "
+            "must then be signed with it too",
         ),
         click.option(
             "--passphrase",
             default=None,
             envvar="FORMFLIGHT_MAVLINK_PASSPHRASE",
             help="sign with sha256(passphrase), as MAVProxy's 'signing setup' (env "
-            "FORMFLIGHT_MAVLINK_PASSPHRASE)",
+            "FORMFLIGHT_MAVLINK_PASSPHRASE); incoming packets must then be signed with it too",
         ),
     ]
     for o in reversed(opts):
@@ -312,7 +346,11 @@ def _run_scenario_source(path: Path) -> tuple[Any, GeoOrigin]:
     "once per UAV",
 )
 @click.option("--speed", type=float, default=1.0, show_default=True, help="replay speed (x real time)")
-@click.option("--wait-heartbeat", is_flag=True, help="wait for every vehicle's autopilot HEARTBEAT first")
+@click.option(
+    "--wait-heartbeat",
+    is_flag=True,
+    help="wait for every vehicle's autopilot HEARTBEAT (its sysid; signed when signing) before streaming",
+)
 @click.option(
     "--timeout",
     "timeout_s",
@@ -368,7 +406,7 @@ def stream_cmd(
     where = ", ".join(endpoints)
     if not wait_heartbeat and any(e.strip().lower().startswith(("udpin:", "udp:")) for e in endpoints):
         click.echo(
-            "note: udpin endpoints send nothing until the vehicle (or MAVProxy) has sent a packet; "
+            "note: udpin endpoints send nothing until the vehicle has sent its autopilot HEARTBEAT; "
             "add --wait-heartbeat to start only once it has",
             err=True,
         )
@@ -404,12 +442,11 @@ def stream_cmd(
         streamer.close()
         r = streamer.report
         click.echo(
-            f"error: stream stopped at t = {r.sim_s:.2f} s: {exc}; links closed; {r.summary()}", err=True
+            f"{ERROR_PREFIX}stream stopped at t = {r.sim_s:.2f} s: {exc}; links closed; {r.summary()}", err=True
         )
         sys.exit(1)
     streamer.close()
-    click.echo(f"stream finished: {rep.summary()}")
-    click.echo(_clamp_line(rep.clamp_counts, rep.clamped_messages))
+    click.echo(f"stream finished: {rep.summary()}")  # the summary holds the clamp counts (printed once)
 
 
 #: the group sim/cli.py registers (``main.add_command(sim.cli.mavlink.mavlink)``)

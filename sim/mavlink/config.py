@@ -12,6 +12,9 @@ from dataclasses import dataclass, field
 #: Profiles: what the stream is shaped for (see :data:`PROFILE_DOC` and the README section "MAVLink").
 PROFILES = ("ardupilot", "px4", "px4-attitude", "raw")
 
+#: The one default profile of every command (``mavlink export``, ``mavlink stream``, ``run --mavlink``).
+DEFAULT_PROFILE = "ardupilot"
+
 #: One line per profile: the messages and what the receiving autopilot does with them.
 PROFILE_DOC = {
     "ardupilot": "ArduPlane GUIDED: SET_ATTITUDE_TARGET (type_mask 7: roll/pitch quaternion + thrust) at "
@@ -132,6 +135,33 @@ class AttitudeMapping:
             )
 
 
+@dataclass(frozen=True, slots=True)
+class RxLimits:
+    """Bounds on the work incoming bytes may cost per stream tick, so hostile traffic cannot starve the stream.
+
+    max_datagram_bytes : larger UDP datagrams are dropped unparsed (a MAVLink 2 frame is at most 280 B; a
+        vehicle may pack a few frames into one datagram).
+    parse_budget_bytes : bytes parsed per tick over all links (pymavlink costs up to ~1 us per crafted byte,
+        so 4096 B bound the parse to a few ms); datagrams or stream bytes beyond it are dropped and counted.
+    max_chunks_per_tick : datagrams (or TCP/serial reads) taken from each link per tick; the kernel buffer
+        holds the rest.
+    """
+
+    max_datagram_bytes: int = 2048
+    parse_budget_bytes: int = 4096
+    max_chunks_per_tick: int = 256
+
+    def __post_init__(self) -> None:
+        for name, lo, hi in (
+            ("max_datagram_bytes", 280, 65535),
+            ("parse_budget_bytes", 280, 1 << 20),
+            ("max_chunks_per_tick", 1, 1 << 16),
+        ):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi):
+                raise _bad(f"RxLimits.{name}", v, f"must be an integer in [{lo}, {hi}]", "keep the default")
+
+
 def _check_id(name: str, v: int, lo: int) -> None:
     if not (isinstance(v, int) and lo <= v <= 255):
         raise _bad(name, v, f"must be an integer in [{lo}, 255]", "pick a MAVLink id")
@@ -158,9 +188,10 @@ class MavlinkConfig:
     alt_rate_mps, speed_accel_mps2 : param3 of GUIDED_CHANGE_ALTITUDE / _SPEED (0 = the autopilot's maximum).
     link_id : MAVLink 2 signing link id.
     envelope, mapping : see :class:`Envelope`, :class:`AttitudeMapping`.
+    rx : bounds on the parsing of incoming bytes (:class:`RxLimits`).
     """
 
-    profile: str = "ardupilot"
+    profile: str = DEFAULT_PROFILE
     rate_hz: float | None = None
     heartbeat_hz: float = 1.0
     slow_rate_hz: float = 1.0
@@ -177,6 +208,7 @@ class MavlinkConfig:
     link_id: int = 0
     envelope: Envelope = field(default_factory=Envelope)
     mapping: AttitudeMapping = field(default_factory=AttitudeMapping)
+    rx: RxLimits = field(default_factory=RxLimits)
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:

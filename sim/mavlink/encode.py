@@ -274,13 +274,70 @@ def new_parser() -> object:
 
 
 def parse_bytes(parser: object, data: bytes) -> tuple[list[object], int]:
-    """Parse a chunk of incoming bytes: (messages, number of bad or unparsable chunks)."""
+    """Parse a chunk of incoming bytes: (messages, number of bad or unparsable packets).
+
+    Only messages of a known type with a correct CRC count as messages: ``BAD_DATA`` (bad prefix, CRC or
+    length) and ``MAVLink_unknown`` (an id outside the dialect, which is what garbage often decodes to)
+    are bad.
+    """
     try:
         msgs = parser.parse_buffer(data) or []  # type: ignore[attr-defined]
     except Exception:  # noqa: BLE001 - hostile input must never stop a stream
         return [], 1
-    good = [m for m in msgs if m.get_type() != "BAD_DATA"]
+    good = [m for m in msgs if m.get_type() != "BAD_DATA" and not isinstance(m, mavlink.MAVLink_unknown)]
     return good, len(msgs) - len(good)
+
+
+#: MAVLink 2 signing: a new stream's first timestamp may lag the local clock by at most 1 minute (10 us units).
+NEW_STREAM_MAX_LAG = 6_000_000
+
+
+class InboundSigning:
+    """Checks incoming MAVLink 2 signatures and their replay rules (the MAVLink signing specification).
+
+    A message is accepted only if it is signed, its 48-bit signature equals sha256(key + frame)[:6], and
+    its timestamp is newer than the last accepted one of its (link id, sysid, compid) stream; a stream's
+    first timestamp may lag the local timestamp (the newest one seen, at least the wall clock) by at most
+    one minute. The state changes only on an accepted message, so a forged frame cannot poison the replay
+    window (pymavlink records the timestamp before it checks the signature).
+    """
+
+    __slots__ = ("key", "timestamp", "streams", "unsigned", "bad_signature", "replayed", "accepted")
+
+    def __init__(self, key: bytes, now_unix_s: float | None = None) -> None:
+        if len(key) != 32:
+            raise SigningKeyError(f"signing key has {len(key)} bytes; expected 32")
+        self.key = key
+        self.timestamp = signing_timestamp(time.time() if now_unix_s is None else now_unix_s)
+        self.streams: dict[tuple[int, int, int], int] = {}
+        self.unsigned = self.bad_signature = self.replayed = self.accepted = 0
+
+    def accept(self, msg: Any) -> bool:
+        """Whether ``msg`` (a parsed pymavlink message) is correctly signed and fresh; counts the reason."""
+        buf = bytes(getattr(msg, "_msgbuf", b""))
+        header = getattr(msg, "_header", None)
+        if (
+            len(buf) < 12 + 13
+            or buf[0] != mavlink.PROTOCOL_MARKER_V2
+            or header is None
+            or not header.incompat_flags & mavlink.MAVLINK_IFLAG_SIGNED
+        ):
+            self.unsigned += 1
+            return False
+        if hashlib.sha256(self.key + buf[:-6]).digest()[:6] != buf[-6:]:
+            self.bad_signature += 1
+            return False
+        link_id = buf[-13]
+        ts = int.from_bytes(buf[-12:-6], "little")
+        stream = (link_id, int(header.srcSystem), int(header.srcComponent))
+        last = self.streams.get(stream)
+        if (last is not None and ts <= last) or (last is None and ts + NEW_STREAM_MAX_LAG < self.timestamp):
+            self.replayed += 1
+            return False
+        self.streams[stream] = ts
+        self.timestamp = max(self.timestamp, ts)
+        self.accepted += 1
+        return True
 
 
 def is_vehicle_heartbeat(msg: Any, sysid: int) -> bool:

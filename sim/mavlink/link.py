@@ -11,7 +11,7 @@ import ipaddress
 import os
 import socket
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 SERIAL_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 921600, 1000000, 1500000)
 
@@ -33,15 +33,33 @@ class Endpoint:
 
     @property
     def is_loopback(self) -> bool:
-        """True only for sockets on 127.0.0.0/8, ::1 or ``localhost`` (serial reaches real hardware)."""
+        """True when the host resolves only to loopback addresses (serial always reaches real hardware).
+
+        Classified by address, not by spelling: ``localhost``, ``LOCALHOST``, ``127.1``, ``0x7f000001`` and
+        ``[::ffff:127.0.0.1]`` are loopback because getaddrinfo resolves them to 127.0.0.0/8, ::1 or an
+        IPv4-mapped 127.x address; a name that does not resolve is not known to be loopback.
+        """
         if self.kind == "serial":
             return False
-        if self.host == "localhost":
-            return True
         try:
-            return ipaddress.ip_address(self.host).is_loopback
-        except ValueError:
-            return False  # other host names are not resolved: they may point anywhere
+            return all(is_loopback_address(a) for a in resolve_addresses(self.host, self.port))
+        except OSError:
+            return False
+
+
+def is_loopback_address(address: str) -> bool:
+    """Whether a numeric IP address (as getaddrinfo returns it) is loopback, IPv4-mapped IPv6 included."""
+    ip = ipaddress.ip_address(address.split("%", 1)[0])
+    if isinstance(ip, ipaddress.IPv6Address) and ip.ipv4_mapped is not None:
+        ip = ip.ipv4_mapped
+    return ip.is_loopback
+
+
+def resolve_addresses(host: str, port: int) -> list[str]:
+    """Every numeric address ``host`` resolves to (raises OSError / socket.gaierror when it does not)."""
+    if not host:
+        raise socket.gaierror(socket.EAI_NONAME, "empty host")
+    return [str(info[4][0]) for info in socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)]
 
 
 def _host_port(text: str, rest: str) -> tuple[str, int]:
@@ -63,7 +81,7 @@ def _host_port(text: str, rest: str) -> tuple[str, int]:
 
 
 def parse_endpoint(text: str) -> Endpoint:
-    """Parse ``udpout:H:P`` (send to H:P), ``udpin:H:P`` / ``udp:H:P`` (listen on H:P, reply to the sender),
+    """Parse ``udpout:H:P`` (send to H:P), ``udpin:H:P`` / ``udp:H:P`` (listen on H:P, reply to the proven vehicle),
     ``tcp:H:P`` (connect), or a serial device ``/dev/ttyUSB0[:BAUD|,BAUD]`` / ``serial:/dev/ttyACM0:57600``.
     """
     t = text.strip()
@@ -90,21 +108,33 @@ def parse_endpoint(text: str) -> Endpoint:
 
 
 def check_allowed(ep: Endpoint, allow_remote: bool) -> None:
-    """Refuse endpoints that can reach another machine or real hardware unless ``allow_remote``."""
-    if ep.is_loopback or allow_remote:
+    """Refuse endpoints that can reach another machine or real hardware unless ``allow_remote``.
+
+    A socket host is allowed when every address it resolves to is loopback (:attr:`Endpoint.is_loopback`).
+    """
+    if allow_remote or ep.is_loopback:
         return
-    what = (
-        f"serial port {ep.device} reaches real hardware"
-        if ep.kind == "serial"
-        else (
-            f"host {ep.host} is not loopback"
-            + (" (0.0.0.0 listens on every interface)" if ep.host == "0.0.0.0" else "")
-        )
-    )
+    if ep.kind == "serial":
+        what = f"serial port {ep.device} reaches real hardware"
+    else:
+        try:
+            addrs = sorted(set(resolve_addresses(ep.host, ep.port)))
+        except OSError:
+            addrs = []
+        if not addrs:
+            what = f"host '{ep.host}' does not resolve here, so it is not known to be loopback"
+        else:
+            what = f"host '{ep.host}' resolves to {', '.join(addrs)}, which is not only loopback" + (
+                " (0.0.0.0 listens on every interface)" if "0.0.0.0" in addrs or "::" in addrs else ""
+            )
     raise LinkError(
         f"endpoint '{ep.text}' refused: {what}; pass --allow-remote to stream to other machines or "
         "real vehicles"
     )
+
+
+#: A socket address as the socket module gives it: (host, port) or (host, port, flowinfo, scope_id).
+SockAddr = tuple[Any, ...]
 
 
 class Link(Protocol):
@@ -115,12 +145,15 @@ class Link(Protocol):
     #: True when each read chunk is one datagram (parse it on its own: a bad datagram cannot eat the next one)
     datagram: bool
 
-    def write(self, packets: list[bytes]) -> None:
-        """Send packets (one datagram each on UDP); raises LinkError when the link has failed."""
+    def write(self, packets: list[bytes], dest: SockAddr | None = None) -> None:
+        """Send packets (one datagram each on UDP); raises LinkError when the link has failed.
+
+        ``dest`` is the proven vehicle address for a ``udpin`` link (ignored by the others).
+        """
         ...
 
-    def read(self) -> list[bytes]:
-        """Whatever has arrived (possibly nothing), as chunks; never blocks."""
+    def read(self, max_chunks: int) -> list[tuple[bytes, SockAddr | None]]:
+        """At most ``max_chunks`` of whatever has arrived, with the sender's address (None on TCP/serial)."""
         ...
 
     def close(self) -> None:
@@ -128,7 +161,8 @@ class Link(Protocol):
         ...
 
 
-def _resolve(ep: Endpoint, kind: int) -> tuple[int, tuple[object, ...]]:
+def _resolve(ep: Endpoint, kind: int, allow_remote: bool) -> tuple[int, SockAddr]:
+    """Resolve once and check that very address (no second lookup between check and use)."""
     try:
         infos = socket.getaddrinfo(ep.host, ep.port, type=kind)
     except socket.gaierror as exc:
@@ -137,7 +171,30 @@ def _resolve(ep: Endpoint, kind: int) -> tuple[int, tuple[object, ...]]:
             "check the name or use an IP address"
         ) from None
     fam, _, _, _, addr = infos[0]
-    return fam, addr
+    if not allow_remote and not is_loopback_address(str(addr[0])):
+        raise LinkError(
+            f"endpoint '{ep.text}' refused: host '{ep.host}' resolves to {addr[0]}, which is not loopback; "
+            "pass --allow-remote to stream to other machines or real vehicles"
+        )
+    return fam, tuple(addr)
+
+
+def same_address(a: SockAddr | None, b: SockAddr | None) -> bool:
+    """Whether two socket addresses name the same host and port (flowinfo and scope ignored)."""
+    return a is not None and b is not None and tuple(a[:2]) == tuple(b[:2])
+
+
+def _recv_datagrams(sock: socket.socket, max_chunks: int) -> list[tuple[bytes, SockAddr | None]]:
+    chunks: list[tuple[bytes, SockAddr | None]] = []
+    for _ in range(max_chunks):
+        try:
+            data, addr = sock.recvfrom(65536)  # the whole datagram, so an oversized one is consumed too
+        except (BlockingIOError, InterruptedError):
+            break
+        except OSError:
+            break  # ICMP errors surface here on some systems; nothing to read
+        chunks.append((data, tuple(addr)))
+    return chunks
 
 
 class UdpOutLink:
@@ -145,57 +202,51 @@ class UdpOutLink:
 
     datagram = True
 
-    def __init__(self, ep: Endpoint) -> None:
+    def __init__(self, ep: Endpoint, allow_remote: bool = False) -> None:
         self.endpoint = ep
         self.dropped = 0
-        fam, self.addr = _resolve(ep, socket.SOCK_DGRAM)
+        fam, self.addr = _resolve(ep, socket.SOCK_DGRAM, allow_remote)
         self.sock = socket.socket(fam, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         # on loopback, bind to loopback too: the reply port is then unreachable from the network
-        if ep.is_loopback:
+        if is_loopback_address(str(self.addr[0])):
             self.sock.bind((str(self.addr[0]), 0))
 
-    def write(self, packets: list[bytes]) -> None:
+    def write(self, packets: list[bytes], dest: SockAddr | None = None) -> None:
         for buf in packets:
             try:
                 self.sock.sendto(buf, self.addr)
             except BlockingIOError:
                 self.dropped += 1
             except ConnectionRefusedError:
-                self.dropped += (
-                    1  # ICMP port unreachable from an earlier datagram: the receiver may start later
-                )
+                self.dropped += 1  # ICMP port unreachable from an earlier datagram: the receiver may start later
             except OSError as exc:
                 raise LinkError(
                     f"endpoint '{self.endpoint.text}': send failed ({exc.strerror}); "
                     "is the network/host reachable?"
                 ) from None
 
-    def read(self) -> list[bytes]:
-        chunks = []
-        for _ in range(64):
-            try:
-                data, _addr = self.sock.recvfrom(65536)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                break  # ICMP errors surface here on some systems; nothing to read
-            chunks.append(data)
-        return chunks
+    def read(self, max_chunks: int) -> list[tuple[bytes, SockAddr | None]]:
+        return _recv_datagrams(self.sock, max_chunks)
 
     def close(self) -> None:
         self.sock.close()
 
 
 class UdpInLink:
-    """Listens on HOST:PORT; sends to whoever sent the last datagram (as MAVProxy's udpin master does)."""
+    """Listens on HOST:PORT; sends only to the addresses of vehicles that proved themselves.
+
+    Unlike MAVProxy's ``udpin`` master (which answers whoever spoke last), the streamer calls
+    :meth:`accept_peer` once a vehicle's valid HEARTBEAT arrived from an address; :meth:`write` sends nowhere
+    else, so a stray datagram cannot redirect the stream.
+    """
 
     datagram = True
 
-    def __init__(self, ep: Endpoint) -> None:
+    def __init__(self, ep: Endpoint, allow_remote: bool = False) -> None:
         self.endpoint = ep
         self.dropped = 0
-        fam, addr = _resolve(ep, socket.SOCK_DGRAM)
+        fam, addr = _resolve(ep, socket.SOCK_DGRAM, allow_remote)
         self.sock = socket.socket(fam, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
@@ -206,34 +257,29 @@ class UdpInLink:
                 f"endpoint '{ep.text}': cannot listen ({exc.strerror}); is the port in use?"
             ) from None
         self.sock.setblocking(False)
-        self.peer: tuple[object, ...] | None = None
+        self.peers: list[SockAddr] = []
 
-    def write(self, packets: list[bytes]) -> None:
-        if self.peer is None:
-            self.dropped += len(packets)  # nobody has spoken yet: no address to answer
+    def accept_peer(self, addr: SockAddr) -> None:
+        """Allow sending to ``addr`` (a vehicle that proved itself there)."""
+        if not any(same_address(addr, p) for p in self.peers):
+            self.peers.append(tuple(addr))
+
+    def write(self, packets: list[bytes], dest: SockAddr | None = None) -> None:
+        if dest is None or not any(same_address(dest, p) for p in self.peers):
+            self.dropped += len(packets)  # no proven vehicle at that address: send nothing
             return
         for buf in packets:
             try:
-                self.sock.sendto(buf, self.peer)
+                self.sock.sendto(buf, dest)
             except (BlockingIOError, ConnectionRefusedError):
                 self.dropped += 1
             except OSError as exc:
                 raise LinkError(
-                    f"endpoint '{self.endpoint.text}': send to {self.peer} failed ({exc.strerror})"
+                    f"endpoint '{self.endpoint.text}': send to {dest} failed ({exc.strerror})"
                 ) from None
 
-    def read(self) -> list[bytes]:
-        chunks = []
-        for _ in range(64):
-            try:
-                data, addr = self.sock.recvfrom(65536)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                break
-            self.peer = addr
-            chunks.append(data)
-        return chunks
+    def read(self, max_chunks: int) -> list[tuple[bytes, SockAddr | None]]:
+        return _recv_datagrams(self.sock, max_chunks)
 
     def close(self) -> None:
         self.sock.close()
@@ -244,11 +290,12 @@ class TcpLink:
 
     datagram = False
 
-    def __init__(self, ep: Endpoint, timeout_s: float = 5.0) -> None:
+    def __init__(self, ep: Endpoint, timeout_s: float = 5.0, allow_remote: bool = False) -> None:
         self.endpoint = ep
         self.dropped = 0
+        _, addr = _resolve(ep, socket.SOCK_STREAM, allow_remote)
         try:
-            self.sock = socket.create_connection((ep.host, ep.port), timeout=timeout_s)
+            self.sock = socket.create_connection((str(addr[0]), int(addr[1])), timeout=timeout_s)
         except (ConnectionRefusedError, TimeoutError) as exc:
             raise LinkError(
                 f"endpoint '{ep.text}': cannot connect ({exc.__class__.__name__}); is the vehicle or "
@@ -261,7 +308,7 @@ class TcpLink:
         self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.sock.settimeout(timeout_s)
 
-    def write(self, packets: list[bytes]) -> None:
+    def write(self, packets: list[bytes], dest: SockAddr | None = None) -> None:
         try:
             self.sock.sendall(b"".join(packets))
         except OSError as exc:
@@ -269,13 +316,13 @@ class TcpLink:
                 f"endpoint '{self.endpoint.text}': connection lost ({exc.strerror or exc})"
             ) from None
 
-    def read(self) -> list[bytes]:
+    def read(self, max_chunks: int) -> list[tuple[bytes, SockAddr | None]]:
         chunks = []
         self.sock.setblocking(False)
         try:
-            for _ in range(64):
+            for _ in range(max_chunks):
                 try:
-                    data = self.sock.recv(65536)
+                    data = self.sock.recv(4096)
                 except (BlockingIOError, InterruptedError):
                     break
                 except OSError as exc:
@@ -287,7 +334,7 @@ class TcpLink:
                 chunks.append(data)
         finally:
             self.sock.settimeout(5.0)
-        return [b"".join(chunks)] if chunks else []
+        return [(c, None) for c in chunks]
 
     def close(self) -> None:
         try:
@@ -330,7 +377,7 @@ class SerialLink:
                 f"endpoint '{ep.text}': {ep.device} is not a usable serial port ({exc})"
             ) from None
 
-    def write(self, packets: list[bytes]) -> None:
+    def write(self, packets: list[bytes], dest: SockAddr | None = None) -> None:
         data = b"".join(packets)
         try:
             n = os.write(self.fd, data)
@@ -342,14 +389,14 @@ class SerialLink:
         if n < len(data):
             self.dropped += 1  # the radio is saturated: the rest is lost, as on a real link
 
-    def read(self) -> list[bytes]:
+    def read(self, max_chunks: int) -> list[tuple[bytes, SockAddr | None]]:
         try:
-            data = os.read(self.fd, 65536)
+            data = os.read(self.fd, 4096 * max(1, min(max_chunks, 16)))
         except (BlockingIOError, InterruptedError):
             return []
         except OSError as exc:
             raise LinkError(f"endpoint '{self.endpoint.text}': read failed ({exc.strerror})") from None
-        return [data] if data else []
+        return [(data, None)] if data else []
 
     def close(self) -> None:
         try:
@@ -362,9 +409,9 @@ def open_link(ep: Endpoint, *, allow_remote: bool = False, timeout_s: float = 5.
     """Open an endpoint after the loopback check; raises :class:`LinkError` with a one-line reason."""
     check_allowed(ep, allow_remote)
     if ep.kind == "udpout":
-        return UdpOutLink(ep)
+        return UdpOutLink(ep, allow_remote)
     if ep.kind == "udpin":
-        return UdpInLink(ep)
+        return UdpInLink(ep, allow_remote)
     if ep.kind == "tcp":
-        return TcpLink(ep, timeout_s)
+        return TcpLink(ep, timeout_s, allow_remote)
     return SerialLink(ep)

@@ -2,8 +2,10 @@
 
 :class:`FormationStreamer` owns the links and encoders; :meth:`FormationStreamer.stream` paces a resampled run
 at ``speed`` times real time; :class:`MavlinkSink` is the :class:`sim.models.base.SetpointSink` that streams live
-while a simulation runs. Incoming bytes are drained every tick and only parsed (for vehicle heartbeats);
-garbage is counted.
+while a simulation runs. Incoming bytes are drained every tick within a byte budget and only parsed (for
+vehicle heartbeats); a ``udpin`` link sends only to the address a vehicle proved itself from (a valid HEARTBEAT
+of its system id, correctly signed when signing is on). Garbage, foreign senders and what exceeds the budget are
+counted, never acted on.
 """
 
 from __future__ import annotations
@@ -16,9 +18,10 @@ from typing import Any
 import numpy as np
 
 from sim.frames import GeoOrigin
-from sim.mavlink.config import AttitudeMapping, MavlinkConfig
+from sim.mavlink.config import DEFAULT_PROFILE, AttitudeMapping, MavlinkConfig
 from sim.mavlink.convert import Converted, SetpointBatch, convert
 from sim.mavlink.encode import (
+    InboundSigning,
     is_slow_tick,
     is_vehicle_heartbeat,
     iter_tick_packets,
@@ -26,8 +29,24 @@ from sim.mavlink.encode import (
     new_parser,
     parse_bytes,
 )
-from sim.mavlink.link import Endpoint, Link, LinkError, check_allowed, open_link, parse_endpoint
+from sim.mavlink.link import (
+    Endpoint,
+    Link,
+    LinkError,
+    SockAddr,
+    UdpInLink,
+    UdpOutLink,
+    check_allowed,
+    open_link,
+    parse_endpoint,
+    same_address,
+)
 from sim.state import SetpointFrame
+
+
+#: A tick later than this (or than one period, if longer) [s of wall time] is a stall: the paced stream skips
+#: the missed samples and a live sink re-anchors its clock, so a vehicle never gets a burst of stale setpoints.
+STALL_S = 0.05
 
 
 class HeartbeatTimeout(LinkError):
@@ -36,18 +55,34 @@ class HeartbeatTimeout(LinkError):
 
 @dataclass(slots=True)
 class StreamReport:
-    """Counters of one stream; ``lateness_s`` holds (actual - scheduled) send time of every paced tick."""
+    """Counters of one stream; ``lateness_s`` holds (actual - scheduled) send time of every paced tick.
+
+    Outgoing: ``packets`` handed to a link, ``dropped`` by it, ``withheld`` because a ``udpin`` vehicle had
+    not proved itself yet; ``skipped_ticks`` samples not sent because their slot had passed (no catch-up burst);
+    ``resyncs`` times a live sink re-anchored its pacing after a stall.
+    Incoming: ``rx_messages`` accepted from a vehicle; ``rx_bad`` packets that are garbage (bad CRC, bad
+    prefix, unknown id); ``rx_rejected`` datagrams from an address that is not a proven vehicle (or that
+    proved nothing); ``rx_bad_signature`` messages refused by signing (unsigned, wrong key, replayed);
+    ``rx_dropped`` datagrams or reads not parsed (oversized or beyond the per-tick parse budget).
+    """
 
     packets: int = 0
     by_type: dict[str, int] = field(default_factory=dict)
     bytes_sent: int = 0
     dropped: int = 0
+    withheld: int = 0
     clamped_messages: int = 0
     clamp_counts: dict[str, int] = field(default_factory=dict)
     ticks: int = 0
     late_ticks: int = 0
+    skipped_ticks: int = 0
+    resyncs: int = 0
     rx_messages: int = 0
     rx_bad: int = 0
+    rx_rejected: int = 0
+    rx_bad_signature: int = 0
+    rx_dropped: int = 0
+    rx_parsed_bytes: int = 0
     vehicles_seen: dict[int, float] = field(default_factory=dict)
     wall_s: float = 0.0
     sim_s: float = 0.0
@@ -74,27 +109,30 @@ class StreamReport:
         return float(np.percentile(a, 50)), float(np.percentile(a, 99)), float(a.max())
 
     def summary(self) -> str:
-        """One line for the user."""
+        """One line for the user (the clamp counts appear here once)."""
         p50, p99, _ = self.jitter_us()
         types = ", ".join(f"{k} {v}" for k, v in sorted(self.by_type.items()))
         clamps = ", ".join(f"{k} {v}" for k, v in sorted(self.clamp_counts.items()) if v) or "none"
         return (
             f"{self.packets} packets ({types}), {self.bytes_sent} B in {self.wall_s:.1f} s wall for "
             f"{self.sim_s:.1f} s simulated; clamped setpoints {self.clamped_messages} ({clamps}); "
-            f"dropped {self.dropped}; late ticks {self.late_ticks}; "
-            f"jitter p50 {p50:.0f} us p99 {p99:.0f} us; "
-            f"received {self.rx_messages} messages, {self.rx_bad} bad chunks"
+            f"dropped {self.dropped}; withheld {self.withheld}; late ticks {self.late_ticks}; "
+            f"skipped ticks {self.skipped_ticks}; jitter p50 {p50:.0f} us p99 {p99:.0f} us; "
+            f"received {self.rx_messages} messages; rejected {self.rx_rejected} datagrams, "
+            f"{self.rx_bad_signature} unsigned/bad-signature/replayed messages, {self.rx_bad} bad packets; "
+            f"dropped {self.rx_dropped} unparsed (oversized or over budget)"
         )
 
 
 def assign_endpoints(endpoints: Sequence[str], n_uav: int) -> list[Endpoint]:
     """Parse endpoints: one for the whole formation, or exactly one per UAV."""
     if not endpoints:
-        raise LinkError("no endpoint given: pass --to udpout:127.0.0.1:14550 (or one --to per UAV)")
+        raise LinkError("no endpoint given: give one, e.g. udpout:127.0.0.1:14550, or one per UAV")
     eps = [parse_endpoint(e) for e in endpoints]
     if len(eps) not in (1, n_uav):
         raise LinkError(
-            f"{len(eps)} endpoints for {n_uav} UAVs: give one --to for all UAVs or exactly {n_uav}"
+            f"{len(eps)} endpoints for {n_uav} UAVs: give one endpoint for all UAVs or exactly {n_uav} "
+            "(one per UAV, leader first)"
         )
     return eps
 
@@ -135,28 +173,43 @@ class FormationStreamer:
         except LinkError:
             self.close()
             raise
-        self.link_of = [self.links[0 if len(self.links) == 1 else i] for i in range(n_uav)]
+        self._link_index = [0 if len(self.links) == 1 else i for i in range(n_uav)]
+        self.link_of = [self.links[li] for li in self._link_index]
         self.parsers = [new_parser() for _ in self.links]
         self.report = StreamReport()
         self._vehicle_ids = cfg.vehicle_sysids(n_uav)
+        #: vehicle sysids expected on each link
+        self._link_sysids = [
+            {self._vehicle_ids[i] for i in range(n_uav) if self._link_index[i] == li} for li in range(len(self.links))
+        ]
+        #: (link index, vehicle sysid) -> the address that vehicle proved itself from (udpin links)
+        self._peer_of: dict[tuple[int, int], SockAddr] = {}
+        self.signing = InboundSigning(key) if key is not None else None
         self._t_boot = time.monotonic()
         self._next_hb = 0.0
         self._closed = False
 
     # ---- low level -------------------------------------------------------------------------------------
     def _write(self, per_uav: dict[int, list[tuple[str, bytes]]]) -> None:
-        by_link: dict[int, list[bytes]] = {}
+        """Send each UAV's packets on its link; on ``udpin`` only to its proven vehicle, else withhold them."""
+        batches: dict[tuple[int, object], tuple[SockAddr | None, list[bytes]]] = {}
         for i, items in per_uav.items():
-            lk = id(self.link_of[i])
-            by_link.setdefault(lk, []).extend(b for _, b in items)
+            li = self._link_index[i]
+            dest: SockAddr | None = None
+            if isinstance(self.links[li], UdpInLink):
+                dest = self._peer_of.get((li, self._vehicle_ids[i]))
+                if dest is None:
+                    self.report.withheld += len(items)  # that vehicle has not proved itself: send nothing
+                    continue
+            key = (li, None if dest is None else tuple(dest[:2]))
+            batches.setdefault(key, (dest, []))[1].extend(b for _, b in items)
             for name, b in items:
                 self.report.count(name, len(b))
-        for link in self.links:
-            bufs = by_link.get(id(link))
-            if bufs:
-                before = link.dropped
-                link.write(bufs)
-                self.report.dropped += link.dropped - before
+        for (li, _), (dest, bufs) in batches.items():
+            link = self.links[li]
+            before = link.dropped
+            link.write(bufs, dest)
+            self.report.dropped += link.dropped - before
 
     def time_boot_ms(self) -> int:
         """Milliseconds since this streamer started (the time_boot_ms of outgoing setpoints)."""
@@ -181,24 +234,77 @@ class FormationStreamer:
             per_uav.setdefault(pkt.uav, []).append((pkt.name, pkt.buf))
         self._write(per_uav)
 
+    def _source_state(self, li: int, link: Link, addr: SockAddr | None) -> str:
+        """Classify a sender: 'peer', 'candidate' or 'foreign'.
+
+        'peer' is a proven vehicle or the configured udpout destination, 'candidate' a sender on a udpin link
+        that still waits for a vehicle (it may prove itself), 'foreign' anything else (rejected unparsed).
+        """
+        if isinstance(link, UdpOutLink):
+            return "peer" if same_address(addr, link.addr) else "foreign"
+        if isinstance(link, UdpInLink):
+            if any(same_address(addr, p) for (lj, _), p in self._peer_of.items() if lj == li):
+                return "peer"
+            unproven = any((li, sid) not in self._peer_of for sid in self._link_sysids[li])
+            return "candidate" if unproven else "foreign"
+        return "peer"  # TCP / serial: one peer by construction
+
     def poll(self) -> list[object]:
-        """Drain every link; returns the decoded messages (bad bytes are counted, never raised)."""
-        out: list[object] = []
+        """Drain every link within the tick's budget; returns the accepted messages (nothing is raised).
+
+        Each datagram is parsed on its own (a fresh parser: garbage cannot spill over). Datagrams larger than
+        ``cfg.rx.max_datagram_bytes`` or beyond ``cfg.rx.parse_budget_bytes`` of parsing per tick are dropped
+        (proven vehicles are parsed first); datagrams from other addresses are rejected unparsed once every
+        vehicle of the link has proved itself. With signing on only correctly signed, fresh messages count.
+        """
+        lim, rep = self.cfg.rx, self.report
+        pending: list[tuple[int, int, bytes, SockAddr | None, str]] = []
         for li, link in enumerate(self.links):
-            for chunk in link.read():
-                if (
-                    link.datagram
-                ):  # one datagram = whole packets: a fresh parser keeps garbage from spilling over
-                    msgs, bad = parse_bytes(new_parser(), chunk)
-                else:
-                    msgs, bad = parse_bytes(self.parsers[li], chunk)
-                self.report.rx_bad += bad
-                self.report.rx_messages += len(msgs)
-                for m in msgs:
-                    for sid in self._vehicle_ids:
-                        if is_vehicle_heartbeat(m, sid):
-                            self.report.vehicles_seen[sid] = time.monotonic()
-                out.extend(msgs)
+            for data, addr in link.read(lim.max_chunks_per_tick):
+                if link.datagram and len(data) > lim.max_datagram_bytes:
+                    rep.rx_dropped += 1
+                    continue
+                state = self._source_state(li, link, addr)
+                if state == "foreign":
+                    rep.rx_rejected += 1
+                    continue
+                pending.append((0 if state == "peer" else 1, li, data, addr, state))
+        pending.sort(key=lambda p: p[0])  # stable: proven vehicles first, then arrival order
+        budget = lim.parse_budget_bytes
+        out: list[object] = []
+        for _, li, data, addr, state in pending:
+            if len(data) > budget:
+                rep.rx_dropped += 1
+                continue
+            budget -= len(data)
+            rep.rx_parsed_bytes += len(data)
+            link = self.links[li]
+            parser = new_parser() if link.datagram else self.parsers[li]
+            msgs, bad = parse_bytes(parser, data)
+            rep.rx_bad += bad
+            if self.signing is not None:
+                signed = [m for m in msgs if self.signing.accept(m)]
+                rep.rx_bad_signature += len(msgs) - len(signed)
+                msgs = signed
+            proved = False
+            for m in msgs:
+                for sid in self._link_sysids[li]:
+                    if not is_vehicle_heartbeat(m, sid):
+                        continue
+                    if isinstance(link, UdpInLink) and addr is not None:
+                        bound = self._peer_of.get((li, sid))
+                        if bound is None:
+                            self._peer_of[(li, sid)] = tuple(addr)
+                            link.accept_peer(addr)
+                        elif not same_address(bound, addr):
+                            continue  # this sysid already proved itself elsewhere: never re-target
+                    proved = True
+                    rep.vehicles_seen[sid] = time.monotonic()
+            if state == "candidate" and not proved:
+                rep.rx_rejected += 1  # an unproven sender that proved nothing: its messages are not trusted
+                continue
+            rep.rx_messages += len(msgs)
+            out.extend(msgs)
         return out
 
     def wait_heartbeats(self, timeout_s: float) -> None:
@@ -215,11 +321,17 @@ class FormationStreamer:
             if now >= t_end:
                 i = missing[0]
                 more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
+                signed = (
+                    f", signing its packets with the same key ({self.report.rx_bad_signature} unsigned, "
+                    "wrong-key or replayed messages were refused)"
+                    if self.signing is not None
+                    else ""
+                )
                 raise HeartbeatTimeout(
                     f"no autopilot HEARTBEAT from sysid {targets[i]} on "
                     f"'{self.link_of[i].endpoint.text}' within "
                     f"{timeout_s:g} s{more}: is the vehicle running with "
-                    f"SYSID_THISMAV/MAV_SYS_ID = {targets[i]} "
+                    f"SYSID_THISMAV/MAV_SYS_ID = {targets[i]}{signed} "
                     "and sending to this endpoint?"
                 )
             time.sleep(0.01)
@@ -230,6 +342,9 @@ class FormationStreamer:
     ) -> StreamReport:
         """Send every sample of ``batch`` at its simulated time / ``speed``; heartbeats at 1 Hz of wall time.
 
+        A sample more than :data:`STALL_S` (or one period) late is skipped, not sent late, so after a stall
+        the vehicle never receives a burst of stale setpoints.
+
         Raises KeyboardInterrupt / LinkError to the caller after recording ``stopped_by``; call :meth:`close`.
         """
         if not speed > 0:
@@ -238,13 +353,18 @@ class FormationStreamer:
         rep = self.report
         t0_sim = float(batch.t_s[0])
         period = 1.0 / (self.cfg.setpoint_rate_hz * speed)
+        stall_s = max(period, STALL_S)
         t_prev: float | None = None
         wall0 = time.perf_counter()
         try:
-            for k in range(batch.n_samples):
+            n = batch.n_samples
+            for k in range(n):
                 t_rel = float(batch.t_s[k]) - t0_sim
                 deadline = wall0 + t_rel / speed
                 now = time.perf_counter()
+                if k + 1 < n and now - deadline > stall_s:
+                    rep.skipped_ticks += 1  # a stall: skip the missed slots, never burst stale setpoints
+                    continue
                 if deadline > now:
                     time.sleep(deadline - now)
                 actual = time.perf_counter()
@@ -345,7 +465,13 @@ class MavlinkSink:
             now = time.perf_counter()
             if deadline > now:
                 time.sleep(deadline - now)
-            s.report.lateness_s.append(time.perf_counter() - deadline)
+            late = time.perf_counter() - deadline
+            s.report.lateness_s.append(late)
+            if late > max(self._period_s / self.speed, STALL_S):
+                # the simulation (or the host) stalled: re-anchor the pacing instead of bursting to catch up
+                s.report.late_ticks += 1
+                s.report.resyncs += 1
+                self._wall0 += late
         conv = convert(SetpointBatch.from_frame(frame), self.cfg, s.origin)
         s.report.add_clamps(conv, 0)
         s.heartbeat_if_due(time.monotonic())
@@ -368,7 +494,7 @@ def live_sink_for_run(
     endpoints: Sequence[str],
     *,
     scenario: Any,
-    profile: str = "raw",
+    profile: str = DEFAULT_PROFILE,
     allow_remote: bool = False,
     speed: float | None = 1.0,
     key: bytes | None = None,

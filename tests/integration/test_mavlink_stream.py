@@ -208,14 +208,33 @@ def test_signed_stream_verifies_and_wrong_or_missing_key_rejected() -> None:
     assert got == 0 and sig.reject_count == sent
 
 
+def _drain(sock: socket.socket, settle_s: float = 0.15) -> list[object]:
+    """Every MAVLink message queued on a plain UDP socket (each datagram parsed on its own)."""
+    time.sleep(settle_s)
+    sock.setblocking(False)
+    out: list[object] = []
+    while True:
+        try:
+            data = sock.recv(65536)
+        except BlockingIOError:
+            return out
+        out.extend(m for m in (mavlink.MAVLink(None).parse_buffer(data) or []) if m.get_type() != "BAD_DATA")
+
+
 def test_garbage_on_adapter_socket_does_not_crash_and_heartbeat_wait() -> None:
     cfg = MavlinkConfig(profile="raw")
-    rx = Receiver()
-    fs = FormationStreamer([rx.endpoint], cfg, ORIGIN, 2)
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the udpout destination, also the replier
+    vehicle.bind(("127.0.0.1", 0))
+    vehicle.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    fs = FormationStreamer([f"udpout:127.0.0.1:{vehicle.getsockname()[1]}"], cfg, ORIGIN, 2)
     adapter_addr = fs.links[0].sock.getsockname()  # type: ignore[attr-defined]
-    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rng = np.random.default_rng(7)
     try:
+        # valid heartbeats of both vehicles, but from a socket that is not the udpout destination
+        for sid in (1, 2):
+            m = mavlink.MAVLink(None, srcSystem=sid, srcComponent=1)
+            stranger.sendto(mavlink.MAVLink_heartbeat_message(1, 3, 0, 0, 4, 3).pack(m), adapter_addr)
         for k in range(300):
             junk = rng.bytes(int(rng.integers(1, 300)))
             if k % 3 == 0:
@@ -229,18 +248,21 @@ def test_garbage_on_adapter_socket_does_not_crash_and_heartbeat_wait() -> None:
         vehicle.sendto(hb[:7], adapter_addr)
         vehicle.sendto(hb[:-2] + b"\x00\x00", adapter_addr)
         with pytest.raises(HeartbeatTimeout, match=r"sysid 1 on 'udpout:127\.0\.0\.1:\d+'"):
-            fs.wait_heartbeats(0.3)  # sysid 2 never speaks; sysid 1 only sent garbage so far
+            fs.wait_heartbeats(0.3)  # only garbage and strangers so far
+        assert fs.report.rx_rejected == 2 and fs.report.rx_messages == 0 and fs.report.rx_bad > 0
         for sid in (1, 2):
             m = mavlink.MAVLink(None, srcSystem=sid, srcComponent=1)
             vehicle.sendto(mavlink.MAVLink_heartbeat_message(1, 3, 0, 0, 4, 3).pack(m), adapter_addr)
         fs.wait_heartbeats(2.0)
+        _drain(vehicle, 0.0)
         rep = fs.stream(_batch(cfg, n=2, duration_s=0.5), speed=10.0)
+        msgs = _drain(vehicle)
     finally:
         fs.close()
         vehicle.close()
-    msgs = rx.stop()
-    assert rep.rx_bad > 0 and set(rep.vehicles_seen) == {1, 2}
-    assert sum(1 for _, m in msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED") == 2 * 13
+        stranger.close()
+    assert rep.rx_bad > 0 and set(rep.vehicles_seen) == {1, 2} and rep.rx_messages == 2
+    assert sum(1 for m in msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED") == 2 * 13
 
 
 def test_udpin_replies_to_vehicle_and_tcp_client() -> None:
