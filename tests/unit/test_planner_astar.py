@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -104,25 +105,55 @@ def test_paper_plans_satisfy_constraints(c: float) -> None:
     _assert_constraints(_paper(c), default_map(), PlannerConfig(cost_c_m=c), PAPER_KW["safety_distance_m"])
 
 
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(seed=st.integers(0, 10_000), c=st.sampled_from([0.0, 400.0]))
-def test_random_map_plans_satisfy_constraints(seed: int, c: float) -> None:
-    """Property: on random maps every planned leg respects turn, climb, bounds and footprint clearance."""
-    tm = random_map(
-        np.random.default_rng(seed),
-        size_m=2000.0,
-        n_obstacles=6,
-        cylinder_fraction=0.5,
-        clear_points_m=((0.0, 0.0), (2000.0, 2000.0)),
-        clear_radius_m=200.0,
-    )
-    cfg = PlannerConfig(cost_c_m=c, max_expansions=6000, footprint_raster_m=5.0, closed_xyz_m=40.0)
-    try:
-        plan = plan_leader_path(tm, cfg, f1_offsets_m=PAPER_F1_OFFSETS_M, f2_offsets_m=PAPER_F2_OFFSETS_M, **PAPER_KW)
-    except PlanningError as exc:
-        assert exc.reason in {"blocked", "expansion_limit"}
-        return
-    _assert_constraints(plan, tm, cfg, PAPER_KW["safety_distance_m"])
+def _random_map_outcomes(max_examples: int, derandomize: bool) -> Counter[str]:
+    """Plan on hypothesis-drawn random maps; check every leg of each plan; count plans and failure reasons.
+
+    A planning failure is an outcome (counted by reason), not a pass: the callers assert how many really planned.
+    """
+    outcomes: Counter[str] = Counter()
+
+    @settings(max_examples=max_examples, derandomize=derandomize, database=None, deadline=None,
+              suppress_health_check=[HealthCheck.too_slow])
+    @given(seed=st.integers(0, 10_000), c=st.sampled_from([0.0, 400.0]))
+    def prop(seed: int, c: float) -> None:
+        tm = random_map(
+            np.random.default_rng(seed),
+            size_m=2000.0,
+            n_obstacles=6,
+            cylinder_fraction=0.5,
+            clear_points_m=((0.0, 0.0), (2000.0, 2000.0)),
+            clear_radius_m=200.0,
+        )
+        cfg = PlannerConfig(cost_c_m=c, max_expansions=6000, footprint_raster_m=5.0, closed_xyz_m=40.0)
+        try:
+            plan = plan_leader_path(tm, cfg, f1_offsets_m=PAPER_F1_OFFSETS_M, f2_offsets_m=PAPER_F2_OFFSETS_M,
+                                    **PAPER_KW)
+        except PlanningError as exc:
+            assert exc.reason in {"blocked", "expansion_limit"}, exc
+            outcomes[exc.reason] += 1
+            return
+        _assert_constraints(plan, tm, cfg, PAPER_KW["safety_distance_m"])
+        outcomes["planned"] += 1
+
+    prop()
+    return outcomes
+
+
+def test_random_map_plans_satisfy_constraints() -> None:
+    """Property: on random maps every planned leg respects turn, climb, bounds and footprint clearance.
+
+    Measured over 208 maps of this generator: 199 plan, 6 blocked, 3 hit the expansion limit. The default run
+    draws a fixed set of 8 (derandomized): at least 6 of them must plan, so the property is really exercised.
+    """
+    outcomes = _random_map_outcomes(8, derandomize=True)
+    assert sum(outcomes.values()) == 8 and outcomes["planned"] >= 6, outcomes
+
+
+@pytest.mark.slow
+def test_random_map_plans_satisfy_constraints_long() -> None:
+    """The same property on 80 freshly drawn maps; at least 85 % must plan (measured 96 %)."""
+    outcomes = _random_map_outcomes(80, derandomize=False)
+    assert outcomes["planned"] >= 0.85 * sum(outcomes.values()), outcomes
 
 
 def _plan(tm: TerrainMap, **kw: object) -> Plan:

@@ -121,32 +121,53 @@ def _map(seed: int) -> tuple[TerrainMap, FootprintChecker]:
     return _MAPS[seed]
 
 
-def _check_never_optimistic(leg: tuple[int, int, float, float, float, float, float, float]) -> None:
+def _check_never_optimistic(leg: tuple[int, int, float, float, float, float, float, float]) -> int:
+    """Brute-force every shape the fast test calls safe on this leg; return how many were checked (0..2)."""
     seed, which, dx, dz, y, th_deg, psi_deg, length = leg
     tm, ch = _map(seed)
     obstacles = [(p.x_m, p.z_m) for p in tm.peaks] + [(c.x_m, c.z_m) for c in tm.cylinders]
     ox, oz = obstacles[which % len(obstacles)]  # start near an obstacle, where the test matters
     p0 = np.array([ox + dx, y, oz + dz])
     th, ps = math.radians(th_deg), math.radians(psi_deg)
+    checked = 0
     for shape in (F1, F2):
         if ch.safe(shape, p0[None], np.array([th]), np.array([ps]), length)[0]:
             margin = bruteforce_margin_m(tm, shape, p0, th, ps, length, R_SAFE, spacing_m=2.0)
             assert margin > -1e-6, f"raster test said safe but brute force finds {margin:.3f} m"
+            checked += 1
+    return checked
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(_legs())
-def test_raster_test_never_optimistic(leg: tuple[int, int, float, float, float, float, float, float]) -> None:
-    """Property: a leg the fast test calls safe has positive clearance under dense brute-force sampling."""
-    _check_never_optimistic(leg)
+def _never_optimistic_counts(max_examples: int, derandomize: bool) -> tuple[int, int]:
+    """Run the property on ``max_examples`` legs; return (legs x shapes tried, legs x shapes brute-forced)."""
+    counts = [0, 0]
+
+    @settings(max_examples=max_examples, derandomize=derandomize, database=None, deadline=None,
+              suppress_health_check=[HealthCheck.too_slow])
+    @given(_legs())
+    def prop(leg: tuple[int, int, float, float, float, float, float, float]) -> None:
+        counts[0] += 2
+        counts[1] += _check_never_optimistic(leg)
+
+    prop()
+    return counts[0], counts[1]
+
+
+def test_raster_test_never_optimistic() -> None:
+    """Property: a leg the fast test calls safe has positive clearance under dense brute-force sampling.
+
+    Only legs called safe are checked, so the count of those is asserted: 60 fixed (derandomized) legs x 2
+    shapes, of which at least 20 must reach the brute-force comparison (measured 28; 25-31 % on random draws).
+    """
+    tried, checked = _never_optimistic_counts(60, derandomize=True)
+    assert tried == 120 and checked >= 20, (tried, checked)
 
 
 @pytest.mark.slow
-@settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(_legs())
-def test_raster_test_never_optimistic_long(leg: tuple[int, int, float, float, float, float, float, float]) -> None:
-    """The same property over many more legs (pytest -m slow)."""
-    _check_never_optimistic(leg)
+def test_raster_test_never_optimistic_long() -> None:
+    """The same property over 1500 freshly drawn legs (pytest -m slow); at least 15 % brute-forced (measured 28 %)."""
+    tried, checked = _never_optimistic_counts(1500, derandomize=False)
+    assert checked >= 0.15 * tried, (tried, checked)
 
 
 def test_raster_test_pessimism_is_bounded_on_smooth_terrain() -> None:
