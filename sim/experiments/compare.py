@@ -235,68 +235,6 @@ def comparison_markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def comparison_figures(out: Path, pm: Any, six: Any) -> list[str]:
-    """Overlay figures: top-view trajectories, follower errors, commanded vs achieved accelerations."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    colors = plt.get_cmap("tab10").colors  # type: ignore[attr-defined]
-    names = []
-
-    fig, ax = plt.subplots(figsize=(7, 7))
-    for i in range(pm.result.n_uav):
-        c = colors[i % 10]
-        ax.plot(pm.result.x[:, i, 2], pm.result.x[:, i, 0], "-", color=c, lw=1.2, label=f"UAV {i} point-mass")
-        ax.plot(six.result.x[:, i, 2], six.result.x[:, i, 0], "--", color=c, lw=1.2, label=f"UAV {i} jsbsim")
-    ax.set_xlabel("z (right/east) [m]")
-    ax.set_ylabel("x (forward/north) [m]")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_title("Trajectories, top view: point-mass (solid) vs JSBSim (dashed)")
-    ax.legend(fontsize=6, ncol=2)
-    names.append(_save(fig, out / "compare_trajectories.png"))
-
-    nf = pm.result.err_m.shape[1]
-    fig, axs = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    for k, a in enumerate(AXES):
-        for j in range(nf):
-            c = colors[(j + 1) % 10]
-            axs[k].plot(pm.result.t_s, pm.result.err_m[:, j, k], "-", color=c, lw=0.9)
-            axs[k].plot(six.result.t_s, six.result.err_m[:, j, k], "--", color=c, lw=0.9)
-        axs[k].fill_between(pm.result.t_s, pm.result.bound_lo_m[:, :, k].min(axis=1),
-                            pm.result.bound_up_m[:, :, k].max(axis=1), color="0.85", label="point-mass envelope")
-        axs[k].set_ylabel(f"e_{a} [m]")
-        lim = np.nanmax(np.abs(pm.result.err_m[:, :, k])) * 1.5 + 1.0
-        axs[k].set_ylim(-lim, lim)
-    axs[0].set_title("Follower errors (leader frame): point-mass (solid) vs JSBSim (dashed)")
-    axs[0].legend(fontsize=7)
-    axs[-1].set_xlabel("t [s]")
-    names.append(_save(fig, out / "compare_errors.png"))
-
-    ach = six.result.extra.get("accel_achieved_mps2")
-    if ach is not None:
-        fig, axs = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-        uav = 1 if six.result.n_uav > 1 else 0
-        for k, a in enumerate(AXES):
-            axs[k].plot(six.result.t_s, six.result.u_cmd_mps2[:, uav, k], "-", lw=1.0, label="commanded")
-            axs[k].plot(six.result.t_s, ach[:, uav, k], "--", lw=1.0, label="achieved (JSBSim)")
-            axs[k].set_ylabel(f"a_{a} [m/s^2]")
-        axs[0].set_title(f"UAV {uav}: commanded vs achieved specific force (trajectory frame)")
-        axs[0].legend(fontsize=7)
-        axs[-1].set_xlabel("t [s]")
-        names.append(_save(fig, out / "compare_accels.png"))
-    return names
-
-
-def _save(fig: Any, path: Path) -> str:
-    import matplotlib.pyplot as plt
-
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return path.name
-
-
 def write_comparison(out_dir: Path | str, comp: Comparison, *, figures: bool = True) -> Path:
     """Write DIR/point-mass, DIR/jsbsim (full run directories), comparison.json/.md and figures, atomically."""
 
@@ -304,6 +242,8 @@ def write_comparison(out_dir: Path | str, comp: Comparison, *, figures: bool = T
         write_run_dir(tmp / "point-mass", comp.point_mass, figures=figures)
         write_run_dir(tmp / "jsbsim", comp.jsbsim, figures=figures)
         if figures:
+            from sim.output.compare_plots import comparison_figures
+
             comp.report["figures"] = comparison_figures(tmp, comp.point_mass, comp.jsbsim)
         write_json(tmp / COMPARISON_JSON, {**comp.report, "manifest": manifest()})
         (tmp / COMPARISON_MD).write_text(comparison_markdown(comp.report))

@@ -1,20 +1,33 @@
-"""Plan figures (paper Figs. 25-26): top view and 3-D view over the terrain, F1 legs black, F2 legs red."""
+"""Plan figures (paper Figs. 25-26): top view (north up, east right) and 3-D view over the terrain.
+
+Legs the search flies in formation F1 are black, legs only F2 can fly are red; the smoothed (flown) B-spline is
+dashed on top of them. Orientation and terrain drawing follow :mod:`sim.output.plot_style`.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.lines import Line2D  # noqa: E402
-
-from planner.plan import Plan  # noqa: E402
-from planner.terrain import TerrainMap  # noqa: E402
+from planner.plan import Plan
+from planner.terrain import TerrainMap
+from sim.output.plot_style import (
+    TERRAIN_CMAP,
+    draw_terrain_top,
+    new_figure,
+    save_figure,
+    style_3d_view,
+    style_top_view,
+    top_view_xy,
+    up_limits,
+)
 
 LEG_COLOURS = {1: "black", 2: "red"}
+SPLINE_COLOUR = "tab:cyan"
 
 
 def _terrain_grid(terrain: TerrainMap, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -37,75 +50,86 @@ def _title(plan: Plan) -> str:
     )
 
 
-def plot_plan_top(plan: Plan, terrain: TerrainMap, path: Path, *, grid_n: int = 300) -> Path:
-    """Top view (looking down +y; x right, z down) over terrain height contours; returns ``path``."""
+def plan_top_figure(plan: Plan, terrain: TerrainMap, *, grid_n: int = 300) -> Figure:
+    """Top view (north up, east right) of the legs and the smoothed path over terrain height contours."""
     xx, zz, hh = _terrain_grid(terrain, grid_n)
-    fig, ax = plt.subplots(figsize=(7.5, 7.0))
-    cs = ax.contourf(xx, zz, hh, levels=24, cmap="terrain")
-    fig.colorbar(cs, ax=ax, label="terrain height h(x, z) [m]", shrink=0.8)
-    curve = _curve(plan)
-    ax.plot(curve[:, 0], curve[:, 2], color="tab:blue", lw=1.0, ls="--", label="B-spline (flown)")
+    fig = new_figure(7.5, 7.0, constrained=False)
+    ax = fig.add_subplot()
+    flat = draw_terrain_top(ax, xx, zz, hh, levels=24)
     for leg in plan.legs:
-        ax.plot(
-            [leg.start_m[0], leg.end_m[0]], [leg.start_m[2], leg.end_m[2]], color=LEG_COLOURS[leg.raw_formation], lw=2.2
-        )
+        e, n = top_view_xy(np.array([leg.start_m[0], leg.end_m[0]]), np.array([leg.start_m[2], leg.end_m[2]]))
+        ax.plot(e, n, color=LEG_COLOURS[leg.raw_formation], lw=2.6, zorder=3)
+    curve = _curve(plan)
+    e, n = top_view_xy(curve[:, 0], curve[:, 2])
+    ax.plot(e, n, color=SPLINE_COLOUR, lw=1.4, ls="--", zorder=4)  # dashed over the solid legs, never hidden
     w = plan.waypoints_m
-    ax.plot(w[:, 0], w[:, 2], "o", color="white", mec="black", ms=4, zorder=5)
+    e, n = top_view_xy(w[:, 0], w[:, 2])
+    ax.plot(e, n, "o", color="white", mec="black", ms=4, zorder=5)
     for t_s, f in plan.formation_commands:
         p = plan.reference.sample(t_s).p_m
-        ax.plot(p[0], p[2], marker="^", color=LEG_COLOURS[f], ms=9, mec="white", zorder=6)
-        ax.annotate(f"F{f} @ {t_s:.1f} s", (p[0], p[2]), textcoords="offset points", xytext=(8, -10), fontsize=8)
-    ax.set_xlim(*terrain.x_range_m)
-    ax.set_ylim(terrain.z_range_m[1], terrain.z_range_m[0])
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m] (north)")
-    ax.set_ylabel("z [m] (east)")
+        e, n = top_view_xy(p[0], p[2])
+        ax.plot(e, n, marker="^", color=LEG_COLOURS[f], ms=9, mec="white", zorder=6)
+        ax.annotate(f"F{f} @ {t_s:.1f} s", (e, n), textcoords="offset points", xytext=(8, -10), fontsize=8, zorder=7)
+    h_lim, v_lim = top_view_xy(terrain.x_range_m, terrain.z_range_m)
+    ax.set_xlim(*h_lim)
+    ax.set_ylim(*v_lim)
+    style_top_view(ax)
     ax.set_title(_title(plan), fontsize=9)
-    handles = [
-        Line2D([], [], color="black", lw=2.2, label="Formation 1 leg"),
-        Line2D([], [], color="red", lw=2.2, label="Formation 2 leg"),
-        Line2D([], [], color="tab:blue", lw=1.0, ls="--", label="smoothed path"),
+    handles: list[Any] = [
+        Line2D([], [], color="black", lw=2.6, label="leg flown in formation F1"),
+        Line2D([], [], color="red", lw=2.6, label="leg only formation F2 can fly"),
+        Line2D([], [], color=SPLINE_COLOUR, lw=1.4, ls="--", label="smoothed path (flown)"),
         Line2D([], [], color="grey", marker="^", ls="", label="formation command"),
     ]
-    ax.legend(handles=handles, loc="lower left", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    if flat is not None:
+        handles.append(flat)
+    ax.legend(handles=handles, loc="lower right", fontsize=8)
+    return fig
+
+
+def plot_plan_top(plan: Plan, terrain: TerrainMap, path: Path, *, grid_n: int = 300) -> Path:
+    """Write :func:`plan_top_figure` to ``path``; returns ``path``."""
+    save_figure(plan_top_figure(plan, terrain, grid_n=grid_n), path, dpi=120)
     return path
 
 
-def plot_plan_3d(plan: Plan, terrain: TerrainMap, path: Path, *, grid_n: int = 120) -> Path:
-    """3-D view: terrain surface and the legs (height y up); returns ``path``."""
+def plan_3d_figure(plan: Plan, terrain: TerrainMap, *, grid_n: int = 120) -> Figure:
+    """3-D view (east, north, up, to scale): the whole terrain, unclipped, and the legs over it."""
     xx, zz, hh = _terrain_grid(terrain, grid_n)
-    fig = plt.figure(figsize=(8.5, 6.5))
-    ax = fig.add_subplot(projection="3d")
+    fig = new_figure(8.5, 7.0)
+    ax: Any = fig.add_subplot(projection="3d")
     ax.computed_zorder = False  # draw the path over the surface (mplot3d's depth sort hides it otherwise)
-    ax.plot_surface(
-        xx, zz, hh, cmap="terrain", linewidth=0, antialiased=False, alpha=0.5, rstride=1, cstride=1, zorder=1
-    )
-    curve = _curve(plan)
-    ax.plot(curve[:, 0], curve[:, 2], curve[:, 1], color="tab:blue", lw=1.0, ls="--", zorder=9)
+    e, n = top_view_xy(xx, zz)
+    ax.plot_surface(e, n, hh, cmap=TERRAIN_CMAP, linewidth=0, antialiased=False, alpha=0.5, zorder=1)
     for leg in plan.legs:
-        ax.plot(
-            [leg.start_m[0], leg.end_m[0]],
-            [leg.start_m[2], leg.end_m[2]],
-            [leg.start_m[1], leg.end_m[1]],
-            color=LEG_COLOURS[leg.raw_formation],
-            lw=2.5,
-            zorder=10,
-        )
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("z [m]")
-    ax.set_zlabel("y (height) [m]")
-    ax.set_xlim(*terrain.x_range_m)
-    ax.set_ylim(*terrain.z_range_m)
-    top = max(float(np.max(plan.waypoints_m[:, 1])) * 1.5, 100.0)
-    ax.set_zlim(min(0.0, float(hh.min())), max(top, float(min(hh.max(), 2 * top))))
-    ax.view_init(elev=35, azim=-120)
+        e, n = top_view_xy(np.array([leg.start_m[0], leg.end_m[0]]), np.array([leg.start_m[2], leg.end_m[2]]))
+        ax.plot(e, n, [leg.start_m[1], leg.end_m[1]], color=LEG_COLOURS[leg.raw_formation], lw=2.5, zorder=10)
+    curve = _curve(plan)
+    e, n = top_view_xy(curve[:, 0], curve[:, 2])
+    ax.plot(e, n, curve[:, 1], color=SPLINE_COLOUR, lw=1.2, ls="--", zorder=11)
+    style_3d_view(
+        ax,
+        x_north_m=terrain.x_range_m,
+        z_east_m=terrain.z_range_m,
+        y_up_m=up_limits(hh, plan.waypoints_m[:, 1], curve[:, 1]),
+    )
+    ax.view_init(elev=30, azim=-60)
     ax.set_title(_title(plan), fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    ax.legend(
+        handles=[
+            Line2D([], [], color="black", lw=2.5, label="leg flown in formation F1"),
+            Line2D([], [], color="red", lw=2.5, label="leg only formation F2 can fly"),
+            Line2D([], [], color=SPLINE_COLOUR, lw=1.2, ls="--", label="smoothed path (flown)"),
+        ],
+        loc="upper left",
+        fontsize=7,
+    )
+    return fig
+
+
+def plot_plan_3d(plan: Plan, terrain: TerrainMap, path: Path, *, grid_n: int = 120) -> Path:
+    """Write :func:`plan_3d_figure` to ``path``; returns ``path``."""
+    save_figure(plan_3d_figure(plan, terrain, grid_n=grid_n), path, dpi=120)
     return path
 
 

@@ -1,4 +1,9 @@
-"""Figures of a run in the paper's style (Figs. 11-24); presentation only, never used by the models."""
+"""Figures of a run in the paper's style (Figs. 11-24); presentation only, never used by the models.
+
+Each figure has a builder returning a :class:`matplotlib.figure.Figure` (``*_figure``, what the tests inspect)
+and a ``plot_*`` function writing it to a PNG. Orientation, names and colours follow
+:mod:`sim.output.plot_style`: top views north up / east right, UAVs L and U1..Un, formations F1, F2.
+"""
 
 from __future__ import annotations
 
@@ -6,141 +11,207 @@ import math
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from sim.state import PSI, THETA, V  # noqa: E402
+from sim.output.plot_style import (
+    TERRAIN_CMAP,
+    TIME_LABEL,
+    controller_colour,
+    draw_terrain_top,
+    new_figure,
+    record,
+    save_figure,
+    style_3d_view,
+    style_top_view,
+    top_view_window,
+    top_view_xy,
+    uav_colour,
+    uav_label,
+    uav_name,
+    up_limits,
+)
+from sim.state import PSI, THETA, V
 
 AXES = ("x", "y", "z")
-COLORS = plt.get_cmap("tab10").colors  # type: ignore[attr-defined]
+UPPER_BOUND_LABEL = "upper bound l_up*varpi"
+LOWER_BOUND_LABEL = "lower bound -l_down*varpi"
 
 
-def _save(fig: Any, path: Path) -> str:
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return path.name
+def _run_title(run: Any) -> str:
+    return f"{str(record(run.summary, 'controller')).upper()} on {record(run.summary, 'model')}"
 
 
-def plot_trajectories_3d(path: Path, run: Any, *, terrain: Any = None, plan_xyz: Any = None) -> str:
-    """3-D trajectories of every UAV over the terrain (paper Fig. 11): x, z horizontal, y up."""
+def trajectories_3d_figure(run: Any, *, terrain: Any = None, plan_xyz: Any = None) -> Figure:
+    """3-D trajectories of every UAV over the terrain (paper Fig. 11): east, north, up; nothing clipped."""
     res = run.result
     terrain = terrain if terrain is not None else run.scenario.terrain.build()
     x = res.x
-    fig = plt.figure(figsize=(8, 6.5))
-    ax = fig.add_subplot(111, projection="3d")
     pad = 150.0
-    x_lo, x_hi = x[..., 0].min() - pad, x[..., 0].max() + pad
-    z_lo, z_hi = x[..., 2].min() - pad, x[..., 2].max() + pad
-    gx = np.linspace(x_lo, x_hi, 70)
-    gz = np.linspace(z_lo, z_hi, 70)
-    X, Z = np.meshgrid(gx, gz)
+    x_lim = (float(np.nanmin(x[..., 0])) - pad, float(np.nanmax(x[..., 0])) + pad)
+    z_lim = (float(np.nanmin(x[..., 2])) - pad, float(np.nanmax(x[..., 2])) + pad)
+    gx = np.linspace(*x_lim, 70)
+    gz = np.linspace(*z_lim, 70)
+    X, Z = np.meshgrid(gx, gz, indexing="ij")
     H = terrain.height_m(X, Z)
-    top = x[..., 1].max() + 50.0
-    ax.plot_surface(X, Z, np.minimum(H, top), cmap="terrain", alpha=0.45, linewidth=0, antialiased=False)
+    fig = new_figure(8.5, 7.0)
+    ax: Any = fig.add_subplot(projection="3d")
+    ax.computed_zorder = False  # draw the tracks over the surface (mplot3d's depth sort hides them otherwise)
+    hor, ver = top_view_xy(X, Z)
+    ax.plot_surface(hor, ver, H, cmap=TERRAIN_CMAP, alpha=0.45, linewidth=0, antialiased=False, zorder=1)
     for i in range(res.n_uav):
-        lab = "leader" if i == 0 else f"follower {i}"
-        ax.plot(x[:, i, 0], x[:, i, 2], x[:, i, 1], color="k" if i == 0 else COLORS[i % 10], lw=1.4, label=lab)
+        e, n = top_view_xy(x[:, i, 0], x[:, i, 2])
+        ax.plot(e, n, x[:, i, 1], color=uav_colour(i), lw=1.8 if i == 0 else 1.3, label=uav_label(i), zorder=10)
     k_marks = np.linspace(0, len(res.t_s) - 1, 5).astype(int)
     for k in k_marks:
-        ax.scatter(x[k, :, 0], x[k, :, 2], x[k, :, 1], color="k", s=6)
+        e, n = top_view_xy(x[k, :, 0], x[k, :, 2])
+        ax.scatter(e, n, x[k, :, 1], color="k", s=6, zorder=11)
+    heights = [H, x[..., 1]]
     if plan_xyz is not None:
         p = np.asarray(plan_xyz)
-        ax.plot(p[:, 0], p[:, 2], p[:, 1], "r--", lw=1, label="plan")
-    ax.set_xlabel("x / m")
-    ax.set_ylabel("z / m")
-    ax.set_zlabel("y / m")
-    ax.set_title(f"{run.scenario.name}: {run.summary['controller'].upper()} on {run.summary['model']}")
-    ax.legend(loc="upper left", fontsize=7)
-    return _save(fig, path)
+        e, n = top_view_xy(p[:, 0], p[:, 2])
+        ax.plot(e, n, p[:, 1], color="red", ls="--", lw=1.2, label="plan", zorder=12)
+        heights.append(p[:, 1])
+    style_3d_view(ax, x_north_m=x_lim, z_east_m=z_lim, y_up_m=up_limits(*heights))
+    ax.set_title(f"{run.scenario.name}: {_run_title(run)}")
+    ax.legend(loc="upper left", fontsize=7, title="UAV", title_fontsize=7)
+    return fig
 
 
-def plot_trajectories_top(path: Path, run: Any, *, terrain: Any = None) -> str:
-    """Top view (x north up the page is the paper's x; z east) of every UAV over the terrain contours."""
+def plot_trajectories_3d(path: Path, run: Any, *, terrain: Any = None, plan_xyz: Any = None) -> str:
+    """Write :func:`trajectories_3d_figure` to ``path``; returns the file name."""
+    return save_figure(trajectories_3d_figure(run, terrain=terrain, plan_xyz=plan_xyz), path)
+
+
+def _event_index(t_s: float, t: np.ndarray) -> int:
+    if len(t) < 2:
+        return 0
+    return min(int(round(t_s / max(float(t[1] - t[0]), 1e-9))), len(t) - 1)
+
+
+def trajectories_top_figure(run: Any, *, terrain: Any = None) -> Figure:
+    """Top view (north up, east right) of every UAV over the terrain contours, with the formation commands."""
     res = run.result
     terrain = terrain if terrain is not None else run.scenario.terrain.build()
     x = res.x
     pad = 120.0
-    x_lo, x_hi = x[..., 0].min() - pad, x[..., 0].max() + pad
-    z_lo, z_hi = x[..., 2].min() - pad, x[..., 2].max() + pad
-    gx = np.linspace(x_lo, x_hi, 240)
-    gz = np.linspace(z_lo, z_hi, 240)
-    X, Z = np.meshgrid(gx, gz)
-    H = terrain.height_m(X, Z)
-    fig, ax = plt.subplots(figsize=(7.5, 6.5))
-    cs = ax.contourf(X, Z, H, levels=20, cmap="terrain", alpha=0.8)
-    fig.colorbar(cs, ax=ax, label="terrain height / m")
+    x_lim, z_lim = top_view_window(
+        (float(np.nanmin(x[..., 0])) - pad, float(np.nanmax(x[..., 0])) + pad),
+        (float(np.nanmin(x[..., 2])) - pad, float(np.nanmax(x[..., 2])) + pad),
+    )
+    X, Z = np.meshgrid(np.linspace(*x_lim, 240), np.linspace(*z_lim, 240), indexing="ij")
+    fig = new_figure(7.5, 7.0, constrained=False)
+    ax = fig.add_subplot()
+    flat = draw_terrain_top(ax, X, Z, terrain.height_m(X, Z), alpha=0.8)
     for i in range(res.n_uav):
-        ax.plot(x[:, i, 0], x[:, i, 2], color="k" if i == 0 else COLORS[i % 10], lw=1.2 if i else 1.8,
-                label="leader" if i == 0 else f"F{i}")
+        e, n = top_view_xy(x[:, i, 0], x[:, i, 2])
+        ax.plot(e, n, color=uav_colour(i), lw=1.8 if i == 0 else 1.2, label=uav_label(i), zorder=3 if i == 0 else 2)
+    first = res.formation_names[0] if res.formation_names else None
     for ev in res.events:
-        k = min(int(round(ev["t_s"] / max(res.t_s[1] - res.t_s[0], 1e-9))), len(res.t_s) - 1) if len(res.t_s) > 1 else 0
-        ax.plot(x[k, 0, 0], x[k, 0, 2], "^", color="r" if ev["formation"] != res.formation_names[0] else "k", ms=9)
-        ax.annotate(f"{ev['formation']} @ {ev['t_s']:.0f} s", (x[k, 0, 0], x[k, 0, 2]), fontsize=8,
-                    xytext=(6, 6), textcoords="offset points")
-    ax.set_xlabel("x / m")
-    ax.set_ylabel("z / m")
-    ax.set_aspect("equal")
-    ax.set_title(f"{run.scenario.name}: top view ({run.summary['controller'].upper()}, {run.summary['model']})")
-    ax.legend(fontsize=7, loc="best")
-    return _save(fig, path)
+        t_ev, name = float(record(ev, "t_s")), str(record(ev, "formation"))
+        k = _event_index(t_ev, res.t_s)
+        e, n = top_view_xy(x[k, 0, 0], x[k, 0, 2])
+        ax.plot(e, n, "^", color="k" if name == first else "r", ms=9, mec="white", zorder=5)
+        ax.annotate(f"{name} @ {t_ev:.0f} s", (e, n), fontsize=8, xytext=(6, 6), textcoords="offset points", zorder=6)
+    h_lim, v_lim = top_view_xy(x_lim, z_lim)
+    ax.set_xlim(*h_lim)
+    ax.set_ylim(*v_lim)
+    style_top_view(ax)
+    ax.set_title(f"{run.scenario.name}: top view ({_run_title(run)})")
+    handles, _ = ax.get_legend_handles_labels()
+    handles += [Line2D([], [], color="k", marker="^", ls="", label="formation command (F1, F2, ...)")]
+    if flat is not None:
+        handles.append(flat)
+    ax.legend(handles=handles, fontsize=7, loc="best", title="UAV", title_fontsize=7)
+    return fig
 
 
-def plot_errors(path: Path, run: Any) -> str:
-    """Each follower's error per axis with its prescribed envelope (paper Figs. 12-14, 21-22)."""
+def plot_trajectories_top(path: Path, run: Any, *, terrain: Any = None) -> str:
+    """Write :func:`trajectories_top_figure` to ``path``; returns the file name."""
+    return save_figure(trajectories_top_figure(run, terrain=terrain), path)
+
+
+def _has_values(a: np.ndarray) -> bool:
+    return bool(np.isfinite(a).any())
+
+
+def errors_figure(run: Any) -> Figure:
+    """Each follower's error per axis with its prescribed envelope (paper Figs. 12-14, 21-22), one row per UAV."""
     res = run.result
     nf = res.err_m.shape[1]
-    fig, axs = plt.subplots(nf, 3, figsize=(11, 1.8 * nf + 1), sharex=True, squeeze=False)
+    fig = new_figure(11, 1.8 * max(nf, 1) + 1.4)
+    axs = fig.subplots(max(nf, 1), 3, sharex=True, squeeze=False)
     t = res.t_s
     for f in range(nf):
         for a in range(3):
             ax = axs[f][a]
-            ax.plot(t, res.err_m[:, f, a], color=COLORS[(f + 1) % 10], lw=1.3, label=f"e_{AXES[a]}")
-            ax.plot(t, res.bound_up_m[:, f, a], "k--", lw=0.8, label="l_up varpi")
-            ax.plot(t, res.bound_lo_m[:, f, a], "k:", lw=0.8, label="-l_down varpi")
+            ax.plot(t, res.err_m[:, f, a], color=uav_colour(f + 1), lw=1.3, label=uav_label(f + 1) if a == 0 else None)
+            if _has_values(res.bound_up_m[:, f, a]):
+                ax.plot(t, res.bound_up_m[:, f, a], "k--", lw=0.8)
+            if _has_values(res.bound_lo_m[:, f, a]):
+                ax.plot(t, res.bound_lo_m[:, f, a], "k:", lw=0.8)
+            ax.axhline(0.0, color="0.6", lw=0.5)
             ax.grid(alpha=0.3)
             if f == 0:
-                ax.set_title(f"e_{AXES[a]} / m")
+                ax.set_title(f"e_{AXES[a]} (leader trajectory frame)")
             if a == 0:
-                ax.set_ylabel(f"F{f + 1}")
-            span = max(1.0, float(np.abs(res.err_m[:, f, a]).max()) * 1.3)
+                ax.set_ylabel(f"{uav_name(f + 1)}: e [m]")
+            finite = np.abs(res.err_m[:, f, a])
+            finite = finite[np.isfinite(finite)]
+            span = max(1.0, float(finite.max()) * 1.3) if finite.size else 1.0
             ax.set_ylim(-span, span)
     for a in range(3):
-        axs[-1][a].set_xlabel("t / s")
-    axs[0][0].legend(fontsize=6, loc="upper right")
-    fig.suptitle(f"Formation errors and envelopes ({run.summary['controller'].upper()})")
-    return _save(fig, path)
+        axs[-1][a].set_xlabel(TIME_LABEL)
+    handles = [Line2D([], [], color=uav_colour(f + 1), lw=1.3, label=uav_label(f + 1)) for f in range(nf)]
+    handles += [
+        Line2D([], [], color="k", ls="--", lw=0.8, label=UPPER_BOUND_LABEL),
+        Line2D([], [], color="k", ls=":", lw=0.8, label=LOWER_BOUND_LABEL),
+    ]
+    fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 8), fontsize=7)
+    fig.suptitle(f"Formation errors and envelopes ({_run_title(run)})")
+    return fig
 
 
-def plot_states(path: Path, run: Any) -> str:
+def plot_errors(path: Path, run: Any) -> str:
+    """Write :func:`errors_figure` to ``path``; returns the file name."""
+    return save_figure(errors_figure(run), path)
+
+
+def states_figure(run: Any) -> Figure:
     """Speed, flight-path angle and heading of every UAV (paper Figs. 15-17)."""
     res = run.result
     t = res.t_s
-    fig, axs = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    fig = new_figure(8, 7.5)
+    axs = fig.subplots(3, 1, sharex=True)
     for i in range(res.n_uav):
-        c = "k" if i == 0 else COLORS[i % 10]
-        lab = "leader" if i == 0 else f"F{i}"
-        axs[0].plot(t, res.x[:, i, V], color=c, lw=1, label=lab)
+        c = uav_colour(i)
+        axs[0].plot(t, res.x[:, i, V], color=c, lw=1, label=uav_label(i))
         axs[1].plot(t, np.degrees(res.x[:, i, THETA]), color=c, lw=1)
         axs[2].plot(t, np.degrees(res.x[:, i, PSI]), color=c, lw=1)
-    axs[0].set_ylabel("V / (m/s)")
-    axs[1].set_ylabel("theta / deg")
-    axs[2].set_ylabel("psi / deg")
-    axs[2].set_xlabel("t / s")
+    axs[0].set_ylabel("speed V [m/s]")
+    axs[1].set_ylabel("flight-path angle theta [deg]")
+    axs[2].set_ylabel("heading psi [deg]")
+    axs[2].set_xlabel(TIME_LABEL)
     axs[0].legend(fontsize=7, ncol=4)
+    axs[0].set_title(f"UAV states ({_run_title(run)})")
     for ax in axs:
         ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return fig
 
 
-def plot_accels(path: Path, run: Any) -> str:
-    """Commanded specific forces of every UAV against the overload limits (paper Figs. 18-20)."""
+def plot_states(path: Path, run: Any) -> str:
+    """Write :func:`states_figure` to ``path``; returns the file name."""
+    return save_figure(states_figure(run), path)
+
+
+def accels_figure(run: Any) -> Figure:
+    """Applied specific forces of every UAV against the overload limits (paper Figs. 18-20)."""
     res = run.result
     lim = run.scenario.overload_limits()
     t = res.t_s
-    fig, axs = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    fig = new_figure(8, 7.5)
+    axs = fig.subplots(3, 1, sharex=True)
     box = lim.box_mps2
     th = res.x[:, 1:, THETA].mean(axis=1) if res.n_uav > 1 else res.x[:, 0, THETA]
     centre = np.zeros((len(t), 3))
@@ -149,34 +220,47 @@ def plot_accels(path: Path, run: Any) -> str:
         centre[:, 1] = lim.g_mps2 * np.cos(th)
     for a in range(3):
         for i in range(res.n_uav):
-            axs[a].plot(t, res.u_cmd_mps2[:, i, a], color="k" if i == 0 else COLORS[i % 10], lw=1)
-        axs[a].plot(t, centre[:, a] + box[a], "r--", lw=0.9)
-        axs[a].plot(t, centre[:, a] - box[a], "r--", lw=0.9)
-        axs[a].set_ylabel(f"a_{AXES[a]} / (m/s^2)")
+            axs[a].plot(t, res.u_cmd_mps2[:, i, a], color=uav_colour(i), lw=1, label=uav_label(i) if a == 0 else None)
+        axs[a].plot(t, centre[:, a] + box[a], "r--", lw=0.9, label="overload limit" if a == 0 else None, zorder=5)
+        axs[a].plot(t, centre[:, a] - box[a], "r--", lw=0.9, zorder=5)
+        axs[a].set_ylabel(f"a_{AXES[a]} [m/s^2]")
         axs[a].grid(alpha=0.3)
-    axs[0].set_title(f"Applied commands and overload limits (saturation '{lim.saturation}')")
-    axs[2].set_xlabel("t / s")
-    return _save(fig, path)
+    axs[0].set_title(f"Applied commands and overload limits (saturation '{lim.saturation}'; {_run_title(run)})")
+    axs[0].legend(fontsize=7, ncol=4)
+    axs[2].set_xlabel(TIME_LABEL)
+    return fig
+
+
+def plot_accels(path: Path, run: Any) -> str:
+    """Write :func:`accels_figure` to ``path``; returns the file name."""
+    return save_figure(accels_figure(run), path)
+
+
+def controller_comparison_figure(run: Any, other: Any) -> Figure:
+    """One follower's largest-error channel under both controllers, with the PPFC envelope (paper Fig. 24)."""
+    a, b = run.result, other.result
+    e0 = np.abs(np.nan_to_num(a.err_m[0])) if a.err_m.size else np.zeros((1, 3))
+    f, ax_i = (int(v) for v in np.unravel_index(int(np.argmax(e0)), e0.shape))
+    fig = new_figure(8, 4.2)
+    ax = fig.add_subplot()
+    for res, out in ((a, run), (b, other)):
+        name = str(record(out.summary, "controller"))
+        ax.plot(res.t_s, res.err_m[:, f, ax_i], lw=1.5, color=controller_colour(name), label=name.upper(), zorder=3)
+    env = a if str(record(run.summary, "controller")) == "ppfc" else b
+    ax.plot(env.t_s, env.bound_up_m[:, f, ax_i], "k--", lw=0.8, label=f"{UPPER_BOUND_LABEL} (PPFC)", zorder=2)
+    ax.plot(env.t_s, env.bound_lo_m[:, f, ax_i], "k:", lw=0.8, label=f"{LOWER_BOUND_LABEL} (PPFC)", zorder=2)
+    ax.axhline(0, color="grey", lw=0.5)
+    ax.set_xlabel(TIME_LABEL)
+    ax.set_ylabel(f"e_{AXES[ax_i]} of {uav_name(f + 1)} [m]")
+    ax.set_title(f"PPFC vs DSFC: {uav_name(f + 1)}, e_{AXES[ax_i]} (largest initial error)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return fig
 
 
 def plot_controller_comparison(path: Path, run: Any, other: Any) -> str:
-    """One follower's largest-error channel under both controllers, with the PPFC envelope (paper Fig. 24)."""
-    a, b = run.result, other.result
-    e0 = np.abs(a.err_m[0]) if a.err_m.size else np.zeros((0, 3))
-    f, ax_i = np.unravel_index(int(np.argmax(e0)), e0.shape)
-    fig, ax = plt.subplots(figsize=(8, 4))
-    for res, out in ((a, run), (b, other)):
-        ax.plot(res.t_s, res.err_m[:, f, ax_i], lw=1.5, label=out.summary["controller"].upper())
-    env = a if run.summary["controller"] == "ppfc" else b
-    ax.plot(env.t_s, env.bound_up_m[:, f, ax_i], "k--", lw=0.8, label="envelope")
-    ax.plot(env.t_s, env.bound_lo_m[:, f, ax_i], "k:", lw=0.8)
-    ax.axhline(0, color="grey", lw=0.5)
-    ax.set_xlabel("t / s")
-    ax.set_ylabel(f"e_{AXES[ax_i]} of F{f + 1} / m")
-    ax.set_title("PPFC vs DSFC")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    return _save(fig, path)
+    """Write :func:`controller_comparison_figure` to ``path``; returns the file name."""
+    return save_figure(controller_comparison_figure(run, other), path)
 
 
 def run_figures(out: Path, run: Any, companion: Any = None) -> list[str]:
