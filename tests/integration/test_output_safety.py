@@ -1,0 +1,189 @@
+"""Output directories: a re-run replaces only formflight's own files, refuses to overwrite a user's, cleans the
+stale partials of dead runs, and gives its files the modes the umask asks for."""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from scenarios import SCENARIO_DIR
+from sim.cli import main
+from sim.output.atomic import MARKER, OutputError, atomic_dir, read_marker
+
+S1 = str(SCENARIO_DIR / "paper_scenario1.toml")
+
+
+def marker_files(d: Path) -> set[str]:
+    """The files the marker of ``d`` says formflight wrote."""
+    m = read_marker(d)
+    assert m is not None and m.complete and m.files is not None
+    return set(m.files)
+
+
+def files_under(d: Path) -> set[str]:
+    return {p.relative_to(d).as_posix() for p in d.rglob("*") if p.is_file() and p.name != MARKER}
+
+
+def partials(out: Path) -> list[Path]:
+    return sorted(out.parent.glob(f".{out.name}.*"))
+
+
+def test_rerun_keeps_user_files_and_replaces_only_its_own(tmp_path: Path):
+    out = tmp_path / "R"
+    assert main(["run", S1, "--out", str(out), "--duration", "8"]) == 0
+    first = marker_files(out)
+    assert first == files_under(out) and "summary.json" in first and "states.png" in first
+    # README's own example, then a user's note and folder
+    assert main(["mavlink", "export", str(out), "--out", str(out / "setpoints.tlog")]) == 0
+    tlog = (out / "setpoints.tlog").read_bytes()
+    (out / "notes.md").write_text("my notes\n")
+    (out / "mine").mkdir()
+    (out / "mine" / "data.txt").write_text("keep me\n")
+
+    assert main(["run", S1, "--out", str(out), "--duration", "6", "--no-figures"]) == 0
+    assert (out / "setpoints.tlog").read_bytes() == tlog
+    assert (out / "notes.md").read_text() == "my notes\n"
+    assert (out / "mine" / "data.txt").read_text() == "keep me\n"
+    second = marker_files(out)
+    # the new run's files exactly; the first run's figures (formflight's, not written this time) are gone
+    assert second == files_under(out) - {"setpoints.tlog", "notes.md", "mine/data.txt"}
+    assert not (out / "states.png").exists() and "states.png" not in second
+    assert json.loads((out / "summary.json").read_text())["sim_time_s"] == pytest.approx(6.0, abs=0.1)
+    assert partials(out) == []
+
+
+def test_user_file_named_like_an_output_is_refused_and_nothing_changes(tmp_path: Path, capsys):
+    out = tmp_path / "R"
+    assert main(["run", S1, "--out", str(out), "--duration", "5", "--no-figures"]) == 0
+    summary = (out / "summary.json").read_bytes()
+    (out / "plan.json").write_text('{"mine": true}\n')  # scenario 1 writes no plan.json; the mission does
+    capsys.readouterr()
+    rc = main(["run", "paper_mission", "--out", str(out), "--duration", "5", "--no-figures"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.startswith("formflight: error: ") and "plan.json" in err and "move it" in err
+    assert (out / "plan.json").read_text() == '{"mine": true}\n'
+    assert (out / "summary.json").read_bytes() == summary
+    assert marker_files(out) == files_under(out) - {"plan.json"}
+    assert partials(out) == []
+
+
+def test_foreign_directory_still_refused(tmp_path: Path, capsys):
+    out = tmp_path / "R"
+    out.mkdir()
+    (out / "thesis.tex").write_text("x")
+    assert main(["run", S1, "--out", str(out), "--duration", "2", "--no-figures"]) == 2
+    assert "did not write" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["thesis.tex"]
+
+
+def test_nested_outputs_keep_user_files_in_subdirectories(tmp_path: Path):
+    """compare/reproduce write run directories inside their own: a user file inside one of them stays."""
+    out = tmp_path / "C"
+
+    def fill(version: str):
+        def inner(d: Path) -> None:
+            (d / "run.txt").write_text(version)
+
+        def outer(d: Path) -> None:
+            atomic_dir(d / "point-mass", inner)
+            (d / "report.json").write_text(version)
+
+        return outer
+
+    atomic_dir(out, fill("1"))
+    (out / "point-mass" / "user.txt").write_text("u")
+    atomic_dir(out, fill("2"))
+    assert (out / "point-mass" / "user.txt").read_text() == "u"
+    assert (out / "point-mass" / "run.txt").read_text() == "2"
+    assert marker_files(out) == {"report.json", "point-mass/run.txt", f"point-mass/{MARKER}"}
+    assert marker_files(out / "point-mass") == {"run.txt"}
+
+
+def test_failed_write_leaves_the_previous_output_and_no_partial(tmp_path: Path):
+    out = tmp_path / "R"
+    atomic_dir(out, lambda d: (d / "summary.json").write_text("old"))
+
+    def broken(d: Path) -> None:
+        (d / "summary.json").write_text("new")
+        raise RuntimeError("figure failed")
+
+    with pytest.raises(RuntimeError):
+        atomic_dir(out, broken)
+    assert (out / "summary.json").read_text() == "old"
+    assert partials(out) == []
+
+
+def test_legacy_marker_replaces_same_named_files_only(tmp_path: Path):
+    """A directory written before the manifest existed: outputs of the same name are formflight's, others stay."""
+    out = tmp_path / "R"
+    out.mkdir()
+    (out / MARKER).write_text("formflight output directory\n")
+    (out / "summary.json").write_text("old")
+    (out / "notes.md").write_text("mine")
+    atomic_dir(out, lambda d: (d / "summary.json").write_text("new"))
+    assert (out / "summary.json").read_text() == "new"
+    assert (out / "notes.md").read_text() == "mine"
+    assert marker_files(out) == {"summary.json"}
+
+
+def test_output_dir_in_place_of_a_user_directory_is_refused(tmp_path: Path):
+    out = tmp_path / "R"
+    atomic_dir(out, lambda d: (d / "a.txt").write_text("1"))
+    (out / "figs").mkdir()
+
+    def fill(d: Path) -> None:
+        (d / "figs").write_text("a file where the user has a folder")
+
+    with pytest.raises(OutputError, match="figs"):
+        atomic_dir(out, fill)
+    assert (out / "figs").is_dir() and (out / "a.txt").read_text() == "1"
+
+
+def test_stale_partials_of_dead_runs_are_removed_others_kept(tmp_path: Path):
+    out = tmp_path / "R"
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+
+    def fake_partial(suffix: str, pid: int | None) -> Path:
+        p = tmp_path / f".R.partial-{suffix}"
+        p.mkdir()
+        (p / "timeseries.csv").write_text("x" * 1000)
+        if pid is not None:
+            (p / MARKER).write_text(json.dumps({"complete": False, "pid": pid, "start": None, "files": []}))
+        return p
+
+    stale = fake_partial("dead", dead.pid)
+    live = fake_partial("live", os.getpid())  # a concurrent writer that is still running
+    unmarked = fake_partial("unmarked", None)  # not recognisably formflight's
+    other = tmp_path / ".S.partial-dead"  # another target's
+    stale.rename(other)
+    stale = fake_partial("dead", dead.pid)
+    atomic_dir(out, lambda d: (d / "a.txt").write_text("1"))
+    assert not stale.exists()
+    assert live.exists() and unmarked.exists() and other.exists()
+
+
+@pytest.mark.parametrize(("umask", "dmode", "fmode"), [(0o022, 0o755, 0o644), (0o077, 0o700, 0o600)])
+def test_output_modes_follow_the_umask(tmp_path: Path, umask: int, dmode: int, fmode: int):
+    out = tmp_path / "R"
+    old = os.umask(umask)
+    try:
+        assert main(["run", S1, "--out", str(out), "--duration", "2", "--no-figures"]) == 0
+        (out / "extra").mkdir()  # the replace path (existing directory) creates subdirectories itself too
+        atomic_dir(tmp_path / "N", lambda d: (d / "sub").mkdir() or (d / "sub" / "f.txt").write_text("1"))
+        atomic_dir(tmp_path / "N", lambda d: (d / "sub2").mkdir() or (d / "sub2" / "f.txt").write_text("2"))
+    finally:
+        os.umask(old)
+    paths = [out, *out.rglob("*"), tmp_path / "N", *(tmp_path / "N").rglob("*")]
+    for p in paths:
+        if p.name == "extra":
+            continue
+        mode = stat.S_IMODE(p.stat().st_mode)
+        assert mode == (dmode if p.is_dir() else fmode), (p, oct(mode))
