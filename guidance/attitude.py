@@ -9,11 +9,13 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from guidance.constants import G_MPS2
+
 FloatArray = npt.NDArray[np.float64]
 
 
 def bank_and_load_factor(
-    u_mps2: FloatArray, g_mps2: float = 9.8, min_lift_up_mps2: float = 0.5
+    u_mps2: FloatArray, g_mps2: float = G_MPS2, min_lift_up_mps2: float = 0.5
 ) -> tuple[FloatArray, FloatArray]:
     """Bank angle and load factor that point the lift along the commanded normal force.
 

@@ -32,6 +32,8 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from guidance.constants import G_MPS2
+
 FloatArray = npt.NDArray[np.float64]
 
 #: Above this bank angle the load-factor floor is at least _BANKED_N_MIN (blended from wings level).
@@ -353,7 +355,7 @@ class FleetAutopilot:
     g_mps2 : gravity used by the lift-vector inversion and the feedforwards.
     """
 
-    def __init__(self, params: AutopilotParams, n_uav: int, g_mps2: float = 9.8) -> None:
+    def __init__(self, params: AutopilotParams, n_uav: int, g_mps2: float = G_MPS2) -> None:
         if n_uav < 1:
             raise ValueError(f"FleetAutopilot n_uav={n_uav} must be >= 1")
         self.params = params

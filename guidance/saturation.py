@@ -15,6 +15,8 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from guidance.constants import G_MPS2
+
 FloatArray = npt.NDArray[np.float64]
 
 #: how the overload limits are read: "manoeuvre" (reading B) or "total" (reading A); TOML [limits] saturation
@@ -29,7 +31,7 @@ class OverloadLimits:
     ny_max: float = 1.5
     nz_max: float = 1.5
     saturation: SaturationMode = "manoeuvre"
-    g_mps2: float = 9.8
+    g_mps2: float = G_MPS2
 
     def __post_init__(self) -> None:
         for name in ("nx_max", "ny_max", "nz_max", "g_mps2"):

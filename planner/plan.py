@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from guidance.constants import G_MPS2
 from planner.footprint import FootprintChecker, FormationShape, bruteforce_margin_m
 from planner.smoothing import SmoothedPath, SplineLeaderReference, angles_from_tangent, polyline_distance_m
 from planner.sparse_astar import PlanningError, SearchParams, SearchResult, sparse_astar
@@ -49,7 +50,7 @@ PAPER_KW: dict[str, float] = {
     "ts_s": 10.0,
     "nz_max": 1.5,
     "ny_max": 1.5,
-    "g_mps2": 9.8,
+    "g_mps2": G_MPS2,
 }
 
 __all__ = [

@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
-from scipy.interpolate import BSpline, CubicSpline
 
 from guidance.leader import ReferencePoint
+
+if TYPE_CHECKING:
+    from scipy.interpolate import BSpline
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -32,6 +35,9 @@ def densified_control_points(waypoints_m: FloatArray) -> FloatArray:
 
 def clamped_cubic(control_m: FloatArray) -> BSpline:
     """Clamped cubic B-spline with uniform interior knots on [0, 1] over the control points (n >= 4)."""
+    # scipy.interpolate (about 0.5 s to import) is loaded when a path is smoothed, not with planner.plan
+    from scipy.interpolate import BSpline
+
     n = control_m.shape[0]
     interior = np.linspace(0.0, 1.0, n - 2)[1:-1]
     t = np.concatenate([np.zeros(4), interior, np.ones(4)])
@@ -48,6 +54,8 @@ class SmoothedPath:
     """
 
     def __init__(self, waypoints_m: FloatArray, samples_per_span: int = 400) -> None:
+        from scipy.interpolate import CubicSpline
+
         self.waypoints_m = np.asarray(waypoints_m, dtype=float)
         self.control_m = densified_control_points(self.waypoints_m)
         self.spline = clamped_cubic(self.control_m)

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from guidance.constants import G_MPS2
 from planner.plan import turn_limits_rad
 from sim.mission import mission_from_plan, plan_for
 from sim.runner import RunOutput, run_scenario
@@ -264,7 +265,7 @@ def reproduce(dt_s: float | None = 0.01) -> tuple[list[Row], dict[str, Any]]:
     )
 
     # 8: turning limits
-    dpsi, dth = turn_limits_rad(400.0, 40.0, 9.8, s1.limits.nz_max, s1.limits.ny_max)
+    dpsi, dth = turn_limits_rad(400.0, 40.0, G_MPS2, s1.limits.nz_max, s1.limits.ny_max)
     add(
         Row(
             "8a",

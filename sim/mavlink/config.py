@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from guidance.constants import G_MPS2
+
 #: Profiles: what the stream is shaped for (see :data:`PROFILE_DOC` and the README section "MAVLink").
 PROFILES = ("ardupilot", "px4", "px4-attitude", "raw")
 
@@ -113,7 +115,7 @@ class AttitudeMapping:
     alpha_1g_rad: float = math.radians(0.27)
     alpha_ref_speed_mps: float = 40.0
     pitch_lead_s: float = 1.0
-    g_mps2: float = 9.8
+    g_mps2: float = G_MPS2
 
     def __post_init__(self) -> None:
         if not 0.0 < self.thrust_cruise < 1.0:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from guidance.constants import G_MPS2
 from sim.models.integrate import rk4_step
 from sim.state import PSI, THETA, FloatArray, Telemetry, V
 
@@ -41,7 +42,7 @@ class PointMassModel:
 
     name = "point-mass"
 
-    def __init__(self, n_uav: int, g_mps2: float = 9.8) -> None:
+    def __init__(self, n_uav: int, g_mps2: float = G_MPS2) -> None:
         self._n = n_uav
         self.g_mps2 = g_mps2
         self.x: FloatArray = np.zeros((n_uav, 6))

@@ -17,6 +17,7 @@ from xml.sax.saxutils import escape
 import numpy as np
 
 from guidance.attitude import bank_and_load_factor
+from guidance.constants import G_MPS2
 from sim.frames import GeoOrigin, course_from_psi, geodetic_from_ned, ned_from_paper
 from sim.results import SimResult, load_resolved_scenario, load_result
 from sim.state import PSI, THETA
@@ -62,7 +63,7 @@ def acmi_text(res: SimResult, scn: dict[str, Any], *, rate_hz: float = 10.0, sta
     """Tacview ACMI 2.2: one object per UAV (leader and followers grouped), formation switches as events."""
     origin = _origin(scn)
     lat, lon, alt = _geo(res, origin)
-    roll, pitch, yaw = _attitude_deg(res, float(scn.get("scenario", {}).get("g_mps2", 9.8)))
+    roll, pitch, yaw = _attitude_deg(res, float(scn.get("scenario", {}).get("g_mps2", G_MPS2)))
     t0 = (start or datetime(2026, 1, 1, tzinfo=UTC)).strftime("%Y-%m-%dT%H:%M:%SZ")
     name = str(scn.get("scenario", {}).get("name", "formflight")).replace(",", "\\,")
     lines = [
@@ -102,7 +103,7 @@ def kml_text(res: SimResult, scn: dict[str, Any], *, rate_hz: float = 2.0, start
     """KML with one gx:Track per UAV (absolute altitude), openable in Google Earth."""
     origin = _origin(scn)
     lat, lon, alt = _geo(res, origin)
-    roll, pitch, yaw = _attitude_deg(res, float(scn.get("scenario", {}).get("g_mps2", 9.8)))
+    roll, pitch, yaw = _attitude_deg(res, float(scn.get("scenario", {}).get("g_mps2", G_MPS2)))
     t0 = (start or datetime(2026, 1, 1, tzinfo=UTC)).timestamp()
     dt = float(res.t_s[1] - res.t_s[0]) if len(res.t_s) > 1 else 1.0
     every = max(1, int(round(1.0 / (rate_hz * dt))))

@@ -13,6 +13,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, model_validator
 
+from guidance.constants import G_MPS2
 from guidance.formation import Formation
 from guidance.performance import FunnelParams, min_decay_rate_per_s
 from guidance.ppfc import DsfcParams, PpfcParams
@@ -56,7 +57,7 @@ class RunSection(_Section):
     dt_s: Annotated[float, In(1e-4, 0.1, "s")] = 0.05
     seed: Annotated[int, In(0, 2**63 - 1)] = 0
     model: Literal["point-mass", "jsbsim"] = "point-mass"
-    g_mps2: Annotated[float, In(1.0, 30.0, "m/s^2")] = 9.8
+    g_mps2: Annotated[float, In(1.0, 30.0, "m/s^2")] = G_MPS2
 
 
 class OriginSection(_Section):

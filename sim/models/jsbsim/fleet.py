@@ -37,6 +37,7 @@ from guidance.autopilot import (
     TrimFeedforward,
     load_autopilot_params,
 )
+from guidance.constants import G_MPS2
 from sim.frames import (
     GeoOrigin,
     geodetic_from_ned,
@@ -96,7 +97,7 @@ class JsbsimFleetModel:
         turbulence: str = "none",
         turbulence_severity: int = 3,
         turbulence_wind_20ft_mps: float = 7.5,
-        g_mps2: float = 9.8,
+        g_mps2: float = G_MPS2,
         aircraft_dirs: Sequence[str | Path] | None = None,
         autopilot_hz: float = 40.0,
     ) -> None:
