@@ -95,11 +95,21 @@ def test_fleet_vectorised_equals_loop_over_single_followers():
 
 
 def test_funnel_reset_option_reopens_violated_channels():
+    """A 25 m longitudinal error is beyond what n_x = 0.8 keeps inside the funnel (reconstruction 12).
+
+    Without the reset the error leaves its funnel (measured by 1.13 m) and nothing is re-opened; with it the
+    channel is re-opened (measured: once) and the error stays inside the controller's funnel at every step,
+    then forms (measured 7.4 s).
+    """
+    plain = PpfcController(PpfcParams(funnel_reset=False))
+    _, e, (lo, up), _ = fly(plain, [(-35, 0, 0)], [(-60, 0, 0)], duration_s=15)
+    assert plain.n_resets == 0
+    assert float(np.max(np.maximum(e - up, lo - e))) > 0.5
     ctrl = PpfcController(PpfcParams(funnel_reset=True))
-    # 25 m longitudinal error is beyond what n_x = 0.8 can keep inside the funnel (reconstruction 12)
     t, e, (lo, up), _ = fly(ctrl, [(-35, 0, 0)], [(-60, 0, 0)], duration_s=15)
-    assert np.all(np.isfinite(e))
-    assert settle(t, e) < 15
+    assert ctrl.n_resets >= 1
+    assert np.all(e >= lo - 1e-9) and np.all(e <= up + 1e-9), "error outside the re-opened funnel"
+    assert settle(t, e) < 9.0
 
 
 def test_cross_term_keeps_longitudinal_20m_error_inside_envelope():
