@@ -92,16 +92,16 @@ def mission_run(repeats: int) -> None:
             out = run_scenario(scn, model="jsbsim")
         finally:
             JsbsimFleetModel.step = step  # type: ignore[method-assign,assignment]
-        walls.append(out.summary["wall_time_s"])
-        sims.append(out.summary["sim_time_s"])
+        walls.append(out.summary.wall_time_s)
+        sims.append(out.summary.sim_time_s)
         models.append(spent[0])
         m, _ = _fleet(scn.jsbsim.aircraft, scn.jsbsim.autopilot_hz)
-        bares.append(bare_run(m, out.summary["sim_time_s"]))
+        bares.append(bare_run(m, out.summary.sim_time_s))
         m.close()
     w, b, t = statistics.median(walls), statistics.median(bares), statistics.median(sims)
     md = statistics.median(models)
     n_steps = round(t / scn.scenario.dt_s)
-    print(f"default mission ({out.summary['outcome']}, {t:g} s simulated, guidance dt {scn.scenario.dt_s} s, "
+    print(f"default mission ({out.summary.outcome.value}, {t:g} s simulated, guidance dt {scn.scenario.dt_s} s, "
           f"autopilot {scn.jsbsim.autopilot_hz:g} Hz): wall {w:.3f} s, RTF {t / w:.0f}x; bare JSBSim {b:.3f} s "
           f"(RTF {t / b:.0f}x); ratio {w / b:.2f}")
     print(f"  per guidance step: bare JSBSim {b / n_steps * 1e6:.0f} us, fleet model {md / n_steps * 1e6:.0f} us "

@@ -62,7 +62,7 @@ def main() -> None:
     for dt in (base_scn.scenario.dt_s, 0.025):
         scn = with_overrides(base_scn, **{"scenario.dt_s": dt, "output.sample_dt_s": 0.05})
         run_scenario(scn, mission=mission)  # warm-up
-        walls = [run_scenario(scn, mission=mission).summary["wall_time_s"] for _ in range(args.repeats)]
+        walls = [run_scenario(scn, mission=mission).summary.wall_time_s for _ in range(args.repeats)]
         n_steps = int(round(mission.duration_s / dt)) + 1
         base = statistics.median(dynamics_only(scn.n_followers + 1, n_steps, dt) for _ in range(3))
         w = statistics.median(walls)
@@ -76,7 +76,7 @@ def main() -> None:
     big = big_fleet_scenario(args.n, 5.0)
     bm = build_mission(big)
     steps = int(round(5.0 / 0.025)) + 1
-    walls = [run_scenario(big, mission=bm).summary["wall_time_s"] for _ in range(max(1, args.repeats // 2))]
+    walls = [run_scenario(big, mission=bm).summary.wall_time_s for _ in range(max(1, args.repeats // 2))]
     w = statistics.median(walls)
     base = dynamics_only(args.n + 1, steps, 0.025)
     rate = (args.n + 1) * steps / w

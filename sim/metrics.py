@@ -1,4 +1,7 @@
-"""Figures of merit of a run (summary.json), computed from the full-rate arrays of a SimResult."""
+"""Figures of merit of a run, computed from the full-rate arrays of a SimResult into a typed RunSummary.
+
+Nothing here rounds: :meth:`sim.results.RunSummary.to_json` is the only place summary.json values are rounded.
+"""
 
 from __future__ import annotations
 
@@ -7,12 +10,8 @@ from typing import Any
 import numpy as np
 
 from guidance.saturation import accel_ratio
-from sim.results import SimResult
+from sim.results import FollowerSummary, FormationEvent, PlanSummary, RunSummary, SimResult
 from sim.state import THETA, FloatArray, Outcome
-
-
-def _r(v: float | None, nd: int = 4) -> float | None:
-    return None if v is None else round(float(v), nd)
 
 
 def formed_mask(err_m: FloatArray, tol_m: float) -> np.ndarray:
@@ -147,34 +146,39 @@ def summarize(
     controller: str,
     wall_time_s: float,
     sim_time_s: float,
-) -> dict[str, Any]:
-    """The summary.json dictionary (see README "Outputs")."""
+    formation_command_times_s: tuple[float, ...] = (),
+    funnel_resets: int = 0,
+    plan: PlanSummary | None = None,
+) -> RunSummary:
+    """The figures of merit of a run, unrounded (summary.json is :meth:`RunSummary.to_json`).
+
+    ``scn`` is the :class:`sim.scenario.Scenario` the run flew (tolerance, safety distance, limits, dt).
+    """
     tol = scn.formations.formed_tolerance_m
     t = res.t_s
     limits = scn.overload_limits()
     nf = res.err_m.shape[1]
     formed = formed_mask(res.err_m, tol)
     all_formed = formed.all(axis=1) if nf else np.ones(t.shape, dtype=bool)
-    events_out = []
+    events: list[FormationEvent] = []
     starts = [ev["t_s"] for ev in res.events]
     ends = starts[1:] + [float("inf")]
     for ev, a, b in zip(res.events, starts, ends, strict=True):
         t_f = first_true_time(t, all_formed, a, b)
         dl = ev.get("deadline_s")
-        events_out.append(
-            {
-                "t_command_s": _r(a),
-                "formation": ev["formation"],
-                "formed_at_s": _r(t_f),
-                "forming_time_s": _r(None if t_f is None else t_f - a),
-                "deadline_s": _r(dl),
-                "formed_by_deadline": None if dl is None else bool(t_f is not None and t_f <= dl + 1e-9),
-            }
+        events.append(
+            FormationEvent(
+                t_command_s=a,
+                formation=ev["formation"],
+                formed_at_s=t_f,
+                forming_time_s=None if t_f is None else t_f - a,
+                deadline_s=dl,
+                formed_by_deadline=None if dl is None else bool(t_f is not None and t_f <= dl + 1e-9),
+                settled_at_s=settle_time(t, all_formed, a, b),
+            )
         )
     first_cmd = starts[0] if starts else 0.0
     formation_time = first_true_time(t, all_formed, first_cmd, float("inf"))
-    for ev, a, b in zip(events_out, starts, ends, strict=True):
-        ev["settled_at_s"] = _r(settle_time(t, all_formed, a, b))
 
     viol = bound_violation_m(res)
     over = overshoot_m(res, tol)
@@ -191,53 +195,52 @@ def summarize(
     followers = []
     for f in range(nf):
         i = f + 1
-        t_f = first_true_time(t, formed[:, f], first_cmd, float("inf"))
+        e_end = res.err_m[-1, f]
         followers.append(
-            {
-                "id": i,
-                "formation_time_s": _r(t_f),
-                "max_bound_violation_m": _r(viol[:, f].max() if viol.size else 0.0),
-                "max_overshoot_m": _r(over[f].max()),
-                "min_separation_m": _r(nn[:, i].min()),
-                "min_terrain_clearance_m": _r(clearance[:, i].min()),
-                "max_accel_ratio": _r(ratio[:, i].max()),
-                "max_raw_accel_ratio": _r(raw_ratio[:, i].max()),
-                "saturated_fraction": _r(sat[:, i].mean()),
-                "final_error_m": [_r(v) for v in res.err_m[-1, f]],
-            }
+            FollowerSummary(
+                id=i,
+                formation_time_s=first_true_time(t, formed[:, f], first_cmd, float("inf")),
+                max_bound_violation_m=float(viol[:, f].max() if viol.size else 0.0),
+                max_overshoot_m=float(over[f].max()),
+                min_separation_m=float(nn[:, i].min()),
+                min_terrain_clearance_m=float(clearance[:, i].min()),
+                max_accel_ratio=float(ratio[:, i].max()),
+                max_raw_accel_ratio=float(raw_ratio[:, i].max()),
+                saturated_fraction=float(sat[:, i].mean()),
+                final_error_m=(float(e_end[0]), float(e_end[1]), float(e_end[2])),
+            )
         )
-    r_safe = scn.formations.safety_distance_m
-    summary: dict[str, Any] = {
-        "outcome": outcome.value,
-        "outcome_detail": detail,
-        "fault_uav": fault_uav,
-        "scenario": scn.name,
-        "model": model,
-        "controller": controller,
-        "seed": scn.scenario.seed,
-        "dt_s": scn.scenario.dt_s,
-        "n_uav": res.n_uav,
-        "sim_time_s": _r(sim_time_s),
-        "wall_time_s": _r(wall_time_s),
-        "real_time_factor": _r(sim_time_s / wall_time_s if wall_time_s > 0 else None, 1),
-        "formed_tolerance_m": tol,
-        "formation_time_s": _r(formation_time),
-        "settling_time_s": _r(settle_time(t, all_formed, first_cmd, ends[0] if starts else float("inf"))),
-        "formation_events": events_out,
-        "max_bound_violation_m": _r(viol.max() if viol.size else 0.0),
-        "bound_violation_time_s": _r(float(np.any(viol > 0, axis=(1, 2)).sum()) * scn.scenario.dt_s),
-        "max_overshoot_m": _r(over.max() if over.size else 0.0),
-        "min_separation_m": _r(dmin.min()),
-        "min_separation_pair": [int(i_min), int(j_min)],
-        "min_separation_t_s": _r(t[k_min]),
-        "safety_distance_m": r_safe,
-        "safety_distance_kept": bool(dmin.min() >= r_safe),
-        "min_terrain_clearance_m": _r(clearance.min()),
-        "min_terrain_clearance_uav": int(np.unravel_index(int(np.argmin(clearance)), clearance.shape)[1]),
-        "min_obstacle_distance_m": _r(None if wall is None else float(wall.min())),
-        "max_accel_ratio": _r(ratio.max()),
-        "max_raw_accel_ratio": _r(raw_ratio.max()),
-        "saturated_fraction": _r(sat[:, 1:].mean() if nf else 0.0),
-        "followers": followers,
-    }
-    return summary
+    return RunSummary(
+        outcome=outcome,
+        outcome_detail=detail,
+        fault_uav=fault_uav,
+        scenario=scn.name,
+        model=model,
+        controller=controller,
+        seed=scn.scenario.seed,
+        dt_s=scn.scenario.dt_s,
+        n_uav=res.n_uav,
+        sim_time_s=float(sim_time_s),
+        wall_time_s=float(wall_time_s),
+        formed_tolerance_m=tol,
+        formation_time_s=formation_time,
+        settling_time_s=settle_time(t, all_formed, first_cmd, ends[0] if starts else float("inf")),
+        formation_events=tuple(events),
+        max_bound_violation_m=float(viol.max() if viol.size else 0.0),
+        bound_violation_time_s=float(np.any(viol > 0, axis=(1, 2)).sum()) * scn.scenario.dt_s,
+        max_overshoot_m=float(over.max() if over.size else 0.0),
+        min_separation_m=float(dmin.min()),
+        min_separation_pair=(i_min, j_min),
+        min_separation_t_s=float(t[k_min]),
+        safety_distance_m=scn.formations.safety_distance_m,
+        min_terrain_clearance_m=float(clearance.min()),
+        min_terrain_clearance_uav=int(np.unravel_index(int(np.argmin(clearance)), clearance.shape)[1]),
+        min_obstacle_distance_m=None if wall is None else float(wall.min()),
+        max_accel_ratio=float(ratio.max()),
+        max_raw_accel_ratio=float(raw_ratio.max()),
+        saturated_fraction=float(sat[:, 1:].mean() if nf else 0.0),
+        followers=tuple(followers),
+        formation_command_times_s=tuple(formation_command_times_s),
+        funnel_resets=funnel_resets,
+        plan=plan,
+    )

@@ -1,7 +1,8 @@
-"""Results as data: the arrays a run produces, saved to and loaded from a run directory.
+"""Results as data: the arrays a run produces (saved to and loaded from a run directory) and its typed summary.
 
-Presentation (CSV, figures) lives in :mod:`sim.output.rundir` and :mod:`sim.output.plots`; this module only
-holds arrays.
+:class:`RunSummary` holds the figures of merit unrounded; :meth:`RunSummary.to_json` is the only place they are
+rounded, into exactly the summary.json layout. Presentation (CSV, figures) lives in :mod:`sim.output.rundir` and
+:mod:`sim.output.plots`.
 """
 
 from __future__ import annotations
@@ -9,11 +10,14 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sim.state import FloatArray
+from sim.state import FloatArray, Outcome
+
+if TYPE_CHECKING:
+    from planner.plan import Plan
 
 NPZ_NAME = "timeseries.npz"
 SCENARIO_JSON = "scenario.resolved.json"
@@ -105,3 +109,274 @@ def load_result(run_dir: Path | str) -> SimResult:
 def load_resolved_scenario(run_dir: Path | str) -> dict[str, Any]:
     """The resolved scenario (every default filled in) a run was made from, as written next to its outputs."""
     return json.loads((Path(run_dir) / SCENARIO_JSON).read_text())
+
+
+# ---- the typed summary (summary.json) ----------------------------------------------------------------------
+
+
+def _r(v: float | None, nd: int = 4) -> float | None:
+    """The rounding of summary.json: ``nd`` decimals, None kept (non-finite values become null on writing)."""
+    return None if v is None else round(float(v), nd)
+
+
+@dataclass(frozen=True, slots=True)
+class FormationEvent:
+    """One formation command and how it was met (times in simulated seconds, unrounded).
+
+    ``formed_by_deadline`` is None when the command has no deadline.
+    """
+
+    t_command_s: float
+    formation: str
+    formed_at_s: float | None
+    forming_time_s: float | None
+    deadline_s: float | None
+    formed_by_deadline: bool | None
+    settled_at_s: float | None
+
+    def __post_init__(self) -> None:
+        if self.formed_at_s is not None and self.formed_at_s < self.t_command_s - 1e-9:
+            raise ValueError(f"FormationEvent {self.formation}: formed_at_s {self.formed_at_s} before its command")
+        if (self.deadline_s is None) != (self.formed_by_deadline is None):
+            raise ValueError(f"FormationEvent {self.formation}: formed_by_deadline must be given iff deadline_s is")
+
+    def to_json(self) -> dict[str, Any]:
+        """The summary.json ``formation_events`` entry (rounded to 4 decimals)."""
+        return {
+            "t_command_s": _r(self.t_command_s),
+            "formation": self.formation,
+            "formed_at_s": _r(self.formed_at_s),
+            "forming_time_s": _r(self.forming_time_s),
+            "deadline_s": _r(self.deadline_s),
+            "formed_by_deadline": self.formed_by_deadline,
+            "settled_at_s": _r(self.settled_at_s),
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class FollowerSummary:
+    """Figures of merit of one follower (``id`` 1..nf; UAV index = id)."""
+
+    id: int
+    formation_time_s: float | None
+    max_bound_violation_m: float
+    max_overshoot_m: float
+    min_separation_m: float
+    min_terrain_clearance_m: float
+    max_accel_ratio: float
+    max_raw_accel_ratio: float
+    saturated_fraction: float
+    final_error_m: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        if self.id < 1:
+            raise ValueError(f"FollowerSummary: id {self.id} must be >= 1 (0 is the leader)")
+        if len(self.final_error_m) != 3:
+            raise ValueError(f"FollowerSummary {self.id}: final_error_m needs 3 components")
+
+    def to_json(self) -> dict[str, Any]:
+        """The summary.json ``followers`` entry (rounded to 4 decimals)."""
+        return {
+            "id": self.id,
+            "formation_time_s": _r(self.formation_time_s),
+            "max_bound_violation_m": _r(self.max_bound_violation_m),
+            "max_overshoot_m": _r(self.max_overshoot_m),
+            "min_separation_m": _r(self.min_separation_m),
+            "min_terrain_clearance_m": _r(self.min_terrain_clearance_m),
+            "max_accel_ratio": _r(self.max_accel_ratio),
+            "max_raw_accel_ratio": _r(self.max_raw_accel_ratio),
+            "saturated_fraction": _r(self.saturated_fraction),
+            "final_error_m": [_r(v) for v in self.final_error_m],
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class PlanSummary:
+    """The leader plan a planned mission flew (summary.json ``plan``; plan.json has the full plan)."""
+
+    length_m: float
+    smoothed_length_m: float
+    cost_c_m: float
+    step_m: float
+    planning_time_s: float
+    expansions: int
+    legs: tuple[int, ...]
+    n_f2_legs: int
+    smoothed_clearance_ok: bool
+
+    @classmethod
+    def from_plan(cls, plan: Plan) -> PlanSummary:
+        """The headline figures of a planner result."""
+        return cls(
+            length_m=plan.length_m,
+            smoothed_length_m=plan.smoothed_length_m,
+            cost_c_m=plan.cost_c_m,
+            step_m=plan.step_m,
+            planning_time_s=plan.planning_time_s,
+            expansions=plan.expansions,
+            legs=tuple(leg.formation for leg in plan.legs),
+            n_f2_legs=plan.n_f2_legs,
+            smoothed_clearance_ok=plan.smoothing.clearance_ok,
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        """The summary.json ``plan`` entry (lengths to 2 decimals, planning time to 4)."""
+        return {
+            "length_m": round(self.length_m, 2),
+            "smoothed_length_m": round(self.smoothed_length_m, 2),
+            "cost_c_m": self.cost_c_m,
+            "step_m": self.step_m,
+            "planning_time_s": round(self.planning_time_s, 4),
+            "expansions": self.expansions,
+            "legs": list(self.legs),
+            "n_f2_legs": self.n_f2_legs,
+            "smoothed_clearance_ok": self.smoothed_clearance_ok,
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class OtherControllerSummary:
+    """Headline figures of the same scenario flown with the other controller (for the PPFC-vs-DSFC figure)."""
+
+    controller: str
+    outcome: Outcome
+    formation_time_s: float | None
+    settling_time_s: float | None
+    max_overshoot_m: float
+    max_bound_violation_m: float
+    min_separation_m: float
+
+    def to_json(self) -> dict[str, Any]:
+        """The summary.json ``other_controller`` entry (rounded to 4 decimals)."""
+        return {
+            "controller": self.controller,
+            "outcome": self.outcome.value,
+            "formation_time_s": _r(self.formation_time_s),
+            "settling_time_s": _r(self.settling_time_s),
+            "max_overshoot_m": _r(self.max_overshoot_m),
+            "max_bound_violation_m": _r(self.max_bound_violation_m),
+            "min_separation_m": _r(self.min_separation_m),
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class RunSummary:
+    """Figures of merit of one run, unrounded (see README "Outputs"); :meth:`to_json` writes summary.json.
+
+    Built by :func:`sim.metrics.summarize`. ``followers`` holds one record per follower (UAV 1..nf);
+    ``min_separation_pair`` and ``min_terrain_clearance_uav`` are UAV indices (0 = leader).
+    """
+
+    outcome: Outcome
+    outcome_detail: str
+    fault_uav: int | None
+    scenario: str
+    model: str
+    controller: str
+    seed: int
+    dt_s: float
+    n_uav: int
+    sim_time_s: float
+    wall_time_s: float
+    formed_tolerance_m: float
+    formation_time_s: float | None
+    settling_time_s: float | None
+    formation_events: tuple[FormationEvent, ...]
+    max_bound_violation_m: float
+    bound_violation_time_s: float
+    max_overshoot_m: float
+    min_separation_m: float
+    min_separation_pair: tuple[int, int]
+    min_separation_t_s: float
+    safety_distance_m: float
+    min_terrain_clearance_m: float
+    min_terrain_clearance_uav: int
+    min_obstacle_distance_m: float | None
+    max_accel_ratio: float
+    max_raw_accel_ratio: float
+    saturated_fraction: float
+    followers: tuple[FollowerSummary, ...]
+    formation_command_times_s: tuple[float, ...]
+    funnel_resets: int
+    plan: PlanSummary | None = None
+    other_controller: OtherControllerSummary | None = None
+
+    def __post_init__(self) -> None:
+        if self.n_uav < 1:
+            raise ValueError(f"RunSummary: n_uav {self.n_uav} must be >= 1")
+        if len(self.followers) != self.n_uav - 1:
+            raise ValueError(f"RunSummary: {len(self.followers)} follower records for {self.n_uav - 1} followers")
+        i, j = self.min_separation_pair
+        if self.n_uav > 1 and not 0 <= i < j < self.n_uav:
+            raise ValueError(f"RunSummary: min_separation_pair {self.min_separation_pair} is not a pair of UAVs")
+
+    @property
+    def completed(self) -> bool:
+        """True when the run flew to its end (the physical outcome, not the verdict)."""
+        return self.outcome is Outcome.COMPLETED
+
+    @property
+    def real_time_factor(self) -> float | None:
+        """Simulated over wall-clock time (None when the wall time is zero)."""
+        return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else None
+
+    @property
+    def safety_distance_kept(self) -> bool:
+        """True when the closest pair never came nearer than the safety distance."""
+        return bool(self.min_separation_m >= self.safety_distance_m)
+
+    def other_controller_brief(self) -> OtherControllerSummary:
+        """This run's headline figures, for another run's ``other_controller`` entry."""
+        return OtherControllerSummary(
+            self.controller,
+            self.outcome,
+            self.formation_time_s,
+            self.settling_time_s,
+            self.max_overshoot_m,
+            self.max_bound_violation_m,
+            self.min_separation_m,
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        """summary.json content: the only place values are rounded (4 decimals; real-time factor 1)."""
+        rtf = self.real_time_factor
+        out: dict[str, Any] = {
+            "outcome": self.outcome.value,
+            "outcome_detail": self.outcome_detail,
+            "fault_uav": self.fault_uav,
+            "scenario": self.scenario,
+            "model": self.model,
+            "controller": self.controller,
+            "seed": self.seed,
+            "dt_s": self.dt_s,
+            "n_uav": self.n_uav,
+            "sim_time_s": _r(self.sim_time_s),
+            "wall_time_s": _r(self.wall_time_s),
+            "real_time_factor": _r(rtf, 1),
+            "formed_tolerance_m": self.formed_tolerance_m,
+            "formation_time_s": _r(self.formation_time_s),
+            "settling_time_s": _r(self.settling_time_s),
+            "formation_events": [ev.to_json() for ev in self.formation_events],
+            "max_bound_violation_m": _r(self.max_bound_violation_m),
+            "bound_violation_time_s": _r(self.bound_violation_time_s),
+            "max_overshoot_m": _r(self.max_overshoot_m),
+            "min_separation_m": _r(self.min_separation_m),
+            "min_separation_pair": list(self.min_separation_pair),
+            "min_separation_t_s": _r(self.min_separation_t_s),
+            "safety_distance_m": self.safety_distance_m,
+            "safety_distance_kept": self.safety_distance_kept,
+            "min_terrain_clearance_m": _r(self.min_terrain_clearance_m),
+            "min_terrain_clearance_uav": self.min_terrain_clearance_uav,
+            "min_obstacle_distance_m": _r(self.min_obstacle_distance_m),
+            "max_accel_ratio": _r(self.max_accel_ratio),
+            "max_raw_accel_ratio": _r(self.max_raw_accel_ratio),
+            "saturated_fraction": _r(self.saturated_fraction),
+            "followers": [f.to_json() for f in self.followers],
+            "formation_command_times_s": [round(t, 4) for t in self.formation_command_times_s],
+            "funnel_resets": self.funnel_resets,
+        }
+        if self.plan is not None:
+            out["plan"] = self.plan.to_json()
+        if self.other_controller is not None:
+            out["other_controller"] = self.other_controller.to_json()
+        return out

@@ -30,17 +30,17 @@ from sim.metrics import summarize
 from sim.mission import Mission, build_mission
 from sim.models.base import SetpointSink, VehicleModel
 from sim.models.point_mass import PointMassModel
-from sim.results import SimResult
+from sim.results import PlanSummary, RunSummary, SimResult
 from sim.scenario import Scenario, ScenarioError, with_overrides
 from sim.state import PSI, THETA, FloatArray, Outcome, SetpointFrame, V, VehicleFault
 
 
-@dataclass(slots=True)
+@dataclass(frozen=True, slots=True)
 class RunOutput:
-    """A finished run: arrays, the summary dict (summary.json), the scenario it ran, and the mission."""
+    """A finished run: arrays, the typed summary (summary.json), the scenario it ran, and the mission."""
 
     result: SimResult
-    summary: dict[str, Any]
+    summary: RunSummary
     scenario: Scenario
     mission: Mission
 
@@ -289,22 +289,10 @@ def _fly(
         controller=ctrl.name,
         wall_time_s=wall,
         sim_time_s=(k_end - 1) * dt,
+        formation_command_times_s=tuple(c.t_s for c in mission.commands),
+        funnel_resets=int(getattr(ctrl, "n_resets", 0)),
+        plan=None if mission.plan is None else PlanSummary.from_plan(mission.plan),
     )
-    summary["formation_command_times_s"] = [round(c.t_s, 4) for c in mission.commands]
-    summary["funnel_resets"] = int(getattr(ctrl, "n_resets", 0))
-    if mission.plan is not None:
-        plan = mission.plan
-        summary["plan"] = {
-            "length_m": round(plan.length_m, 2),
-            "smoothed_length_m": round(plan.smoothed_length_m, 2),
-            "cost_c_m": plan.cost_c_m,
-            "step_m": plan.step_m,
-            "planning_time_s": round(plan.planning_time_s, 4),
-            "expansions": plan.expansions,
-            "legs": [leg.formation for leg in plan.legs],
-            "n_f2_legs": plan.n_f2_legs,
-            "smoothed_clearance_ok": plan.smoothing.clearance_ok,
-        }
     return RunOutput(result, summary, scn, mission)
 
 

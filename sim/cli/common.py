@@ -14,7 +14,6 @@ EXIT_OK, EXIT_BAD_RUN, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 ERROR_PREFIX = "formflight: error: "
 
 
-
 class BadInput(click.ClickException):
     """A user error: printed as one line, exit 2."""
 
@@ -37,8 +36,15 @@ def load_or_fail(spec: str | None, **overrides: Any) -> Scenario:
 
 
 def fmt_value(v: float | None, unit: str) -> str:
-    return "never" if v is None else f"{v:g} {unit}"
+    """A time or distance for a one-line summary: ``never`` for None, else 4 significant digits and the unit."""
+    return "never" if v is None else f"{v:.4g} {unit}"
+
+
+def fmt_rtf(v: float | None) -> str:
+    """A real-time factor as printed by every command (``n/a`` when the wall time was zero)."""
+    return "n/a" if v is None else f"{v:.1f}x"
 
 
 def slug(name: str) -> str:
+    """A file-name-safe form of name: characters other than letters, digits, ``-`` and ``_`` become ``-``."""
     return "".join(c if c.isalnum() or c in "-_" else "-" for c in name).strip("-") or "run"

@@ -29,8 +29,8 @@ def compare(
 ) -> None:
     """Fly SCENARIO (file or built-in name; default: the paper mission) with both models; write comparison.md."""
     from planner.sparse_astar import PlanningError
-    from sim.cli.common import EXIT_BAD_RUN, EXIT_OK, fail, load_or_fail, slug
-    from sim.experiments.compare import run_comparison, write_comparison
+    from sim.cli.common import EXIT_BAD_RUN, EXIT_OK, fail, fmt_rtf, fmt_value, load_or_fail, slug
+    from sim.experiments.compare import MODELS, run_comparison, write_comparison
     from sim.models.jsbsim import ModelLoadError, TrimError
     from sim.output.rundir import OutputError, check_out_dir
     from sim.scenario import ScenarioError
@@ -55,18 +55,22 @@ def compare(
     except KeyboardInterrupt:
         fail("interrupted; no output directory written", 130)
         raise
-    m = comp.report["models"]
-    acc = comp.report.get("acceleration_tracking_jsbsim") or {}
-    ld = comp.report["leader_path_deviation"]
-    for name in ("point-mass", "jsbsim"):
-        r = m[name]
+    rep = comp.report
+    acc = rep.acceleration_tracking_jsbsim
+    ld = rep.leader_path_deviation
+    for name in MODELS:
+        r = rep.model(name).summary
         click.echo(
-            f"{name:>10}: {r['outcome']} | formed {r['formation_time_s']} s | "
-            f"envelope violation {r['max_bound_violation_m']} m | min separation {r['min_separation_m']} m | "
-            f"min clearance {r['min_terrain_clearance_m']} m | RTF {r['real_time_factor']}x"
+            f"{name:>10}: {r.outcome.value} | formed {fmt_value(r.formation_time_s, 's')} | "
+            f"envelope violation {r.max_bound_violation_m:.3g} m | min separation {r.min_separation_m:.1f} m | "
+            f"min clearance {r.min_terrain_clearance_m:.1f} m | RTF {fmt_rtf(r.real_time_factor)}"
         )
-    click.echo(f"leader path deviation: max {ld['max_m']} m | 6-DOF acceleration tracking RMS {acc.get('rms_mps2')} "
-               f"m/s^2 ({acc.get('rms_outside_transients_mps2')} outside formation transients)")
+    acc_txt = "n/a" if acc is None else (
+        f"{acc.rms_mps2:.3g} m/s^2 ("
+        + ("n/a" if acc.rms_outside_transients_mps2 is None else f"{acc.rms_outside_transients_mps2:.3g}")
+        + " outside formation transients)"
+    )
+    click.echo(f"leader path deviation: max {fmt_value(ld.max_m, 'm')} | 6-DOF acceleration tracking RMS {acc_txt}")
     click.echo(f"outputs: {out}")
-    ok = all(m[n]["outcome"] == "completed" for n in ("point-mass", "jsbsim"))
+    ok = all(rep.model(n).summary.completed for n in MODELS)
     sys.exit(EXIT_OK if ok else EXIT_BAD_RUN)

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import click
 
-from sim.cli.common import EXIT_BAD_RUN, EXIT_INTERRUPTED, EXIT_OK, fail, fmt_value, load_or_fail, slug
+from sim.cli.common import EXIT_BAD_RUN, EXIT_INTERRUPTED, EXIT_OK, fail, fmt_rtf, fmt_value, load_or_fail, slug
+from sim.mavlink.config import DEFAULT_PROFILE, PROFILES
 from sim.scenario import Scenario, ScenarioError
 
 
@@ -32,10 +34,10 @@ from sim.scenario import Scenario, ScenarioError
 @click.option("--mavlink", "mavlink_to", multiple=True, help="Also stream the setpoints live to this MAVLink endpoint.")
 @click.option(
     "--mavlink-profile",
-    type=click.Choice(["ardupilot", "px4", "px4-attitude", "raw"]),
-    default="raw",
+    type=click.Choice(PROFILES),
+    default=DEFAULT_PROFILE,
     show_default=True,
-    help="MAVLink profile of the live stream (see README, MAVLink).",
+    help="MAVLink profile of the live stream, as for 'mavlink stream --profile' (see README, MAVLink).",
 )
 @click.option("--allow-remote", is_flag=True, help="Allow non-loopback MAVLink endpoints.")
 def run(
@@ -78,19 +80,9 @@ def run(
         if draw and compare_controller and scn.scenario.model == "point-mass":
             other = "dsfc" if scn.controller.type == "ppfc" else "ppfc"
             companion = run_scenario(scn, controller=other, mission=result.mission)
-            s = companion.summary
-            result.summary["other_controller"] = {
-                k: s[k]
-                for k in (
-                    "controller",
-                    "outcome",
-                    "formation_time_s",
-                    "settling_time_s",
-                    "max_overshoot_m",
-                    "max_bound_violation_m",
-                    "min_separation_m",
-                )
-            }
+            result = replace(
+                result, summary=replace(result.summary, other_controller=companion.summary.other_controller_brief())
+            )
         write_run_dir(out, result, figures=draw, companion=companion)
     except ScenarioError as exc:
         fail(str(exc))
@@ -111,18 +103,18 @@ def run(
         fail("interrupted; no output directory written", EXIT_INTERRUPTED)
     s = result.summary
     click.echo(
-        f"{scn.name}: {s['outcome']}{' (' + s['outcome_detail'] + ')' if s['outcome_detail'] else ''} | "
-        f"{s['controller']} on {s['model']} | formed {fmt_value(s['formation_time_s'], 's')} | "
-        f"bound violation {s['max_bound_violation_m']:.3g} m | overshoot {s['max_overshoot_m']:.3g} m | "
-        f"min separation {s['min_separation_m']:.1f} m | min clearance {s['min_terrain_clearance_m']:.1f} m | "
-        f"RTF {s['real_time_factor']}x"
+        f"{scn.name}: {s.outcome.value}{' (' + s.outcome_detail + ')' if s.outcome_detail else ''} | "
+        f"{s.controller} on {s.model} | formed {fmt_value(s.formation_time_s, 's')} | "
+        f"bound violation {s.max_bound_violation_m:.3g} m | overshoot {s.max_overshoot_m:.3g} m | "
+        f"min separation {s.min_separation_m:.1f} m | min clearance {s.min_terrain_clearance_m:.1f} m | "
+        f"RTF {fmt_rtf(s.real_time_factor)}"
     )
     click.echo(f"outputs: {out}")
     for sink in sinks:
         report = getattr(sink, "report", None)
         if report is not None:
             click.echo(f"mavlink: {report.summary()}")
-    sys.exit(EXIT_OK if s["outcome"] == "completed" else EXIT_BAD_RUN)
+    sys.exit(EXIT_OK if s.completed else EXIT_BAD_RUN)
 
 
 def _mavlink_sinks(endpoints: tuple[str, ...], profile: str, allow_remote: bool, scn: Scenario) -> tuple[Any, ...]:

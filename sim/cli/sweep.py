@@ -26,7 +26,7 @@ def sweep(
     scenario: str | None, sets: tuple[str, ...], seeds: str | None, model: str | None, jobs: int, out_dir: Path
 ) -> None:
     """Fly SCENARIO for every combination of --set values and seeds; write sweep.csv and sweep.json."""
-    from sim.cli.common import EXIT_BAD_RUN, EXIT_OK, fail, load_or_fail
+    from sim.cli.common import EXIT_BAD_RUN, EXIT_OK, fail, fmt_value, load_or_fail
     from sim.experiments.sweep import build_cases, parse_seeds, parse_set, rows_for_csv, run_sweep
     from sim.output.rundir import OutputError, atomic_dir, check_out_dir, manifest, write_json
     from sim.scenario import ScenarioError
@@ -50,18 +50,21 @@ def sweep(
             w.writerow(head)
             w.writerows(rows)
         write_json(
-            tmp / "sweep.json", {"scenario": base.name, "keys": keys, "records": records, "manifest": manifest()}
+            tmp / "sweep.json",
+            {"scenario": base.name, "keys": keys, "records": [r.to_json() for r in records], "manifest": manifest()},
         )
 
     atomic_dir(out_dir, fill)
-    bad = [r for r in records if r["summary"].get("outcome") != "completed"]
+    bad = [r for r in records if not r.completed]
     for r in records:
-        s = r["summary"]
-        params = " ".join(f"{k}={r[k]}" for k in keys)
-        click.echo(
-            f"  #{r['case']:<3} seed {r['seed']:<3} {params}: {s.get('outcome')} "
-            f"formed {s.get('formation_time_s')} s, violation {s.get('max_bound_violation_m')} m, "
-            f"min separation {s.get('min_separation_m')} m"
+        ov = dict(r.case.overrides)
+        params = " ".join(f"{k}={ov[k]}" for k in keys)
+        s = r.summary
+        line = (
+            f"error ({r.error})" if s is None else
+            f"{s.outcome.value}, formed {fmt_value(s.formation_time_s, 's')}, "
+            f"violation {s.max_bound_violation_m:.3g} m, min separation {s.min_separation_m:.1f} m"
         )
+        click.echo(f"  #{r.case.index:<3} seed {r.case.seed:<3} {params}: {line}")
     click.echo(f"{len(records) - len(bad)} of {len(records)} completed -> {out_dir}/sweep.csv")
     sys.exit(EXIT_OK if not bad else EXIT_BAD_RUN)

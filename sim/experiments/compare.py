@@ -10,14 +10,20 @@ point-mass model keeps), min separation, min terrain clearance; across models: l
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from sim.output.rundir import atomic_dir, manifest, write_json, write_run_dir
+from sim.results import RunSummary
 from sim.state import FloatArray
+
+if TYPE_CHECKING:
+    from sim.runner import RunOutput
+    from sim.scenario import Scenario
 
 MODELS = ("point-mass", "jsbsim")
 COMPARISON_JSON = "comparison.json"
@@ -25,16 +31,156 @@ COMPARISON_MD = "comparison.md"
 AXES = ("x", "y", "z")
 
 
-@dataclass(slots=True)
+def _r(v: float | None, nd: int = 3) -> float | None:
+    """The rounding of comparison.json: 3 decimals; None and non-finite values become null."""
+    return None if v is None or not math.isfinite(v) else round(float(v), nd)
+
+
+def _r4(v: float | None) -> float | None:
+    """Values copied from summary.json keep its rounding (4 decimals)."""
+    return None if v is None else round(float(v), 4)
+
+
+@dataclass(frozen=True, slots=True)
+class FollowerComparison:
+    """One follower in one model's run: forming, error statistics and its envelope against both models'."""
+
+    id: int
+    formation_time_s: float | None
+    rms_error_m: float | None
+    max_error_m: float | None
+    max_envelope_violation_m: float
+    max_violation_of_point_mass_envelope_m: float
+    min_separation_m: float
+    min_terrain_clearance_m: float
+
+    def to_json(self) -> dict[str, Any]:
+        """comparison.json follower entry (own statistics to 3 decimals, summary values as in summary.json)."""
+        return {
+            "id": self.id,
+            "formation_time_s": _r4(self.formation_time_s),
+            "rms_error_m": _r(self.rms_error_m),
+            "max_error_m": _r(self.max_error_m),
+            "max_envelope_violation_m": _r(self.max_envelope_violation_m),
+            "max_violation_of_point_mass_envelope_m": _r(self.max_violation_of_point_mass_envelope_m),
+            "min_separation_m": _r4(self.min_separation_m),
+            "min_terrain_clearance_m": _r4(self.min_terrain_clearance_m),
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class ModelComparison:
+    """One model's run in the comparison: its summary and per-follower statistics."""
+
+    summary: RunSummary
+    followers: tuple[FollowerComparison, ...]
+
+    def to_json(self) -> dict[str, Any]:
+        """comparison.json ``models.<name>`` entry."""
+        s = self.summary.to_json()
+        keys = ("outcome", "outcome_detail", "sim_time_s", "wall_time_s", "real_time_factor", "formation_time_s",
+                "formation_events", "max_bound_violation_m", "min_separation_m", "min_terrain_clearance_m")
+        return {**{k: s[k] for k in keys}, "followers": [f.to_json() for f in self.followers]}
+
+
+@dataclass(frozen=True, slots=True)
+class UavAccelTracking:
+    """Achieved - commanded specific force of one UAV, per trajectory-frame axis (x, y, z) [m/s^2]."""
+
+    uav: int
+    rms_mps2: tuple[float, float, float]
+    max_mps2: tuple[float, float, float]
+
+    def to_json(self) -> dict[str, Any]:
+        """comparison.json ``per_uav`` entry."""
+        return {
+            "uav": self.uav,
+            **{f"rms_{a}_mps2": _r(self.rms_mps2[k]) for k, a in enumerate(AXES)},
+            **{f"max_{a}_mps2": _r(self.max_mps2[k]) for k, a in enumerate(AXES)},
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class AccelTracking:
+    """How well the 6-DOF airframes achieve the commanded specific force (see :func:`acceleration_tracking`)."""
+
+    rms_mps2: float
+    rms_outside_transients_mps2: float | None
+    transient_s: float
+    rms_per_axis_mps2: tuple[float, float, float]
+    per_uav: tuple[UavAccelTracking, ...]
+
+    def to_json(self) -> dict[str, Any]:
+        """comparison.json ``acceleration_tracking_jsbsim``."""
+        return {
+            "rms_mps2": _r(self.rms_mps2),
+            "rms_outside_transients_mps2": _r(self.rms_outside_transients_mps2),
+            "transient_s": self.transient_s,
+            "rms_per_axis_mps2": {a: _r(self.rms_per_axis_mps2[k]) for k, a in enumerate(AXES)},
+            "per_uav": [u.to_json() for u in self.per_uav],
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class LeaderDeviation:
+    """Distance between the two models' leader positions over their common time [m]."""
+
+    rms_m: float | None
+    max_m: float | None
+    final_m: float | None
+
+    def to_json(self) -> dict[str, Any]:
+        """comparison.json ``leader_path_deviation``."""
+        return {"rms_m": _r(self.rms_m), "max_m": _r(self.max_m), "final_m": _r(self.final_m)}
+
+
+@dataclass(frozen=True, slots=True)
+class ComparisonReport:
+    """Point-mass vs 6-DOF figures of one scenario; :meth:`to_json` is comparison.json (the only rounding)."""
+
+    scenario: str
+    controller: str
+    seed: int
+    dt_s: float
+    common_time_s: float
+    point_mass: ModelComparison
+    jsbsim: ModelComparison
+    leader_path_deviation: LeaderDeviation
+    acceleration_tracking_jsbsim: AccelTracking | None
+
+    def model(self, name: str) -> ModelComparison:
+        """The run of model ``name`` (one of :data:`MODELS`)."""
+        return {"point-mass": self.point_mass, "jsbsim": self.jsbsim}[name]
+
+    def to_json(self, figures: Sequence[str] = ()) -> dict[str, Any]:
+        """comparison.json content (``figures``: names of the comparison figures, when drawn)."""
+        acc = self.acceleration_tracking_jsbsim
+        out: dict[str, Any] = {
+            "scenario": self.scenario,
+            "controller": self.controller,
+            "seed": self.seed,
+            "dt_s": self.dt_s,
+            "common_time_s": self.common_time_s,
+            "models": {m: self.model(m).to_json() for m in MODELS},
+            "leader_path_deviation": self.leader_path_deviation.to_json(),
+            "acceleration_tracking_jsbsim": None if acc is None else acc.to_json(),
+            "run_dirs": {m: m for m in MODELS},
+        }
+        if figures:
+            out["figures"] = list(figures)
+        return out
+
+
+@dataclass(frozen=True, slots=True)
 class Comparison:
-    """Both runs (sim.runner.RunOutput) and the report dict written to comparison.json."""
+    """Both runs and the report written to comparison.json."""
 
-    point_mass: Any
-    jsbsim: Any
-    report: dict[str, Any]
+    point_mass: RunOutput
+    jsbsim: RunOutput
+    report: ComparisonReport
 
 
-def run_comparison(scn: Any, *, seed: int | None = None, progress: bool = False) -> Comparison:
+def run_comparison(scn: Scenario, *, seed: int | None = None, progress: bool = False) -> Comparison:
     """Fly ``scn`` with the point-mass and the JSBSim model (same controller, seed and leader plan)."""
     from sim.runner import run_scenario
 
@@ -59,46 +205,27 @@ def _violation(err: FloatArray, lo: FloatArray, up: FloatArray) -> float:
     return float(max(0.0, v.max())) if v.size else 0.0
 
 
-def _r(v: float | None, nd: int = 3) -> float | None:
-    return None if v is None or not math.isfinite(v) else round(float(v), nd)
-
-
-def _model_block(run: Any, pm_run: Any, n_common: int) -> dict[str, Any]:
+def _model_block(run: RunOutput, pm_run: RunOutput, n_common: int) -> ModelComparison:
     s, res = run.summary, run.result
     followers = []
-    per_f = {f["id"]: f for f in s.get("followers", [])}
-    nf = res.err_m.shape[1]
-    for j in range(nf):
+    for j, f in enumerate(s.followers):
         rms, mx = _norm_stats(res.err_m[:, j])
-        f = per_f.get(j + 1, {})
-        followers.append({
-            "id": j + 1,
-            "formation_time_s": f.get("formation_time_s"),
-            "rms_error_m": _r(rms),
-            "max_error_m": _r(mx),
-            "max_envelope_violation_m": _r(_violation(res.err_m[:, j], res.bound_lo_m[:, j], res.bound_up_m[:, j])),
-            "max_violation_of_point_mass_envelope_m": _r(_violation(
+        followers.append(FollowerComparison(
+            id=f.id,
+            formation_time_s=f.formation_time_s,
+            rms_error_m=rms,
+            max_error_m=mx,
+            max_envelope_violation_m=_violation(res.err_m[:, j], res.bound_lo_m[:, j], res.bound_up_m[:, j]),
+            max_violation_of_point_mass_envelope_m=_violation(
                 res.err_m[:n_common, j], pm_run.result.bound_lo_m[:n_common, j],
-                pm_run.result.bound_up_m[:n_common, j])),
-            "min_separation_m": f.get("min_separation_m"),
-            "min_terrain_clearance_m": f.get("min_terrain_clearance_m"),
-        })
-    return {
-        "outcome": s.get("outcome"),
-        "outcome_detail": s.get("outcome_detail"),
-        "sim_time_s": s.get("sim_time_s"),
-        "wall_time_s": s.get("wall_time_s"),
-        "real_time_factor": s.get("real_time_factor"),
-        "formation_time_s": s.get("formation_time_s"),
-        "formation_events": s.get("formation_events"),
-        "max_bound_violation_m": s.get("max_bound_violation_m"),
-        "min_separation_m": s.get("min_separation_m"),
-        "min_terrain_clearance_m": s.get("min_terrain_clearance_m"),
-        "followers": followers,
-    }
+                pm_run.result.bound_up_m[:n_common, j]),
+            min_separation_m=f.min_separation_m,
+            min_terrain_clearance_m=f.min_terrain_clearance_m,
+        ))
+    return ModelComparison(s, tuple(followers))
 
 
-def acceleration_tracking(run: Any, transient_s: float = 10.0) -> dict[str, Any] | None:
+def acceleration_tracking(run: RunOutput, transient_s: float = 10.0) -> AccelTracking | None:
     """RMS / max of achieved - commanded specific force per UAV and axis (None without 6-DOF telemetry).
 
     The achieved value after step k (stored at sample k + 1) is the mean over the step in which u_cmd[k] held.
@@ -111,10 +238,10 @@ def acceleration_tracking(run: Any, transient_s: float = 10.0) -> dict[str, Any]
     err = ach[1:] - run.result.u_cmd_mps2[:-1]
     t = run.result.t_s[:-1]
     quiet = np.ones(t.shape, dtype=bool)
-    for ev in run.summary.get("formation_events") or []:
-        t0 = ev.get("t_command_s")
-        if t0 is not None:
-            quiet &= ~((t >= t0) & (t < t0 + transient_s))
+    for ev in run.summary.formation_events:
+        # commands are compared at summary.json's precision, as before the summary was typed
+        t0 = round(ev.t_command_s, 4)
+        quiet &= ~((t >= t0) & (t < t0 + transient_s))
     ok = np.isfinite(err).all(axis=(1, 2))
     quiet_err = err[ok & quiet]
     err = err[ok]
@@ -122,47 +249,44 @@ def acceleration_tracking(run: Any, transient_s: float = 10.0) -> dict[str, Any]
         return None
     rms = np.sqrt(np.mean(err * err, axis=0))  # (n, 3)
     mx = np.abs(err).max(axis=0)
-    per_uav = [
-        {"uav": i, **{f"rms_{a}_mps2": _r(rms[i, k]) for k, a in enumerate(AXES)},
-         **{f"max_{a}_mps2": _r(mx[i, k]) for k, a in enumerate(AXES)}}
+    per_uav = tuple(
+        UavAccelTracking(i, (float(rms[i, 0]), float(rms[i, 1]), float(rms[i, 2])),
+                         (float(mx[i, 0]), float(mx[i, 1]), float(mx[i, 2])))
         for i in range(rms.shape[0])
-    ]
-    return {
-        "rms_mps2": _r(float(np.sqrt(np.mean(err * err)))),
-        "rms_outside_transients_mps2": _r(float(np.sqrt(np.mean(quiet_err * quiet_err)))) if quiet_err.size else None,
-        "transient_s": transient_s,
-        "rms_per_axis_mps2": {a: _r(float(np.sqrt(np.mean(err[..., k] ** 2)))) for k, a in enumerate(AXES)},
-        "per_uav": per_uav,
-    }
+    )
+    axis_rms = [float(np.sqrt(np.mean(err[..., k] ** 2))) for k in range(3)]
+    return AccelTracking(
+        rms_mps2=float(np.sqrt(np.mean(err * err))),
+        rms_outside_transients_mps2=float(np.sqrt(np.mean(quiet_err * quiet_err))) if quiet_err.size else None,
+        transient_s=transient_s,
+        rms_per_axis_mps2=(axis_rms[0], axis_rms[1], axis_rms[2]),
+        per_uav=per_uav,
+    )
 
 
-def comparison_report(pm: Any, six: Any) -> dict[str, Any]:
-    """The comparison.json content from two RunOutputs (point-mass first)."""
+def comparison_report(pm: RunOutput, six: RunOutput) -> ComparisonReport:
+    """The comparison of two runs of one scenario (point-mass first)."""
     n_common = min(pm.result.x.shape[0], six.result.x.shape[0])
-    lead_dev = np.linalg.norm(pm.result.x[:n_common, 0, :3] - six.result.x[:n_common, 0, :3], axis=-1)
-    lead_rms, lead_max = _norm_stats(pm.result.x[:n_common, 0, :3] - six.result.x[:n_common, 0, :3])
-    return {
-        "scenario": pm.scenario.name,
-        "controller": pm.summary.get("controller"),
-        "seed": pm.summary.get("seed"),
-        "dt_s": pm.summary.get("dt_s"),
-        "common_time_s": float(pm.result.t_s[n_common - 1]) if n_common else 0.0,
-        "models": {
-            "point-mass": _model_block(pm, pm, n_common),
-            "jsbsim": _model_block(six, pm, n_common),
-        },
-        "leader_path_deviation": {
-            "rms_m": _r(lead_rms),
-            "max_m": _r(lead_max),
-            "final_m": _r(float(lead_dev[-1])) if n_common else None,
-        },
-        "acceleration_tracking_jsbsim": acceleration_tracking(six),
-        "run_dirs": {m: m for m in MODELS},
-    }
+    d_lead = pm.result.x[:n_common, 0, :3] - six.result.x[:n_common, 0, :3]
+    lead_rms, lead_max = _norm_stats(d_lead)
+    return ComparisonReport(
+        scenario=pm.scenario.name,
+        controller=pm.summary.controller,
+        seed=pm.summary.seed,
+        dt_s=pm.summary.dt_s,
+        common_time_s=float(pm.result.t_s[n_common - 1]) if n_common else 0.0,
+        point_mass=_model_block(pm, pm, n_common),
+        jsbsim=_model_block(six, pm, n_common),
+        leader_path_deviation=LeaderDeviation(
+            lead_rms, lead_max, float(np.linalg.norm(d_lead[-1])) if n_common else None
+        ),
+        acceleration_tracking_jsbsim=acceleration_tracking(six),
+    )
 
 
-def comparison_markdown(report: dict[str, Any]) -> str:
-    """Human-readable comparison.md from the report dict."""
+def comparison_markdown(comparison: ComparisonReport, figures: Sequence[str] = ()) -> str:
+    """Human-readable comparison.md, printed from the comparison.json form so both show the same numbers."""
+    report = comparison.to_json(figures)
     m = report["models"]
 
     def f(v: Any, unit: str = "") -> str:
@@ -241,11 +365,12 @@ def write_comparison(out_dir: Path | str, comp: Comparison, *, figures: bool = T
     def fill(tmp: Path) -> None:
         write_run_dir(tmp / "point-mass", comp.point_mass, figures=figures)
         write_run_dir(tmp / "jsbsim", comp.jsbsim, figures=figures)
+        names: list[str] = []
         if figures:
             from sim.output.compare_plots import comparison_figures
 
-            comp.report["figures"] = comparison_figures(tmp, comp.point_mass, comp.jsbsim)
-        write_json(tmp / COMPARISON_JSON, {**comp.report, "manifest": manifest()})
-        (tmp / COMPARISON_MD).write_text(comparison_markdown(comp.report))
+            names = comparison_figures(tmp, comp.point_mass, comp.jsbsim)
+        write_json(tmp / COMPARISON_JSON, {**comp.report.to_json(names), "manifest": manifest()})
+        (tmp / COMPARISON_MD).write_text(comparison_markdown(comp.report, names))
 
     return atomic_dir(Path(out_dir), fill)

@@ -1,42 +1,209 @@
 """``formflight reproduce``: the paper's reported numbers (reconstruction section 11) against ours.
 
-Each row: what the paper reports, what formflight gets, the unit, the tolerance that counts as a match, and
-a note where the paper cannot be matched (and why, per the reconstruction).
+The paper's values and tolerances are data (:data:`PAPER`, each written once); :func:`measure` flies the
+experiments and measures every row; :func:`evaluate` judges each measurement by its row's tolerance. A row has
+what the paper reports, what formflight gets, the unit, the tolerance, and a note where the paper cannot be
+matched (and why, per the reconstruction).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Literal
 
 import numpy as np
 
 from guidance.constants import G_MPS2
-from planner.plan import turn_limits_rad
+from planner.plan import Plan, turn_limits_rad
 from sim.mission import mission_from_plan, plan_for
 from sim.runner import RunOutput, run_scenario
 from sim.scenario import Scenario, load_scenario, with_overrides
 from sim.state import V
 
+ToleranceKind = Literal["abs", "rel", "exact", "is", "at_most", "at_least", "above", "between", "none"]
+
 
 @dataclass(frozen=True, slots=True)
-class Row:
-    """One reported quantity."""
+class Tolerance:
+    """What counts as a match, written once per row: it both judges a value and prints itself.
+
+    ``abs``/``rel``: |ours - paper| <= a (``rel``: a is a fraction of the paper value); ``exact``: ours equals the
+    paper value; ``is``: ours equals ``target`` (a word); ``at_most``/``at_least``/``above``: compared with a;
+    ``between``: a <= ours <= b; ``none``: not judged. ``none_passes``: a missing value (never settled) passes
+    ``above``.
+    """
+
+    kind: ToleranceKind
+    a: float = 0.0
+    b: float = 0.0
+    target: str = ""
+    none_passes: bool = False
+
+    @property
+    def text(self) -> str:
+        """The tolerance column of reproduction.md."""
+        return {
+            "abs": f"+-{self.a:g}",
+            "rel": f"+-{100 * self.a:g} %",
+            "exact": "exact",
+            "is": self.target,
+            "at_most": f"<= {self.a:g}",
+            "at_least": f">= {self.a:g}",
+            "above": f"> {self.a:g}",
+            "between": f"{self.a:.2f}-{self.b:.2f}",
+            "none": "",
+        }[self.kind]
+
+    def within(self, ours: float | str | None, paper: float | str) -> bool | None:
+        """True/False as ``ours`` matches; None when the row is not judged."""
+        k = self.kind
+        if k == "none":
+            return None
+        if ours is None:
+            return self.none_passes
+        if k == "is":
+            return ours == self.target
+        if k == "exact":
+            if isinstance(ours, str) or isinstance(paper, str):
+                return ours == paper
+            return math.isclose(ours, paper, rel_tol=1e-9, abs_tol=1e-12)
+        if isinstance(ours, str):
+            raise TypeError(f"tolerance {self.text!r} needs a number, got {ours!r}")
+        if k in ("abs", "rel"):
+            if isinstance(paper, str):
+                raise TypeError(f"tolerance {self.text!r} needs a numeric paper value, got {paper!r}")
+            return abs(ours - paper) <= (self.a if k == "abs" else self.a * abs(paper)) + 1e-12
+        if k == "at_most":  # _EPS: a saturated ratio of 1 + 2e-16 is at its limit
+            return ours <= self.a + _EPS
+        if k == "at_least":
+            return ours >= self.a - _EPS
+        if k == "above":
+            return ours > self.a
+        return self.a <= ours <= self.b
+
+
+#: floating-point slack of the one-sided bounds
+_EPS = 1e-9
+
+
+def pm(a: float) -> Tolerance:
+    """Absolute tolerance +-a."""
+    return Tolerance("abs", a)
+
+
+def pct(fraction: float) -> Tolerance:
+    """Relative tolerance +-fraction of the paper value."""
+    return Tolerance("rel", fraction)
+
+
+EXACT, NOT_JUDGED = Tolerance("exact"), Tolerance("none")
+
+
+@dataclass(frozen=True, slots=True)
+class Expected:
+    """One reported quantity of the paper: what it says and what counts as matching it (the data table)."""
 
     id: str
     item: str
-    paper: Any
-    ours: Any
+    paper: float | str
+    unit: str
+    tolerance: Tolerance
+    note: str = ""
+    #: decimals of ``ours`` in the table (judged unrounded)
+    digits: int = 4
+
+
+#: The paper's reported numbers (reconstruction section 11) with their tolerances, in table order.
+PAPER: tuple[Expected, ...] = (
+    Expected("1a", "lower bound on p from T_s (paper-compatible bound R25)", 0.57, "1/s", pm(0.005),
+             "ln(299)/10; the natural bound R24 gives a different value"),
+    Expected("1b", "lower bound on p, natural reading R24 (varpi(T_s) <= delta |e0|)", 0.57, "1/s", pm(0.005),
+             "R24 does not reproduce 0.57 (reconstruction section 4); formflight checks either, 'paper' by default"),
+    Expected("1c", "chosen p", 0.6, "1/s", EXACT),
+    Expected("2", "'formed' threshold per axis (delta * 20 m)", 0.4, "m", EXACT),
+    Expected("3a", "F3 e_z: initial value", 20.0, "m", pm(0.01), digits=3),
+    Expected("3b", "F3 e_z: upper bound at t = 0", 30.0, "m", pm(0.01), digits=3),
+    Expected("3c", "F3 e_z: lower bound at t = 0", -0.4, "m", pm(0.01),
+             "-l_down varpi0 = -0.01 x 30 = -0.3 m by the paper's own formula; -0.4 m equals -delta |e0|", digits=3),
+    Expected("3d", "F3 e_z stays positive (no overshoot)", "yes", "", EXACT),
+    Expected("3e", "F3 e_z: time to 0.4 m", 6.65, "s", pm(0.5), "reconstruction 6.61 s at dt = 2 ms"),
+    Expected("4a", "F6 e_y: initial value", -20.0, "m", pm(0.01), digits=3),
+    Expected("4b", "F6 e_y: time to -0.4 m", 6.65, "s", pm(0.5),
+             "needs saturation reading B (about the gravity trim); under reading A F6 leaves its funnel"),
+    Expected("5a", "F2 formed (all followers, scenario 1)", "within 10 s", "s", Tolerance("at_most", 10.0)),
+    Expected("5b", "collisions (closest pair >= safety distance)", "none", "m", Tolerance("at_least", 10.0),
+             "R_safe = 10 m"),
+    Expected("5c", "controls inside the overload limits", "yes", "|a|/limit", Tolerance("at_most", 1.0)),
+    Expected("5d", "follower speeds match the leader's at the end", 0.0, "m/s", Tolerance("at_most", 0.05)),
+    Expected("6a", "DSFC F6 e_y overshoot", 14.0, "m", pm(3.0),
+             "DSFC gains are not in the paper; the 'paper-like' preset (k1 = 1.5 1/s, tau2 = 1.5 s) is a fit",
+             digits=2),
+    Expected("6b", "DSFC F6 response (settling to 0.4 m)", 14.0, "s", pm(3.0)),
+    Expected("7a", "DSFC closest pair", 8.4, "m", pm(1.5)),
+    Expected("7b", "DSFC formation width after first reaching F2's 50 m", 64.0, "m", pm(5.0),
+             "with our Table 2 the DSFC overshoots of F3/F5 point inward, so the width does not grow to 50 + 14 "
+             "(reconstruction 13.7); the analogue is the overshoot past the slot (row 6a)", digits=2),
+    Expected("8a", "turning limit for l = 400 m (R27-R28)", 150.0, "deg", pm(2.0),
+             "2 atan(l / (V^2 / (g n_z))); R_safe does not enter", digits=2),
+    Expected("8b", "per-step turn / climb limits used", "15 / 15", "deg", EXACT),
+    Expected("9a", "c = 400: detour length", 3346.0, "m", pct(0.10),
+             "our invented map (Table 1 is lost) gives a shorter detour", digits=1),
+    Expected("9b", "c = 400: formation all F1", "all F1", "", EXACT),
+    Expected("10a", "c = 0: through-gap length", 2873.0, "m", pct(0.10), digits=1),
+    Expected("10b", "length ratio c=0 / c=400", round(2873 / 3346, 3), "", Tolerance("between", 0.80, 0.92),
+             "0.891 is the best reachable on this layout with 15 deg per 400 m turns", digits=3),
+    Expected("10c", "distance saved by shrinking", 473.0, "m", pct(0.25), digits=1),
+    Expected("10d", "time saved at 40 m/s", 11.8, "s", pct(0.25), digits=2),
+    Expected("10e", "planning time c = 0 / c = 400", "n/a", "ms", NOT_JUDGED, "not reported by the paper"),
+    Expected("11a", "scenario 2: F1 formed from the initial states", 8.58, "s", pm(1.0),
+             "8.58 s needs ~69 m initial error in the ideal law, infeasible under the overload limits "
+             "(reconstruction 12); with the section-9 initial states we get the feasible analogue"),
+    Expected("11b", "scenario 2: F2 formed before the gap", "within 10 s", "s", Tolerance("at_most", 10.0)),
+    Expected("11c", "scenario 2: back to F1 at", 40.0, "s", pm(2.0)),
+    Expected("11d", "scenario 2: every pair >= safety distance, no terrain strike", "yes", "", EXACT),
+    Expected("12", "DSFC scenario 2: response time", "> 10 s, oscillating", "s",
+             Tolerance("above", 10.0, none_passes=True), "never settling counts as > 10 s"),
+    Expected("13", "l = 200 m (5 s legs): formation not ready when needed", "never steady", "",
+             Tolerance("is", target="late"),
+             "the paper's path turns often so it never settles, ours is straight so the failure shows as lateness"),
+)
+
+
+@dataclass(frozen=True, slots=True)
+class Measured:
+    """What formflight gets for one row, with a note about this run (joined after the row's own note)."""
+
+    ours: float | str | None
+    note: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class Row:
+    """One reported quantity: the paper's value, ours, and whether it is within the tolerance."""
+
+    id: str
+    item: str
+    paper: float | str
+    ours: float | str | None
     unit: str
     tolerance: str
     within: bool | None
     note: str = ""
 
 
-def _close(ours: float | None, paper: float, tol: float) -> bool:
-    return ours is not None and abs(ours - paper) <= tol
+def evaluate(table: Sequence[Expected], measured: Mapping[str, Measured]) -> list[Row]:
+    """Judge every row of ``table`` by its own tolerance (raises KeyError for a row that was not measured)."""
+    rows = []
+    for exp in table:
+        m = measured[exp.id]
+        ours = round(m.ours, exp.digits) if isinstance(m.ours, float) else m.ours
+        note = "; ".join(n for n in (exp.note, m.note) if n)
+        rows.append(Row(exp.id, exp.item, exp.paper, ours, exp.unit, exp.tolerance.text,
+                        exp.tolerance.within(m.ours, exp.paper), note))
+    return rows
 
 
 def _settle(t: np.ndarray, e: np.ndarray, tol: float) -> float | None:
@@ -51,410 +218,139 @@ def _channel(run: RunOutput, follower: int, axis: int) -> np.ndarray:
     return run.result.err_m[:, follower - 1, axis]
 
 
-def reproduce(dt_s: float | None = 0.01) -> tuple[list[Row], dict[str, Any]]:
-    """Run every experiment; return the rows and the runs/plans (for figures)."""
+@dataclass(frozen=True, slots=True)
+class ReproductionRuns:
+    """The runs and plans behind the table (for the run directories and figures)."""
+
+    s1_ppfc: RunOutput
+    s1_dsfc: RunOutput
+    s2_ppfc: RunOutput
+    s2_dsfc: RunOutput
+    plan_c0: Plan
+    plan_c400: Plan
+    s2: Scenario
+
+
+def measure(dt_s: float | None = 0.01) -> tuple[dict[str, Measured], ReproductionRuns]:
+    """Fly every experiment and measure each row of :data:`PAPER`."""
     s1 = load_scenario("paper_scenario1")
     s2 = load_scenario("paper_mission")
     if dt_s is not None:
         s1 = with_overrides(s1, **{"scenario.dt_s": dt_s, "output.sample_dt_s": dt_s})
         s2 = with_overrides(s2, **{"scenario.dt_s": dt_s, "output.sample_dt_s": dt_s})
     tol_f = s1.formations.formed_tolerance_m
-    rows: list[Row] = []
-    add = rows.append
+    m: dict[str, Measured] = {}
 
     # 1-2: settling-time bound on p
     pp = s1.controller.ppfc
-    p_paper = s1.p_min_per_s()
-    p_nat = with_overrides(s1, **{"controller.ppfc.p_bound": "natural"}).p_min_per_s()
-    add(
-        Row(
-            "1a",
-            "lower bound on p from T_s (paper-compatible bound R25)",
-            0.57,
-            round(p_paper, 4),
-            "1/s",
-            "+-0.005",
-            _close(p_paper, 0.57, 0.005),
-            "ln(299)/10; the natural bound R24 gives a different value",
-        )
-    )
-    add(
-        Row(
-            "1b",
-            "lower bound on p, natural reading R24 (varpi(T_s) <= delta |e0|)",
-            0.57,
-            round(p_nat, 4),
-            "1/s",
-            "+-0.005",
-            _close(p_nat, 0.57, 0.005),
-            "R24 does not reproduce 0.57 (reconstruction section 4); formflight checks either, 'paper' by default",
-        )
-    )
-    add(Row("1c", "chosen p", 0.6, pp.p_per_s, "1/s", "exact", pp.p_per_s == 0.6))
-    add(
-        Row(
-            "2",
-            "'formed' threshold per axis (delta * 20 m)",
-            0.4,
-            round(pp.delta * 20.0, 4),
-            "m",
-            "exact",
-            math.isclose(pp.delta * 20.0, 0.4),
-        )
-    )
+    m["1a"] = Measured(s1.p_min_per_s())
+    m["1b"] = Measured(with_overrides(s1, **{"controller.ppfc.p_bound": "natural"}).p_min_per_s())
+    m["1c"] = Measured(pp.p_per_s)
+    m["2"] = Measured(pp.delta * 20.0)
 
     # 3-5, 6-7: scenario 1 under PPFC and DSFC
     r_p = run_scenario(s1, controller="ppfc")
     r_d = run_scenario(s1, controller="dsfc")
     t = r_p.result.t_s
     e3 = _channel(r_p, 3, 2)
-    lo3, up3 = r_p.result.bound_lo_m[:, 2, 2], r_p.result.bound_up_m[:, 2, 2]
-    add(Row("3a", "F3 e_z: initial value", 20.0, round(float(e3[0]), 3), "m", "+-0.01", _close(float(e3[0]), 20, 0.01)))
-    add(
-        Row(
-            "3b",
-            "F3 e_z: upper bound at t = 0",
-            30.0,
-            round(float(up3[0]), 3),
-            "m",
-            "+-0.01",
-            _close(float(up3[0]), 30, 0.01),
-        )
-    )
-    add(
-        Row(
-            "3c",
-            "F3 e_z: lower bound at t = 0",
-            -0.4,
-            round(float(lo3[0]), 3),
-            "m",
-            "+-0.01",
-            _close(float(lo3[0]), -0.4, 0.01),
-            "-l_down varpi0 = -0.01 x 30 = -0.3 m by the paper's own formula; -0.4 m equals -delta |e0|",
-        )
-    )
-    add(
-        Row(
-            "3d",
-            "F3 e_z stays positive (no overshoot)",
-            "yes",
-            "yes" if e3.min() > 0 else "no",
-            "",
-            "exact",
-            bool(e3.min() > 0),
-        )
-    )
-    t3 = _settle(t, e3, tol_f)
-    add(
-        Row(
-            "3e",
-            "F3 e_z: time to 0.4 m",
-            6.65,
-            t3,
-            "s",
-            "+-0.5",
-            _close(t3, 6.65, 0.5),
-            f"reconstruction 6.61 s at dt = 2 ms; this run dt = {s1.scenario.dt_s:g} s",
-        )
-    )
+    m["3a"] = Measured(float(e3[0]))
+    m["3b"] = Measured(float(r_p.result.bound_up_m[0, 2, 2]))
+    m["3c"] = Measured(float(r_p.result.bound_lo_m[0, 2, 2]))
+    m["3d"] = Measured("yes" if e3.min() > 0 else "no")
+    m["3e"] = Measured(_settle(t, e3, tol_f), f"this run dt = {s1.scenario.dt_s:g} s")
     e6 = _channel(r_p, 6, 1)
-    t6 = _settle(t, e6, tol_f)
-    add(
-        Row(
-            "4a", "F6 e_y: initial value", -20.0, round(float(e6[0]), 3), "m", "+-0.01", _close(float(e6[0]), -20, 0.01)
-        )
-    )
-    add(
-        Row(
-            "4b",
-            "F6 e_y: time to -0.4 m",
-            6.65,
-            t6,
-            "s",
-            "+-0.5",
-            _close(t6, 6.65, 0.5),
-            "needs saturation reading B (about the gravity trim); under reading A F6 leaves its funnel",
-        )
-    )
+    m["4a"] = Measured(float(e6[0]))
+    m["4b"] = Measured(_settle(t, e6, tol_f))
     sp = r_p.summary
+    m["5a"] = Measured(sp.formation_time_s)
+    i, j = sp.min_separation_pair
+    m["5b"] = Measured(sp.min_separation_m, f"closest pair F{i}-F{j}")
+    m["5c"] = Measured(
+        sp.max_accel_ratio,
+        f"applied commands; the raw demand peaks at {sp.max_raw_accel_ratio:.2f}x and is saturated "
+        f"{100 * sp.saturated_fraction:.1f} % of the time",
+    )
     v = r_p.result.x[-1, :, V]
-    add(
-        Row(
-            "5a",
-            "F2 formed (all followers, scenario 1)",
-            "within 10 s",
-            sp["formation_time_s"],
-            "s",
-            "<= 10",
-            sp["formation_time_s"] is not None and sp["formation_time_s"] <= 10.0,
-        )
-    )
-    add(
-        Row(
-            "5b",
-            "collisions (closest pair >= safety distance)",
-            "none",
-            sp["min_separation_m"],
-            "m",
-            f">= {s1.safety_distance_m:g}",
-            sp["min_separation_m"] >= s1.safety_distance_m,
-            f"closest pair F{sp['min_separation_pair'][0]}-F{sp['min_separation_pair'][1]}",
-        )
-    )
-    add(
-        Row(
-            "5c",
-            "controls inside the overload limits",
-            "yes",
-            sp["max_accel_ratio"],
-            "|a|/limit",
-            "<= 1",
-            sp["max_accel_ratio"] <= 1.0,
-            f"applied commands; the raw demand peaks at {sp['max_raw_accel_ratio']:.2f}x and is saturated "
-            f"{100 * sp['saturated_fraction']:.1f} % of the time",
-        )
-    )
-    dv = float(np.abs(v[1:] - v[0]).max())
-    add(Row("5d", "follower speeds match the leader's at the end", 0.0, round(dv, 4), "m/s", "<= 0.05", dv <= 0.05))
+    m["5d"] = Measured(float(np.abs(v[1:] - v[0]).max()))
 
     sd = r_d.summary
     e6d = _channel(r_d, 6, 1)
-    over6 = float(max(0.0, e6d.max()))
-    t6d = _settle(r_d.result.t_s, e6d, tol_f)
-    add(
-        Row(
-            "6a",
-            "DSFC F6 e_y overshoot",
-            14.0,
-            round(over6, 2),
-            "m",
-            "+-3",
-            _close(over6, 14.0, 3.0),
-            "DSFC gains are not in the paper; the 'paper-like' preset (k1 = 1.5 1/s, tau2 = 1.5 s) is a fit",
-        )
-    )
-    add(Row("6b", "DSFC F6 response (settling to 0.4 m)", 14.0, t6d, "s", "+-3", _close(t6d, 14.0, 3.0)))
-    add(
-        Row(
-            "7a",
-            "DSFC closest pair",
-            8.4,
-            sd["min_separation_m"],
-            "m",
-            "+-1.5",
-            _close(sd["min_separation_m"], 8.4, 1.5),
-            f"F{sd['min_separation_pair'][0]}-F{sd['min_separation_pair'][1]} overshoot toward each other",
-        )
-    )
+    m["6a"] = Measured(float(max(0.0, e6d.max())))
+    m["6b"] = Measured(_settle(r_d.result.t_s, e6d, tol_f))
+    i, j = sd.min_separation_pair
+    m["7a"] = Measured(sd.min_separation_m, f"F{i}-F{j} overshoot toward each other")
     x1z = r_d.result.err_m[:, :, 2] + np.array([o[2] for o in s1.formation("F2").offsets_m])
     width = np.maximum(x1z.max(axis=1), 0.0) - np.minimum(x1z.min(axis=1), 0.0)
     k0 = int(np.argmax(width <= 50.0 + 1e-6))
-    w_after = float(width[k0:].max())
-    add(
-        Row(
-            "7b",
-            "DSFC formation width after first reaching F2's 50 m",
-            64.0,
-            round(w_after, 2),
-            "m",
-            "+-5",
-            _close(w_after, 64.0, 5.0),
-            "with our Table 2 the DSFC overshoots of F3/F5 point inward, so the width does not grow to 50 + 14 "
-            "(reconstruction 13.7); the analogue is the overshoot past the slot (row 6a)",
-        )
-    )
+    m["7b"] = Measured(float(width[k0:].max()))
 
     # 8: turning limits
-    dpsi, dth = turn_limits_rad(400.0, 40.0, G_MPS2, s1.limits.nz_max, s1.limits.ny_max)
-    add(
-        Row(
-            "8a",
-            "turning limit for l = 400 m (R27-R28)",
-            150.0,
-            round(math.degrees(dpsi), 2),
-            "deg",
-            "+-2",
-            _close(math.degrees(dpsi), 150.0, 2.0),
-            "2 atan(l / (V^2 / (g n_z))); R_safe does not enter",
-        )
-    )
-    add(
-        Row(
-            "8b",
-            "per-step turn / climb limits used",
-            15.0,
-            s2.planner.dpsi_step_max_deg,
-            "deg",
-            "exact",
-            s2.planner.dpsi_step_max_deg == 15.0 and s2.planner.dtheta_step_max_deg == 15.0,
-        )
-    )
+    dpsi, _ = turn_limits_rad(400.0, 40.0, G_MPS2, s1.limits.nz_max, s1.limits.ny_max)
+    m["8a"] = Measured(math.degrees(dpsi))
+    m["8b"] = Measured(f"{s2.planner.dpsi_step_max_deg:g} / {s2.planner.dtheta_step_max_deg:g}")
 
     # 9-10: planner
     p0 = plan_for(s2, cost_c_m=0.0)
     p400 = plan_for(s2, cost_c_m=400.0)
-    add(
-        Row(
-            "9a",
-            "c = 400: detour length",
-            3346.0,
-            round(p400.length_m, 1),
-            "m",
-            "+-10 %",
-            abs(p400.length_m - 3346.0) <= 334.6,
-            "our invented map (Table 1 is lost) gives a shorter detour",
-        )
-    )
-    add(
-        Row(
-            "9b",
-            "c = 400: formation all F1",
-            "all F1",
-            "all F1" if p400.n_f2_legs == 0 else f"{p400.n_f2_legs} F2 legs",
-            "",
-            "exact",
-            p400.n_f2_legs == 0,
-        )
-    )
-    add(
-        Row(
-            "10a",
-            "c = 0: through-gap length",
-            2873.0,
-            round(p0.length_m, 1),
-            "m",
-            "+-10 %",
-            abs(p0.length_m - 2873.0) <= 287.3,
-            f"{p0.n_f2_legs} F2 leg(s) through the 90 m gap",
-        )
-    )
-    ratio = p0.length_m / p400.length_m
-    add(
-        Row(
-            "10b",
-            "length ratio c=0 / c=400",
-            round(2873 / 3346, 3),
-            round(ratio, 3),
-            "",
-            "0.80-0.92",
-            0.80 <= ratio <= 0.92,
-            "0.891 is the best reachable on this layout with 15 deg per 400 m turns",
-        )
-    )
+    m["9a"] = Measured(p400.length_m)
+    m["9b"] = Measured("all F1" if p400.n_f2_legs == 0 else f"{p400.n_f2_legs} F2 legs")
+    m["10a"] = Measured(p0.length_m, f"{p0.n_f2_legs} F2 leg(s) through the 90 m gap")
+    m["10b"] = Measured(p0.length_m / p400.length_m)
     saved = p400.length_m - p0.length_m
-    add(Row("10c", "distance saved by shrinking", 473.0, round(saved, 1), "m", "+-25 %", abs(saved - 473) <= 118))
-    add(Row("10d", "time saved at 40 m/s", 11.8, round(saved / 40.0, 2), "s", "+-25 %", abs(saved / 40 - 11.8) <= 2.95))
-    add(
-        Row(
-            "10e",
-            "planning time c = 0 / c = 400",
-            "n/a",
-            f"{1e3 * p0.planning_time_s:.1f} / {1e3 * p400.planning_time_s:.1f}",
-            "ms",
-            "",
-            None,
-            "not reported by the paper",
-        )
-    )
+    m["10c"] = Measured(saved)
+    m["10d"] = Measured(saved / 40.0)
+    m["10e"] = Measured(f"{1e3 * p0.planning_time_s:.1f} / {1e3 * p400.planning_time_s:.1f}")
 
     # 11-13: scenario 2 (the full mission)
     mission = mission_from_plan(s2, p0)
     r2 = run_scenario(s2, mission=mission)
-    ev = r2.summary["formation_events"]
-    add(
-        Row(
-            "11a",
-            "scenario 2: F1 formed from the initial states",
-            8.58,
-            ev[0]["forming_time_s"],
-            "s",
-            "+-1",
-            _close(ev[0]["forming_time_s"], 8.58, 1.0),
-            "8.58 s needs ~69 m initial error in the ideal law, infeasible under the overload limits "
-            "(reconstruction 12); with the section-9 initial states we get the feasible analogue",
-        )
-    )
-    f2 = ev[1] if len(ev) > 1 else None
-    add(
-        Row(
-            "11b",
-            "scenario 2: F2 formed before the gap",
-            "within 10 s",
-            None if f2 is None else f2["forming_time_s"],
-            "s",
-            "<= 10",
-            bool(f2 and f2["forming_time_s"] is not None and f2["forming_time_s"] <= 10),
-        )
-    )
+    ev = r2.summary.formation_events
+    m["11a"] = Measured(ev[0].forming_time_s)
+    m["11b"] = Measured(ev[1].forming_time_s if len(ev) > 1 else None)
     f1b = ev[2] if len(ev) > 2 else None
-    add(
-        Row(
-            "11c",
-            "scenario 2: back to F1 at",
-            40.0,
-            None if f1b is None else f1b["t_command_s"],
-            "s",
-            "+-2",
-            bool(f1b and _close(f1b["t_command_s"], 40.0, 2.0)),
-            "" if f1b is None else f"F1 re-formed at {f1b['formed_at_s']} s",
-        )
+    m["11c"] = Measured(
+        None if f1b is None else f1b.t_command_s,
+        "" if f1b is None else f"F1 re-formed at {fmt_s(f1b.formed_at_s)}",
     )
-    add(
-        Row(
-            "11d",
-            "scenario 2: every pair >= safety distance, no terrain strike",
-            "yes",
-            f"{r2.summary['min_separation_m']:.1f} m / {r2.summary['min_terrain_clearance_m']:.1f} m",
-            "",
-            "",
-            r2.summary["outcome"] == "completed" and r2.summary["safety_distance_kept"],
-        )
+    s = r2.summary
+    m["11d"] = Measured(
+        "yes" if s.completed and s.safety_distance_kept else "no",
+        f"closest pair {s.min_separation_m:.1f} m, min terrain clearance {s.min_terrain_clearance_m:.1f} m, "
+        f"outcome {s.outcome.value}",
     )
     r2d = run_scenario(s2, controller="dsfc", mission=mission)
-    ev_d = r2d.summary["formation_events"]
-    st = ev_d[0]["settled_at_s"]
-    add(
-        Row(
-            "12",
-            "DSFC scenario 2: response time",
-            "> 10 s, oscillating",
-            st,
-            "s",
-            "> 10",
-            st is None or st > 10.0,
-            f"overshoot {r2d.summary['max_overshoot_m']:.1f} m, closest pair {r2d.summary['min_separation_m']:.1f} m",
-        )
+    sdd = r2d.summary
+    m["12"] = Measured(
+        sdd.formation_events[0].settled_at_s,
+        f"overshoot {sdd.max_overshoot_m:.1f} m, closest pair {sdd.min_separation_m:.1f} m",
     )
-    s200 = with_overrides(s2, **{"planner.step_m": 200.0})
-    r200 = run_scenario(s200)
-    late = [e for e in r200.summary["formation_events"][1:] if e["formed_by_deadline"] is False]
-    note = "; ".join(
-        f"{e['formation']} commanded {e['t_command_s']} s, needed {e['deadline_s']} s, formed {e['formed_at_s']} s"
-        for e in late
+    r200 = run_scenario(with_overrides(s2, **{"planner.step_m": 200.0}))
+    late = [e for e in r200.summary.formation_events[1:] if e.formed_by_deadline is False]
+    m["13"] = Measured(
+        "late" if late else "in time",
+        "; ".join(
+            f"{e.formation} commanded {fmt_s(e.t_command_s)}, needed {fmt_s(e.deadline_s)}, "
+            f"formed {fmt_s(e.formed_at_s)}"
+            for e in late
+        ) or "every command formed in time",
     )
-    add(
-        Row(
-            "13",
-            "l = 200 m (5 s legs): formation not ready when needed",
-            "never steady",
-            "late" if late else "in time",
-            "",
-            "late",
-            bool(late),
-            (note or "every command formed in time")
-            + "; the paper's path turns often so it never settles, ours is straight so the failure shows as lateness",
-        )
-    )
-    rows = [replace(r, ours=round(r.ours, 4)) if isinstance(r.ours, float) else r for r in rows]
-    return rows, {
-        "s1_ppfc": r_p,
-        "s1_dsfc": r_d,
-        "s2_ppfc": r2,
-        "s2_dsfc": r2d,
-        "plan_c0": p0,
-        "plan_c400": p400,
-        "s2": s2,
-    }
+    return m, ReproductionRuns(r_p, r_d, r2, r2d, p0, p400, s2)
+
+
+def fmt_s(t_s: float | None) -> str:
+    """A time in the notes: 2 decimals, or ``never``."""
+    return "never" if t_s is None else f"{t_s:.2f} s"
+
+
+def reproduce(dt_s: float | None = 0.01) -> tuple[list[Row], ReproductionRuns]:
+    """Run every experiment; return the judged rows and the runs/plans (for figures)."""
+    measured, runs = measure(dt_s)
+    return evaluate(PAPER, measured), runs
+
+
+def md_cell(v: object) -> str:
+    """A markdown table cell: ``|`` escaped, newlines flattened."""
+    return str(v).replace("\\", "\\\\").replace("|", "\\|").replace("\n", " ")
 
 
 def to_markdown(rows: list[Row]) -> str:
@@ -471,7 +367,8 @@ def to_markdown(rows: list[Row]) -> str:
     ]
     for r in rows:
         w = "n/a" if r.within is None else ("yes" if r.within else "**no**")
-        lines.append(f"| {r.id} | {r.item} | {r.paper} | {r.ours} | {r.unit} | {r.tolerance} | {w} | {r.note} |")
+        cells = (r.id, r.item, r.paper, r.ours, r.unit, r.tolerance, w, r.note)
+        lines.append("| " + " | ".join(md_cell(c) for c in cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -484,18 +381,18 @@ def write_reproduction(out: Path, dt_s: float | None = 0.01, figures: bool = Tru
     def fill(tmp: Path) -> None:
         write_json(tmp / "reproduction.json", {"rows": [asdict(r) for r in rows], "manifest": manifest()})
         (tmp / "reproduction.md").write_text(to_markdown(rows))
-        write_run_dir(tmp / "scenario1-ppfc", runs["s1_ppfc"], figures=figures, companion=runs["s1_dsfc"])
-        write_run_dir(tmp / "scenario1-dsfc", runs["s1_dsfc"], figures=figures)
-        write_run_dir(tmp / "mission-ppfc", runs["s2_ppfc"], figures=figures, companion=runs["s2_dsfc"])
+        write_run_dir(tmp / "scenario1-ppfc", runs.s1_ppfc, figures=figures, companion=runs.s1_dsfc)
+        write_run_dir(tmp / "scenario1-dsfc", runs.s1_dsfc, figures=figures)
+        write_run_dir(tmp / "mission-ppfc", runs.s2_ppfc, figures=figures, companion=runs.s2_dsfc)
         if figures:
             from sim.output.plan_plots import write_plan_figures
 
-            terrain = runs["s2"].terrain.build()
-            for key in ("plan_c0", "plan_c400"):
+            terrain = runs.s2.terrain.build()
+            for key, plan in (("plan_c0", runs.plan_c0), ("plan_c400", runs.plan_c400)):
                 d = tmp / key
                 d.mkdir()
-                write_json(d / "plan.json", runs[key].to_json_dict())
-                write_plan_figures(runs[key], terrain, d)
+                write_json(d / "plan.json", plan.to_json_dict())
+                write_plan_figures(plan, terrain, d)
 
     atomic_dir(out, fill)
     return rows

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from sim.experiments.pool import worker_pool
+from sim.results import RunSummary
 from sim.scenario import Scenario, ScenarioError, with_overrides
 
 #: summary.json fields copied into sweep.csv, in this order.
@@ -87,22 +88,50 @@ def build_cases(base: Scenario, sets: Sequence[tuple[str, list[Any]]], seeds: Se
     return cases
 
 
-def _run_case(args: tuple[dict[str, Any], Case, str | None]) -> dict[str, Any]:
+@dataclass(frozen=True, slots=True)
+class SweepRecord:
+    """One flown case: its summary, or the error that stopped it (exactly one of the two)."""
+
+    case: Case
+    summary: RunSummary | None
+    error: str | None = None
+
+    def __post_init__(self) -> None:
+        if (self.summary is None) == (self.error is None):
+            raise ValueError(f"SweepRecord {self.case.index}: give a summary or an error, not both or neither")
+
+    @property
+    def completed(self) -> bool:
+        """True when the case flew to its end."""
+        return self.summary is not None and self.summary.completed
+
+    def summary_json(self) -> dict[str, Any]:
+        """The case's summary.json content (an ``error`` outcome with its message when the case raised)."""
+        if self.summary is None:
+            return {"outcome": "error", "outcome_detail": self.error}
+        return self.summary.to_json()
+
+    def to_json(self) -> dict[str, Any]:
+        """sweep.json record: case, seed, the swept values, the summary."""
+        return {"case": self.case.index, "seed": self.case.seed, **dict(self.case.overrides),
+                "summary": self.summary_json()}
+
+
+def _run_case(args: tuple[dict[str, Any], Case, str | None]) -> SweepRecord:
     from sim.runner import run_scenario
     from sim.scenario import parse_scenario
 
     data, case, model = args
     scn = with_overrides(parse_scenario(data, source="sweep"), **dict(case.overrides), **{"scenario.seed": case.seed})
     try:
-        summary = run_scenario(scn, model=model).summary
+        return SweepRecord(case, run_scenario(scn, model=model).summary)
     except Exception as exc:  # noqa: BLE001 - one failing case must not lose the others
-        summary = {"outcome": "error", "outcome_detail": f"{type(exc).__name__}: {exc}"}
-    return {"case": case.index, "seed": case.seed, **{k: v for k, v in case.overrides}, "summary": summary}
+        return SweepRecord(case, None, f"{type(exc).__name__}: {exc}")
 
 
 def run_sweep(
     base: Scenario, cases: Sequence[Case], *, jobs: int = 1, model: str | None = None, progress: bool = False
-) -> list[dict[str, Any]]:
+) -> list[SweepRecord]:
     """Fly every case (in ``jobs`` processes) and return one record per case, in case order."""
     data = base.model_dump(mode="python")
     work = [(data, c, model) for c in cases]
@@ -112,7 +141,7 @@ def run_sweep(
         from tqdm import tqdm
 
         bar = tqdm(total=len(work), desc="sweep", unit="case", disable=None)
-    out: list[dict[str, Any]] = []
+    out: list[SweepRecord] = []
     if jobs == 1:
         for w in work:
             out.append(_run_case(w))
@@ -126,14 +155,15 @@ def run_sweep(
                     bar.update()
     if bar is not None:
         bar.close()
-    return sorted(out, key=lambda r: r["case"])
+    return sorted(out, key=lambda r: r.case.index)
 
 
-def rows_for_csv(records: Sequence[dict[str, Any]], keys: Sequence[str]) -> tuple[list[str], list[list[Any]]]:
+def rows_for_csv(records: Sequence[SweepRecord], keys: Sequence[str]) -> tuple[list[str], list[list[Any]]]:
     """Header and rows of sweep.csv: case, seed, the swept keys, then :data:`METRICS`."""
     head = ["case", "seed", *keys, *METRICS]
     rows = []
     for r in records:
-        s = r["summary"]
-        rows.append([r["case"], r["seed"], *[r[k] for k in keys], *[s.get(m, "") for m in METRICS]])
+        s = r.summary_json()
+        ov = dict(r.case.overrides)
+        rows.append([r.case.index, r.case.seed, *[ov[k] for k in keys], *[s.get(m, "") for m in METRICS]])
     return head, rows

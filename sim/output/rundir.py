@@ -11,7 +11,7 @@ import csv
 import json
 import subprocess
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -22,6 +22,9 @@ from sim.output.atomic import atomic_dir as atomic_dir
 from sim.output.atomic import check_out_dir as check_out_dir
 from sim.results import SCENARIO_JSON, SimResult
 from sim.state import STATE_COLUMNS
+
+if TYPE_CHECKING:
+    from sim.runner import RunOutput
 
 SUMMARY_JSON = "summary.json"
 TIMESERIES_CSV = "timeseries.csv"
@@ -117,13 +120,13 @@ def write_timeseries_csv(path: Path, res: SimResult, every: int) -> None:
 
 def write_run_dir(
     out_dir: Path | str,
-    run: Any,
+    run: RunOutput,
     *,
     figures: bool = True,
-    companion: Any = None,
+    companion: RunOutput | None = None,
     extra_files: dict[str, Any] | None = None,
 ) -> Path:
-    """Write a finished run (sim.runner.RunOutput) to ``out_dir`` atomically.
+    """Write a finished run to ``out_dir`` atomically; summary.json is ``run.summary.to_json()`` plus ``figures``.
 
     ``companion`` is an optional second RunOutput with the other controller, used for the PPFC-vs-DSFC figure.
     """
@@ -135,14 +138,15 @@ def write_run_dir(
         run.result.save_npz(tmp)
         write_json(tmp / SCENARIO_JSON, scn.model_dump(mode="json"))
         write_json(tmp / MANIFEST_JSON, manifest())
-        if getattr(run.mission, "plan", None) is not None:
+        if run.mission.plan is not None:
             write_json(tmp / "plan.json", run.mission.plan.to_json_dict())
         for name, data in (extra_files or {}).items():
             write_json(tmp / name, data)
+        summary = run.summary.to_json()
         if figures:
             from sim.output.plots import run_figures
 
-            run.summary["figures"] = run_figures(tmp, run, companion)
-        write_json(tmp / SUMMARY_JSON, run.summary)
+            summary["figures"] = run_figures(tmp, run, companion)
+        write_json(tmp / SUMMARY_JSON, summary)
 
     return atomic_dir(Path(out_dir), fill)

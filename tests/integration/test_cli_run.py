@@ -193,9 +193,9 @@ def test_diverging_simulation_is_reported(monkeypatch, scenario1):
 
     monkeypatch.setattr(PointMassModel, "step", bad_step)
     out = runner.run_scenario(scenario1)
-    assert out.summary["outcome"] == "diverged"
-    assert "non-finite" in out.summary["outcome_detail"]
-    assert out.summary["sim_time_s"] <= 0.5 + 10 * 0.05  # caught at the next periodic check
+    assert out.summary.outcome.value == "diverged"
+    assert "non-finite" in out.summary.outcome_detail
+    assert out.summary.sim_time_s <= 0.5 + 10 * 0.05  # caught at the next periodic check
 
 
 def test_check_prints_plan_of_run(capsys):

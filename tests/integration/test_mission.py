@@ -18,19 +18,20 @@ def mission():
 
 def test_default_mission_completes_through_the_gap(mission):
     s = mission.summary
-    assert s["outcome"] == "completed"
-    assert s["min_terrain_clearance_m"] > 0
-    assert s["min_separation_m"] >= s["safety_distance_m"]
-    assert s["min_obstacle_distance_m"] >= s["safety_distance_m"]  # beside the gap's cylinders
-    assert s["max_bound_violation_m"] == 0.0
-    assert s["plan"]["n_f2_legs"] >= 1
-    forms = [e["formation"] for e in s["formation_events"]]
+    assert s.completed
+    assert s.min_terrain_clearance_m > 0
+    assert s.min_separation_m >= s.safety_distance_m
+    assert s.min_obstacle_distance_m is not None
+    assert s.min_obstacle_distance_m >= s.safety_distance_m  # beside the gap's cylinders
+    assert s.max_bound_violation_m == 0.0
+    assert s.plan is not None and s.plan.n_f2_legs >= 1
+    forms = [e.formation for e in s.formation_events]
     assert forms == ["F1", "F2", "F1"]
-    for ev in s["formation_events"]:
-        assert ev["forming_time_s"] is not None and ev["forming_time_s"] <= 10.0
+    for ev in s.formation_events:
+        assert ev.forming_time_s is not None and ev.forming_time_s <= 10.0
     # reconstruction: commands F2 at 20 s and F1 at 40 s
-    assert s["formation_command_times_s"] == pytest.approx([0.0, 20.0, 40.0], abs=0.1)
-    assert s["sim_time_s"] == pytest.approx(s["plan"]["smoothed_length_m"] / 40.0, abs=0.05)
+    assert s.formation_command_times_s == pytest.approx([0.0, 20.0, 40.0], abs=0.1)
+    assert s.sim_time_s == pytest.approx(s.plan.smoothed_length_m / 40.0, abs=0.05)
 
 
 def test_followers_fly_f2_while_in_the_gap(mission):
@@ -51,11 +52,11 @@ def test_200m_step_is_not_formed_when_the_narrow_leg_begins(mission):
     """
     scn = with_overrides(load_scenario(), **{"planner.step_m": 200.0})
     s = run_scenario(scn).summary
-    assert s["outcome"] == "completed"
-    plan_events = s["formation_events"][1:]
-    assert plan_events and any(ev["formed_by_deadline"] is False for ev in plan_events)
+    assert s.completed
+    plan_events = s.formation_events[1:]
+    assert plan_events and any(ev.formed_by_deadline is False for ev in plan_events)
     # with the paper's 400 m step every plan command is formed in time
-    assert all(ev["formed_by_deadline"] for ev in mission.summary["formation_events"])
+    assert all(ev.formed_by_deadline for ev in mission.summary.formation_events)
 
 
 def test_run_without_path_exits_1_and_writes_nothing(tmp_path, capsys):
