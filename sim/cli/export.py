@@ -9,7 +9,13 @@ import click
 
 @click.command("export")
 @click.argument("run_dir", type=click.Path(path_type=Path))
-@click.option("--format", "fmt", type=click.Choice(["acmi", "kml"]), required=True)
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(["acmi", "kml"]),
+    required=True,
+    help="acmi: Tacview replay; kml: Google Earth tracks.",
+)
 @click.option("--out", "out", type=click.Path(path_type=Path), required=True, help="Output file (.acmi / .kml).")
 @click.option("--rate-hz", type=float, default=None, help="Sample rate (default: 10 Hz ACMI, 2 Hz KML).")
 def export(run_dir: Path, fmt: str, out: Path, rate_hz: float | None) -> None:

@@ -24,7 +24,12 @@ import click
     show_default=True,
     help="Guidance/integration step for every run [s] (the scenarios fly 0.05 s; finer is closer to the paper).",
 )
-@click.option("--figures/--no-figures", default=True, show_default=True)
+@click.option(
+    "--figures/--no-figures",
+    default=True,
+    show_default=True,
+    help="Draw the run and plan figures (PNG) of every experiment.",
+)
 def reproduce(out_dir: Path, dt_s: float | None, figures: bool) -> None:
     """Run the paper's experiments; write reproduction.json, reproduction.md, the runs and the figures."""
     from sim.cli.common import fail

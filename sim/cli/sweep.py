@@ -19,7 +19,9 @@ import click
     help="Dotted scenario key and the values to sweep (repeat for a grid), e.g. controller.ppfc.p_per_s=0.5,0.6",
 )
 @click.option("--seeds", default=None, help="Seeds: N, A-B or a comma list (default: the scenario's seed).")
-@click.option("--model", type=click.Choice(["point-mass", "jsbsim"]), default=None)
+@click.option(
+    "--model", type=click.Choice(["point-mass", "jsbsim"]), default=None, help="Vehicle model (overrides the file)."
+)
 @click.option("--jobs", type=click.IntRange(min=1), default=2, show_default=True, help="Worker processes.")
 @click.option("--out", "out_dir", type=click.Path(path_type=Path), required=True, help="Output directory.")
 def sweep(
