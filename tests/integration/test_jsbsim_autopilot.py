@@ -1,7 +1,9 @@
 """Autopilot flying JSBSim: step responses, acceleration tracking, wind/turbulence, the second airframe.
 
-A small harness stands in for the runner: leader straight and level, followers under constant commands.
-Stated bounds (formflight_uav, autopilot at 40 Hz, JSBSim at 120 Hz):
+A small harness stands in for the runner: leader straight and level, followers under constant commands, at the
+rates every scenario flies: autopilot at the scenario default ``jsbsim.autopilot_hz`` (30 Hz), JSBSim at 120 Hz,
+guidance commands every ``scenario.dt_s`` = 0.05 s. Stated bounds (formflight_uav; measured at 40 m/s:
+bank rise 0.20 s, load-factor rise 0.17 s, a_x rise 0.10 s with 9 % overshoot, |beta| 1.1 deg):
 * bank step 0 -> 30 deg: 63 % rise <= 0.35 s, overshoot <= 10 %, |beta| <= 2 deg;
 * load factor step 1 -> 1.5 g: 63 % rise <= 0.4 s, overshoot <= 10 %;
 * tangential step a_x 0 -> 2 m/s^2: 63 % rise <= 0.4 s, overshoot <= 30 %;
@@ -17,17 +19,21 @@ import pytest
 
 from sim.frames import GeoOrigin
 from sim.models.jsbsim import JsbsimFleetModel
+from sim.scenario.schema import JsbsimSection
 from sim.state import PSI, THETA, V
 
 pytestmark = pytest.mark.jsbsim
 
 G = 9.8
 ORIGIN = GeoOrigin(lat_deg=45.0, lon_deg=7.0, alt_m=200.0)
-DT = 0.025  # one autopilot period: sample the responses finely
+#: the autopilot rate every scenario flies unless it sets jsbsim.autopilot_hz (one source: the scenario schema)
+AP_HZ = JsbsimSection().autopilot_hz
+DT = 1.0 / AP_HZ  # one autopilot period: sample the responses finely
+GUIDANCE_DT = 0.05  # the built-in scenarios' scenario.dt_s
 
 
 def _fleet(n: int, v: float = 40.0, aircraft: str = "formflight_uav", **kw) -> tuple[JsbsimFleetModel, np.ndarray]:
-    m = JsbsimFleetModel(n, aircraft=aircraft, origin=ORIGIN, **kw)
+    m = JsbsimFleetModel(n, aircraft=aircraft, origin=ORIGIN, **{"autopilot_hz": AP_HZ, **kw})
     x0 = np.zeros((n, 6))
     x0[:, 2] = 100.0 * np.arange(n)
     x0[:, 1] = 400.0
@@ -77,7 +83,6 @@ def test_step_responses_at_cruise() -> None:
     _check_steps(_step_responses(40.0))
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("v", [30.0, 45.0])
 def test_step_responses_across_the_speed_range(v: float) -> None:
     _check_steps(_step_responses(v))
@@ -93,7 +98,7 @@ def _hold(x: np.ndarray, extra: np.ndarray, v_ref: float = 40.0) -> np.ndarray:
 
 
 def _tracking_rms(
-    m: JsbsimFleetModel, x: np.ndarray, extra: np.ndarray, t_s: float, dt: float = 0.1
+    m: JsbsimFleetModel, x: np.ndarray, extra: np.ndarray, t_s: float, dt: float = GUIDANCE_DT
 ) -> tuple[np.ndarray, np.ndarray]:
     """Fly ``_hold`` commands for t_s; RMS (n_uav, 3) of achieved - commanded after 2 s, and the final state."""
     err = []

@@ -21,8 +21,12 @@ from guidance.autopilot import (
     autopilot_params_from_dict,
     load_autopilot_params,
 )
+from sim.scenario.schema import JsbsimSection
 
 G = 9.8
+#: one autopilot period at the rate every scenario flies (jsbsim.autopilot_hz, 30 Hz; one source: the schema)
+AP_HZ = JsbsimSection().autopilot_hz
+DT_AP = 1.0 / AP_HZ
 CONFIGS = sorted(p.parent.name for p in AIRCRAFT_DIR.glob("*/autopilot.toml"))
 
 
@@ -103,7 +107,7 @@ def test_missing_file_names_the_fix(tmp_path) -> None:
 @pytest.mark.parametrize("name", CONFIGS)
 def test_trim_state_and_trim_command_return_the_trim_controls(name: str) -> None:
     ap = _autopilot(name, 3)
-    out = ap.step(np.tile([0.0, G, 0.0], (3, 1)), _level_meas(3), 1 / 40)
+    out = ap.step(np.tile([0.0, G, 0.0], (3, 1)), _level_meas(3), DT_AP)
     np.testing.assert_allclose(out[0], 0.02, atol=1e-12)
     np.testing.assert_allclose(out[1], -0.01, atol=1e-12)
     np.testing.assert_allclose(out[2], 0.015, atol=1e-12)
@@ -115,7 +119,7 @@ def test_right_turn_and_pull_up_move_the_surfaces_the_configured_way(name: str) 
     ap = _autopilot(name, 2)
     p = ap.params
     u = np.array([[0.0, G, 3.0], [0.0, 1.4 * G, 0.0]])
-    out = ap.step(u, _level_meas(2), 1 / 40)
+    out = ap.step(u, _level_meas(2), DT_AP)
     # roll right: aileron moves in the sign that gives positive p
     assert np.sign(out[1, 0] - (-0.01)) == p.aileron_roll_right_sign
     # pull up: elevator moves in the sign that gives positive q
@@ -127,8 +131,8 @@ def test_bank_and_load_factor_demands_are_limited() -> None:
     ap = _autopilot("formflight_uav", 2)
     p = ap.params
     u = np.array([[0.0, G, 50.0], [0.0, 6.0 * G, 0.0]])
-    for _ in range(100):  # let the load-factor prefilter settle
-        ap.step(u, _level_meas(2), 1 / 40)
+    for _ in range(round(3 * AP_HZ)):  # 3 s: let the load-factor prefilter settle
+        ap.step(u, _level_meas(2), DT_AP)
     assert ap.phi_cmd_rad[0] == pytest.approx(p.bank_max_rad)
     assert ap.n_cmd[1] == pytest.approx(p.load_factor_max, rel=1e-6)
 
@@ -140,12 +144,12 @@ def test_integrators_do_not_wind_up_while_saturated() -> None:
     meas[5] = -2.0  # M_P
     u = np.array([[0.0, G, G * math.tan(p.bank_max_rad)]])
     released = []
-    for n_saturated in (80, 800):  # 2 s and 20 s at the limit
+    for n_saturated in (round(2 * AP_HZ), round(20 * AP_HZ)):  # 2 s and 20 s at the limit
         ap = _autopilot("formflight_uav", 1)
         for _ in range(n_saturated):
-            out = ap.step(u, meas, 1 / 40)
+            out = ap.step(u, meas, DT_AP)
         assert out[1, 0] == pytest.approx(p.aileron_max)
-        released.append(ap.step(np.array([[0.0, G, 0.0]]), _level_meas(1), 1 / 40)[1, 0])
+        released.append(ap.step(np.array([[0.0, G, 0.0]]), _level_meas(1), DT_AP)[1, 0])
     # no accumulation while saturated: the output after release does not depend on how long it lasted
     assert released[0] == pytest.approx(released[1], abs=1e-12)
     assert abs(released[0] - (-0.01)) <= p.roll_imax + 1e-9
@@ -154,16 +158,16 @@ def test_integrators_do_not_wind_up_while_saturated() -> None:
 def test_speed_reference_follows_the_commanded_tangential_force() -> None:
     ap = _autopilot("formflight_uav", 1)
     u = np.array([[1.0, G, 0.0]])
-    for _ in range(40):
-        ap.step(u, _level_meas(1), 1 / 40)
+    for _ in range(round(AP_HZ)):  # 1 s
+        ap.step(u, _level_meas(1), DT_AP)
     # 1 s at dV/dt = 1 m/s^2 (level): +1 m/s, inside the reference lead limit
     assert ap.speed_ref_mps[0] == pytest.approx(41.0, abs=1e-9)
     # climbing at gamma: dV/dt = a_x - g sin(gamma); a_x = g sin(gamma) holds the speed
     ap2 = _autopilot("formflight_uav", 1)
     meas = _level_meas(1)
     meas[M_GAMMA] = 0.1
-    for _ in range(40):
-        ap2.step(np.array([[G * math.sin(0.1), G, 0.0]]), meas, 1 / 40)
+    for _ in range(round(AP_HZ)):
+        ap2.step(np.array([[G * math.sin(0.1), G, 0.0]]), meas, DT_AP)
     assert ap2.speed_ref_mps[0] == pytest.approx(40.0, abs=1e-9)
 
 
@@ -176,16 +180,16 @@ def test_fleet_step_equals_single_aircraft_steps() -> None:
         u = np.column_stack([rng.normal(0, 1, n), G + rng.normal(0, 3, n), rng.normal(0, 4, n)])
         meas = _level_meas(n) + rng.normal(0, 0.02, (N_MEAS, n))
         meas[M_VAIR] = meas[M_VG] = 35.0 + 10 * rng.random(n)
-        out = fleet.step(u, meas, 1 / 40)
+        out = fleet.step(u, meas, DT_AP)
         for i, s in enumerate(singles):
-            np.testing.assert_allclose(out[:, i], s.step(u[i : i + 1], meas[:, i : i + 1], 1 / 40)[:, 0],
+            np.testing.assert_allclose(out[:, i], s.step(u[i : i + 1], meas[:, i : i + 1], DT_AP)[:, 0],
                                        rtol=1e-12, atol=1e-14)
 
 
 @pytest.mark.parametrize("name", CONFIGS)
 def test_hard_deceleration_uses_the_speed_brake_only_where_configured(name: str) -> None:
     ap = _autopilot(name, 1)
-    out = ap.step(np.array([[-0.8 * G, G, 0.0]]), _level_meas(1), 1 / 40)
+    out = ap.step(np.array([[-0.8 * G, G, 0.0]]), _level_meas(1), DT_AP)
     assert out[3, 0] < 0.3  # throttle reduced (slew-limited) toward idle
     if ap.params.speed_brake_per_throttle > 0:
         assert 0.0 < out[4, 0] <= 1.0 + 1e-12
@@ -203,7 +207,7 @@ def test_scalar_lift_vector_inversion_equals_the_shared_one() -> None:
     ap = _autopilot("formflight_uav", n)
     u = np.column_stack([np.zeros(n), rng.normal(G, 8.0, n), rng.normal(0.0, 6.0, n)])
     u[0, 1] = -3.0  # negative lift demand: kept lift-up
-    ap.step(u, _level_meas(n), 1 / 40)
+    ap.step(u, _level_meas(n), DT_AP)
     want = np.clip(bank_and_load_factor(u, G)[0], -ap.params.bank_max_rad, ap.params.bank_max_rad)
     np.testing.assert_allclose(ap.phi_cmd_rad, want, rtol=0, atol=1e-12)
 
@@ -215,5 +219,5 @@ def test_step_rows_equals_the_array_interface() -> None:
     for _ in range(30):
         u = np.column_stack([rng.normal(0, 2, n), G + rng.normal(0, 3, n), rng.normal(0, 4, n)])
         meas = _level_meas(n) + rng.normal(0, 0.05, (N_MEAS, n))
-        rows = b.step_rows(u.tolist(), [[*col, 123.0] for col in meas.T.tolist()], 1 / 30)  # extra entries ignored
-        np.testing.assert_array_equal(a.step(u, meas, 1 / 30), np.array(rows).T)
+        rows = b.step_rows(u.tolist(), [[*col, 123.0] for col in meas.T.tolist()], DT_AP)  # extra entries ignored
+        np.testing.assert_array_equal(a.step(u, meas, DT_AP), np.array(rows).T)
