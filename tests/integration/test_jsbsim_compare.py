@@ -78,12 +78,14 @@ def test_same_seed_gives_identical_6dof_runs_with_turbulence(tmp_path: Path) -> 
     scn = tmp_path / "turb.toml"
     text = (SCENARIO_DIR / "paper_scenario1.toml").read_text()
     scn.write_text(text + '\n[jsbsim]\nturbulence = "milspec"\nwind_ned_mps = [3.0, -2.0, 0.0]\n')
-    for name in ("a", "b"):
-        main(["run", str(scn), "--model", "jsbsim", "--duration", "10", "--out", str(tmp_path / name),
-              "--no-figures"])
-    xa = np.load(tmp_path / "a" / "timeseries.npz")["x"]
-    xb = np.load(tmp_path / "b" / "timeseries.npz")["x"]
+    for name, seed in (("a", "7"), ("b", "7"), ("c", "8")):
+        code = main(["run", str(scn), "--model", "jsbsim", "--duration", "10", "--seed", seed,
+                     "--out", str(tmp_path / name), "--no-figures"])
+        assert code == 0, f"run {name} (seed {seed}) exited {code}"
+    xa, xb, xc = (np.load(tmp_path / name / "timeseries.npz")["x"] for name in ("a", "b", "c"))
     np.testing.assert_array_equal(xa, xb)
+    # the turbulence is really drawn from the seed: another seed flies another run (measured 1.3 m apart in 10 s)
+    assert xa.shape == xc.shape and np.abs(xa - xc).max() > 0.1
 
 
 def test_c172p_flies_the_mission_under_guidance_matched_to_it(tmp_path: Path) -> None:
