@@ -52,7 +52,7 @@ def test_unknown_aircraft_is_bad_input_listing_the_available_ones(tmp_path: Path
     err = capsys.readouterr().err
     assert "unknown aircraft 'no_such_plane'" in err and "c172p, formflight_uav" in err
     assert not (tmp_path / "o").exists()
-    assert main(["run", str(scn), "--model", "jsbsim", "--out", str(tmp_path / "r"), "--no-figures"]) != 0
+    assert main(["run", str(scn), "--model", "jsbsim", "--out", str(tmp_path / "r"), "--no-figures"]) == 2
     assert "available: c172p, formflight_uav" in capsys.readouterr().err
 
 
