@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 
 from sim.mission import plan_for
@@ -175,8 +176,9 @@ def test_no_colour_bar_on_flat_terrain(mission: RunOutput) -> None:
 def test_controller_colours_fixed_whichever_run_comes_first(flat_ppfc: RunOutput, flat_dsfc: RunOutput) -> None:
     for a, b in ((flat_ppfc, flat_dsfc), (flat_dsfc, flat_ppfc)):
         fig = controller_comparison_figure(a, b)
-        colours = {ln.get_label(): ln.get_color() for ln in fig.axes[0].get_lines()}
-        assert colours["PPFC"] == CONTROLLER_COLOURS["ppfc"] and colours["DSFC"] == CONTROLLER_COLOURS["dsfc"]
+        colours = {ln.get_label(): to_rgba(ln.get_color()) for ln in fig.axes[0].get_lines()}
+        assert colours["PPFC"] == to_rgba(CONTROLLER_COLOURS["ppfc"])
+        assert colours["DSFC"] == to_rgba(CONTROLLER_COLOURS["dsfc"])
         texts = _legend_texts(fig)
         assert "upper bound l_up*varpi (PPFC)" in texts and "lower bound -l_down*varpi (PPFC)" in texts
         assert "U" in fig.axes[0].get_ylabel() and "[m]" in fig.axes[0].get_ylabel()
