@@ -8,6 +8,7 @@ import socket
 import threading
 from pathlib import Path
 
+import click
 import numpy as np
 import pytest
 from click.testing import CliRunner
@@ -76,31 +77,31 @@ def test_export_profiles_and_clamp_report(run_dir: Path, tmp_path: Path) -> None
     assert code == 0 and "clamped setpoints: " in text and "bank" in text
 
 
-@pytest.mark.parametrize(
-    "args",
-    [
-        ["export", "/nonexistent/run", "--out", "x.tlog"],
-        ["export", "RUN", "--out", "OUT", "--profile", "inav"],
-        ["export", "RUN", "--out", "OUT", "--start-time", "yesterday"],
-        ["export", "RUN", "--out", "OUT", "--signing-key", "/nonexistent/key"],
-        ["export", "RUN", "--out", "OUT", "--signing-key", "SHORTKEY"],
-        ["export", "RUN", "--out", "OUT", "--signing-key", "SHORTKEY", "--passphrase", "x"],
-        ["export", "RUN", "--out", "OUT", "--bank-max-deg", "120"],
-        ["export", "RUN", "--out", "OUT", "--profile", "px4", "--rate-hz", "1"],
-        ["export", "RUN", "--out", "OUT", "--origin", "north-pole"],
-        ["export", "RUN", "--out", "OUT", "--sysid-base", "254"],
-        ["stream", "RUN", "--to", "udpin:0.0.0.0:14550"],
-        ["stream", "RUN", "--to", "udpout:192.168.0.10:14550"],
-        ["stream", "RUN", "--to", "/dev/ttyUSB0,57600"],
-        ["stream", "RUN", "--to", "smoke-signals"],
-        ["stream", "RUN", "--to", "udpout:127.0.0.1:14550", "--to", "udpout:127.0.0.1:14551"],
-        ["stream", "RUN", "--to", "tcp:127.0.0.1:PORT"],
-        ["stream", "RUN", "--to", "/dev/ttyFORMFLIGHT9", "--allow-remote"],
-        ["stream", "RUN", "--to", "udpout:127.0.0.1:9", "--speed", "0"],
-        ["stream", "/nonexistent/scenario.toml", "--to", "udpout:127.0.0.1:9"],
-        ["stream", "RUN", "--to", "udpout:127.0.0.1:PORT", "--wait-heartbeat", "--timeout", "0.3"],
-    ],
-)
+BAD_ARGS = [
+    ["export", "/nonexistent/run", "--out", "x.tlog"],
+    ["export", "RUN", "--out", "OUT", "--profile", "inav"],
+    ["export", "RUN", "--out", "OUT", "--start-time", "yesterday"],
+    ["export", "RUN", "--out", "OUT", "--signing-key", "/nonexistent/key"],
+    ["export", "RUN", "--out", "OUT", "--signing-key", "SHORTKEY"],
+    ["export", "RUN", "--out", "OUT", "--signing-key", "SHORTKEY", "--passphrase", "x"],
+    ["export", "RUN", "--out", "OUT", "--bank-max-deg", "120"],
+    ["export", "RUN", "--out", "OUT", "--profile", "px4", "--rate-hz", "1"],
+    ["export", "RUN", "--out", "OUT", "--origin", "north-pole"],
+    ["export", "RUN", "--out", "OUT", "--sysid-base", "254"],
+    ["stream", "RUN", "--to", "udpin:0.0.0.0:14550"],
+    ["stream", "RUN", "--to", "udpout:192.168.0.10:14550"],
+    ["stream", "RUN", "--to", "/dev/ttyUSB0,57600"],
+    ["stream", "RUN", "--to", "smoke-signals"],
+    ["stream", "RUN", "--to", "udpout:127.0.0.1:14550", "--to", "udpout:127.0.0.1:14551"],
+    ["stream", "RUN", "--to", "tcp:127.0.0.1:PORT"],
+    ["stream", "RUN", "--to", "/dev/ttyFORMFLIGHT9", "--allow-remote"],
+    ["stream", "RUN", "--to", "udpout:127.0.0.1:9", "--speed", "0"],
+    ["stream", "/nonexistent/scenario.toml", "--to", "udpout:127.0.0.1:9"],
+    ["stream", "RUN", "--to", "udpout:127.0.0.1:PORT", "--wait-heartbeat", "--timeout", "0.3"],
+]
+
+
+@pytest.mark.parametrize("args", BAD_ARGS)
 def test_bad_input_exits_2(run_dir: Path, tmp_path: Path, args: list[str]) -> None:
     (tmp_path / "short.key").write_bytes(b"0123")
     closed = socket.socket()
@@ -148,7 +149,7 @@ def test_stream_run_dir_to_loopback_signed(run_dir: Path, tmp_path: Path) -> Non
     th.join(3.0)
     rx.close()
     assert code == 0, text
-    assert "stream finished:" in text and "clamped setpoints" in text
+    assert "stream finished:" in text and text.count("clamped setpoints") == 1  # printed once
     parser = mavlink.MAVLink(None)
     import hashlib
 
@@ -178,3 +179,58 @@ def test_stream_scenario_runs_it_first(tmp_path: Path) -> None:
     rx.close()
     assert code == 0, out
     assert "stream finished:" in out and "SET_POSITION_TARGET_GLOBAL_INT 77" in out  # 7 UAVs x 11 at 10 Hz
+
+
+@pytest.mark.parametrize("args", BAD_ARGS)
+def test_every_error_line_has_the_one_prefix(
+    run_dir: Path, tmp_path: Path, args: list[str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    from sim.cli import main
+    from sim.cli.common import ERROR_PREFIX
+
+    (tmp_path / "short.key").write_bytes(b"0123")
+    sub = {"RUN": str(run_dir), "OUT": str(tmp_path / "o.tlog"), "SHORTKEY": str(tmp_path / "short.key")}
+    argv = [sub.get(a, a).replace("PORT", "9") for a in args]
+    code = main(["mavlink", *argv])
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2 and lines, err
+    assert lines[-1].startswith(ERROR_PREFIX), err
+    assert not any(ln.lower().startswith("error:") for ln in lines), err
+
+
+def test_run_with_two_endpoints_names_no_wrong_option(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from sim.cli import main
+
+    out = tmp_path / "r"
+    code = main(
+        ["run", "--out", str(out), "--no-figures", "--mavlink", "udpout:127.0.0.1:9", "--mavlink", "udpout:127.0.0.1:8"]
+    )
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith("formflight: error: 2 endpoints for 7 UAVs"), err
+    assert "--to" not in err and not out.exists()
+
+
+def _params(cmd: object) -> dict[str, object]:
+    return {p.name: p for p in cmd.params}  # type: ignore[attr-defined]
+
+
+def test_one_default_profile_and_help_for_every_mavlink_option() -> None:
+    from sim.cli.mavlink import mavlink_cmd
+    from sim.cli.run import run
+    from sim.mavlink import MavlinkConfig
+    from sim.mavlink.stream import live_sink_for_run
+
+    export, stream = mavlink_cmd.commands["export"], mavlink_cmd.commands["stream"]
+    run_p = _params(run)
+    defaults = {
+        "run --mavlink-profile": run_p["mavlink_profile"].default,  # type: ignore[attr-defined]
+        "export --profile": _params(export)["profile"].default,  # type: ignore[attr-defined]
+        "stream --profile": _params(stream)["profile"].default,  # type: ignore[attr-defined]
+        "MavlinkConfig": MavlinkConfig().profile,
+        "live_sink_for_run": live_sink_for_run.__kwdefaults__["profile"],  # type: ignore[index]
+    }
+    assert len(set(defaults.values())) == 1, defaults
+    opts = [*export.params, *stream.params, run_p["mavlink_to"], run_p["mavlink_profile"], run_p["allow_remote"]]
+    missing = [p.name for p in opts if isinstance(p, click.Option) and not (p.help or "").strip()]
+    assert missing == []

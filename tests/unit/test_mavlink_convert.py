@@ -190,6 +190,16 @@ def test_config_validation_names_field() -> None:
         ("udpin:127.0.0.1:14550", "udpin", True),
         ("udp:localhost:14550", "udpin", True),
         ("tcp:[::1]:5760", "tcp", True),
+        # classified by the address they resolve to, not by their spelling (issue 15 D)
+        ("udpout:127.1:14550", "udpout", True),
+        ("udpout:0x7f000001:14550", "udpout", True),
+        ("udpin:[::ffff:127.0.0.1]:14550", "udpin", True),
+        ("udpout:LOCALHOST:14550", "udpout", True),
+        ("udpout:127.255.255.254:14550", "udpout", True),
+        ("udpout:[::ffff:10.0.0.1]:14550", "udpout", False),
+        ("udpout:0x0a000001:14550", "udpout", False),
+        ("udpin:[::]:14550", "udpin", False),
+        ("udpout:localhost.invalid:14550", "udpout", False),
         ("udpin:0.0.0.0:14550", "udpin", False),
         ("udpout:192.168.1.20:14550", "udpout", False),
         ("tcp:sitl.example.org:5760", "tcp", False),
@@ -206,6 +216,34 @@ def test_endpoint_parse_and_loopback_refusal(text: str, kind: str, loop: bool) -
         with pytest.raises(LinkError, match="--allow-remote"):
             check_allowed(ep, allow_remote=False)
         check_allowed(ep, allow_remote=True)
+
+
+def test_numeric_loopback_forms_stream_to_loopback() -> None:
+    """The odd spellings open and reach 127.0.0.1 (they are loopback once resolved)."""
+    import socket
+
+    from sim.mavlink.link import open_link
+
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(1.0)
+    port = rx.getsockname()[1]
+    try:
+        for host in ("127.1", "0x7f000001", "LOCALHOST", "2130706433"):
+            link = open_link(parse_endpoint(f"udpout:{host}:{port}"))
+            link.write([host.encode()])
+            link.close()
+            assert rx.recv(100) == host.encode()
+    finally:
+        rx.close()
+
+
+def test_endpoint_count_message_names_no_option() -> None:
+    from sim.mavlink.stream import assign_endpoints
+
+    with pytest.raises(LinkError) as err:
+        assign_endpoints(["udpout:127.0.0.1:1", "udpout:127.0.0.1:2"], 3)
+    assert "--to" not in str(err.value) and "one endpoint for all UAVs or exactly 3" in str(err.value)
 
 
 @pytest.mark.parametrize(
