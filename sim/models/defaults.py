@@ -1,0 +1,11 @@
+"""Defaults of the vehicle models, written once and importable without loading JSBSim.
+
+The JSBSim fleet's constructor and the scenario schema's ``[jsbsim]`` table both take these defaults from here.
+"""
+
+#: JSBSim aircraft flown unless a scenario names another (``aircraft/formflight_uav``).
+JSBSIM_AIRCRAFT = "formflight_uav"
+#: JSBSim integration rate [Hz].
+JSBSIM_PHYSICS_HZ = 120.0
+#: Autopilot update rate [Hz]: the rate every built-in scenario flies (one autopilot step per 4 JSBSim steps).
+AUTOPILOT_HZ = 30.0
