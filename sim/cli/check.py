@@ -26,27 +26,25 @@ def check(scenario: str | None, model: str | None, quick: bool) -> None:
     trim failure, a run too large for memory).
     """
     scn = load_or_fail(scenario, **{"scenario.model": model})
-    for line in describe(scn):
-        click.echo(line)
+    lines = describe(scn)  # everything is checked before anything is printed: a failure prints one line only
     duration_s = None
     if scn.leader.path == "plan":
         if quick:
-            click.echo("plan      not checked (--quick): `run` plans first and exits 2 if there is no path")
+            lines.append("plan      not checked (--quick): `run` plans first and exits 2 if there is no path")
         else:
             line, duration_s = _check_plan(scn)
-            click.echo(line)
+            lines.append(line)
     cost = scn.run_cost(duration_s)
     problem = cost.problem()
     if problem is not None:
         fail(problem)
-    click.echo(cost.line())
+    lines.append(cost.line())
+    if scn.scenario.model == "jsbsim":
+        lines.append("6-DOF     aircraft not loaded or trimmed (--quick)" if quick else _check_trim(scn))
+    for line in lines:
+        click.echo(line)
     if cost.wall_s > WARN_WALL_S:
         click.echo(f"{WARNING_PREFIX}this run would take about {cost.wall_s / 60:.0f} min", err=True)
-    if scn.scenario.model == "jsbsim":
-        if quick:
-            click.echo("6-DOF     aircraft not loaded or trimmed (--quick)")
-        else:
-            click.echo(_check_trim(scn))
     click.echo("OK")
 
 

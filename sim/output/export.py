@@ -137,10 +137,16 @@ def export_run(run_dir: Path | str, fmt: str, out: Path | str, *, rate_hz: float
         raise ValueError(f"--format {fmt!r}: use one of {', '.join(FORMATS)}")
     if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
         raise ValueError(f"--rate-hz {rate_hz}: must be a positive number")
+    out = Path(out)
+    if out.is_dir():
+        raise ValueError(f"--out {out}: is a directory; give a file name, e.g. {out / f'run.{fmt}'}")
     res = load_result(run_dir)
     scn = load_resolved_scenario(run_dir)
     if fmt == "acmi":
         text = acmi_text(res, scn, rate_hz=rate_hz or 10.0)
     else:
         text = kml_text(res, scn, rate_hz=rate_hz or 2.0)
-    return _atomic_write(Path(out), text)
+    try:
+        return _atomic_write(out, text)
+    except OSError as exc:  # a read-only or missing parent, a full disk: name the target, not the temporary file
+        raise ValueError(f"--out {out}: cannot write ({exc.strerror or exc}); choose a writable file path") from None

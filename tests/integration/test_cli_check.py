@@ -1,0 +1,161 @@
+"""`formflight check` says OK only for what `run` can fly; bad input anywhere is exit 2 with one line."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from scenarios import SCENARIO_DIR
+from sim.cli import main
+
+S1 = SCENARIO_DIR / "paper_scenario1.toml"
+MISSION = SCENARIO_DIR / "paper_mission.toml"
+GOAL = "goal_m = [2000.0, 100.0, 2000.0]"
+
+
+def edited(tmp_path: Path, src: Path, old: str, new: str, name: str = "s.toml") -> str:
+    text = src.read_text()
+    assert old in text
+    p = tmp_path / name
+    p.write_text(text.replace(old, new, 1))
+    return str(p)
+
+
+def one_line_error(capsys: pytest.CaptureFixture[str]) -> str:
+    cap = capsys.readouterr()
+    err = cap.err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("formflight: error: "), err
+    assert "Traceback" not in cap.err and "OK" not in cap.out
+    return err
+
+
+def test_check_plans_the_mission_and_estimates_the_cost(capsys):
+    assert main(["check", str(MISSION)]) == 0
+    out = capsys.readouterr().out
+    assert "plan      7 legs (1 in F2), length 2828 m" in out and "flight 70.7 s" in out
+    assert "cost      1,415 steps x 7 UAVs" in out and out.strip().endswith("OK")
+
+
+def test_check_quick_says_it_did_not_plan(capsys):
+    assert main(["check", str(MISSION), "--quick"]) == 0
+    out = capsys.readouterr().out
+    assert "plan      not checked (--quick)" in out and "cost      at least" in out
+
+
+@pytest.mark.parametrize(
+    ("goal", "reason"),
+    [
+        ("goal_m = [1116.7, 100.0, 883.3]", "goal_in_terrain"),  # inside the first cylinder (r 120 m, 600 m high)
+        ("goal_m = [1201.5, 100.0, 798.5]", "goal_in_terrain"),  # on top of an 800 m ridge peak
+        ("goal_m = [2500.0, 100.0, 2000.0]", "goal_out_of_bounds"),
+    ],
+    ids=["cylinder", "peak", "outside_box"],
+)
+def test_check_refuses_an_impossible_goal(tmp_path, capsys, goal, reason):
+    assert main(["check", edited(tmp_path, MISSION, GOAL, goal)]) == 2
+    err = one_line_error(capsys)
+    assert f"no leader path ({reason})" in err and "goal" in err
+
+
+def test_check_refuses_a_blocked_map(tmp_path, capsys):
+    wall = "".join(
+        f"\n[[terrain.cylinders]]\nx_m = 1000.0\nz_m = {z:.1f}\nradius_m = 120.0\nheight_m = 600.0\n"
+        for z in range(0, 2001, 200)
+    )
+    p = edited(tmp_path, MISSION, '[terrain]\nmap = "paper-default"', '[terrain]\nmap = "custom"' + wall)
+    assert main(["check", p]) == 2
+    assert "no leader path (blocked)" in one_line_error(capsys)
+
+
+def test_check_and_run_refuse_a_plan_without_goal(tmp_path, capsys):
+    p = edited(tmp_path, MISSION, GOAL, "")
+    assert main(["check", p]) == 2
+    assert "planner.goal_m is required when leader.path = 'plan'" in one_line_error(capsys)
+    out = tmp_path / "out"
+    assert main(["run", p, "--out", str(out), "--no-figures"]) == 2
+    one_line_error(capsys)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "needle"),
+    [
+        ("[[schedule]]\nt_s = 0.0", "[[schedule]]\nt_s = true", "schedule[0].t_s = true: a boolean is not a number"),
+        ("speed_mps = 40.0", "speed_mps = true", "leader.speed_mps = true"),
+        ("speed_mps = 40.0", "speed_mps = 4.0", "[10, 150] m/s"),
+        ("k2 = 5e-5", "k2 = inf", "controller.ppfc.k2 = inf: not a finite number"),
+        ("dt_s = 0.05 ", "dt_s = 1e-6 ", "scenario.dt_s = 1e-06: outside the allowed range"),
+        ("alt_m = 0.0", "alt_m = 9223372036854775807", "origin.alt_m"),
+        ('name = "paper-scenario-1"', 'name = ""', "scenario.name = '': empty"),
+        ("[[schedule]]", "[schedule]", "[[schedule]] (double brackets)"),
+        ("[output]", "[jsbsim]\nwind_ned_mps = [nan, 0.0, 0.0]\n\n[output]", "jsbsim.wind_ned_mps[0] = nan"),
+    ],
+    ids=["t_bool", "speed_bool", "speed_slow", "k2_inf", "dt_tiny", "alt_huge", "name_empty", "schedule_table",
+         "wind_nan"],
+)
+def test_check_and_run_refuse_nonsense(tmp_path, capsys, old, new, needle):
+    p = edited(tmp_path, S1, old, new)
+    assert main(["check", p]) == 2
+    assert needle in one_line_error(capsys)
+    out = tmp_path / "out"
+    assert main(["run", p, "--model", "jsbsim", "--out", str(out), "--no-figures"]) == 2
+    assert needle in one_line_error(capsys)
+    assert not out.exists()
+
+
+def test_run_too_large_for_memory_is_refused_before_it_starts(tmp_path, capsys):
+    p = edited(tmp_path, S1, "dt_s = 0.05 ", "dt_s = 0.0001 ")
+    out = tmp_path / "out"
+    assert main(["run", p, "--duration", "600", "--out", str(out)]) == 2
+    err = one_line_error(capsys)
+    assert "GB of memory" in err and "6,000,001 steps x 7 UAVs" in err
+    assert not out.exists()
+
+
+def test_duration_override_validated_like_the_file(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["run", str(S1), "--duration", "inf", "--out", str(out)]) == 2
+    assert "duration" in one_line_error(capsys)
+    assert not out.exists()
+
+
+def test_utf8_bom_file_checks(tmp_path, capsys):
+    p = tmp_path / "bom.toml"
+    p.write_bytes(b"\xef\xbb\xbf" + S1.read_bytes())
+    assert main(["check", str(p)]) == 0
+    assert capsys.readouterr().out.strip().endswith("OK")
+
+
+def test_export_to_a_directory_is_bad_input(tmp_path, capsys):
+    run_dir = tmp_path / "r"
+    assert main(["run", str(S1), "--duration", "2", "--no-figures", "--out", str(run_dir)]) == 0
+    capsys.readouterr()
+    target = tmp_path / "exports"
+    target.mkdir()
+    assert main(["export", str(run_dir), "--format", "kml", "--out", str(target)]) == 2
+    err = one_line_error(capsys)
+    assert "is a directory" in err and "run.kml" in err
+    assert list(target.iterdir()) == []  # no temporary file left behind, none named in the message
+    assert not any(p.name.startswith(".") for p in tmp_path.iterdir())
+
+
+@pytest.mark.jsbsim
+def test_check_trims_a_6dof_scenario(capsys):
+    assert main(["check", str(S1), "--model", "jsbsim"]) == 0
+    assert "6-DOF     formflight_uav: 7 UAVs trimmed" in capsys.readouterr().out
+
+
+@pytest.mark.jsbsim
+@pytest.mark.parametrize(
+    ("old", "new", "needle"),
+    [
+        ("[terrain]", '[jsbsim]\naircraft = "cessna"\n\n[terrain]', "available: c172p, formflight_uav"),
+        ("speed_mps = 40.0", "speed_mps = 80.0", "trim failed for UAV 0"),
+    ],
+    ids=["unknown_aircraft", "trim_failure"],
+)
+def test_check_refuses_what_the_6dof_model_cannot_fly(tmp_path, capsys, old, new, needle):
+    assert main(["check", edited(tmp_path, S1, old, new), "--model", "jsbsim"]) == 2
+    assert needle in one_line_error(capsys)
+
