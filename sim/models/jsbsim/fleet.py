@@ -44,7 +44,6 @@ from sim.frames import (
     ned_from_geodetic,
     ned_from_paper,
 )
-from sim.models.defaults import AUTOPILOT_HZ, JSBSIM_AIRCRAFT, JSBSIM_PHYSICS_HZ
 from sim.models.jsbsim import props as jp
 from sim.models.jsbsim.loading import ModelLoadError, load_fdm, resolve_aircraft, start_engines
 from sim.models.jsbsim.trim import TrimError, trim_level
@@ -66,6 +65,36 @@ assert all(f == _SPEED_FT for _, f in (jp.VT, jp.V_NORTH, jp.V_EAST, jp.V_DOWN))
 assert all(f == 1.0 for _, f in (jp.PHI, jp.THETA, jp.P, jp.Q, jp.R, jp.NZ, jp.BETA, jp.ALPHA))
 TURBULENCE_KINDS = ("none", "milspec")
 
+#: JSBSim's MIL-F-8785C model (FGWinds::Turbulence) by altitude ABOVE SEA LEVEL h: below 1000 ft the intensity
+#: is sigma_w = 0.1 W20 (the wind at 20 ft) and the severity index is not read; above 2000 ft only the
+#: severity's probability-of-exceedance curve (Fig. 7) counts; in between the two blend linearly. Severity 0
+#: switches the model off at every altitude.
+MILSPEC_LOW_ALT_FT, MILSPEC_HIGH_ALT_FT = 1000.0, 2000.0
+#: Fig. 7 of MIL-F-8785C (JSBSim's POE table) at its lowest altitude, 500 ft: sigma [ft/s] for index 1..7
+#: (probability of exceedance 2e-1, 1e-1, 1e-2, 1e-3, 1e-4, 1e-5, 1e-6)
+_MILSPEC_SIGMA_500FT_FPS = (3.2, 4.2, 6.6, 8.6, 11.8, 15.6, 18.7)
+_KT_MPS = 1852.0 / 3600.0
+
+
+def milspec_wind_20ft_mps(severity: int) -> float:
+    """20 ft wind [m/s] that gives MIL-F-8785C low-altitude turbulence of this severity index (1..7).
+
+    The spec defines light (index 3, POE 1e-2), moderate (4, 1e-3) and severe (6, 1e-5) as W20 = 15, 30 and
+    45 kt. Index 5 lies halfway in log10(POE) between moderate and severe (37.5 kt); indices 1, 2 and 7 scale
+    the nearest defined one by the ratio of the Fig. 7 intensities at 500 ft (7.3, 9.5 and 53.9 kt). Used
+    when a scenario gives a severity but no ``turbulence_wind_20ft_mps``, so that the severity also acts
+    below 1000 ft, where JSBSim reads only W20.
+    """
+    if not 1 <= severity <= 7:
+        raise ValueError(f"MIL-spec severity {severity} has no 20 ft wind; use 1..7 (3 light, 4 moderate, 6 severe)")
+    defined_kt = {3: 15.0, 4: 30.0, 5: 37.5, 6: 45.0}
+    if severity in defined_kt:
+        kt = defined_kt[severity]
+    else:
+        ref = 3 if severity < 3 else 6
+        kt = defined_kt[ref] * _MILSPEC_SIGMA_500FT_FPS[severity - 1] / _MILSPEC_SIGMA_500FT_FPS[ref - 1]
+    return kt * _KT_MPS
+
 class JsbsimFleetModel:
     """N JSBSim aircraft in lockstep under one vectorised autopilot (a :class:`sim.models.base.VehicleModel`).
 
@@ -77,12 +106,16 @@ class JsbsimFleetModel:
     origin : geodetic position of the paper frame's origin.
     wind_ned_mps : steady wind (north, east, down) [m/s], the velocity of the air mass.
     turbulence : "none" or "milspec" (MIL-F-8785C Dryden, JSBSim turb-type 3).
-    turbulence_severity : MIL-spec severity index 0..7 (3 = moderate).
-    turbulence_wind_20ft_mps : wind speed at 20 ft AGL that sets the MIL-spec turbulence intensity [m/s].
+    turbulence_severity : MIL-F-8785C probability-of-exceedance index 1..7 (3 light, 4 moderate, 6 severe);
+        JSBSim reads it above 1000 ft above sea level (see ``MILSPEC_LOW_ALT_FT``). 0 (JSBSim: off) is refused
+        with "milspec"; use "none".
+    turbulence_wind_20ft_mps : wind speed at 20 ft that sets the MIL-spec intensity below 1000 ft above sea
+        level [m/s]; None (default) derives it from the severity (:func:`milspec_wind_20ft_mps`: 15/30/45 kt
+        for light/moderate/severe), so the severity acts at every altitude.
     g_mps2 : gravity used by the autopilot and the achieved-acceleration estimate.
     aircraft_dirs : extra directories searched (first) for ``<name>/<name>.xml`` and ``<name>/autopilot.toml``.
-    autopilot_hz : autopilot update rate [Hz]; must divide physics_hz. The default, 30 Hz, is what every built-in
-        scenario flies; 120 tracks marginally better at a higher cost.
+    autopilot_hz : autopilot update rate [Hz]; must divide physics_hz. 40 Hz (a common small-UAV attitude-loop
+        rate) keeps the full model within 2x the cost of bare JSBSim stepping; 120 tracks marginally better.
     """
 
     name = "jsbsim"
@@ -91,16 +124,16 @@ class JsbsimFleetModel:
         self,
         n_uav: int,
         *,
-        aircraft: str = JSBSIM_AIRCRAFT,
-        physics_hz: float = JSBSIM_PHYSICS_HZ,
+        aircraft: str = "formflight_uav",
+        physics_hz: float = 120.0,
         origin: GeoOrigin,
         wind_ned_mps: Sequence[float] = (0.0, 0.0, 0.0),
         turbulence: str = "none",
         turbulence_severity: int = 3,
-        turbulence_wind_20ft_mps: float = 7.5,
+        turbulence_wind_20ft_mps: float | None = None,
         g_mps2: float = G_MPS2,
         aircraft_dirs: Sequence[str | Path] | None = None,
-        autopilot_hz: float = AUTOPILOT_HZ,
+        autopilot_hz: float = 40.0,
     ) -> None:
         if n_uav < 1:
             raise ValueError(f"JsbsimFleetModel n_uav={n_uav} must be >= 1")
@@ -109,7 +142,14 @@ class JsbsimFleetModel:
         if turbulence not in TURBULENCE_KINDS:
             raise ValueError(f"jsbsim turbulence={turbulence!r} must be one of {', '.join(TURBULENCE_KINDS)}")
         if not 0 <= int(turbulence_severity) <= 7:
-            raise ValueError(f"jsbsim turbulence_severity={turbulence_severity} must be an integer 0..7 (3 moderate)")
+            raise ValueError(f"jsbsim turbulence_severity={turbulence_severity} must be an integer 0..7 "
+                             "(0 off, 3 light, 4 moderate, 6 severe)")
+        if turbulence == "milspec" and int(turbulence_severity) == 0:
+            raise ValueError("jsbsim turbulence_severity=0 turns JSBSim's MIL-spec turbulence off at every "
+                             "altitude; use turbulence = 'none', or a severity 1..7 (3 light, 4 moderate, 6 severe)")
+        if turbulence_wind_20ft_mps is None:
+            turbulence_wind_20ft_mps = (milspec_wind_20ft_mps(int(turbulence_severity))
+                                        if turbulence == "milspec" else 0.0)
         if not 0.0 <= turbulence_wind_20ft_mps <= 50.0:
             raise ValueError(f"jsbsim turbulence_wind_20ft_mps={turbulence_wind_20ft_mps} must lie in [0, 50] m/s")
         wind = np.asarray(wind_ned_mps, dtype=float)
@@ -118,7 +158,7 @@ class JsbsimFleetModel:
         every_f = physics_hz / autopilot_hz if autopilot_hz > 0 else 0.0
         if every_f < 1.0 - 1e-9 or abs(every_f - round(every_f)) > 1e-6 * every_f:
             raise ValueError(f"jsbsim autopilot_hz={autopilot_hz} must divide physics_hz={physics_hz} "
-                             "(physics_hz / autopilot_hz a whole number >= 1), e.g. 30, 40 or 60 with 120")
+                             "(physics_hz / autopilot_hz a whole number >= 1), e.g. 40 or 60 with 120")
         self._n = n_uav
         self.aircraft = aircraft
         self.physics_hz = float(physics_hz)
