@@ -49,8 +49,11 @@ def trajectories_3d_figure(run: Any, *, terrain: Any = None, plan_xyz: Any = Non
     terrain = terrain if terrain is not None else run.scenario.terrain.build()
     x = res.x
     pad = 150.0
-    x_lim = (float(np.nanmin(x[..., 0])) - pad, float(np.nanmax(x[..., 0])) + pad)
-    z_lim = (float(np.nanmin(x[..., 2])) - pad, float(np.nanmax(x[..., 2])) + pad)
+    x_lim, z_lim = top_view_window(
+        (float(np.nanmin(x[..., 0])) - pad, float(np.nanmax(x[..., 0])) + pad),
+        (float(np.nanmin(x[..., 2])) - pad, float(np.nanmax(x[..., 2])) + pad),
+        min_ratio=0.5,
+    )
     gx = np.linspace(*x_lim, 70)
     gz = np.linspace(*z_lim, 70)
     X, Z = np.meshgrid(gx, gz, indexing="ij")
