@@ -17,9 +17,11 @@ from guidance.constants import G_MPS2
 from guidance.formation import Formation
 from guidance.performance import FunnelParams, min_decay_rate_per_s
 from guidance.ppfc import DsfcParams, PpfcParams
-from guidance.saturation import OverloadLimits
+from guidance.saturation import OverloadLimits, SaturationMode
+from planner.plan import PlannerConfig
 from planner.terrain import BaseTerrain, Cylinder, GaussianPeak, TerrainMap, default_map, flat_map
 from sim.frames import GeoOrigin
+from sim.models.defaults import AUTOPILOT_HZ, JSBSIM_AIRCRAFT, JSBSIM_PHYSICS_HZ
 from sim.scenario.budget import RunCost, run_cost
 from sim.scenario.errors import format_validation_error
 from sim.scenario.types import In, Text, check_name
@@ -42,6 +44,12 @@ MAX_DURATION_S = 86400.0
 
 # the core parameter classes hold the defaults; the schema reads them from there
 _FUNNEL, _PPFC, _BASE = FunnelParams(), PpfcParams(), BaseTerrain()
+_LIMITS, _PLANNER, _DSFC = OverloadLimits(), PlannerConfig(), DsfcParams()
+
+
+def _deg(angle_rad: float) -> float:
+    """A core default angle in the TOML's degrees (to 1e-9 deg, so 15 stays 15; radians() gives it back)."""
+    return round(math.degrees(angle_rad), 9)
 
 
 class _Section(BaseModel):
@@ -177,9 +185,9 @@ class PpfcSection(_Section):
 
 DSFC_PRESETS: dict[str, dict[str, float]] = {
     # a fit that reproduces the paper's DSFC overshoot (~14 m) and response (~14 s), reconstruction section 3
-    "paper-like": {"k1_per_s": 1.5, "tau2_s": 1.5, "k3_per_s": 3.0},
+    "paper-like": {"k1_per_s": _DSFC.k1_per_s, "tau2_s": _DSFC.tau2_s, "k3_per_s": _DSFC.k3_per_s},
     # the PPFC's own gains (k1 = 0.1, tau2 = 0.1 s): overdamped, 39 s to form
-    "paper-gains": {"k1_per_s": 0.1, "tau2_s": 0.1, "k3_per_s": 3.0},
+    "paper-gains": {"k1_per_s": _PPFC.k1, "tau2_s": _PPFC.tau2_s, "k3_per_s": _PPFC.k3_per_s},
 }
 
 
@@ -213,10 +221,10 @@ class ControllerSection(_Section):
 class LimitsSection(_Section):
     """[limits]: available overloads and how they saturate the commands (reconstruction 2.3)."""
 
-    nx_max: Annotated[float, In(0.0, 10.0, "g", lo_open=True)] = 0.8
-    ny_max: Annotated[float, In(0.0, 10.0, "g", lo_open=True)] = 1.5
-    nz_max: Annotated[float, In(0.0, 10.0, "g", lo_open=True)] = 1.5
-    saturation: Literal["manoeuvre", "total"] = "manoeuvre"
+    nx_max: Annotated[float, In(0.0, 10.0, "g", lo_open=True)] = _LIMITS.nx_max
+    ny_max: Annotated[float, In(0.0, 10.0, "g", lo_open=True)] = _LIMITS.ny_max
+    nz_max: Annotated[float, In(0.0, 10.0, "g", lo_open=True)] = _LIMITS.nz_max
+    saturation: SaturationMode = _LIMITS.saturation
 
 
 class BaseTerrainSection(_Section):
@@ -296,20 +304,24 @@ class PlannerSection(_Section):
 
     #: required when leader.path = "plan" (no silent default goal)
     goal_m: Vec3 | None = None
-    cost_c_m: Annotated[float, In(0.0, 1e5, "m")] = 0.0
-    step_m: Annotated[float, In(0.0, 1e4, "m", lo_open=True)] | None = None
-    dpsi_step_max_deg: Annotated[float, In(0.0, 180.0, "deg", lo_open=True, hi_open=True)] = 15.0
-    dtheta_step_max_deg: Annotated[float, In(0.0, 90.0, "deg", lo_open=True, hi_open=True)] = 15.0
-    theta_max_deg: Annotated[float, In(0.0, 90.0, "deg", lo_open=True, hi_open=True)] = 15.0
-    y_max_m: Annotated[float, In(0.0, 20000.0, "m", lo_open=True)] = 400.0
-    m_theta: Annotated[int, In(0, 5)] = 1
-    m_psi: Annotated[int, In(0, 10)] = 3
-    max_expansions: Annotated[int, In(1, 10_000_000)] = 80000
-    goal_radius_factor: Annotated[float, In(1.0, 10.0)] = 1.5
-    footprint_raster_m: Annotated[float, In(0.0, 1000.0, "m", lo_open=True)] | None = None
-    closed_xyz_m: Annotated[float, In(0.0, 1000.0, "m", lo_open=True)] = 20.0
-    closed_angle_deg: Annotated[float, In(0.0, 180.0, "deg", lo_open=True)] = 5.0
-    check_spacing_m: Annotated[float, In(0.0, 1000.0, "m", lo_open=True)] = 5.0
+    cost_c_m: Annotated[float, In(0.0, 1e5, "m")] = _PLANNER.cost_c_m
+    step_m: Annotated[float, In(0.0, 1e4, "m", lo_open=True)] | None = _PLANNER.step_m
+    dpsi_step_max_deg: Annotated[float, In(0.0, 180.0, "deg", lo_open=True, hi_open=True)] = _deg(
+        _PLANNER.dpsi_step_max_rad
+    )
+    dtheta_step_max_deg: Annotated[float, In(0.0, 90.0, "deg", lo_open=True, hi_open=True)] = _deg(
+        _PLANNER.dtheta_step_max_rad
+    )
+    theta_max_deg: Annotated[float, In(0.0, 90.0, "deg", lo_open=True, hi_open=True)] = _deg(_PLANNER.theta_max_rad)
+    y_max_m: Annotated[float, In(0.0, 20000.0, "m", lo_open=True)] = _PLANNER.y_max_m
+    m_theta: Annotated[int, In(0, 5)] = _PLANNER.m_theta
+    m_psi: Annotated[int, In(0, 10)] = _PLANNER.m_psi
+    max_expansions: Annotated[int, In(1, 10_000_000)] = _PLANNER.max_expansions
+    goal_radius_factor: Annotated[float, In(1.0, 10.0)] = _PLANNER.goal_radius_factor
+    footprint_raster_m: Annotated[float, In(0.0, 1000.0, "m", lo_open=True)] | None = _PLANNER.footprint_raster_m
+    closed_xyz_m: Annotated[float, In(0.0, 1000.0, "m", lo_open=True)] = _PLANNER.closed_xyz_m
+    closed_angle_deg: Annotated[float, In(0.0, 180.0, "deg", lo_open=True)] = _deg(_PLANNER.closed_angle_rad)
+    check_spacing_m: Annotated[float, In(0.0, 1000.0, "m", lo_open=True)] = _PLANNER.check_spacing_m
     wide_formation: Name = "F1"
     narrow_formation: Name = "F2"
     psi0_from_leader: Flag = True
@@ -318,9 +330,9 @@ class PlannerSection(_Section):
 class JsbsimSection(_Section):
     """[jsbsim]: the 6-DOF fleet (used when scenario.model = "jsbsim" or --model jsbsim)."""
 
-    aircraft: Name = "formflight_uav"
-    physics_hz: Annotated[float, In(10.0, 2000.0, "Hz")] = 120.0
-    autopilot_hz: Annotated[float, In(0.0, 2000.0, "Hz", lo_open=True)] = 30.0
+    aircraft: Name = JSBSIM_AIRCRAFT
+    physics_hz: Annotated[float, In(10.0, 2000.0, "Hz")] = JSBSIM_PHYSICS_HZ
+    autopilot_hz: Annotated[float, In(0.0, 2000.0, "Hz", lo_open=True)] = AUTOPILOT_HZ
     wind_ned_mps: tuple[Wind, Wind, Wind] = (0.0, 0.0, 0.0)
     turbulence: Literal["none", "milspec"] = "none"
     #: MIL-F-8785C probability-of-exceedance index: 3 light, 4 moderate, 6 severe (0 = off: only with "none")
@@ -392,10 +404,8 @@ class Scenario(_Section):
         lim = self.limits
         return OverloadLimits(lim.nx_max, lim.ny_max, lim.nz_max, lim.saturation, self.g_mps2)
 
-    def planner_config(self, *, cost_c_m: float | None = None, step_m: float | None = None) -> Any:
+    def planner_config(self, *, cost_c_m: float | None = None, step_m: float | None = None) -> PlannerConfig:
         """PlannerConfig for planner.plan (start and heading from [leader]; degrees converted here)."""
-        from planner.plan import PlannerConfig
-
         pl, lead = self.planner, self.leader
         if pl.goal_m is None:
             raise ValueError("planner.goal_m is required to plan; set e.g. goal_m = [2000.0, 100.0, 2000.0]")

@@ -44,6 +44,7 @@ from sim.frames import (
     ned_from_geodetic,
     ned_from_paper,
 )
+from sim.models.defaults import AUTOPILOT_HZ, JSBSIM_AIRCRAFT, JSBSIM_PHYSICS_HZ
 from sim.models.jsbsim import props as jp
 from sim.models.jsbsim.loading import ModelLoadError, load_fdm, resolve_aircraft, start_engines
 from sim.models.jsbsim.trim import TrimError, trim_level
@@ -114,8 +115,8 @@ class JsbsimFleetModel:
         for light/moderate/severe), so the severity acts at every altitude.
     g_mps2 : gravity used by the autopilot and the achieved-acceleration estimate.
     aircraft_dirs : extra directories searched (first) for ``<name>/<name>.xml`` and ``<name>/autopilot.toml``.
-    autopilot_hz : autopilot update rate [Hz]; must divide physics_hz. 40 Hz (a common small-UAV attitude-loop
-        rate) keeps the full model within 2x the cost of bare JSBSim stepping; 120 tracks marginally better.
+    autopilot_hz : autopilot update rate [Hz]; must divide physics_hz. The default, 30 Hz, is what every built-in
+        scenario flies; 120 tracks marginally better at a higher cost.
     """
 
     name = "jsbsim"
@@ -124,8 +125,8 @@ class JsbsimFleetModel:
         self,
         n_uav: int,
         *,
-        aircraft: str = "formflight_uav",
-        physics_hz: float = 120.0,
+        aircraft: str = JSBSIM_AIRCRAFT,
+        physics_hz: float = JSBSIM_PHYSICS_HZ,
         origin: GeoOrigin,
         wind_ned_mps: Sequence[float] = (0.0, 0.0, 0.0),
         turbulence: str = "none",
@@ -133,7 +134,7 @@ class JsbsimFleetModel:
         turbulence_wind_20ft_mps: float | None = None,
         g_mps2: float = G_MPS2,
         aircraft_dirs: Sequence[str | Path] | None = None,
-        autopilot_hz: float = 40.0,
+        autopilot_hz: float = AUTOPILOT_HZ,
     ) -> None:
         if n_uav < 1:
             raise ValueError(f"JsbsimFleetModel n_uav={n_uav} must be >= 1")
@@ -158,7 +159,7 @@ class JsbsimFleetModel:
         every_f = physics_hz / autopilot_hz if autopilot_hz > 0 else 0.0
         if every_f < 1.0 - 1e-9 or abs(every_f - round(every_f)) > 1e-6 * every_f:
             raise ValueError(f"jsbsim autopilot_hz={autopilot_hz} must divide physics_hz={physics_hz} "
-                             "(physics_hz / autopilot_hz a whole number >= 1), e.g. 40 or 60 with 120")
+                             "(physics_hz / autopilot_hz a whole number >= 1), e.g. 30, 40 or 60 with 120")
         self._n = n_uav
         self.aircraft = aircraft
         self.physics_hz = float(physics_hz)
