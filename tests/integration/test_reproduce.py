@@ -78,7 +78,7 @@ PAPER: dict[str, tuple[str, Callable[[Any], bool]]] = {
 #: rows the reconstruction says cannot match the paper: id -> (paper value, paper tolerance, our predicted value,
 #: tolerance on it, why). Each must miss the paper AND sit at the prediction.
 KNOWN_MISMATCH: dict[str, tuple[float, float, float, float, str]] = {
-    "1b": (0.57, 0.005, 0.4602, 1e-4, "the natural reading R24 gives ln(...)-based 0.4602, not 0.57"),
+    "1b": (0.57, 0.005, 0.4602, 1e-4, "the natural reading R24 gives 0.4602 1/s, not 0.57"),
     "3c": (-0.4, 0.01, -0.3, 1e-9, "-l_down varpi0 = -0.01 x 30 m by the paper's own formula"),
     "10c": (473.0, 0.25 * 473.0, 345.2, 1.0, "our invented map (Table 1 is lost) saves less by shrinking"),
     "10d": (11.8, 0.25 * 11.8, 8.63, 0.05, "the same saving at 40 m/s"),
