@@ -22,6 +22,19 @@ FT_TO_M = 0.3048
 M_TO_FT = 1.0 / FT_TO_M
 KT_TO_MPS = 1852.0 / 3600.0
 
+#: decimals kept by :func:`deg_from_rad`
+_DEG_DECIMALS = 9
+
+
+def deg_from_rad(angle_rad: float) -> float:
+    """An angle in the degrees a user reads and writes (TOML, CLI options), rounded to 1e-9 deg.
+
+    The rounding makes a core default written as ``math.radians(15.0)`` read 15 (not 14.999999999999998), and
+    ``math.radians`` of the result gives the core value back.
+    """
+    return round(math.degrees(angle_rad), _DEG_DECIMALS)
+
+
 # WGS-84
 _WGS84_A_M = 6378137.0
 _WGS84_E2 = 6.69437999014e-3

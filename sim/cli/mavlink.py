@@ -16,7 +16,7 @@ from typing import Any
 import click
 
 from sim.cli.common import ERROR_PREFIX, fail
-from sim.frames import GeoOrigin
+from sim.frames import GeoOrigin, deg_from_rad
 from sim.mavlink import (
     PROFILES,
     AttitudeMapping,
@@ -29,13 +29,17 @@ from sim.mavlink import (
     key_from_passphrase,
     load_signing_key,
 )
-from sim.mavlink.config import DEFAULT_PROFILE
+from sim.mavlink.config import DEFAULT_PROFILE, DEFAULT_RATE_HZ
 from sim.mavlink.stream import FormationStreamer
 
 _PROFILE_HELP = (
     "ardupilot: ArduPlane GUIDED attitude+thrust and speed/altitude commands; px4: PX4 fixed-wing offboard "
     "position; px4-attitude: PX4 offboard attitude+thrust; raw: LOCAL_NED position+velocity+acceleration"
 )
+
+
+#: the option defaults are the config records' own (one source)
+_ENV, _MAP, _CFG = Envelope(), AttitudeMapping(), MavlinkConfig()
 
 
 def _fail(msg: str, code: int = 2) -> None:
@@ -56,12 +60,12 @@ def _config_options(f: Callable[..., Any]) -> Callable[..., Any]:
             "--rate-hz",
             type=float,
             default=None,
-            help="setpoint rate [Hz] (default: ardupilot 25, px4 10, px4-attitude 25, raw 25)",
+            help="setpoint rate [Hz] (default: " + ", ".join(f"{k} {v:g}" for k, v in DEFAULT_RATE_HZ.items()) + ")",
         ),
         click.option(
             "--sysid-base",
             type=int,
-            default=1,
+            default=_CFG.sysid_base,
             show_default=True,
             help="source system id of UAV i = base + i (row 0 = leader)",
         ),
@@ -71,8 +75,10 @@ def _config_options(f: Callable[..., Any]) -> Callable[..., Any]:
             default=None,
             help="vehicle system id of UAV i = base + i (default: same as the source id)",
         ),
-        click.option("--compid", type=int, default=191, show_default=True, help="source component id"),
-        click.option("--target-compid", type=int, default=1, show_default=True, help="target component id"),
+        click.option("--compid", type=int, default=_CFG.compid, show_default=True, help="source component id"),
+        click.option(
+            "--target-compid", type=int, default=_CFG.target_compid, show_default=True, help="target component id"
+        ),
         click.option(
             "--origin",
             "origin_text",
@@ -82,35 +88,35 @@ def _config_options(f: Callable[..., Any]) -> Callable[..., Any]:
         click.option(
             "--bank-max-deg",
             type=float,
-            default=45.0,
+            default=deg_from_rad(_ENV.bank_max_rad),
             show_default=True,
             help="clamp |roll| setpoints to this [deg] (ArduPlane ROLL_LIMIT_DEG)",
         ),
         click.option(
             "--pitch-min-deg",
             type=float,
-            default=-25.0,
+            default=deg_from_rad(_ENV.pitch_min_rad),
             show_default=True,
             help="clamp pitch setpoints from below [deg] (ArduPlane PTCH_LIM_MIN_DEG)",
         ),
         click.option(
             "--pitch-max-deg",
             type=float,
-            default=20.0,
+            default=deg_from_rad(_ENV.pitch_max_rad),
             show_default=True,
             help="clamp pitch setpoints from above [deg] (ArduPlane PTCH_LIM_MAX_DEG)",
         ),
         click.option(
-            "--thrust-min", type=float, default=0.0, show_default=True, help="lowest thrust sent (0..1)"
+            "--thrust-min", type=float, default=_ENV.thrust_min, show_default=True, help="lowest thrust sent (0..1)"
         ),
         click.option(
-            "--thrust-max", type=float, default=1.0, show_default=True, help="highest thrust sent (0..1)"
+            "--thrust-max", type=float, default=_ENV.thrust_max, show_default=True, help="highest thrust sent (0..1)"
         ),
         click.option(
             "--speed-min",
             "speed_min_mps",
             type=float,
-            default=20.0,
+            default=_ENV.speed_min_mps,
             show_default=True,
             help="lowest airspeed sent [m/s]; keep it inside the vehicle's AIRSPEED_MIN..MAX",
         ),
@@ -118,14 +124,14 @@ def _config_options(f: Callable[..., Any]) -> Callable[..., Any]:
             "--speed-max",
             "speed_max_mps",
             type=float,
-            default=60.0,
+            default=_ENV.speed_max_mps,
             show_default=True,
             help="highest airspeed sent [m/s]; keep it inside the vehicle's AIRSPEED_MIN..MAX",
         ),
         click.option(
             "--thrust-cruise",
             type=float,
-            default=0.239,
+            default=_MAP.thrust_cruise,
             show_default=True,
             help="thrust that holds level cruise (a_x = 0); a real ArduPlane: TRIM_THROTTLE / 100",
         ),
@@ -133,7 +139,7 @@ def _config_options(f: Callable[..., Any]) -> Callable[..., Any]:
             "--ax-per-thrust",
             "ax_per_thrust_mps2",
             type=float,
-            default=7.1,
+            default=_MAP.ax_per_thrust_mps2,
             show_default=True,
             help="specific force per unit thrust [m/s^2] (max thrust / mass)",
         ),
@@ -147,7 +153,7 @@ def _config_options(f: Callable[..., Any]) -> Callable[..., Any]:
         click.option(
             "--px4-lookahead-s",
             type=float,
-            default=2.0,
+            default=_CFG.px4_lookahead_s,
             show_default=True,
             help="px4: position setpoint = desired position + lookahead * desired velocity",
         ),

@@ -20,7 +20,7 @@ from guidance.ppfc import DsfcParams, PpfcParams
 from guidance.saturation import OverloadLimits, SaturationMode
 from planner.plan import PlannerConfig
 from planner.terrain import BaseTerrain, Cylinder, GaussianPeak, TerrainMap, default_map, flat_map
-from sim.frames import GeoOrigin
+from sim.frames import GeoOrigin, deg_from_rad
 from sim.models.defaults import AUTOPILOT_HZ, JSBSIM_AIRCRAFT, JSBSIM_PHYSICS_HZ
 from sim.scenario.budget import RunCost, run_cost
 from sim.scenario.errors import format_validation_error
@@ -45,11 +45,6 @@ MAX_DURATION_S = 86400.0
 # the core parameter classes hold the defaults; the schema reads them from there
 _FUNNEL, _PPFC, _BASE = FunnelParams(), PpfcParams(), BaseTerrain()
 _LIMITS, _PLANNER, _DSFC = OverloadLimits(), PlannerConfig(), DsfcParams()
-
-
-def _deg(angle_rad: float) -> float:
-    """A core default angle in the TOML's degrees (to 1e-9 deg, so 15 stays 15; radians() gives it back)."""
-    return round(math.degrees(angle_rad), 9)
 
 
 class _Section(BaseModel):
@@ -306,13 +301,15 @@ class PlannerSection(_Section):
     goal_m: Vec3 | None = None
     cost_c_m: Annotated[float, In(0.0, 1e5, "m")] = _PLANNER.cost_c_m
     step_m: Annotated[float, In(0.0, 1e4, "m", lo_open=True)] | None = _PLANNER.step_m
-    dpsi_step_max_deg: Annotated[float, In(0.0, 180.0, "deg", lo_open=True, hi_open=True)] = _deg(
+    dpsi_step_max_deg: Annotated[float, In(0.0, 180.0, "deg", lo_open=True, hi_open=True)] = deg_from_rad(
         _PLANNER.dpsi_step_max_rad
     )
-    dtheta_step_max_deg: Annotated[float, In(0.0, 90.0, "deg", lo_open=True, hi_open=True)] = _deg(
+    dtheta_step_max_deg: Annotated[float, In(0.0, 90.0, "deg", lo_open=True, hi_open=True)] = deg_from_rad(
         _PLANNER.dtheta_step_max_rad
     )
-    theta_max_deg: Annotated[float, In(0.0, 90.0, "deg", lo_open=True, hi_open=True)] = _deg(_PLANNER.theta_max_rad)
+    theta_max_deg: Annotated[float, In(0.0, 90.0, "deg", lo_open=True, hi_open=True)] = deg_from_rad(
+        _PLANNER.theta_max_rad
+    )
     y_max_m: Annotated[float, In(0.0, 20000.0, "m", lo_open=True)] = _PLANNER.y_max_m
     m_theta: Annotated[int, In(0, 5)] = _PLANNER.m_theta
     m_psi: Annotated[int, In(0, 10)] = _PLANNER.m_psi
@@ -320,7 +317,7 @@ class PlannerSection(_Section):
     goal_radius_factor: Annotated[float, In(1.0, 10.0)] = _PLANNER.goal_radius_factor
     footprint_raster_m: Annotated[float, In(0.0, 1000.0, "m", lo_open=True)] | None = _PLANNER.footprint_raster_m
     closed_xyz_m: Annotated[float, In(0.0, 1000.0, "m", lo_open=True)] = _PLANNER.closed_xyz_m
-    closed_angle_deg: Annotated[float, In(0.0, 180.0, "deg", lo_open=True)] = _deg(_PLANNER.closed_angle_rad)
+    closed_angle_deg: Annotated[float, In(0.0, 180.0, "deg", lo_open=True)] = deg_from_rad(_PLANNER.closed_angle_rad)
     check_spacing_m: Annotated[float, In(0.0, 1000.0, "m", lo_open=True)] = _PLANNER.check_spacing_m
     wide_formation: Name = "F1"
     narrow_formation: Name = "F2"
