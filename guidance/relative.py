@@ -40,21 +40,6 @@ class LeaderInfo:
         cp, sp = math.cos(self.psi_rad), math.sin(self.psi_rad)
         return np.array([[ct * cp, st, -ct * sp], [-st * cp, ct, st * sp], [sp, 0.0, cp]])
 
-    def omega(self) -> FloatArray:
-        """Angular velocity of the leader frame in leader axes (R4): [psi_dot s_theta, psi_dot c_theta, theta_dot]."""
-        return np.array(
-            [
-                self.psi_dot_rps * math.sin(self.theta_rad),
-                self.psi_dot_rps * math.cos(self.theta_rad),
-                self.theta_dot_rps,
-            ]
-        )
-
-
-def skew(w: FloatArray) -> FloatArray:
-    """Cross-product matrix [w x] (3, 3) so that skew(w) @ v = w x v."""
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-
 
 @dataclass(frozen=True, slots=True)
 class RelativeState:

@@ -65,17 +65,12 @@ class SmoothedPath:
         u = np.linspace(0.0, 1.0, n_span * samples_per_span + 1)
         speed = np.linalg.norm(self.d1(u), axis=1)
         s = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(u))])
-        self._u, self._s = u, s
         self._u_of_s = CubicSpline(s, u)  # smooth inverse: velocities stay consistent with positions
         self.length_m = float(s[-1])
 
     def u_of_s(self, s_m: FloatArray) -> FloatArray:
         """Spline parameter at arc lengths s (clipped to [0, length])."""
         return np.asarray(np.clip(self._u_of_s(np.clip(s_m, 0.0, self.length_m)), 0.0, 1.0), dtype=float)
-
-    def s_of_u(self, u: FloatArray) -> FloatArray:
-        """Arc length [m] at spline parameters u."""
-        return np.asarray(np.interp(u, self._u, self._s), dtype=float)
 
     def geometry(self, s_m: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Position (N, 3), unit tangent T = dp/ds (N, 3) and d2p/ds2 (N, 3) [1/m] at arc lengths s (N,)."""

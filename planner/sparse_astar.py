@@ -165,19 +165,6 @@ class _OpenList:
         return out
 
 
-def leg_angles(p0_m: FloatArray, p1_m: FloatArray) -> tuple[float, float, float]:
-    """(theta, psi, length) of the straight leg p0 -> p1 (psi positive to the left)."""
-    d = np.asarray(p1_m, dtype=float) - np.asarray(p0_m, dtype=float)
-    dist = float(np.linalg.norm(d))
-    if dist == 0.0:
-        return 0.0, 0.0, 0.0
-    return math.asin(max(-1.0, min(1.0, d[1] / dist))), math.atan2(-d[2], d[0]), dist
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def _fmt(p: FloatArray) -> str:
     return "(" + ", ".join(f"{v:.1f}" for v in p) + ")"
 
