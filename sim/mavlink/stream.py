@@ -43,7 +43,6 @@ from sim.mavlink.link import (
 )
 from sim.state import SetpointFrame
 
-
 #: A tick later than this (or than one period, if longer) [s of wall time] is a stall: the paced stream skips
 #: the missed samples and a live sink re-anchors its clock, so a vehicle never gets a burst of stale setpoints.
 STALL_S = 0.05
@@ -258,8 +257,9 @@ class FormationStreamer:
         vehicle of the link has proved itself. With signing on only correctly signed, fresh messages count.
         """
         lim, rep = self.cfg.rx, self.report
-        pending: list[tuple[int, int, bytes, SockAddr | None, str]] = []
+        pending: list[tuple[int, int, int, bytes, SockAddr | None, str]] = []
         for li, link in enumerate(self.links):
+            n_link = 0
             for data, addr in link.read(lim.max_chunks_per_tick):
                 if link.datagram and len(data) > lim.max_datagram_bytes:
                     rep.rx_dropped += 1
@@ -268,11 +268,13 @@ class FormationStreamer:
                 if state == "foreign":
                     rep.rx_rejected += 1
                     continue
-                pending.append((0 if state == "peer" else 1, li, data, addr, state))
-        pending.sort(key=lambda p: p[0])  # stable: proven vehicles first, then arrival order
+                pending.append((0 if state == "peer" else 1, n_link, li, data, addr, state))
+                n_link += 1
+        # proven vehicles first, then round-robin over the links (no link can starve the others), arrival order
+        pending.sort(key=lambda p: (p[0], p[1], p[2]))
         budget = lim.parse_budget_bytes
         out: list[object] = []
-        for _, li, data, addr, state in pending:
+        for _, _, li, data, addr, state in pending:
             if len(data) > budget:
                 rep.rx_dropped += 1
                 continue
