@@ -390,13 +390,18 @@ class SerialLink:
             self.dropped += 1  # the radio is saturated: the rest is lost, as on a real link
 
     def read(self, max_chunks: int) -> list[tuple[bytes, SockAddr | None]]:
-        try:
-            data = os.read(self.fd, 4096 * max(1, min(max_chunks, 16)))
-        except (BlockingIOError, InterruptedError):
-            return []
-        except OSError as exc:
-            raise LinkError(f"endpoint '{self.endpoint.text}': read failed ({exc.strerror})") from None
-        return [(data, None)] if data else []
+        chunks: list[tuple[bytes, SockAddr | None]] = []
+        for _ in range(max_chunks):
+            try:
+                data = os.read(self.fd, 4096)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as exc:
+                raise LinkError(f"endpoint '{self.endpoint.text}': read failed ({exc.strerror})") from None
+            if not data:
+                break
+            chunks.append((data, None))
+        return chunks
 
     def close(self) -> None:
         try:

@@ -268,9 +268,11 @@ class FormationStreamer:
                 if state == "foreign":
                     rep.rx_rejected += 1
                     continue
-                pending.append((0 if state == "peer" else 1, n_link, li, data, addr, state))
+                # proven vehicles first, round-robin over the links (no link starves the others); unproven
+                # senders smallest first, so a flood of large crafted datagrams cannot crowd out a heartbeat
+                order = n_link if state == "peer" else len(data)
+                pending.append((0 if state == "peer" else 1, order, li, data, addr, state))
                 n_link += 1
-        # proven vehicles first, then round-robin over the links (no link can starve the others), arrival order
         pending.sort(key=lambda p: (p[0], p[1], p[2]))
         budget = lim.parse_budget_bytes
         out: list[object] = []

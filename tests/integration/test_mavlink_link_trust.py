@@ -266,3 +266,31 @@ def test_live_sink_re_anchors_after_a_stall() -> None:
         t = np.array([t for t, _ in _setpoints(vehicle.stop())])
     burst = max(int(np.sum((t >= t0) & (t < t0 + 0.02))) for t0 in t)
     assert burst <= 2 and sink.report.resyncs >= 1 and len(t) == 25
+
+
+def test_serial_link_parse_is_bounded_and_still_finds_the_heartbeat() -> None:
+    """A byte-stream link (a pty as the serial port): crafted bytes are bounded per tick, never messages."""
+    master, slave = os.openpty()
+    os.set_blocking(master, False)
+    cfg = MavlinkConfig(profile="raw")
+    fs = FormationStreamer([f"serial:{os.ttyname(slave)}:57600"], cfg, ORIGIN, 1, allow_remote=True)
+    try:
+        crafted = b"\xfd\x00\x00" * 682  # 2 KB of frames that are slow to parse, 32 times
+        costs = []
+        for _ in range(32):
+            try:
+                os.write(master, crafted)
+            except BlockingIOError:
+                pass
+            t0 = time.perf_counter()
+            fs.poll()
+            costs.append(time.perf_counter() - t0)
+        assert max(costs) < 0.02 and fs.report.rx_messages == 0 and fs.report.rx_bad > 0
+        assert fs.report.rx_parsed_bytes <= 32 * cfg.rx.parse_budget_bytes
+        os.write(master, heartbeat(1))
+        fs.wait_heartbeats(2.0)
+    finally:
+        fs.close()
+        os.close(master)
+        os.close(slave)
+    assert set(fs.report.vehicles_seen) == {1}
