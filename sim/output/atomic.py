@@ -310,7 +310,7 @@ def interrupt_handlers() -> Iterator[None]:
         for s, h in _STATE.saved.items():
             signal.signal(s, h if h is not None else signal.SIG_DFL)
         sys.unraisablehook = _STATE.saved_hook
-        _STATE.active = False
+        _STATE.active, _STATE.pending, _STATE.complete = False, None, False
 
 
 def pending_interrupt() -> int | None:
@@ -369,7 +369,8 @@ def atomic_dir(out_dir: Path, fill: Callable[[Path], None]) -> Path:
             if top:
                 _STATE.complete = _STATE.active
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        with _deferred_signals():  # a second Ctrl-C must not leave half a partial behind
+            shutil.rmtree(tmp, ignore_errors=True)
         raise
     finally:
         _STATE.depth -= 1

@@ -17,6 +17,8 @@ from sim.cli import main
 from sim.output.atomic import MARKER, OutputError, atomic_dir, read_marker
 
 S1 = str(SCENARIO_DIR / "paper_scenario1.toml")
+#: exit codes of a run that completed (its requirements met, or not: short runs may miss a deadline)
+DONE = (0, 3)
 
 
 def marker_files(d: Path) -> set[str]:
@@ -36,7 +38,7 @@ def partials(out: Path) -> list[Path]:
 
 def test_rerun_keeps_user_files_and_replaces_only_its_own(tmp_path: Path):
     out = tmp_path / "R"
-    assert main(["run", S1, "--out", str(out), "--duration", "8"]) == 0
+    assert main(["run", S1, "--out", str(out), "--duration", "8"]) in DONE
     first = marker_files(out)
     assert first == files_under(out) and "summary.json" in first and "states.png" in first
     # README's own example, then a user's note and folder
@@ -46,7 +48,7 @@ def test_rerun_keeps_user_files_and_replaces_only_its_own(tmp_path: Path):
     (out / "mine").mkdir()
     (out / "mine" / "data.txt").write_text("keep me\n")
 
-    assert main(["run", S1, "--out", str(out), "--duration", "6", "--no-figures"]) == 0
+    assert main(["run", S1, "--out", str(out), "--duration", "6", "--no-figures"]) in DONE
     assert (out / "setpoints.tlog").read_bytes() == tlog
     assert (out / "notes.md").read_text() == "my notes\n"
     assert (out / "mine" / "data.txt").read_text() == "keep me\n"
@@ -60,7 +62,7 @@ def test_rerun_keeps_user_files_and_replaces_only_its_own(tmp_path: Path):
 
 def test_user_file_named_like_an_output_is_refused_and_nothing_changes(tmp_path: Path, capsys):
     out = tmp_path / "R"
-    assert main(["run", S1, "--out", str(out), "--duration", "5", "--no-figures"]) == 0
+    assert main(["run", S1, "--out", str(out), "--duration", "5", "--no-figures"]) in DONE
     summary = (out / "summary.json").read_bytes()
     (out / "plan.json").write_text('{"mine": true}\n')  # scenario 1 writes no plan.json; the mission does
     capsys.readouterr()
@@ -175,7 +177,7 @@ def test_output_modes_follow_the_umask(tmp_path: Path, umask: int, dmode: int, f
     out = tmp_path / "R"
     old = os.umask(umask)
     try:
-        assert main(["run", S1, "--out", str(out), "--duration", "2", "--no-figures"]) == 0
+        assert main(["run", S1, "--out", str(out), "--duration", "2", "--no-figures"]) in DONE
         (out / "extra").mkdir()  # the replace path (existing directory) creates subdirectories itself too
         atomic_dir(tmp_path / "N", lambda d: (d / "sub").mkdir() or (d / "sub" / "f.txt").write_text("1"))
         atomic_dir(tmp_path / "N", lambda d: (d / "sub2").mkdir() or (d / "sub2" / "f.txt").write_text("2"))
@@ -187,3 +189,20 @@ def test_output_modes_follow_the_umask(tmp_path: Path, umask: int, dmode: int, f
             continue
         mode = stat.S_IMODE(p.stat().st_mode)
         assert mode == (dmode if p.is_dir() else fmode), (p, oct(mode))
+
+
+@pytest.mark.parametrize(
+    ("args", "product"),
+    [
+        (["plan", "paper_mission", "--no-figures"], "plan.json"),
+        (["sweep", S1, "--set", "scenario.duration_s=2", "--jobs", "1"], "sweep.csv"),
+    ],
+)
+def test_every_directory_command_keeps_user_files(tmp_path: Path, args: list[str], product: str):
+    out = tmp_path / "D"
+    assert main([*args, "--out", str(out)]) in DONE
+    (out / "notes.md").write_text("mine")
+    (out / "extra").mkdir()
+    assert main([*args, "--out", str(out)]) in DONE
+    assert (out / "notes.md").read_text() == "mine" and (out / "extra").is_dir()
+    assert product in marker_files(out) and "notes.md" not in marker_files(out)

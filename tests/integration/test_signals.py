@@ -22,6 +22,8 @@ S1 = str(SCENARIO_DIR / "paper_scenario1.toml")
 CLI = [sys.executable, "-c", "import sys; from sim.cli import main; sys.exit(main(sys.argv[1:]))"]
 #: every wait in this file is bounded by this [s]
 TIMEOUT_S = 60.0
+#: exit codes of a run that completed (requirements met, or not: short runs may miss a deadline)
+DONE = (0, 3)
 
 
 def start(*args: str, code: str | None = None) -> subprocess.Popen[str]:
@@ -102,7 +104,7 @@ def test_sigkill_while_writing_leaves_a_partial_the_next_run_removes(tmp_path: P
         proc.kill()
     left = partials(out)
     assert len(left) == 1 and not out.exists()  # SIGKILL cannot be handled: the next run must clean up
-    assert main(["run", S1, "--out", str(out), "--duration", "2", "--no-figures"]) == 0
+    assert main(["run", S1, "--out", str(out), "--duration", "2", "--no-figures"]) in DONE
     assert partials(out) == [] and (out / "summary.json").exists()
 
 
@@ -219,7 +221,7 @@ def test_ctrl_c_after_the_outputs_are_complete_reports_normally(tmp_path: Path):
     out = tmp_path / "R"
     proc = start("run", S1, "--out", str(out), "--duration", "3", "--no-figures", code=LATE)
     stdout, err = proc.communicate(timeout=TIMEOUT_S)
-    assert proc.returncode == 0, err
+    assert proc.returncode in DONE, err
     assert "completed" in stdout and f"outputs: {out}" in stdout
     assert (out / "summary.json").exists()
 
