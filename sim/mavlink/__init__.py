@@ -6,9 +6,17 @@ Profiles and what each autopilot does with them: :data:`sim.mavlink.config.PROFI
 
 from __future__ import annotations
 
-from sim.mavlink.config import PROFILE_DOC, PROFILES, AttitudeMapping, Envelope, MavlinkConfig
+from sim.mavlink.config import (
+    DEFAULT_PROFILE,
+    PROFILE_DOC,
+    PROFILES,
+    AttitudeMapping,
+    Envelope,
+    MavlinkConfig,
+    RxLimits,
+)
 from sim.mavlink.convert import Converted, SetpointBatch, convert
-from sim.mavlink.encode import SigningKeyError, key_from_passphrase, load_signing_key
+from sim.mavlink.encode import InboundSigning, SigningKeyError, key_from_passphrase, load_signing_key
 from sim.mavlink.link import Endpoint, LinkError, check_allowed, parse_endpoint
 from sim.mavlink.stream import (
     FormationStreamer,
@@ -20,6 +28,7 @@ from sim.mavlink.stream import (
 from sim.mavlink.tlog import ExportReport, export_tlog, read_tlog
 
 __all__ = [
+    "DEFAULT_PROFILE",
     "PROFILES",
     "PROFILE_DOC",
     "AttitudeMapping",
@@ -29,9 +38,11 @@ __all__ = [
     "ExportReport",
     "FormationStreamer",
     "HeartbeatTimeout",
+    "InboundSigning",
     "LinkError",
     "MavlinkConfig",
     "MavlinkSink",
+    "RxLimits",
     "SetpointBatch",
     "SigningKeyError",
     "StreamReport",

@@ -124,7 +124,8 @@ def check_allowed(ep: Endpoint, allow_remote: bool) -> None:
         if not addrs:
             what = f"host '{ep.host}' does not resolve here, so it is not known to be loopback"
         else:
-            what = f"host '{ep.host}' resolves to {', '.join(addrs)}, which is not only loopback" + (
+            shown = "" if addrs == [ep.host] else f" (it resolves to {', '.join(addrs)})"
+            what = f"host '{ep.host}'{shown} is not loopback" + (
                 " (0.0.0.0 listens on every interface)" if "0.0.0.0" in addrs or "::" in addrs else ""
             )
     raise LinkError(
