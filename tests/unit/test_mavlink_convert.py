@@ -283,3 +283,12 @@ def test_default_mapping_matches_formflight_uav_trims() -> None:
     # a 60 deg banked 2 g turn asks for more thrust (induced drag) and more pitch than level flight
     t = convert(_batch(v=40.0, u=(0.0, G, G * math.sqrt(3))), cfg, ORIGIN)
     assert float(t.thrust[0, 0]) > 0.239 and float(t.pitch_rad[0, 0]) > float(c.pitch_rad[0, 0])
+
+
+def test_rx_limits_validate_and_bound_the_frame() -> None:
+    from sim.mavlink import RxLimits
+
+    assert RxLimits().max_datagram_bytes >= 280  # one MAVLink 2 frame always fits
+    for name, bad in (("max_datagram_bytes", 100), ("parse_budget_bytes", 0), ("max_chunks_per_tick", True)):
+        with pytest.raises(ValueError, match=f"RxLimits.{name}"):
+            RxLimits(**{name: bad})
