@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from guidance.saturation import accel_ratio
-from sim.results import FollowerSummary, FormationEvent, PlanSummary, RunSummary, SimResult
+from sim.results import FollowerSummary, FormationEvent, PlanSummary, Requirements, RunSummary, SimResult
 from sim.state import THETA, FloatArray, Outcome
 
 
@@ -149,6 +149,7 @@ def summarize(
     formation_command_times_s: tuple[float, ...] = (),
     funnel_resets: int = 0,
     plan: PlanSummary | None = None,
+    requirements: Requirements | None = None,
 ) -> RunSummary:
     """The figures of merit of a run, unrounded (summary.json is :meth:`RunSummary.to_json`).
 
@@ -243,4 +244,5 @@ def summarize(
         formation_command_times_s=tuple(formation_command_times_s),
         funnel_resets=funnel_resets,
         plan=plan,
+        requirements=requirements or Requirements(),
     )

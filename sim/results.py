@@ -8,6 +8,7 @@ rounded, into exactly the summary.json layout. Presentation (CSV, figures) lives
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -119,6 +120,38 @@ def _r(v: float | None, nd: int = 4) -> float | None:
     return None if v is None else round(float(v), nd)
 
 
+def fmt_quantity(v: float) -> str:
+    """A number in one-line messages and verdict reasons: 3 significant digits, whole numbers from 1000."""
+    return f"{v:.0f}" if abs(v) >= 999.5 else f"{v:.3g}"
+
+
+def uav_name(i: int) -> str:
+    """The UAV label of the figures and messages: L for the leader (index 0), U1..Un for the followers."""
+    return "L" if i == 0 else f"U{i}"
+
+
+@dataclass(frozen=True, slots=True)
+class Requirements:
+    """What a run must achieve to pass, beyond completing (from the scenario's ``[requirements]``).
+
+    ``envelope_tolerance_m`` is the largest PPFC envelope violation allowed [m]; None: no envelope check (DSFC).
+    A False flag switches that check off (reported as null).
+    """
+
+    envelope_tolerance_m: float | None = None
+    formed_by_deadline: bool = True
+    safety_distance_kept: bool = True
+
+    def __post_init__(self) -> None:
+        tol = self.envelope_tolerance_m
+        if tol is not None and not (math.isfinite(tol) and tol >= 0):
+            raise ValueError(f"Requirements: envelope_tolerance_m {tol} must be a finite number >= 0")
+
+
+#: the checks of the verdict, in summary.json order
+REQUIREMENT_CHECKS = ("completed", "formed_by_deadline", "safety_distance_kept", "envelope_kept")
+
+
 @dataclass(frozen=True, slots=True)
 class FormationEvent:
     """One formation command and how it was met (times in simulated seconds, unrounded).
@@ -151,6 +184,16 @@ class FormationEvent:
             "formed_by_deadline": self.formed_by_deadline,
             "settled_at_s": _r(self.settled_at_s),
         }
+
+
+def _judged(ev: FormationEvent, end_s: float) -> bool:
+    """Whether a command can be judged: formed, or without a deadline, or its deadline within the run."""
+    return ev.formed_at_s is not None or ev.deadline_s is None or ev.deadline_s <= end_s + 1e-9
+
+
+def _late(ev: FormationEvent) -> bool:
+    """True when a command missed its deadline, or (without a deadline) never formed before the next command."""
+    return ev.formed_by_deadline is False if ev.deadline_s is not None else ev.formed_at_s is None
 
 
 @dataclass(frozen=True, slots=True)
@@ -300,6 +343,7 @@ class RunSummary:
     funnel_resets: int
     plan: PlanSummary | None = None
     other_controller: OtherControllerSummary | None = None
+    requirements: Requirements = Requirements()
 
     def __post_init__(self) -> None:
         if self.n_uav < 1:
@@ -325,6 +369,61 @@ class RunSummary:
         """True when the closest pair never came nearer than the safety distance."""
         return bool(self.min_separation_m >= self.safety_distance_m)
 
+    def requirement_checks(self) -> dict[str, bool | None]:
+        """Each check of the verdict (:data:`REQUIREMENT_CHECKS`): True/False, None where it does not apply.
+
+        A formation command whose deadline lies after the run's end (and that has not formed) is not judged;
+        ``formed_by_deadline`` is None when no command could be judged.
+        """
+        req = self.requirements
+        tol = req.envelope_tolerance_m
+        judged = [ev for ev in self.formation_events if _judged(ev, self.sim_time_s)]
+        return {
+            "completed": self.completed,
+            "formed_by_deadline": (
+                all(not _late(ev) for ev in judged) if req.formed_by_deadline and judged else None
+            ),
+            "safety_distance_kept": self.safety_distance_kept if req.safety_distance_kept else None,
+            "envelope_kept": None if tol is None else bool(self.max_bound_violation_m <= tol),
+        }
+
+    @property
+    def requirements_met(self) -> bool:
+        """The verdict: completed and no applicable requirement failed."""
+        return all(v is not False for v in self.requirement_checks().values())
+
+    @property
+    def requirements_failed(self) -> tuple[str, ...]:
+        """One line per failed requirement, saying what was measured against what was required."""
+        q = fmt_quantity
+        checks = self.requirement_checks()
+        out: list[str] = []
+        if not checks["completed"]:
+            out.append(f"outcome {self.outcome.value}" + (f" ({self.outcome_detail})" if self.outcome_detail else ""))
+        if checks["formed_by_deadline"] is False:
+            for ev in self.formation_events:
+                if not (_judged(ev, self.sim_time_s) and _late(ev)):
+                    continue
+                got = "never formed" if ev.formed_at_s is None else f"formed at {q(ev.formed_at_s)} s"
+                what = f"{ev.formation} commanded at {q(ev.t_command_s)} s"
+                out.append(
+                    f"{what} never formed" if ev.deadline_s is None
+                    else f"{what} not formed by its deadline {q(ev.deadline_s)} s, {got}"
+                )
+        if checks["safety_distance_kept"] is False:
+            i, j = self.min_separation_pair
+            out.append(
+                f"min separation {q(self.min_separation_m)} m < safety distance {q(self.safety_distance_m)} m, "
+                f"{uav_name(i)}-{uav_name(j)} at {q(self.min_separation_t_s)} s"
+            )
+        if checks["envelope_kept"] is False:
+            worst = max(self.followers, key=lambda f: f.max_bound_violation_m)
+            out.append(
+                f"max envelope violation {q(self.max_bound_violation_m)} m > tolerance "
+                f"{q(self.requirements.envelope_tolerance_m or 0.0)} m, {uav_name(worst.id)}"
+            )
+        return tuple(out)
+
     def other_controller_brief(self) -> OtherControllerSummary:
         """This run's headline figures, for another run's ``other_controller`` entry."""
         return OtherControllerSummary(
@@ -344,6 +443,10 @@ class RunSummary:
             "outcome": self.outcome.value,
             "outcome_detail": self.outcome_detail,
             "fault_uav": self.fault_uav,
+            "requirements_met": self.requirements_met,
+            "requirements": self.requirement_checks(),
+            "requirements_failed": list(self.requirements_failed),
+            "envelope_tolerance_m": self.requirements.envelope_tolerance_m,
             "scenario": self.scenario,
             "model": self.model,
             "controller": self.controller,

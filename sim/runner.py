@@ -30,7 +30,7 @@ from sim.metrics import summarize
 from sim.mission import Mission, build_mission
 from sim.models.base import SetpointSink, VehicleModel
 from sim.models.point_mass import PointMassModel
-from sim.results import PlanSummary, RunSummary, SimResult
+from sim.results import PlanSummary, Requirements, RunSummary, SimResult
 from sim.scenario import Scenario, ScenarioError, with_overrides
 from sim.state import PSI, THETA, FloatArray, Outcome, SetpointFrame, V, VehicleFault
 
@@ -83,6 +83,29 @@ def initial_state(scn: Scenario, rng: np.random.Generator) -> FloatArray:
     x0[1:, :3] = p_l + offsets @ c_l
     x0[:, V], x0[:, THETA], x0[:, PSI] = lead.speed_mps, th, ps
     return x0
+
+
+def random_sources(scn: Scenario) -> tuple[str, ...]:
+    """The scenario keys that make a run depend on its seed (empty: every seed flies the same run).
+
+    The seed feeds the initial perturbation of the followers and, on the 6-DOF model, JSBSim's turbulence.
+    """
+    out = []
+    if scn.followers.initial_sigma_m > 0:
+        out.append("followers.initial_sigma_m")
+    if scn.scenario.model == "jsbsim" and scn.jsbsim.turbulence != "none":
+        out.append("jsbsim.turbulence")
+    return tuple(out)
+
+
+def requirements_for(scn: Scenario) -> Requirements:
+    """The verdict's requirements of a scenario: its [requirements], the envelope tolerance for PPFC only."""
+    req = scn.requirements
+    tol = (
+        req.envelope_tolerance_for(scn.scenario.model, scn.formations.formed_tolerance_m)
+        if scn.controller.type == "ppfc" else None
+    )
+    return Requirements(tol, req.formed_by_deadline, req.safety_distance_kept)
 
 
 def make_controller(scn: Scenario) -> FormationController:
@@ -292,6 +315,7 @@ def _fly(
         formation_command_times_s=tuple(c.t_s for c in mission.commands),
         funnel_resets=int(getattr(ctrl, "n_resets", 0)),
         plan=None if mission.plan is None else PlanSummary.from_plan(mission.plan),
+        requirements=requirements_for(scn),
     )
     return RunOutput(result, summary, scn, mission)
 

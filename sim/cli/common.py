@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Iterable
 from typing import Any, NoReturn
 
 import click
 
+from sim.results import RunSummary, fmt_quantity
 from sim.scenario import Scenario, ScenarioError, load_scenario, with_overrides
 
+#: 0 completed and met its requirements; 1 ended badly (terrain strike, collision, diverged, stall, no path,
+#: link lost); 2 bad input (one line, nothing written); 3 completed but requirements NOT met; 130 interrupted
 EXIT_OK, EXIT_BAD_RUN, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_REQUIREMENTS_NOT_MET = 3
 #: every error line starts with this
 ERROR_PREFIX = "formflight: error: "
 
@@ -36,8 +41,25 @@ def load_or_fail(spec: str | None, **overrides: Any) -> Scenario:
 
 
 def fmt_value(v: float | None, unit: str) -> str:
-    """A time or distance for a one-line summary: ``never`` for None, else 4 significant digits and the unit."""
-    return "never" if v is None else f"{v:.4g} {unit}"
+    """A time or distance for a one-line summary: ``never`` for None, else :func:`fmt_quantity` and the unit."""
+    return "never" if v is None else f"{fmt_quantity(v)} {unit}"
+
+
+def exit_code(summaries: Iterable[RunSummary]) -> int:
+    """The exit code of one or more runs: 1 if any ended badly, else 3 if any missed its requirements, else 0."""
+    runs = list(summaries)
+    if not all(s.completed for s in runs):
+        return EXIT_BAD_RUN
+    return EXIT_OK if all(s.requirements_met for s in runs) else EXIT_REQUIREMENTS_NOT_MET
+
+
+def verdict_text(s: RunSummary) -> str:
+    """``completed, requirements met`` or ``completed, requirements NOT met (reason; reason)`` for one-liners."""
+    head = s.outcome.value + (f" ({s.outcome_detail})" if s.outcome_detail else "")
+    if s.requirements_met:
+        return f"{head}, requirements met"
+    reasons = [r for r in s.requirements_failed if not r.startswith("outcome ")]
+    return f"{head}, requirements NOT met" + (f" ({'; '.join(reasons)})" if reasons else "")
 
 
 def fmt_rtf(v: float | None) -> str:

@@ -1,6 +1,7 @@
 """``formflight compare``: fly a scenario with the point-mass and the JSBSim 6-DOF model and report the difference.
 
-Exit codes: 0 both runs completed, 1 either ended badly (the report is still written), 2 bad input.
+Exit codes: 0 both runs completed and met their requirements, 1 either ended badly (the report is still written),
+2 bad input, 3 both completed but either missed its requirements.
 """
 
 from __future__ import annotations
@@ -29,10 +30,11 @@ def compare(
 ) -> None:
     """Fly SCENARIO (file or built-in name; default: the paper mission) with both models; write comparison.md."""
     from planner.sparse_astar import PlanningError
-    from sim.cli.common import EXIT_BAD_RUN, EXIT_OK, fail, fmt_rtf, fmt_value, load_or_fail, slug
+    from sim.cli.common import EXIT_BAD_RUN, exit_code, fail, fmt_rtf, fmt_value, load_or_fail, slug, verdict_text
     from sim.experiments.compare import MODELS, run_comparison, write_comparison
     from sim.models.jsbsim import ModelLoadError, TrimError
     from sim.output.rundir import OutputError, check_out_dir
+    from sim.results import fmt_quantity
     from sim.scenario import ScenarioError
 
     scn = load_or_fail(
@@ -61,16 +63,16 @@ def compare(
     for name in MODELS:
         r = rep.model(name).summary
         click.echo(
-            f"{name:>10}: {r.outcome.value} | formed {fmt_value(r.formation_time_s, 's')} | "
-            f"envelope violation {r.max_bound_violation_m:.3g} m | min separation {r.min_separation_m:.1f} m | "
-            f"min clearance {r.min_terrain_clearance_m:.1f} m | RTF {fmt_rtf(r.real_time_factor)}"
+            f"{name:>10}: {verdict_text(r)} | formed {fmt_value(r.formation_time_s, 's')} | "
+            f"envelope violation {fmt_value(r.max_bound_violation_m, 'm')} | "
+            f"min separation {fmt_value(r.min_separation_m, 'm')} | "
+            f"min clearance {fmt_value(r.min_terrain_clearance_m, 'm')} | RTF {fmt_rtf(r.real_time_factor)}"
         )
     acc_txt = "n/a" if acc is None else (
-        f"{acc.rms_mps2:.3g} m/s^2 ("
-        + ("n/a" if acc.rms_outside_transients_mps2 is None else f"{acc.rms_outside_transients_mps2:.3g}")
+        f"{fmt_quantity(acc.rms_mps2)} m/s^2 ("
+        + ("n/a" if acc.rms_outside_transients_mps2 is None else fmt_quantity(acc.rms_outside_transients_mps2))
         + " outside formation transients)"
     )
     click.echo(f"leader path deviation: max {fmt_value(ld.max_m, 'm')} | 6-DOF acceleration tracking RMS {acc_txt}")
     click.echo(f"outputs: {out}")
-    ok = all(rep.model(n).summary.completed for n in MODELS)
-    sys.exit(EXIT_OK if ok else EXIT_BAD_RUN)
+    sys.exit(exit_code(rep.model(n).summary for n in MODELS))

@@ -9,7 +9,17 @@ from typing import Any
 
 import click
 
-from sim.cli.common import EXIT_BAD_RUN, EXIT_INTERRUPTED, EXIT_OK, fail, fmt_rtf, fmt_value, load_or_fail, slug
+from sim.cli.common import (
+    EXIT_BAD_RUN,
+    EXIT_INTERRUPTED,
+    exit_code,
+    fail,
+    fmt_rtf,
+    fmt_value,
+    load_or_fail,
+    slug,
+    verdict_text,
+)
 from sim.mavlink.config import DEFAULT_PROFILE, PROFILES
 from sim.scenario import Scenario, ScenarioError
 
@@ -103,18 +113,18 @@ def run(
         fail("interrupted; no output directory written", EXIT_INTERRUPTED)
     s = result.summary
     click.echo(
-        f"{scn.name}: {s.outcome.value}{' (' + s.outcome_detail + ')' if s.outcome_detail else ''} | "
+        f"{scn.name}: {verdict_text(s)} | "
         f"{s.controller} on {s.model} | formed {fmt_value(s.formation_time_s, 's')} | "
-        f"bound violation {s.max_bound_violation_m:.3g} m | overshoot {s.max_overshoot_m:.3g} m | "
-        f"min separation {s.min_separation_m:.1f} m | min clearance {s.min_terrain_clearance_m:.1f} m | "
-        f"RTF {fmt_rtf(s.real_time_factor)}"
+        f"bound violation {fmt_value(s.max_bound_violation_m, 'm')} | overshoot {fmt_value(s.max_overshoot_m, 'm')} | "
+        f"min separation {fmt_value(s.min_separation_m, 'm')} | "
+        f"min clearance {fmt_value(s.min_terrain_clearance_m, 'm')} | RTF {fmt_rtf(s.real_time_factor)}"
     )
     click.echo(f"outputs: {out}")
     for sink in sinks:
         report = getattr(sink, "report", None)
         if report is not None:
             click.echo(f"mavlink: {report.summary()}")
-    sys.exit(EXIT_OK if s.completed else EXIT_BAD_RUN)
+    sys.exit(exit_code([s]))
 
 
 def _mavlink_sinks(endpoints: tuple[str, ...], profile: str, allow_remote: bool, scn: Scenario) -> tuple[Any, ...]:

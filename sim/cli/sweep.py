@@ -28,8 +28,24 @@ def sweep(
     scenario: str | None, sets: tuple[str, ...], seeds: str | None, model: str | None, jobs: int, out_dir: Path
 ) -> None:
     """Fly SCENARIO for every combination of --set values and seeds; write sweep.csv and sweep.json."""
-    from sim.cli.common import EXIT_BAD_RUN, EXIT_OK, fail, fmt_value, load_or_fail
-    from sim.experiments.sweep import build_cases, parse_seeds, parse_set, rows_for_csv, run_sweep
+    from sim.cli.common import (
+        EXIT_BAD_RUN,
+        EXIT_OK,
+        EXIT_REQUIREMENTS_NOT_MET,
+        fail,
+        fmt_value,
+        load_or_fail,
+        verdict_text,
+    )
+    from sim.experiments.sweep import (
+        build_cases,
+        exit_status,
+        parse_seeds,
+        parse_set,
+        rows_for_csv,
+        run_sweep,
+        seeds_matter,
+    )
     from sim.output.rundir import OutputError, atomic_dir, check_out_dir, manifest, write_json
     from sim.scenario import ScenarioError
 
@@ -42,6 +58,14 @@ def sweep(
         fail(str(exc))
         return
     keys = [k for k, _ in parsed]
+    n_seeds = len({c.seed for c in cases})
+    if n_seeds > 1 and not seeds_matter(base, cases, model):
+        click.echo(
+            f"formflight: warning: {n_seeds} seeds, but nothing in {base.name} is random (followers.initial_sigma_m "
+            "is 0 and no 6-DOF turbulence), so every seed flies the same run; add e.g. "
+            "--set followers.initial_sigma_m=2 for an initial-error spread, or drop --seeds",
+            err=True,
+        )
     click.echo(f"sweep: {len(cases)} case(s) of {base.name} on {jobs} process(es)")
     records = run_sweep(base, cases, jobs=jobs, model=model, progress=sys.stderr.isatty())
 
@@ -57,16 +81,18 @@ def sweep(
         )
 
     atomic_dir(out_dir, fill)
-    bad = [r for r in records if not r.completed]
     for r in records:
         ov = dict(r.case.overrides)
         params = " ".join(f"{k}={ov[k]}" for k in keys)
         s = r.summary
         line = (
             f"error ({r.error})" if s is None else
-            f"{s.outcome.value}, formed {fmt_value(s.formation_time_s, 's')}, "
-            f"violation {s.max_bound_violation_m:.3g} m, min separation {s.min_separation_m:.1f} m"
+            f"{verdict_text(s)} | formed {fmt_value(s.formation_time_s, 's')}, "
+            f"violation {fmt_value(s.max_bound_violation_m, 'm')}, min separation {fmt_value(s.min_separation_m, 'm')}"
         )
         click.echo(f"  #{r.case.index:<3} seed {r.case.seed:<3} {params}: {line}")
-    click.echo(f"{len(records) - len(bad)} of {len(records)} completed -> {out_dir}/sweep.csv")
-    sys.exit(EXIT_OK if not bad else EXIT_BAD_RUN)
+    n_done, n_met = exit_status(records)
+    click.echo(f"{n_done} of {len(records)} completed, {n_met} met their requirements -> {out_dir}/sweep.csv")
+    if n_done < len(records):
+        sys.exit(EXIT_BAD_RUN)
+    sys.exit(EXIT_OK if n_met == len(records) else EXIT_REQUIREMENTS_NOT_MET)

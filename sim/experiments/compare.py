@@ -78,8 +78,9 @@ class ModelComparison:
     def to_json(self) -> dict[str, Any]:
         """comparison.json ``models.<name>`` entry."""
         s = self.summary.to_json()
-        keys = ("outcome", "outcome_detail", "sim_time_s", "wall_time_s", "real_time_factor", "formation_time_s",
-                "formation_events", "max_bound_violation_m", "min_separation_m", "min_terrain_clearance_m")
+        keys = ("outcome", "outcome_detail", "requirements_met", "requirements", "requirements_failed",
+                "sim_time_s", "wall_time_s", "real_time_factor", "formation_time_s", "formation_events",
+                "max_bound_violation_m", "min_separation_m", "min_terrain_clearance_m")
         return {**{k: s[k] for k in keys}, "followers": [f.to_json() for f in self.followers]}
 
 
@@ -292,6 +293,8 @@ def comparison_markdown(comparison: ComparisonReport, figures: Sequence[str] = (
     def f(v: Any, unit: str = "") -> str:
         if v is None:
             return "-"
+        if isinstance(v, bool):
+            return "yes" if v else "**no**"
         return f"{v:g}{unit}" if isinstance(v, int | float) else str(v)
 
     lines = [
@@ -306,7 +309,8 @@ def comparison_markdown(comparison: ComparisonReport, figures: Sequence[str] = (
         "|---|---|---|",
     ]
     for key, label, unit in (
-        ("outcome", "outcome", ""), ("sim_time_s", "simulated time", " s"),
+        ("outcome", "outcome", ""), ("requirements_met", "requirements met", ""),
+        ("sim_time_s", "simulated time", " s"),
         ("formation_time_s", "formation time", " s"), ("max_bound_violation_m", "max envelope violation", " m"),
         ("min_separation_m", "min separation", " m"), ("min_terrain_clearance_m", "min terrain clearance", " m"),
         ("real_time_factor", "real-time factor", "x"),
@@ -314,6 +318,9 @@ def comparison_markdown(comparison: ComparisonReport, figures: Sequence[str] = (
         lines.append(f"| {label} | {f(m['point-mass'][key], unit)} | {f(m['jsbsim'][key], unit)} |")
     if m["jsbsim"].get("outcome_detail"):
         lines += ["", f"JSBSim run: {m['jsbsim']['outcome_detail']}"]
+    for name in MODELS:
+        if m[name]["requirements_failed"]:
+            lines += ["", f"{name} run, requirements not met: {'; '.join(m[name]['requirements_failed'])}"]
     ld = report["leader_path_deviation"]
     lines += [
         "",

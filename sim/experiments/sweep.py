@@ -20,6 +20,8 @@ from sim.scenario import Scenario, ScenarioError, with_overrides
 #: summary.json fields copied into sweep.csv, in this order.
 METRICS = (
     "outcome",
+    "requirements_met",
+    "requirements_failed",
     "formation_time_s",
     "settling_time_s",
     "max_bound_violation_m",
@@ -165,5 +167,21 @@ def rows_for_csv(records: Sequence[SweepRecord], keys: Sequence[str]) -> tuple[l
     for r in records:
         s = r.summary_json()
         ov = dict(r.case.overrides)
-        rows.append([r.case.index, r.case.seed, *[ov[k] for k in keys], *[s.get(m, "") for m in METRICS]])
+        vals = [s.get(m, "") for m in METRICS]
+        rows.append([r.case.index, r.case.seed, *[ov[k] for k in keys],
+                     *["; ".join(v) if isinstance(v, list) else v for v in vals]])
     return head, rows
+
+
+def seeds_matter(base: Scenario, cases: Sequence[Case], model: str | None = None) -> bool:
+    """False when no case has anything random in it (no initial perturbation, no turbulence): seeds change nothing."""
+    from sim.runner import random_sources
+
+    over = {} if model is None else {"scenario.model": model}
+    return any(random_sources(with_overrides(base, **dict(c.overrides), **over)) for c in cases)
+
+
+def exit_status(records: Sequence[SweepRecord]) -> tuple[int, int]:
+    """(cases that completed, cases that completed and met their requirements)."""
+    done = [r for r in records if r.completed]
+    return len(done), sum(1 for r in done if r.summary is not None and r.summary.requirements_met)

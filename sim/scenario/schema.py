@@ -356,6 +356,36 @@ class OutputSection(_Section):
     figures: Flag = True
 
 
+#: [requirements] default PPFC envelope tolerance on the 6-DOF model [m]. On the point-mass model the default is
+#: formations.formed_tolerance_m (the law tracks its envelope up to saturation, so the envelope is kept to the
+#: precision at which a formation counts as formed). 6-DOF airframes lag the commanded acceleration (attitude,
+#: thrust: ~0.45 g available against the 0.8 g the guidance may command); measured worst violations: 1.76 m
+#: (paper mission, formflight_uav), 2.57 m (c172p_mission), 4.09 m (readme_v, a thrust-limited 20 m catch-up).
+#: 5 m passes those and still fails a follower that has lost its envelope (tens to hundreds of metres).
+JSBSIM_ENVELOPE_TOLERANCE_M = 5.0
+
+
+class RequirementsSection(_Section):
+    """[requirements]: what a run must achieve to pass (the verdict next to the physical outcome).
+
+    A completed outcome is always required; ``formed_by_deadline`` and ``safety_distance_kept`` can be switched
+    off (their check is then reported as null); the envelope check applies to PPFC only.
+    """
+
+    #: PPFC: largest envelope violation allowed [m]; None: formed_tolerance_m on point-mass, 5 m on jsbsim
+    envelope_tolerance_m: Annotated[float, In(0.0, 1000.0, "m")] | None = None
+    #: every formation command formed by its deadline (a command without one: before the next command)
+    formed_by_deadline: Flag = True
+    #: the closest pair never nearer than formations.safety_distance_m
+    safety_distance_kept: Flag = True
+
+    def envelope_tolerance_for(self, model: str, formed_tolerance_m: float) -> float:
+        """The envelope tolerance [m] in force for ``model`` (the file's value, else the model's default)."""
+        if self.envelope_tolerance_m is not None:
+            return self.envelope_tolerance_m
+        return JSBSIM_ENVELOPE_TOLERANCE_M if model == "jsbsim" else formed_tolerance_m
+
+
 class Scenario(_Section):
     """A whole scenario, validated. Build with :func:`load_scenario` or :func:`parse_scenario`."""
 
@@ -371,6 +401,7 @@ class Scenario(_Section):
     planner: PlannerSection = PlannerSection()
     jsbsim: JsbsimSection = JsbsimSection()
     output: OutputSection = OutputSection()
+    requirements: RequirementsSection = RequirementsSection()
 
     # ---- derived views -------------------------------------------------------------------------------------
     @property

@@ -67,13 +67,79 @@ def test_timeseries_csv_columns(default_run: Path):
     assert float(f3[0]["bound_up_z_m"]) == pytest.approx(30.0)
 
 
-def test_dsfc_shows_the_larger_overshoot(tmp_path):
+def test_dsfc_shows_the_larger_overshoot_and_breaks_the_safety_distance(tmp_path, capsys):
+    """DSFC on scenario 1 completes but brings F1 and F2 within 8.7 m (< 10 m): requirements not met, exit 3."""
     out = tmp_path / "d"
     code = run_cli("run", S1, "--controller", "dsfc", "--out", str(out), "--no-figures")
     s = json.loads((out / "summary.json").read_text())
-    assert code == 0 and s["controller"] == "dsfc"
+    assert code == 3 and s["controller"] == "dsfc" and s["outcome"] == "completed"
     assert s["max_overshoot_m"] > 8.0  # paper 14 m; reconstruction 13.5-13.9 m
     assert s["max_bound_violation_m"] > 1.0  # leaves the PPFC envelope
+    assert s["min_separation_m"] < s["safety_distance_m"] == 10.0
+    assert s["requirements_met"] is False
+    assert s["requirements"] == {
+        "completed": True, "formed_by_deadline": True, "safety_distance_kept": False, "envelope_kept": None,
+    }
+    assert len(s["requirements_failed"]) == 1
+    assert s["requirements_failed"][0].startswith("min separation 8.67 m < safety distance 10 m")
+    line = capsys.readouterr().out.splitlines()[0]
+    assert "completed, requirements NOT met (min separation 8.67 m < safety distance 10 m" in line
+
+
+def test_ppfc_scenario1_meets_its_requirements(default_run: Path):
+    s = json.loads((default_run / "summary.json").read_text())
+    assert s["requirements_met"] is True and s["requirements_failed"] == []
+    assert s["requirements"] == {
+        "completed": True, "formed_by_deadline": True, "safety_distance_kept": True, "envelope_kept": True,
+    }
+    assert s["envelope_tolerance_m"] == s["formed_tolerance_m"] == 0.4  # point-mass default
+
+
+def test_run_that_never_forms_is_not_met_exit_3(tmp_path, capsys):
+    """A formed tolerance of 1 cm is never reached (the errors settle at a few cm): F2 misses its 10 s deadline,
+    the run completes, the verdict is not met and the one-line summary says why."""
+    p = tmp_path / "strict.toml"
+    p.write_text((SCENARIO_DIR / "paper_scenario1.toml").read_text().replace(
+        "formed_tolerance_m = 0.4", "formed_tolerance_m = 0.01"))
+    out = tmp_path / "strict"
+    assert run_cli("run", str(p), "--out", str(out), "--no-figures") == 3
+    s = json.loads((out / "summary.json").read_text())
+    assert s["outcome"] == "completed" and s["formation_time_s"] is None
+    assert s["requirements_met"] is False and s["requirements"]["formed_by_deadline"] is False
+    assert s["requirements_failed"] == ["F2 commanded at 0 s not formed by its deadline 10 s, never formed"]
+    assert "requirements NOT met (F2 commanded at 0 s not formed by its deadline 10 s, never formed)" in (
+        capsys.readouterr().out)
+
+
+def test_run_ending_before_the_deadline_does_not_judge_it(tmp_path):
+    """4 s is too short to form F2 (6.5 s) but also ends before its 10 s deadline: not judged (null), exit 0."""
+    out = tmp_path / "short"
+    assert run_cli("run", S1, "--duration", "4", "--out", str(out), "--no-figures") == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["formation_time_s"] is None and s["requirements"]["formed_by_deadline"] is None
+    assert s["requirements_met"] is True
+
+
+def test_requirements_table_sets_the_tolerance_and_switches_checks_off(tmp_path):
+    """[requirements]: a tolerance below scenario 1's measured violation fails the envelope check; a switched-off
+    safety check is null, so DSFC then meets its (remaining) requirements."""
+    p = tmp_path / "tight.toml"
+    p.write_text((SCENARIO_DIR / "paper_scenario1.toml").read_text()
+                 + "\n[requirements]\nenvelope_tolerance_m = 0.5\nsafety_distance_kept = false\n")
+    out = tmp_path / "p"
+    assert run_cli("run", str(p), "--no-figures", "--out", str(out)) == 0
+    out_d = tmp_path / "d"
+    assert run_cli("run", str(p), "--controller", "dsfc", "--out", str(out_d), "--no-figures") == 0
+    s = json.loads((out_d / "summary.json").read_text())
+    assert s["requirements"]["safety_distance_kept"] is None and s["requirements_met"] is True
+    fast = tmp_path / "fast.toml"
+    fast.write_text(p.read_text().replace("p_per_s = 0.6", "p_per_s = 0.9"))
+    out_f = tmp_path / "f"
+    assert run_cli("run", str(fast), "--out", str(out_f), "--no-figures") == 3
+    s = json.loads((out_f / "summary.json").read_text())
+    assert s["envelope_tolerance_m"] == 0.5 and s["max_bound_violation_m"] > 0.5
+    assert s["requirements"]["envelope_kept"] is False
+    assert s["requirements_failed"][0].startswith("max envelope violation 0.776 m > tolerance 0.5 m")
 
 
 def test_same_seed_same_outputs(tmp_path):
@@ -157,9 +223,9 @@ def test_refuses_foreign_directory(tmp_path, capsys):
 
 def test_rerun_replaces_previous_run(tmp_path):
     out = tmp_path / "r"
-    assert run_cli("run", S1, "--out", str(out), "--no-figures", "--duration", "5") == 0
-    assert run_cli("run", S1, "--out", str(out), "--no-figures", "--duration", "6") == 0
-    assert json.loads((out / "summary.json").read_text())["sim_time_s"] == 6.0
+    assert run_cli("run", S1, "--out", str(out), "--no-figures", "--duration", "8") == 0
+    assert run_cli("run", S1, "--out", str(out), "--no-figures", "--duration", "9") == 0
+    assert json.loads((out / "summary.json").read_text())["sim_time_s"] == 9.0
 
 
 def test_terrain_strike_outcome_exit_1(tmp_path):

@@ -34,6 +34,29 @@ def test_short_comparison_writes_both_runs_and_the_report(tmp_path: Path) -> Non
     assert acc is not None and len(acc["per_uav"]) == 7
     md = (out / "comparison.md").read_text()
     assert "| follower | model |" in md and "Acceleration tracking" in md
+    for name in ("point-mass", "jsbsim"):
+        block = rep["models"][name]  # 4 s ends before F1's 10 s deadline: not judged
+        assert block["outcome"] == "completed" and block["requirements_met"] is True
+        assert block["requirements"]["formed_by_deadline"] is None
+    assert "| requirements met | yes | yes |" in md
+
+
+def test_compare_exit_code_follows_the_verdict_of_both_runs(tmp_path: Path, capsys) -> None:
+    """DSFC on scenario 1 breaks the safety distance (point-mass 8.7 m < 10 m): exit 3, not 0."""
+    out = tmp_path / "cmp"
+    code = main(["compare", "paper_scenario1", "--controller", "dsfc", "--duration", "12", "--out", str(out),
+                 "--no-figures"])
+    rep = json.loads((out / "comparison.json").read_text())
+    pm = rep["models"]["point-mass"]
+    assert pm["outcome"] == "completed" and pm["requirements"]["safety_distance_kept"] is False
+    assert code == 3
+    assert "point-mass: completed, requirements NOT met (min separation" in capsys.readouterr().out
+    md = (out / "comparison.md").read_text()
+    assert "| requirements met | **no** |" in md and "point-mass run, requirements not met: min separation" in md
+    ok = tmp_path / "ok"
+    assert main(["compare", "paper_scenario1", "--duration", "12", "--out", str(ok), "--no-figures"]) == 0
+    rep = json.loads((ok / "comparison.json").read_text())
+    assert all(rep["models"][m]["requirements_met"] for m in ("point-mass", "jsbsim"))
 
 
 def test_comparison_refuses_a_foreign_output_directory(tmp_path: Path) -> None:

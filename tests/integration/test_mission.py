@@ -18,7 +18,7 @@ def mission():
 
 def test_default_mission_completes_through_the_gap(mission):
     s = mission.summary
-    assert s.completed
+    assert s.completed and s.requirements_met, s.requirements_failed
     assert s.min_terrain_clearance_m > 0
     assert s.min_separation_m >= s.safety_distance_m
     assert s.min_obstacle_distance_m is not None
@@ -55,6 +55,9 @@ def test_200m_step_is_not_formed_when_the_narrow_leg_begins(mission):
     assert s.completed
     plan_events = s.formation_events[1:]
     assert plan_events and any(ev.formed_by_deadline is False for ev in plan_events)
+    # completed, but the verdict says the formation was late, and why
+    assert not s.requirements_met and s.requirement_checks()["formed_by_deadline"] is False
+    assert any("not formed by its deadline" in r for r in s.requirements_failed)
     # with the paper's 400 m step every plan command is formed in time
     assert all(ev.formed_by_deadline for ev in mission.summary.formation_events)
 
