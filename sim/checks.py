@@ -12,6 +12,10 @@ from sim.metrics import closest_pair, closest_pairs
 from sim.state import THETA, FloatArray, Outcome, V
 
 
+class WallTimeout(RuntimeError):
+    """A run took longer in wall time than it was allowed (a campaign's ``case_timeout_s``)."""
+
+
 @dataclass(frozen=True, slots=True)
 class HealthLimits:
     """When a run is declared diverged: speeds outside [min, max] x the leader's initial speed, |theta| beyond

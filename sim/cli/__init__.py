@@ -12,6 +12,7 @@ import sys
 
 import click
 
+from sim.cli.campaign import campaign
 from sim.cli.check import check, scenarios
 from sim.cli.common import ERROR_PREFIX, EXIT_BAD_INPUT, EXIT_BAD_RUN, EXIT_INTERRUPTED, EXIT_OK
 from sim.cli.compare import compare
@@ -31,7 +32,7 @@ def cli() -> None:
     """formflight: fixed-wing UAV formations over terrain (PPFC/DSFC, sparse A*, point-mass and JSBSim 6-DOF)."""
 
 
-for _command in (run, check, scenarios, plan, compare, mavlink, reproduce, sweep, export):
+for _command in (run, check, scenarios, plan, compare, mavlink, reproduce, sweep, campaign, export):
     cli.add_command(_command)
 
 

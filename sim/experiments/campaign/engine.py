@@ -1,0 +1,361 @@
+"""Flying a campaign on Dask: every case a task, results streamed back into Parquet as they finish.
+
+The embedded default is a ``LocalCluster`` of single-threaded worker processes; ``scheduler`` connects to any
+running Dask cluster instead (``dask scheduler`` + ``dask worker``, dask-jobqueue, Kubernetes). A case that
+raises is recorded as ``error``, one past its time limit as ``timeout``; a case whose worker dies is retried once
+on another worker (``distributed.scheduler.allowed-failures`` = 1 on the embedded cluster), then recorded as
+``worker_lost``. No case's failure loses another's result.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import os
+import socket
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sim.experiments.campaign.spec import CampaignPlan, Case, Wind
+from sim.experiments.campaign.store import (
+    CAMPAIGN_JSON,
+    CASES_DIR,
+    FOLLOWERS_DIR,
+    MARKER,
+    PartWriter,
+    finished_hashes,
+    merge,
+    read_campaign_json,
+    write_campaign_json,
+)
+
+#: outcomes a case can have besides the physical ones of sim.state.Outcome
+ERROR, TIMEOUT, WORKER_LOST = "error", "timeout", "worker_lost"
+#: flush buffered rows to a new part file after this many cases or seconds, whichever comes first
+FLUSH_CASES, FLUSH_S = 25, 5.0
+
+
+class CampaignDirError(RuntimeError):
+    """The output directory cannot take this campaign (a user's directory, or a different campaign)."""
+
+
+@dataclass(frozen=True, slots=True)
+class CaseResult:
+    """What one case produced; ``summary`` is its summary.json content (the JSON boundary), None on failure."""
+
+    index: int
+    hash: str
+    outcome: str
+    detail: str
+    summary: Mapping[str, Any] | None
+    wall_time_s: float
+    worker: str
+    attempts: int = 1
+
+
+@dataclass(frozen=True, slots=True)
+class CaseTask:
+    """Everything a worker needs to fly a case (picklable; the base scenario travels as a dict once)."""
+
+    case: Case
+    model: str
+    timeout_s: float | None
+    run_dir: str | None  #: write the case's run directory here (``--keep-runs``)
+
+
+def run_case(base_data: Mapping[str, Any], task: CaseTask) -> CaseResult:
+    """Fly one case on a worker; every exception becomes an ``error`` record (never raised)."""
+    from sim.checks import WallTimeout
+    from sim.runner import run_scenario
+    from sim.scenario import parse_scenario, with_overrides
+
+    case = task.case
+    worker = f"{socket.gethostname()}:{os.getpid()}"
+    t0 = time.perf_counter()
+    try:
+        scn = with_overrides(
+            parse_scenario(dict(base_data), source="campaign base"),
+            **case.override_dict(),
+            **{"scenario.model": task.model},
+        )
+        out = run_scenario(scn, wall_timeout_s=task.timeout_s)
+        if task.run_dir is not None:
+            from sim.output.rundir import write_run_dir
+
+            write_run_dir(Path(task.run_dir), out, figures=False)
+        summary = out.summary.to_json()
+        return CaseResult(case.index, case.hash, str(summary["outcome"]), str(summary.get("outcome_detail", "")),
+                          summary, time.perf_counter() - t0, worker)
+    except WallTimeout as exc:
+        return CaseResult(case.index, case.hash, TIMEOUT, str(exc), None, time.perf_counter() - t0, worker)
+    except Exception as exc:  # noqa: BLE001 - one failing case must not lose the others
+        return CaseResult(case.index, case.hash, ERROR, f"{type(exc).__name__}: {exc}", None,
+                          time.perf_counter() - t0, worker)
+
+
+# ---- rows ----------------------------------------------------------------------------------------------------
+
+_SKIP = frozenset({"followers", "formation_events", "figures"})
+
+
+def _scalar(v: Any) -> bool:
+    return v is None or isinstance(v, bool | int | float | str)
+
+
+def summary_row(summary: Mapping[str, Any]) -> dict[str, Any]:
+    """The case-level metrics of a summary.json as flat columns (``plan.length_m``, ``requirements.*``)."""
+    row: dict[str, Any] = {}
+    for key, val in summary.items():
+        if key in _SKIP:
+            continue
+        if _scalar(val):
+            row[key] = val
+        elif isinstance(val, Mapping):
+            for k2, v2 in val.items():
+                if _scalar(v2):
+                    row[f"{key}.{k2}"] = v2
+                elif isinstance(v2, list) and all(isinstance(x, str) for x in v2):
+                    row[f"{key}.{k2}"] = " ".join(v2)
+        elif isinstance(val, list) and all(isinstance(x, str) for x in val):
+            row[key] = "; ".join(val)
+        elif isinstance(val, list) and all(isinstance(x, int | float) and not isinstance(x, bool) for x in val):
+            row[key] = list(val)
+    events = summary.get("formation_events") or []
+    row["n_formation_commands"] = len(events)
+    row["n_formed_by_deadline"] = sum(1 for e in events if e.get("formed_by_deadline"))
+    times = [e["forming_time_s"] for e in events if e.get("forming_time_s") is not None]
+    row["max_forming_time_s"] = max(times) if times else None
+    return row
+
+
+def case_rows(plan: CampaignPlan, res: CaseResult) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The ``cases.parquet`` row and the ``followers.parquet`` rows of one result."""
+    case = plan.cases[res.index]
+    row: dict[str, Any] = {"index": case.index, "hash": case.hash, "grid_index": case.grid_index,
+                           "sample": case.sample, "seed": case.seed}
+    for key, value in case.overrides:
+        row[key] = value
+        dist = plan.spec.random.get(key)
+        if isinstance(dist, Wind) and isinstance(value, list):
+            row[f"{key}.speed_mps"], row[f"{key}.from_deg"] = Wind.describe(value)
+    if res.summary is not None:
+        row.update(summary_row(res.summary))
+    row["outcome"], row["outcome_detail"] = res.outcome, res.detail
+    # a case that did not fly to the end of its run cannot have met its requirements
+    row["requirements_met"] = bool(row.get("requirements_met")) if res.summary is not None else False
+    row["wall_time_s"], row["worker"], row["attempts"] = res.wall_time_s, res.worker, res.attempts
+    followers = []
+    for f in (res.summary or {}).get("followers", []) or []:
+        fr = {"index": case.index, "hash": case.hash, "follower": int(f.get("id", 0))}
+        fr.update({k: v for k, v in f.items() if k != "id" and (_scalar(v) or isinstance(v, list))})
+        followers.append(fr)
+    return row, followers
+
+
+# ---- the run ---------------------------------------------------------------------------------------------------
+
+
+@dataclass(slots=True)
+class CampaignCounts:
+    """How the cases of a campaign ended."""
+
+    total: int
+    skipped: int = 0
+    done: int = 0
+    failed: int = 0  #: error, timeout or worker_lost
+    met: int = 0
+    by_outcome: dict[str, int] = field(default_factory=dict)
+
+    def add(self, row: Mapping[str, Any]) -> None:
+        """Count one finished case."""
+        self.done += 1
+        outcome = str(row["outcome"])
+        self.by_outcome[outcome] = self.by_outcome.get(outcome, 0) + 1
+        if outcome in (ERROR, TIMEOUT, WORKER_LOST):
+            self.failed += 1
+        if row.get("requirements_met"):
+            self.met += 1
+
+
+def prepare_out_dir(out_dir: Path, plan: CampaignPlan, *, resume: bool) -> set[str]:
+    """Check the output directory and return the case hashes already done (``--resume``).
+
+    Never deletes anything: a directory that is not empty must be this campaign's (``--resume``) or is refused.
+    """
+    if out_dir.exists() and not out_dir.is_dir():
+        raise CampaignDirError(f"--out {out_dir}: exists and is not a directory; choose another --out")
+    if out_dir.is_dir() and any(out_dir.iterdir()):
+        if not (out_dir / MARKER).is_file():
+            raise CampaignDirError(f"--out {out_dir}: not empty and not a formflight campaign directory; "
+                                   "choose a new or empty --out (formflight never deletes files it did not write)")
+        if not resume:
+            raise CampaignDirError(f"--out {out_dir}: holds a campaign already; add --resume to continue it, or "
+                                   "choose another --out")
+        try:
+            previous = read_campaign_json(out_dir).get("campaign", {}).get("name")
+        except (OSError, ValueError):
+            previous = None
+        if previous is not None and previous != plan.spec.campaign.name:
+            raise CampaignDirError(f"--out {out_dir}: holds campaign {previous!r}, not "
+                                   f"{plan.spec.campaign.name!r}; choose another --out")
+        return finished_hashes(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / MARKER).write_text("formflight campaign directory\n", encoding="utf-8")
+    return set()
+
+
+@contextlib.contextmanager
+def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
+    """A ``distributed.Client``: on the cluster at ``scheduler``, else on a new LocalCluster of ``workers``."""
+    import dask
+    from distributed import Client, LocalCluster
+
+    for name in ("distributed", "distributed.worker", "distributed.scheduler", "distributed.nanny",
+                 "distributed.core", "distributed.comm", "bokeh", "tornado"):
+        logging.getLogger(name).setLevel(logging.ERROR)
+    if scheduler is not None:
+        client = Client(scheduler, timeout="10s")
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    n = workers or os.cpu_count() or 1
+    try:
+        import bokeh  # noqa: F401 - the dashboard needs it
+
+        dashboard: str | None = "127.0.0.1:0"
+    except ImportError:
+        dashboard = None
+    # one task per single-threaded worker at a time (no queue on the worker): a worker that dies then takes
+    # only its own case with it, and that case alone is retried
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1,
+                          "distributed.scheduler.worker-saturation": 1.0,
+                          "distributed.worker.daemon": False,
+                          "distributed.admin.log-level": "error"}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=dashboard, silence_logs=logging.ERROR)
+        client = Client(cluster)
+        try:
+            yield client
+        finally:
+            client.close()
+            cluster.close()
+
+
+def run_campaign(
+    plan: CampaignPlan,
+    out_dir: Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    resume: bool = False,
+    keep_runs: bool = False,
+    progress: bool = False,
+    echo: Callable[[str], None] = print,
+    versions: Mapping[str, Any] | None = None,
+    flush_cases: int = FLUSH_CASES,
+    flush_s: float = FLUSH_S,
+    case_fn: Callable[[Mapping[str, Any], CaseTask], CaseResult] = run_case,
+) -> CampaignCounts:
+    """Fly every case of ``plan`` not already in ``out_dir`` and write the Parquet datasets and campaign.json.
+
+    Rows are flushed to a new part file every ``flush_cases`` cases or ``flush_s`` seconds. ``case_fn`` is what
+    a worker runs per case (tests inject faults through it; it must be importable on the workers).
+    """
+    from distributed import as_completed
+
+    done_hashes = prepare_out_dir(out_dir, plan, resume=resume)
+    todo = [c for c in plan.cases if c.hash not in done_hashes]
+    counts = CampaignCounts(total=len(plan.cases), skipped=len(plan.cases) - len(todo))
+    factors = list(plan.grid_keys) + list(plan.random_keys)
+    t0 = time.time()
+    meta = {"campaign": plan.spec.model_dump(mode="json")["campaign"], "source": plan.source,
+            "base_scenario": plan.base_spec, "model": plan.model, "n_cases": len(plan.cases),
+            "grid": plan.spec.model_dump(mode="json")["grid"], "random": plan.spec.model_dump(mode="json")["random"],
+            "factors": factors, "status": "running", "versions": dict(versions or {})}
+    write_campaign_json(out_dir, meta)
+    cases_w, foll_w = PartWriter(out_dir / CASES_DIR, factors), PartWriter(out_dir / FOLLOWERS_DIR, factors)
+    bar = _bar(len(todo)) if progress else None
+    runs_root = out_dir / "runs" if keep_runs else None
+    try:
+        if todo:
+            with dask_client(workers, scheduler) as client:
+                link = getattr(client, "dashboard_link", None)
+                n_workers = len(client.scheduler_info().get("workers", {}))
+                echo(f"campaign {plan.spec.campaign.name}: {len(todo)} case(s) to fly "
+                     f"({counts.skipped} already done) on {n_workers} worker(s)"
+                     + (f"; dashboard {link}" if link and "None" not in str(link) else ""))
+                # the base scenario travels with each task (a few kB): scattered data dies with its worker
+                base = plan.base.model_dump(mode="python")
+                timeout = plan.spec.campaign.case_timeout_s
+                futures = {}
+                for c in todo:
+                    run_dir = str(runs_root / f"case-{c.index:05d}") if runs_root is not None else None
+                    fut = client.submit(case_fn, base, CaseTask(c, plan.model, timeout, run_dir),
+                                        key=f"case-{c.index}-{c.hash[:16]}", pure=False)
+                    futures[fut] = c
+                last_flush, pending = time.monotonic(), 0
+                for fut in as_completed(futures):
+                    c = futures[fut]
+                    res = _result(fut, c)
+                    row, frows = case_rows(plan, res)
+                    cases_w.add([row])
+                    foll_w.add(frows)
+                    counts.add(row)
+                    pending += 1
+                    if bar is not None:
+                        bar.set_postfix_str(f"failed {counts.failed}, met {counts.met}", refresh=False)
+                        bar.update()
+                    if pending >= flush_cases or time.monotonic() - last_flush > flush_s:
+                        cases_w.flush()
+                        foll_w.flush()
+                        last_flush, pending = time.monotonic(), 0
+                    fut.release()
+        cases_w.flush()
+        foll_w.flush()
+        n_rows = merge(out_dir / CASES_DIR, factors)
+        merge(out_dir / FOLLOWERS_DIR, factors)
+    finally:
+        if bar is not None:
+            bar.close()
+        cases_w.flush()
+        foll_w.flush()
+    meta.update(status="complete", wall_time_s=round(time.time() - t0, 3), n_rows=n_rows,
+                counts={"flown": counts.done, "skipped": counts.skipped, "failed": counts.failed,
+                        "requirements_met_in_this_session": counts.met, "by_outcome": counts.by_outcome})
+    write_campaign_json(out_dir, meta)
+    return counts
+
+
+def _result(fut: Any, case: Case) -> CaseResult:
+    """The case's result, or a ``worker_lost`` record when its worker died (after the one retry)."""
+    from distributed import KilledWorker
+
+    try:
+        res = fut.result()
+    except KilledWorker as exc:
+        return CaseResult(case.index, case.hash, WORKER_LOST, f"worker died twice running this case ({exc})",
+                          None, math.nan, "", 2)
+    except Exception as exc:  # noqa: BLE001 - e.g. a cancelled future or a worker-side unpickling error
+        return CaseResult(case.index, case.hash, ERROR, f"{type(exc).__name__}: {exc}", None, math.nan, "")
+    assert isinstance(res, CaseResult)
+    return res
+
+
+def _bar(total: int) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc="campaign", unit="case", disable=None, smoothing=0.05)
+
+
+def existing_campaign(out_dir: Path) -> bool:
+    """True for a directory that holds a campaign's datasets."""
+    return (out_dir / MARKER).is_file() and (out_dir / CAMPAIGN_JSON).is_file()
+
+
+__all__: Sequence[str] = ("CaseResult", "CaseTask", "run_campaign", "run_case", "summary_row")
