@@ -342,7 +342,7 @@ def _deferred_signals() -> Iterator[None]:
 # ----------------------------------------------------------------------------------------------------- writing
 
 
-def atomic_dir(out_dir: Path, fill: Callable[[Path], None]) -> Path:
+def atomic_dir(out_dir: Path, fill: Callable[[Path], object]) -> Path:
     """Call ``fill(tmp)`` on a fresh hidden sibling, then move its files into ``out_dir`` (see module docstring).
 
     Raises

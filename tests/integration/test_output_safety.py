@@ -172,21 +172,23 @@ def test_stale_partials_of_dead_runs_are_removed_others_kept(tmp_path: Path):
     assert live.exists() and unmarked.exists() and other.exists()
 
 
+def write_in_sub(d: Path, sub: str) -> None:
+    (d / sub).mkdir()
+    (d / sub / "f.txt").write_text(sub)
+
+
 @pytest.mark.parametrize(("umask", "dmode", "fmode"), [(0o022, 0o755, 0o644), (0o077, 0o700, 0o600)])
 def test_output_modes_follow_the_umask(tmp_path: Path, umask: int, dmode: int, fmode: int):
     out = tmp_path / "R"
     old = os.umask(umask)
     try:
         assert main(["run", S1, "--out", str(out), "--duration", "2", "--no-figures"]) in DONE
-        (out / "extra").mkdir()  # the replace path (existing directory) creates subdirectories itself too
-        atomic_dir(tmp_path / "N", lambda d: (d / "sub").mkdir() or (d / "sub" / "f.txt").write_text("1"))
-        atomic_dir(tmp_path / "N", lambda d: (d / "sub2").mkdir() or (d / "sub2" / "f.txt").write_text("2"))
+        atomic_dir(tmp_path / "N", lambda d: write_in_sub(d, "sub"))  # new directory: renamed into place
+        atomic_dir(tmp_path / "N", lambda d: write_in_sub(d, "sub2"))  # replaced: sub2/ made by the commit
     finally:
         os.umask(old)
     paths = [out, *out.rglob("*"), tmp_path / "N", *(tmp_path / "N").rglob("*")]
     for p in paths:
-        if p.name == "extra":
-            continue
         mode = stat.S_IMODE(p.stat().st_mode)
         assert mode == (dmode if p.is_dir() else fmode), (p, oct(mode))
 

@@ -158,6 +158,24 @@ def test_sigterm_to_sweep_terminates_the_pool(tmp_path: Path):
         kill_all(workers)
 
 
+def test_ctrl_c_to_the_sweep_process_group_stops_everything(tmp_path: Path):
+    """A terminal's Ctrl-C reaches the parent and its workers: exit 130, no tracebacks, workers gone."""
+    out = tmp_path / "S"
+    proc = _sweep(out)
+    workers: list[int] = []
+    try:
+        workers = _workers_of(proc)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+        assert proc.returncode == 130, err
+        assert "Traceback" not in err
+        wait_for(lambda: not any(alive(w) for w in workers), "the workers to exit", timeout_s=5.0, period_s=0.05)
+        assert not out.exists() and partials(out) == []
+    finally:
+        proc.kill()
+        kill_all(workers)
+
+
 # A KeyboardInterrupt raised while a finalizer runs is printed as "Exception ignored" and lost; this reproduces
 # it deterministically by delivering SIGINT inside a weakref.finalize callback during the run.
 SWALLOWED = textwrap.dedent(
