@@ -44,7 +44,8 @@ def main(argv: list[str] | None = None) -> int:
             "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
             "numpy": np.__version__, "jsbsim": version("jsbsim"), "python": platform.python_version(),
         }
-        np.savez_compressed(case.path, meta_json=np.array(json.dumps(meta)), **arrays)
+        # numpy types **kwds as if allow_pickle could be among them
+        np.savez_compressed(case.path, meta_json=np.array(json.dumps(meta)), **arrays)  # type: ignore[arg-type]
         print(f"{case.path}: {len(arrays['t_s'])} samples, {case.path.stat().st_size / 1024:.0f} KiB")
     return 0
 
