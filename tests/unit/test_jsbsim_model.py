@@ -16,12 +16,14 @@ from sim.models.jsbsim import (
     trim_sweep,
 )
 from sim.models.jsbsim import props as jp
+from sim.scenario.schema import JsbsimSection
 from sim.state import PSI, THETA, Outcome, V, VehicleFault
 
 pytestmark = pytest.mark.jsbsim
 
 G = 9.8
 ORIGIN = GeoOrigin(lat_deg=45.0, lon_deg=7.0, alt_m=200.0)
+AP_HZ = JsbsimSection().autopilot_hz
 
 
 def _x0(n: int, v: float = 40.0, y: float = 300.0) -> np.ndarray:
@@ -38,7 +40,8 @@ def _level(n: int) -> np.ndarray:
 
 
 def _model(n: int = 2, **kw) -> JsbsimFleetModel:
-    return JsbsimFleetModel(n, origin=ORIGIN, **kw)
+    """The fleet at the autopilot rate every scenario flies (jsbsim.autopilot_hz default) unless kw says."""
+    return JsbsimFleetModel(n, origin=ORIGIN, **{"autopilot_hz": AP_HZ, **kw})
 
 
 def test_both_aircraft_are_available() -> None:
