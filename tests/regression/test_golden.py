@@ -59,9 +59,14 @@ def test_a_run_that_ends_early_is_reported_as_such() -> None:
     assert "ended early or late" in line and "100 samples" in line
 
 
-def test_tolerances_catch_a_one_percent_gain_change() -> None:
-    """The point-mass tolerances are tight enough for a 1 % change of the filter gain k3 (3.0 -> 3.03 1/s)."""
-    case = CASE_BY_NAME["scenario1_point_mass"]
+@pytest.mark.parametrize("case", [pytest.param(CASE_BY_NAME["scenario1_point_mass"], id="point-mass"),
+                                  pytest.param(CASE_BY_NAME["scenario1_jsbsim_10s"], id="jsbsim",
+                                               marks=pytest.mark.jsbsim)])
+def test_tolerances_catch_a_one_percent_gain_change(case: GoldenCase) -> None:
+    """The tolerances are tight enough for a 1 % change of the filter gain k3 (3.0 -> 3.03 1/s).
+
+    Measured: point-mass 630x its tolerance (a_z command), JSBSim 50x (bank angle).
+    """
     lines = compare(load_golden(case), subsample(fly(case, **{"controller.ppfc.k3_per_s": 3.03}), case), case)
-    assert lines and any(line.startswith("x[") for line in lines), lines
+    assert lines and any(line.startswith(("x[", "extra__")) for line in lines), lines
     assert np.isfinite(float(lines[0].split("(")[1].split("x)")[0]))  # a finite ratio, not a length mismatch
