@@ -35,6 +35,13 @@ from sim.scenario import Scenario, ScenarioError
 @click.option(
     "--duration", "duration_s", type=click.FloatRange(min=0, min_open=True), help="Simulated time [s] (overrides)."
 )
+@click.option(
+    "--set",
+    "sets",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="Override one dotted scenario key, e.g. --set jsbsim.wind_ned_mps=[0,5,0] (repeatable; TOML values).",
+)
 @click.option("--figures/--no-figures", default=None, help="Draw the PNG figures [from the file: output.figures].")
 @click.option(
     "--compare-controller/--no-compare-controller",
@@ -57,6 +64,7 @@ def run(
     out_dir: Path | None,
     seed: int | None,
     duration_s: float | None,
+    sets: tuple[str, ...],
     figures: bool | None,
     compare_controller: bool,
     mavlink_to: tuple[str, ...],
@@ -68,15 +76,10 @@ def run(
     from sim.output.rundir import OutputError, check_out_dir, write_run_dir
     from sim.runner import run_scenario
 
-    scn = load_or_fail(
-        scenario,
-        **{
-            "controller.type": controller,
-            "scenario.model": model,
-            "scenario.seed": seed,
-            "scenario.duration_s": duration_s,
-        },
-    )
+    options = {"controller.type": controller, "scenario.model": model, "scenario.seed": seed,
+               "scenario.duration_s": duration_s}
+    # the named options win over --set for the same key
+    scn = load_or_fail(scenario, **{**_parse_sets(sets), **{k: v for k, v in options.items() if v is not None}})
     out = out_dir or Path("runs") / f"{slug(scn.name)}-{scn.controller.type}-{scn.scenario.model}"
     try:
         check_out_dir(out)
@@ -138,3 +141,19 @@ def _mavlink_sinks(endpoints: tuple[str, ...], profile: str, allow_remote: bool,
     except (ValueError, OSError) as exc:
         fail(str(exc))
         raise
+
+
+def _parse_sets(sets: tuple[str, ...]) -> dict[str, Any]:
+    """``--set KEY=VALUE`` options as dotted overrides (the options --controller, --seed ... apply after them)."""
+    from sim.scenario.load import parse_override_value
+
+    out: dict[str, Any] = {}
+    for spec in sets:
+        key, sep, raw = spec.partition("=")
+        if not sep or not key.strip():
+            fail(f"--set {spec!r}: expected KEY=VALUE, e.g. --set controller.ppfc.p_per_s=0.8")
+        try:
+            out[key.strip()] = parse_override_value(raw)
+        except ScenarioError as exc:
+            fail(f"--set {key.strip()}: {exc}")
+    return out

@@ -282,3 +282,34 @@ def test_random_vectors_and_wind(tmp_path: Path) -> None:
     with pytest.raises(CampaignError, match="sd = -1.0 is negative"):
         parse_campaign({"campaign": {"name": "v"}, "random": {"followers.initial_sigma_m": {"dist": "normal",
                                                                                             "mean": 1.0, "sd": -1.0}}})
+
+
+def test_the_report_command_re_flies_the_case_exactly(tmp_path: Path) -> None:
+    import json
+    import shlex
+
+    from sim.experiments.campaign.report import rerun_command
+    from sim.experiments.campaign.store import read_campaign_json
+
+    camp = _write(tmp_path, SMALL.replace("samples = 3", "samples = 1"))
+    out = tmp_path / "o"
+    run_campaign(load_campaign(camp), out, workers=1, echo=lambda s: None)
+    meta = read_campaign_json(out)
+    for row in read_rows(out / CASES_DIR):
+        cmd = shlex.split(rerun_command(meta, row))
+        assert cmd[:2] == ["formflight", "run"]
+        run_dir = tmp_path / f"rerun-{row['index']}"
+        code = main([*cmd[1:], "--out", str(run_dir), "--no-figures"])
+        summary = json.loads((run_dir / "summary.json").read_text())
+        assert code == (0 if row["requirements_met"] else 3)
+        for key in ("formation_time_s", "max_bound_violation_m", "min_separation_m", "min_terrain_clearance_m",
+                    "seed", "requirements_met"):
+            assert summary[key] == row[key], key
+
+
+def test_a_case_past_its_time_limit_is_a_timeout(tmp_path: Path) -> None:
+    camp = _write(tmp_path, SMALL.replace("samples = 3", "samples = 1\ncase_timeout_s = 0.001"))
+    counts = run_campaign(load_campaign(camp), tmp_path / "o", workers=1, echo=lambda s: None)
+    rows = read_rows(tmp_path / "o" / CASES_DIR)
+    assert counts.failed == 2 and {r["outcome"] for r in rows} == {"timeout"}
+    assert all("wall-time limit" in r["outcome_detail"] and r["requirements_met"] is False for r in rows)

@@ -225,12 +225,8 @@ def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
             client.close()
         return
     n = workers or os.cpu_count() or 1
-    try:
-        import bokeh  # noqa: F401 - the dashboard needs it
-
-        dashboard: str | None = "127.0.0.1:0"
-    except ImportError:
-        dashboard = None
+    # the scheduler's HTTP server (and the dashboard, when bokeh is installed) on a free loopback port
+    dashboard = "127.0.0.1:0"
     # one task per single-threaded worker at a time (no queue on the worker): a worker that dies then takes
     # only its own case with it, and that case alone is retried
     with dask.config.set({"distributed.scheduler.allowed-failures": 1,
@@ -285,7 +281,7 @@ def run_campaign(
     try:
         if todo:
             with dask_client(workers, scheduler) as client:
-                link = getattr(client, "dashboard_link", None)
+                link = _dashboard_link(client)
                 n_workers = len(client.scheduler_info().get("workers", {}))
                 echo(f"campaign {plan.spec.campaign.name}: {len(todo)} case(s) to fly "
                      f"({counts.skipped} already done) on {n_workers} worker(s)"
@@ -345,6 +341,15 @@ def _result(fut: Any, case: Case) -> CaseResult:
         return CaseResult(case.index, case.hash, ERROR, f"{type(exc).__name__}: {exc}", None, math.nan, "")
     assert isinstance(res, CaseResult)
     return res
+
+
+def _dashboard_link(client: Any) -> str | None:
+    """The dashboard's address when one is served (it needs bokeh), else None."""
+    try:
+        import bokeh  # noqa: F401
+    except ImportError:
+        return None
+    return str(client.dashboard_link)
 
 
 def _bar(total: int) -> Any:
