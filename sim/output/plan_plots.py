@@ -83,7 +83,7 @@ def plan_top_figure(plan: Plan, terrain: TerrainMap, *, grid_n: int = 300) -> Fi
     ]
     if flat is not None:
         handles.append(flat)
-    ax.legend(handles=handles, loc="lower right", fontsize=8)
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=2, fontsize=8)  # off the map
     return fig
 
 

@@ -54,8 +54,8 @@ def trajectories_3d_figure(run: Any, *, terrain: Any = None, plan_xyz: Any = Non
         (float(np.nanmin(x[..., 2])) - pad, float(np.nanmax(x[..., 2])) + pad),
         min_ratio=0.5,
     )
-    gx = np.linspace(*x_lim, 70)
-    gz = np.linspace(*z_lim, 70)
+    gx = np.linspace(*x_lim, 100)
+    gz = np.linspace(*z_lim, 100)
     X, Z = np.meshgrid(gx, gz, indexing="ij")
     H = terrain.height_m(X, Z)
     fig = new_figure(8.5, 7.0)
@@ -126,7 +126,7 @@ def trajectories_top_figure(run: Any, *, terrain: Any = None) -> Figure:
     handles += [Line2D([], [], color="k", marker="^", ls="", label="formation command (F1, F2, ...)")]
     if flat is not None:
         handles.append(flat)
-    ax.legend(handles=handles, fontsize=7, loc="best", title="UAV", title_fontsize=7)
+    ax.legend(handles=handles, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=4)  # off the map
     return fig
 
 
