@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import itertools
 import os
-import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from sim.experiments.pool import worker_pool
 from sim.results import RunSummary
-from sim.scenario import Scenario, ScenarioError, with_overrides
+from sim.scenario import Scenario, ScenarioError, parse_override_values, with_overrides
 
 #: summary.json fields copied into sweep.csv, in this order.
 METRICS = (
@@ -47,21 +46,17 @@ class Case:
 
 
 def parse_set(spec: str) -> tuple[str, list[Any]]:
-    """``KEY=V1,V2,...`` -> (key, values); values are read as TOML scalars (numbers, true/false, strings)."""
+    """``KEY=V1,V2,...`` -> (key, values); values are TOML literals (numbers, true/false, strings, ``[0,5,0]``)."""
     if "=" not in spec:
         raise ScenarioError(f"--set {spec!r}: expected KEY=V1,V2,... e.g. controller.ppfc.p_per_s=0.5,0.6")
     key, _, vals = spec.partition("=")
     key = key.strip()
     if not key or not vals.strip():
         raise ScenarioError(f"--set {spec!r}: expected KEY=V1,V2,... e.g. planner.cost_c_m=0,400")
-    out = []
-    for raw in vals.split(","):
-        raw = raw.strip()
-        try:
-            out.append(tomllib.loads(f"v = {raw}")["v"])
-        except tomllib.TOMLDecodeError:
-            out.append(raw)  # bare word: a string such as ppfc or manoeuvre
-    return key, out
+    try:  # commas inside [..] do not split, so a vector key can vary: jsbsim.wind_ned_mps=[0,5,0],[0,10,0]
+        return key, parse_override_values(vals)
+    except ScenarioError as exc:
+        raise ScenarioError(f"--set {key}: {exc}") from None
 
 
 def parse_seeds(spec: str | None, default: int) -> list[int]:

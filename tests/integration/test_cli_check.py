@@ -156,6 +156,8 @@ def test_check_trims_a_6dof_scenario(capsys):
     ids=["unknown_aircraft", "trim_failure"],
 )
 def test_check_refuses_what_the_6dof_model_cannot_fly(tmp_path, capsys, old, new, needle):
-    assert main(["check", edited(tmp_path, S1, old, new), "--model", "jsbsim"]) == 2
+    p = Path(edited(tmp_path, S1, old, new))
+    p.write_text(p.read_text().replace('model = "point-mass"', 'model = "jsbsim"', 1))
+    assert main(["check", str(p)]) == 2
     assert needle in one_line_error(capsys)
 

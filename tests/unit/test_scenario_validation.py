@@ -258,3 +258,17 @@ def test_vector_override_and_bad_overrides(scenario1):
         with_overrides(scenario1, **{"scenario.duration_s": math.inf})
     with pytest.raises(ScenarioError, match=r"controller\.ppfc\.k2 = '1e-4': a quoted string"):
         with_overrides(scenario1, **{"controller.ppfc.k2": "1e-4"})
+
+
+def test_sweep_set_varies_a_vector_key(scenario1):
+    from sim.experiments.sweep import build_cases, parse_set
+
+    key, values = parse_set("jsbsim.wind_ned_mps=[0,5,0],[0, 10.5, 0]")
+    assert key == "jsbsim.wind_ned_mps" and values == [[0, 5, 0], [0, 10.5, 0]]
+    cases = build_cases(scenario1, [(key, values)], [0])
+    assert [dict(c.overrides)[key] for c in cases] == [[0, 5, 0], [0, 10.5, 0]]
+    assert parse_set("controller.type=ppfc,dsfc") == ("controller.type", ["ppfc", "dsfc"])
+    with pytest.raises(ScenarioError, match=r"jsbsim\.wind_ned_mps\[0\] = nan"):
+        build_cases(scenario1, [parse_set("jsbsim.wind_ned_mps=[nan,0,0]")], [0])
+    with pytest.raises(ScenarioError, match=r"--set jsbsim\.wind_ned_mps: override value '\[0,5' is not a TOML"):
+        parse_set("jsbsim.wind_ned_mps=[0,5")
