@@ -40,6 +40,8 @@ Flag = Annotated[bool, Strict()]
 Wind = Annotated[float, In(-50.0, 50.0, "m/s")]
 #: longest scenario the schema accepts [s] (one day)
 MAX_DURATION_S = 86400.0
+#: most cells the planner's finest footprint raster may have (float64: ~320 MB; auto rasters stay near 4e6)
+MAX_RASTER_CELLS = 4e7
 
 
 # the core parameter classes hold the defaults; the schema reads them from there
@@ -300,7 +302,7 @@ class PlannerSection(_Section):
     #: required when leader.path = "plan" (no silent default goal)
     goal_m: Vec3 | None = None
     cost_c_m: Annotated[float, In(0.0, 1e5, "m")] = _PLANNER.cost_c_m
-    step_m: Annotated[float, In(0.0, 1e4, "m", lo_open=True)] | None = _PLANNER.step_m
+    step_m: Annotated[float, In(1.0, 1e4, "m")] | None = _PLANNER.step_m
     dpsi_step_max_deg: Annotated[float, In(0.0, 180.0, "deg", lo_open=True, hi_open=True)] = deg_from_rad(
         _PLANNER.dpsi_step_max_rad
     )
@@ -313,12 +315,12 @@ class PlannerSection(_Section):
     y_max_m: Annotated[float, In(0.0, 20000.0, "m", lo_open=True)] = _PLANNER.y_max_m
     m_theta: Annotated[int, In(0, 5)] = _PLANNER.m_theta
     m_psi: Annotated[int, In(0, 10)] = _PLANNER.m_psi
-    max_expansions: Annotated[int, In(1, 10_000_000)] = _PLANNER.max_expansions
+    max_expansions: Annotated[int, In(1, 2_000_000)] = _PLANNER.max_expansions
     goal_radius_factor: Annotated[float, In(1.0, 10.0)] = _PLANNER.goal_radius_factor
-    footprint_raster_m: Annotated[float, In(0.0, 1000.0, "m", lo_open=True)] | None = _PLANNER.footprint_raster_m
-    closed_xyz_m: Annotated[float, In(0.0, 1000.0, "m", lo_open=True)] = _PLANNER.closed_xyz_m
-    closed_angle_deg: Annotated[float, In(0.0, 180.0, "deg", lo_open=True)] = deg_from_rad(_PLANNER.closed_angle_rad)
-    check_spacing_m: Annotated[float, In(0.0, 1000.0, "m", lo_open=True)] = _PLANNER.check_spacing_m
+    footprint_raster_m: Annotated[float, In(0.1, 1000.0, "m")] | None = _PLANNER.footprint_raster_m
+    closed_xyz_m: Annotated[float, In(0.1, 1000.0, "m")] = _PLANNER.closed_xyz_m
+    closed_angle_deg: Annotated[float, In(0.01, 180.0, "deg")] = deg_from_rad(_PLANNER.closed_angle_rad)
+    check_spacing_m: Annotated[float, In(0.1, 1000.0, "m")] = _PLANNER.check_spacing_m
     wide_formation: Name = "F1"
     narrow_formation: Name = "F2"
     psi0_from_leader: Flag = True
@@ -550,6 +552,16 @@ class Scenario(_Section):
                     "planner.goal_m is required when leader.path = 'plan' (there is no default goal); "
                     "add [planner] goal_m = [x, y, z] in metres, e.g. [2000.0, 100.0, 2000.0]"
                 )
+            raster = self.planner.footprint_raster_m
+            ter = self.terrain
+            if raster is not None:
+                cells = (ter.x_range_m[1] - ter.x_range_m[0]) * (ter.z_range_m[1] - ter.z_range_m[0]) / raster**2
+                if cells > MAX_RASTER_CELLS:
+                    raise ValueError(
+                        f"planner.footprint_raster_m = {raster:g} m: {cells:.3g} raster cells over the terrain box, "
+                        f"more than {MAX_RASTER_CELLS:.0e} (memory); use a coarser raster or omit it (auto: 2.5 m "
+                        "per 5 km of map extent)"
+                    )
             for key in ("wide_formation", "narrow_formation"):
                 val = getattr(self.planner, key)
                 if val not in tables:

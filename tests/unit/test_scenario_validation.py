@@ -272,3 +272,11 @@ def test_sweep_set_varies_a_vector_key(scenario1):
         build_cases(scenario1, [parse_set("jsbsim.wind_ned_mps=[nan,0,0]")], [0])
     with pytest.raises(ScenarioError, match=r"--set jsbsim\.wind_ned_mps: override value '\[0,5' is not a TOML"):
         parse_set("jsbsim.wind_ned_mps=[0,5")
+
+
+def test_planner_settings_that_would_exhaust_memory_or_time(mission_raw):
+    msg = refused(mission_raw, "planner", "footprint_raster_m", 0.2)
+    assert "planner.footprint_raster_m = 0.2 m: 1e+08 raster cells" in msg and "coarser raster" in msg
+    assert "[1, 10000] m" in refused(mission_raw, "planner", "step_m", 1e-3)
+    assert "[0.1, 1000] m" in refused(mission_raw, "planner", "check_spacing_m", 1e-6)
+    assert "[1, 2000000]" in refused(mission_raw, "planner", "max_expansions", 10**9)
