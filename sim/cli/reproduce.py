@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from sim.experiments.reproduce import DEFAULT_DT_S
+
 
 @click.command("reproduce")
 @click.option(
@@ -20,7 +22,7 @@ import click
     "--dt",
     "dt_s",
     type=click.FloatRange(min=0.0005, max=0.05),
-    default=0.01,
+    default=DEFAULT_DT_S,
     show_default=True,
     help="Guidance/integration step for every run [s] (the scenarios fly 0.05 s; finer is closer to the paper).",
 )

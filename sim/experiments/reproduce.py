@@ -87,6 +87,8 @@ class Tolerance:
 
 #: floating-point slack of the one-sided bounds
 _EPS = 1e-9
+#: guidance/integration step of every reproduction run [s] (the scenarios fly 0.05 s; finer is closer to the paper)
+DEFAULT_DT_S = 0.01
 
 
 def pm(a: float) -> Tolerance:
@@ -231,7 +233,7 @@ class ReproductionRuns:
     s2: Scenario
 
 
-def measure(dt_s: float | None = 0.01) -> tuple[dict[str, Measured], ReproductionRuns]:
+def measure(dt_s: float | None = DEFAULT_DT_S) -> tuple[dict[str, Measured], ReproductionRuns]:
     """Fly every experiment and measure each row of :data:`PAPER`."""
     s1 = load_scenario("paper_scenario1")
     s2 = load_scenario("paper_mission")
@@ -342,7 +344,7 @@ def fmt_s(t_s: float | None) -> str:
     return "never" if t_s is None else f"{t_s:.2f} s"
 
 
-def reproduce(dt_s: float | None = 0.01) -> tuple[list[Row], ReproductionRuns]:
+def reproduce(dt_s: float | None = DEFAULT_DT_S) -> tuple[list[Row], ReproductionRuns]:
     """Run every experiment; return the judged rows and the runs/plans (for figures)."""
     measured, runs = measure(dt_s)
     return evaluate(PAPER, measured), runs
@@ -372,7 +374,7 @@ def to_markdown(rows: list[Row]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_reproduction(out: Path, dt_s: float | None = 0.01, figures: bool = True) -> list[Row]:
+def write_reproduction(out: Path, dt_s: float | None = DEFAULT_DT_S, figures: bool = True) -> list[Row]:
     """Run everything and write reproduction.json, reproduction.md, the runs and figures into ``out``."""
     from sim.output.rundir import atomic_dir, manifest, write_json, write_run_dir
 
