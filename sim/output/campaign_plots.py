@@ -25,13 +25,17 @@ class LevelRate:
 
 
 class _Level(Protocol):
-    label: str
-    rows: tuple[int, ...]
+    @property
+    def label(self) -> str: ...
+    @property
+    def rows(self) -> tuple[int, ...]: ...
 
 
 class _Factor(Protocol):
-    factor: str
-    levels: Sequence[_Level]
+    @property
+    def factor(self) -> str: ...
+    @property
+    def levels(self) -> Sequence[_Level]: ...
 
 
 def success_rate_figure(path: Path, rates: Sequence[tuple[str, Sequence[LevelRate]]]) -> str:

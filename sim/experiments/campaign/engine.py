@@ -32,6 +32,7 @@ from sim.experiments.campaign.store import (
     read_campaign_json,
     write_campaign_json,
 )
+from sim.results import RunSummary
 
 #: outcomes a case can have besides the physical ones of sim.state.Outcome
 ERROR, TIMEOUT, WORKER_LOST = "error", "timeout", "worker_lost"
@@ -45,13 +46,13 @@ class CampaignDirError(RuntimeError):
 
 @dataclass(frozen=True, slots=True)
 class CaseResult:
-    """What one case produced; ``summary`` is its summary.json content (the JSON boundary), None on failure."""
+    """What one case produced: its run summary, or (``summary`` None) why it produced none."""
 
     index: int
     hash: str
-    outcome: str
+    outcome: str  #: the physical outcome, or error / timeout / worker_lost
     detail: str
-    summary: Mapping[str, Any] | None
+    summary: RunSummary | None
     wall_time_s: float
     worker: str
     attempts: int = 1
@@ -87,9 +88,9 @@ def run_case(base_data: Mapping[str, Any], task: CaseTask) -> CaseResult:
             from sim.output.rundir import write_run_dir
 
             write_run_dir(Path(task.run_dir), out, figures=False)
-        summary = out.summary.to_json()
-        return CaseResult(case.index, case.hash, str(summary["outcome"]), str(summary.get("outcome_detail", "")),
-                          summary, time.perf_counter() - t0, worker)
+        summary = out.summary
+        return CaseResult(case.index, case.hash, summary.outcome.value, summary.outcome_detail, summary,
+                          time.perf_counter() - t0, worker)
     except WallTimeout as exc:
         return CaseResult(case.index, case.hash, TIMEOUT, str(exc), None, time.perf_counter() - t0, worker)
     except Exception as exc:  # noqa: BLE001 - one failing case must not lose the others
@@ -142,14 +143,15 @@ def case_rows(plan: CampaignPlan, res: CaseResult) -> tuple[dict[str, Any], list
         dist = plan.spec.random.get(key)
         if isinstance(dist, Wind) and isinstance(value, list):
             row[f"{key}.speed_mps"], row[f"{key}.from_deg"] = Wind.describe(value)
-    if res.summary is not None:
-        row.update(summary_row(res.summary))
+    summary = res.summary.to_json() if res.summary is not None else None
+    if summary is not None:
+        row.update(summary_row(summary))
     row["outcome"], row["outcome_detail"] = res.outcome, res.detail
     # a case that did not fly to the end of its run cannot have met its requirements
-    row["requirements_met"] = bool(row.get("requirements_met")) if res.summary is not None else False
+    row["requirements_met"] = res.summary.requirements_met if res.summary is not None else False
     row["wall_time_s"], row["worker"], row["attempts"] = res.wall_time_s, res.worker, res.attempts
     followers = []
-    for f in (res.summary or {}).get("followers", []) or []:
+    for f in (summary or {}).get("followers", []) or []:
         fr = {"index": case.index, "hash": case.hash, "follower": int(f.get("id", 0))}
         fr.update({k: v for k, v in f.items() if k != "id" and (_scalar(v) or isinstance(v, list))})
         followers.append(fr)
@@ -263,69 +265,86 @@ def run_campaign(
     Rows are flushed to a new part file every ``flush_cases`` cases or ``flush_s`` seconds. ``case_fn`` is what
     a worker runs per case (tests inject faults through it; it must be importable on the workers).
     """
-    from distributed import as_completed
-
     done_hashes = prepare_out_dir(out_dir, plan, resume=resume)
     todo = [c for c in plan.cases if c.hash not in done_hashes]
     counts = CampaignCounts(total=len(plan.cases), skipped=len(plan.cases) - len(todo))
     factors = list(plan.grid_keys) + list(plan.random_keys)
     t0 = time.time()
-    meta = {"campaign": plan.spec.model_dump(mode="json")["campaign"], "source": plan.source,
-            "base_scenario": plan.base_spec, "model": plan.model, "n_cases": len(plan.cases),
-            "grid": plan.spec.model_dump(mode="json")["grid"], "random": plan.spec.model_dump(mode="json")["random"],
+    dumped = plan.spec.model_dump(mode="json")
+    meta = {"campaign": dumped["campaign"], "source": plan.source, "base_scenario": plan.base_spec,
+            "model": plan.model, "n_cases": len(plan.cases), "grid": dumped["grid"], "random": dumped["random"],
             "factors": factors, "status": "running", "versions": dict(versions or {})}
     write_campaign_json(out_dir, meta)
     cases_w, foll_w = PartWriter(out_dir / CASES_DIR, factors), PartWriter(out_dir / FOLLOWERS_DIR, factors)
-    bar = _bar(len(todo)) if progress else None
     runs_root = out_dir / "runs" if keep_runs else None
+    timeout = plan.spec.campaign.case_timeout_s
+    tasks = [CaseTask(c, plan.model, timeout, None if runs_root is None else str(runs_root / f"case-{c.index:05d}"))
+             for c in todo]
+    bar = _bar(len(todo)) if progress else None
+    flushed = {"t": time.monotonic(), "n": 0}
+
+    def on_result(res: CaseResult) -> None:
+        row, frows = case_rows(plan, res)
+        cases_w.add([row])
+        foll_w.add(frows)
+        counts.add(row)
+        flushed["n"] += 1
+        if bar is not None:
+            bar.set_postfix_str(f"failed {counts.failed}, met {counts.met}", refresh=False)
+            bar.update()
+        if flushed["n"] >= flush_cases or time.monotonic() - flushed["t"] > flush_s:
+            cases_w.flush()
+            foll_w.flush()
+            flushed.update(t=time.monotonic(), n=0)
+
+    def started(n_workers: int, link: str | None) -> None:
+        where = f"; dashboard {link}" if link else ""
+        echo(f"campaign {plan.spec.campaign.name}: {len(todo)} case(s) to fly ({counts.skipped} already done) "
+             f"on {n_workers} worker(s){where}")
+
     try:
-        if todo:
-            with dask_client(workers, scheduler) as client:
-                link = _dashboard_link(client)
-                n_workers = len(client.scheduler_info().get("workers", {}))
-                echo(f"campaign {plan.spec.campaign.name}: {len(todo)} case(s) to fly "
-                     f"({counts.skipped} already done) on {n_workers} worker(s)"
-                     + (f"; dashboard {link}" if link and "None" not in str(link) else ""))
-                # the base scenario travels with each task (a few kB): scattered data dies with its worker
-                base = plan.base.model_dump(mode="python")
-                timeout = plan.spec.campaign.case_timeout_s
-                futures = {}
-                for c in todo:
-                    run_dir = str(runs_root / f"case-{c.index:05d}") if runs_root is not None else None
-                    fut = client.submit(case_fn, base, CaseTask(c, plan.model, timeout, run_dir),
-                                        key=f"case-{c.index}-{c.hash[:16]}", pure=False)
-                    futures[fut] = c
-                last_flush, pending = time.monotonic(), 0
-                for fut in as_completed(futures):
-                    c = futures[fut]
-                    res = _result(fut, c)
-                    row, frows = case_rows(plan, res)
-                    cases_w.add([row])
-                    foll_w.add(frows)
-                    counts.add(row)
-                    pending += 1
-                    if bar is not None:
-                        bar.set_postfix_str(f"failed {counts.failed}, met {counts.met}", refresh=False)
-                        bar.update()
-                    if pending >= flush_cases or time.monotonic() - last_flush > flush_s:
-                        cases_w.flush()
-                        foll_w.flush()
-                        last_flush, pending = time.monotonic(), 0
-                    fut.release()
-        cases_w.flush()
-        foll_w.flush()
-        n_rows = merge(out_dir / CASES_DIR, factors)
-        merge(out_dir / FOLLOWERS_DIR, factors)
+        if tasks:
+            fly_cases(plan.base.model_dump(mode="python"), tasks, on_result, workers=workers, scheduler=scheduler,
+                      case_fn=case_fn, started=started)
     finally:
         if bar is not None:
             bar.close()
         cases_w.flush()
         foll_w.flush()
+    n_rows = merge(out_dir / CASES_DIR, factors)
+    merge(out_dir / FOLLOWERS_DIR, factors)
     meta.update(status="complete", wall_time_s=round(time.time() - t0, 3), n_rows=n_rows,
                 counts={"flown": counts.done, "skipped": counts.skipped, "failed": counts.failed,
                         "requirements_met_in_this_session": counts.met, "by_outcome": counts.by_outcome})
     write_campaign_json(out_dir, meta)
     return counts
+
+
+def fly_cases(
+    base_data: Mapping[str, Any],
+    tasks: Sequence[CaseTask],
+    on_result: Callable[[CaseResult], None],
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    case_fn: Callable[[Mapping[str, Any], CaseTask], CaseResult] = run_case,
+    started: Callable[[int, str | None], None] | None = None,
+) -> None:
+    """Fly ``tasks`` as Dask tasks and hand each result to ``on_result`` as it finishes (any order).
+
+    The engine of ``formflight campaign`` and ``formflight sweep``. The base scenario travels with each task (a
+    few kB): data scattered to the cluster would die with its worker.
+    """
+    from distributed import as_completed
+
+    with dask_client(workers, scheduler) as client:
+        if started is not None:
+            started(len(client.scheduler_info().get("workers", {})), _dashboard_link(client))
+        futures = {client.submit(case_fn, base_data, t, key=f"case-{t.case.index}-{t.case.hash[:16]}", pure=False): t
+                   for t in tasks}
+        for fut in as_completed(futures):
+            on_result(_result(fut, futures[fut].case))
+            fut.release()
 
 
 def _result(fut: Any, case: Case) -> CaseResult:

@@ -129,10 +129,10 @@ def _toml(v: Any) -> str:
     return json.dumps(v)
 
 
-def worst_cases(rows: Sequence[Mapping[str, Any]], n: int = WORST_N) -> list[Mapping[str, Any]]:
+def worst_cases(rows: Sequence[dict[str, Any]], n: int = WORST_N) -> list[dict[str, Any]]:
     """Failed cases first, then the largest envelope violation, then the smallest separation."""
 
-    def key(r: Mapping[str, Any]) -> tuple[Any, ...]:
+    def key(r: dict[str, Any]) -> tuple[Any, ...]:
         viol = r.get("max_bound_violation_m")
         sep = r.get("min_separation_m")
         return (bool(r.get("requirements_met")), -(viol if isinstance(viol, int | float) else math.inf),

@@ -343,7 +343,10 @@ def _expand(spec: CampaignFile, base: Scenario, model: str, source: str) -> list
             ov += [(k, d.draw(rng)) for k, d in spec.random.items()]
             over = dict(ov)
             if "scenario.seed" in over:
-                seed = int(over.pop("scenario.seed"))  # type: ignore[call-overload]
+                given = over.pop("scenario.seed")
+                if not isinstance(given, int) or isinstance(given, bool):
+                    raise CampaignError(f"{source}: scenario.seed: give whole numbers, got {given!r}")
+                seed = given
                 ov = [(k, v) for k, v in ov if k != "scenario.seed"]
             try:
                 scn = with_overrides(base, **over, **{"scenario.seed": seed, "scenario.model": model})
