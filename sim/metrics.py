@@ -49,7 +49,7 @@ def overshoot_m(res: SimResult, tol_m: float) -> FloatArray:
     no overshoot by this definition (its excursions show in the envelope violation instead).
     """
     t = res.t_s
-    starts = [ev["t_s"] for ev in res.events] + [float("inf")]
+    starts = [ev.t_s for ev in res.events] + [float("inf")]
     out = np.zeros(res.err_m.shape[1:])
     for a, b in zip(starts[:-1], starts[1:], strict=True):
         seg = (t >= a - 1e-9) & (t < b - 1e-9)
@@ -162,15 +162,15 @@ def summarize(
     formed = formed_mask(res.err_m, tol)
     all_formed = formed.all(axis=1) if nf else np.ones(t.shape, dtype=bool)
     events: list[FormationEvent] = []
-    starts = [ev["t_s"] for ev in res.events]
+    starts = [ev.t_s for ev in res.events]
     ends = starts[1:] + [float("inf")]
     for ev, a, b in zip(res.events, starts, ends, strict=True):
         t_f = first_true_time(t, all_formed, a, b)
-        dl = ev.get("deadline_s")
+        dl = ev.deadline_s
         events.append(
             FormationEvent(
                 t_command_s=a,
-                formation=ev["formation"],
+                formation=ev.formation,
                 formed_at_s=t_f,
                 forming_time_s=None if t_f is None else t_f - a,
                 deadline_s=dl,

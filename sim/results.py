@@ -24,6 +24,19 @@ NPZ_NAME = "timeseries.npz"
 SCENARIO_JSON = "scenario.resolved.json"
 
 
+@dataclass(frozen=True, slots=True)
+class CommandEvent:
+    """A formation command as the run issued it: the step time it took effect [s], the formation, its deadline."""
+
+    t_s: float
+    formation: str
+    deadline_s: float | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """The events_json entry of timeseries.npz."""
+        return {"t_s": self.t_s, "formation": self.formation, "deadline_s": self.deadline_s}
+
+
 @dataclass(slots=True)
 class SimResult:
     """Full-rate arrays of one run (T guidance steps, n UAVs, nf = n - 1 followers; row 0 is the leader).
@@ -52,7 +65,7 @@ class SimResult:
     bound_up_m: FloatArray
     formation_index: np.ndarray
     formation_names: tuple[str, ...]
-    events: list[dict[str, Any]] = field(default_factory=list)
+    events: tuple[CommandEvent, ...] = ()
     extra: dict[str, FloatArray] = field(default_factory=dict)
 
     @property
@@ -75,7 +88,7 @@ class SimResult:
             "bound_up_m": self.bound_up_m,
             "formation_index": self.formation_index,
             "formation_names": np.array(self.formation_names),
-            "events_json": np.array(json.dumps(self.events)),
+            "events_json": np.array(json.dumps([ev.to_json() for ev in self.events])),
         }
         for k, v in self.extra.items():
             arrays[f"extra__{k}"] = v
@@ -102,7 +115,7 @@ def load_result(run_dir: Path | str) -> SimResult:
             bound_up_m=z["bound_up_m"],
             formation_index=z["formation_index"],
             formation_names=tuple(str(s) for s in z["formation_names"]),
-            events=json.loads(str(z["events_json"])),
+            events=tuple(CommandEvent(**ev) for ev in json.loads(str(z["events_json"]))),
             extra=extra,
         )
 

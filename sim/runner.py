@@ -25,12 +25,12 @@ from guidance.performance import Funnel
 from guidance.ppfc import DsfcController, FormationController, PpfcController
 from guidance.relative import LeaderInfo, relative_state
 from guidance.saturation import saturate, saturate_one
-from sim.checks import WallTimeout, collision, exact_outcome, health, terrain_strike
+from sim.checks import collision, exact_outcome, health, terrain_strike
 from sim.metrics import summarize
 from sim.mission import Mission, build_mission
 from sim.models.base import SetpointSink, VehicleModel
 from sim.models.point_mass import PointMassModel
-from sim.results import PlanSummary, Requirements, RunSummary, SimResult
+from sim.results import CommandEvent, PlanSummary, Requirements, RunSummary, SimResult
 from sim.scenario import Scenario, ScenarioError, with_overrides
 from sim.state import PSI, THETA, FloatArray, Outcome, SetpointFrame, V, VehicleFault
 
@@ -123,14 +123,11 @@ def run_scenario(
     sinks: Sequence[SetpointSink] = (),
     progress: bool = False,
     mission: Mission | None = None,
-    wall_timeout_s: float | None = None,
 ) -> RunOutput:
     """Fly a scenario and return its arrays and summary.
 
     ``controller``, ``model`` and ``seed`` override the file's values (re-validated). Physical failures end the
-    run early with an :class:`~sim.state.Outcome`; they are not raised. A run still flying after
-    ``wall_timeout_s`` seconds of wall time raises :class:`sim.checks.WallTimeout` (checked once per simulated
-    second, so it costs nothing).
+    run early with an :class:`~sim.state.Outcome`; they are not raised.
     """
     scn = with_overrides(
         scn, **{"controller.type": controller, "scenario.model": model, "scenario.seed": seed}
@@ -139,7 +136,7 @@ def run_scenario(
     mission = mission or build_mission(scn)
     vehicle = build_model(scn)
     try:
-        return _fly(scn, mission, vehicle, rng, sinks, progress, wall_timeout_s)
+        return _fly(scn, mission, vehicle, rng, sinks, progress)
     finally:
         vehicle.close()
         for s in sinks:
@@ -153,7 +150,6 @@ def _fly(
     rng: np.random.Generator,
     sinks: Sequence[SetpointSink],
     progress: bool,
-    wall_timeout_s: float | None = None,
 ) -> RunOutput:
     g = scn.g_mps2
     dt = scn.scenario.dt_s
@@ -191,7 +187,7 @@ def _fly(
     ref_funnel: Funnel | None = None
     funnels: list[tuple[int, Funnel]] = []  # (first step, envelope prescribed at that command)
     tels: list[Any] = []
-    events: list[dict[str, Any]] = []
+    events: list[CommandEvent] = []
     outcome, detail, fault_uav = Outcome.COMPLETED, "", None
     # early-stop checks only; the exact terrain/collision pass runs on every step after the loop
     check_every = max(1, int(round(1.0 / dt)))
@@ -226,7 +222,7 @@ def _fly(
             ctrl.command_formation(t, slots, rel)
             ref_funnel = Funnel.start(rel.x1_m - slots, t, funnel_params)
             funnels.append((k, ref_funnel))
-            events.append({"t_s": round(t, 9), "formation": cmd.formation, "deadline_s": cmd.deadline_s})
+            events.append(CommandEvent(round(t, 9), cmd.formation, cmd.deadline_s))
             next_cmd += 1
         if next_cmd == 0:
             raise ScenarioError("schedule: no formation command at t = 0; add [[schedule]] t_s = 0.0")
@@ -255,8 +251,6 @@ def _fly(
             bar.update(min(50, n_steps - k))
 
         if k % check_every == 0:
-            if wall_timeout_s is not None and time.perf_counter() - wall0 > wall_timeout_s:
-                raise WallTimeout(f"still flying at t = {k * dt:.1f} s after the {wall_timeout_s:g} s wall-time limit")
             bad = health(x, out.e1_m if out.e1_m.size else e_zero, v0)
             if bad:
                 outcome, detail, fault_uav = Outcome.DIVERGED, bad, None
@@ -304,7 +298,7 @@ def _fly(
         bound_up_m=rec_up[ks],
         formation_index=rec_f[ks],
         formation_names=names,
-        events=events,
+        events=tuple(events),
         extra={key: val[:k_end] for key, val in extra.items()},
     )
     summary = summarize(

@@ -74,7 +74,7 @@ def acmi_text(res: SimResult, scn: dict[str, Any], *, rate_hz: float = 10.0, sta
     ]
     dt = float(res.t_s[1] - res.t_s[0]) if len(res.t_s) > 1 else 1.0
     every = max(1, int(round(1.0 / (rate_hz * dt))))
-    events = {int(round(ev["t_s"] / dt)): ev["formation"] for ev in res.events}
+    events = {int(round(ev.t_s / dt)): ev.formation for ev in res.events}
     n = res.n_uav
     for k in range(0, len(res.t_s), every):
         lines.append(f"#{res.t_s[k]:.2f}")

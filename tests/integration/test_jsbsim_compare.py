@@ -46,10 +46,10 @@ def test_compare_exit_code_follows_the_verdict_of_both_runs(tmp_path: Path, caps
     out = tmp_path / "cmp"
     code = main(["compare", "paper_scenario1", "--controller", "dsfc", "--duration", "12", "--out", str(out),
                  "--no-figures"])
+    assert code == 3
     rep = json.loads((out / "comparison.json").read_text())
     pm = rep["models"]["point-mass"]
     assert pm["outcome"] == "completed" and pm["requirements"]["safety_distance_kept"] is False
-    assert code == 3
     assert "point-mass: completed, requirements NOT met (min separation" in capsys.readouterr().out
     md = (out / "comparison.md").read_text()
     assert "| requirements met | **no** |" in md and "point-mass run, requirements not met: min separation" in md

@@ -110,7 +110,7 @@ def subsample(result: SimResult, case: GoldenCase) -> dict[str, np.ndarray]:
         src = result.extra[name[len("extra__"):]] if name.startswith("extra__") else getattr(result, name)
         arrays[name] = np.asarray(src, dtype=np.float64)[k]
     arrays["events_json"] = np.array(json.dumps(
-        [{"t_s": e["t_s"], "formation": e["formation"]} for e in result.events]))
+        [{"t_s": e.t_s, "formation": e.formation} for e in result.events]))
     return arrays
 
 
