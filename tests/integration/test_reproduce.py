@@ -113,3 +113,30 @@ def test_reproduce_writes_table_and_matches_the_paper(tmp_path: Path, dt: str) -
     assert "| 1a |" in md and "within tolerance" in md
     assert (out / "scenario1-ppfc" / "summary.json").exists()
     assert (out / "mission-ppfc" / "plan.json").exists()
+
+
+def test_reproduction_md_escapes_pipes_in_cells() -> None:
+    """Row 1b's item holds '|e0|': unescaped, it would split the markdown row into extra columns."""
+    from sim.experiments.reproduce import PAPER, Row, to_markdown
+
+    assert any("|" in e.item for e in PAPER)
+    md = to_markdown([Row("1b", "bound with delta |e0|", 0.57, 0.46, "1/s", "+-0.005", False, "a | b")])
+    line = next(ln for ln in md.splitlines() if ln.startswith("| 1b "))
+    assert len(re.findall(r"(?<!\\)\|", line)) == 9  # 8 cells
+    assert "delta \\|e0\\|" in line and "a \\| b" in line
+
+
+def test_tolerances_judge_and_print_themselves() -> None:
+    from sim.experiments.reproduce import EXACT, Tolerance, pct, pm
+
+    assert pm(0.5).within(7.1, 6.65) is True and pm(0.5).within(7.2, 6.65) is False and pm(0.5).text == "+-0.5"
+    assert pct(0.1).within(3046.0, 3346.0) is True and pct(0.1).within(3000.0, 3346.0) is False
+    assert pct(0.1).text == "+-10 %"
+    assert Tolerance("at_most", 1.0).within(1.0 + 1e-12, "yes") is True
+    assert Tolerance("at_most", 1.0).within(1.01, "yes") is False
+    assert Tolerance("above", 10.0, none_passes=True).within(None, "> 10 s") is True
+    assert Tolerance("above", 10.0).within(None, "> 10 s") is False
+    assert Tolerance("between", 0.80, 0.92).text == "0.80-0.92"
+    assert EXACT.within("all F1", "all F1") is True and EXACT.within("2 F2 legs", "all F1") is False
+    assert Tolerance("is", target="late").within("in time", "never steady") is False
+    assert Tolerance("none").within(3.0, "n/a") is None
