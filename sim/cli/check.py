@@ -137,25 +137,27 @@ def describe(scn: Scenario) -> list[str]:
     if c.type == "ppfc":
         pp = c.ppfc
         lines.append(
-            f"controller PPFC k1={pp.k1:g} k2={pp.k2:g} k3={pp.k3_per_s:g} 1/s tau2={pp.tau2_s:g} s "
-            f"varpi0={pp.varpi0_factor:g}|e0| varpi_inf={pp.varpi_inf_m:g} m p={pp.p_per_s:g} 1/s "
+            f"controller PPFC k1={pp.k1:g} k2={pp.k2:g} k3_per_s={pp.k3_per_s:g} tau2_s={pp.tau2_s:g} "
+            f"varpi0_factor={pp.varpi0_factor:g} varpi_inf_m={pp.varpi_inf_m:g} p_per_s={pp.p_per_s:g} "
             f"l_up/l_down={pp.l_up:g}/{pp.l_down:g} cross_term={pp.cross_term} funnel_reset={pp.funnel_reset}"
         )
         if scn.schedule:
             p_min = scn.p_min_per_s()
             t_env = _envelope_time(scn)
             lines.append(
-                f"          p >= {p_min:.4f} 1/s for Ts={pp.ts_s:g} s ({pp.p_bound} bound, worst |e0| "
+                f"          p >= {p_min:.4f} 1/s for ts_s={pp.ts_s:g} ({pp.p_bound} bound, worst |e0| "
                 f"{scn.worst_initial_error_m():g} m); envelope below {scn.formations.formed_tolerance_m:g} m "
                 f"after {fmt_value(t_env, 's')}"
             )
     else:
         dp = c.dsfc.params()
         lines.append(
-            f"controller DSFC ({c.dsfc.preset}) k1={dp.k1_per_s:g} 1/s k3={dp.k3_per_s:g} 1/s tau2={dp.tau2_s:g} s"
+            f"controller DSFC ({c.dsfc.preset}) k1_per_s={dp.k1_per_s:g} k3_per_s={dp.k3_per_s:g} tau2_s={dp.tau2_s:g}"
         )
     lim = scn.limits
-    lines.append(f"limits    n_x={lim.nx_max:g} n_y={lim.ny_max:g} n_z={lim.nz_max:g} ({lim.saturation})")
+    lines.append(
+        f"limits    nx_max={lim.nx_max:g} ny_max={lim.ny_max:g} nz_max={lim.nz_max:g} saturation={lim.saturation}"
+    )
     lines.append(f"terrain   {scn.terrain.map}")
     return lines
 
