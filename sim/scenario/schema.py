@@ -522,6 +522,11 @@ class Scenario(_Section):
         if len(set(sizes.values())) > 1:
             raise ValueError(f"formations: every table needs the same number of followers, got {sizes}")
         r_safe = self.formations.safety_distance_m
+        if self.formations.collision_distance_m >= r_safe:
+            raise ValueError(
+                f"formations.collision_distance_m = {self.formations.collision_distance_m:g} m must be below "
+                f"safety_distance_m = {r_safe:g} m (a collision is closer than the safety distance); lower it"
+            )
         for key in tables:
             d, i, j = Formation(key, tables[key].offsets_m).closest_pair()
             if d < r_safe:
@@ -552,6 +557,16 @@ class Scenario(_Section):
                     "planner.goal_m is required when leader.path = 'plan' (there is no default goal); "
                     "add [planner] goal_m = [x, y, z] in metres, e.g. [2000.0, 100.0, 2000.0]"
                 )
+            th, th_max = self.leader.theta_deg, self.planner.theta_max_deg
+            if abs(th) > th_max:
+                raise ValueError(
+                    f"leader.theta_deg = {th:g} is beyond planner.theta_max_deg = {th_max:g} deg: a planned path "
+                    "starts within the climb limit; use |theta_deg| <= theta_max_deg"
+                )
+            try:  # the planner's own record refuses what it cannot plan from (e.g. a goal at the start)
+                self.planner_config()
+            except ValueError as exc:
+                raise ValueError(f"planner: {exc}; check [leader] and [planner]") from None
             raster = self.planner.footprint_raster_m
             ter = self.terrain
             if raster is not None:

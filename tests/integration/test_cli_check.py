@@ -161,3 +161,24 @@ def test_check_refuses_what_the_6dof_model_cannot_fly(tmp_path, capsys, old, new
     assert main(["check", str(p)]) == 2
     assert needle in one_line_error(capsys)
 
+
+
+def test_check_refuses_a_start_under_the_terrain(tmp_path, capsys):
+    p = edited(tmp_path, S1, "position_m = [0.0, 100.0, 0.0]", "position_m = [0.0, -50.0, 0.0]")
+    assert main(["check", p]) == 2
+    assert "the start is under the terrain: UAV 6 starts 79.0 m below the surface at x=-90 m" in one_line_error(capsys)
+
+
+def test_check_refuses_a_start_in_a_collision(tmp_path, capsys):
+    offsets = "[[-30.0, 0.0, -30.0], [-30.0, 0.0, -29.0], [-60.0, 0.0, 45.0], [-60.0, 20.0, 0.0], " \
+              "[-60.0, 0.0, -45.0], [-90.0, -20.0, 0.0]]"
+    p = edited(tmp_path, S1, 'initial = "F1"', f"initial_offsets_m = {offsets}")
+    Path(p).write_text(Path(p).read_text().replace('type = "ppfc"', 'type = "dsfc"'))  # no p bound for 30 m errors
+    assert main(["check", p]) == 2
+    assert "the start is a collision: UAVs 1 and 2 start within 1.00 m" in one_line_error(capsys)
+
+
+def test_check_reports_planner_settings_it_cannot_plan_with(tmp_path, capsys):
+    p = edited(tmp_path, MISSION, "y_max_m = 400.0", "y_max_m = 400.0\nclosed_angle_deg = 0.01")
+    assert main(["check", p]) == 2
+    assert "planner: closed_xyz_m=20 / closed_angle_rad=0.000174533 are too fine" in one_line_error(capsys)

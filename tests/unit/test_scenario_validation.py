@@ -280,3 +280,13 @@ def test_planner_settings_that_would_exhaust_memory_or_time(mission_raw):
     assert "[1, 10000] m" in refused(mission_raw, "planner", "step_m", 1e-3)
     assert "[0.1, 1000] m" in refused(mission_raw, "planner", "check_spacing_m", 1e-6)
     assert "[1, 2000000]" in refused(mission_raw, "planner", "max_expansions", 10**9)
+
+
+def test_cross_field_nonsense(raw, mission_raw):
+    assert "collision_distance_m = 10 m must be below safety_distance_m = 10 m" in refused(
+        raw, "formations", "collision_distance_m", 10.0
+    )
+    assert "leader.theta_deg = 30 is beyond planner.theta_max_deg = 15 deg" in refused(
+        mission_raw, "leader", "theta_deg", 30.0
+    )
+    assert "within 1 m of start_m" in refused(mission_raw, "planner", "goal_m", [0.0, 100.0, 0.5])
