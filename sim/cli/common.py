@@ -19,12 +19,6 @@ EXIT_REQUIREMENTS_NOT_MET = 3
 ERROR_PREFIX = "formflight: error: "
 
 
-class BadInput(click.ClickException):
-    """A user error: printed as one line, exit 2."""
-
-    exit_code = EXIT_BAD_INPUT
-
-
 def fail(msg: str, code: int = EXIT_BAD_INPUT) -> NoReturn:
     """Print ``formflight: error: msg`` and exit with ``code``."""
     click.echo(f"{ERROR_PREFIX}{msg}", err=True)

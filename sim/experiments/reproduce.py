@@ -398,8 +398,3 @@ def write_reproduction(out: Path, dt_s: float | None = DEFAULT_DT_S, figures: bo
 
     atomic_dir(out, fill)
     return rows
-
-
-def scenario_names() -> tuple[Scenario, Scenario]:
-    """The two built-in scenarios the reproduction uses."""
-    return load_scenario("paper_scenario1"), load_scenario("paper_mission")
