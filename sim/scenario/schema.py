@@ -511,6 +511,23 @@ class Scenario(_Section):
         return min_decay_rate_per_s(varpi0, pp.varpi_inf_m, pp.ts_s, pp.delta, e0, pp.p_bound)
 
     # ---- cross-field checks ------------------------------------------------------------------------------
+    def _check_globe(self) -> None:
+        """The scenario's area must not reach a pole or the antimeridian: the geodetic mapping does not wrap."""
+        pts = [self.leader.position_m, *((x, 0.0, z) for x in self.terrain.x_range_m for z in self.terrain.z_range_m)]
+        if self.leader.path == "plan" and self.planner.goal_m is not None:
+            pts.append(self.planner.goal_m)
+        reach_m = max(max(abs(p[0]), abs(p[2])) for p in pts) + 2000.0  # + the largest formation offset
+        o = self.origin
+        dlat = math.degrees(reach_m / 6_371_000.0)
+        dlon = dlat / max(math.cos(math.radians(abs(o.lat_deg) + dlat)), 1e-9) if abs(o.lat_deg) + dlat < 90 else 360
+        if abs(o.lat_deg) + dlat >= 90.0 or abs(o.lon_deg) + dlon >= 180.0:
+            where = "a pole" if abs(o.lat_deg) + dlat >= 90 else "the antimeridian"
+            raise ValueError(
+                f"origin (lat_deg = {o.lat_deg:g}, lon_deg = {o.lon_deg:g}): the scenario's area "
+                f"({reach_m / 1000:.0f} km around the origin) reaches {where}, where the geodetic mapping would wrap; "
+                "move the origin"
+            )
+
     @model_validator(mode="after")
     def _check(self) -> Scenario:
         tables = self.formations.tables()
@@ -603,6 +620,14 @@ class Scenario(_Section):
                     f"scenario.dt_s = {dt:g} s must be a whole number of JSBSim steps (jsbsim.physics_hz = "
                     f"{self.jsbsim.physics_hz:g} Hz); use e.g. dt_s = {max(1, round(sub)) / self.jsbsim.physics_hz:g}"
                 )
+            jsb = self.jsbsim
+            every = jsb.physics_hz / jsb.autopilot_hz
+            if every < 1 - 1e-9 or abs(every - round(every)) > 1e-6 * every:
+                raise ValueError(
+                    f"jsbsim.autopilot_hz = {jsb.autopilot_hz:g} Hz must divide jsbsim.physics_hz = "
+                    f"{jsb.physics_hz:g} Hz (whole physics steps per autopilot step); e.g. 30, 40 or 60 with 120"
+                )
+        self._check_globe()
         ratio = self.output.sample_dt_s / dt
         if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
             raise ValueError(

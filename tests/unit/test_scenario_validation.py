@@ -290,3 +290,18 @@ def test_cross_field_nonsense(raw, mission_raw):
         mission_raw, "leader", "theta_deg", 30.0
     )
     assert "within 1 m of start_m" in refused(mission_raw, "planner", "goal_m", [0.0, 100.0, 0.5])
+
+
+def test_origin_whose_area_reaches_the_antimeridian_or_a_pole(raw):
+    assert "reaches the antimeridian" in refused(raw, "origin", "lon_deg", 180.0)
+    assert "reaches the antimeridian" in refused(raw, "origin", "lon_deg", -179.99)
+    raw["leader"]["position_m"] = [0.0, 100.0, 90_000.0]  # 90 km east: reaches 180 deg from 179 deg at 47 N
+    assert "reaches the antimeridian" in refused(raw, "origin", "lon_deg", 179.0)
+    raw["leader"]["position_m"] = [0.0, 100.0, 0.0]
+    assert parse_scenario({**raw, "origin": {"lat_deg": 47.0, "lon_deg": 179.9}}).origin.lon_deg == 179.9
+
+
+def test_autopilot_rate_must_divide_the_physics_rate(raw):
+    raw["scenario"]["model"] = "jsbsim"
+    msg = refused(raw, "jsbsim", "autopilot_hz", 50.0)
+    assert "jsbsim.autopilot_hz = 50 Hz must divide jsbsim.physics_hz = 120 Hz" in msg
