@@ -186,7 +186,8 @@ def remove_stale_partials(out_dir: Path) -> list[Path]:
     """Remove hidden ``.<name>.partial-*`` / ``.<name>.old-*`` siblings of ``out_dir`` left by dead formflights.
 
     Only directories recognisable as formflight's are touched: the name pattern, a formflight marker inside, and
-    an owning process that no longer exists. Returns what was removed.
+    an owning process that no longer exists; or the name pattern and nothing inside (a SIGKILL between
+    ``mkdtemp`` and the marker). Returns what was removed.
     """
     out_dir = Path(out_dir)
     parent = out_dir.parent
@@ -198,7 +199,12 @@ def remove_stale_partials(out_dir: Path) -> list[Path]:
             if p.is_symlink() or not p.is_dir():
                 continue
             m = read_marker(p)
-            if m is None or _owner_alive(m.pid, m.start):
+            if m is None:  # killed between mkdtemp and its marker: removable only while empty
+                with contextlib.suppress(OSError):
+                    p.rmdir()
+                    removed.append(p)
+                continue
+            if _owner_alive(m.pid, m.start):
                 continue
             shutil.rmtree(p, ignore_errors=True)
             removed.append(p)
@@ -355,11 +361,17 @@ def atomic_dir(out_dir: Path, fill: Callable[[Path], object]) -> Path:
     raise_if_interrupted()
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_partials(out_dir)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}{_PARTIAL}", dir=out_dir.parent))
+    with _deferred_signals():  # the partial exists only with its owner's marker (SIGKILL aside: see below)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}{_PARTIAL}", dir=out_dir.parent))
+        try:
+            _write_marker(tmp, _in_progress(frozenset()))
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
     top = _STATE.depth == 0
     _STATE.depth += 1
     try:
-        _write_marker(tmp, _in_progress(frozenset()))
+        raise_if_interrupted()
         fill(tmp)
         new = _files_under(tmp)
         apply_umask(tmp)

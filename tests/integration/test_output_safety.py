@@ -167,8 +167,10 @@ def test_stale_partials_of_dead_runs_are_removed_others_kept(tmp_path: Path):
     other = tmp_path / ".S.partial-dead"  # another target's
     stale.rename(other)
     stale = fake_partial("dead", dead.pid)
+    empty = tmp_path / ".R.partial-empty"  # SIGKILL between mkdtemp and the marker
+    empty.mkdir()
     atomic_dir(out, lambda d: (d / "a.txt").write_text("1"))
-    assert not stale.exists()
+    assert not stale.exists() and not empty.exists()
     assert live.exists() and unmarked.exists() and other.exists()
 
 

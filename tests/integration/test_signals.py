@@ -44,18 +44,35 @@ def partials(out: Path) -> list[Path]:
     return sorted(out.parent.glob(f".{out.name}.partial-*"))
 
 
-def children(pid: int) -> list[int]:
-    """PIDs whose parent is ``pid`` (Linux /proc)."""
-    out = []
+def _stat(pid: int) -> list[str]:
+    """Fields of /proc/PID/stat after the command name (state is [0], ppid [1], utime [11], stime [12])."""
+    return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+
+
+def descendants(pid: int) -> list[int]:
+    """Every live process below ``pid`` (a pool's workers, or Dask's nannies and their workers)."""
+    parent_of: dict[int, int] = {}
     for d in Path("/proc").iterdir():
         if d.name.isdigit():
             try:
-                stat = (d / "stat").read_text()
-            except OSError:
+                parent_of[int(d.name)] = int(_stat(int(d.name))[1])
+            except (OSError, IndexError, ValueError):
                 continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                out.append(int(d.name))
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        kids = [c for c, pp in parent_of.items() if pp == p]
+        out += kids
+        todo += kids
     return out
+
+
+def cpu_s(pid: int) -> float:
+    try:
+        f = _stat(pid)
+    except (OSError, IndexError):
+        return 0.0
+    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def alive(pid: int) -> bool:
@@ -114,16 +131,16 @@ def _sweep(out: Path) -> subprocess.Popen[str]:
 
 
 def _workers_of(proc: subprocess.Popen[str]) -> list[int]:
+    """The sweep's processes, once two of them are flying cases (past start-up: > 3 s of CPU each)."""
     found: list[int] = []
 
-    def two() -> bool:
-        found[:] = children(proc.pid)
-        return len(found) >= 2 or proc.poll() is not None
+    def flying() -> bool:
+        found[:] = descendants(proc.pid)
+        return sum(cpu_s(p) > 3.0 for p in found) >= 2 or proc.poll() is not None
 
-    wait_for(two, "two sweep workers", period_s=0.05)
+    wait_for(flying, "two sweep workers flying cases", period_s=0.1)
     assert proc.poll() is None, proc.communicate()
-    time.sleep(0.5)  # let them start their first case
-    return found
+    return descendants(proc.pid)
 
 
 def test_sweep_workers_exit_when_the_parent_is_killed(tmp_path: Path):
