@@ -210,3 +210,21 @@ def test_every_directory_command_keeps_user_files(tmp_path: Path, args: list[str
     assert main([*args, "--out", str(out)]) in DONE
     assert (out / "notes.md").read_text() == "mine" and (out / "extra").is_dir()
     assert product in marker_files(out) and "notes.md" not in marker_files(out)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="single-file outputs are written via mkstemp (0600) in sim/output/export.py and sim/mavlink/tlog.py; "
+    "fix: os.chmod(tmp, 0o666 & ~umask) before os.replace (outside the files of this change)",
+)
+def test_single_file_outputs_follow_the_umask(tmp_path: Path):
+    run = tmp_path / "R"
+    old = os.umask(0o022)
+    try:
+        assert main(["run", S1, "--out", str(run), "--duration", "2", "--no-figures"]) in DONE
+        assert main(["export", str(run), "--format", "kml", "--out", str(tmp_path / "r.kml")]) == 0
+        assert main(["mavlink", "export", str(run), "--out", str(tmp_path / "r.tlog")]) == 0
+    finally:
+        os.umask(old)
+    modes = {name: stat.S_IMODE((tmp_path / name).stat().st_mode) for name in ("r.kml", "r.tlog")}
+    assert modes == {"r.kml": 0o644, "r.tlog": 0o644}
