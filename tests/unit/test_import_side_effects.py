@@ -46,10 +46,17 @@ def test_the_run_loop_and_the_figure_modules_change_nothing_global() -> None:
     assert "matplotlib.pyplot" not in loaded and "jsbsim" not in loaded
 
 
+def test_the_cli_writes_at_most_the_mavlink_variable() -> None:
+    env, backend, loaded = probe("sim.cli")
+    # MAVLINK20: sim.mavlink._pymav (below); MAVLINK_DIALECT: pymavlink.mavutil sets it itself on import
+    assert set(env) <= {"MAVLINK20", "MAVLINK_DIALECT"} and not backend
+    assert "jsbsim" not in loaded and "matplotlib.pyplot" not in loaded
+
+
 @pytest.mark.xfail(
     strict=True,
     reason="sim.mavlink._pymav sets MAVLINK20=1 before importing pymavlink (mavutil reads it to pick the v2 "
-    "dialect), and the CLI imports sim.mavlink at start-up",
+    "dialect, and sets MAVLINK_DIALECT itself); the CLI imports sim.mavlink at start-up",
 )
-def test_the_cli_changes_no_environment_variable() -> None:
-    assert probe("sim.cli")[0] == []
+def test_the_mavlink_adapter_changes_no_environment_variable() -> None:
+    assert probe("sim.mavlink")[0] == []
