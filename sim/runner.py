@@ -25,7 +25,7 @@ from guidance.performance import Funnel
 from guidance.ppfc import DsfcController, FormationController, PpfcController
 from guidance.relative import LeaderInfo, relative_state
 from guidance.saturation import saturate, saturate_one
-from sim.checks import collision, exact_outcome, health, terrain_strike
+from sim.checks import WallTimeout, collision, exact_outcome, health, terrain_strike
 from sim.metrics import summarize
 from sim.mission import Mission, build_mission
 from sim.models.base import SetpointSink, VehicleModel
@@ -123,11 +123,14 @@ def run_scenario(
     sinks: Sequence[SetpointSink] = (),
     progress: bool = False,
     mission: Mission | None = None,
+    wall_timeout_s: float | None = None,
 ) -> RunOutput:
     """Fly a scenario and return its arrays and summary.
 
     ``controller``, ``model`` and ``seed`` override the file's values (re-validated). Physical failures end the
-    run early with an :class:`~sim.state.Outcome`; they are not raised.
+    run early with an :class:`~sim.state.Outcome`; they are not raised. A run still flying after
+    ``wall_timeout_s`` seconds of wall time raises :class:`sim.checks.WallTimeout` (checked once per simulated
+    second, so it costs nothing).
     """
     scn = with_overrides(
         scn, **{"controller.type": controller, "scenario.model": model, "scenario.seed": seed}
@@ -136,7 +139,7 @@ def run_scenario(
     mission = mission or build_mission(scn)
     vehicle = build_model(scn)
     try:
-        return _fly(scn, mission, vehicle, rng, sinks, progress)
+        return _fly(scn, mission, vehicle, rng, sinks, progress, wall_timeout_s)
     finally:
         vehicle.close()
         for s in sinks:
@@ -150,6 +153,7 @@ def _fly(
     rng: np.random.Generator,
     sinks: Sequence[SetpointSink],
     progress: bool,
+    wall_timeout_s: float | None = None,
 ) -> RunOutput:
     g = scn.g_mps2
     dt = scn.scenario.dt_s
@@ -251,6 +255,8 @@ def _fly(
             bar.update(min(50, n_steps - k))
 
         if k % check_every == 0:
+            if wall_timeout_s is not None and time.perf_counter() - wall0 > wall_timeout_s:
+                raise WallTimeout(f"still flying at t = {k * dt:.1f} s after the {wall_timeout_s:g} s wall-time limit")
             bad = health(x, out.e1_m if out.e1_m.size else e_zero, v0)
             if bad:
                 outcome, detail, fault_uav = Outcome.DIVERGED, bad, None

@@ -1,4 +1,4 @@
-"""Parameter sweeps: the Cartesian product of scenario overrides x seeds, flown in a process pool.
+"""Parameter sweeps: the Cartesian product of scenario overrides x seeds, flown on the campaign engine (Dask).
 
 Each case is the base scenario with dotted-key overrides (``controller.ppfc.p_per_s=0.6``), re-validated before
 anything runs, so a bad key or value fails the whole sweep up front with the usual one-line error.
@@ -12,7 +12,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from sim.experiments.pool import worker_pool
 from sim.results import RunSummary
 from sim.scenario import Scenario, ScenarioError, parse_override_values, with_overrides
 
@@ -114,45 +113,47 @@ class SweepRecord:
                 "summary": self.summary_json()}
 
 
-def _run_case(args: tuple[dict[str, Any], Case, str | None]) -> SweepRecord:
-    from sim.runner import run_scenario
-    from sim.scenario import parse_scenario
-
-    data, case, model = args
-    scn = with_overrides(parse_scenario(data, source="sweep"), **dict(case.overrides), **{"scenario.seed": case.seed})
-    try:
-        return SweepRecord(case, run_scenario(scn, model=model).summary)
-    except Exception as exc:  # noqa: BLE001 - one failing case must not lose the others
-        return SweepRecord(case, None, f"{type(exc).__name__}: {exc}")
-
-
 def run_sweep(
     base: Scenario, cases: Sequence[Case], *, jobs: int = 1, model: str | None = None, progress: bool = False
 ) -> list[SweepRecord]:
-    """Fly every case (in ``jobs`` processes) and return one record per case, in case order."""
-    data = base.model_dump(mode="python")
-    work = [(data, c, model) for c in cases]
-    jobs = max(1, min(jobs, len(work), os.cpu_count() or 1))
+    """Fly every case on the campaign engine (a Dask LocalCluster of ``jobs`` workers); records in case order.
+
+    A sweep is a grid-only campaign: the same task function, failure isolation (a case that raises is recorded
+    with its error; a worker that dies is retried once) and worker processes that die with this one.
+    """
+    from sim.experiments.campaign.engine import CaseResult, CaseTask, fly_cases
+    from sim.experiments.campaign.spec import Case as CampaignCase
+    from sim.experiments.campaign.spec import case_hash
+
+    model_name = model or base.scenario.model
+    tasks = []
+    for c in cases:
+        scn = with_overrides(base, **dict(c.overrides), **{"scenario.seed": c.seed, "scenario.model": model_name})
+        tasks.append(CaseTask(CampaignCase(c.index, c.index, 0, c.seed, c.overrides, case_hash(scn)),
+                              model_name, None, None))
+    results: dict[int, CaseResult] = {}
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(work), desc="sweep", unit="case", disable=None)
-    out: list[SweepRecord] = []
-    if jobs == 1:
-        for w in work:
-            out.append(_run_case(w))
-            if bar is not None:
-                bar.update()
-    else:
-        with worker_pool(jobs) as pool:  # workers die with this process, and on Ctrl-C / SIGTERM
-            for rec in pool.map(_run_case, work):
-                out.append(rec)
-                if bar is not None:
-                    bar.update()
-    if bar is not None:
-        bar.close()
-    return sorted(out, key=lambda r: r.case.index)
+        bar = tqdm(total=len(tasks), desc="sweep", unit="case", disable=None)
+
+    def on_result(res: CaseResult) -> None:
+        results[res.index] = res
+        if bar is not None:
+            bar.update()
+
+    try:
+        fly_cases(base.model_dump(mode="python"), tasks, on_result,
+                  workers=max(1, min(jobs, len(tasks), os.cpu_count() or 1)))
+    finally:
+        if bar is not None:
+            bar.close()
+    out = []
+    for c in cases:
+        res = results[c.index]
+        out.append(SweepRecord(c, res.summary, None if res.summary is not None else f"{res.outcome}: {res.detail}"))
+    return out
 
 
 def rows_for_csv(records: Sequence[SweepRecord], keys: Sequence[str]) -> tuple[list[str], list[list[Any]]]:

@@ -233,16 +233,55 @@ def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
     # only its own case with it, and that case alone is retried
     with dask.config.set({"distributed.scheduler.allowed-failures": 1,
                           "distributed.scheduler.worker-saturation": 1.0,
-                          "distributed.worker.daemon": False,
                           "distributed.admin.log-level": "error"}):
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address=dashboard, silence_logs=logging.ERROR)
-        client = Client(cluster)
+        cluster = None
+        # the workers start with SIGINT ignored, so a Ctrl-C to the terminal's process group is this process's
+        # to handle (exit 130, finished cases kept) and no worker prints a traceback
+        with _workers_ignore_sigint():
+            try:
+                cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                       dashboard_address=dashboard, silence_logs=logging.ERROR)
+                client = Client(cluster)
+                try:
+                    yield client
+                finally:
+                    client.close()
+            finally:
+                if cluster is not None:
+                    cluster.close()
+
+
+@contextlib.contextmanager
+def _workers_ignore_sigint() -> Iterator[None]:
+    """Spawned worker processes start through ``sh -c "trap '' INT; exec python ..."``: SIGINT ignored.
+
+    An ignored signal stays ignored across exec (POSIX) and Python then installs no KeyboardInterrupt handler;
+    this process's own handler is untouched, so no Ctrl-C is lost. Uses multiprocessing's documented
+    ``set_executable`` for the spawn context, restored afterwards.
+    """
+    import multiprocessing
+    import stat
+    import sys
+    import tempfile
+    from multiprocessing import spawn
+
+    previous = os.fsdecode(spawn.get_executable() or sys.executable)
+    with tempfile.TemporaryDirectory(prefix="formflight-worker-") as tmp:
+        launcher = Path(tmp) / "python"
+        launcher.write_text(f"#!/bin/sh\ntrap '' INT\nexec {shlex_quote(previous)} \"$@\"\n")
+        launcher.chmod(stat.S_IRWXU)
+        multiprocessing.get_context("spawn").set_executable(str(launcher))
         try:
-            yield client
+            yield
         finally:
-            client.close()
-            cluster.close()
+            multiprocessing.get_context("spawn").set_executable(previous)
+
+
+def shlex_quote(text: str) -> str:
+    """A word for /bin/sh."""
+    import shlex
+
+    return shlex.quote(text)
 
 
 def run_campaign(
