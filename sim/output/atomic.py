@@ -36,6 +36,7 @@ import signal
 import sys
 import tempfile
 import threading
+import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -265,6 +266,7 @@ class _SignalState:
     pending: int | None = None
     complete: bool = False
     deferring: int = 0
+    rearming: bool = False
     depth: int = 0
     active: bool = False
     saved: dict[int, Any] = field(default_factory=dict)
@@ -280,21 +282,35 @@ def _exception_for(signum: int) -> KeyboardInterrupt:
 
 def _handler(signum: int, frame: FrameType | None) -> None:
     _STATE.pending = signum
-    if _STATE.deferring or _STATE.complete:
-        return  # recorded: raised after the commit, or ignored once the output is complete
+    if _STATE.deferring or _STATE.complete or _STATE.rearming:
+        return  # recorded: raised after the commit, by the re-delivery, or ignored once the output is complete
     raise _exception_for(signum)
 
 
 def _unraisable(unraisable: Any) -> None:
-    """An interrupt swallowed in a finalizer/weakref callback is delivered again to the main thread."""
+    """An interrupt swallowed in a finalizer/weakref callback is sent again to the main thread, a moment later.
+
+    Not from inside this hook (still within the finalizer: it would be swallowed again), but by a short-lived
+    thread that signals the main thread 10 ms later; if that lands in a finalizer too, this repeats.
+    """
     if isinstance(unraisable.exc_value, KeyboardInterrupt) and _STATE.pending is not None:
         if not (_STATE.deferring or _STATE.complete):
-            import _thread
-
-            _thread.interrupt_main(signal.Signals(_STATE.pending))
+            _STATE.rearming = True
+            try:
+                threading.Thread(
+                    target=_redeliver, args=(_STATE.pending, threading.main_thread().ident), daemon=True
+                ).start()
+            finally:
+                _STATE.rearming = False
         return
     hook = _STATE.saved_hook or sys.__unraisablehook__
     hook(unraisable)
+
+
+def _redeliver(signum: int, main_ident: int | None) -> None:
+    time.sleep(0.01)
+    if main_ident is not None and _STATE.active and not _STATE.complete:
+        signal.pthread_kill(main_ident, signum)  # a real signal: also wakes a blocking call
 
 
 @contextlib.contextmanager

@@ -227,8 +227,9 @@ def test_ctrl_c_to_the_sweep_process_group_stops_everything(tmp_path: Path):
         kill_all(workers)
 
 
-# A KeyboardInterrupt raised while a finalizer runs is printed as "Exception ignored" and lost; this reproduces
-# it deterministically by delivering SIGINT inside a weakref.finalize callback during the run.
+# A KeyboardInterrupt raised while a finalizer or weakref callback runs is printed as "Exception ignored" and
+# lost. This reproduces it deterministically: 0.5 s into the run loop, SIGINT arrives inside a weakref.finalize
+# callback (run from a setpoint sink, the one hook the loop calls every step).
 SWALLOWED = textwrap.dedent(
     """
     import os, signal, sys, time, weakref
@@ -236,25 +237,34 @@ SWALLOWED = textwrap.dedent(
     from sim.cli import main
 
     real = sim.runner.run_scenario
+    t = {}
 
-    def run_scenario(*a, **k):
-        out = real(*a, **k)
+    class Obj:
+        pass
 
-        class Obj:
+    def finalizer():
+        t["sig"] = time.monotonic()
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)  # the handler runs here, inside the callback
+
+    class Sink:
+        def send(self, frame):
+            if "sig" not in t and time.monotonic() > t["loop"] + 0.5:
+                o = Obj()
+                weakref.finalize(o, finalizer)
+                del o
+
+        def close(self):
             pass
 
-        def finalizer():
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(0.05)  # the handler runs here, inside the callback
-
-        o = Obj()
-        weakref.finalize(o, finalizer)
-        del o
-        time.sleep(0.2)
-        return out
+    def run_scenario(*a, **k):
+        t["loop"] = time.monotonic()
+        return real(*a, **{**k, "sinks": (Sink(),)})
 
     sim.runner.run_scenario = run_scenario
-    sys.exit(main(sys.argv[1:]))
+    rc = main(sys.argv[1:])
+    print(f"stopped {time.monotonic() - t.get('sig', float('nan')):.3f} s after the signal", file=sys.stderr)
+    sys.exit(rc)
     """
 )
 
@@ -278,12 +288,16 @@ LATE = textwrap.dedent(
 )
 
 
-def test_ctrl_c_swallowed_in_a_finalizer_still_stops_the_run(tmp_path: Path):
+def test_ctrl_c_swallowed_in_a_finalizer_still_stops_the_run_at_once(tmp_path: Path):
     out = tmp_path / "R"
-    proc = start("run", S1, "--out", str(out), "--duration", "3", "--no-figures", code=SWALLOWED)
-    _, err = proc.communicate(timeout=TIMEOUT_S)
+    # 3000 s simulated: several seconds of run loop, so "at once" is distinguishable from "at the end"
+    proc = start("run", S1, "--out", str(out), "--duration", "3000", "--no-figures", code=SWALLOWED)
+    stdout, err = proc.communicate(timeout=TIMEOUT_S)
     assert proc.returncode == 130, err
     assert not out.exists() and partials(out) == []
+    assert "outputs:" not in stdout
+    lag_s = float(err.rsplit("stopped ", 1)[1].split()[0])
+    assert lag_s < 1.0, err  # re-delivered within ms (10 ms + unwinding), not when the run ends
 
 
 def test_ctrl_c_after_the_outputs_are_complete_reports_normally(tmp_path: Path):
