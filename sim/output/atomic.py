@@ -18,8 +18,8 @@ How a directory is written (``atomic_dir``):
 
 Signals (``interrupt_handlers``): SIGINT raises KeyboardInterrupt and SIGTERM raises :class:`Terminated` (a
 KeyboardInterrupt), so every ``finally`` and cleanup runs. An interrupt that lands in a finalizer or weakref
-callback (where Python prints "Exception ignored" and carries on) is re-delivered at once, and a pending
-interrupt always stops an output from being committed. After the top-level output is complete, a late interrupt
+callback (where Python would print "Exception ignored" and carry on) is sent to the main thread again 10 ms
+later, and a pending interrupt always stops an output from being committed. After the top-level output is complete, a late interrupt
 no longer turns a finished run into a failure: the command reports its result and exit code normally.
 
 Permissions: the partial directory is made with mode 0700 by ``mkdtemp``; every directory formflight writes is
