@@ -298,11 +298,13 @@ def run_campaign(
     flush_cases: int = FLUSH_CASES,
     flush_s: float = FLUSH_S,
     case_fn: Callable[[Mapping[str, Any], CaseTask], CaseResult] = run_case,
+    client: Any | None = None,
 ) -> CampaignCounts:
     """Fly every case of ``plan`` not already in ``out_dir`` and write the Parquet datasets and campaign.json.
 
     Rows are flushed to a new part file every ``flush_cases`` cases or ``flush_s`` seconds. ``case_fn`` is what
-    a worker runs per case (tests inject faults through it; it must be importable on the workers).
+    a worker runs per case (tests inject faults through it; it must be importable on the workers); ``client``
+    reuses a running Dask client.
     """
     done_hashes = prepare_out_dir(out_dir, plan, resume=resume)
     todo = [c for c in plan.cases if c.hash not in done_hashes]
@@ -344,7 +346,7 @@ def run_campaign(
     try:
         if tasks:
             fly_cases(plan.base.model_dump(mode="python"), tasks, on_result, workers=workers, scheduler=scheduler,
-                      case_fn=case_fn, started=started)
+                      case_fn=case_fn, started=started, client=client)
     finally:
         if bar is not None:
             bar.close()
@@ -368,15 +370,17 @@ def fly_cases(
     scheduler: str | None = None,
     case_fn: Callable[[Mapping[str, Any], CaseTask], CaseResult] = run_case,
     started: Callable[[int, str | None], None] | None = None,
+    client: Any | None = None,
 ) -> None:
     """Fly ``tasks`` as Dask tasks and hand each result to ``on_result`` as it finishes (any order).
 
     The engine of ``formflight campaign`` and ``formflight sweep``. The base scenario travels with each task (a
-    few kB): data scattered to the cluster would die with its worker.
+    few kB): data scattered to the cluster would die with its worker. ``client`` reuses a running
+    ``distributed.Client`` (benchmarks, notebooks) instead of starting a cluster.
     """
     from distributed import as_completed
 
-    with dask_client(workers, scheduler) as client:
+    with contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler) as client:
         if started is not None:
             started(len(client.scheduler_info().get("workers", {})), _dashboard_link(client))
         futures = {client.submit(case_fn, base_data, t, key=f"case-{t.case.index}-{t.case.hash[:16]}", pure=False): t
