@@ -103,6 +103,8 @@ def _check_trim(scn: Scenario) -> str:
 
     try:
         vehicle = build_model(scn)
+    except ImportError as exc:  # jsbsim is imported only here, on demand
+        fail(f"the 6-DOF model needs the jsbsim package ({exc}); reinstall formflight with its dependencies")
     except ValueError as exc:  # ModelLoadError (unknown aircraft, lists those available) and bad model settings
         fail(str(exc))
     try:
