@@ -9,6 +9,7 @@ which the one-line error states. Names are :class:`Text`: non-empty, bounded, no
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,6 +22,11 @@ OUT_OF_RANGE, NOT_FINITE, BAD_TEXT = "out_of_range", "not_finite", "bad_text"
 
 def _fmt(v: float) -> str:
     return str(v) if isinstance(v, int) else f"{v:g}"
+
+
+def _plain_int(v: Any) -> Any:
+    """A non-bool :class:`numbers.Integral` (e.g. ``numpy.int64``) as an int; anything else unchanged."""
+    return int(v) if isinstance(v, numbers.Integral) and not isinstance(v, bool) and type(v) is not int else v
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,7 +70,10 @@ class In:
         schema["strict"] = True  # no bool, no "1.5", no 2.0 for an int
         if schema["type"] == "float":
             schema["allow_inf_nan"] = True  # so that _check reports NaN/inf with the range
-        return core_schema.no_info_after_validator_function(self._check, schema)  # type: ignore[arg-type]
+        checked = core_schema.no_info_after_validator_function(self._check, schema)  # type: ignore[arg-type]
+        if schema["type"] == "int":  # numpy integers (campaign factors, seeds) are whole numbers too
+            return core_schema.no_info_before_validator_function(_plain_int, checked)
+        return checked
 
 
 @dataclass(frozen=True, slots=True)

@@ -305,3 +305,12 @@ def test_autopilot_rate_must_divide_the_physics_rate(raw):
     raw["scenario"]["model"] = "jsbsim"
     msg = refused(raw, "jsbsim", "autopilot_hz", 50.0)
     assert "jsbsim.autopilot_hz = 50 Hz must divide jsbsim.physics_hz = 120 Hz" in msg
+
+
+def test_numpy_scalars_from_campaign_factors_are_numbers(scenario1):
+    import numpy as np
+
+    s = with_overrides(scenario1, **{"scenario.seed": np.int64(7), "controller.ppfc.p_per_s": np.float64(0.7)})
+    assert s.scenario.seed == 7 and type(s.scenario.seed) is int and s.controller.ppfc.p_per_s == 0.7
+    with pytest.raises(ScenarioError, match=r"scenario\.seed = np\.float64\(3\.0\): not a whole number"):
+        with_overrides(scenario1, **{"scenario.seed": np.float64(3.0)})
