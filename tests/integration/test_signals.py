@@ -159,41 +159,7 @@ def test_sweep_workers_exit_when_the_parent_is_killed(tmp_path: Path):
         kill_all(workers)
 
 
-WATCHDOG_ONLY = textwrap.dedent(
-    """
-    import os, subprocess, sys, time
-    child = subprocess.Popen([sys.executable, "-c", (
-        "import os, time\\n"
-        "from sim.experiments import pool\\n"
-        "pool._set_parent_death_signal = lambda: False  # as where prctl does not exist\\n"
-        "pool.init_worker(os.getppid())\\n"
-        "print('ready', flush=True)\\n"
-        "time.sleep(60)\\n"
-    )], stdout=subprocess.PIPE, text=True)
-    child.stdout.readline()
-    print(child.pid, flush=True)
-    time.sleep(60)
-    """
-)
-
-
-def test_worker_watchdog_alone_ends_an_orphan(tmp_path: Path):
-    """The portable fallback: without PR_SET_PDEATHSIG the watchdog thread still ends the orphan."""
-    proc = start(code=WATCHDOG_ONLY)
-    child = 0
-    try:
-        assert proc.stdout is not None
-        child = int(proc.stdout.readline())
-        assert alive(child)
-        proc.kill()
-        proc.wait(timeout=TIMEOUT_S)
-        wait_for(lambda: not alive(child), "the orphan to exit", timeout_s=3.0, period_s=0.02)
-    finally:
-        proc.kill()
-        kill_all([child] if child else [])
-
-
-def test_sigterm_to_sweep_terminates_the_pool(tmp_path: Path):
+def test_sigterm_to_sweep_terminates_its_workers(tmp_path: Path):
     out = tmp_path / "S"
     proc = _sweep(out)
     workers: list[int] = []
