@@ -46,7 +46,9 @@ def success_rate_figure(path: Path, rates: Sequence[tuple[str, Sequence[LevelRat
     for ax, (factor, levels) in zip(axes, rates, strict=True):
         x = np.arange(len(levels))
         r = np.array([lv.rate for lv in levels]) * 100
-        err = [r - np.array([lv.lo for lv in levels]) * 100, np.array([lv.hi for lv in levels]) * 100 - r]
+        # clipped at 0: at a rate of 0 or 100 % the interval's own bound can sit a rounding error inside it
+        err = np.maximum([r - np.array([lv.lo for lv in levels]) * 100, np.array([lv.hi for lv in levels]) * 100 - r],
+                         0.0)
         ax.bar(x, r, color="tab:blue", alpha=0.75)
         ax.errorbar(x, r, yerr=err, fmt="none", ecolor="black", capsize=4)
         ax.set_xticks(x, [f"{lv.label}\n(n={lv.n})" for lv in levels], fontsize=8)
