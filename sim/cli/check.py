@@ -52,8 +52,8 @@ def check(scenario: str | None, model: str | None, quick: bool) -> None:
 def _check_plan(scn: Scenario) -> tuple[str, float]:
     """Plan as `run` does; one summary line and the mission duration, or exit 2 naming why there is no path.
 
-    A missing path is a property of the input (goal or start inside terrain, a blocked map, a box too small),
-    so `check` reports it as bad input (exit 2); `run` reports the same failure as exit 1 (the mission failed).
+    A missing path is a property of the input (goal or start inside terrain, a blocked map, a box too small):
+    bad input, exit 2, as in `run`, `plan` and `compare`.
     """
     from planner.sparse_astar import PlanningError
     from sim.mission import mission_from_plan, plan_for

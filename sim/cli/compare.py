@@ -30,7 +30,7 @@ def compare(
 ) -> None:
     """Fly SCENARIO (file or built-in name; default: the paper mission) with both models; write comparison.md."""
     from planner.sparse_astar import PlanningError
-    from sim.cli.common import EXIT_BAD_RUN, exit_code, fail, fmt_rtf, fmt_value, load_or_fail, slug, verdict_text
+    from sim.cli.common import exit_code, fail, fmt_rtf, fmt_value, load_or_fail, slug, verdict_text
     from sim.experiments.compare import MODELS, run_comparison, write_comparison
     from sim.models.jsbsim import ModelLoadError, TrimError
     from sim.output.rundir import OutputError, check_out_dir
@@ -52,7 +52,7 @@ def compare(
         fail(str(exc))
         raise AssertionError from exc  # unreachable
     except PlanningError as exc:
-        fail(f"no leader path: {exc}", EXIT_BAD_RUN)
+        fail(f"no leader path ({exc.reason}): {exc}")
         raise AssertionError from exc  # unreachable
     except KeyboardInterrupt:
         fail("interrupted; no output directory written", 130)

@@ -39,7 +39,7 @@ import click
 def plan(scenario: str | None, cost_c: float | None, step_m: float | None, out_dir: Path | None, figures: bool) -> None:
     """Plan the leader path of SCENARIO (a .toml file or built-in name; default: the paper mission)."""
     from planner.sparse_astar import PlanningError
-    from sim.cli.common import EXIT_BAD_RUN, fail, load_or_fail, slug
+    from sim.cli.common import fail, load_or_fail, slug
     from sim.mission import plan_for
     from sim.output.rundir import OutputError, atomic_dir, check_out_dir, manifest, write_json
 
@@ -57,7 +57,7 @@ def plan(scenario: str | None, cost_c: float | None, step_m: float | None, out_d
     try:
         result = plan_for(scn, cost_c_m=cost_c, step_m=step_m)
     except PlanningError as exc:
-        fail(f"no path ({exc.reason}): {exc}", EXIT_BAD_RUN)
+        fail(f"no leader path ({exc.reason}): {exc}")
         raise AssertionError from exc  # unreachable
     except ValueError as exc:
         fail(str(exc))

@@ -102,7 +102,7 @@ def run(
     except OutputError as exc:
         fail(str(exc))
     except PlanningError as exc:
-        fail(f"no leader path: {exc}", EXIT_BAD_RUN)
+        fail(f"no leader path ({exc.reason}): {exc}")
     except RuntimeError as exc:
         if type(exc).__name__ != "LinkError":
             raise

@@ -71,7 +71,7 @@ def test_run_without_path_exits_1_and_writes_nothing(tmp_path, capsys):
     p = tmp_path / "m.toml"
     p.write_text(src)
     out = tmp_path / "r"
-    assert main(["run", str(p), "--out", str(out)]) == 1
+    assert main(["run", str(p), "--out", str(out)]) == 2  # an impossible plan is bad input
     err = capsys.readouterr().err
     assert "no leader path" in err and len(err.strip().splitlines()) == 1
     assert not out.exists()

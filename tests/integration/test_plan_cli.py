@@ -55,7 +55,7 @@ def test_no_path_exits_1_without_output(tmp_path: Path, capsys: pytest.CaptureFi
     scn = tmp_path / "blocked.toml"
     scn.write_text(text)
     out = tmp_path / "out"
-    assert main(["plan", str(scn), "--out", str(out)]) == 1
+    assert main(["plan", str(scn), "--out", str(out)]) == 2  # an impossible plan is bad input
     err = capsys.readouterr().err
     assert "start_in_terrain" in err and err.count("\n") == 1
     assert not out.exists()
