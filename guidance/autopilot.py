@@ -230,6 +230,33 @@ class TrimFeedforward:
 
 
 @dataclass(frozen=True, slots=True)
+class SurfaceCommand:
+    """What the autopilot commands each aircraft: normalised surfaces and throttle, each of shape (n_uav,).
+
+    Signs are JSBSim's command conventions (the configuration's ``*_sign`` keys map them to the airframe);
+    ``speed_brake_norm`` is 0..1 and stays 0 unless the configuration has ``speed_brake_per_throttle`` > 0.
+    """
+
+    elevator_norm: FloatArray
+    aileron_norm: FloatArray
+    rudder_norm: FloatArray
+    throttle_norm: FloatArray
+    speed_brake_norm: FloatArray
+
+    def __post_init__(self) -> None:
+        shapes = {np.shape(getattr(self, f)) for f in ("elevator_norm", "aileron_norm", "rudder_norm",
+                                                        "throttle_norm", "speed_brake_norm")}
+        if len(shapes) != 1 or len(next(iter(shapes))) != 1:
+            raise ValueError(f"SurfaceCommand: every channel must have the same shape (n_uav,), got {shapes}")
+
+    @classmethod
+    def from_rows(cls, rows: Sequence[Sequence[float]]) -> SurfaceCommand:
+        """From :meth:`FleetAutopilot.step_rows`' per-aircraft (elevator, aileron, rudder, throttle, brake)."""
+        cols = np.array(rows, dtype=float).reshape(len(rows), 5).T
+        return cls(cols[0], cols[1], cols[2], cols[3], cols[4])
+
+
+@dataclass(frozen=True, slots=True)
 class LoopConstants:
     """The per-aircraft loop's constants, derived once from :class:`AutopilotParams` (named, not positional)."""
 
@@ -415,7 +442,7 @@ class FleetAutopilot:
         """Last load-factor demand (n_uav,) after limits and shaping (telemetry and tests)."""
         return np.array([s[5] for s in self._s])
 
-    def step(self, u_cmd_mps2: FloatArray, meas: FloatArray, dt_s: float) -> FloatArray:
+    def step(self, u_cmd_mps2: FloatArray, meas: FloatArray, dt_s: float) -> SurfaceCommand:
         """Surface and throttle commands for one autopilot period (array interface of :meth:`step_rows`).
 
         Parameters
@@ -428,18 +455,21 @@ class FleetAutopilot:
 
         Returns
         -------
-        (5, n_uav) normalised commands: elevator, aileron, rudder, throttle, speed brake (0..1; zero unless
-        the configuration has ``speed_brake_per_throttle`` > 0 and the speed loop wants less than idle thrust).
+        The normalised commands of every aircraft (the speed brake is zero unless the configuration has
+        ``speed_brake_per_throttle`` > 0 and the speed loop wants less than idle thrust).
         """
         u = np.asarray(u_cmd_mps2, dtype=float).tolist()
         m = np.asarray(meas, dtype=float)[:N_MEAS].T.tolist()
-        return np.array(self.step_rows(u, m, dt_s)).T
+        return SurfaceCommand.from_rows(self.step_rows(u, m, dt_s))
 
     def step_rows(self, u_rows: Sequence[Sequence[float]], meas_rows: Sequence[Sequence[float]],
                   dt_s: float) -> list[tuple[float, float, float, float, float]]:
         """:meth:`step` on Python sequences: u_rows[i] = (a_x, a_y, a_z), meas_rows[i] = the N_MEAS
         (or more; further entries are ignored) measurements of aircraft i in M_* order; returns per aircraft
         (elevator, aileron, rudder, throttle, speed brake).
+
+        The 6-DOF fleet's hot path: per-aircraft Python floats, 3-4x cheaper than arrays at a few aircraft.
+        :meth:`step` wraps it into a :class:`SurfaceCommand`.
         """
         k = self._k
         g = k.g

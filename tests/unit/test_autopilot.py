@@ -108,10 +108,10 @@ def test_missing_file_names_the_fix(tmp_path) -> None:
 def test_trim_state_and_trim_command_return_the_trim_controls(name: str) -> None:
     ap = _autopilot(name, 3)
     out = ap.step(np.tile([0.0, G, 0.0], (3, 1)), _level_meas(3), DT_AP)
-    np.testing.assert_allclose(out[0], 0.02, atol=1e-12)
-    np.testing.assert_allclose(out[1], -0.01, atol=1e-12)
-    np.testing.assert_allclose(out[2], 0.015, atol=1e-12)
-    np.testing.assert_allclose(out[3], 0.3, atol=1e-12)
+    np.testing.assert_allclose(out.elevator_norm, 0.02, atol=1e-12)
+    np.testing.assert_allclose(out.aileron_norm, -0.01, atol=1e-12)
+    np.testing.assert_allclose(out.rudder_norm, 0.015, atol=1e-12)
+    np.testing.assert_allclose(out.throttle_norm, 0.3, atol=1e-12)
 
 
 @pytest.mark.parametrize("name", CONFIGS)
@@ -121,9 +121,9 @@ def test_right_turn_and_pull_up_move_the_surfaces_the_configured_way(name: str) 
     u = np.array([[0.0, G, 3.0], [0.0, 1.4 * G, 0.0]])
     out = ap.step(u, _level_meas(2), DT_AP)
     # roll right: aileron moves in the sign that gives positive p
-    assert np.sign(out[1, 0] - (-0.01)) == p.aileron_roll_right_sign
+    assert np.sign(out.aileron_norm[0] - (-0.01)) == p.aileron_roll_right_sign
     # pull up: elevator moves in the sign that gives positive q
-    assert np.sign(out[0, 1] - 0.02) == p.elevator_nose_up_sign
+    assert np.sign(out.elevator_norm[1] - 0.02) == p.elevator_nose_up_sign
     assert ap.phi_cmd_rad[0] == pytest.approx(math.atan2(3.0, G))
 
 
@@ -148,8 +148,8 @@ def test_integrators_do_not_wind_up_while_saturated() -> None:
         ap = _autopilot("formflight_uav", 1)
         for _ in range(n_saturated):
             out = ap.step(u, meas, DT_AP)
-        assert out[1, 0] == pytest.approx(p.aileron_max)
-        released.append(ap.step(np.array([[0.0, G, 0.0]]), _level_meas(1), DT_AP)[1, 0])
+        assert out.aileron_norm[0] == pytest.approx(p.aileron_max)
+        released.append(ap.step(np.array([[0.0, G, 0.0]]), _level_meas(1), DT_AP).aileron_norm[0])
     # no accumulation while saturated: the output after release does not depend on how long it lasted
     assert released[0] == pytest.approx(released[1], abs=1e-12)
     assert abs(released[0] - (-0.01)) <= p.roll_imax + 1e-9
@@ -182,19 +182,20 @@ def test_fleet_step_equals_single_aircraft_steps() -> None:
         meas[M_VAIR] = meas[M_VG] = 35.0 + 10 * rng.random(n)
         out = fleet.step(u, meas, DT_AP)
         for i, s in enumerate(singles):
-            np.testing.assert_allclose(out[:, i], s.step(u[i : i + 1], meas[:, i : i + 1], DT_AP)[:, 0],
-                                       rtol=1e-12, atol=1e-14)
+            one = s.step(u[i : i + 1], meas[:, i : i + 1], DT_AP)
+            for ch in ("elevator_norm", "aileron_norm", "rudder_norm", "throttle_norm", "speed_brake_norm"):
+                np.testing.assert_allclose(getattr(out, ch)[i], getattr(one, ch)[0], rtol=1e-12, atol=1e-14)
 
 
 @pytest.mark.parametrize("name", CONFIGS)
 def test_hard_deceleration_uses_the_speed_brake_only_where_configured(name: str) -> None:
     ap = _autopilot(name, 1)
     out = ap.step(np.array([[-0.8 * G, G, 0.0]]), _level_meas(1), DT_AP)
-    assert out[3, 0] < 0.3  # throttle reduced (slew-limited) toward idle
+    assert out.throttle_norm[0] < 0.3  # throttle reduced (slew-limited) toward idle
     if ap.params.speed_brake_per_throttle > 0:
-        assert 0.0 < out[4, 0] <= 1.0 + 1e-12
+        assert 0.0 < out.speed_brake_norm[0] <= 1.0 + 1e-12
     else:
-        assert out[4, 0] == 0.0
+        assert out.speed_brake_norm[0] == 0.0
 
 
 
@@ -220,4 +221,6 @@ def test_step_rows_equals_the_array_interface() -> None:
         u = np.column_stack([rng.normal(0, 2, n), G + rng.normal(0, 3, n), rng.normal(0, 4, n)])
         meas = _level_meas(n) + rng.normal(0, 0.05, (N_MEAS, n))
         rows = b.step_rows(u.tolist(), [[*col, 123.0] for col in meas.T.tolist()], DT_AP)  # extra entries ignored
-        np.testing.assert_array_equal(a.step(u, meas, DT_AP), np.array(rows).T)
+        cmd = a.step(u, meas, DT_AP)
+        np.testing.assert_array_equal(np.stack([cmd.elevator_norm, cmd.aileron_norm, cmd.rudder_norm,
+                                                cmd.throttle_norm, cmd.speed_brake_norm]), np.array(rows).T)
