@@ -10,6 +10,9 @@ the smooth part of h(x, z) (base terrain y1 and Gaussian peaks y2; cylinders are
 - level k: cells of 2^k * cell_m, upper = max of the 2 x 2 children, lower = min of them;
 - for queries, ``upper2`` holds the max over the 2 x 2 cells starting at (i, j), so any axis-aligned box of side
   <= the level's cell size is bounded by one lookup.
+
+A DEM ground (:class:`planner.grid.HeightGrid`) enters with the exact extremes of its bilinear surface per cell;
+boxes (buildings) raise the upper bound of every cell they touch and the lower bound of every cell they cover.
 """
 
 from __future__ import annotations
@@ -115,8 +118,13 @@ def _smooth_heights(terrain: TerrainMap, xs: FloatArray, zs: FloatArray) -> tupl
     Peaks are evaluated only in local patches; outside, each contributes at most PEAK_TRUNCATION_M (upper bound)
     and at least 0 (lower bound, for positive heights). Returns (upper, lower), each (nx, nz) [m].
     """
-    base = dataclasses.replace(terrain, cylinders=(), peaks=())
-    b = np.zeros((xs.size, zs.size)) if terrain.base is None else base.height_m(xs[:, None], zs[None, :])
+    base = dataclasses.replace(terrain, cylinders=(), peaks=(), boxes=(), dem=None)
+    if terrain.dem is not None:
+        b = np.full((xs.size, zs.size), -np.inf)  # the DEM ground is bounded exactly by build_raster
+    elif terrain.base is None:
+        b = np.zeros((xs.size, zs.size))
+    else:
+        b = base.height_m(xs[:, None], zs[None, :])
     if not terrain.peaks:
         return b, b
     layer = np.zeros_like(b)
@@ -163,6 +171,17 @@ def _pair_max(u: FloatArray) -> FloatArray:
     return u
 
 
+def _add_boxes(terrain: TerrainMap, xs: FloatArray, zs: FloatArray, cmax: FloatArray, cmin: FloatArray) -> None:
+    """Raise the cell bounds (in place) by the boxes: upper on every cell touching a box, lower on cells inside it."""
+    for b in terrain.boxes:
+        i0, i1 = int(np.searchsorted(xs[1:], b.x_min_m, "left")), int(np.searchsorted(xs[:-1], b.x_max_m, "right"))
+        j0, j1 = int(np.searchsorted(zs[1:], b.z_min_m, "left")), int(np.searchsorted(zs[:-1], b.z_max_m, "right"))
+        np.maximum(cmax[i0:i1, j0:j1], b.height_m, out=cmax[i0:i1, j0:j1])
+        k0, k1 = int(np.searchsorted(xs[:-1], b.x_min_m, "left")), int(np.searchsorted(xs[1:], b.x_max_m, "right"))
+        l0, l1 = int(np.searchsorted(zs[:-1], b.z_min_m, "left")), int(np.searchsorted(zs[1:], b.z_max_m, "right"))
+        np.maximum(cmin[k0:k1, l0:l1], b.height_m, out=cmin[k0:k1, l0:l1])
+
+
 @functools.lru_cache(maxsize=8)
 def build_raster(terrain: TerrainMap, cell_m: float, pad_m: float, top_cell_m: float = 160.0) -> HeightRaster:
     """Build (and cache per map) the bound pyramid of the smooth terrain over the map box padded by ``pad_m``.
@@ -183,9 +202,17 @@ def build_raster(terrain: TerrainMap, cell_m: float, pad_m: float, top_cell_m: f
     xs: FloatArray = (x_lo + cell_m * np.arange(nx + 1)).astype(np.float64)
     zs: FloatArray = (z_lo + cell_m * np.arange(nz + 1)).astype(np.float64)
     hu, hl = _smooth_heights(terrain, xs, zs)
-    margin = curvature_margin_m(terrain, cell_m) + 1e-9 * (1.0 + float(np.max(np.abs(hu))))
+    scale_m = float(np.max(np.abs(hu), where=np.isfinite(hu), initial=0.0))
+    margin = curvature_margin_m(terrain, cell_m) + 1e-9 * (1.0 + scale_m)
     cmax = np.maximum(np.maximum(hu[:-1, :-1], hu[1:, :-1]), np.maximum(hu[:-1, 1:], hu[1:, 1:])) + margin
     cmin = np.minimum(np.minimum(hl[:-1, :-1], hl[1:, :-1]), np.minimum(hl[:-1, 1:], hl[1:, 1:])) - margin
+    if terrain.dem is not None:
+        # the DEM's own bilinear surface: exact per-cell extremes (no curvature margin needed), max with the peaks
+        du, dl = terrain.dem.cell_bounds_m(xs, zs)
+        tiny = 1e-9 * (1.0 + float(np.max(np.abs(du))))
+        cmax = np.maximum(cmax, du + tiny)
+        cmin = np.maximum(cmin, dl - tiny)
+    _add_boxes(terrain, xs, zs, cmax, cmin)
     levels = [RasterLevel(cell_m, _pair_max(cmax), cmin)]
     c = cell_m
     while c < top_cell_m and min(cmax.shape) > 2:

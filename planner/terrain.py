@@ -1,4 +1,5 @@
-"""The paper's terrain map: base terrain + Gaussian peaks + cylinders (reconstruction section 8, R43-R46).
+"""The terrain map: a ground (the paper's base terrain R43, flat, or a DEM grid) with Gaussian peaks, cylinders and
+boxes on top (reconstruction section 8, R43-R46; DEM ground: :mod:`planner.grid`, :mod:`planner.dem`).
 
 Heights are metres above the paper frame's y = 0 plane, queried at horizontal positions (x_m, z_m).
 """
@@ -10,6 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+
+from planner.grid import HeightGrid
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -66,8 +69,30 @@ class Cylinder:
 
 
 @dataclass(frozen=True, slots=True)
+class Box:
+    """Axis-aligned block (a building) with its top at ``height_m`` over [x_min, x_max] x [z_min, z_max] (closed).
+
+    Like a cylinder's, the height is the top's y [m above the frame's y = 0], not a height above the ground.
+    """
+
+    x_min_m: float
+    x_max_m: float
+    z_min_m: float
+    z_max_m: float
+    height_m: float
+
+    def __post_init__(self) -> None:
+        if not (self.x_min_m < self.x_max_m and self.z_min_m < self.z_max_m):
+            raise ValueError(f"box x [{self.x_min_m}, {self.x_max_m}] z [{self.z_min_m}, {self.z_max_m}]: min < max")
+
+
+@dataclass(frozen=True, slots=True)
 class TerrainMap:
-    """h(x, z) = max(y1, y2, y3) (R46) over the map box [x_min, x_max] x [z_min, z_max]."""
+    """h(x, z) = max(ground, y2, y3, boxes) (R46) over the map box [x_min, x_max] x [z_min, z_max].
+
+    The ground is the base terrain y1, the DEM grid ``dem`` (bilinear; then ``base`` must be None) or, with
+    neither, flat at y = 0.
+    """
 
     base: BaseTerrain | None = field(default_factory=BaseTerrain)
     peaks: tuple[GaussianPeak, ...] = ()
@@ -75,8 +100,12 @@ class TerrainMap:
     peaks_combine: str = "max"  # "max" (R44 as used here) or "sum" (the classic form)
     x_range_m: tuple[float, float] = (0.0, 2000.0)
     z_range_m: tuple[float, float] = (0.0, 2000.0)
+    boxes: tuple[Box, ...] = ()
+    dem: HeightGrid | None = None
 
     def __post_init__(self) -> None:
+        if self.dem is not None and self.base is not None:
+            raise ValueError("a terrain has one ground: give base or dem, not both")
         if self.peaks_combine not in ("max", "sum"):
             raise ValueError(f"peaks_combine={self.peaks_combine!r} must be 'max' or 'sum'")
         if not (self.x_range_m[0] < self.x_range_m[1] and self.z_range_m[0] < self.z_range_m[1]):
@@ -98,6 +127,8 @@ class TerrainMap:
                 + (b.e + b.g) * np.cos(ze)
                 + b.f * np.sin(b.f * r)
             )
+        elif self.dem is not None:
+            h = self.dem.height_m(x, z)
         else:
             h = np.zeros(x.shape)
         if self.peaks:
@@ -114,6 +145,9 @@ class TerrainMap:
         for c in self.cylinders:
             inside = (x - c.x_m) ** 2 + (z - c.z_m) ** 2 <= c.radius_m**2
             h = np.where(inside, np.maximum(h, c.height_m), h)
+        for bx in self.boxes:
+            inside = (x >= bx.x_min_m) & (x <= bx.x_max_m) & (z >= bx.z_min_m) & (z <= bx.z_max_m)
+            h = np.where(inside, np.maximum(h, bx.height_m), h)
         return h
 
     def clearance_m(self, p_m: FloatArray) -> FloatArray:
