@@ -6,7 +6,7 @@ import math
 
 import click
 
-from sim.cli.common import ERROR_PREFIX, fail, fmt_value, load_or_fail
+from sim.cli.common import ERROR_PREFIX, fail, fmt_value, load_or_fail, model_option
 from sim.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
 from sim.scenario.budget import WARN_WALL_S
 
@@ -15,7 +15,7 @@ WARNING_PREFIX = ERROR_PREFIX.replace("error", "warning")
 
 @click.command()
 @click.argument("scenario", required=False)
-@click.option("--model", type=click.Choice(["point-mass", "jsbsim"]), help="Vehicle model (overrides the file).")
+@model_option
 @click.option(
     "--quick", is_flag=True, help="Validate the file only: do not plan the leader path or trim the 6-DOF aircraft."
 )

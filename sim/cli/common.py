@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import typing
 from collections.abc import Iterable
 from typing import Any, NoReturn
 
@@ -10,13 +11,21 @@ import click
 
 from sim.results import RunSummary, fmt_quantity
 from sim.scenario import Scenario, ScenarioError, load_scenario, with_overrides
+from sim.scenario.schema import ControllerName, ModelName
 
-#: 0 completed and met its requirements; 1 ended badly (terrain strike, collision, diverged, stall, no path,
-#: link lost); 2 bad input (one line, nothing written); 3 completed but requirements NOT met; 130 interrupted
+#: 0 completed and met its requirements; 1 ended badly (terrain strike, collision, diverged, stall, link lost);
+#: 2 bad input (one line, nothing written; an impossible plan too); 3 completed but requirements NOT met;
+#: 130 interrupted
 EXIT_OK, EXIT_BAD_RUN, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 EXIT_REQUIREMENTS_NOT_MET = 3
 #: every error line starts with this
 ERROR_PREFIX = "formflight: error: "
+
+#: options several commands share, defined once (the choices come from the scenario schema)
+model_option = click.option("--model", type=click.Choice(typing.get_args(ModelName)), default=None,
+                            help="Vehicle model (overrides the file).")
+controller_option = click.option("--controller", type=click.Choice(typing.get_args(ControllerName)), default=None,
+                                 help="Formation controller (overrides the file).")
 
 
 def fail(msg: str, code: int = EXIT_BAD_INPUT) -> NoReturn:

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import click
 
+from sim.cli.common import controller_option
+
 
 @click.command("compare")
 @click.argument("scenario", required=False)
@@ -18,7 +20,7 @@ import click
     "--out", "out_dir", type=click.Path(path_type=Path), default=None,
     help="Output directory [runs/compare-<scenario>-<controller>]; holds point-mass/, jsbsim/ and the report.",
 )
-@click.option("--controller", type=click.Choice(["ppfc", "dsfc"]), help="Formation controller (overrides the file).")
+@controller_option
 @click.option("--seed", type=click.IntRange(min=0), help="Random seed for both runs (overrides the file).")
 @click.option(
     "--duration", "duration_s", type=click.FloatRange(min=0, min_open=True), help="Simulated time [s] (overrides)."

@@ -12,11 +12,13 @@ import click
 from sim.cli.common import (
     EXIT_BAD_RUN,
     EXIT_INTERRUPTED,
+    controller_option,
     exit_code,
     fail,
     fmt_rtf,
     fmt_value,
     load_or_fail,
+    model_option,
     slug,
     verdict_text,
 )
@@ -26,8 +28,8 @@ from sim.scenario import Scenario, ScenarioError
 
 @click.command()
 @click.argument("scenario", required=False)
-@click.option("--controller", type=click.Choice(["ppfc", "dsfc"]), help="Formation controller (overrides the file).")
-@click.option("--model", type=click.Choice(["point-mass", "jsbsim"]), help="Vehicle model (overrides the file).")
+@controller_option
+@model_option
 @click.option(
     "--out", "out_dir", type=click.Path(path_type=Path), help="Output directory [runs/<scenario>-<controller>-<model>]."
 )

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import click
 
+from sim.cli.common import model_option
+
 
 @click.command("sweep")
 @click.argument("scenario", required=False)
@@ -19,9 +21,7 @@ import click
     help="Dotted scenario key and the values to sweep (repeat for a grid), e.g. controller.ppfc.p_per_s=0.5,0.6",
 )
 @click.option("--seeds", default=None, help="Seeds: N, A-B or a comma list (default: the scenario's seed).")
-@click.option(
-    "--model", type=click.Choice(["point-mass", "jsbsim"]), default=None, help="Vehicle model (overrides the file)."
-)
+@model_option
 @click.option("--jobs", type=click.IntRange(min=1), default=2, show_default=True, help="Worker processes.")
 @click.option("--out", "out_dir", type=click.Path(path_type=Path), required=True, help="Output directory.")
 def sweep(

@@ -1,8 +1,8 @@
 """Scenario files: TOML -> validated, frozen models; every error is one line naming the field and the fix.
 
 The schema mirrors the TOML tables ([scenario], [origin], [leader], [followers], [formations], [[schedule]],
-[controller], [limits], [terrain], [planner], [jsbsim], [output]). Units live in key names; angles are degrees
-in TOML and radians everywhere inside.
+[controller], [limits], [terrain], [planner], [jsbsim], [output], [requirements], [datalink], [navigation]).
+Units live in key names; angles are degrees in TOML and radians everywhere inside.
 """
 
 from __future__ import annotations
@@ -11,7 +11,16 @@ import difflib
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    SerializerFunctionWrapHandler,
+    Strict,
+    ValidationError,
+    model_serializer,
+    model_validator,
+)
 
 from guidance.constants import G_MPS2
 from guidance.formation import Formation
@@ -49,6 +58,10 @@ _FUNNEL, _PPFC, _BASE = FunnelParams(), PpfcParams(), BaseTerrain()
 _LIMITS, _PLANNER, _DSFC = OverloadLimits(), PlannerConfig(), DsfcParams()
 
 
+#: the vehicle models and formation controllers a scenario can name (the CLI choices read these)
+ModelName = Literal["point-mass", "jsbsim"]
+ControllerName = Literal["ppfc", "dsfc"]
+
 class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
 
@@ -61,7 +74,7 @@ class RunSection(_Section):
     duration_s: Annotated[float, In(0.0, MAX_DURATION_S, "s", lo_open=True)] | None = None
     dt_s: Annotated[float, In(1e-4, 0.1, "s")] = 0.05
     seed: Annotated[int, In(0, 2**63 - 1)] = 0
-    model: Literal["point-mass", "jsbsim"] = "point-mass"
+    model: ModelName = "point-mass"
     g_mps2: Annotated[float, In(1.0, 30.0, "m/s^2")] = G_MPS2
 
 
@@ -210,7 +223,7 @@ class DsfcSection(_Section):
 class ControllerSection(_Section):
     """[controller]: which formation controller flies, and both controllers' parameters."""
 
-    type: Literal["ppfc", "dsfc"] = "ppfc"
+    type: ControllerName = "ppfc"
     ppfc: PpfcSection = PpfcSection()
     dsfc: DsfcSection = DsfcSection()
 
@@ -358,6 +371,112 @@ class OutputSection(_Section):
     figures: Flag = True
 
 
+Prob = Annotated[float, In(0.0, 1.0)]
+#: a time in milliseconds (latencies, offsets; up to one minute)
+Millis = Annotated[float, In(0.0, 60000.0, "ms")]
+
+
+class DatalinkSection(_Section):
+    """[datalink]: the leader's broadcast to the followers (absent: an ideal link, the truth at every step).
+
+    Latency: ``latency = "fixed" | "uniform" | "normal" | "lognormal"`` with ``latency_ms`` (the fixed value,
+    the uniform low end, the normal mean or the log-normal median), ``latency_jitter_ms`` (uniform width or
+    normal sd) and ``latency_log_sigma``. Loss: ``loss = "bernoulli"`` with ``loss_p``, or
+    ``"gilbert-elliott"`` with either ``ge_p_gb`` and ``ge_p_bg`` (transition probabilities per packet) or
+    ``loss_p`` (the stationary loss rate) and ``ge_burst_packets`` (mean burst length), and ``ge_loss_good`` /
+    ``ge_loss_bad``. A follower whose newest message is older than ``timeout_ms`` flies its ``fallback``.
+    """
+
+    rate_hz: Annotated[float, In(0.0, 1000.0, "Hz", lo_open=True)] = 20.0
+    #: the first broadcast of each sender after t = 0 (one value, or one per sender: the leader only today)
+    phase_offset_ms: Millis | tuple[Millis, ...] = 0.0
+    latency: Literal["fixed", "uniform", "normal", "lognormal"] = "fixed"
+    latency_ms: Millis = 0.0
+    latency_jitter_ms: Millis = 0.0
+    latency_log_sigma: Annotated[float, In(0.0, 5.0)] = 0.0
+    reorder: Flag = False
+    loss: Literal["bernoulli", "gilbert-elliott"] = "bernoulli"
+    loss_p: Prob | None = None
+    ge_p_gb: Prob | None = None
+    ge_p_bg: Prob | None = None
+    ge_burst_packets: Annotated[float, In(1.0, 1e6, "packets")] = 5.0
+    ge_loss_good: Prob = 0.0
+    ge_loss_bad: Prob = 1.0
+    range_m: Annotated[float, In(0.0, 1e6, "m", lo_open=True)] | None = None
+    line_of_sight: Flag = False
+    los_spacing_m: Annotated[float, In(0.1, 1000.0, "m")] = 10.0
+    extrapolation: Literal["hold", "dead_reckoning"] = "dead_reckoning"
+    timeout_ms: Annotated[float, In(0.0, 3.6e6, "ms", lo_open=True)] = 1000.0
+    fallback: Literal["hold_offset", "hold_heading_altitude"] = "hold_offset"
+
+    def ge_probabilities(self) -> tuple[float, float]:
+        """Gilbert-Elliott (p_gb, p_bg): as given, or from ``loss_p`` and ``ge_burst_packets`` (h = 1, k = 0)."""
+        if self.ge_p_gb is not None and self.ge_p_bg is not None:
+            return self.ge_p_gb, self.ge_p_bg
+        p = self.loss_p or 0.0
+        if p >= 1.0:
+            return 1.0, 0.0
+        p_bg = 1.0 / self.ge_burst_packets
+        return p * p_bg / (1.0 - p), p_bg
+
+    @model_validator(mode="after")
+    def _check_link(self) -> DatalinkSection:
+        period_ms = 1000.0 / self.rate_hz
+        if self.timeout_ms < period_ms:
+            raise ValueError(
+                f"datalink.timeout_ms = {self.timeout_ms:g} is shorter than the broadcast period "
+                f"{period_ms:g} ms (rate_hz = {self.rate_hz:g}): every follower would time out between messages; "
+                f"use timeout_ms >= {period_ms:g}"
+            )
+        if self.latency == "lognormal" and self.latency_ms <= 0:
+            raise ValueError("datalink.latency_ms must be > 0 for latency = 'lognormal' (it is the median)")
+        if self.loss == "gilbert-elliott":
+            given = (self.ge_p_gb is not None, self.ge_p_bg is not None)
+            if any(given) and not all(given):
+                raise ValueError(
+                    "datalink: give both ge_p_gb and ge_p_bg, or neither (then loss_p and ge_burst_packets)"
+                )
+            if all(given) and self.loss_p is not None:
+                raise ValueError(
+                    "datalink.loss_p and ge_p_gb/ge_p_bg both given: give the transition probabilities, or the "
+                    "stationary loss_p with ge_burst_packets, not both"
+                )
+            p_gb, p_bg = self.ge_probabilities()
+            if p_gb + p_bg <= 0:
+                raise ValueError("datalink.ge_p_gb + ge_p_bg must be > 0 (the Gilbert-Elliott chain never moves)")
+            if p_gb > 1.0:
+                p = self.loss_p or 0.0
+                raise ValueError(
+                    f"datalink.ge_burst_packets = {self.ge_burst_packets:g} is too short for loss_p = {p:g}: "
+                    f"raise it to at least {p / (1.0 - p):.4g} packets"
+                )
+        else:
+            for key in ("ge_p_gb", "ge_p_bg"):
+                if getattr(self, key) is not None:
+                    raise ValueError(f"datalink.{key} applies to loss = 'gilbert-elliott' only; set loss or drop it")
+        return self
+
+    @property
+    def stationary_loss(self) -> float:
+        """Long-run fraction of packets the loss model drops (range and terrain blocking come on top)."""
+        if self.loss == "bernoulli":
+            return self.loss_p or 0.0
+        p_gb, p_bg = self.ge_probabilities()
+        pb = p_gb / (p_gb + p_bg)
+        return self.ge_loss_good * (1.0 - pb) + self.ge_loss_bad * pb
+
+
+class NavigationSection(_Section):
+    """[navigation]: every UAV's GNSS-like own-state estimate (absent: each UAV knows its state exactly)."""
+
+    rate_hz: Annotated[float, In(0.0, 1000.0, "Hz", lo_open=True)] = 10.0
+    position_sigma_m: Annotated[float, In(0.0, 1000.0, "m")] = 0.0
+    velocity_sigma_mps: Annotated[float, In(0.0, 100.0, "m/s")] = 0.0
+    #: stationary sd of the first-order Gauss-Markov position bias, and its correlation time
+    bias_sigma_m: Annotated[float, In(0.0, 1000.0, "m")] = 0.0
+    bias_tau_s: Annotated[float, In(0.01, 1e6, "s")] = 60.0
+
+
 #: [requirements] default PPFC envelope tolerance on the 6-DOF model [m]. On the point-mass model the default is
 #: formations.formed_tolerance_m (the law tracks its envelope up to saturation, so the envelope is kept to the
 #: precision at which a formation counts as formed). 6-DOF airframes lag the commanded acceleration (attitude,
@@ -404,6 +523,17 @@ class Scenario(_Section):
     jsbsim: JsbsimSection = JsbsimSection()
     output: OutputSection = OutputSection()
     requirements: RequirementsSection = RequirementsSection()
+    #: absent (None) = an ideal link / perfect navigation; then left out of every dump, so outputs stay as before
+    datalink: DatalinkSection | None = None
+    navigation: NavigationSection | None = None
+
+    @model_serializer(mode="wrap")
+    def _drop_absent_info(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        data: dict[str, Any] = handler(self)
+        for key in ("datalink", "navigation"):
+            if data.get(key, 0) is None:
+                del data[key]
+        return data
 
     # ---- derived views -------------------------------------------------------------------------------------
     @property
