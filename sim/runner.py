@@ -23,14 +23,15 @@ from guidance.leader import (
 )
 from guidance.performance import Funnel
 from guidance.ppfc import DsfcController, FormationController, PpfcController
-from guidance.relative import LeaderInfo, relative_state
+from guidance.relative import LeaderInfo, relative_state, relative_state_each
 from guidance.saturation import saturate, saturate_one
 from sim.checks import WallTimeout, collision, exact_outcome, health, terrain_strike
+from sim.info import InfoLayer, build_info, random_keys
 from sim.metrics import summarize
 from sim.mission import Mission, build_mission
 from sim.models.base import SetpointSink, VehicleModel
 from sim.models.point_mass import PointMassModel
-from sim.results import CommandEvent, PlanSummary, Requirements, RunSummary, SimResult
+from sim.results import CommandEvent, LinkRecord, PlanSummary, Requirements, RunSummary, SimResult
 from sim.scenario import Scenario, ScenarioError, with_overrides
 from sim.state import PSI, THETA, FloatArray, Outcome, SetpointFrame, V, VehicleFault
 
@@ -88,14 +89,15 @@ def initial_state(scn: Scenario, rng: np.random.Generator) -> FloatArray:
 def random_sources(scn: Scenario) -> tuple[str, ...]:
     """The scenario keys that make a run depend on its seed (empty: every seed flies the same run).
 
-    The seed feeds the initial perturbation of the followers and, on the 6-DOF model, JSBSim's turbulence.
+    The seed feeds the initial perturbation of the followers, on the 6-DOF model JSBSim's turbulence, and the
+    datalink's packets and the navigation noise (children of the seed, :func:`sim.info.layer.info_generators`).
     """
     out = []
     if scn.followers.initial_sigma_m > 0:
         out.append("followers.initial_sigma_m")
     if scn.scenario.model == "jsbsim" and scn.jsbsim.turbulence != "none":
         out.append("jsbsim.turbulence")
-    return tuple(out)
+    return (*out, *random_keys(scn))
 
 
 def requirements_for(scn: Scenario) -> Requirements:
@@ -196,6 +198,7 @@ def _fly(
     # early-stop checks only; the exact terrain/collision pass runs on every step after the loop
     check_every = max(1, int(round(1.0 / dt)))
     terrain = scn.terrain.build()
+    info: InfoLayer | None = build_info(scn, n_steps, terrain.height_m)
     coll = scn.formations.collision_distance_m
     v0 = scn.leader.speed_mps
     e_zero = np.zeros((nf, 3))
@@ -208,7 +211,9 @@ def _fly(
     k_end = n_steps
     for k in range(n_steps):
         t = k * dt
-        x0l = x[0].tolist()
+        # every UAV flies on its own estimate (the truth itself without [navigation] and [datalink])
+        x_est = x if info is None else info.estimate(t, x)
+        x0l = x_est[0].tolist()
         th_l, ps_l, v_l = x0l[THETA], x0l[PSI], x0l[V]
         c_l = trajectory_rotation(th_l, ps_l)
         u_l_raw = leader_command_floats(ff[k], x0l, th_l, ps_l, v_l, track)
@@ -216,33 +221,51 @@ def _fly(
         ct_l = math.cos(th_l)
         u_l_sat = saturate_one(u_l_raw, th_l, limits)
         leader = LeaderInfo(
-            x[0, :3].copy(), v_l, th_l, ps_l, (u_l_sat[1] - g * ct_l) / v_l, -u_l_sat[2] / (v_l * ct_l), c_l
+            x_est[0, :3].copy(), v_l, th_l, ps_l, (u_l_sat[1] - g * ct_l) / v_l, -u_l_sat[2] / (v_l * ct_l), c_l
         )
-        rel = relative_state(leader, x[1:], g)
+        if info is None:
+            rel = relative_state(leader, x[1:], g)
+            x1_true = rel.x1_m
+        else:
+            # the leader broadcasts its estimate; each follower acts on what it has received, extrapolated
+            msg = np.array([*x0l[:3], v_l, th_l, ps_l, leader.theta_dot_rps, leader.psi_dot_rps,
+                            u_l_sat[0] - g * math.sin(th_l)])
+            view = info.leader_view(k, t, msg, x[:, :3])
+            rel = relative_state_each(view.p_m, view.v_mps, view.theta_rad, view.psi_rad, view.theta_dot_rps,
+                                      view.psi_dot_rps, x_est[1:], g)
+            xt = x[0].tolist()  # the envelope and formation metrics stay on the true states
+            x1_true = (x[1:, :3] - x[0, :3]) @ trajectory_rotation(xt[THETA], xt[PSI]).T
+            info.rec_err[k] = rel.x1_m - x1_true
         while next_cmd < len(commands) and commands[next_cmd].t_s <= t + 1e-9:
             cmd = commands[next_cmd]
             slots = tables[cmd.formation]
             f_idx = names.index(cmd.formation)
             ctrl.command_formation(t, slots, rel)
-            ref_funnel = Funnel.start(rel.x1_m - slots, t, funnel_params)
+            ref_funnel = Funnel.start(x1_true - slots, t, funnel_params)
             funnels.append((k, ref_funnel))
             events.append(CommandEvent(round(t, 9), cmd.formation, cmd.deadline_s))
             next_cmd += 1
         if next_cmd == 0:
             raise ScenarioError("schedule: no formation command at t = 0; add [[schedule]] t_s = 0.0")
         out = ctrl.step(t, dt, rel)
-        u_all[1:] = out.u_mps2
+        u_f = out.u_mps2
+        e_now = out.e1_m
+        if info is not None:
+            e_now = x1_true - slots
+            if info.hold_heading_altitude:
+                u_f = info.fallback_commands(x_est[1:], view.on_fallback, u_f, g)
+        u_all[1:] = u_f
         u = np.empty((n, 3))
         u[0] = u_l_sat
         if nf:
             trig = rel.trig_f
-            u[1:] = saturate(out.u_mps2, x[1:, THETA], limits, None if trig is None else (trig[1], trig[0]))
+            u[1:] = saturate(u_f, x_est[1:, THETA], limits, None if trig is None else (trig[1], trig[0]))
         # the envelope prescribed at the last command; a funnel reset inside PPFC does not move it
 
         rec_x[k] = x
         rec_u[k] = u
         rec_raw[k] = u_all
-        rec_e[k] = out.e1_m
+        rec_e[k] = e_now
         rec_f[k] = f_idx
         rec_w[k] = leader.theta_dot_rps, leader.psi_dot_rps
         if sinks:
@@ -257,7 +280,7 @@ def _fly(
         if k % check_every == 0:
             if wall_timeout_s is not None and time.perf_counter() - wall0 > wall_timeout_s:
                 raise WallTimeout(f"still flying at t = {k * dt:.1f} s after the {wall_timeout_s:g} s wall-time limit")
-            bad = health(x, out.e1_m if out.e1_m.size else e_zero, v0)
+            bad = health(x, e_now if e_now.size else e_zero, v0)
             if bad:
                 outcome, detail, fault_uav = Outcome.DIVERGED, bad, None
                 k_end = k + 1
@@ -288,9 +311,13 @@ def _fly(
                             for i in rec_f[:k_end]]) if nf else np.zeros((k_end, 0, 3))
         desired_setpoints(rec_pd[:k_end], rec_vd[:k_end], rec_x[:k_end], rec_w[:k_end], ref_p[:k_end],
                           ref_v[:k_end], slots_k)
-    _envelope_bounds(rec_lo, rec_up, funnels, k_end, dt)
+    envelope_bounds(rec_lo, rec_up, funnels, k_end, dt)
     extra = _stack_telemetry(tels, k_end)
     k_end, outcome, detail = exact_outcome(rec_x[:k_end], terrain, coll, k_end, outcome, detail, dt)
+    link = None
+    if info is not None:
+        link = info.record(k_end)
+        extra.update(_link_columns(link, n))
     ks = slice(0, k_end)
     result = SimResult(
         t_s=np.arange(k_end, dtype=np.float64) * dt,
@@ -322,6 +349,7 @@ def _fly(
         funnel_resets=int(getattr(ctrl, "n_resets", 0)),
         plan=None if mission.plan is None else PlanSummary.from_plan(mission.plan),
         requirements=requirements_for(scn),
+        link=link,
     )
     return RunOutput(result, summary, scn, mission)
 
@@ -350,7 +378,7 @@ def desired_setpoints(
     v_des[:, 1:] = (c_l[:, 0, :] * v[:, None])[:, None, :] + np.einsum("tfi,tij->tfj", wx, c_l)
 
 
-def _envelope_bounds(
+def envelope_bounds(
     lo: FloatArray, up: FloatArray, funnels: list[tuple[int, Funnel]], k_end: int, dt_s: float
 ) -> None:
     """Fill the prescribed envelope (T, nf, 3) after the run: each command's funnel until the next command.
@@ -367,6 +395,16 @@ def _envelope_bounds(
         w = (funnel.varpi0_m - inf) * np.exp(-p * (t - funnel.t0_s)) + inf
         lo[k0:k1] = -funnel.l_down * w
         up[k0:k1] = funnel.l_up * w
+
+
+def _link_columns(link: LinkRecord, n: int) -> dict[str, FloatArray]:
+    """timeseries columns of the information layer: (T, n) message age, (T, n, 3) estimation error (leader NaN)."""
+    t_n = link.msg_age_s.shape[0]
+    age = np.full((t_n, n), np.nan)
+    age[:, 1:] = link.msg_age_s
+    err = np.full((t_n, n, 3), np.nan)
+    err[:, 1:] = link.est_err_m
+    return {"leader_msg_age_s": age, "rel_est_err_m": err}
 
 
 def _stack_telemetry(tels: list[Any], k_end: int) -> dict[str, FloatArray]:

@@ -17,11 +17,13 @@ from sim.cli.check import check, scenarios
 from sim.cli.common import ERROR_PREFIX, EXIT_BAD_INPUT, EXIT_BAD_RUN, EXIT_INTERRUPTED, EXIT_OK
 from sim.cli.compare import compare
 from sim.cli.export import export
+from sim.cli.guide import guide
 from sim.cli.mavlink import mavlink
 from sim.cli.plan import plan
 from sim.cli.reproduce import reproduce
 from sim.cli.run import run
 from sim.cli.sweep import sweep
+from sim.cli.vehicle import vehicle
 from sim.output.atomic import EXIT_SIGTERM as EXIT_TERMINATED
 from sim.output.atomic import interrupt_exit_code
 
@@ -32,7 +34,7 @@ def cli() -> None:
     """formflight: fixed-wing UAV formations over terrain (PPFC/DSFC, sparse A*, point-mass and JSBSim 6-DOF)."""
 
 
-for _command in (run, check, scenarios, plan, compare, mavlink, reproduce, sweep, campaign, export):
+for _command in (run, check, scenarios, plan, compare, mavlink, reproduce, sweep, campaign, export, guide, vehicle):
     cli.add_command(_command)
 
 

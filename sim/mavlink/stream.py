@@ -210,6 +210,10 @@ class FormationStreamer:
             link.write(bufs, dest)
             self.report.dropped += link.dropped - before
 
+    def write_packets(self, per_uav: dict[int, list[tuple[str, bytes]]]) -> None:
+        """Send already packed (message name, bytes) per UAV, with the same routing and counting as a tick."""
+        self._write(per_uav)
+
     def time_boot_ms(self) -> int:
         """Milliseconds since this streamer started (the time_boot_ms of outgoing setpoints)."""
         return int((time.monotonic() - self._t_boot) * 1000)

@@ -87,7 +87,8 @@ def write_timeseries_csv(path: Path, res: SimResult, every: int) -> None:
     extra_cols: list[tuple[str, str, int | None]] = []
     for name, arr in res.extra.items():
         if arr.ndim == 3:
-            extra_cols += [(f"{name.removesuffix('_mps2')}_{ax}_mps2", name, i) for i, ax in enumerate("xyz")]
+            unit = "m" if name.endswith("_m") else "mps2"  # rel_est_err_m -> rel_est_err_x_m
+            extra_cols += [(f"{name.removesuffix('_' + unit)}_{ax}_{unit}", name, i) for i, ax in enumerate("xyz")]
         else:
             extra_cols.append((name, name, None))
     head = ["t_s", "id", "role", "formation", *STATE_COLUMNS, "ax_cmd_mps2", "ay_cmd_mps2", "az_cmd_mps2"]
@@ -125,10 +126,12 @@ def write_run_dir(
     figures: bool = True,
     companion: RunOutput | None = None,
     extra_files: dict[str, Any] | None = None,
+    summary_extra: dict[str, Any] | None = None,
 ) -> Path:
     """Write a finished run to ``out_dir`` atomically; summary.json is ``run.summary.to_json()`` plus ``figures``.
 
     ``companion`` is an optional second RunOutput with the other controller, used for the PPFC-vs-DSFC figure.
+    ``summary_extra`` adds top-level keys to summary.json (``formflight guide`` adds its ``guide`` record).
     """
     scn = run.scenario
 
@@ -143,6 +146,7 @@ def write_run_dir(
         for name, data in (extra_files or {}).items():
             write_json(tmp / name, data)
         summary = run.summary.to_json()
+        summary.update(summary_extra or {})
         if figures:
             from sim.output.plots import run_figures
 
