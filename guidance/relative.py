@@ -45,7 +45,8 @@ class LeaderInfo:
 class RelativeState:
     """Cascade state of nf followers with respect to the leader, leader trajectory axes.
 
-    x1_m, x2_mps, f1_mps, f2_mps2 : (nf, 3); c_l (3, 3); theta_f_rad, psi_f_rad : (nf,) follower angles.
+    x1_m, x2_mps, f1_mps, f2_mps2 : (nf, 3); c_l (3, 3), or (nf, 3, 3) with a leader view per follower
+    (:func:`relative_state_each`); theta_f_rad, psi_f_rad : (nf,) follower angles.
     """
 
     x1_m: FloatArray
@@ -81,12 +82,53 @@ def relative_state(leader: LeaderInfo, x_f: FloatArray, g_mps2: float) -> Relati
     return RelativeState(x1, x2, f1, f2, c_l, th, ps, (ct, st, cp, sp))
 
 
+def relative_state_each(
+    p_l_m: FloatArray,
+    v_l_mps: FloatArray,
+    theta_l_rad: FloatArray,
+    psi_l_rad: FloatArray,
+    theta_dot_l_rps: FloatArray,
+    psi_dot_l_rps: FloatArray,
+    x_f: FloatArray,
+    g_mps2: float,
+) -> RelativeState:
+    """:func:`relative_state` with a leader per follower: what each follower believes of the leader.
+
+    Leader arrays are (nf, 3) for the position and (nf,) otherwise; ``x_f`` (nf, 6). The result's ``c_l`` is
+    (nf, 3, 3), one leader rotation per follower; with identical rows it equals :func:`relative_state`.
+    """
+    ct_l, st_l = np.cos(theta_l_rad), np.sin(theta_l_rad)
+    cp_l, sp_l = np.cos(psi_l_rad), np.sin(psi_l_rad)
+    nf = x_f.shape[0]
+    c_l = np.empty((nf, 3, 3))
+    c_l[:, 0, 0], c_l[:, 0, 1], c_l[:, 0, 2] = ct_l * cp_l, st_l, -ct_l * sp_l
+    c_l[:, 1, 0], c_l[:, 1, 1], c_l[:, 1, 2] = -st_l * cp_l, ct_l, st_l * sp_l
+    c_l[:, 2, 0], c_l[:, 2, 1], c_l[:, 2, 2] = sp_l, 0.0, cp_l
+    w = np.stack([psi_dot_l_rps * st_l, psi_dot_l_rps * ct_l, theta_dot_l_rps], axis=1)  # omega_L, R4
+    v, th, ps = x_f[:, 3], x_f[:, 4], x_f[:, 5]
+    ct, st, cp, sp = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
+    vel = np.empty((nf, 3))
+    vct = v * ct
+    vel[:, 0] = vct * cp
+    vel[:, 1] = v * st
+    vel[:, 2] = -vct * sp
+    x1 = np.einsum("fij,fj->fi", c_l, x_f[:, :3] - p_l_m)
+    x2 = np.einsum("fij,fj->fi", c_l, vel)
+    f1 = -np.cross(w, x1)
+    f1[:, 0] -= v_l_mps
+    f2 = -np.cross(w, x2)
+    f2[:, 0] -= g_mps2 * st_l
+    f2[:, 1] -= g_mps2 * ct_l
+    return RelativeState(x1, x2, f1, f2, c_l, th, ps, (ct, st, cp, sp))
+
+
 def follower_force_from_leader_axes(w_l: FloatArray, rel: RelativeState) -> FloatArray:
     """u = G2^T w = C_F (C_L^T w): a specific force given in leader axes, expressed in each follower's frame.
 
     w_l (nf, 3) -> (nf, 3). Written element-wise (no batched 3x3 products) because it is in the hot loop.
     """
-    q = w_l @ rel.c_l  # rows: C_L^T w, inertial components
+    # rows: C_L^T w, inertial components (one C_L for all, or one per follower)
+    q = w_l @ rel.c_l if rel.c_l.ndim == 2 else np.einsum("fi,fij->fj", w_l, rel.c_l)
     if rel.trig_f is not None:
         ct, st, cp, sp = rel.trig_f
     else:

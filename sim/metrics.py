@@ -10,7 +10,16 @@ from typing import Any
 import numpy as np
 
 from guidance.saturation import accel_ratio
-from sim.results import FollowerSummary, FormationEvent, PlanSummary, Requirements, RunSummary, SimResult
+from sim.results import (
+    FollowerSummary,
+    FormationEvent,
+    LinkRecord,
+    LinkSummary,
+    PlanSummary,
+    Requirements,
+    RunSummary,
+    SimResult,
+)
 from sim.state import THETA, FloatArray, Outcome
 
 
@@ -134,6 +143,55 @@ def obstacle_wall_distance_m(terrain: Any, x: FloatArray) -> FloatArray | None:
     return best
 
 
+def longest_gap_s(received: np.ndarray, dt_s: float) -> FloatArray:
+    """(nf,) longest time [s] between packet arrivals per follower, counting from the first sample to the last.
+
+    ``received`` (T, nf): a packet arrived at that step. No arrival at all: the run's length (T - 1) dt.
+    """
+    t_n, nf = received.shape
+    out = np.zeros(nf)
+    for f in range(nf):
+        k = np.concatenate(([0], np.flatnonzero(received[:, f]), [max(t_n - 1, 0)]))
+        out[f] = np.diff(k).max(initial=0) * dt_s
+    return out
+
+
+def link_summaries(link: LinkRecord, dt_s: float) -> list[LinkSummary]:
+    """Per-follower information figures of a run with a [datalink] or [navigation].
+
+    The longest outage is the longest time between packet arrivals, from the start (the briefing message at
+    t = 0 is not a packet) to the end: with every packet lost it is the run's length.
+    """
+    t_n, nf = link.received.shape
+    outage = longest_gap_s(link.received, dt_s)
+    fb = link.on_fallback
+    entries = (np.diff(fb.astype(np.int8), axis=0, prepend=0) == 1).sum(axis=0) if t_n else np.zeros(nf, int)
+    err = np.sqrt(np.einsum("tfi,tfi->tf", link.est_err_m, link.est_err_m))
+    lost = link.lost_model + link.lost_range + link.lost_terrain  # packets still in flight at the end are not lost
+    out = []
+    for f in range(nf):
+        age = link.msg_age_s[:, f]
+        sent = int(link.sent[f])
+        out.append(
+            LinkSummary(
+                msg_age_mean_s=float(age.mean()),
+                msg_age_p95_s=float(np.percentile(age, 95)),
+                msg_age_max_s=float(age.max()),
+                packets_sent=sent,
+                packets_delivered=int(link.delivered[f]),
+                loss_fraction=float(lost[f] / sent) if sent else 0.0,
+                lost_to_range=int(link.lost_range[f]),
+                lost_to_terrain=int(link.lost_terrain[f]),
+                longest_outage_s=float(outage[f]) if link.datalink else 0.0,
+                fallback_time_s=float(fb[:, f].sum()) * dt_s,
+                fallback_entries=int(entries[f]),
+                est_error_rms_m=float(np.sqrt(np.mean(err[:, f] ** 2))),
+                est_error_max_m=float(err[:, f].max()),
+            )
+        )
+    return out
+
+
 def summarize(
     res: SimResult,
     scn: Any,
@@ -150,10 +208,12 @@ def summarize(
     funnel_resets: int = 0,
     plan: PlanSummary | None = None,
     requirements: Requirements | None = None,
+    link: LinkRecord | None = None,
 ) -> RunSummary:
     """The figures of merit of a run, unrounded (summary.json is :meth:`RunSummary.to_json`).
 
     ``scn`` is the :class:`sim.scenario.Scenario` the run flew (tolerance, safety distance, limits, dt).
+    ``link`` (runs with a [datalink] or [navigation]) adds each follower's information figures.
     """
     tol = scn.formations.formed_tolerance_m
     t = res.t_s
@@ -193,6 +253,7 @@ def summarize(
     raw_ratio = accel_ratio(res.u_raw_mps2, res.x[..., THETA], limits)
     sat = np.any(raw_ratio > 1.0 + 1e-9, axis=-1)
 
+    links = link_summaries(link, scn.scenario.dt_s) if link is not None else None
     followers = []
     for f in range(nf):
         i = f + 1
@@ -209,6 +270,7 @@ def summarize(
                 max_raw_accel_ratio=float(raw_ratio[:, i].max()),
                 saturated_fraction=float(sat[:, i].mean()),
                 final_error_m=(float(e_end[0]), float(e_end[1]), float(e_end[2])),
+                link=None if links is None else links[f],
             )
         )
     return RunSummary(

@@ -210,6 +210,90 @@ def _late(ev: FormationEvent) -> bool:
 
 
 @dataclass(frozen=True, slots=True)
+class LinkRecord:
+    """What the information layer saw in a run with a [datalink] or [navigation] (runner -> metrics).
+
+    Per follower (nf,): packets the leader sent it, delivered, lost to the loss model, to range, to terrain;
+    per step (T, nf): ``received`` (a packet arrived this step), ``on_fallback`` (newest message older than the
+    timeout), ``msg_age_s`` (age of the leader information used) and ``est_err_m`` (T, nf, 3) (estimated
+    minus true relative position, leader trajectory axes). ``datalink`` False: navigation only (ideal link).
+    """
+
+    datalink: bool
+    sent: np.ndarray
+    delivered: np.ndarray
+    lost_model: np.ndarray
+    lost_range: np.ndarray
+    lost_terrain: np.ndarray
+    received: np.ndarray
+    on_fallback: np.ndarray
+    msg_age_s: FloatArray
+    est_err_m: FloatArray
+
+    def __post_init__(self) -> None:
+        nf = self.sent.shape[0]
+        for name in ("delivered", "lost_model", "lost_range", "lost_terrain"):
+            if getattr(self, name).shape != (nf,):
+                raise ValueError(f"LinkRecord.{name}: shape {getattr(self, name).shape}, expected ({nf},)")
+        t = self.received.shape[0]
+        for name in ("received", "on_fallback", "msg_age_s"):
+            if getattr(self, name).shape != (t, nf):
+                raise ValueError(f"LinkRecord.{name}: shape {getattr(self, name).shape}, expected ({t}, {nf})")
+        if self.est_err_m.shape != (t, nf, 3):
+            raise ValueError(f"LinkRecord.est_err_m: shape {self.est_err_m.shape}, expected ({t}, {nf}, 3)")
+
+
+@dataclass(frozen=True, slots=True)
+class LinkSummary:
+    """One follower's information figures (summary.json ``followers[i].link``; only with [datalink]/[navigation]).
+
+    Message age [s] of the leader information it used (mean, 95th percentile, max); ``loss_fraction`` of the
+    leader's packets to it lost (loss model, range, terrain; not those in flight at the end);
+    ``longest_outage_s``: longest time without a packet arriving (start to end); ``fallback_time_s`` and
+    ``fallback_entries``: time on the fallback and how often it began; estimation error [m]: RMS and max of
+    the norm of estimated minus true relative position.
+    """
+
+    msg_age_mean_s: float
+    msg_age_p95_s: float
+    msg_age_max_s: float
+    packets_sent: int
+    packets_delivered: int
+    loss_fraction: float
+    lost_to_range: int
+    lost_to_terrain: int
+    longest_outage_s: float
+    fallback_time_s: float
+    fallback_entries: int
+    est_error_rms_m: float
+    est_error_max_m: float
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.loss_fraction <= 1.0:
+            raise ValueError(f"LinkSummary: loss_fraction {self.loss_fraction} outside [0, 1]")
+        if self.packets_delivered > self.packets_sent:
+            raise ValueError("LinkSummary: more packets delivered than sent")
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``link`` entry of a follower in summary.json (rounded to 4 decimals)."""
+        return {
+            "msg_age_mean_s": _r(self.msg_age_mean_s),
+            "msg_age_p95_s": _r(self.msg_age_p95_s),
+            "msg_age_max_s": _r(self.msg_age_max_s),
+            "packets_sent": self.packets_sent,
+            "packets_delivered": self.packets_delivered,
+            "loss_fraction": _r(self.loss_fraction),
+            "lost_to_range": self.lost_to_range,
+            "lost_to_terrain": self.lost_to_terrain,
+            "longest_outage_s": _r(self.longest_outage_s),
+            "fallback_time_s": _r(self.fallback_time_s),
+            "fallback_entries": self.fallback_entries,
+            "est_error_rms_m": _r(self.est_error_rms_m),
+            "est_error_max_m": _r(self.est_error_max_m),
+        }
+
+
+@dataclass(frozen=True, slots=True)
 class FollowerSummary:
     """Figures of merit of one follower (``id`` 1..nf; UAV index = id)."""
 
@@ -223,6 +307,8 @@ class FollowerSummary:
     max_raw_accel_ratio: float
     saturated_fraction: float
     final_error_m: tuple[float, float, float]
+    #: only with a [datalink] or [navigation] (else left out of summary.json)
+    link: LinkSummary | None = None
 
     def __post_init__(self) -> None:
         if self.id < 1:
@@ -243,6 +329,7 @@ class FollowerSummary:
             "max_raw_accel_ratio": _r(self.max_raw_accel_ratio),
             "saturated_fraction": _r(self.saturated_fraction),
             "final_error_m": [_r(v) for v in self.final_error_m],
+            **({} if self.link is None else {"link": self.link.to_json()}),
         }
 
 

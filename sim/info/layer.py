@@ -1,0 +1,180 @@
+"""The information layer between the true states and the guidance: who knows what, when.
+
+:func:`build_info` returns None for a scenario without [datalink] and [navigation] (the runner then reads the
+truth, exactly as before). Otherwise :class:`InfoLayer` gives each UAV its own-state estimate
+(:mod:`sim.info.navigation`), carries the leader's broadcast of its estimate to every follower
+(:mod:`sim.info.datalink`) and hands each follower its view of the leader now (:mod:`sim.info.buffer`), and it
+records what it did for the summary (:class:`sim.results.LinkRecord`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from sim.info.buffer import N_FIELDS, BufferConfig, LeaderView, extrapolate, hold_heading_altitude_command
+from sim.info.datalink import Datalink, DatalinkConfig, HeightFn, LatencyModel, LossModel
+from sim.info.navigation import Navigation, NavigationConfig
+from sim.results import LinkRecord
+from sim.scenario import Scenario
+from sim.scenario.schema import DatalinkSection, NavigationSection
+from sim.state import FloatArray, V, Y
+
+#: spawn keys of the seed's child generators: (loss, latency, navigation); independent of the runner's own stream
+STREAM_LOSS, STREAM_LATENCY, STREAM_NAVIGATION = 0, 1, 2
+
+
+def datalink_config(sec: DatalinkSection) -> tuple[DatalinkConfig, BufferConfig]:
+    """The link and buffer records of a [datalink] table (ms -> s)."""
+    phases = sec.phase_offset_ms if isinstance(sec.phase_offset_ms, tuple) else (sec.phase_offset_ms,)
+    latency = LatencyModel(sec.latency, sec.latency_ms / 1000.0, sec.latency_jitter_ms / 1000.0, sec.latency_log_sigma)
+    if sec.loss == "bernoulli":
+        loss = LossModel("bernoulli", p=sec.loss_p or 0.0)
+    else:
+        p_gb, p_bg = sec.ge_probabilities()
+        loss = LossModel("gilbert-elliott", p_gb=p_gb, p_bg=p_bg, loss_good=sec.ge_loss_good, loss_bad=sec.ge_loss_bad)
+    link = DatalinkConfig(
+        rate_hz=sec.rate_hz,
+        phase_s=tuple(p / 1000.0 for p in phases),
+        latency=latency,
+        loss=loss,
+        range_m=sec.range_m,
+        line_of_sight=sec.line_of_sight,
+        los_spacing_m=sec.los_spacing_m,
+        reorder=sec.reorder,
+    )
+    return link, BufferConfig(sec.extrapolation, sec.timeout_ms / 1000.0, sec.fallback)
+
+
+def navigation_config(sec: NavigationSection) -> NavigationConfig:
+    """The navigation record of a [navigation] table."""
+    return NavigationConfig(sec.rate_hz, sec.position_sigma_m, sec.velocity_sigma_mps, sec.bias_sigma_m, sec.bias_tau_s)
+
+
+def info_generators(seed: int) -> list[np.random.Generator]:
+    """The (loss, latency, navigation) generators: children spawned from the scenario seed."""
+    return [np.random.default_rng(c) for c in np.random.SeedSequence(seed).spawn(3)]
+
+
+class InfoLayer:
+    """Own-state estimates and the leader -> followers link of one run of ``n_steps`` guidance steps."""
+
+    def __init__(self, scn: Scenario, n_steps: int, height_m: HeightFn | None = None) -> None:
+        n = scn.n_followers + 1
+        self.nf = n - 1
+        rng_loss, rng_lat, rng_nav = info_generators(scn.scenario.seed)
+        self.nav = Navigation(navigation_config(scn.navigation), n, rng_nav) if scn.navigation is not None else None
+        self.link: Datalink | None = None
+        self.buffer = BufferConfig()
+        if scn.datalink is not None:
+            cfg, self.buffer = datalink_config(scn.datalink)
+            self.link = Datalink(
+                cfg, (0,), tuple(range(1, n)), N_FIELDS,
+                loss_rng=rng_loss, latency_rng=rng_lat,
+                height_m=height_m if cfg.line_of_sight else None,
+            )
+        self._msg = np.zeros((self.nf, N_FIELDS))
+        self._no = np.zeros(self.nf, dtype=bool)
+        self.rec_age = np.zeros((n_steps, self.nf))
+        self.rec_fb = np.zeros((n_steps, self.nf), dtype=bool)
+        self.rec_rx = np.zeros((n_steps, self.nf), dtype=bool)
+        self.rec_err = np.zeros((n_steps, self.nf, 3))
+        self._was_fb = np.zeros(self.nf, dtype=bool)
+        self._hold_alt_m = np.zeros(self.nf)
+        self._hold_v_mps = np.zeros(self.nf)
+
+    def estimate(self, t_s: float, x: FloatArray) -> FloatArray:
+        """Every UAV's estimate of its own state at ``t_s`` (the truth ``x`` itself without [navigation])."""
+        return x if self.nav is None else self.nav.estimate(t_s, x)
+
+    def leader_view(self, k: int, t_s: float, message: FloatArray, p_true_m: FloatArray) -> LeaderView:
+        """What each follower believes of the leader at step ``k``; ``message`` (N_FIELDS,) is what it sends now.
+
+        Without [datalink] every follower has ``message`` itself, age 0.
+        """
+        link = self.link
+        if link is None:
+            self._msg[:] = message
+            self.rec_rx[k] = True
+            return LeaderView(self._msg[:, :3], self._msg[:, 3], self._msg[:, 4], self._msg[:, 5],
+                              self._msg[:, 6], self._msg[:, 7], np.zeros(self.nf), self._no)
+        if k == 0:
+            link.seed_messages(t_s, message[None])
+        link.step(t_s, p_true_m, message[None] if link.due(t_s).any() else None)
+        age = t_s - link.sent_s[0]
+        fb = age > self.buffer.timeout_s + 1e-9
+        self.rec_age[k] = age
+        self.rec_fb[k] = fb
+        self.rec_rx[k] = link.received[0]
+        straight = fb if self.buffer.fallback == "hold_offset" else self._no
+        view = extrapolate(link.payload[0], age, self.buffer.extrapolation, straight)
+        return replace(view, on_fallback=fb)
+
+    @property
+    def hold_heading_altitude(self) -> bool:
+        """True when followers on fallback leave the formation to hold heading and altitude."""
+        return self.link is not None and self.buffer.fallback == "hold_heading_altitude"
+
+    def fallback_commands(
+        self, x_est_f: FloatArray, on_fallback: np.ndarray, u_f: FloatArray, g_mps2: float
+    ) -> FloatArray:
+        """Followers' commands (nf, 3) with the rows on a ``hold_heading_altitude`` fallback replaced.
+
+        Altitude and speed are held at their estimates when the fallback began.
+        """
+        entering = on_fallback & ~self._was_fb
+        if entering.any():
+            self._hold_alt_m[entering] = x_est_f[entering, Y]
+            self._hold_v_mps[entering] = x_est_f[entering, V]
+        self._was_fb = on_fallback.copy()
+        if not on_fallback.any():
+            return u_f
+        u_hold = hold_heading_altitude_command(x_est_f, self._hold_alt_m, self._hold_v_mps, g_mps2)
+        return np.where(on_fallback[:, None], u_hold, u_f)
+
+    def record(self, k_end: int) -> LinkRecord:
+        """What happened over steps 0 .. k_end - 1."""
+        link = self.link
+        z = np.zeros(self.nf, dtype=np.int64)
+        if link is None:
+            sent = delivered = lost_m = lost_r = lost_t = z
+        else:
+            sent, delivered = link.n_sent[0], link.n_delivered[0]
+            lost_m, lost_r, lost_t = link.n_lost_model[0], link.n_lost_range[0], link.n_lost_terrain[0]
+        return LinkRecord(
+            datalink=link is not None,
+            sent=sent.copy(),
+            delivered=delivered.copy(),
+            lost_model=lost_m.copy(),
+            lost_range=lost_r.copy(),
+            lost_terrain=lost_t.copy(),
+            received=self.rec_rx[:k_end].copy(),
+            on_fallback=self.rec_fb[:k_end].copy(),
+            msg_age_s=self.rec_age[:k_end].copy(),
+            est_err_m=self.rec_err[:k_end].copy(),
+        )
+
+
+def build_info(scn: Scenario, n_steps: int, height_m: HeightFn | None = None) -> InfoLayer | None:
+    """The information layer of a scenario, or None for the ideal one (no [datalink], no [navigation])."""
+    if scn.datalink is None and scn.navigation is None:
+        return None
+    return InfoLayer(scn, n_steps, height_m)
+
+
+def random_keys(scn: Scenario) -> tuple[str, ...]:
+    """The [datalink]/[navigation] keys whose draws depend on the seed."""
+    out = []
+    if scn.datalink is not None:
+        cfg, _ = datalink_config(scn.datalink)
+        if cfg.loss.random:
+            out.append("datalink.loss")
+        if cfg.latency.random:
+            out.append("datalink.latency")
+    if scn.navigation is not None and navigation_config(scn.navigation).noisy:
+        out.append("navigation")
+    return tuple(out)
+
+
+__all__ = ["InfoLayer", "build_info", "datalink_config", "info_generators", "navigation_config", "random_keys"]

@@ -1,0 +1,95 @@
+"""What each UAV knows of itself: a GNSS-like fix with white noise and a Gauss-Markov bias, between fixes inertial.
+
+The estimate is the true state plus an error. At each fix (``rate_hz``) the error is drawn afresh: position
+error = bias + white noise (sigma ``position_sigma_m`` per axis), velocity error white (sigma
+``velocity_sigma_mps`` per axis, mapped to speed, flight-path and heading errors); the bias is a first-order
+Gauss-Markov process (stationary sigma ``bias_sigma_m``, correlation time ``bias_tau_s``). Between fixes the
+estimate is propagated inertially (the IMU taken as perfect over one fix interval), so the position error grows
+with the velocity error held since the last fix. With every sigma zero the estimate is the truth exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.state import PSI, THETA, FloatArray, V
+
+
+@dataclass(frozen=True, slots=True)
+class NavigationConfig:
+    """The own-state sensor of every UAV, as the scenario's [navigation] table describes it."""
+
+    rate_hz: float = 10.0
+    position_sigma_m: float = 0.0
+    velocity_sigma_mps: float = 0.0
+    bias_sigma_m: float = 0.0
+    bias_tau_s: float = 60.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
+            raise ValueError(f"NavigationConfig.rate_hz = {self.rate_hz} must be finite and > 0")
+        for name in ("position_sigma_m", "velocity_sigma_mps", "bias_sigma_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"NavigationConfig.{name} = {v} must be finite and >= 0")
+        if not (math.isfinite(self.bias_tau_s) and self.bias_tau_s > 0):
+            raise ValueError(f"NavigationConfig.bias_tau_s = {self.bias_tau_s} must be finite and > 0")
+
+    @property
+    def noisy(self) -> bool:
+        """True when some sigma is non-zero (the estimate differs from the truth)."""
+        return self.position_sigma_m > 0 or self.velocity_sigma_mps > 0 or self.bias_sigma_m > 0
+
+
+class Navigation:
+    """Own-state estimates of ``n_uav`` UAVs; :meth:`estimate` is called once per guidance step, in time order."""
+
+    def __init__(self, config: NavigationConfig, n_uav: int, rng: np.random.Generator) -> None:
+        self.config = config
+        self._rng = rng
+        self._n = n_uav
+        self._period_s = 1.0 / config.rate_hz
+        self._next_fix_s = 0.0
+        self._fix_count = 0
+        self._t_fix_s = 0.0
+        # error at the last fix: position (n, 3), inertial velocity (n, 3), speed/angle errors (n, 3)
+        self._e_p = np.zeros((n_uav, 3))
+        self._e_v = np.zeros((n_uav, 3))
+        self._e_state = np.zeros((n_uav, 3))
+        sb = config.bias_sigma_m
+        self._bias = rng.normal(0.0, sb, (n_uav, 3)) if sb > 0 else np.zeros((n_uav, 3))
+        self._err = np.zeros((n_uav, 6))
+
+    def _fix(self, t_s: float, x: FloatArray) -> None:
+        cfg, rng, n = self.config, self._rng, self._n
+        if cfg.bias_sigma_m > 0 and self._fix_count > 0:
+            a = math.exp(-(t_s - self._t_fix_s) / cfg.bias_tau_s)
+            self._bias = a * self._bias + cfg.bias_sigma_m * math.sqrt(1.0 - a * a) * rng.standard_normal((n, 3))
+        e_p = self._bias.copy()
+        if cfg.position_sigma_m > 0:
+            e_p += rng.normal(0.0, cfg.position_sigma_m, (n, 3))
+        self._e_p = e_p
+        if cfg.velocity_sigma_mps > 0:
+            w = rng.normal(0.0, cfg.velocity_sigma_mps, (n, 3))
+            v, th, ps = x[:, V], x[:, THETA], x[:, PSI]
+            # w along the velocity, the up-normal and the right-lateral axes -> errors of V, theta, psi
+            self._e_state = np.stack([w[:, 0], w[:, 1] / v, -w[:, 2] / (v * np.cos(th))], axis=1)
+            ct, st, cp, sp = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
+            t_axis = np.stack([ct * cp, st, -ct * sp], axis=1)
+            n_axis = np.stack([-st * cp, ct, st * sp], axis=1)
+            l_axis = np.stack([sp, np.zeros_like(sp), cp], axis=1)
+            self._e_v = w[:, :1] * t_axis + w[:, 1:2] * n_axis + w[:, 2:] * l_axis
+        self._t_fix_s = t_s
+        self._fix_count += 1
+        self._next_fix_s = self._fix_count * self._period_s
+        self._err[:, 3:] = self._e_state
+
+    def estimate(self, t_s: float, x: FloatArray) -> FloatArray:
+        """The UAVs' estimates of their own states at ``t_s`` given the true states ``x`` (n_uav, 6)."""
+        if t_s + 1e-9 >= self._next_fix_s:
+            self._fix(t_s, x)
+        self._err[:, :3] = self._e_p + self._e_v * (t_s - self._t_fix_s)
+        return x + self._err
