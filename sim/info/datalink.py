@@ -309,7 +309,7 @@ class Datalink:
         for s, sent, row, arrival in self._flight:
             ready = arrival <= t_s + _EPS_S
             if ready.any():
-                newer = ready & (sent > self.sent_s[s])
+                newer = ready & (sent >= self.sent_s[s])  # >=: a packet sent at t = 0 replaces the briefing
                 self.payload[s, newer] = row
                 self.sent_s[s, newer] = sent
                 self.received[s, ready] = True
