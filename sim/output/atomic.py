@@ -19,8 +19,9 @@ How a directory is written (``atomic_dir``):
 Signals (``interrupt_handlers``): SIGINT raises KeyboardInterrupt and SIGTERM raises :class:`Terminated` (a
 KeyboardInterrupt), so every ``finally`` and cleanup runs. An interrupt that lands in a finalizer or weakref
 callback (where Python would print "Exception ignored" and carry on) is sent to the main thread again 10 ms
-later, and a pending interrupt always stops an output from being committed. After the top-level output is complete, a late interrupt
-no longer turns a finished run into a failure: the command reports its result and exit code normally.
+later, and a pending interrupt always stops an output from being committed. After the top-level output is
+complete, a late interrupt no longer turns a finished run into a failure: the command reports its result and
+exit code normally.
 
 Permissions: the partial directory is made with mode 0700 by ``mkdtemp``; every directory formflight writes is
 set to ``0o777 & ~umask`` (files to ``0o666 & ~umask``), as for files the user makes.
@@ -114,11 +115,11 @@ class Marker:
 
     def to_json(self) -> dict[str, Any]:
         """The marker file's content (sorted file list, so two identical outputs have identical markers)."""
+        owner = {} if self.pid is None else {"pid": self.pid, "start": self.start}
         return {
-            "formflight": "output directory",
+            "formflight": "output directory: a re-run replaces or removes only the files listed here",
             "complete": self.complete,
-            "pid": self.pid,
-            "start": self.start,
+            **owner,
             "files": sorted(self.files or ()),
         }
 
