@@ -204,11 +204,12 @@ def write_geotiff(
     dlon_deg: float,
     nodata: float | None = None,
     pixel_is_area: bool = True,
+    dtype: npt.DTypeLike = np.float32,
 ) -> Path:
-    """Write a float32 GeoTIFF in EPSG:4326; (north_deg, west_deg) is the first pixel's centre (its node)."""
+    """Write a deflate-compressed GeoTIFF in EPSG:4326; (north_deg, west_deg) is the first pixel's centre (node)."""
     import tifffile
 
-    h = np.asarray(heights_m, dtype=np.float32)
+    h = np.asarray(heights_m).astype(dtype)
     off = 0.5 if pixel_is_area else 0.0
     keys = [1, 1, 0, 4, 1024, 0, 1, 2, 1025, 0, 1, 1 if pixel_is_area else 2, 2048, 0, 1, 4326, 2054, 0, 1, 9102]
     tags: list[tuple[int, str, int, object, bool]] = [
@@ -219,7 +220,7 @@ def write_geotiff(
     if nodata is not None:
         tags.append((42113, "s", 0, f"{nodata:g}", True))
     p = Path(path)
-    tifffile.imwrite(p, h, extratags=tags, metadata=None)
+    tifffile.imwrite(p, h, extratags=tags, metadata=None, compression="zlib")
     return p
 
 

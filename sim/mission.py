@@ -52,7 +52,7 @@ def plan_for(scn: Scenario, *, cost_c_m: float | None = None, step_m: float | No
     """
     pl = scn.planner
     return plan_leader_path(
-        scn.terrain.build(),
+        scn.terrain_map(),
         scn.planner_config(cost_c_m=cost_c_m, step_m=step_m),
         f1_offsets_m=scn.formation(pl.wide_formation).array(),
         f2_offsets_m=scn.formation(pl.narrow_formation).array(),

@@ -197,7 +197,7 @@ def _fly(
     outcome, detail, fault_uav = Outcome.COMPLETED, "", None
     # early-stop checks only; the exact terrain/collision pass runs on every step after the loop
     check_every = max(1, int(round(1.0 / dt)))
-    terrain = scn.terrain.build()
+    terrain = scn.terrain_map()
     info: InfoLayer | None = build_info(scn, n_steps, terrain.height_m)
     coll = scn.formations.collision_distance_m
     v0 = scn.leader.speed_mps

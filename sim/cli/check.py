@@ -82,7 +82,7 @@ def _check_start(scn: Scenario) -> str:
     from sim.runner import initial_state
 
     x0 = initial_state(scn, np.random.default_rng(scn.scenario.seed))
-    clr = scn.terrain.build().clearance_m(x0[:, :3])
+    clr = scn.terrain_map().clearance_m(x0[:, :3])
     i = int(np.argmin(clr))
     if clr[i] < 0:
         fail(f"the start is under the terrain: UAV {i} starts {-clr[i]:.1f} m below the surface at x={x0[i, 0]:.0f} m, "

@@ -62,7 +62,7 @@ def plan(scenario: str | None, cost_c: float | None, step_m: float | None, out_d
     except ValueError as exc:
         fail(str(exc))
         raise AssertionError from exc  # unreachable
-    terrain = scn.terrain.build()
+    terrain = scn.terrain_map()
     data = {"scenario": scn.name, **result.to_json_dict(), "manifest": manifest()}
 
     def fill(tmp: Path) -> None:

@@ -389,7 +389,7 @@ def write_reproduction(out: Path, dt_s: float | None = DEFAULT_DT_S, figures: bo
         if figures:
             from sim.output.plan_plots import write_plan_figures
 
-            terrain = runs.s2.terrain.build()
+            terrain = runs.s2.terrain_map()
             for key, plan in (("plan_c0", runs.plan_c0), ("plan_c400", runs.plan_c400)):
                 d = tmp / key
                 d.mkdir()

@@ -46,7 +46,7 @@ def _run_title(run: Any) -> str:
 def trajectories_3d_figure(run: Any, *, terrain: Any = None, plan_xyz: Any = None) -> Figure:
     """3-D trajectories of every UAV over the terrain (paper Fig. 11): east, north, up; nothing clipped."""
     res = run.result
-    terrain = terrain if terrain is not None else run.scenario.terrain.build()
+    terrain = terrain if terrain is not None else run.scenario.terrain_map()
     x = res.x
     pad = 150.0
     x_lim, z_lim = top_view_window(
@@ -96,7 +96,7 @@ def _event_index(t_s: float, t: np.ndarray) -> int:
 def trajectories_top_figure(run: Any, *, terrain: Any = None) -> Figure:
     """Top view (north up, east right) of every UAV over the terrain contours, with the formation commands."""
     res = run.result
-    terrain = terrain if terrain is not None else run.scenario.terrain.build()
+    terrain = terrain if terrain is not None else run.scenario.terrain_map()
     x = res.x
     pad = 120.0
     x_lim, z_lim = top_view_window(

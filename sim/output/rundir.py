@@ -139,7 +139,7 @@ def write_run_dir(
         every = int(round(scn.output.sample_dt_s / scn.scenario.dt_s))
         write_timeseries_csv(tmp / TIMESERIES_CSV, run.result, every)
         run.result.save_npz(tmp)
-        write_json(tmp / SCENARIO_JSON, scn.model_dump(mode="json"))
+        write_json(tmp / SCENARIO_JSON, scn.resolved_dump())
         write_json(tmp / MANIFEST_JSON, manifest())
         if run.mission.plan is not None:
             write_json(tmp / "plan.json", run.mission.plan.to_json_dict())

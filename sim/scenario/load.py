@@ -31,7 +31,21 @@ def load_scenario(spec: str | Path | None = None) -> Scenario:
         raise ScenarioError(f"{path}: not valid TOML ({exc}); fix the syntax at that line") from None
     except UnicodeDecodeError:
         raise ScenarioError(f"{path}: not a UTF-8 text file; give a TOML scenario file") from None
+    _anchor_dem_paths(data, path.parent)
     return parse_scenario(data, source=str(path))
+
+
+def _anchor_dem_paths(data: dict[str, Any], base: Path) -> None:
+    """Make terrain.dem_path entries relative to the scenario file's folder absolute (in place)."""
+    terrain = data.get("terrain")
+    if not isinstance(terrain, dict) or "dem_path" not in terrain:
+        return
+    raw = terrain["dem_path"]
+
+    def anchor(p: Any) -> Any:
+        return str(base / p) if isinstance(p, str) and p and not Path(p).is_absolute() else p
+
+    terrain["dem_path"] = [anchor(p) for p in raw] if isinstance(raw, list) else anchor(raw)
 
 
 def with_overrides(scn: Scenario, **changes: Any) -> Scenario:

@@ -27,8 +27,9 @@ from guidance.formation import Formation
 from guidance.performance import FunnelParams, min_decay_rate_per_s
 from guidance.ppfc import DsfcParams, PpfcParams
 from guidance.saturation import OverloadLimits, SaturationMode
+from planner.dem import DemError, DemPlacement, load_dem
 from planner.plan import PlannerConfig
-from planner.terrain import BaseTerrain, Cylinder, GaussianPeak, TerrainMap, default_map, flat_map
+from planner.terrain import BaseTerrain, Box, Cylinder, GaussianPeak, TerrainMap, default_map, flat_map
 from sim.frames import GeoOrigin, deg_from_rad
 from sim.models.defaults import AUTOPILOT_HZ, JSBSIM_AIRCRAFT, JSBSIM_PHYSICS_HZ
 from sim.scenario.budget import RunCost, run_cost
@@ -270,43 +271,117 @@ class CylinderSection(_Section):
     height_m: Annotated[float, In(0.0, 9000.0, "m", lo_open=True)]
 
 
-class TerrainSection(_Section):
-    """[terrain]: a named map, or a custom one built from base/peaks/cylinders."""
+class BoxSection(_Section):
+    """[[terrain.boxes]]: one building, an axis-aligned block; height_m is its top's y (like a cylinder's)."""
 
-    map: Literal["paper-default", "flat", "custom"] = "paper-default"
+    x_min_m: Pos
+    x_max_m: Pos
+    z_min_m: Pos
+    z_max_m: Pos
+    height_m: Annotated[float, In(-1000.0, 9000.0, "m")]
+
+    @model_validator(mode="after")
+    def _ordered(self) -> BoxSection:
+        if self.x_min_m >= self.x_max_m or self.z_min_m >= self.z_max_m:
+            raise ValueError("a box needs x_min_m < x_max_m and z_min_m < z_max_m")
+        return self
+
+
+class TerrainSection(_Section):
+    """[terrain]: a ground (paper-default, flat, custom base, or a DEM) with peaks, cylinders and boxes on top."""
+
+    map: Literal["paper-default", "flat", "custom", "dem"] = "paper-default"
     base: BaseTerrainSection | None = None
+    #: DEM tile(s) for map = "dem": SRTM .hgt or GeoTIFF; a relative path is relative to the scenario file
+    dem_path: Annotated[str, Text(1, 4096)] | tuple[Annotated[str, Text(1, 4096)], ...] | None = None
+    #: DEM voids: "fill" (nearest valid node) or "refuse" (an error naming the first void)
+    void: Literal["fill", "refuse"] = "fill"
     peaks: tuple[PeakSection, ...] = ()
     cylinders: tuple[CylinderSection, ...] = ()
+    boxes: tuple[BoxSection, ...] = ()
     peaks_combine: Literal["max", "sum"] = "max"
     x_range_m: tuple[Pos, Pos] = (0.0, 2000.0)
     z_range_m: tuple[Pos, Pos] = (0.0, 2000.0)
 
     @model_validator(mode="after")
     def _custom_only(self) -> TerrainSection:
-        if self.map != "custom" and (self.base is not None or self.peaks or self.cylinders):
+        if self.map != "custom" and self.base is not None:
             raise ValueError(
-                f"base/peaks/cylinders are only read when map = 'custom' (map is '{self.map}'); "
-                "set map = 'custom' or remove them"
+                f"base is only read when map = 'custom' (map is '{self.map}'); set map = 'custom' or remove it "
+                "(peaks, cylinders and boxes add to any map)"
+            )
+        if (self.map == "dem") != (self.dem_path is not None):
+            raise ValueError(
+                "map = 'dem' needs dem_path (a .hgt or .tif file, or a list of tiles)"
+                if self.map == "dem"
+                else f"dem_path is only read when map = 'dem' (map is '{self.map}'); set map = 'dem' or remove it"
             )
         if self.x_range_m[0] >= self.x_range_m[1] or self.z_range_m[0] >= self.z_range_m[1]:
             raise ValueError("x_range_m and z_range_m must be [min, max] with min < max")
         return self
 
-    def build(self) -> TerrainMap:
-        """The terrain map this section describes."""
-        if self.map == "paper-default":
-            return default_map()
-        if self.map == "flat":
-            return flat_map()
+    def dem_paths(self) -> tuple[str, ...]:
+        """The DEM tiles as a tuple (empty unless map = 'dem')."""
+        if self.dem_path is None:
+            return ()
+        return (self.dem_path,) if isinstance(self.dem_path, str) else tuple(self.dem_path)
+
+    def build(self, origin: GeoOrigin | None = None) -> TerrainMap:
+        """The terrain map this section describes (a DEM needs the scenario's ``origin``; cached per file)."""
+        peaks = tuple(GaussianPeak(**p.model_dump()) for p in self.peaks)
+        cylinders = tuple(Cylinder(**c.model_dump()) for c in self.cylinders)
+        boxes = tuple(Box(**b.model_dump()) for b in self.boxes)
+        if self.map in ("paper-default", "flat"):
+            ref = default_map() if self.map == "paper-default" else flat_map()
+            if not (peaks or cylinders or boxes):
+                return ref
+            return TerrainMap(
+                base=ref.base,
+                peaks=ref.peaks + peaks,
+                cylinders=ref.cylinders + cylinders,
+                peaks_combine=ref.peaks_combine,
+                x_range_m=ref.x_range_m,
+                z_range_m=ref.z_range_m,
+                boxes=boxes,
+            )
+        dem = None
+        if self.map == "dem":
+            if origin is None:
+                raise ValueError("terrain map = 'dem' needs the scenario origin; build it with Scenario.terrain_map()")
+            where = DemPlacement(origin.lat_deg, origin.lon_deg, origin.alt_m, self.x_range_m, self.z_range_m,
+                                 void=self.void)
+            dem = load_dem(self.dem_paths(), where)
         base = BaseTerrain(**self.base.model_dump()) if self.base is not None else None
         return TerrainMap(
             base=base,
-            peaks=tuple(GaussianPeak(**p.model_dump()) for p in self.peaks),
-            cylinders=tuple(Cylinder(**c.model_dump()) for c in self.cylinders),
+            peaks=peaks,
+            cylinders=cylinders,
             peaks_combine=self.peaks_combine,
             x_range_m=self.x_range_m,
             z_range_m=self.z_range_m,
+            boxes=boxes,
+            dem=dem,
         )
+
+    def resolved(self, terrain: TerrainMap) -> dict[str, Any]:
+        """The terrain written out in full for scenario.resolved.json.
+
+        A named analytic map becomes the equivalent ``map = "custom"`` table (every base coefficient, peak and
+        cylinder), so it can be copied and edited; a DEM keeps its (absolute) paths and the additions.
+        """
+        data: dict[str, Any] = self.model_dump(mode="json")
+        if self.map in ("paper-default", "flat"):
+            b = terrain.base
+            data.update(
+                map="custom",
+                base=None if b is None else {k: getattr(b, k) for k in BaseTerrainSection.model_fields},
+                peaks=[{k: getattr(pk, k) for k in PeakSection.model_fields} for pk in terrain.peaks],
+                cylinders=[{k: getattr(c, k) for k in CylinderSection.model_fields} for c in terrain.cylinders],
+                peaks_combine=terrain.peaks_combine,
+                x_range_m=list(terrain.x_range_m),
+                z_range_m=list(terrain.z_range_m),
+            )
+        return data
 
 
 class PlannerSection(_Section):
@@ -594,6 +669,16 @@ class Scenario(_Section):
         """Geodetic origin of the paper frame."""
         return GeoOrigin(self.origin.lat_deg, self.origin.lon_deg, self.origin.alt_m)
 
+    def terrain_map(self) -> TerrainMap:
+        """The terrain this scenario flies over (a DEM is placed about [origin]; loaded once per file and origin)."""
+        return self.terrain.build(self.geo_origin())
+
+    def resolved_dump(self) -> dict[str, Any]:
+        """The scenario as scenario.resolved.json writes it: every default filled in, the terrain in full."""
+        data: dict[str, Any] = self.model_dump(mode="json")
+        data["terrain"] = self.terrain.resolved(self.terrain_map())
+        return data
+
     def initial_offsets_m(self) -> tuple[Vec3, ...]:
         """Follower start offsets in the leader trajectory frame [m]."""
         f = self.followers
@@ -656,6 +741,26 @@ class Scenario(_Section):
                 f"origin (lat_deg = {o.lat_deg:g}, lon_deg = {o.lon_deg:g}): the scenario's area "
                 f"({reach_m / 1000:.0f} km around the origin) reaches {where}, where the geodetic mapping would wrap; "
                 "move the origin"
+            )
+
+    def _check_ground(self) -> None:
+        """A DEM terrain must build (readable, covering the origin and the box) with the leader's start above it.
+
+        (For the analytic maps ``formflight check`` tests every UAV's start against the terrain.)
+        """
+        if self.terrain.map != "dem":
+            return
+        try:
+            terrain = self.terrain_map()
+        except DemError as exc:
+            raise ValueError(f"terrain: {exc}") from None
+        x, y, z = self.leader.position_m
+        h = float(terrain.height_m(x, z))
+        if y < h:
+            raise ValueError(
+                f"leader.position_m = [{x:g}, {y:g}, {z:g}] is under the ground: the terrain there is at y = {h:.1f} m "
+                f"({self.origin.alt_m + h:.1f} m AMSL with origin.alt_m = {self.origin.alt_m:g}); raise the start's y "
+                "or move it"
             )
 
     @model_validator(mode="after")
@@ -758,6 +863,7 @@ class Scenario(_Section):
                     f"{jsb.physics_hz:g} Hz (whole physics steps per autopilot step); e.g. 30, 40 or 60 with 120"
                 )
         self._check_globe()
+        self._check_ground()
         ratio = self.output.sample_dt_s / dt
         if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
             raise ValueError(
