@@ -91,10 +91,12 @@ def guide(scenario: str, vehicles: tuple[str, ...], profile: str, leader: str, o
         fail(str(exc))
     try:
         try:
-            for w in session.preflight():
-                click.echo(f"warning: {w}", err=True)
+            session.preflight()
         except (PreflightError, LinkError) as exc:
+            _warn(session.warnings)
+            session.close()
             fail(f"pre-flight: {exc}", EXIT_BAD_RUN)
+        _warn(session.warnings)
         click.echo(f"guide: {n} vehicles ready ({profile}, leader {leader}); guiding {scn.name} for "
                    f"{scn.scenario.duration_s:g} s", err=True)
         report = session.fly()
@@ -124,3 +126,8 @@ def guide(scenario: str, vehicles: tuple[str, ...], profile: str, leader: str, o
     )
     click.echo(f"outputs: {out}")
     sys.exit(exit_code([s]))
+
+
+def _warn(lines: list[str]) -> None:
+    for w in lines:
+        click.echo(f"warning: {w}", err=True)

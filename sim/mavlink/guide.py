@@ -39,7 +39,7 @@ from sim.metrics import summarize
 from sim.mission import Mission, build_mission
 from sim.results import CommandEvent, PlanSummary, RunSummary, SimResult
 from sim.runner import RunOutput, desired_setpoints, envelope_bounds, make_controller, requirements_for
-from sim.scenario import Scenario, ScenarioError
+from sim.scenario import Scenario, ScenarioError, with_overrides
 from sim.state import PSI, THETA, FloatArray, Outcome, SetpointFrame, V
 
 LEADER_MODES = ("guided", "observed")
@@ -124,6 +124,21 @@ class VehicleTrack:
     setpoint_ticks: int = 0
     withheld_ticks: int = 0
     max_age_s: float = 0.0
+    clock_offset_s: float | None = None
+    last_boot_s: float = 0.0
+
+    def sample_time(self, boot_s: float, now: float) -> float:
+        """When the vehicle took a sample stamped ``boot_s`` (its time_boot_ms), on our monotonic clock.
+
+        The clock offset is the smallest (receipt - stamp) seen (the minimum-delay estimate), so the age counts
+        the time a message waited in transit and in the socket buffer, not only since the last poll; a stamp
+        that goes back (a reboot) restarts the estimate.
+        """
+        off = now - boot_s
+        if self.clock_offset_s is None or boot_s < self.last_boot_s or off < self.clock_offset_s:
+            self.clock_offset_s = off
+        self.last_boot_s = boot_s
+        return min(now, boot_s + self.clock_offset_s)
 
     @property
     def mode(self) -> str:
@@ -184,6 +199,8 @@ class GuideSession:
         self.not_honoured: list[int] = []
         self.measured_hz: list[float] = [0.0] * self.n
         self.latency_s: list[float] = []
+        #: pre-flight warnings (rates not honoured), kept even when pre-flight then fails
+        self.warnings: list[str] = []
         self._origin = scn.geo_origin()
         self.telemetry_hz = opts.telemetry_hz or min(50.0, 1.0 / scn.scenario.dt_s)
 
@@ -209,7 +226,7 @@ class GuideSession:
             ned = ned_from_geodetic(m.lat / 1e7, m.lon / 1e7, m.alt / 1000.0, self._origin)
             tr.p_paper_m = paper_from_ned(np.asarray(ned, dtype=float))
             tr.v_paper_mps = paper_from_ned(np.array([m.vx, m.vy, m.vz], dtype=float) / 100.0)
-            tr.t_position = now
+            tr.t_position = tr.sample_time(m.time_boot_ms / 1000.0, now)
         elif kind == "ATTITUDE":
             tr.phi_rad, tr.pitch_rad = float(m.roll), float(m.pitch)
         elif kind == "VFR_HUD":
@@ -273,7 +290,7 @@ class GuideSession:
             if time.monotonic() - t0 < 0.3:  # let the new rates take effect
                 base = [tr.counts.get("GLOBAL_POSITION_INT", 0) for tr in self.tracks]
             time.sleep(0.005)
-        warnings = []
+        warnings = self.warnings
         for i, tr in enumerate(self.tracks):
             self.measured_hz[i] = (tr.counts.get("GLOBAL_POSITION_INT", 0) - base[i]) / o.rate_check_s
             ack = tr.acks.get(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL)
@@ -562,7 +579,8 @@ class GuideSession:
             sim_time_s=(k_end - 1) * dt, formation_command_times_s=tuple(c.t_s for c in self.mission.commands),
             funnel_resets=int(getattr(ctrl, "n_resets", 0)),
             plan=None if self.mission.plan is None else PlanSummary.from_plan(self.mission.plan),
-            requirements=requirements_for(scn),
+            # real aircraft: the envelope tolerance of the 6-DOF model, not the point-mass one
+            requirements=requirements_for(with_overrides(scn, **{"scenario.model": "jsbsim"})),
         )
         lat = np.asarray(self.latency_s) * 1e6 if self.latency_s else np.zeros(1)
         guide = {

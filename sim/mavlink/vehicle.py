@@ -54,6 +54,8 @@ MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED = 0, 2, 3
 ARDUPLANE_GUIDED_TIMEOUT_S = 3.0
 #: PX4 COM_OF_LOSS_T default [s]
 PX4_OFFBOARD_LOSS_S = 1.0
+#: a udpin vehicle answers the ground station that proved itself; after this silence another may take over [s]
+GCS_SILENT_S = 3.0
 #: telemetry messages a ground station may set intervals of, with their default rates [Hz]
 STREAMS = {"GLOBAL_POSITION_INT": 33, "ATTITUDE": 30, "VFR_HUD": 74, "HEARTBEAT": 0}
 
@@ -132,6 +134,7 @@ class VehicleControl:
     target_ned_m: FloatArray | None = None
     accel_ned_mps2: FloatArray | None = None
     t_offboard: float | None = None
+    t_stream: float | None = None
     setpoints: int = 0
     ignored: int = 0
     fallbacks: int = 0
@@ -277,6 +280,7 @@ class VehicleServer:
             self.close()
             raise
         self.gcs: list[SockAddr | None] = [None] * n
+        self.gcs_seen = [0.0] * n
         self.started = start == "now"
         self._t_boot = time.monotonic()
         self.sim_time_s = 0.0
@@ -288,8 +292,12 @@ class VehicleServer:
         if isinstance(link, UdpOutLink):
             return same_address(addr, link.addr)
         if isinstance(link, UdpInLink):
-            return self.gcs[i] is None or same_address(addr, self.gcs[i])
+            return self.gcs[i] is None or same_address(addr, self.gcs[i]) or self._gcs_silent(i)
         return True
+
+    def _gcs_silent(self, i: int) -> bool:
+        """The bound ground station has said nothing for GCS_SILENT_S: another may prove itself and take over."""
+        return time.monotonic() - self.gcs_seen[i] > GCS_SILENT_S
 
     def poll(self, now: float) -> None:
         """Drain every link within the per-tick parse budget and act on the accepted messages."""
@@ -318,12 +326,13 @@ class VehicleServer:
         c = self.counters[i]
         kind = m.get_type()
         link = self.links[i]
-        if isinstance(link, UdpInLink) and self.gcs[i] is None:
+        if isinstance(link, UdpInLink) and not same_address(addr, self.gcs[i]):
             if kind != "HEARTBEAT" or addr is None:
-                c.rx_rejected += 1
+                c.rx_rejected += 1  # only a HEARTBEAT can bind (or, after the silence, re-bind) a ground station
                 return
             self.gcs[i] = tuple(addr)  # the ground station proved itself: answer it only
             link.accept_peer(addr)
+        self.gcs_seen[i] = now
         c.rx_messages += 1
         if kind == "HEARTBEAT":
             if self.start == "contact":
@@ -342,6 +351,7 @@ class VehicleServer:
 
     def _setpoint(self, i: int, kind: str, m: Any, now: float) -> None:
         ctl = self.controls[i]
+        ctl.t_stream = now  # PX4 notes a setpoint stream in any mode: it is what OFFBOARD may be entered with
         if not ctl.guided():
             ctl.ignored += 1  # not in GUIDED / OFFBOARD: the autopilot flies its own mode
             return
@@ -386,7 +396,7 @@ class VehicleServer:
             if want is None:
                 self._ack(i, cmd, MAV_RESULT_DENIED)
                 return
-            if want == "offboard" and (ctl.t_offboard is None or now - ctl.t_offboard > PX4_OFFBOARD_LOSS_S):
+            if want == "offboard" and (ctl.t_stream is None or now - ctl.t_stream > PX4_OFFBOARD_LOSS_S):
                 self._ack(i, cmd, MAV_RESULT_DENIED)  # PX4: no setpoint stream yet, OFFBOARD refused
                 return
             ctl.mode = want
