@@ -12,6 +12,7 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from sim.files import chmod_like_new_file
 from sim.frames import GeoOrigin
 from sim.mavlink._pymav import mavutil
 from sim.mavlink.config import MavlinkConfig
@@ -86,6 +87,7 @@ def export_tlog(
                     rep.bytes_written += 8 + len(pkt.buf)
                 t_prev = t_rel
             rep.duration_s = float(batch.t_s[-1]) - t0
+        chmod_like_new_file(tmp)
         os.replace(tmp, out)
     except BaseException:
         try:

@@ -44,6 +44,8 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from sim.files import chmod_like_new_file, new_dir_mode, new_file_mode
+
 #: A directory holding this file is a formflight output; its JSON lists the files formflight wrote there.
 MARKER = ".formflight"
 #: Marker text written by formflight before output manifests existed (its file list is unknown).
@@ -73,17 +75,9 @@ def interrupt_exit_code(exc: BaseException) -> int:
 # --------------------------------------------------------------------------------------------------- permissions
 
 
-def current_umask() -> int:
-    """The process umask (read without changing it for longer than one call)."""
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
 def apply_umask(root: Path) -> None:
     """Set ``root`` and everything under it to the modes the umask gives new files (0o666) and dirs (0o777)."""
-    mask = current_umask()
-    dmode, fmode = 0o777 & ~mask, 0o666 & ~mask
+    dmode, fmode = new_dir_mode(), new_file_mode()
     os.chmod(root, dmode)
     for dirpath, dirnames, filenames in os.walk(root):
         for d in dirnames:
@@ -147,7 +141,7 @@ def _write_marker(d: Path, marker: Marker) -> None:
     """Write the marker via a temp file + rename, so a reader never sees half a marker."""
     tmp = d / f"{MARKER}.tmp-{os.getpid()}"
     tmp.write_text(json.dumps(marker.to_json(), indent=1) + "\n")
-    os.chmod(tmp, 0o666 & ~current_umask())
+    chmod_like_new_file(tmp)
     os.replace(tmp, d / MARKER)
 
 
@@ -442,7 +436,7 @@ def _commit(tmp: Path, out_dir: Path, new: set[str]) -> None:
         (out_dir / rel).unlink(missing_ok=True)  # completion files (top-level *.json) go first
     for rel in sorted(ours_old - new):
         _prune_empty_parents(out_dir, out_dir / rel)
-    dmode = 0o777 & ~current_umask()
+    dmode = new_dir_mode()
     for rel in sorted(new, key=lambda r: (_completes(r), r)):  # ... and come last
         dst = out_dir / rel
         for parent in reversed(Path(rel).parents):

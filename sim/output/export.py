@@ -18,6 +18,7 @@ import numpy as np
 
 from guidance.attitude import bank_and_load_factor
 from guidance.constants import G_MPS2
+from sim.files import chmod_like_new_file
 from sim.frames import GeoOrigin, course_from_psi, geodetic_from_ned, ned_from_paper
 from sim.results import SimResult, load_resolved_scenario, load_result
 from sim.state import PSI, THETA
@@ -52,6 +53,7 @@ def _atomic_write(path: Path, text: str) -> Path:
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
+        chmod_like_new_file(tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -212,11 +212,6 @@ def test_every_directory_command_keeps_user_files(tmp_path: Path, args: list[str
     assert product in marker_files(out) and "notes.md" not in marker_files(out)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="single-file outputs are written via mkstemp (0600) in sim/output/export.py and sim/mavlink/tlog.py; "
-    "fix: os.chmod(tmp, 0o666 & ~umask) before os.replace (outside the files of this change)",
-)
 def test_single_file_outputs_follow_the_umask(tmp_path: Path):
     run = tmp_path / "R"
     old = os.umask(0o022)
