@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -37,9 +37,9 @@ from sim.mavlink.stream import FormationStreamer, HeartbeatTimeout
 from sim.mavlink.vehicle import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4, STREAMS, mode_name
 from sim.metrics import summarize
 from sim.mission import Mission, build_mission
-from sim.results import CommandEvent, PlanSummary, RunSummary, SimResult
+from sim.results import CommandEvent, PlanSummary, Requirements, RunSummary, SimResult
 from sim.runner import RunOutput, desired_setpoints, envelope_bounds, make_controller, requirements_for
-from sim.scenario import Scenario, ScenarioError, with_overrides
+from sim.scenario import Scenario, ScenarioError
 from sim.state import PSI, THETA, FloatArray, Outcome, SetpointFrame, V
 
 LEADER_MODES = ("guided", "observed")
@@ -462,6 +462,7 @@ class GuideSession:
                 elif now - deadline > max(dt, 0.05):
                     late_ticks += 1
                 s.heartbeat_if_due(time.monotonic())
+                t_read = time.monotonic()  # latency: from taking the telemetry off the sockets to the last send
                 now = self.receive()
                 x = np.empty((n, 6))
                 for i, tr in enumerate(self.tracks):
@@ -552,7 +553,7 @@ class GuideSession:
                     s.report.add_clamps(conv, 0)
                     slow = is_slow_tick(t, None if k == 0 else t - dt, self.cfg.slow_rate_hz)
                     self._send_setpoints(conv, send, s.time_boot_ms(), slow=slow)
-                    self.latency_s.append(time.monotonic() - now)
+                    self.latency_s.append(time.monotonic() - t_read)
                 for i in guided:
                     tr = self.tracks[i]
                     if i in send:
@@ -579,8 +580,7 @@ class GuideSession:
             sim_time_s=(k_end - 1) * dt, formation_command_times_s=tuple(c.t_s for c in self.mission.commands),
             funnel_resets=int(getattr(ctrl, "n_resets", 0)),
             plan=None if self.mission.plan is None else PlanSummary.from_plan(self.mission.plan),
-            # real aircraft: the envelope tolerance of the 6-DOF model, not the point-mass one
-            requirements=requirements_for(with_overrides(scn, **{"scenario.model": "jsbsim"})),
+            requirements=guide_requirements(scn),
         )
         lat = np.asarray(self.latency_s) * 1e6 if self.latency_s else np.zeros(1)
         guide = {
@@ -613,6 +613,17 @@ class GuideSession:
     def close(self) -> None:
         """Close the links (vehicles fall back after their own timeouts)."""
         self.streamer.close()
+
+
+def guide_requirements(scn: Scenario) -> Requirements:
+    """The verdict's requirements: as :func:`sim.runner.requirements_for`, with the 6-DOF envelope tolerance
+    (the vehicles are real aircraft, or JSBSim ones, whatever ``scenario.model`` says).
+    """
+    base = requirements_for(scn)
+    if base.envelope_tolerance_m is None:  # DSFC: no envelope
+        return base
+    tol = scn.requirements.envelope_tolerance_for("jsbsim", scn.formations.formed_tolerance_m)
+    return replace(base, envelope_tolerance_m=tol)
 
 
 def guide_config(scn: Scenario, profile: str, sysid_base: int) -> MavlinkConfig:
