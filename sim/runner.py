@@ -23,7 +23,7 @@ from guidance.leader import (
 )
 from guidance.performance import Funnel
 from guidance.ppfc import DsfcController, FormationController, PpfcController
-from guidance.relative import LeaderInfo, relative_state, relative_state_each
+from guidance.relative import LeaderInfo, relative_state
 from guidance.saturation import saturate, saturate_one
 from sim.checks import WallTimeout, collision, exact_outcome, health, terrain_strike
 from sim.info import InfoLayer, build_info, random_keys
@@ -66,6 +66,7 @@ def build_model(scn: Scenario) -> VehicleModel:
         g_mps2=scn.g_mps2,
         aircraft_dirs=[Path(d) for d in j.aircraft_dirs] or None,
         autopilot_hz=j.autopilot_hz,
+        terrain_height_m=scn.terrain_map().height_m,  # JSBSim's ground under each aircraft (ground contact, AGL)
     )
 
 
@@ -228,11 +229,8 @@ def _fly(
             x1_true = rel.x1_m
         else:
             # the leader broadcasts its estimate; each follower acts on what it has received, extrapolated
-            msg = np.array([*x0l[:3], v_l, th_l, ps_l, leader.theta_dot_rps, leader.psi_dot_rps,
-                            u_l_sat[0] - g * math.sin(th_l)])
-            view = info.leader_view(k, t, msg, x[:, :3])
-            rel = relative_state_each(view.p_m, view.v_mps, view.theta_rad, view.psi_rad, view.theta_dot_rps,
-                                      view.psi_dot_rps, x_est[1:], g)
+            msg = [*x0l[:3], v_l, th_l, ps_l, leader.theta_dot_rps, leader.psi_dot_rps, u_l_sat[0] - g * math.sin(th_l)]
+            rel, on_fallback = info.relative(k, t, msg, x, x_est, g)
             xt = x[0].tolist()  # the envelope and formation metrics stay on the true states
             x1_true = (x[1:, :3] - x[0, :3]) @ trajectory_rotation(xt[THETA], xt[PSI]).T
             info.rec_err[k] = rel.x1_m - x1_true
@@ -253,7 +251,7 @@ def _fly(
         if info is not None:
             e_now = x1_true - slots
             if info.hold_heading_altitude:
-                u_f = info.fallback_commands(x_est[1:], view.on_fallback, u_f, g)
+                u_f = info.fallback_commands(x_est[1:], on_fallback, u_f, g)
         u_all[1:] = u_f
         u = np.empty((n, 3))
         u[0] = u_l_sat

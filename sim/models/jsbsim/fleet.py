@@ -14,7 +14,7 @@ so the state means what the point-mass state means. JSBSim's ground is the plane
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import jsbsim
@@ -96,6 +96,7 @@ def milspec_wind_20ft_mps(severity: int) -> float:
         kt = defined_kt[ref] * _MILSPEC_SIGMA_500FT_FPS[severity - 1] / _MILSPEC_SIGMA_500FT_FPS[ref - 1]
     return kt * _KT_MPS
 
+
 class JsbsimFleetModel:
     """N JSBSim aircraft in lockstep under one vectorised autopilot (a :class:`sim.models.base.VehicleModel`).
 
@@ -117,6 +118,10 @@ class JsbsimFleetModel:
     aircraft_dirs : extra directories searched (first) for ``<name>/<name>.xml`` and ``<name>/autopilot.toml``.
     autopilot_hz : autopilot update rate [Hz]; must divide physics_hz. The default, 30 Hz, is what every built-in
         scenario flies; 120 tracks marginally better at a higher cost.
+    terrain_height_m : terrain height [m above y = 0] at paper-frame (x, z) arrays, e.g. ``TerrainMap.height_m``;
+        fed to JSBSim (``position/terrain-elevation-asl-ft`` = origin.alt_m + h under each aircraft) at reset and
+        at the start of every guidance step, so altitude above ground and ground contact are real. None: the
+        ground is the y = 0 plane.
     """
 
     name = "jsbsim"
@@ -135,6 +140,7 @@ class JsbsimFleetModel:
         g_mps2: float = G_MPS2,
         aircraft_dirs: Sequence[str | Path] | None = None,
         autopilot_hz: float = AUTOPILOT_HZ,
+        terrain_height_m: Callable[[FloatArray, FloatArray], FloatArray] | None = None,
     ) -> None:
         if n_uav < 1:
             raise ValueError(f"JsbsimFleetModel n_uav={n_uav} must be >= 1")
@@ -182,6 +188,10 @@ class JsbsimFleetModel:
         self._get_slow = [tuple(self._node(pm, name).get_double_value for name, _ in jp.SLOW_READS) for pm in pms]
         self._set_ctrl = [tuple(self._node(pm, name).set_double_value for name in jp.CONTROL_PROPS) for pm in pms]
         self._runs = [f.run for f in self._fdms]
+        self.terrain_height_m = terrain_height_m
+        self._set_terrain = [self._node(pm, jp.TERRAIN_ELEVATION_ASL_FT).set_double_value for pm in pms]
+        #: paper-frame (x, z) of every aircraft at the end of the last step (where the ground is looked up)
+        self._xz: tuple[FloatArray, FloatArray] = (np.zeros(n_uav), np.zeros(n_uav))
         #: last fast read per aircraft, _FAST_LAYOUT order (the autopilot's N_MEAS rows first)
         self._rows: list[list[float]] = [[0.0] * len(_FAST_LAYOUT) for _ in range(n_uav)]
         #: last controls written per aircraft (jp.CONTROL_PROPS order)
@@ -225,6 +235,7 @@ class JsbsimFleetModel:
         seeds = rng.integers(1, 2**31 - 1, size=self._n)
         p_ned = ned_from_paper(x0[:, :3])
         lat, lon, alt = geodetic_from_ned(p_ned, self.origin)
+        ground = self._ground_asl_ft(x0[:, 0], x0[:, 2])
         trims = np.zeros((len(jp.TRIM_READS), self._n))
         wn, we, wd = (jp.fps_from_mps(float(w)) for w in self.wind_ned_mps)
         for i, fdm in enumerate(self._fdms):
@@ -241,7 +252,7 @@ class JsbsimFleetModel:
             gamma_air = math.asin(max(-1.0, min(1.0, -v_air_ned[2] / v_air)))
             fdm[jp.IC_LAT_GEOD_DEG] = float(lat[i])
             fdm[jp.IC_LON_GC_DEG] = float(lon[i])
-            fdm[jp.IC_TERRAIN_ELEVATION_FT] = jp.ft_from_m(self.origin.alt_m)
+            fdm[jp.IC_TERRAIN_ELEVATION_FT] = ground[i]
             fdm[jp.IC_H_SL_FT] = jp.ft_from_m(float(alt[i]))
             fdm[jp.IC_PHI_DEG] = 0.0
             # heading along the air-relative velocity (no sideslip), then the ground velocity, then the wind
@@ -269,6 +280,7 @@ class JsbsimFleetModel:
                 fdm[jp.TURB_MILSPEC_W20_FPS] = jp.fps_from_mps(self.turbulence_wind_20ft_mps)
         self._read_fast()
         x = self._read_state()
+        self._xz = (x[:, 0].copy(), x[:, 2].copy())
         f = self._fast
         ff = TrimFeedforward(
             elevator=trims[0].copy(), aileron=trims[1].copy(), rudder=trims[2].copy(), throttle=trims[3].copy(),
@@ -284,6 +296,14 @@ class JsbsimFleetModel:
         self._tick = 0
         self._ready = True
         return x.copy()
+
+    def _ground_asl_ft(self, x_m: FloatArray, z_m: FloatArray) -> list[float]:
+        """Ground elevation [ft above sea level] under paper-frame positions (the y = 0 plane without a terrain)."""
+        alt0 = self.origin.alt_m
+        if self.terrain_height_m is None:
+            return [jp.ft_from_m(alt0)] * len(x_m)
+        h = np.asarray(self.terrain_height_m(x_m, z_m), dtype=float)
+        return ((h + alt0) * jp.ft_from_m(1.0)).tolist()
 
     def _trim(self, i: int, fdm: jsbsim.FGFDMExec, v_air: float, alt_m: float, gamma_rad: float) -> None:
         where = (f"UAV {i} ({self.aircraft}) at airspeed {v_air:.1f} m/s, altitude {alt_m:.0f} m MSL, "
@@ -445,6 +465,9 @@ class JsbsimFleetModel:
         dt_ap = self.autopilot_every / self.physics_hz
         runs, every, setters = self._runs, self.autopilot_every, self._set_ctrl
         tick0 = self._tick  # the autopilot keeps its own phase across guidance steps
+        if self.terrain_height_m is not None:  # one write per aircraft per guidance step: the ground under it
+            for s_g, g_ft in zip(self._set_terrain, self._ground_asl_ft(*self._xz), strict=True):
+                s_g(g_ft)
         for k in range(n_sub):
             if (tick0 + k) % every == 0:
                 if k:  # at k = 0 the read that ended the previous step is current
@@ -460,11 +483,13 @@ class JsbsimFleetModel:
                 run()
         self._tick = tick0 + n_sub
         x, t = self._read_end(v0, x0, self.physics_hz / n_sub)
+        self._xz = (x[:, 0].copy(), x[:, 2].copy())
         h_agl = self._h_agl_m
         if min(h_agl) < 0.3:
             i = next(j for j, h in enumerate(h_agl) if h < 0.3)
+            where = "the y = 0 plane" if self.terrain_height_m is None else "the terrain"
             raise VehicleFault(Outcome.GROUND_CONTACT, i,
-                               f"UAV {i} touched the ground (height {h_agl[i]:.1f} m above the y = 0 plane)")
+                               f"UAV {i} touched the ground (height {h_agl[i]:.1f} m above {where})")
         # the telemetry fields are views of the columns of one fresh array
         self._telemetry = Telemetry(
             accel_achieved_mps2=t[:, 0:3], phi_rad=t[:, 3], alpha_rad=t[:, 4], beta_rad=t[:, 5],

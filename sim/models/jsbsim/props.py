@@ -19,6 +19,8 @@ IC_LAT_GEOD_DEG = "ic/lat-geod-deg"
 IC_LON_GC_DEG = "ic/long-gc-deg"
 IC_H_SL_FT = "ic/h-sl-ft"
 IC_TERRAIN_ELEVATION_FT = "ic/terrain-elevation-ft"
+#: ground height under the aircraft (FGPropagate), written every guidance step from the scenario terrain
+TERRAIN_ELEVATION_ASL_FT = "position/terrain-elevation-asl-ft"
 IC_VT_FPS = "ic/vt-fps"
 IC_VG_FPS = "ic/vg-fps"
 IC_GAMMA_DEG = "ic/gamma-deg"
