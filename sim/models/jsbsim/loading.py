@@ -74,6 +74,12 @@ def resolve_aircraft(name: str, aircraft_dirs: Sequence[str | Path] | None = Non
     config = next((d / name / AUTOPILOT_FILE for d in dirs if (d / name / AUTOPILOT_FILE).is_file()), None)
     xml_dirs = [*dirs, _jsbsim_root() / "aircraft"]
     xml_dir = next((d for d in xml_dirs if (d / name / f"{name}.xml").is_file()), None)
+    if config is None and xml_dir is not None:
+        dir_opt = "".join(f" --aircraft-dir {d}" for d in (aircraft_dirs or ()))
+        raise ModelLoadError(
+            f"aircraft {name!r} has a JSBSim model ({xml_dir / name}) but no autopilot configuration; create it "
+            f"with `formflight aircraft setup {name}{dir_opt}`"
+        )
     if config is None or xml_dir is None:
         what = "JSBSim model" if xml_dir is None else f"autopilot configuration ({AUTOPILOT_FILE})"
         raise ModelLoadError(
@@ -81,6 +87,28 @@ def resolve_aircraft(name: str, aircraft_dirs: Sequence[str | Path] | None = Non
             f"; to add one see aircraft/README.md"
         )
     return xml_dir, config
+
+
+def catalogue(aircraft_dirs: Sequence[str | Path] | None = None) -> list[tuple[str, str, str]]:
+    """Every aircraft with a JSBSim XML in the user's directories, formflight's aircraft/ or JSBSim's shipped
+    models: (name, where the XML comes from, path of its autopilot.toml or ""), sorted by name.
+    """
+    rows: dict[str, tuple[str, str, str]] = {}
+    sources = [(Path(d).resolve(), f"user dir {d}") for d in (aircraft_dirs or ())]
+    sources += [(AIRCRAFT_DIR, "formflight aircraft/"), (_jsbsim_root() / "aircraft", "JSBSim shipped")]
+    for d, label in sources:
+        if not d.is_dir():
+            continue
+        for sub in sorted(d.iterdir()):
+            if sub.name in rows or not (sub / f"{sub.name}.xml").is_file():
+                continue
+            rows[sub.name] = (sub.name, label, "")
+    configured = {n: str(d / n / AUTOPILOT_FILE) for d in reversed(_search_dirs(aircraft_dirs)) if d.is_dir()
+                  for n in (s.name for s in d.iterdir()) if (d / n / AUTOPILOT_FILE).is_file()}
+    for n, path in configured.items():
+        if n in rows:
+            rows[n] = (n, rows[n][1], path)
+    return sorted(rows.values())
 
 
 def find_xml_dir(name: str, aircraft_dirs: Sequence[str | Path] | None) -> Path:

@@ -1,0 +1,126 @@
+"""``formflight aircraft``: set up, list and check JSBSim airframes for the 6-DOF model.
+
+Exit codes: 0 verified (setup, check) or listed; 1 the airframe cannot be configured (it does not trim in level
+flight, e.g. a glider; or a verification target was missed: the reason is printed and, for setup, only the report
+and its figure are written); 2 bad input (unknown aircraft, bad --speeds).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import click
+
+from sim.cli.common import EXIT_BAD_RUN, fail
+
+#: default sweep: wide enough for small UAVs and light aircraft [m/s]
+DEFAULT_SPEEDS = "15:100:5"
+
+
+def _speeds(spec: str) -> list[float]:
+    try:
+        a, b, step = (float(x) for x in spec.split(":"))
+    except ValueError:
+        fail(f"--speeds {spec!r} must be A:B:STEP in m/s, e.g. {DEFAULT_SPEEDS}")
+    if not (0.0 < a < b and 0.0 < step <= b - a) or (b - a) / step > 100:
+        fail(f"--speeds {spec!r}: need 0 < A < B and 0 < STEP <= B - A, at most 100 speeds")
+    n = int((b - a) / step + 1e-9)
+    return [a + k * step for k in range(n + 1)]
+
+
+def _default_out(name: str, dirs: tuple[str, ...]) -> Path:
+    from aircraft import AIRCRAFT_DIR
+
+    for d in dirs:
+        if (Path(d) / name / f"{name}.xml").is_file():
+            return Path(d) / name / "autopilot.toml"
+    return AIRCRAFT_DIR / name / "autopilot.toml"
+
+
+@click.group()
+def aircraft() -> None:
+    """Set up, list and check JSBSim aircraft for `--model jsbsim`."""
+
+
+@aircraft.command()
+@click.argument("name")
+@click.option("--aircraft-dir", "aircraft_dirs", multiple=True, help="Directory holding NAME/NAME.xml (repeatable).")
+@click.option("--speeds", default=DEFAULT_SPEEDS, show_default=True, help="Trim sweep A:B:STEP [m/s].")
+@click.option("--alt-m", default=500.0, show_default=True, type=float, help="Altitude of the trims [m MSL].")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="autopilot.toml to write (default: beside the XML in --aircraft-dir, else aircraft/NAME/).")
+def setup(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float, out: Path | None) -> None:
+    """Measure NAME in JSBSim, design its autopilot configuration, verify it and write it.
+
+    Writes autopilot.toml (a comment on every value), guidance_limits.toml (the scenario snippet with the
+    guidance limits it honours), setup_report.md and setup_verification.png. Exit 1 with the reason when it does
+    not trim or misses a verification target (then only the report and figure are written).
+    """
+    from sim.models.jsbsim import ModelLoadError
+    from sim.models.jsbsim.setup import REPORT_FILE, UntrimmableError, write_setup
+    from sim.models.jsbsim.setup import setup as run_setup
+
+    sweep = _speeds(speeds)
+    if not 0.0 <= alt_m <= 10000.0:
+        fail(f"--alt-m {alt_m:g} must lie in [0, 10000] m")
+    target = out or _default_out(name, aircraft_dirs)
+    t0 = time.perf_counter()
+    try:
+        r = run_setup(name, sweep, alt_m=alt_m, aircraft_dirs=aircraft_dirs)
+    except ModelLoadError as exc:
+        fail(str(exc))
+    except UntrimmableError as exc:
+        fail(f"{exc}; nothing written", EXIT_BAD_RUN)
+    write_setup(r, target, write_on_miss=False)
+    if r.misses:
+        from sim.models.jsbsim.setup import report_md
+        from sim.models.jsbsim.setup.write import write_files
+
+        write_files(target.parent, {REPORT_FILE: report_md(r, "Aircraft set-up")}, list(r.cases))
+        fail(f"{name}: verification missed {len(r.misses)} target(s): {r.misses[0]} (report: "
+             f"{target.parent / REPORT_FILE}; no autopilot.toml written)", EXIT_BAD_RUN)
+    e = r.envelope
+    click.echo(f"{name}: verified ({len(r.cases)} cases) in {time.perf_counter() - t0:.1f} s; stall "
+               f"{r.sweep.stall_mps:.1f} m/s, max level {r.sweep.vmax_mps:.1f} m/s; wrote {target}")
+    click.echo(f"guidance  nx/ny/nz_max {e.nx_max:g}/{e.ny_max:g}/{e.nz_max:g} g, p_per_s <= {e.p_per_s:g}, "
+               f"ts_s >= {e.ts_s:g} ({target.parent / 'guidance_limits.toml'})")
+
+
+@aircraft.command(name="list")
+@click.option("--aircraft-dir", "aircraft_dirs", multiple=True, help="Extra directory to search (repeatable).")
+def list_(aircraft_dirs: tuple[str, ...]) -> None:
+    """Every aircraft formflight can find: name, where its XML comes from, configured or not."""
+    from sim.models.jsbsim.loading import catalogue
+
+    rows = catalogue(aircraft_dirs)
+    width = max(len(r[0]) for r in rows)
+    for name, source, config in rows:
+        state = config or f"not configured (formflight aircraft setup {name})"
+        click.echo(f"{name:<{width}}  {source:<28}  {state}")
+
+
+@aircraft.command()
+@click.argument("name")
+@click.option("--aircraft-dir", "aircraft_dirs", multiple=True, help="Directory holding NAME/ (repeatable).")
+@click.option("--speeds", default=DEFAULT_SPEEDS, show_default=True, help="Trim sweep A:B:STEP [m/s].")
+@click.option("--alt-m", default=500.0, show_default=True, type=float, help="Altitude of the trims [m MSL].")
+def check(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float) -> None:
+    """Re-run the verification of NAME's existing autopilot.toml (exit 1 naming the first missed target)."""
+    from sim.models.jsbsim import ModelLoadError, resolve_aircraft
+    from sim.models.jsbsim.setup import UntrimmableError, check_existing
+
+    sweep = _speeds(speeds)
+    try:
+        _, config = resolve_aircraft(name, aircraft_dirs)
+        r = check_existing(name, config, sweep, alt_m=alt_m, aircraft_dirs=aircraft_dirs)
+    except ModelLoadError as exc:
+        fail(str(exc))
+    except (UntrimmableError, ValueError) as exc:
+        fail(str(exc), EXIT_BAD_RUN)
+    for c in r.cases:
+        figs = ", ".join(f"{k} {v:.3g}" for k, v in c.figures if "target" not in k)
+        click.echo(f"{'ok    ' if c.ok else 'MISSED'} {c.name} @ {c.speed_mps:g} m/s: {figs}")
+    if r.misses:
+        fail(f"{name} ({config}): {len(r.misses)} target(s) missed: {r.misses[0]}", EXIT_BAD_RUN)
+    click.echo(f"{name} ({config}): verified, {len(r.cases)} cases")
