@@ -291,3 +291,28 @@ def test_ctrl_c_during_the_run_exits_130_and_writes_nothing(tmp_path: Path):
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
     assert not out.exists() and partials(out) == []
+
+
+STARTUP = textwrap.dedent(
+    """
+    import builtins, os, signal, sys, time
+    real = builtins.__import__
+
+    def slow_import(name, *a, **k):  # Ctrl-C while the application's libraries load
+        if name == "sim.cli.app":
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.1)
+        return real(name, *a, **k)
+
+    builtins.__import__ = slow_import
+    from sim.cli import console
+    console()
+    """
+)
+
+
+def test_ctrl_c_while_the_cli_starts_exits_130_without_a_traceback():
+    proc = subprocess.run([sys.executable, "-c", STARTUP, "scenarios"], capture_output=True, text=True,
+                          timeout=TIMEOUT_S)
+    assert proc.returncode == 130, proc.stderr
+    assert "Traceback" not in proc.stderr and "interrupted" in proc.stderr
