@@ -135,3 +135,38 @@ def test_bad_dem_input_exits_2_with_one_line(
     assert main(["run", str(p), "--out", str(out)]) == 2
     assert match in _one_line_error(capsys)
     assert not out.exists()
+
+
+def test_exports_use_one_datum_and_fly_above_the_dem_ground() -> None:
+    """KML and ACMI altitudes are origin.alt_m + y (AMSL), and above the DEM's own AMSL heights at the exported
+    lat/lon (read from the GeoTIFF directly, not through the scenario frame): placement and export agree."""
+    import re
+
+    from planner.dem import read_geotiff
+    from sim.output.export import acmi_text, kml_text
+    from sim.runner import run_scenario
+
+    scn = load_scenario("dem_valley")
+    out = run_scenario(scn)
+    data = scn.resolved_dump()
+    kml = kml_text(out.result, data)
+    coords = np.array([[float(v) for v in c.split()] for c in re.findall(r"<gx:coord>([^<]+)</gx:coord>", kml)])
+    assert len(coords) > 100
+    lon, lat, alt = coords.T
+    r = read_geotiff(SCENARIO_DIR / "dem" / "valley_N47E008.tif")
+    fr, fc = (r.north_deg - lat) / r.dlat_deg, (lon - r.west_deg) / r.dlon_deg
+    i, j = np.floor(fr).astype(int), np.floor(fc).astype(int)
+    tr, tc = fr - i, fc - j
+    v = r.values.astype(float)
+    ground = (
+        v[i, j] * (1 - tr) * (1 - tc)
+        + v[i + 1, j] * tr * (1 - tc)
+        + v[i, j + 1] * (1 - tr) * tc
+        + v[i + 1, j + 1] * tr * tc
+    )
+    assert np.all(alt - ground > 20.0), float(np.min(alt - ground))
+    y = out.result.x[..., 1]
+    assert alt.min() >= scn.origin.alt_m + y.min() - 0.01 and alt.max() <= scn.origin.alt_m + y.max() + 0.01
+    acmi = acmi_text(out.result, data)
+    acmi_alt = np.array([float(m) for m in re.findall(r"T=[^|]+\|[^|]+\|([-0-9.]+)\|", acmi)])
+    assert acmi_alt.size > 100 and abs(acmi_alt.min() - (480.0 + y.min())) < 0.01
