@@ -313,3 +313,16 @@ def test_a_case_past_its_time_limit_is_a_timeout(tmp_path: Path) -> None:
     rows = read_rows(tmp_path / "o" / CASES_DIR)
     assert counts.failed == 2 and {r["outcome"] for r in rows} == {"timeout"}
     assert all("wall-time limit" in r["outcome_detail"] and r["requirements_met"] is False for r in rows)
+
+
+def test_keep_runs_writes_each_case_run_directory(tmp_path: Path) -> None:
+    import json
+
+    camp = _write(tmp_path, SMALL.replace("samples = 3", "samples = 1"))
+    out = tmp_path / "o"
+    assert main(["campaign", str(camp), "--out", str(out), "--workers", "1", "--keep-runs", "--no-report"]) == 0
+    rows = {r["index"]: r for r in read_rows(out / CASES_DIR)}
+    for i, row in rows.items():
+        summary = json.loads((out / "runs" / f"case-{i:05d}" / "summary.json").read_text())
+        assert summary["seed"] == row["seed"] and summary["max_bound_violation_m"] == row["max_bound_violation_m"]
+        assert (out / "runs" / f"case-{i:05d}" / "timeseries.csv").is_file()
