@@ -100,23 +100,24 @@ def relative_state_each(
     ct_l, st_l = np.cos(theta_l_rad), np.sin(theta_l_rad)
     cp_l, sp_l = np.cos(psi_l_rad), np.sin(psi_l_rad)
     nf = x_f.shape[0]
-    c_l = np.empty((nf, 3, 3))
-    c_l[:, 0, 0], c_l[:, 0, 1], c_l[:, 0, 2] = ct_l * cp_l, st_l, -ct_l * sp_l
-    c_l[:, 1, 0], c_l[:, 1, 1], c_l[:, 1, 2] = -st_l * cp_l, ct_l, st_l * sp_l
-    c_l[:, 2, 0], c_l[:, 2, 1], c_l[:, 2, 2] = sp_l, 0.0, cp_l
-    w = np.stack([psi_dot_l_rps * st_l, psi_dot_l_rps * ct_l, theta_dot_l_rps], axis=1)  # omega_L, R4
+    zero = np.zeros(nf)
+    ctcp, ctsp = ct_l * cp_l, ct_l * sp_l
+    # np.array(list).T is several times faster than np.stack for these few short rows
+    c_l = np.array([ctcp, st_l, -ctsp, -st_l * cp_l, ct_l, st_l * sp_l, sp_l, zero, cp_l]).T.reshape(nf, 3, 3)
+    w1, w2, w3 = psi_dot_l_rps * st_l, psi_dot_l_rps * ct_l, theta_dot_l_rps  # omega_L, R4
+    # -skew(omega_L): -omega_L x r = neg_w @ r
+    neg_w = np.array([zero, w3, -w2, -w3, zero, w1, w2, -w1, zero]).T.reshape(nf, 3, 3)
     v, th, ps = x_f[:, 3], x_f[:, 4], x_f[:, 5]
     ct, st, cp, sp = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
-    vel = np.empty((nf, 3))
     vct = v * ct
-    vel[:, 0] = vct * cp
-    vel[:, 1] = v * st
-    vel[:, 2] = -vct * sp
-    x1 = np.einsum("fij,fj->fi", c_l, x_f[:, :3] - p_l_m)
-    x2 = np.einsum("fij,fj->fi", c_l, vel)
-    f1 = -np.cross(w, x1)
+    # columns: p_f - p_l and the follower's inertial velocity; one batched product gives X1 and X2 (R6-R7)
+    dp = x_f[:, :3] - p_l_m
+    rv = np.array([dp[:, 0], vct * cp, dp[:, 1], v * st, dp[:, 2], -vct * sp]).T.reshape(nf, 3, 2)
+    x12 = c_l @ rv
+    f12 = neg_w @ x12  # -omega_L x X1, -omega_L x X2 (R8-R9)
+    x1, x2 = x12[:, :, 0], x12[:, :, 1]
+    f1, f2 = f12[:, :, 0], f12[:, :, 1]
     f1[:, 0] -= v_l_mps
-    f2 = -np.cross(w, x2)
     f2[:, 0] -= g_mps2 * st_l
     f2[:, 1] -= g_mps2 * ct_l
     return RelativeState(x1, x2, f1, f2, c_l, th, ps, (ct, st, cp, sp))

@@ -92,6 +92,30 @@ def extrapolate(msg: FloatArray, age_s: FloatArray, mode: Extrapolation, straigh
     return LeaderView(p_dr, v_dr, th_dr, ps_dr, thd, psd, age_s, straight)
 
 
+def extrapolate_one(
+    msg: list[float], age_s: float, mode: Extrapolation, straight: bool
+) -> tuple[list[float], float, float, float, float, float]:
+    """:func:`extrapolate` of one message in floats (the guidance loop's fast path when every follower holds it).
+
+    Returns (p_m [x, y, z], V, theta, psi, theta_dot, psi_dot).
+    """
+    px, py, pz, v, th, ps, thd, psd, vd = msg
+    if mode == "hold" and not straight:
+        return [px, py, pz], v, th, ps, thd, psd
+    ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+    vx, vy, vz = v * ct * cp, v * st, -v * ct * sp
+    tau = age_s
+    if straight:
+        return [px + vx * tau, py + vy * tau, pz + vz * tau], v, th, ps, 0.0, 0.0
+    a_n, a_l = v * thd, -v * ct * psd
+    ax = vd * ct * cp - a_n * st * cp + a_l * sp
+    ay = vd * st + a_n * ct
+    az = -vd * ct * sp + a_n * st * sp + a_l * cp
+    h = 0.5 * tau * tau
+    p = [px + vx * tau + ax * h, py + vy * tau + ay * h, pz + vz * tau + az * h]
+    return p, v + vd * tau, th + thd * tau, ps + psd * tau, thd, psd
+
+
 def hold_heading_altitude_command(
     x_est: FloatArray, hold_alt_m: FloatArray, hold_v_mps: FloatArray, g_mps2: float
 ) -> FloatArray:
@@ -109,4 +133,12 @@ def hold_heading_altitude_command(
     return u
 
 
-__all__ = ["LEADER_FIELDS", "N_FIELDS", "BufferConfig", "LeaderView", "extrapolate", "hold_heading_altitude_command"]
+__all__ = [
+    "LEADER_FIELDS",
+    "N_FIELDS",
+    "BufferConfig",
+    "LeaderView",
+    "extrapolate",
+    "extrapolate_one",
+    "hold_heading_altitude_command",
+]

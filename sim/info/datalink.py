@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -209,9 +209,10 @@ class Datalink:
     """Packets from ``senders`` to ``receivers`` (UAV indices) under a :class:`DatalinkConfig`.
 
     State per link: the Gilbert-Elliott state and the arrival time of the last packet (in-order delivery).
-    Per receiver and sender, the newest delivered message: :attr:`payload` (n_senders, n_receivers, P),
-    :attr:`sent_s` (its send time, -inf before any). Counters per link: packets sent, delivered, lost to the
-    loss model, to range and to terrain.
+    Per sender and receiver, the newest delivered message: :attr:`payload` (n_senders, n_receivers, P), its
+    number :attr:`held_id` (1, 2, ... in sending order; 0 the briefing) and its send time :attr:`sent_s`.
+    Counters per link: packets sent, delivered, lost to the loss model, to range and to terrain.
+    The guidance loop calls :meth:`step` every step; a step with nothing arriving costs no array work.
     """
 
     def __init__(
@@ -229,92 +230,141 @@ class Datalink:
         self.senders = np.asarray(senders, dtype=int)
         self.receivers = np.asarray(receivers, dtype=int)
         ns, nr = len(senders), len(receivers)
+        self._nr = nr
         self._loss_rng, self._lat_rng, self._height = loss_rng, latency_rng, height_m
-        self._phase_s = config.phases_for(ns)
-        self._next_tx_s = self._phase_s.copy()
+        self._phase_s = [float(p) for p in config.phases_for(ns)]
+        self._next_tx_s = list(self._phase_s)
         self._bad = config.loss.initial_bad(loss_rng, ns * nr).reshape(ns, nr)
         self._last_arrival_s = np.full((ns, nr), -math.inf)
+        #: the newest message each receiver holds from each sender, and its number (0: the briefing)
         self.payload = np.zeros((ns, nr, payload_size))
+        self.held_id = np.zeros((ns, nr), dtype=np.int64)
         self.sent_s = np.full((ns, nr), -math.inf)
         #: per link: delivered this step (reset by :meth:`step`)
         self.received = np.zeros((ns, nr), dtype=bool)
-        self.n_sent = np.zeros((ns, nr), dtype=np.int64)
+        self._received_any = False
+        self._n_sent = [0] * ns
         self.n_delivered = np.zeros((ns, nr), dtype=np.int64)
         self.n_lost_model = np.zeros((ns, nr), dtype=np.int64)
         self.n_lost_range = np.zeros((ns, nr), dtype=np.int64)
         self.n_lost_terrain = np.zeros((ns, nr), dtype=np.int64)
-        # packets in flight: (sender row, send time, payload, arrival (nr,) with inf = lost or delivered)
-        self._flight: list[tuple[int, float, FloatArray, FloatArray]] = []
+        # packets in flight: [sender row, number, send time, arrival (nr,) (inf: lost or delivered), first, payload]
+        self._flight: list[list[Any]] = []
         self._dist_check = config.range_m is not None
         self._los = config.line_of_sight and height_m is not None
+        self._lossy = config.loss.kind != "none" and config.loss.random
+        #: per sender: every receiver holds the same message (the shared-leader fast path of the followers)
+        self.same_held = [True] * ns
+        self._fixed_latency = not config.latency.random
+
+    @property
+    def n_sent(self) -> np.ndarray:
+        """(n_senders, n_receivers) packets sent on each link."""
+        return np.repeat(np.asarray(self._n_sent, dtype=np.int64)[:, None], self._nr, axis=1)
 
     def seed_messages(self, t_s: float, payload: FloatArray) -> None:
         """Every receiver holds ``payload`` (n_senders, P) as sent at ``t_s`` (the briefing before the run)."""
         self.payload[:] = payload[:, None, :]
         self.sent_s[:] = t_s
 
-    def due(self, t_s: float) -> np.ndarray:
-        """(n_senders,) True for the senders whose broadcast falls due at or before ``t_s``."""
-        return self._next_tx_s <= t_s + _EPS_S
+    def due(self, t_s: float) -> bool:
+        """True when some sender's broadcast falls due at or before ``t_s``."""
+        return min(self._next_tx_s) <= t_s + _EPS_S
 
     def step(self, t_s: float, p_true_m: FloatArray, payload: FloatArray | None) -> None:
         """Advance to ``t_s``: send the due senders' ``payload`` rows (n_senders, P), then deliver what arrived.
 
         ``p_true_m`` (n_uav, 3) are the true positions (range and line of sight are physics, not estimates).
         """
-        self.received[:] = False
+        if self._received_any:
+            self.received[:] = False
+            self._received_any = False
         if payload is not None:
-            due = np.flatnonzero(self.due(t_s))
-            for s in due:
-                self._send(int(s), t_s, payload[s], p_true_m)
+            rate = self.config.rate_hz
+            for s, nxt in enumerate(self._next_tx_s):
+                if nxt > t_s + _EPS_S:
+                    continue
+                self._send(s, t_s, payload[s], p_true_m)
                 # the next slot after t_s on the sender's own grid phase + j / rate (no accumulated drift)
-                j = math.floor((t_s - self._phase_s[s]) * self.config.rate_hz + 1e-6) + 1
-                self._next_tx_s[s] = self._phase_s[s] + j / self.config.rate_hz
+                j = math.floor((t_s - self._phase_s[s]) * rate + 1e-6) + 1
+                self._next_tx_s[s] = self._phase_s[s] + j / rate
         if self._flight:
             self._deliver(t_s)
 
     def _send(self, s: int, t_s: float, row: FloatArray, p_true_m: FloatArray) -> None:
         cfg = self.config
-        nr = self.receivers.shape[0]
-        self.n_sent[s] += 1
-        ok = np.ones(nr, dtype=bool)
+        nr = self._nr
+        self._n_sent[s] += 1
+        ok: np.ndarray | None = None  # None: every receiver still reachable
         if self._dist_check:
             d = p_true_m[self.receivers] - p_true_m[self.senders[s]]
             far = np.einsum("ij,ij->i", d, d) > float(cfg.range_m) ** 2  # type: ignore[arg-type]
             self.n_lost_range[s] += far
-            ok &= ~far
-        if self._los and ok.any():
+            ok = ~far
+        if self._los and (ok is None or ok.any()):
             a = np.broadcast_to(p_true_m[self.senders[s]], (nr, 3))
             assert self._height is not None
             blocked = ~line_of_sight(self._height, a, p_true_m[self.receivers], cfg.los_spacing_m)
-            blocked &= ok
+            if ok is not None:
+                blocked &= ok
             self.n_lost_terrain[s] += blocked
-            ok &= ~blocked
-        if cfg.loss.kind != "none":
+            ok = ~blocked if ok is None else ok & ~blocked
+        if self._lossy:
             lost = cfg.loss.draw(self._loss_rng, self._bad[s])
-            lost &= ok
-            self.n_lost_model[s] += lost
-            ok &= ~lost
-        if not ok.any():
+            if ok is not None:
+                lost &= ok
+            if lost.any():
+                self.n_lost_model[s] += lost
+                ok = ~lost if ok is None else ok & ~lost
+        if ok is not None and not ok.any():
             return
-        arrival = t_s + cfg.latency.draw(self._lat_rng, nr)
-        if not cfg.reorder:
-            arrival = np.maximum(arrival, self._last_arrival_s[s])
-        arrival = np.where(ok, arrival, math.inf)
-        self._last_arrival_s[s] = np.where(ok, arrival, self._last_arrival_s[s])
-        self._flight.append((s, t_s, row.copy(), arrival))
+        if ok is None and self._fixed_latency:  # every receiver gets it at the same time: no per-link arrays
+            t_arr = t_s + cfg.latency.value_s
+            self._flight.append([s, self._n_sent[s] + 0, t_s, None, t_arr, np.array(row, dtype=float)])
+            return
+        if self._fixed_latency:
+            arrival = np.full(nr, t_s + cfg.latency.value_s)
+        else:
+            arrival = t_s + cfg.latency.draw(self._lat_rng, nr)
+            if not cfg.reorder:  # never before the packet sent before it on the same link
+                arrival = np.maximum(arrival, self._last_arrival_s[s])
+        if ok is not None:
+            arrival = np.where(ok, arrival, math.inf)
+            self._last_arrival_s[s] = np.where(ok, arrival, self._last_arrival_s[s])
+        else:
+            self._last_arrival_s[s] = arrival
+        self._flight.append([s, self._n_sent[s], t_s, arrival, float(arrival.min()), np.array(row, dtype=float)])
 
     def _deliver(self, t_s: float) -> None:
-        keep = []
-        for s, sent, row, arrival in self._flight:
-            ready = arrival <= t_s + _EPS_S
-            if ready.any():
-                newer = ready & (sent >= self.sent_s[s])  # >=: a packet sent at t = 0 replaces the briefing
-                self.payload[s, newer] = row
-                self.sent_s[s, newer] = sent
-                self.received[s, ready] = True
-                self.n_delivered[s] += ready
-                arrival[ready] = math.inf
-            if np.isfinite(arrival).any():
-                keep.append((s, sent, row, arrival))
-        self._flight = keep
+        now = t_s + _EPS_S
+        done = False
+        for item in self._flight:
+            if item[4] > now:
+                continue
+            s, mid, sent, arrival, row = item[0], item[1], item[2], item[3], item[5]
+            if arrival is None:  # one arrival time for all; in order, so newer than what they hold
+                self.held_id[s] = mid
+                self.sent_s[s] = sent
+                self.payload[s] = row
+                self.received[s] = True
+                self._received_any = True
+                self.n_delivered[s] += 1
+                self.same_held[s] = True
+                item[4] = math.inf
+                done = True
+                continue
+            ready = arrival <= now
+            newer = ready & (sent >= self.sent_s[s])  # >=: a packet sent at t = 0 replaces the briefing
+            self.held_id[s, newer] = mid
+            self.payload[s, newer] = row
+            self.sent_s[s, newer] = sent
+            self.received[s, ready] = True
+            self._received_any = True
+            self.n_delivered[s] += ready
+            arrival[ready] = math.inf
+            item[4] = float(arrival.min())
+            done = done or item[4] == math.inf
+            held = self.held_id[s]
+            self.same_held[s] = bool((held == held[0]).all())
+        if done:
+            self._flight = [item for item in self._flight if item[4] != math.inf]

@@ -9,11 +9,11 @@ records what it did for the summary (:class:`sim.results.LinkRecord`).
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
-from sim.info.buffer import N_FIELDS, BufferConfig, LeaderView, extrapolate, hold_heading_altitude_command
+from guidance.frames import trajectory_rotation
+from guidance.relative import LeaderInfo, RelativeState, relative_state, relative_state_each
+from sim.info.buffer import N_FIELDS, BufferConfig, extrapolate_one, hold_heading_altitude_command
 from sim.info.datalink import Datalink, DatalinkConfig, HeightFn, LatencyModel, LossModel
 from sim.info.navigation import Navigation, NavigationConfig
 from sim.results import LinkRecord
@@ -76,6 +76,9 @@ class InfoLayer:
             )
         self._msg = np.zeros((self.nf, N_FIELDS))
         self._no = np.zeros(self.nf, dtype=bool)
+        self._yes = np.ones(self.nf, dtype=bool)
+        #: fallback hold_offset: a timed-out follower flies on the leader extrapolated in a straight line
+        self._straight = self.buffer.fallback == "hold_offset"
         self.rec_age = np.zeros((n_steps, self.nf))
         self.rec_fb = np.zeros((n_steps, self.nf), dtype=bool)
         self.rec_rx = np.zeros((n_steps, self.nf), dtype=bool)
@@ -88,28 +91,58 @@ class InfoLayer:
         """Every UAV's estimate of its own state at ``t_s`` (the truth ``x`` itself without [navigation])."""
         return x if self.nav is None else self.nav.estimate(t_s, x)
 
-    def leader_view(self, k: int, t_s: float, message: FloatArray, p_true_m: FloatArray) -> LeaderView:
-        """What each follower believes of the leader at step ``k``; ``message`` (N_FIELDS,) is what it sends now.
+    def relative(
+        self, k: int, t_s: float, message: list[float], x: FloatArray, x_est: FloatArray, g_mps2: float
+    ) -> tuple[RelativeState, np.ndarray]:
+        """Each follower's relative state at step ``k`` from what it knows, and who is on its fallback (nf,).
 
-        Without [datalink] every follower has ``message`` itself, age 0.
+        ``message`` (N_FIELDS floats) is what the leader sends now; ``x`` the true states (range, terrain),
+        ``x_est`` the estimates (the followers' own states). Without [datalink] every follower has ``message``
+        itself, age 0. When every follower holds the same message (the common case) the leader view is
+        extrapolated once, in floats, and the shared-leader :func:`relative_state` is used.
         """
         link = self.link
         if link is None:
-            self._msg[:] = message
             self.rec_rx[k] = True
-            return LeaderView(self._msg[:, :3], self._msg[:, 3], self._msg[:, 4], self._msg[:, 5],
-                              self._msg[:, 6], self._msg[:, 7], np.zeros(self.nf), self._no)
+            return self._shared(message, 0.0, False, x_est, g_mps2), self._no
         if k == 0:
-            link.seed_messages(t_s, message[None])
-        link.step(t_s, p_true_m, message[None] if link.due(t_s).any() else None)
+            link.seed_messages(t_s, np.asarray(message, dtype=float)[None])
+        link.step(t_s, x[:, :3], np.asarray(message, dtype=float)[None] if link.due(t_s) else None)
+        self.rec_rx[k] = link.received[0]
+        if link.same_held[0]:  # scalars: every follower holds the same message
+            age1 = t_s - float(link.sent_s[0, 0])
+            fb1 = age1 > self.buffer.timeout_s + 1e-9
+            self.rec_age[k] = age1
+            if fb1:
+                self.rec_fb[k] = True
+            rel = self._shared(link.payload[0, 0].tolist(), age1, fb1 and self._straight, x_est, g_mps2)
+            return rel, (self._yes if fb1 else self._no)
         age = t_s - link.sent_s[0]
         fb = age > self.buffer.timeout_s + 1e-9
         self.rec_age[k] = age
         self.rec_fb[k] = fb
-        self.rec_rx[k] = link.received[0]
-        straight = fb if self.buffer.fallback == "hold_offset" else self._no
-        view = extrapolate(link.payload[0], age, self.buffer.extrapolation, straight)
-        return replace(view, on_fallback=fb)
+        held = link.held_id[0]
+        straight = fb if self._straight else self._no
+        # followers holding different messages: extrapolate each distinct message once (floats), then gather
+        mode, pay = self.buffer.extrapolation, link.payload[0]
+        ages, flat = age.tolist(), straight.tolist()
+        done: dict[int, list[float]] = {}
+        rows = []
+        for f, i in enumerate(held.tolist()):
+            row = done.get(i)
+            if row is None:
+                p, v, th, ps, thd, psd = extrapolate_one(pay[f].tolist(), ages[f], mode, flat[f])
+                row = done[i] = [*p, v, th, ps, thd, psd]
+            rows.append(row)
+        m = np.array(rows)
+        return relative_state_each(m[:, :3], m[:, 3], m[:, 4], m[:, 5], m[:, 6], m[:, 7], x_est[1:], g_mps2), fb
+
+    def _shared(
+        self, msg: list[float], age_s: float, straight: bool, x_est: FloatArray, g_mps2: float
+    ) -> RelativeState:
+        p, v, th, ps, thd, psd = extrapolate_one(msg, age_s, self.buffer.extrapolation, straight)
+        leader = LeaderInfo(np.array(p), v, th, ps, thd, psd, trajectory_rotation(th, ps))
+        return relative_state(leader, x_est[1:], g_mps2)
 
     @property
     def hold_heading_altitude(self) -> bool:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from guidance.frames import trajectory_rotation
 from sim.state import PSI, THETA, FloatArray, V
 
 
@@ -58,7 +59,6 @@ class Navigation:
         # error at the last fix: position (n, 3), inertial velocity (n, 3), speed/angle errors (n, 3)
         self._e_p = np.zeros((n_uav, 3))
         self._e_v = np.zeros((n_uav, 3))
-        self._e_state = np.zeros((n_uav, 3))
         sb = config.bias_sigma_m
         self._bias = rng.normal(0.0, sb, (n_uav, 3)) if sb > 0 else np.zeros((n_uav, 3))
         self._err = np.zeros((n_uav, 6))
@@ -68,24 +68,22 @@ class Navigation:
         if cfg.bias_sigma_m > 0 and self._fix_count > 0:
             a = math.exp(-(t_s - self._t_fix_s) / cfg.bias_tau_s)
             self._bias = a * self._bias + cfg.bias_sigma_m * math.sqrt(1.0 - a * a) * rng.standard_normal((n, 3))
-        e_p = self._bias.copy()
         if cfg.position_sigma_m > 0:
-            e_p += rng.normal(0.0, cfg.position_sigma_m, (n, 3))
-        self._e_p = e_p
+            self._e_p = self._bias + cfg.position_sigma_m * rng.standard_normal((n, 3))
+        else:
+            self._e_p = self._bias
         if cfg.velocity_sigma_mps > 0:
-            w = rng.normal(0.0, cfg.velocity_sigma_mps, (n, 3))
+            w = cfg.velocity_sigma_mps * rng.standard_normal((n, 3))
             v, th, ps = x[:, V], x[:, THETA], x[:, PSI]
             # w along the velocity, the up-normal and the right-lateral axes -> errors of V, theta, psi
-            self._e_state = np.stack([w[:, 0], w[:, 1] / v, -w[:, 2] / (v * np.cos(th))], axis=1)
-            ct, st, cp, sp = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
-            t_axis = np.stack([ct * cp, st, -ct * sp], axis=1)
-            n_axis = np.stack([-st * cp, ct, st * sp], axis=1)
-            l_axis = np.stack([sp, np.zeros_like(sp), cp], axis=1)
-            self._e_v = w[:, :1] * t_axis + w[:, 1:2] * n_axis + w[:, 2:] * l_axis
+            self._err[:, 3] = w[:, 0]
+            self._err[:, 4] = w[:, 1] / v
+            self._err[:, 5] = -w[:, 2] / (v * np.cos(th))
+            # the same error as an inertial vector: rows of C(theta, psi) are those axes
+            self._e_v = np.einsum("fi,fij->fj", w, trajectory_rotation(th, ps))
         self._t_fix_s = t_s
         self._fix_count += 1
         self._next_fix_s = self._fix_count * self._period_s
-        self._err[:, 3:] = self._e_state
 
     def estimate(self, t_s: float, x: FloatArray) -> FloatArray:
         """The UAVs' estimates of their own states at ``t_s`` given the true states ``x`` (n_uav, 6)."""
