@@ -40,10 +40,14 @@ def check(scenario: str | None, model: str | None, quick: bool) -> None:
     if problem is not None:
         fail(problem)
     lines.append(cost.line())
+    warnings = []
     if scn.scenario.model == "jsbsim":
         lines.append("6-DOF     aircraft not loaded or trimmed (--quick)" if quick else _check_trim(scn))
+        warnings = authority_warnings(scn)
     for line in lines:
         click.echo(line)
+    for w in warnings:
+        click.echo(f"{WARNING_PREFIX}{w}", err=True)
     if cost.wall_s > WARN_WALL_S:
         click.echo(f"{WARNING_PREFIX}this run would take about {cost.wall_s / 60:.0f} min", err=True)
     click.echo("OK")
@@ -122,6 +126,46 @@ def _check_trim(scn: Scenario) -> str:
         f"6-DOF     {j.aircraft}: {len(x0)} UAVs trimmed at their initial states (physics {j.physics_hz:g} Hz, "
         f"autopilot {j.autopilot_hz:g} Hz, wind {list(j.wind_ned_mps)} m/s NED, turbulence {j.turbulence})"
     )
+
+
+def authority_warnings(scn: Scenario) -> list[str]:
+    """What a 6-DOF scenario asks beyond the aircraft's measured authority (its guidance_limits.toml, written by
+    `formflight aircraft setup` beside autopilot.toml); one line per key, none when the aircraft has no snippet.
+    """
+    import tomllib
+    from pathlib import Path
+
+    from sim.models.jsbsim import resolve_aircraft
+    from sim.models.jsbsim.setup import SNIPPET_FILE
+
+    j = scn.jsbsim
+    try:
+        _, config = resolve_aircraft(j.aircraft, [Path(d) for d in j.aircraft_dirs] or None)
+    except ValueError:
+        return []
+    snippet = config.parent / SNIPPET_FILE
+    if not snippet.is_file():
+        return []
+    try:
+        env = tomllib.loads(snippet.read_text())
+        lim, pp = env["limits"], env["controller"]["ppfc"]
+        asks = [("limits.nx_max", scn.limits.nx_max, lim["nx_max"], ">"),
+                ("limits.ny_max", scn.limits.ny_max, lim["ny_max"], ">"),
+                ("limits.nz_max", scn.limits.nz_max, lim["nz_max"], ">")]
+        if scn.controller.type == "ppfc":
+            p = scn.controller.ppfc
+            asks += [("controller.ppfc.p_per_s", p.p_per_s, pp["p_per_s"], ">"),
+                     ("controller.ppfc.ts_s", p.ts_s, pp["ts_s"], "<"),
+                     ("controller.ppfc.k3_per_s", p.k3_per_s, pp["k3_per_s"], ">")]
+    except (KeyError, TypeError, tomllib.TOMLDecodeError) as exc:
+        return [f"{snippet}: unreadable ({exc}); re-run `formflight aircraft setup {j.aircraft}`"]
+    out = []
+    for key, asked, measured, worse in asks:
+        if (asked > measured) if worse == ">" else (asked < measured):
+            bound = "at most" if worse == ">" else "at least"
+            out.append(f"{key} = {asked:g} asks more of {j.aircraft} than it can do: its measured authority allows "
+                       f"{bound} {measured:g} ({snippet})")
+    return out
 
 
 def describe(scn: Scenario) -> list[str]:

@@ -79,3 +79,14 @@ def test_unconfigured_aircraft_error_suggests_setup(tmp_path: Path) -> None:
 
     with pytest.raises(ModelLoadError, match="formflight aircraft setup pa28"):
         resolve_aircraft("pa28", [tmp_path])
+
+
+def test_check_warns_naming_keys_beyond_the_measured_authority(tmp_path: Path,
+                                                                capsys: pytest.CaptureFixture[str]) -> None:
+    src = (Path(__file__).parents[2] / "scenarios" / "c172p_mission.toml").read_text()
+    scn = tmp_path / "c172r.toml"
+    scn.write_text(src.replace('aircraft = "c172p"', 'aircraft = "c172r"'))
+    assert main(["check", str(scn), "--quick"]) == 0
+    err = capsys.readouterr().err
+    assert "limits.nx_max = 0.15 asks more of c172r" in err and "controller.ppfc.ts_s = 30" in err
+    assert "limits.ny_max" not in err  # 0.6 g is within its 0.64
