@@ -326,3 +326,15 @@ def test_keep_runs_writes_each_case_run_directory(tmp_path: Path) -> None:
         summary = json.loads((out / "runs" / f"case-{i:05d}" / "summary.json").read_text())
         assert summary["seed"] == row["seed"] and summary["max_bound_violation_m"] == row["max_bound_violation_m"]
         assert (out / "runs" / f"case-{i:05d}" / "timeseries.csv").is_file()
+
+
+def test_resume_refuses_a_changed_campaign(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    camp = _write(tmp_path, SMALL.replace("samples = 3", "samples = 1"))
+    out = tmp_path / "o"
+    assert main(["campaign", str(camp), "--out", str(out), "--workers", "1", "--no-report"]) == 0
+    before = _values(out)
+    changed = _write(tmp_path, SMALL.replace("samples = 3", "samples = 1").replace("seed = 3", "seed = 4"), "d.toml")
+    assert main(["campaign", str(changed), "--out", str(out), "--resume"]) == 2
+    assert "--resume continues the same campaign only" in capsys.readouterr().err
+    assert main(["campaign", str(camp), "--out", str(out), "--resume", "--no-report"]) == 0  # nothing left to fly
+    assert _values(out) == before

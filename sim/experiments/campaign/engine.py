@@ -198,12 +198,14 @@ def prepare_out_dir(out_dir: Path, plan: CampaignPlan, *, resume: bool) -> set[s
             raise CampaignDirError(f"--out {out_dir}: holds a campaign already; add --resume to continue it, or "
                                    "choose another --out")
         try:
-            previous = read_campaign_json(out_dir).get("campaign", {}).get("name")
+            previous = read_campaign_json(out_dir)
         except (OSError, ValueError):
-            previous = None
-        if previous is not None and previous != plan.spec.campaign.name:
-            raise CampaignDirError(f"--out {out_dir}: holds campaign {previous!r}, not "
-                                   f"{plan.spec.campaign.name!r}; choose another --out")
+            previous = {}
+        if previous.get("fingerprint") not in (None, plan.fingerprint):
+            name = previous.get("campaign", {}).get("name")
+            raise CampaignDirError(f"--out {out_dir}: holds campaign {name!r} with other cases (its file, seed, "
+                                   "grid, distributions or base scenario differ); --resume continues the same "
+                                   "campaign only: choose another --out")
         return finished_hashes(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / MARKER).write_text("formflight campaign directory\n", encoding="utf-8")
@@ -314,7 +316,8 @@ def run_campaign(
     dumped = plan.spec.model_dump(mode="json")
     meta = {"campaign": dumped["campaign"], "source": plan.source, "base_scenario": plan.base_spec,
             "model": plan.model, "n_cases": len(plan.cases), "grid": dumped["grid"], "random": dumped["random"],
-            "factors": factors, "status": "running", "versions": dict(versions or {})}
+            "factors": factors, "fingerprint": plan.fingerprint, "status": "running",
+            "versions": dict(versions or {})}
     write_campaign_json(out_dir, meta)
     cases_w, foll_w = PartWriter(out_dir / CASES_DIR, factors), PartWriter(out_dir / FOLLOWERS_DIR, factors)
     runs_root = out_dir / "runs" if keep_runs else None

@@ -226,6 +226,11 @@ class CampaignPlan:
         """The random factors, in file order."""
         return tuple(self.spec.random)
 
+    @property
+    def fingerprint(self) -> str:
+        """What identifies the campaign's cases: a hash over every case hash, in order (``--resume`` checks it)."""
+        return hashlib.sha256("".join(c.hash for c in self.cases).encode()).hexdigest()
+
     def rerun_command(self, case: Case) -> str:
         """The exact ``formflight run`` command that re-flies one case."""
         parts = ["formflight", "run", _shell_quote(self.base_spec), "--model", self.model]
