@@ -27,7 +27,7 @@ from guidance.performance import Funnel
 from guidance.relative import LeaderInfo, relative_state
 from guidance.saturation import saturate, saturate_one
 from sim.checks import collision, terrain_strike
-from sim.frames import ned_from_geodetic, paper_from_ned
+from sim.frames import GeoOrigin, ned_from_geodetic, paper_from_ned
 from sim.mavlink._pymav import mavlink
 from sim.mavlink.config import AttitudeMapping, MavlinkConfig
 from sim.mavlink.convert import SetpointBatch, convert
@@ -165,6 +165,26 @@ class VehicleTrack:
         return np.array([p[0], p[1], p[2], speed, theta, psi]), age
 
 
+def update_track(tr: VehicleTrack, m: Any, now: float, origin: GeoOrigin) -> None:
+    """Fold one received message (pymavlink) into a vehicle's track; ``now`` is its monotonic receipt time."""
+    kind = m.get_type()
+    tr.counts[kind] = tr.counts.get(kind, 0) + 1
+    if kind == "HEARTBEAT":
+        if m.autopilot != 8:  # not another ground station / onboard controller
+            tr.autopilot, tr.custom_mode, tr.t_heartbeat = int(m.autopilot), int(m.custom_mode), now
+    elif kind == "GLOBAL_POSITION_INT":
+        ned = ned_from_geodetic(m.lat / 1e7, m.lon / 1e7, m.alt / 1000.0, origin)
+        tr.p_paper_m = paper_from_ned(np.asarray(ned, dtype=float))
+        tr.v_paper_mps = paper_from_ned(np.array([m.vx, m.vy, m.vz], dtype=float) / 100.0)
+        tr.t_position = tr.sample_time(m.time_boot_ms / 1000.0, now)
+    elif kind == "ATTITUDE":
+        tr.phi_rad, tr.pitch_rad = float(m.roll), float(m.pitch)
+    elif kind == "VFR_HUD":
+        tr.airspeed_mps = float(m.airspeed)
+    elif kind == "COMMAND_ACK":
+        tr.acks[int(m.command)] = int(m.result)
+
+
 @dataclass(frozen=True, slots=True)
 class GuideReport:
     """What a guided flight produced: the run record (as ``formflight run``'s) plus the guide's own record."""
@@ -217,22 +237,7 @@ class GuideSession:
         return now
 
     def _update(self, tr: VehicleTrack, m: Any, now: float) -> None:
-        kind = m.get_type()
-        tr.counts[kind] = tr.counts.get(kind, 0) + 1
-        if kind == "HEARTBEAT":
-            if m.autopilot != 8:  # not another ground station / onboard controller
-                tr.autopilot, tr.custom_mode, tr.t_heartbeat = int(m.autopilot), int(m.custom_mode), now
-        elif kind == "GLOBAL_POSITION_INT":
-            ned = ned_from_geodetic(m.lat / 1e7, m.lon / 1e7, m.alt / 1000.0, self._origin)
-            tr.p_paper_m = paper_from_ned(np.asarray(ned, dtype=float))
-            tr.v_paper_mps = paper_from_ned(np.array([m.vx, m.vy, m.vz], dtype=float) / 100.0)
-            tr.t_position = tr.sample_time(m.time_boot_ms / 1000.0, now)
-        elif kind == "ATTITUDE":
-            tr.phi_rad, tr.pitch_rad = float(m.roll), float(m.pitch)
-        elif kind == "VFR_HUD":
-            tr.airspeed_mps = float(m.airspeed)
-        elif kind == "COMMAND_ACK":
-            tr.acks[int(m.command)] = int(m.result)
+        update_track(tr, m, now, self._origin)
 
     def _send_command(self, i: int, command: int, *params: float) -> None:
         enc = self.streamer.encoders[i]

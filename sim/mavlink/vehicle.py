@@ -362,8 +362,8 @@ class VehicleServer:
                 ctl.roll_rad, ctl.pitch_rad, ctl.t_attitude = float(r), float(p), now
             if m.type_mask & 0x40 == 0:  # throttle not ignored
                 ctl.thrust, ctl.t_thrust = float(m.thrust), now
-            if self.autopilot == "px4":
-                ctl.t_offboard = now
+            if self.autopilot == "px4":  # offboard attitude: the newest setpoint kind wins
+                ctl.target_ned_m, ctl.accel_ned_mps2, ctl.t_offboard = None, None, now
         elif kind == "SET_POSITION_TARGET_GLOBAL_INT":
             alt = float(m.alt) + (self.origin.alt_m if m.coordinate_frame == 6 else 0.0)
             ctl.target_ned_m = ned_from_geodetic(m.lat_int / 1e7, m.lon_int / 1e7, alt, self.origin)
