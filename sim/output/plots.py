@@ -143,8 +143,11 @@ def errors_figure(run: Any) -> Figure:
     """Each follower's error per axis with its prescribed envelope (paper Figs. 12-14, 21-22), one row per UAV."""
     res = run.result
     nf = res.err_m.shape[1]
-    fig = new_figure(11, 1.8 * max(nf, 1) + 1.4)
-    axs = fig.subplots(max(nf, 1), 3, sharex=True, squeeze=False)
+    age = res.extra.get("leader_msg_age_s")  # only with a [datalink] or [navigation]: a fourth column
+    link = getattr(run.scenario, "datalink", None)
+    timeout_s = None if link is None else link.timeout_ms / 1000.0
+    fig = new_figure(11 if age is None else 14, 1.8 * max(nf, 1) + 1.4)
+    axs = fig.subplots(max(nf, 1), 3 if age is None else 4, sharex=True, squeeze=False)
     t = res.t_s
     for f in range(nf):
         for a in range(3):
@@ -164,16 +167,44 @@ def errors_figure(run: Any) -> Figure:
             finite = finite[np.isfinite(finite)]
             span = max(1.0, float(finite.max()) * 1.3) if finite.size else 1.0
             ax.set_ylim(-span, span)
-    for a in range(3):
+    if age is not None:
+        for f in range(nf):
+            _message_age_panel(axs[f][3], t, age[:, f + 1], timeout_s, uav_colour(f + 1), first=f == 0)
+    for a in range(len(axs[-1])):
         axs[-1][a].set_xlabel(TIME_LABEL)
     handles = [Line2D([], [], color=uav_colour(f + 1), lw=1.3, label=uav_label(f + 1)) for f in range(nf)]
     handles += [
         Line2D([], [], color="k", ls="--", lw=0.8, label=UPPER_BOUND_LABEL),
         Line2D([], [], color="k", ls=":", lw=0.8, label=LOWER_BOUND_LABEL),
     ]
+    if age is not None and timeout_s is not None:
+        from matplotlib.patches import Patch
+
+        handles.append(Patch(color="tab:red", alpha=0.2, label="outage: message older than the timeout (fallback)"))
+        handles.append(Line2D([], [], color="tab:red", ls="-.", lw=0.8, label="timeout"))
     fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 8), fontsize=7)
     fig.suptitle(f"Formation errors and envelopes ({_run_title(run)})")
     return fig
+
+
+def _message_age_panel(ax: Any, t: np.ndarray, age_s: np.ndarray, timeout_s: float | None, colour: Any,
+                       *, first: bool) -> None:
+    """Age of the leader information a follower used, its timeout and its outages (shaded), on one axis."""
+    ax.plot(t, age_s, color=colour, lw=1.0)
+    if timeout_s is not None:
+        ax.axhline(timeout_s, color="tab:red", ls="-.", lw=0.8)
+        out = np.concatenate(([False], age_s > timeout_s + 1e-9, [False])).astype(np.int8)
+        d = np.diff(out)
+        for k0, k1 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
+            ax.axvspan(t[k0], t[min(k1, t.size - 1)], color="tab:red", alpha=0.2, lw=0)
+        for row in ax.figure.axes:  # the same spans on the error panels of this follower's row
+            if row is not ax and row.get_subplotspec().rowspan == ax.get_subplotspec().rowspan:
+                for k0, k1 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
+                    row.axvspan(t[k0], t[min(k1, t.size - 1)], color="tab:red", alpha=0.12, lw=0)
+    ax.set_ylim(bottom=0.0)
+    ax.grid(alpha=0.3)
+    if first:
+        ax.set_title("leader message age [s]")
 
 
 def plot_errors(path: Path, run: Any) -> str:
@@ -277,4 +308,8 @@ def run_figures(out: Path, run: Any, companion: Any = None) -> list[str]:
     ]
     if companion is not None and run.result.err_m.shape[1] and not math.isnan(run.result.err_m[0].sum()):
         names.append(plot_controller_comparison(out / "ppfc_vs_dsfc.png", run, companion))
+    if run.scenario.terrain.map == "dem":  # the site as a map: hillshade, plan and tracks
+        from sim.output.terrain_plots import plot_terrain_top
+
+        names.append(plot_terrain_top(out / "terrain_top.png", run))
     return names
