@@ -170,3 +170,27 @@ def test_exports_use_one_datum_and_fly_above_the_dem_ground() -> None:
     acmi = acmi_text(out.result, data)
     acmi_alt = np.array([float(m) for m in re.findall(r"T=[^|]+\|[^|]+\|([-0-9.]+)\|", acmi)])
     assert acmi_alt.size > 100 and abs(acmi_alt.min() - (480.0 + y.min())) < 0.01
+
+
+def test_hillshade_top_view_is_north_up_east_right() -> None:
+    """A block in the north-east corner of the box appears top right of the figure (bright, high colours)."""
+    from planner.terrain import Box, TerrainMap
+    from sim.output.terrain_plots import terrain_top_figure
+
+    tm = TerrainMap(base=None, boxes=(Box(1500.0, 2000.0, 1500.0, 2000.0, 500.0),))
+    fig = terrain_top_figure(tm, alt0_m=480.0, grid_n=100)
+    ax = fig.axes[0]
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()  # the rendered pixels, as a reader sees them (rows from the top of the figure)
+    rgb = np.asarray(canvas.buffer_rgba())[..., :3].mean(axis=-1) / 255.0
+    bb = ax.get_window_extent()
+    top, bottom = int(rgb.shape[0] - bb.y1), int(rgb.shape[0] - bb.y0)
+    left, right = int(bb.x0), int(bb.x1)
+    h3, w3 = (bottom - top) // 3, (right - left) // 3
+    ne = rgb[top + 5 : top + h3, right - w3 : right - 5].mean()
+    nw = rgb[top + 5 : top + h3, left + 5 : left + w3].mean()
+    se = rgb[bottom - h3 : bottom - 5, right - w3 : right - 5].mean()
+    assert ne > nw + 0.2 and ne > se + 0.2, (ne, nw, se)
+    assert ax.get_xlabel().startswith("east") and ax.get_ylabel().startswith("north")
