@@ -105,7 +105,10 @@ def list_(aircraft_dirs: tuple[str, ...]) -> None:
 @click.option("--aircraft-dir", "aircraft_dirs", multiple=True, help="Directory holding NAME/ (repeatable).")
 @click.option("--speeds", default=DEFAULT_SPEEDS, show_default=True, help="Trim sweep A:B:STEP [m/s].")
 @click.option("--alt-m", default=500.0, show_default=True, type=float, help="Altitude of the trims [m MSL].")
-def check(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float) -> None:
+@click.option("--write-report", is_flag=True,
+              help="Also write setup_report.md, its figure and guidance_limits.toml (the measured authority with "
+                   "this configuration's limits) beside autopilot.toml; the configuration itself is not changed.")
+def check(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float, write_report: bool) -> None:
     """Re-run the verification of NAME's existing autopilot.toml (exit 1 naming the first missed target)."""
     from sim.models.jsbsim import ModelLoadError, resolve_aircraft
     from sim.models.jsbsim.setup import UntrimmableError, check_existing
@@ -121,6 +124,12 @@ def check(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float) 
     for c in r.cases:
         figs = ", ".join(f"{k} {v:.3g}" for k, v in c.figures if "target" not in k)
         click.echo(f"{'ok    ' if c.ok else 'MISSED'} {c.name} @ {c.speed_mps:g} m/s: {figs}")
+    if write_report:
+        from sim.models.jsbsim.setup import REPORT_FILE, SNIPPET_FILE, report_md
+        from sim.models.jsbsim.setup.write import snippet_toml, write_files
+
+        write_files(config.parent, {REPORT_FILE: report_md(r, f"Verification of {config}"),
+                                    SNIPPET_FILE: snippet_toml(name, r.envelope)}, list(r.cases))
     if r.misses:
         fail(f"{name} ({config}): {len(r.misses)} target(s) missed: {r.misses[0]}", EXIT_BAD_RUN)
     click.echo(f"{name} ({config}): verified, {len(r.cases)} cases")

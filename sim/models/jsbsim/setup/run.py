@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from guidance.autopilot import AutopilotParams, load_autopilot_params
@@ -178,5 +178,5 @@ def check_existing(name: str, config: Path, speeds_mps: Sequence[float], *, alt_
     plan = _plan(p, list(fresh.plan.speeds_mps), fresh.responses)
     cases = verify(bench, p, fresh.design.targets, plan)
     env = envelope_of(p, cases, plan, fresh.responses)
-    return SetupResult(name, fresh.sweep, fresh.design, plan, tuple(cases), env, fresh.elapsed_s, fresh.responses,
-                       fresh.measure_s, alt_m)
+    return SetupResult(name, fresh.sweep, replace(fresh.design, notes=()), plan, tuple(cases), env, fresh.elapsed_s,
+                       fresh.responses, fresh.measure_s, alt_m)
