@@ -226,7 +226,40 @@ def describe(scn: Scenario) -> list[str]:
         f"limits    nx_max={lim.nx_max:g} ny_max={lim.ny_max:g} nz_max={lim.nz_max:g} saturation={lim.saturation}"
     )
     lines.append(f"terrain   {scn.terrain.map}")
+    lines += _describe_info(scn)
     return lines
+
+
+def _describe_info(scn: Scenario) -> list[str]:
+    """The [datalink] and [navigation] lines (none when both are absent: the ideal link and perfect navigation)."""
+    out = []
+    dl = scn.datalink
+    if dl is not None:
+        lat = f"{dl.latency} {dl.latency_ms:g} ms"
+        if dl.latency in ("uniform", "normal"):
+            lat += f" (jitter {dl.latency_jitter_ms:g} ms)"
+        elif dl.latency == "lognormal":
+            lat += f" median (log sigma {dl.latency_log_sigma:g})"
+        if dl.loss == "gilbert-elliott":
+            p_gb, p_bg = dl.ge_probabilities()
+            loss = (f"Gilbert-Elliott p_gb={p_gb:.4g} p_bg={p_bg:.4g} loss good/bad {dl.ge_loss_good:g}/"
+                    f"{dl.ge_loss_bad:g}: stationary loss rate {dl.stationary_loss:.2%}")
+        else:
+            loss = f"Bernoulli: loss rate {dl.stationary_loss:.2%}"
+        reach = "unlimited range" if dl.range_m is None else f"range {dl.range_m:g} m"
+        reach += ", terrain line of sight" if dl.line_of_sight else ""
+        out.append(f"datalink  leader -> followers at {dl.rate_hz:g} Hz, latency {lat}, {loss}; {reach}")
+        out.append(
+            f"          followers: {dl.extrapolation}, timeout {dl.timeout_ms:g} ms -> {dl.fallback}"
+            f"{', packets may reorder' if dl.reorder else ''}"
+        )
+    nav = scn.navigation
+    if nav is not None:
+        out.append(
+            f"navigation {nav.rate_hz:g} Hz fixes, sigma {nav.position_sigma_m:g} m / {nav.velocity_sigma_mps:g} m/s, "
+            f"Gauss-Markov bias sigma {nav.bias_sigma_m:g} m (tau {nav.bias_tau_s:g} s)"
+        )
+    return out
 
 
 def _envelope_time(scn: Scenario) -> float | None:

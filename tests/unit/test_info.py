@@ -234,3 +234,13 @@ def test_gilbert_elliott_burst_too_short_for_the_loss_rate_is_refused(s1: Scenar
     with pytest.raises(ScenarioError, match="ge_burst_packets"):
         with_overrides(s1, **{"datalink.loss": "gilbert-elliott", "datalink.loss_p": 0.9,
                               "datalink.ge_burst_packets": 2.0})
+
+
+def test_check_states_the_link_and_its_stationary_loss_rate(s1: Scenario) -> None:
+    from sim.cli.check import describe
+
+    assert not [ln for ln in describe(s1) if ln.startswith(("datalink", "navigation"))]
+    scn = with_overrides(s1, **{"datalink.loss": "gilbert-elliott", "datalink.ge_p_gb": 0.05, "datalink.ge_p_bg": 0.2,
+                                "navigation.position_sigma_m": 0.5})
+    text = "\n".join(describe(scn))
+    assert "stationary loss rate 20.00%" in text and "navigation 10 Hz" in text
