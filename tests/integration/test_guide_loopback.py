@@ -265,3 +265,85 @@ def test_signed_vehicle_ignores_wrong_key(tmp_path: Path) -> None:
         assert mavlink.MAVLINK_IFLAG_SIGNED  # the dialect signs
     finally:
         srv.close()
+
+
+def test_bad_input_exits_2_and_writes_nothing(tmp_path: Path) -> None:
+    cases = [
+        (["guide", SCENARIO, "--vehicle", "udpout:127.0.0.1:14550", "--vehicle", "udpout:127.0.0.1:14551",
+          "--profile", "ardupilot"], "2 --vehicle endpoints for 7 UAVs"),
+        (["guide", SCENARIO, "--vehicle", "udpout:8.8.8.8:14550", "--profile", "ardupilot"], "--allow-remote"),
+        (["guide", SCENARIO, "--vehicle", "udpout:127.0.0.1:14550", "--profile", "ardupilot", "--sysid-base",
+          "250"], "--sysid-base 250"),
+        (["vehicle", "serve", "--scenario", SCENARIO, "--endpoint", "udpin:127.0.0.1:14550", "--row", "6",
+          "--count", "2"], "--row 6 + --count 2"),
+        (["vehicle", "serve", "--endpoint", "udpin:127.0.0.1:14550", "--mode", "offboard", "--autopilot",
+          "ardupilot"], "--mode offboard is not a mode of --autopilot ardupilot"),
+    ]
+    for args, text in cases:
+        r = subprocess.run([*EXE, *args, *(["--out", str(tmp_path / "g")] if args[0] == "guide" else [])],
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2, (args, r.stderr)
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("formflight: error: ") and text in lines[0], r.stderr
+        assert not (tmp_path / "g").exists()
+
+
+def test_no_heartbeat_exits_1(tmp_path: Path) -> None:
+    port = _free_base(1)
+    r = subprocess.run([*EXE, "guide", SCENARIO, "--vehicle", f"udpout:127.0.0.1:{port}", "--profile", "ardupilot",
+                        "--heartbeat-timeout", "0.5", "--out", str(tmp_path / "g")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1 and "no autopilot HEARTBEAT from sysid 1" in r.stderr
+    assert not (tmp_path / "g").exists()
+
+
+def test_ctrl_c_stops_cleanly(tmp_path: Path, vehicles: Vehicles) -> None:
+    import signal
+
+    port = _free_base(N_UAV)
+    vehicles.start(port, "--start", "setpoint")
+    eps = [a for k in range(N_UAV) for a in ("--vehicle", f"udpout:127.0.0.1:{port + k}")]
+    p = subprocess.Popen([*EXE, "guide", SCENARIO, *eps, "--profile", "ardupilot", "--out", str(tmp_path / "g"),
+                          "--no-figures"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert p.stderr is not None
+        line = p.stderr.readline()  # the "ready" line comes once guidance starts
+        assert "vehicles ready" in line, line
+        time.sleep(1.0)
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=20)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 130, err
+    assert "interrupted; setpoints stopped" in err and not (tmp_path / "g").exists()
+
+
+def test_collision_distance_stops_guidance_for_all(tmp_path: Path, vehicles: Vehicles) -> None:
+    """Sysid 7 served at row 5's start (on top of sysid 6): guidance stops for all before a setpoint, exit 1."""
+    port = _free_base(N_UAV)
+    vehicles.start(port, "--start", "setpoint", count=6)
+    vehicles.start(port + 6, "--start", "setpoint", sysid=7, count=1, row=5)
+    r = _guide(port, tmp_path / "g", "--profile", "ardupilot", "--duration", "5")
+    assert r.returncode == 1, r.stderr
+    s = json.loads((tmp_path / "g" / "summary.json").read_text())
+    assert s["outcome"] == "collision" and s["sim_time_s"] == 0.0
+    assert s["min_separation_pair"] == [5, 6] and s["min_separation_m"] < 3.0
+    stop = [e for e in s["guide"]["events"] if e["kind"] == "stopped"]
+    assert len(stop) == 1 and "guidance stopped for all" in stop[0]["detail"]
+    assert all(v["setpoint_ticks"] == 0 for v in s["guide"]["vehicles"])
+    assert s["guide"]["stream"]["by_type"].get("SET_ATTITUDE_TARGET", 0) == 0
+
+
+def test_observed_leader_followers_form(tmp_path: Path, vehicles: Vehicles) -> None:
+    """--leader observed: the leader flies its own mission (AUTO, level); only the 6 followers get setpoints."""
+    port = _free_base(N_UAV)
+    vehicles.start(port, "--start", "contact", "--mode", "auto", count=1)
+    vehicles.start(port + 1, "--start", "contact", sysid=2, count=6, row=1)
+    r = _guide(port, tmp_path / "g", "--profile", "ardupilot", "--leader", "observed", "--duration", "12")
+    assert r.returncode == 0, r.stderr + r.stdout
+    s = json.loads((tmp_path / "g" / "summary.json").read_text())
+    v = s["guide"]["vehicles"]
+    assert v[0]["mode"] == "auto" and v[0]["setpoint_ticks"] == 0
+    assert all(x["setpoint_ticks"] > 200 for x in v[1:])
+    assert s["requirements"]["formed_by_deadline"] and s["requirements"]["safety_distance_kept"]
