@@ -244,3 +244,48 @@ def test_check_states_the_link_and_its_stationary_loss_rate(s1: Scenario) -> Non
                                 "navigation.position_sigma_m": 0.5})
     text = "\n".join(describe(scn))
     assert "stationary loss rate 20.00%" in text and "navigation 10 Hz" in text
+
+
+def test_float_and_vectorised_extrapolation_agree() -> None:
+    from sim.info.buffer import extrapolate, extrapolate_one
+
+    rng = np.random.default_rng(2)
+    msg = rng.normal(size=(5, 9)) * [50, 50, 50, 1, 0.2, 1, 0.05, 0.05, 0.5] + [0, 100, 0, 40, 0, 0, 0, 0, 0]
+    age = rng.uniform(0, 2, 5)
+    for mode in ("hold", "dead_reckoning"):
+        for straight in (np.zeros(5, bool), np.array([True, False, True, False, False])):
+            v = extrapolate(msg, age, mode, straight)
+            for f in range(5):
+                p, sp, th, ps, thd, psd = extrapolate_one(msg[f].tolist(), float(age[f]), mode, bool(straight[f]))
+                np.testing.assert_allclose(p, v.p_m[f], atol=1e-9)
+                np.testing.assert_allclose([sp, th, ps, thd, psd],
+                                           [v.v_mps[f], v.theta_rad[f], v.psi_rad[f], v.theta_dot_rps[f],
+                                            v.psi_dot_rps[f]], atol=1e-12)
+
+
+def test_dead_reckoning_of_a_turning_leader_is_second_order_accurate() -> None:
+    from sim.info.buffer import extrapolate_one
+
+    # a level coordinated turn at 40 m/s, psi_dot 0.1 rad/s: the true position after tau lies on a circle
+    v, psd, tau = 40.0, 0.1, 0.2
+    p, *_ = extrapolate_one([0.0, 100.0, 0.0, v, 0.0, 0.0, 0.0, psd, 0.0], tau, "dead_reckoning", False)
+    r = v / psd
+    truth = [r * math.sin(psd * tau), 100.0, -r * (1 - math.cos(psd * tau))]  # psi positive left: z < 0
+    held, *_ = extrapolate_one([0.0, 100.0, 0.0, v, 0.0, 0.0, 0.0, psd, 0.0], tau, "hold", False)
+    err_dr = np.linalg.norm(np.subtract(p, truth))
+    assert err_dr < 0.01 < np.linalg.norm(np.subtract(held, truth)) / 100  # hold: tau * V = 8 m behind
+
+
+def test_delay_margin_figure_draws_from_campaign_rows() -> None:
+    from sim.output.delay_margin_plots import delay_margin_figure
+
+    rows = [
+        {"controller.type": c, "datalink.extrapolation": e, "datalink.loss": k, "datalink.loss_p": p,
+         "datalink.latency_ms": lat, "requirements_met": lat == 0.0, "max_bound_violation_m": lat / 25}
+        for c in ("ppfc", "dsfc") for e in ("hold", "dead_reckoning") for k in ("bernoulli", "gilbert-elliott")
+        for p in (0.0, 0.5) for lat in (0.0, 100.0)
+    ]
+    fig = delay_margin_figure([("demo", rows)])
+    assert len(fig.axes) == 4
+    line = fig.axes[0].lines[0]  # PPFC hold vs latency: success 1 at 0 ms, 0 at 100 ms
+    assert list(line.get_ydata()) == [1.0, 0.0]
