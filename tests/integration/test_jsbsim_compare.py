@@ -73,10 +73,10 @@ def test_unknown_aircraft_is_bad_input_listing_the_available_ones(tmp_path: Path
     scn.write_text(text + '\n[jsbsim]\naircraft = "no_such_plane"\n')
     assert main(["compare", str(scn), "--duration", "1", "--out", str(tmp_path / "o"), "--no-figures"]) == 2
     err = capsys.readouterr().err
-    assert "unknown aircraft 'no_such_plane'" in err and "c172p, formflight_uav" in err
+    assert "unknown aircraft 'no_such_plane'" in err and "c172p, c172r, c182, formflight_uav" in err
     assert not (tmp_path / "o").exists()
     assert main(["run", str(scn), "--model", "jsbsim", "--out", str(tmp_path / "r"), "--no-figures"]) == 2
-    assert "available: c172p, formflight_uav" in capsys.readouterr().err
+    assert "available: J3Cub, c172p, c172r, c182, formflight_uav" in capsys.readouterr().err
 
 
 def test_default_mission_in_6dof_completes_and_tracks(tmp_path: Path) -> None:

@@ -106,8 +106,10 @@ def test_missing_file_names_the_fix(tmp_path) -> None:
 
 @pytest.mark.parametrize("name", CONFIGS)
 def test_trim_state_and_trim_command_return_the_trim_controls(name: str) -> None:
-    ap = _autopilot(name, 3)
-    out = ap.step(np.tile([0.0, G, 0.0], (3, 1)), _level_meas(3), DT_AP)
+    p = load_autopilot_params(AIRCRAFT_DIR / name / "autopilot.toml")
+    v = min(max(40.0, p.speed_min_mps + 1.0), p.speed_max_mps - 1.0)  # a trim inside the configured speed range
+    ap = _autopilot(name, 3, v)
+    out = ap.step(np.tile([0.0, G, 0.0], (3, 1)), _level_meas(3, v), DT_AP)
     np.testing.assert_allclose(out.elevator_norm, 0.02, atol=1e-12)
     np.testing.assert_allclose(out.aileron_norm, -0.01, atol=1e-12)
     np.testing.assert_allclose(out.rudder_norm, 0.015, atol=1e-12)
