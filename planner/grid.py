@@ -107,6 +107,28 @@ class HeightGrid:
         b += a
         return b.reshape(shape)
 
+    def _weights(self, q: FloatArray, q0: float, dq: float, n: int) -> tuple[npt.NDArray[np.intp], FloatArray]:
+        f = np.clip((q - q0) * (1.0 / dq), 0.0, n - 1.0)
+        i = np.minimum(f.astype(np.intp), n - 2)
+        return i, f - i
+
+    def height_on_grid_m(self, xs_m: FloatArray, zs_m: FloatArray) -> FloatArray:
+        """The surface on the grid xs x zs, (len(xs), len(zs)) [m]: same values as :meth:`height_m`, separably
+        (interpolate along z at the DEM rows, then along x), so a large grid costs two 2-tap passes."""
+        nx, nz = self.shape
+        i, tx = self._weights(np.asarray(xs_m, dtype=np.float64), self.x0_m, self.dx_m, nx)
+        j, tz = self._weights(np.asarray(zs_m, dtype=np.float64), self.z0_m, self.dz_m, nz)
+        rows = np.unique(np.concatenate([i, i + 1]))  # only the DEM rows the query touches
+        hz = self.heights_m[rows][:, j]
+        hz += (self.heights_m[rows][:, j + 1] - hz) * tz
+        k = np.searchsorted(rows, i)
+        a = hz[k]
+        b = hz[k + 1]
+        b -= a
+        b *= tx[:, None]
+        b += a
+        return b
+
     def cell_bounds_m(self, xs_m: FloatArray, zs_m: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Exact max and min of the surface over the cells [xs[i], xs[i+1]] x [zs[j], zs[j+1]].
 
@@ -123,13 +145,18 @@ class HeightGrid:
         nx, nz = self.shape
         gx = self.x0_m + self.dx_m * np.arange(nx)
         gz = self.z0_m + self.dz_m * np.arange(nz)
-        ux = np.union1d(xs, gx[(gx > xs[0]) & (gx < xs[-1])])
         uz = np.union1d(zs, gz[(gz > zs[0]) & (gz < zs[-1])])
-        h = self.height_m(ux[:, None], uz[None, :])
-        ix = np.searchsorted(ux, xs)
         jz = np.searchsorted(uz, zs)
-        out = []
-        for op in (np.maximum, np.minimum):
-            r = op(op.reduceat(h, ix[:-1], axis=0), h[ix[1:]])
-            out.append(op(op.reduceat(r, jz[:-1], axis=1), r[:, jz[1:]]))
-        return out[0], out[1]
+        upper = np.empty((xs.size - 1, zs.size - 1))
+        lower = np.empty_like(upper)
+        step = max(1, (1 << 21) // uz.size)  # cells of x per block: ~2 M surface values (16 MB) at a time
+        for c0 in range(0, xs.size - 1, step):
+            c1 = min(xs.size - 1, c0 + step)
+            xb = xs[c0 : c1 + 1]
+            ux = np.union1d(xb, gx[(gx > xb[0]) & (gx < xb[-1])])
+            h = self.height_on_grid_m(ux, uz)
+            ix = np.searchsorted(ux, xb)
+            for op, dst in ((np.maximum, upper), (np.minimum, lower)):
+                r = op(op.reduceat(h, ix[:-1], axis=0), h[ix[1:]])
+                dst[c0:c1] = op(op.reduceat(r, jz[:-1], axis=1), r[:, jz[1:]])
+        return upper, lower
