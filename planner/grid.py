@@ -113,8 +113,10 @@ class HeightGrid:
         return i, f - i
 
     def height_on_grid_m(self, xs_m: FloatArray, zs_m: FloatArray) -> FloatArray:
-        """The surface on the grid xs x zs, (len(xs), len(zs)) [m]: same values as :meth:`height_m`, separably
-        (interpolate along z at the DEM rows, then along x), so a large grid costs two 2-tap passes."""
+        """The surface on the grid xs x zs, (len(xs), len(zs)) [m]; the values of :meth:`height_m`.
+
+        Separable (interpolate along z at the DEM rows, then along x): a large grid costs two 2-tap passes.
+        """
         nx, nz = self.shape
         i, tx = self._weights(np.asarray(xs_m, dtype=np.float64), self.x0_m, self.dx_m, nx)
         j, tz = self._weights(np.asarray(zs_m, dtype=np.float64), self.z0_m, self.dz_m, nz)
