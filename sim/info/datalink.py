@@ -248,7 +248,8 @@ class Datalink:
         self.n_lost_model = np.zeros((ns, nr), dtype=np.int64)
         self.n_lost_range = np.zeros((ns, nr), dtype=np.int64)
         self.n_lost_terrain = np.zeros((ns, nr), dtype=np.int64)
-        # packets in flight: [sender row, number, send time, arrival (nr,) (inf: lost or delivered), first, payload]
+        # packets in flight: [sender row, number, send time, arrivals, first arrival, payload]; arrivals is None (one
+        # time for all receivers), a bool mask (one time, these receivers) or (nr,) times (inf: lost or delivered)
         self._flight: list[list[Any]] = []
         self._dist_check = config.range_m is not None
         self._los = config.line_of_sight and height_m is not None
@@ -318,16 +319,13 @@ class Datalink:
                 ok = ~lost if ok is None else ok & ~lost
         if ok is not None and not ok.any():
             return
-        if ok is None and self._fixed_latency:  # every receiver gets it at the same time: no per-link arrays
-            t_arr = t_s + cfg.latency.value_s
-            self._flight.append([s, self._n_sent[s] + 0, t_s, None, t_arr, np.array(row, dtype=float)])
-            return
         if self._fixed_latency:
-            arrival = np.full(nr, t_s + cfg.latency.value_s)
-        else:
-            arrival = t_s + cfg.latency.draw(self._lat_rng, nr)
-            if not cfg.reorder:  # never before the packet sent before it on the same link
-                arrival = np.maximum(arrival, self._last_arrival_s[s])
+            # one arrival time for every receiver that gets it (ok None: all); no per-link arrays, and in order
+            self._flight.append([s, self._n_sent[s], t_s, ok, t_s + cfg.latency.value_s, np.array(row, dtype=float)])
+            return
+        arrival = t_s + cfg.latency.draw(self._lat_rng, nr)
+        if not cfg.reorder:  # never before the packet sent before it on the same link
+            arrival = np.maximum(arrival, self._last_arrival_s[s])
         if ok is not None:
             arrival = np.where(ok, arrival, math.inf)
             self._last_arrival_s[s] = np.where(ok, arrival, self._last_arrival_s[s])
@@ -352,6 +350,18 @@ class Datalink:
                 self.same_held[s] = True
                 item[4] = math.inf
                 done = True
+                continue
+            if arrival.dtype == bool:  # fixed latency, some receivers lost it
+                self.held_id[s, arrival] = mid
+                self.sent_s[s, arrival] = sent
+                self.payload[s, arrival] = row
+                self.received[s] = arrival
+                self._received_any = True
+                self.n_delivered[s] += arrival
+                item[4] = math.inf
+                done = True
+                held = self.held_id[s]
+                self.same_held[s] = bool((held == held[0]).all())
                 continue
             ready = arrival <= now
             newer = ready & (sent >= self.sent_s[s])  # >=: a packet sent at t = 0 replaces the briefing
