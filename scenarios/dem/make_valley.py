@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.dem import write_geotiff, wgs84_radii_m
+from planner.dem import wgs84_radii_m, write_geotiff
 
 LAT0, LON0, SITE_M = 47.397742, 8.545594, 480.0
 NORTH, SOUTH, WEST, EAST = 47.43, 47.38, 8.52, 8.60
