@@ -180,8 +180,11 @@ def errors_figure(run: Any) -> Figure:
     if age is not None and timeout_s is not None:
         from matplotlib.patches import Patch
 
-        handles.append(Patch(color="tab:red", alpha=0.2, label="outage: message older than the timeout (fallback)"))
-        handles.append(Line2D([], [], color="tab:red", ls="-.", lw=0.8, label="timeout"))
+        extra: list[Any] = [
+            Patch(color="tab:red", alpha=0.2, label="outage: message older than the timeout (fallback)"),
+            Line2D([], [], color="tab:red", ls="-.", lw=0.8, label="timeout"),
+        ]
+        handles = [*handles, *extra]
     fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 8), fontsize=7)
     fig.suptitle(f"Formation errors and envelopes ({_run_title(run)})")
     return fig
@@ -195,12 +198,15 @@ def _message_age_panel(ax: Any, t: np.ndarray, age_s: np.ndarray, timeout_s: flo
         ax.axhline(timeout_s, color="tab:red", ls="-.", lw=0.8)
         out = np.concatenate(([False], age_s > timeout_s + 1e-9, [False])).astype(np.int8)
         d = np.diff(out)
-        for k0, k1 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
-            ax.axvspan(t[k0], t[min(k1, t.size - 1)], color="tab:red", alpha=0.2, lw=0)
+        last = t.size - 1
+        spans = [(float(t[k0]), float(t[min(int(k1), last)]))
+                 for k0, k1 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True)]
+        for a, b in spans:
+            ax.axvspan(a, b, color="tab:red", alpha=0.2, lw=0)
         for row in ax.figure.axes:  # the same spans on the error panels of this follower's row
             if row is not ax and row.get_subplotspec().rowspan == ax.get_subplotspec().rowspan:
-                for k0, k1 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
-                    row.axvspan(t[k0], t[min(k1, t.size - 1)], color="tab:red", alpha=0.12, lw=0)
+                for a, b in spans:
+                    row.axvspan(a, b, color="tab:red", alpha=0.12, lw=0)
     ax.set_ylim(bottom=0.0)
     ax.grid(alpha=0.3)
     if first:

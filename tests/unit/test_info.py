@@ -289,3 +289,15 @@ def test_delay_margin_figure_draws_from_campaign_rows() -> None:
     assert len(fig.axes) == 4
     line = fig.axes[0].lines[0]  # PPFC hold vs latency: success 1 at 0 ms, 0 at 100 ms
     assert list(line.get_ydata()) == [1.0, 0.0]
+
+
+def test_errors_figure_shows_message_age_and_outages(s1: Scenario) -> None:
+    from sim.output.plots import errors_figure
+
+    assert len(errors_figure(run_scenario(s1)).axes) == 6 * 3  # ideal: as before
+    run = run_scenario(with_overrides(s1, **{"datalink.loss_p": 1.0, "datalink.timeout_ms": 500.0}))
+    fig = errors_figure(run)
+    assert len(fig.axes) == 6 * 4
+    age_ax = fig.axes[3]
+    assert age_ax.get_title() == "leader message age [s]" and len(age_ax.patches) == 1  # one outage: 0.55 s to the end
+    assert age_ax.patches[0].get_x() == pytest.approx(0.55)
