@@ -73,6 +73,29 @@ def main() -> None:
         print(f"  dynamics only median {base * 1e3:7.1f} ms  -> {mission.duration_s / base:6.0f}x real time")
         print(f"  ratio full / dynamics-only: {w / base:.2f}")
 
+    # issue 10: the same default mission with an active datalink (the ideal link bypasses the information layer)
+    links = {
+        "100 ms link": {"datalink.latency_ms": 100.0},
+        "100 ms link, 10 % loss": {"datalink.latency_ms": 100.0, "datalink.loss_p": 0.1},
+        "log-normal, bursty 10 %, nav": {
+            "datalink.latency": "lognormal", "datalink.latency_ms": 60.0, "datalink.latency_log_sigma": 0.4,
+            "datalink.loss": "gilbert-elliott", "datalink.loss_p": 0.1, "navigation.position_sigma_m": 0.05,
+            "navigation.velocity_sigma_mps": 0.02, "navigation.bias_sigma_m": 0.1,
+        },
+    }
+    scns = {"no datalink": base_scn, **{k: with_overrides(base_scn, **v) for k, v in links.items()}}
+    walls: dict[str, list[float]] = {k: [] for k in scns}
+    for s in scns.values():
+        run_scenario(s, mission=mission)  # warm-up
+    for _ in range(args.repeats):  # interleaved, so a change of machine load hits every case alike
+        for k, s in scns.items():
+            walls[k].append(run_scenario(s, mission=mission).summary.wall_time_s)
+    ref = statistics.median(walls["no datalink"])
+    print(f"default mission with a datalink (median of {args.repeats}, interleaved; target >= 80 % of the speed)")
+    for k, w_k in walls.items():
+        w = statistics.median(w_k)
+        print(f"  {k:30s} {w * 1e3:7.1f} ms  -> {mission.duration_s / w:6.0f}x real time  ({ref / w:6.1%} of no link)")
+
     big = big_fleet_scenario(args.n, 5.0)
     bm = build_mission(big)
     steps = int(round(5.0 / 0.025)) + 1
