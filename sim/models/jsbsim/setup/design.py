@@ -22,8 +22,12 @@ from sim.models.jsbsim.setup.verify import Targets, ax_step, bank_step, n_step
 N_STRUCTURAL = 3.8
 STRUCTURE_FACTOR = 1.5
 CL_MARGIN = 0.8  #: fraction of CLmax the load-factor ceiling may use at the slowest verified speed
-#: the paper mission's worst initial formation error and PPFC envelope settings (scenarios/paper_mission.toml)
-E0_REF_M, VARPI0_FACTOR, VARPI_INF_M, DELTA = 30.0, 1.5, 0.1, 0.02
+#: the paper mission's worst initial formation error, PPFC envelope settings and "formed" tolerance
+#: (scenarios/paper_mission.toml)
+E0_REF_M, VARPI0_FACTOR, VARPI_INF_M, FORMED_TOL_M = 30.0, 1.5, 0.1, 0.4
+#: the followers trail the envelope by the closed-loop lags: the settling time gets this margin over the time the
+#: envelope itself needs (airframe-matched paper missions: without it, c172p / c172r / c182 formed F1 1-15 s late)
+TS_MARGIN = 1.25
 
 Entry = tuple[str, float | list[float], str]  #: (toml key, value, how it was found)
 
@@ -249,8 +253,9 @@ def envelope(p: AutopilotParams, ax_up: list[float], ax_down: list[float], speed
     """Acceleration authority (0.8 x the measured minimum over the verified speeds) and the envelope rate it allows.
 
     p_per_s: an envelope decaying at p asks about p^2 e0 of acceleration and needs the airframe's slowest lag
-    well inside 1/p: p = min(sqrt(a_min / e0), 0.3 / lag). ts_s: the paper mission's natural bound with that p
-    (varpi0 = 1.5 e0, e0 = 30 m, delta 0.02, varpi_inf 0.1 m), rounded up to 5 s.
+    well inside 1/p: p = min(sqrt(a_min / e0), 0.3 / lag). ts_s: TS_MARGIN x the time that envelope needs to
+    shrink from varpi0 = 1.5 e0 (e0 = 30 m) to the "formed" tolerance 0.4 m, rounded up to 5 s; it also meets
+    the natural p bound (delta 0.02 |e0| = 0.6 m > 0.4 m).
     """
     a_x = min(min(ax_up), -max(ax_down))
     nx = 0.8 * a_x / G_MPS2
@@ -259,8 +264,10 @@ def envelope(p: AutopilotParams, ax_up: list[float], ax_down: list[float], speed
     a_min = G_MPS2 * min(nx, ny, nz)
     lag = max(lag_bank_s, lag_n_s, lag_ax_s)
     p_rate = min(math.sqrt(a_min / E0_REF_M), 0.3 / lag)
-    c = min_decay_rate_per_s(VARPI0_FACTOR * E0_REF_M, VARPI_INF_M, 1.0, DELTA, E0_REF_M, "natural")
-    ts = 5.0 * math.ceil(c / p_rate / 5.0)
+    # p * t for varpi(t) = (varpi0 - varpi_inf) exp(-p t) + varpi_inf to reach the formed tolerance
+    c = min_decay_rate_per_s(VARPI0_FACTOR * E0_REF_M, VARPI_INF_M, 1.0, FORMED_TOL_M / E0_REF_M, E0_REF_M,
+                             "natural")
+    ts = 5.0 * math.ceil(TS_MARGIN * c / p_rate / 5.0)
     k3 = min(3.0, 1.0 / lag)
     spd = ", ".join(f"{v:g}" for v in speeds)
     why = (
@@ -270,7 +277,8 @@ def envelope(p: AutopilotParams, ax_up: list[float], ax_down: list[float], speed
         ("nz_max", "0.8 x lateral g of the bank limit (tan bank_max, within 0.9 x load_factor_max)"),
         ("p_per_s", f"min(sqrt(a_min / 30 m) = {math.sqrt(a_min / E0_REF_M):.3f}, 0.3 / slowest lag "
          f"{lag:.2f} s = {0.3 / lag:.3f}) 1/s"),
-        ("ts_s", f"natural p bound of the paper mission's worst error (30 m) met with that p: >= {c / p_rate:.1f} s"),
+        ("ts_s", f"{TS_MARGIN} x the {c / p_rate:.1f} s that envelope needs from 1.5 x 30 m to the 0.4 m formed "
+         "tolerance (followers trail it by the lags)"),
         ("k3_per_s", "min(3, 1 / slowest lag): the speed-tracking gain the autopilot can follow"),
     )
     return Envelope(round(nx, 3), round(ny, 3), round(nz, 3), round(p_rate, 3), ts, round(k3, 2), why)

@@ -161,6 +161,13 @@ def measure_responses(bench: Bench, v_mps: float, signs: Signs) -> Responses:
     if bench.has_speedbrake:
         tr = bench.open_loop(v_mps, 3.0, {jp.THROTTLE_CMD: -1.0, jp.SPEEDBRAKE_CMD: 1.0})
         ax_brake = min(ax_idle, float(np.min(tr.a_x_mps2())))
+    checks = (("steady roll rate per nose-right aileron", p_pk), ("load-factor change per nose-up elevator", nz_ss),
+              ("yaw rate per nose-right rudder", r_mean), ("a_x at full throttle", ax_up))
+    for what, value in checks:
+        if not (math.isfinite(value) and value > 0.0):
+            raise UntrimmableError(
+                f"{bench.name} at {v_mps:g} m/s: {what} measured {value:.3g} (not positive): its response does not fit "
+                "the autopilot's model (a lightly damped or reversing mode?); not configurable automatically")
     return Responses(
         speed_mps=float(v_mps), roll_rate_per_aileron=p_pk / ROLL_STEP, roll_tau_s=roll_tau,
         nz_per_elevator=nz_ss / PITCH_STEP, pitch_tau_s=pitch_tau, nz_overshoot=nz_over,

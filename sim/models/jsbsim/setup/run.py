@@ -73,6 +73,9 @@ def setup(name: str, speeds_mps: Sequence[float], *, alt_m: float = 500.0,
         raise UntrimmableError(f"{name} trims only between {speed_min:.1f} and {speed_max:.1f} m/s: too narrow a "
                                "speed range to design and verify in (try --speeds or --alt-m)")
     v_ver = verification_speeds(sw, speed_min, speed_max)
+    if len(set(v_ver)) < 2:
+        raise UntrimmableError(f"{name}: fewer than two trimmed speeds in its operating range {speed_min:.1f}-"
+                               f"{speed_max:.1f} m/s to design and verify at; use a finer --speeds step")
     ok = sorted(tp.speed_mps for tp in sw.points)
     v_sched = _nearest(ok, 0.5 * (speed_min + speed_max))
     signs = measure_signs(bench, v_sched)
