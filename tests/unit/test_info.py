@@ -301,3 +301,19 @@ def test_errors_figure_shows_message_age_and_outages(s1: Scenario) -> None:
     age_ax = fig.axes[3]
     assert age_ax.get_title() == "leader message age [s]" and len(age_ax.patches) == 1  # one outage: 0.55 s to the end
     assert age_ax.patches[0].get_x() == pytest.approx(0.55)
+
+
+def test_an_obstacle_on_the_map_blocks_the_link_in_flight_then_the_link_comes_back(s1: Scenario) -> None:
+    """A thin mast between the leader and follower 1's slot: packets lost while the mast is on the line only."""
+    mast = {"x_m": 600.0, "z_m": -7.0, "radius_m": 2.0, "height_m": 500.0}
+    scn = with_overrides(s1, **{"terrain.cylinders": [mast], "datalink.line_of_sight": True,
+                                "datalink.los_spacing_m": 0.5})
+    run = run_scenario(scn)
+    f1 = run.summary.followers[0].link
+    assert f1 is not None and f1.lost_to_terrain > 0 and f1.packets_delivered == f1.packets_sent - f1.lost_to_terrain
+    age = run.result.extra["leader_msg_age_s"][:, 1]
+    stale = run.result.t_s[age > 1e-9]
+    assert stale.size == f1.lost_to_terrain and 14.0 < stale.min() and stale.max() < 17.0  # blocked near x = 600 m
+    assert age[-1] == 0.0  # in the open again: fresh packets every step
+    without = run_scenario(with_overrides(scn, **{"datalink.line_of_sight": False})).summary.followers[0].link
+    assert without is not None and without.lost_to_terrain == 0
