@@ -156,6 +156,13 @@ def longest_gap_s(received: np.ndarray, dt_s: float) -> FloatArray:
     return out
 
 
+def _spans(mask: np.ndarray, dt_s: float) -> tuple[tuple[float, float], ...]:
+    """(start, end) [s] of each run of True in ``mask`` (T,); end = the last True sample's time."""
+    d = np.diff(np.concatenate(([0], mask.astype(np.int8), [0])))
+    return tuple((float(a * dt_s), float((b - 1) * dt_s))
+                 for a, b in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
+
+
 def link_summaries(link: LinkRecord, dt_s: float) -> list[LinkSummary]:
     """Per-follower information figures of a run with a [datalink] or [navigation].
 
@@ -187,6 +194,7 @@ def link_summaries(link: LinkRecord, dt_s: float) -> list[LinkSummary]:
                 fallback_entries=int(entries[f]),
                 est_error_rms_m=float(np.sqrt(np.mean(err[:, f] ** 2))),
                 est_error_max_m=float(err[:, f].max()),
+                fallback_spans_s=_spans(fb[:, f], dt_s),
             )
         )
     return out

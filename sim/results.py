@@ -250,7 +250,8 @@ class LinkSummary:
     Message age [s] of the leader information it used (mean, 95th percentile, max); ``loss_fraction`` of the
     leader's packets to it lost (loss model, range, terrain; not those in flight at the end);
     ``longest_outage_s``: longest time without a packet arriving (start to end); ``fallback_time_s`` and
-    ``fallback_entries``: time on the fallback and how often it began; estimation error [m]: RMS and max of
+    ``fallback_entries``: time on the fallback and how often it began (``fallback_spans_s``: when, the
+    fallback events); estimation error [m]: RMS and max of
     the norm of estimated minus true relative position.
     """
 
@@ -267,8 +268,12 @@ class LinkSummary:
     fallback_entries: int
     est_error_rms_m: float
     est_error_max_m: float
+    #: each time on the fallback: (start, end) [s]; end = the last sample when it lasted to the end of the run
+    fallback_spans_s: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
+        if len(self.fallback_spans_s) != self.fallback_entries:
+            raise ValueError("LinkSummary: one fallback span per fallback entry")
         if not 0.0 <= self.loss_fraction <= 1.0:
             raise ValueError(f"LinkSummary: loss_fraction {self.loss_fraction} outside [0, 1]")
         if self.packets_delivered > self.packets_sent:
@@ -290,6 +295,7 @@ class LinkSummary:
             "fallback_entries": self.fallback_entries,
             "est_error_rms_m": _r(self.est_error_rms_m),
             "est_error_max_m": _r(self.est_error_max_m),
+            "fallback_spans_s": [[_r(a), _r(b)] for a, b in self.fallback_spans_s],
         }
 
 
