@@ -90,3 +90,32 @@ def test_check_warns_naming_keys_beyond_the_measured_authority(tmp_path: Path,
     err = capsys.readouterr().err
     assert "limits.nx_max = 0.15 asks more of c172r" in err and "controller.ppfc.ts_s = 30" in err
     assert "limits.ny_max" not in err  # 0.6 g is within its 0.64
+
+
+def test_list_shows_sources_and_configuration(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["aircraft", "list"]) == 0
+    rows = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()}
+    assert "formflight aircraft/" in rows["formflight_uav"] and "autopilot.toml" in rows["formflight_uav"]
+    assert "JSBSim shipped" in rows["c172r"] and "aircraft/c172r/autopilot.toml" in rows["c172r"]
+    assert "not configured (formflight aircraft setup sgs233)" in rows["sgs233"]
+
+
+@pytest.mark.slow
+def test_generated_configuration_flies_the_airframe_matched_mission(tmp_path: Path) -> None:
+    """J3Cub (generated configuration) on the paper mission with the guidance limits of its guidance_limits.toml,
+    long enough for the last formation's deadline: completed, every formation by its deadline, separation kept."""
+    import json
+    import tomllib
+
+    env = tomllib.loads((AIRCRAFT_DIR / "J3Cub" / "guidance_limits.toml").read_text())
+    lim, pp = env["limits"], env["controller"]["ppfc"]
+    sets = [f"limits.{k}={lim[k]}" for k in ("nx_max", "ny_max", "nz_max")]
+    sets += [f"controller.ppfc.{k}={pp[k]}" for k in ("p_per_s", "ts_s", "k3_per_s")]
+    args = ["run", "paper_mission", "--model", "jsbsim", "--set", "jsbsim.aircraft=J3Cub", "--set",
+            "scenario.duration_s=160", "--no-figures", "--out", str(tmp_path / "r")]
+    for s in sets:
+        args += ["--set", s]
+    assert main(args) == 0
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert s["requirements_met"] and s["outcome"] == "completed"
+    assert all(e["formed_by_deadline"] for e in s["formation_events"]) and len(s["formation_events"]) == 2
