@@ -150,7 +150,8 @@ def test_check_trims_a_6dof_scenario(capsys):
 @pytest.mark.parametrize(
     ("old", "new", "needle"),
     [
-        ("[terrain]", '[jsbsim]\naircraft = "cessna"\n\n[terrain]', "available: J3Cub, c172p, c172r, c182, formflight_uav"),
+        ("[terrain]", '[jsbsim]\naircraft = "cessna"\n\n[terrain]',
+         "available: J3Cub, c172p, c172r, c182, formflight_uav"),
         ("speed_mps = 40.0", "speed_mps = 80.0", "trim failed for UAV 0"),
     ],
     ids=["unknown_aircraft", "trim_failure"],
