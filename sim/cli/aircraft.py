@@ -81,7 +81,8 @@ def setup(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float, 
         fail(f"{name}: verification missed {len(r.misses)} target(s): {r.misses[0]} (report: "
              f"{target.parent / REPORT_FILE}; no autopilot.toml written)", EXIT_BAD_RUN)
     e = r.envelope
-    click.echo(f"{name}: verified ({len(r.cases)} cases) in {time.perf_counter() - t0:.1f} s; stall "
+    click.echo(f"{name}: verified ({len(r.cases)} cases) in {time.perf_counter() - t0:.1f} s; trimmed "
+               f"{len(r.sweep.points)} of {len(sweep)} speeds (the others and why: {REPORT_FILE}); stall "
                f"{r.sweep.stall_mps:.1f} m/s, max level {r.sweep.vmax_mps:.1f} m/s; wrote {target}")
     click.echo(f"guidance  nx/ny/nz_max {e.nx_max:g}/{e.ny_max:g}/{e.nz_max:g} g, p_per_s <= {e.p_per_s:g}, "
                f"ts_s >= {e.ts_s:g} ({target.parent / 'guidance_limits.toml'})")

@@ -12,7 +12,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from guidance.constants import G_MPS2
 from sim.models.jsbsim import props as jp
 from sim.models.jsbsim.setup.harness import NZ, Bench, P, Q, R, T, TrimPoint, UntrimmableError
 from sim.state import FloatArray
@@ -183,4 +182,4 @@ def cl_max(bench: Bench, sw: Sweep) -> float:
     return 2.0 * info["weight_n"] / (info["rho_kgpm3"] * sw.stall_mps**2 * info["wing_area_m2"])
 
 
-__all__ = ["G_MPS2", "Responses", "Signs", "Sweep", "cl_max", "measure_responses", "measure_signs", "sweep"]
+__all__ = ["Responses", "Signs", "Sweep", "cl_max", "measure_responses", "measure_signs", "sweep"]
