@@ -167,6 +167,11 @@ def test_exports_use_one_datum_and_fly_above_the_dem_ground() -> None:
     assert np.all(alt - ground > 20.0), float(np.min(alt - ground))
     y = out.result.x[..., 1]
     assert alt.min() >= scn.origin.alt_m + y.min() - 0.01 and alt.max() <= scn.origin.alt_m + y.max() + 0.01
+    from sim.mavlink.convert import global_from_paper
+
+    lat_e7, lon_e7, mav_alt = global_from_paper(out.result.x[..., :3], scn.geo_origin())  # MAVLink global frames
+    np.testing.assert_allclose(mav_alt, scn.origin.alt_m + y, atol=1e-9)
+    assert abs(lat_e7[0, 0] / 1e7 - scn.origin.lat_deg) < 1e-6 and abs(lon_e7[0, 0] / 1e7 - scn.origin.lon_deg) < 1e-6
     acmi = acmi_text(out.result, data)
     acmi_alt = np.array([float(m) for m in re.findall(r"T=[^|]+\|[^|]+\|([-0-9.]+)\|", acmi)])
     assert acmi_alt.size > 100 and abs(acmi_alt.min() - (480.0 + y.min())) < 0.01
