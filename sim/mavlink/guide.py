@@ -443,7 +443,7 @@ class GuideSession:
         funnels: list[tuple[int, Funnel]] = []
         cmd_events: list[CommandEvent] = []
         outcome, detail, fault_uav = Outcome.COMPLETED, "", None
-        terrain = scn.terrain.build()
+        terrain = scn.terrain_map()
         coll = scn.formations.collision_distance_m
         m = opts.box_margin_m
         box = (terrain.x_range_m[0] - m, terrain.x_range_m[1] + m, terrain.z_range_m[0] - m, terrain.z_range_m[1] + m)
