@@ -13,7 +13,7 @@ from guidance.autopilot import load_autopilot_params
 from sim.cli import main
 from sim.models.jsbsim.setup import UntrimmableError, setup
 from sim.models.jsbsim.setup.harness import Bench
-from sim.models.jsbsim.setup.identify import measure_signs
+from sim.models.jsbsim.setup.identify import linearize, measure_signs
 
 UAV_SPEEDS = [float(v) for v in range(15, 75, 5)]
 
@@ -36,6 +36,8 @@ def test_signs_detect_an_inverted_elevator(tmp_path: Path) -> None:
     patched = measure_signs(Bench("formflight_uav", [_inverted_elevator_copy(tmp_path)]), 40.0)
     assert (shipped.elevator, shipped.aileron, shipped.rudder) == (-1.0, 1.0, -1.0)
     assert patched.elevator == 1.0 and (patched.aileron, patched.rudder) == (1.0, -1.0)
+    # JSBSim's linearisation of the patched model agrees (the set-up's cross-check)
+    assert linearize(Bench("formflight_uav", [tmp_path]), 40.0).signs == (1.0, 1.0, -1.0)
 
 
 def test_setup_reproduces_the_uav_trim_table_and_meets_its_targets() -> None:

@@ -183,3 +183,45 @@ def cl_max(bench: Bench, sw: Sweep) -> float:
 
 
 __all__ = ["Responses", "Signs", "Sweep", "cl_max", "measure_responses", "measure_signs", "sweep"]
+
+
+@dataclass(frozen=True, slots=True)
+class Linear:
+    """JSBSim's linearisation (FGLinearization) at a level trim: a cross-check of the step measurements."""
+
+    speed_mps: float
+    signs: tuple[float, float, float]  #: sign of dq/d elevator, dp/d aileron, dr/d rudder in the input matrix
+    roll_tau_s: float  #: -1 / the real eigenvalue dominated by p (roll subsidence); nan if none
+    short_period_wn_radps: float  #: natural frequency of the complex pair dominated by alpha and q; nan if none
+    short_period_zeta: float
+
+
+def linearize(bench: Bench, v_mps: float) -> Linear:
+    """Trim at v_mps and take JSBSim's state-space model; signs from the input matrix, modes from the eigenvectors.
+
+    Use a bench of its own: the linearised FDM does not step normally afterwards (time stands still).
+    """
+    import jsbsim
+
+    bench.trimmed(v_mps)
+    lin = jsbsim.FGLinearization(bench.fdm)
+    a, b = np.array(lin.system_matrix), np.array(lin.input_matrix)
+    xs, us = list(lin.x_names), list(lin.u_names)
+    iq, ip, ir, ia = xs.index("Q"), xs.index("P"), xs.index("R"), xs.index("Alpha")
+    signs = tuple(float(np.sign(b[i, us.index(u)])) for i, u in ((iq, "DeCmd"), (ip, "DaCmd"), (ir, "DrCmd")))
+    lam, vec = np.linalg.eig(a)
+    mag = np.abs(vec)
+    rates = mag[[iq, ip, ir, ia]].sum(axis=0) + 1e-12
+    roll = [(mag[ip, k] / rates[k], lam[k].real) for k in range(len(lam))
+            if abs(lam[k].imag) < 1e-9 and lam[k].real < -1e-6]
+    # short period: the fastest oscillatory pair (faster than the phugoid's ~0.3 rad/s) in which alpha and q
+    # carry at least 30 % of the rate/angle participation
+    sp = [lam[k] for k in range(len(lam)) if lam[k].imag > 1e-9 and abs(lam[k]) > 0.8
+          and (mag[ia, k] + mag[iq, k]) / rates[k] >= 0.3]
+    roll_tau = -1.0 / max(roll)[1] if roll else math.nan
+    if sp:
+        z = max(sp, key=abs)
+        wn, zeta = float(abs(z)), float(-z.real / abs(z))
+    else:
+        wn, zeta = math.nan, math.nan
+    return Linear(float(v_mps), (signs[0], signs[1], signs[2]), float(roll_tau), wn, zeta)

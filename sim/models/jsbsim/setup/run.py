@@ -11,7 +11,16 @@ from pathlib import Path
 from guidance.autopilot import AutopilotParams, load_autopilot_params
 from sim.models.jsbsim.setup.design import Design, Envelope, design, envelope, refine
 from sim.models.jsbsim.setup.harness import Bench, UntrimmableError
-from sim.models.jsbsim.setup.identify import Responses, Sweep, cl_max, measure_responses, measure_signs, sweep
+from sim.models.jsbsim.setup.identify import (
+    Linear,
+    Responses,
+    Sweep,
+    cl_max,
+    linearize,
+    measure_responses,
+    measure_signs,
+    sweep,
+)
 from sim.models.jsbsim.setup.verify import Case, Plan, misses, verify
 from sim.models.jsbsim.setup.write import REPORT_FILE, SNIPPET_FILE, autopilot_toml, snippet_toml, write_files
 
@@ -30,6 +39,7 @@ class SetupResult:
     responses: dict[float, Responses]
     measure_s: float  #: time spent trimming and identifying
     alt_m: float
+    linear: Linear | str  #: JSBSim's linearisation at the schedule speed, or why it failed
 
     @property
     def misses(self) -> list[str]:
@@ -80,6 +90,11 @@ def setup(name: str, speeds_mps: Sequence[float], *, alt_m: float = 500.0,
     v_sched = _nearest(ok, 0.5 * (speed_min + speed_max))
     signs = measure_signs(bench, v_sched)
     resp = {v: measure_responses(bench, v, signs) for v in sorted({*v_ver, v_sched})}
+    try:
+        # on its own FDM: FGLinearization leaves the instance it perturbs unusable for further runs
+        linear: Linear | str = linearize(Bench(name, aircraft_dirs, alt_m), v_sched)
+    except Exception as exc:  # noqa: BLE001 - a cross-check only: the design uses the step responses
+        linear = f"FGLinearization failed ({type(exc).__name__}: {exc})"
     t_measured = time.perf_counter() - t0
     clmax = cl_max(bench, sw)
     d = design(sw, signs, resp[v_sched], resp[v_ver[0]], resp[v_ver[-1]], clmax, v_sched, v_ver[0])
@@ -87,7 +102,8 @@ def setup(name: str, speeds_mps: Sequence[float], *, alt_m: float = 500.0,
     d = refine(bench, d, v_sched, plan.bank_deg, plan.n_step)
     cases = verify(bench, d.params, d.targets, plan)
     env = envelope_of(d.params, cases, plan, resp)
-    return SetupResult(name, sw, d, plan, tuple(cases), env, time.perf_counter() - t0, resp, t_measured, alt_m)
+    return SetupResult(name, sw, d, plan, tuple(cases), env, time.perf_counter() - t0, resp, t_measured, alt_m,
+                       linear)
 
 
 def envelope_of(p: AutopilotParams, cases: Sequence[Case], plan: Plan, resp: dict[float, Responses]) -> Envelope:
@@ -130,6 +146,19 @@ def report_md(r: SetupResult, title: str) -> str:
                     f"{x.pitch_tau_s:.3f}", f"{x.yaw_rate_per_rudder:.3f}", f"{x.ax_per_throttle:.2f}",
                     f"{x.thrust_tau_s:.2f}", f"{x.ax_up_mps2:+.2f} / {x.ax_idle_mps2:+.2f} / {x.ax_brake_mps2:+.2f}"]
                    for v, x in sorted(r.responses.items())])
+    lin = r.linear
+    out += ["", "Cross-check, JSBSim's linearisation (FGLinearization) at the schedule speed:", ""]
+    if isinstance(lin, str):
+        out += [f"* {lin}"]
+    else:
+        step = r.responses[lin.speed_mps] if lin.speed_mps in r.responses else None
+        measured = (d.params.elevator_nose_up_sign, d.params.aileron_roll_right_sign, d.params.rudder_yaw_right_sign)
+        agree = "agree with" if lin.signs == measured else "DISAGREE with (the step measurement is used)"
+        sp = (f"short period {lin.short_period_wn_radps:.2f} rad/s, damping {lin.short_period_zeta:.2f}"
+              if math.isfinite(lin.short_period_wn_radps) else "no oscillatory short period (overdamped)")
+        out += [f"* {lin.speed_mps:g} m/s: input-matrix signs {lin.signs} {agree} the measured "
+                f"{measured}; roll subsidence time constant {lin.roll_tau_s:.3f} s"
+                + (f" (step: 63 % at {step.roll_tau_s:.3f} s, 30 Hz samples)" if step else "") + f"; {sp}"]
     tg = d.targets
     out += ["", "## Targets", "",
             f"bank t63 <= {tg.tau_slack:g} x {tg.bank_tau_s:.2f} s, overshoot <= {100 * tg.bank_overshoot_max:.0f} %; "
@@ -182,4 +211,4 @@ def check_existing(name: str, config: Path, speeds_mps: Sequence[float], *, alt_
     cases = verify(bench, p, fresh.design.targets, plan)
     env = envelope_of(p, cases, plan, fresh.responses)
     return SetupResult(name, fresh.sweep, replace(fresh.design, notes=()), plan, tuple(cases), env, fresh.elapsed_s,
-                       fresh.responses, fresh.measure_s, alt_m)
+                       fresh.responses, fresh.measure_s, alt_m, fresh.linear)
