@@ -90,11 +90,13 @@ def main() -> None:
     for _ in range(args.repeats):  # interleaved, so a change of machine load hits every case alike
         for k, s in scns.items():
             walls[k].append(run_scenario(s, mission=mission).summary.wall_time_s)
-    ref = statistics.median(walls["no datalink"])
-    print(f"default mission with a datalink (median of {args.repeats}, interleaved; target >= 80 % of the speed)")
+    ref, ref_min = statistics.median(walls["no datalink"]), min(walls["no datalink"])
+    print(f"default mission with a datalink ({args.repeats} interleaved runs; target >= 80 % of the speed; the best"
+          " run is the figure least disturbed by other load)")
     for k, w_k in walls.items():
-        w = statistics.median(w_k)
-        print(f"  {k:30s} {w * 1e3:7.1f} ms  -> {mission.duration_s / w:6.0f}x real time  ({ref / w:6.1%} of no link)")
+        w, w_min = statistics.median(w_k), min(w_k)
+        print(f"  {k:30s} median {w * 1e3:7.1f} ms ({ref / w:6.1%} of no link)  best {w_min * 1e3:7.1f} ms "
+              f"-> {mission.duration_s / w_min:5.0f}x real time ({ref_min / w_min:6.1%})")
 
     big = big_fleet_scenario(args.n, 5.0)
     bm = build_mission(big)
