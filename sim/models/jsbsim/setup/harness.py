@@ -31,7 +31,9 @@ _SPEEDBRAKE_POS = "fcs/speedbrake-pos-norm"
 
 
 class UntrimmableError(ValueError):
-    """The aircraft cannot be trimmed in level flight at any of the asked speeds (one-line reason)."""
+    """The aircraft cannot be configured automatically: it does not trim in level flight (at the asked speeds,
+    or at all), or its measured responses do not fit the autopilot's model. The message is the one-line reason.
+    """
 
 
 @dataclass(frozen=True, slots=True)

@@ -97,7 +97,11 @@ def setup(name: str, speeds_mps: Sequence[float], *, alt_m: float = 500.0,
         linear = f"FGLinearization failed ({type(exc).__name__}: {exc})"
     t_measured = time.perf_counter() - t0
     clmax = cl_max(bench, sw)
-    d = design(sw, signs, resp[v_sched], resp[v_ver[0]], resp[v_ver[-1]], clmax, v_sched, v_ver[0])
+    try:
+        d = design(sw, signs, resp[v_sched], resp[v_ver[0]], resp[v_ver[-1]], clmax, v_sched, v_ver[0])
+    except ValueError as exc:  # a measured value outside what autopilot.toml accepts
+        raise UntrimmableError(f"{name}: the designed configuration is invalid ({exc}); not configurable "
+                               "automatically") from None
     plan = _plan(d.params, v_ver, resp)
     d = refine(bench, d, v_sched, plan.bank_deg, plan.n_step)
     cases = verify(bench, d.params, d.targets, plan)
