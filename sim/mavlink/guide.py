@@ -43,6 +43,8 @@ from sim.scenario import Scenario, ScenarioError
 from sim.state import PSI, THETA, FloatArray, Outcome, SetpointFrame, V
 
 LEADER_MODES = ("guided", "observed")
+#: pre-flight warns when a guided leader is farther than this from its reference's start [m]
+LEADER_START_WARN_M = 50.0
 #: the mode each profile needs, by the vehicle's autopilot
 _NEEDED = {"ardupilot": "guided", "px4": "offboard", "px4-attitude": "offboard"}
 MAV_RESULT_ACCEPTED = 0
@@ -219,6 +221,8 @@ class GuideSession:
         self.not_honoured: list[int] = []
         self.measured_hz: list[float] = [0.0] * self.n
         self.latency_s: list[float] = []
+        #: distance of a guided leader from its reference's start at pre-flight [m]
+        self.leader_offset_m = math.nan
         #: pre-flight warnings (rates not honoured), kept even when pre-flight then fails
         self.warnings: list[str] = []
         self._origin = scn.geo_origin()
@@ -306,6 +310,15 @@ class GuideSession:
                     f"sysid {self.sysids[i]} did not honour MAV_CMD_SET_MESSAGE_INTERVAL ({ack_text}; "
                     f"GLOBAL_POSITION_INT at {self.measured_hz[i]:.1f} Hz, asked {self.telemetry_hz:g} Hz): "
                     "raise its stream rates (ArduPilot SRn_POSITION / SRn_EXTRA1, PX4 'mavlink stream')")
+        if self.opts.leader == "guided":
+            p_ref, _, _ = sample_reference(self.mission.reference, np.zeros(1))
+            x_l, _ = self.tracks[0].state(time.monotonic(), self.opts.dead_reckon)
+            self.leader_offset_m = float(np.linalg.norm(x_l[:3] - p_ref[0])) if np.isfinite(x_l).all() else math.nan
+            if not self.leader_offset_m <= LEADER_START_WARN_M:
+                warnings.append(
+                    f"the leader (sysid {self.sysids[0]}) is {self.leader_offset_m:.0f} m from the start of the "
+                    f"reference it will be flown along (the scenario's leader.position_m in the [origin] frame): "
+                    "bring it there first, or use --leader observed")
         if self.not_honoured:
             self.events.append(GuideEvent(0.0, None, None, "rates_not_honoured",
                                           f"sysids {self.not_honoured} did not honour the requested rates"))
@@ -596,6 +609,7 @@ class GuideSession:
             "telemetry_timeout_s": opts.telemetry_timeout_s,
             "telemetry_hz_requested": self.telemetry_hz,
             "rates_not_honoured": list(self.not_honoured),
+            "leader_start_offset_m": None if math.isnan(self.leader_offset_m) else round(self.leader_offset_m, 2),
             "late_ticks": late_ticks,
             "latency_us": {"p50": round(float(np.percentile(lat, 50)), 1),
                            "p99": round(float(np.percentile(lat, 99)), 1), "max": round(float(lat.max()), 1)},

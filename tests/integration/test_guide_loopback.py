@@ -131,6 +131,8 @@ def test_ardupilot_formation_matches_run(tmp_path: Path, vehicles: Vehicles) -> 
     assert s["requirements_met"] is True
     assert s["requirements"]["formed_by_deadline"] and s["requirements"]["safety_distance_kept"]
     assert s["model"] == "mavlink-ardupilot" and s["guide"]["events"] == []
+    # --start setpoint: the leader waited at the start (a few m: its frozen state reports 40 m/s, dead-reckoned)
+    assert s["guide"]["leader_start_offset_m"] < 5.0
     ticks = [v["setpoint_ticks"] for v in s["guide"]["vehicles"]]
     assert ticks == [ticks[0]] * N_UAV and ticks[0] > 200
     assert all(v["mode"] == "guided" and v["telemetry_hz_measured"] >= 12 for v in s["guide"]["vehicles"])
@@ -347,3 +349,15 @@ def test_observed_leader_followers_form(tmp_path: Path, vehicles: Vehicles) -> N
     assert v[0]["mode"] == "auto" and v[0]["setpoint_ticks"] == 0
     assert all(x["setpoint_ticks"] > 200 for x in v[1:])
     assert s["requirements"]["formed_by_deadline"] and s["requirements"]["safety_distance_kept"]
+
+
+def test_guided_leader_far_from_its_reference_is_warned(tmp_path: Path, vehicles: Vehicles) -> None:
+    """Vehicles that fly at once (as SITL) are past the reference start by the time guidance begins: warned."""
+    port = _free_base(N_UAV)
+    vehicles.start(port, "--start", "now", duration_s=20.0)
+    time.sleep(2.0)
+    r = _guide(port, tmp_path / "g", "--profile", "ardupilot", "--duration", "0.5")
+    assert r.returncode in (0, 3), r.stderr
+    assert "from the start of the reference" in r.stderr and "--leader observed" in r.stderr
+    s = json.loads((tmp_path / "g" / "summary.json").read_text())
+    assert s["guide"]["leader_start_offset_m"] > 50.0
