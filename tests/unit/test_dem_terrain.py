@@ -5,6 +5,7 @@ DEM plans like the analytic map, boxes and cylinders change plans."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -166,12 +167,13 @@ def _paper_plan(tm: TerrainMap, cost_c_m: float = 0.0):  # noqa: ANN202
     )
 
 
+@functools.cache
 def paper_map_as_dem(spacing_m: float = 2.5) -> TerrainMap:
     """The paper map's smooth part (base + peaks) sampled on a grid, its cylinders kept on top (composition)."""
     ref = default_map()
     smooth = dataclasses.replace(ref, cylinders=())
-    xs = np.arange(-800.0, 2800.0 + spacing_m, spacing_m)
-    g = HeightGrid(-800.0, -800.0, spacing_m, spacing_m, smooth.height_m(xs[:, None], xs[None, :]), "paper map")
+    xs = np.arange(-500.0, 2500.0 + spacing_m, spacing_m)  # the box and the footprints' reach beyond it
+    g = HeightGrid(-500.0, -500.0, spacing_m, spacing_m, smooth.height_m(xs[:, None], xs[None, :]), "paper map")
     return TerrainMap(base=None, dem=g, peaks=(), cylinders=ref.cylinders)
 
 
