@@ -47,7 +47,7 @@ from sim.mavlink.config import PROFILES
 @click.option("--heartbeat-timeout", "heartbeat_timeout_s", type=click.FloatRange(min=0.1), default=10.0,
               show_default=True, help="Pre-flight wait for every vehicle's HEARTBEAT [s].")
 @click.option("--telemetry-hz", type=click.FloatRange(min=0.5, max=100.0), default=None,
-              help="Rate asked for GLOBAL_POSITION_INT and ATTITUDE [Hz] [the scenario rate, at most 50].")
+              help="Rate asked for GLOBAL_POSITION_INT [Hz] [the scenario rate, at most 50]; ATTITUDE, VFR_HUD at 1/4.")
 @click.option("--figures/--no-figures", default=None, help="Draw the PNG figures [from the file: output.figures].")
 def guide(scenario: str, vehicles: tuple[str, ...], profile: str, leader: str, out_dir: Path | None,
           sysid_base: int, set_mode: bool, allow_remote: bool, signing_key: Path | None, duration_s: float | None,

@@ -27,7 +27,7 @@ from guidance.performance import Funnel
 from guidance.relative import LeaderInfo, relative_state
 from guidance.saturation import saturate, saturate_one
 from sim.checks import collision, terrain_strike
-from sim.frames import GeoOrigin, ned_from_geodetic, paper_from_ned
+from sim.frames import GeoOrigin
 from sim.mavlink._pymav import mavlink
 from sim.mavlink.config import AttitudeMapping, MavlinkConfig
 from sim.mavlink.convert import SetpointBatch, convert
@@ -62,7 +62,7 @@ class GuideOptions:
         mission; only followers are guided on its observed state).
     telemetry_timeout_s : a vehicle whose newest GLOBAL_POSITION_INT is older gets no setpoints.
     heartbeat_timeout_s : pre-flight wait for every vehicle's HEARTBEAT.
-    telemetry_hz : rate requested for GLOBAL_POSITION_INT and ATTITUDE (VFR_HUD at a quarter of it).
+    telemetry_hz : rate requested for GLOBAL_POSITION_INT (ATTITUDE and VFR_HUD at a quarter of it).
     rate_check_s : how long pre-flight measures the telemetry rates to see whether the requests were honoured.
     set_mode : switch vehicles to GUIDED / OFFBOARD (PX4: after the setpoint stream has run 1 s).
     box_margin_m : the map box grown by this on every side is where vehicles may fly.
@@ -175,9 +175,12 @@ def update_track(tr: VehicleTrack, m: Any, now: float, origin: GeoOrigin) -> Non
         if m.autopilot != 8:  # not another ground station / onboard controller
             tr.autopilot, tr.custom_mode, tr.t_heartbeat = int(m.autopilot), int(m.custom_mode), now
     elif kind == "GLOBAL_POSITION_INT":
-        ned = ned_from_geodetic(m.lat / 1e7, m.lon / 1e7, m.alt / 1000.0, origin)
-        tr.p_paper_m = paper_from_ned(np.asarray(ned, dtype=float))
-        tr.v_paper_mps = paper_from_ned(np.array([m.vx, m.vy, m.vz], dtype=float) / 100.0)
+        # sim.frames.ned_from_geodetic and paper_from_ned written out on floats (numpy costs ~50 us per message)
+        r_m, r_n = origin.radii_m()
+        north = math.radians(m.lat / 1e7 - origin.lat_deg) * r_m
+        east = math.radians(m.lon / 1e7 - origin.lon_deg) * r_n * math.cos(math.radians(origin.lat_deg))
+        tr.p_paper_m = np.array((north, m.alt / 1000.0 - origin.alt_m, east))
+        tr.v_paper_mps = np.array((m.vx / 100.0, -m.vz / 100.0, m.vy / 100.0))
         tr.t_position = tr.sample_time(m.time_boot_ms / 1000.0, now)
     elif kind == "ATTITUDE":
         tr.phi_rad, tr.pitch_rad = float(m.roll), float(m.pitch)
@@ -251,7 +254,9 @@ class GuideSession:
 
     def _request_rates(self, i: int) -> None:
         hz = self.telemetry_hz
-        for name, rate in (("GLOBAL_POSITION_INT", hz), ("ATTITUDE", hz), ("VFR_HUD", max(1.0, hz / 4))):
+        # the state estimate needs only GLOBAL_POSITION_INT at the guidance rate; ATTITUDE and VFR_HUD are
+        # recorded, at a quarter of it (parsing a message costs ~25 us, most of the loop's latency)
+        for name, rate in (("GLOBAL_POSITION_INT", hz), ("ATTITUDE", max(1.0, hz / 4)), ("VFR_HUD", max(1.0, hz / 4))):
             self._send_command(i, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(STREAMS[name]), 1e6 / rate)
 
     def guided_uavs(self) -> list[int]:
