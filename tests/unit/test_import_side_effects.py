@@ -6,6 +6,7 @@ Each case imports modules in a fresh interpreter and reports what the import tou
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -27,8 +28,10 @@ print(json.dumps({
 
 def probe(*modules: str) -> tuple[list[str], bool, list[str]]:
     """(environment variables changed, matplotlib backend changed, heavy modules loaded) by importing modules."""
+    # a clean environment: an earlier test in this process may have imported the adapter (and set its variables)
+    env = {k: v for k, v in os.environ.items() if k not in ("MAVLINK20", "MAVLINK_DIALECT")}
     out = subprocess.run(
-        [sys.executable, "-c", PROBE, *modules], capture_output=True, text=True, timeout=120, check=True
+        [sys.executable, "-c", PROBE, *modules], capture_output=True, text=True, timeout=120, check=True, env=env
     )
     r = json.loads(out.stdout)
     return list(r["env_changed"]), bool(r["backend_changed"]), list(r["loaded"])
@@ -46,8 +49,13 @@ def test_the_run_loop_and_the_figure_modules_change_nothing_global() -> None:
     assert "matplotlib.pyplot" not in loaded and "jsbsim" not in loaded
 
 
+def test_the_console_module_changes_nothing() -> None:
+    # sim.cli is what the console script imports first: it loads the application only when it runs
+    assert probe("sim.cli") == ([], False, [])
+
+
 def test_the_cli_writes_at_most_the_mavlink_variable() -> None:
-    env, backend, loaded = probe("sim.cli")
+    env, backend, loaded = probe("sim.cli.app")
     # MAVLINK20: sim.mavlink._pymav (below); MAVLINK_DIALECT: pymavlink.mavutil sets it itself on import
     assert set(env) <= {"MAVLINK20", "MAVLINK_DIALECT"} and not backend
     assert "jsbsim" not in loaded and "matplotlib.pyplot" not in loaded
@@ -56,7 +64,7 @@ def test_the_cli_writes_at_most_the_mavlink_variable() -> None:
 @pytest.mark.xfail(
     strict=True,
     reason="sim.mavlink._pymav sets MAVLINK20=1 before importing pymavlink (mavutil reads it to pick the v2 "
-    "dialect, and sets MAVLINK_DIALECT itself); the CLI imports sim.mavlink at start-up",
+    "dialect, and sets MAVLINK_DIALECT itself); the CLI application imports sim.mavlink",
 )
 def test_the_mavlink_adapter_changes_no_environment_variable() -> None:
     assert probe("sim.mavlink")[0] == []
