@@ -84,7 +84,8 @@ class OriginSection(_Section):
 
     lat_deg: Annotated[float, In(-89.0, 89.0, "deg")] = 47.397742
     lon_deg: Annotated[float, In(-180.0, 180.0, "deg")] = 8.545594
-    alt_m: Annotated[float, In(-500.0, 9000.0, "m")] = 0.0
+    #: the default place (Zurich) is about 488 m above sea level: exported tracks and MAVLink altitudes are above it
+    alt_m: Annotated[float, In(-500.0, 9000.0, "m")] = 488.0
 
 
 class LeaderSection(_Section):

@@ -10,7 +10,7 @@ import pytest
 
 from sim.cli import main
 from sim.frames import GeoOrigin, ned_from_geodetic, paper_from_ned
-from sim.results import load_result
+from sim.results import load_resolved_scenario, load_result
 
 KML = "{http://www.opengis.net/kml/2.2}"
 GX = "{http://www.google.com/kml/ext/2.2}"
@@ -36,7 +36,7 @@ def test_acmi_header_frames_objects_and_positions(run_dir, tmp_path):
     # follower 3 at the last frame maps back to the run's position through the frames module
     last = lines[len(lines) - 7 + 3]  # objects 0..6 are the last 7 lines
     lon_off, lat_off, alt = (float(v) for v in last.split("T=")[1].split("|")[:3])
-    o = GeoOrigin(47.397742, 8.545594, 0.0)
+    o = GeoOrigin(**load_resolved_scenario(run_dir)["origin"])  # altitudes AMSL = origin.alt_m + y
     p = paper_from_ned(ned_from_geodetic(o.lat_deg + lat_off, o.lon_deg + lon_off, alt, o))
     np.testing.assert_allclose(p, load_result(run_dir).x[-1, 3, :3], atol=0.02)
 
