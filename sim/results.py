@@ -499,6 +499,21 @@ class RunSummary:
         return all(v is not False for v in self.requirement_checks().values())
 
     @property
+    def requirements_unjudged(self) -> tuple[str, ...]:
+        """Formation commands the run could not judge: not formed when it ended, before their deadline.
+
+        They do not fail the verdict (a short ``--duration`` run is not a failed mission) but are always reported,
+        so a scenario whose own duration ends before a deadline does not pass silently.
+        """
+        q = fmt_quantity
+        return tuple(
+            f"{ev.formation} commanded at {q(ev.t_command_s)} s not formed when the run ended at "
+            f"{q(self.sim_time_s)} s, before its deadline {q(ev.deadline_s)} s"
+            for ev in self.formation_events
+            if not _judged(ev, self.sim_time_s) and ev.deadline_s is not None
+        )
+
+    @property
     def requirements_failed(self) -> tuple[str, ...]:
         """One line per failed requirement, saying what was measured against what was required."""
         q = fmt_quantity
@@ -552,6 +567,7 @@ class RunSummary:
             "requirements_met": self.requirements_met,
             "requirements": self.requirement_checks(),
             "requirements_failed": list(self.requirements_failed),
+            "requirements_not_judged": list(self.requirements_unjudged),
             "envelope_tolerance_m": self.requirements.envelope_tolerance_m,
             "scenario": self.scenario,
             "model": self.model,

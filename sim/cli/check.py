@@ -7,6 +7,7 @@ import math
 import click
 
 from sim.cli.common import ERROR_PREFIX, fail, fmt_value, load_or_fail, model_option
+from sim.mission import Mission
 from sim.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
 from sim.scenario.budget import WARN_WALL_S
 
@@ -29,21 +30,27 @@ def check(scenario: str | None, model: str | None, quick: bool) -> None:
     lines = describe(scn)  # everything is checked before anything is printed: a failure prints one line only
     lines.append(_check_start(scn))
     duration_s = None
+    mission = None
     if scn.leader.path == "plan":
         if quick:
             lines.append("plan      not checked (--quick): `run` plans first and exits 2 if there is no path")
         else:
-            line, duration_s = _check_plan(scn)
+            line, mission = _check_plan(scn)
+            duration_s = mission.duration_s
             lines.append(line)
+    else:
+        from sim.mission import build_mission
+
+        mission = build_mission(scn)
     cost = scn.run_cost(duration_s)
     problem = cost.problem()
     if problem is not None:
         fail(problem)
     lines.append(cost.line())
-    warnings = []
+    warnings = [] if mission is None else deadline_warnings(mission)
     if scn.scenario.model == "jsbsim":
         lines.append("6-DOF     aircraft not loaded or trimmed (--quick)" if quick else _check_trim(scn))
-        warnings = authority_warnings(scn)
+        warnings += authority_warnings(scn)
     for line in lines:
         click.echo(line)
     for w in warnings:
@@ -53,8 +60,19 @@ def check(scenario: str | None, model: str | None, quick: bool) -> None:
     click.echo("OK")
 
 
-def _check_plan(scn: Scenario) -> tuple[str, float]:
-    """Plan as `run` does; one summary line and the mission duration, or exit 2 naming why there is no path.
+def deadline_warnings(mission: Mission) -> list[str]:
+    """Formation commands whose deadline falls after the end of the run: the verdict cannot judge them."""
+    return [
+        f"{c.formation} commanded at {c.t_s:g} s has its deadline {c.deadline_s:g} s after the end of the run "
+        f"({mission.duration_s:g} s): the run cannot show it formed in time (summary.json lists it under "
+        "requirements_not_judged); lengthen scenario.duration_s"
+        for c in mission.commands
+        if c.deadline_s is not None and c.deadline_s > mission.duration_s + 1e-9
+    ]
+
+
+def _check_plan(scn: Scenario) -> tuple[str, Mission]:
+    """Plan as `run` does; one summary line and the mission, or exit 2 naming why there is no path.
 
     A missing path is a property of the input (goal or start inside terrain, a blocked map, a box too small):
     bad input, exit 2, as in `run`, `plan` and `compare`.
@@ -75,7 +93,7 @@ def _check_plan(scn: Scenario) -> tuple[str, float]:
         f"(smoothed {plan.smoothed_length_m:.0f} m), {len(mission.commands)} formation commands, flight "
         f"{mission.duration_s:.1f} s; planned in {plan.planning_time_s * 1000:.0f} ms"
     )
-    return line, mission.duration_s
+    return line, mission
 
 
 def _check_start(scn: Scenario) -> str:

@@ -60,7 +60,8 @@ def verdict_text(s: RunSummary) -> str:
     """``completed, requirements met`` or ``completed, requirements NOT met (reason; reason)`` for one-liners."""
     head = s.outcome.value + (f" ({s.outcome_detail})" if s.outcome_detail else "")
     if s.requirements_met:
-        return f"{head}, requirements met"
+        unjudged = s.requirements_unjudged
+        return f"{head}, requirements met" + (f" (not judged: {'; '.join(unjudged)})" if unjudged else "")
     reasons = [r for r in s.requirements_failed if not r.startswith("outcome ")]
     return f"{head}, requirements NOT met" + (f" ({'; '.join(reasons)})" if reasons else "")
 

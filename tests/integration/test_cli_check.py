@@ -183,3 +183,20 @@ def test_check_reports_planner_settings_it_cannot_plan_with(tmp_path, capsys):
     p = edited(tmp_path, MISSION, "y_max_m = 400.0", "y_max_m = 400.0\nclosed_angle_deg = 0.01")
     assert main(["check", p]) == 2
     assert "planner: closed_xyz_m=20 / closed_angle_rad=0.000174533 are too fine" in one_line_error(capsys)
+
+
+def test_a_deadline_after_the_end_of_the_run_is_warned_and_reported(tmp_path, capsys):
+    short = edited(tmp_path, S1, "duration_s = 30.0", "duration_s = 5.0")
+    assert main(["check", short]) == 0
+    err = capsys.readouterr().err
+    assert "F2 commanded at 0 s has its deadline 10 s after the end of the run (5 s)" in err
+    out = tmp_path / "run"
+    assert main(["run", short, "--out", str(out), "--no-figures"]) == 0
+    import json
+
+    s = json.loads((out / "summary.json").read_text())
+    assert s["requirements_met"] is True and s["requirements"]["formed_by_deadline"] is None
+    assert s["requirements_not_judged"] == ["F2 commanded at 0 s not formed when the run ended at 5 s, before its "
+                                            "deadline 10 s"]
+    assert "not judged: F2 commanded at 0 s" in capsys.readouterr().out
+    assert main(["check", str(S1)]) == 0 and "deadline" not in capsys.readouterr().err
