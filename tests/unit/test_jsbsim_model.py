@@ -270,3 +270,15 @@ def test_autopilot_rate_is_kept_across_guidance_steps(monkeypatch) -> None:
     for _ in range(40):  # 1 s
         m.step(_level(1), 0.025)
     assert len(calls) == 30 and all(dt == pytest.approx(1 / 30) for dt in calls)
+
+
+def test_an_aircraft_that_declares_output_files_writes_none_into_the_working_directory(tmp_path, monkeypatch) -> None:
+    # c172x's XML declares <output name="JSBout172B.csv">: JSBSim would create it in the current directory
+    from sim.models.jsbsim.loading import find_xml_dir, load_fdm
+
+    monkeypatch.chdir(tmp_path)
+    fdm = load_fdm("c172x", find_xml_dir("c172x", None), 120.0)
+    fdm.run_ic()
+    for _ in range(10):
+        fdm.run()
+    assert list(tmp_path.iterdir()) == []

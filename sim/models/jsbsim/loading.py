@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import functools
 import os
+import shutil
 import sys
+import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -120,6 +124,14 @@ def find_xml_dir(name: str, aircraft_dirs: Sequence[str | Path] | None) -> Path:
                          f"{', '.join(available_aircraft(aircraft_dirs))}")
 
 
+@functools.cache
+def _scratch_dir() -> Path:
+    """A private temporary directory for JSBSim's own output files, removed when the process exits."""
+    path = Path(tempfile.mkdtemp(prefix="formflight-jsbsim-"))
+    atexit.register(shutil.rmtree, path, ignore_errors=True)
+    return path
+
+
 def load_fdm(name: str, xml_dir: Path, physics_hz: float) -> jsbsim.FGFDMExec:
     """One quiet FGFDMExec with the model loaded; engines/systems from JSBSim's tree (own ones in <name>/Engines)."""
     root = _jsbsim_root()
@@ -127,6 +139,9 @@ def load_fdm(name: str, xml_dir: Path, physics_hz: float) -> jsbsim.FGFDMExec:
     jsbsim.FGJSBBase().debug_lvl = 0  # type: ignore[no-untyped-call]
     fdm = jsbsim.FGFDMExec(None)
     fdm.set_debug_level(0)
+    # an aircraft XML may declare <output> files (c172x writes JSBout172B.csv): they go to formflight's own
+    # scratch directory, removed at exit, never into the user's working directory
+    fdm.set_output_path(str(_scratch_dir()))
     if not fdm.load_model_with_paths(name, str(xml_dir), str(root / "engine"), str(root / "systems")):
         raise ModelLoadError(f"JSBSim could not load aircraft {name!r} from {xml_dir / name}; check the XML "
                              "(engine files go in <name>/Engines/ or JSBSim's engine/ directory)")
