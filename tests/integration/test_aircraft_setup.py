@@ -121,3 +121,14 @@ def test_generated_configuration_flies_the_airframe_matched_mission(tmp_path: Pa
     s = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert s["requirements_met"] and s["outcome"] == "completed"
     assert all(e["formed_by_deadline"] for e in s["formation_events"]) and len(s["formation_events"]) == 2
+
+
+def test_a_model_that_needs_flightgear_properties_fails_with_one_line(tmp_path, capsys) -> None:
+    # JSBSim's dr1 reads /sim/model/pushback/position-norm, a property only FlightGear provides
+    from sim.cli import main
+
+    out = tmp_path / "dr1" / "autopilot.toml"
+    assert main(["aircraft", "setup", "dr1", "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "JSBSim cannot run this model on its own" in err[0] and "pushback" in err[0]
+    assert not out.parent.exists()

@@ -99,7 +99,13 @@ class Bench:
         fdm[jp.IC_PSI_TRUE_DEG] = 0.0
         for name in (*jp.CONTROL_PROPS, jp.PITCH_TRIM_CMD):
             fdm[name] = 0.0
-        fdm.run_ic()
+        try:
+            with quiet_stdout():
+                fdm.run_ic()
+        except jsbsim.BaseError as exc:  # e.g. a system file reading a property only FlightGear provides
+            why = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+            raise UntrimmableError(f"{self.name}: JSBSim cannot run this model on its own ({why}); its XML needs "
+                                   "what FlightGear provides; not configurable automatically") from None
         start_engines(fdm)
         try:
             with quiet_stdout():
