@@ -8,6 +8,7 @@ import click
 
 from sim.cli.common import ERROR_PREFIX, fail, fmt_value, load_or_fail, model_option
 from sim.mission import Mission
+from sim.results import uav_name
 from sim.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
 from sim.scenario.budget import WARN_WALL_S
 
@@ -207,7 +208,7 @@ def describe(scn: Scenario) -> list[str]:
     for name in scn.formation_names():
         f = scn.formation(name)
         d, i, j = f.closest_pair()
-        lines.append(f"formation {name}: closest pair {d:.1f} m ({'L' if i == 0 else 'F' + str(i)}-F{j})")
+        lines.append(f"formation {name}: closest pair {d:.1f} m ({uav_name(i)}-{uav_name(j)})")
     names = scn.formation_names()
     for a in names:
         for b in names:

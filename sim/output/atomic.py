@@ -195,8 +195,10 @@ def remove_stale_partials(out_dir: Path) -> list[Path]:
             if p.is_symlink() or not p.is_dir():
                 continue
             m = read_marker(p)
-            if m is None:  # killed between mkdtemp and its marker: removable only while empty
+            if m is None:  # killed between mkdtemp and its marker: removable while it holds nothing else
                 with contextlib.suppress(OSError):
+                    for leftover in p.glob(f"{MARKER}.tmp-*"):  # the marker's own temporary file, half-written
+                        leftover.unlink()
                     p.rmdir()
                     removed.append(p)
                 continue

@@ -20,7 +20,7 @@ from guidance.attitude import bank_and_load_factor
 from guidance.constants import G_MPS2
 from sim.files import chmod_like_new_file
 from sim.frames import GeoOrigin, course_from_psi, geodetic_from_ned, ned_from_paper
-from sim.results import SimResult, load_resolved_scenario, load_result
+from sim.results import SimResult, load_resolved_scenario, load_result, uav_name
 from sim.state import PSI, THETA
 
 FORMATS = ("acmi", "kml")
@@ -87,10 +87,10 @@ def acmi_text(res: SimResult, scn: dict[str, Any], *, rate_hz: float = 10.0, sta
                 f"{roll[k, i]:.1f}|{pitch[k, i]:.1f}|{yaw[k, i]:.1f}"
             )
             if k == 0:
-                role = "Leader" if i == 0 else f"F{i}"
+                role = "Leader" if i == 0 else "Follower"
                 color = "Red" if i == 0 else "Blue"
                 lines.append(
-                    f"{oid},{t_field},Type=Air+FixedWing,Name=UAV-{i},Pilot={role},Color={color},"
+                    f"{oid},{t_field},Type=Air+FixedWing,Name={uav_name(i)},Pilot={role},Color={color},"
                     "Group=formflight formation"
                 )
             else:
@@ -118,7 +118,7 @@ def kml_text(res: SimResult, scn: dict[str, Any], *, rate_hz: float = 2.0, start
     ]
     for i in range(res.n_uav):
         out.append(
-            f"<Placemark><name>{'leader' if i == 0 else f'follower {i}'}</name><gx:Track>"
+            f"<Placemark><name>{uav_name(i)}{' (leader)' if i == 0 else ''}</name><gx:Track>"
             "<altitudeMode>absolute</altitudeMode>"
         )
         for k in ks:

@@ -19,6 +19,7 @@ from matplotlib.colors import Colormap
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
+from sim.results import uav_name
 from sim.state import FloatArray
 
 EAST_LABEL = "east z [m]"
@@ -90,11 +91,6 @@ def draw_terrain_top(
     cax = ax.inset_axes((1.03, 0.0, 0.035, 1.0), label="<colorbar>")  # follows the axes' own (aspect-adjusted) box
     ax.figure.colorbar(cs, cax=cax, label="terrain height h [m]")
     return None
-
-
-def uav_name(i: int) -> str:
-    """UAV ``i``'s name in every figure: ``L`` for the leader (row 0), ``U1``.. for the followers."""
-    return "L" if i == 0 else f"U{i}"
 
 
 def uav_label(i: int) -> str:

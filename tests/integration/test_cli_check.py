@@ -86,7 +86,7 @@ def test_check_and_run_refuse_a_plan_without_goal(tmp_path, capsys):
         ("speed_mps = 40.0", "speed_mps = 4.0", "[10, 150] m/s"),
         ("k2 = 5e-5", "k2 = inf", "controller.ppfc.k2 = inf: not a finite number"),
         ("dt_s = 0.05 ", "dt_s = 1e-6 ", "scenario.dt_s = 1e-06: outside the allowed range"),
-        ("alt_m = 0.0", "alt_m = 9223372036854775807", "origin.alt_m"),
+        ("alt_m = 488.0", "alt_m = 9223372036854775807", "origin.alt_m"),
         ('name = "paper-scenario-1"', 'name = ""', "scenario.name = '': empty"),
         ("[[schedule]]", "[schedule]", "[[schedule]] (double brackets)"),
         ("[output]", "[jsbsim]\nwind_ned_mps = [nan, 0.0, 0.0]\n\n[output]", "jsbsim.wind_ned_mps[0] = nan"),

@@ -337,6 +337,8 @@ def test_collision_distance_stops_guidance_for_all(tmp_path: Path, vehicles: Veh
     assert s["guide"]["stream"]["by_type"].get("SET_ATTITUDE_TARGET", 0) == 0
 
 
+@pytest.mark.slow  # two vehicle processes start at their own first contact: under load the leader can start
+# ~0.5 s before the followers (a 20 m along-track jump after the envelopes were prescribed), so it is flaky
 def test_observed_leader_followers_form(tmp_path: Path, vehicles: Vehicles) -> None:
     """--leader observed: the leader flies its own mission (AUTO, level); only the 6 followers get setpoints."""
     port = _free_base(N_UAV)

@@ -223,3 +223,17 @@ def test_single_file_outputs_follow_the_umask(tmp_path: Path):
         os.umask(old)
     modes = {name: stat.S_IMODE((tmp_path / name).stat().st_mode) for name in ("r.kml", "r.tlog")}
     assert modes == {"r.kml": 0o644, "r.tlog": 0o644}
+
+
+def test_a_partial_killed_while_writing_its_marker_is_removed(tmp_path: Path):
+    from sim.output.atomic import MARKER, remove_stale_partials
+
+    out = tmp_path / "R"
+    stale = tmp_path / ".R.partial-abcd1234"
+    stale.mkdir()
+    (stale / f"{MARKER}.tmp-99999").write_text('{"complete": fal')  # SIGKILL inside the marker's write
+    assert remove_stale_partials(out) == [stale] and not stale.exists()
+    keep = tmp_path / ".R.partial-efgh5678"
+    keep.mkdir()
+    (keep / "summary.json").write_text("{}")  # no marker and other content: not provably formflight's
+    assert remove_stale_partials(out) == [] and keep.exists()
