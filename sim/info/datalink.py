@@ -210,7 +210,9 @@ class Datalink:
 
     State per link: the Gilbert-Elliott state and the arrival time of the last packet (in-order delivery).
     Per sender and receiver, the newest delivered message: :attr:`payload` (n_senders, n_receivers, P), its
-    number :attr:`held_id` (1, 2, ... in sending order; 0 the briefing) and its send time :attr:`sent_s`.
+    number :attr:`held_id` (1, 2, ... in sending order; 0 the briefing), its send time :attr:`sent_s` and send step
+    :attr:`held_step` (the briefing: step 0). A link without range and line of sight can instead be planned
+    before the run with the same packets (:func:`sim.info.delivery.plan_delivery`).
     Counters per link: packets sent, delivered, lost to the loss model, to range and to terrain.
     The guidance loop calls :meth:`step` every step; a step with nothing arriving costs no array work.
     """
@@ -240,6 +242,10 @@ class Datalink:
         self.payload = np.zeros((ns, nr, payload_size))
         self.held_id = np.zeros((ns, nr), dtype=np.int64)
         self.sent_s = np.full((ns, nr), -math.inf)
+        #: the guidance step the held message was sent at (0: the briefing, the step-0 message)
+        self.held_step = np.zeros((ns, nr), dtype=np.int64)
+        #: index of the current guidance step (one :meth:`step` call per guidance step from step 0)
+        self.k = -1
         #: per link: delivered this step (reset by :meth:`step`)
         self.received = np.zeros((ns, nr), dtype=bool)
         self._received_any = False
@@ -248,8 +254,9 @@ class Datalink:
         self.n_lost_model = np.zeros((ns, nr), dtype=np.int64)
         self.n_lost_range = np.zeros((ns, nr), dtype=np.int64)
         self.n_lost_terrain = np.zeros((ns, nr), dtype=np.int64)
-        # packets in flight: [sender row, number, send time, arrivals, first arrival, payload]; arrivals is None (one
-        # time for all receivers), a bool mask (one time, these receivers) or (nr,) times (inf: lost or delivered)
+        # packets in flight: [sender row, number, send time, arrivals, first arrival, payload, send step]; arrivals is
+        # None (one time for all receivers), a bool mask (one time, these receivers) or (nr,) times (inf: lost or
+        # delivered)
         self._flight: list[list[Any]] = []
         self._dist_check = config.range_m is not None
         self._los = config.line_of_sight and height_m is not None
@@ -277,6 +284,7 @@ class Datalink:
 
         ``p_true_m`` (n_uav, 3) are the true positions (range and line of sight are physics, not estimates).
         """
+        self.k += 1
         if self._received_any:
             self.received[:] = False
             self._received_any = False
@@ -321,7 +329,9 @@ class Datalink:
             return
         if self._fixed_latency:
             # one arrival time for every receiver that gets it (ok None: all); no per-link arrays, and in order
-            self._flight.append([s, self._n_sent[s], t_s, ok, t_s + cfg.latency.value_s, np.array(row, dtype=float)])
+            self._flight.append(
+                [s, self._n_sent[s], t_s, ok, t_s + cfg.latency.value_s, np.array(row, dtype=float), self.k]
+            )
             return
         arrival = t_s + cfg.latency.draw(self._lat_rng, nr)
         if not cfg.reorder:  # never before the packet sent before it on the same link
@@ -331,7 +341,9 @@ class Datalink:
             self._last_arrival_s[s] = np.where(ok, arrival, self._last_arrival_s[s])
         else:
             self._last_arrival_s[s] = arrival
-        self._flight.append([s, self._n_sent[s], t_s, arrival, float(arrival.min()), np.array(row, dtype=float)])
+        self._flight.append(
+            [s, self._n_sent[s], t_s, arrival, float(arrival.min()), np.array(row, dtype=float), self.k]
+        )
 
     def _deliver(self, t_s: float) -> None:
         now = t_s + _EPS_S
@@ -339,9 +351,10 @@ class Datalink:
         for item in self._flight:
             if item[4] > now:
                 continue
-            s, mid, sent, arrival, row = item[0], item[1], item[2], item[3], item[5]
+            s, mid, sent, arrival, row, ks = item[0], item[1], item[2], item[3], item[5], item[6]
             if arrival is None:  # one arrival time for all; in order, so newer than what they hold
                 self.held_id[s] = mid
+                self.held_step[s] = ks
                 self.sent_s[s] = sent
                 self.payload[s] = row
                 self.received[s] = True
@@ -353,6 +366,7 @@ class Datalink:
                 continue
             if arrival.dtype == bool:  # fixed latency, some receivers lost it
                 self.held_id[s, arrival] = mid
+                self.held_step[s, arrival] = ks
                 self.sent_s[s, arrival] = sent
                 self.payload[s, arrival] = row
                 self.received[s] = arrival
@@ -366,6 +380,7 @@ class Datalink:
             ready = arrival <= now
             newer = ready & (sent >= self.sent_s[s])  # >=: a packet sent at t = 0 replaces the briefing
             self.held_id[s, newer] = mid
+            self.held_step[s, newer] = ks
             self.payload[s, newer] = row
             self.sent_s[s, newer] = sent
             self.received[s, ready] = True

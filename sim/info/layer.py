@@ -9,12 +9,15 @@ records what it did for the summary (:class:`sim.results.LinkRecord`).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from guidance.frames import trajectory_rotation
 from guidance.relative import LeaderInfo, RelativeState, relative_state, relative_state_each
 from sim.info.buffer import N_FIELDS, BufferConfig, extrapolate_one, hold_heading_altitude_command
 from sim.info.datalink import Datalink, DatalinkConfig, HeightFn, LatencyModel, LossModel
+from sim.info.delivery import DeliveryPlan, plan_applies, plan_delivery
 from sim.info.navigation import Navigation, NavigationConfig
 from sim.results import LinkRecord
 from sim.scenario import Scenario
@@ -57,35 +60,106 @@ def info_generators(seed: int) -> list[np.random.Generator]:
     return [np.random.default_rng(c) for c in np.random.SeedSequence(seed).spawn(3)]
 
 
+class LeaderRows(NamedTuple):
+    """What each of the nf followers holds of the leader at one guidance step (views, not copies; do not write).
+
+    ``held_step`` (nf,) int64: the step whose leader message it holds (:attr:`InfoLayer.messages` row);
+    ``age_s`` (nf,) that message's age; ``on_fallback`` (nf,) older than the timeout; ``straight`` (nf,) the rows
+    to extrapolate in a straight line (on a ``hold_offset`` fallback); ``same``: every follower holds the same
+    packet (the shared-leader fast path).
+    """
+
+    held_step: np.ndarray
+    age_s: FloatArray
+    on_fallback: np.ndarray
+    straight: np.ndarray
+    same: bool
+
+
 class InfoLayer:
-    """Own-state estimates and the leader -> followers link of one run of ``n_steps`` guidance steps."""
+    """Own-state estimates and the leader -> followers link of one run of ``n_steps`` guidance steps.
+
+    A link whose delivery ignores the positions (no range_m, no line_of_sight) is planned before the run
+    (:func:`sim.info.delivery.plan_delivery`: the same packets as the incremental :class:`Datalink`), and the
+    per-step record (message age, fallback, arrivals) is filled up front; otherwise the incremental link is
+    stepped every guidance step. Either way :meth:`leader_rows` gives the followers' rows of the current step.
+    """
 
     def __init__(self, scn: Scenario, n_steps: int, height_m: HeightFn | None = None) -> None:
         n = scn.n_followers + 1
-        self.nf = n - 1
+        nf = self.nf = n - 1
+        dt_s = scn.scenario.dt_s
         rng_loss, rng_lat, rng_nav = info_generators(scn.scenario.seed)
         self.nav = Navigation(navigation_config(scn.navigation), n, rng_nav) if scn.navigation is not None else None
         self.link: Datalink | None = None
+        self.plan: DeliveryPlan | None = None
         self.buffer = BufferConfig()
+        #: the leader's message of every step (row k: what it sent, or would have sent, at step k)
+        self.messages = np.zeros((n_steps, N_FIELDS))
+        self.rec_age = np.zeros((n_steps, nf))
+        self.rec_fb = np.zeros((n_steps, nf), dtype=bool)
+        self.rec_rx = np.zeros((n_steps, nf), dtype=bool)
+        self.rec_err = np.zeros((n_steps, nf, 3))
+        self._no = np.zeros(nf, dtype=bool)
+        self._yes = np.ones(nf, dtype=bool)
+        self._k_run = 0
         if scn.datalink is not None:
             cfg, self.buffer = datalink_config(scn.datalink)
-            self.link = Datalink(
-                cfg, (0,), tuple(range(1, n)), N_FIELDS,
-                loss_rng=rng_loss, latency_rng=rng_lat,
-                height_m=height_m if cfg.line_of_sight else None,
-            )
-        self._msg = np.zeros((self.nf, N_FIELDS))
-        self._no = np.zeros(self.nf, dtype=bool)
-        self._yes = np.ones(self.nf, dtype=bool)
+            if plan_applies(cfg):
+                self.plan = plan_delivery(cfg, 1, nf, n_steps, dt_s, loss_rng=rng_loss, latency_rng=rng_lat)
+            else:
+                self.link = Datalink(
+                    cfg, (0,), tuple(range(1, n)), N_FIELDS,
+                    loss_rng=rng_loss, latency_rng=rng_lat,
+                    height_m=height_m if cfg.line_of_sight else None,
+                )
         #: fallback hold_offset: a timed-out follower flies on the leader extrapolated in a straight line
         self._straight = self.buffer.fallback == "hold_offset"
-        self.rec_age = np.zeros((n_steps, self.nf))
-        self.rec_fb = np.zeros((n_steps, self.nf), dtype=bool)
-        self.rec_rx = np.zeros((n_steps, self.nf), dtype=bool)
-        self.rec_err = np.zeros((n_steps, self.nf, 3))
-        self._was_fb = np.zeros(self.nf, dtype=bool)
-        self._hold_alt_m = np.zeros(self.nf)
-        self._hold_v_mps = np.zeros(self.nf)
+        if self.plan is not None:
+            t_s = np.arange(n_steps, dtype=np.float64) * dt_s
+            self.held_step = np.ascontiguousarray(self.plan.held_step[:, 0, :])
+            self.rec_age = t_s[:, None] - t_s[self.held_step]
+            self.rec_fb = self.rec_age > self.buffer.timeout_s + 1e-9
+            self.rec_rx = np.ascontiguousarray(self.plan.received[:, 0, :])
+            self._same = self.plan.same_held[:, 0].tolist()
+        else:
+            # without a link every follower holds the current message; with the incremental one, filled per step
+            self.held_step = np.repeat(np.arange(n_steps, dtype=np.int64)[:, None], nf, axis=1)
+            if self.link is None:
+                self.rec_rx[:] = True
+            self._same = [True] * n_steps
+        self.rec_straight = self.rec_fb if self._straight else np.zeros_like(self.rec_fb)
+        self._was_fb = np.zeros(nf, dtype=bool)
+        self._hold_alt_m = np.zeros(nf)
+        self._hold_v_mps = np.zeros(nf)
+
+    @property
+    def datalink(self) -> bool:
+        """True when the scenario has a [datalink] (planned or incremental)."""
+        return self.plan is not None or self.link is not None
+
+    def leader_rows(self, k: int, t_s: float, message: list[float], x: FloatArray) -> LeaderRows:
+        """The followers' rows of step ``k`` at ``t_s``, after the leader sent ``message`` (N_FIELDS floats).
+
+        Called once per guidance step in order from step 0; ``x`` the true states (range and terrain of the
+        incremental link). A planned link (or none) costs only the message's copy into :attr:`messages` and
+        row indexing; the incremental link is stepped.
+        """
+        self.messages[k] = message
+        self._k_run = k + 1
+        link = self.link
+        if link is not None:
+            if k == 0:
+                link.seed_messages(t_s, self.messages[:1])
+            link.step(t_s, x[:, :3], self.messages[k : k + 1] if link.due(t_s) else None)
+            self.rec_rx[k] = link.received[0]
+            self.held_step[k] = link.held_step[0]
+            self.rec_age[k] = t_s - link.sent_s[0]
+            fb = self.rec_fb[k] = self.rec_age[k] > self.buffer.timeout_s + 1e-9
+            if self._straight:
+                self.rec_straight[k] = fb
+            self._same[k] = link.same_held[0]
+        return LeaderRows(self.held_step[k], self.rec_age[k], self.rec_fb[k], self.rec_straight[k], self._same[k])
 
     def estimate(self, t_s: float, x: FloatArray) -> FloatArray:
         """Every UAV's estimate of its own state at ``t_s`` (the truth ``x`` itself without [navigation])."""
@@ -101,41 +175,25 @@ class InfoLayer:
         itself, age 0. When every follower holds the same message (the common case) the leader view is
         extrapolated once, in floats, and the shared-leader :func:`relative_state` is used.
         """
-        link = self.link
-        if link is None:
-            self.rec_rx[k] = True
-            return self._shared(message, 0.0, False, x_est, g_mps2), self._no
-        if k == 0:
-            link.seed_messages(t_s, np.asarray(message, dtype=float)[None])
-        link.step(t_s, x[:, :3], np.asarray(message, dtype=float)[None] if link.due(t_s) else None)
-        self.rec_rx[k] = link.received[0]
-        if link.same_held[0]:  # scalars: every follower holds the same message
-            age1 = t_s - float(link.sent_s[0, 0])
-            fb1 = age1 > self.buffer.timeout_s + 1e-9
-            self.rec_age[k] = age1
-            if fb1:
-                self.rec_fb[k] = True
-            rel = self._shared(link.payload[0, 0].tolist(), age1, fb1 and self._straight, x_est, g_mps2)
-            return rel, (self._yes if fb1 else self._no)
-        age = t_s - link.sent_s[0]
-        fb = age > self.buffer.timeout_s + 1e-9
-        self.rec_age[k] = age
-        self.rec_fb[k] = fb
-        held = link.held_id[0]
-        straight = fb if self._straight else self._no
+        rows = self.leader_rows(k, t_s, message, x)
+        held = rows.held_step
+        if rows.same:  # scalars: every follower holds the same message
+            msg = self.messages[int(held[0])].tolist()
+            return self._shared(msg, float(rows.age_s[0]), bool(rows.straight[0]), x_est, g_mps2), rows.on_fallback
         # followers holding different messages: extrapolate each distinct message once (floats), then gather
-        mode, pay = self.buffer.extrapolation, link.payload[0]
-        ages, flat = age.tolist(), straight.tolist()
+        mode = self.buffer.extrapolation
+        ages, flat = rows.age_s.tolist(), rows.straight.tolist()
         done: dict[int, list[float]] = {}
-        rows = []
+        out = []
         for f, i in enumerate(held.tolist()):
             row = done.get(i)
             if row is None:
-                p, v, th, ps, thd, psd = extrapolate_one(pay[f].tolist(), ages[f], mode, flat[f])
+                p, v, th, ps, thd, psd = extrapolate_one(self.messages[i].tolist(), ages[f], mode, flat[f])
                 row = done[i] = [*p, v, th, ps, thd, psd]
-            rows.append(row)
-        m = np.array(rows)
-        return relative_state_each(m[:, :3], m[:, 3], m[:, 4], m[:, 5], m[:, 6], m[:, 7], x_est[1:], g_mps2), fb
+            out.append(row)
+        m = np.array(out)
+        rel = relative_state_each(m[:, :3], m[:, 3], m[:, 4], m[:, 5], m[:, 6], m[:, 7], x_est[1:], g_mps2)
+        return rel, rows.on_fallback
 
     def _shared(
         self, msg: list[float], age_s: float, straight: bool, x_est: FloatArray, g_mps2: float
@@ -147,7 +205,7 @@ class InfoLayer:
     @property
     def hold_heading_altitude(self) -> bool:
         """True when followers on fallback leave the formation to hold heading and altitude."""
-        return self.link is not None and self.buffer.fallback == "hold_heading_altitude"
+        return self.datalink and self.buffer.fallback == "hold_heading_altitude"
 
     def fallback_commands(
         self, x_est_f: FloatArray, on_fallback: np.ndarray, u_f: FloatArray, g_mps2: float
@@ -168,15 +226,18 @@ class InfoLayer:
 
     def record(self, k_end: int) -> LinkRecord:
         """What happened over steps 0 .. k_end - 1."""
-        link = self.link
         z = np.zeros(self.nf, dtype=np.int64)
-        if link is None:
-            sent = delivered = lost_m = lost_r = lost_t = z
-        else:
+        if self.plan is not None:
+            c = self.plan.counts_until(self._k_run)
+            sent, delivered, lost_m, lost_r, lost_t = c.sent[0], c.delivered[0], c.lost_model[0], z, z
+        elif self.link is not None:
+            link = self.link
             sent, delivered = link.n_sent[0], link.n_delivered[0]
             lost_m, lost_r, lost_t = link.n_lost_model[0], link.n_lost_range[0], link.n_lost_terrain[0]
+        else:
+            sent = delivered = lost_m = lost_r = lost_t = z
         return LinkRecord(
-            datalink=link is not None,
+            datalink=self.datalink,
             sent=sent.copy(),
             delivered=delivered.copy(),
             lost_model=lost_m.copy(),
@@ -210,4 +271,6 @@ def random_keys(scn: Scenario) -> tuple[str, ...]:
     return tuple(out)
 
 
-__all__ = ["InfoLayer", "build_info", "datalink_config", "info_generators", "navigation_config", "random_keys"]
+__all__ = [
+    "InfoLayer", "LeaderRows", "build_info", "datalink_config", "info_generators", "navigation_config", "random_keys",
+]

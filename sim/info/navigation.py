@@ -46,7 +46,11 @@ class NavigationConfig:
 
 
 class Navigation:
-    """Own-state estimates of ``n_uav`` UAVs; :meth:`estimate` is called once per guidance step, in time order."""
+    """Own-state estimates of ``n_uav`` UAVs; :meth:`estimate` is called once per guidance step, in time order.
+
+    A compiled loop may add the error itself: at a step where :meth:`fix_due`, call :meth:`fix`; then the
+    estimate is x + (``e_p_m`` + ``e_v_mps`` (t - ``t_fix_s``), ``e_motion``), what :meth:`estimate` returns.
+    """
 
     def __init__(self, config: NavigationConfig, n_uav: int, rng: np.random.Generator) -> None:
         self.config = config
@@ -63,7 +67,32 @@ class Navigation:
         self._bias = rng.normal(0.0, sb, (n_uav, 3)) if sb > 0 else np.zeros((n_uav, 3))
         self._err = np.zeros((n_uav, 6))
 
-    def _fix(self, t_s: float, x: FloatArray) -> None:
+    def fix_due(self, t_s: float) -> bool:
+        """True when a fix falls due at ``t_s`` (then :meth:`fix` before adding the error)."""
+        return t_s + 1e-9 >= self._next_fix_s
+
+    @property
+    def e_p_m(self) -> FloatArray:
+        """Position error (n, 3) at the last fix [m]; the error at t is ``e_p_m + e_v_mps (t - t_fix_s)``."""
+        return self._e_p
+
+    @property
+    def e_v_mps(self) -> FloatArray:
+        """Inertial velocity error (n, 3) held since the last fix [m/s]."""
+        return self._e_v
+
+    @property
+    def t_fix_s(self) -> float:
+        """Time of the last fix [s] (0 before the first)."""
+        return self._t_fix_s
+
+    @property
+    def e_motion(self) -> FloatArray:
+        """Errors (n, 3) of speed [m/s], flight-path and heading angles [rad], held since the last fix."""
+        return self._err[:, 3:]
+
+    def fix(self, t_s: float, x: FloatArray) -> None:
+        """Take the fix due at ``t_s`` with the true states ``x`` (n, 6): fresh errors drawn, bias advanced."""
         cfg, rng, n = self.config, self._rng, self._n
         if cfg.bias_sigma_m > 0 and self._fix_count > 0:
             a = math.exp(-(t_s - self._t_fix_s) / cfg.bias_tau_s)
@@ -87,7 +116,7 @@ class Navigation:
 
     def estimate(self, t_s: float, x: FloatArray) -> FloatArray:
         """The UAVs' estimates of their own states at ``t_s`` given the true states ``x`` (n_uav, 6)."""
-        if t_s + 1e-9 >= self._next_fix_s:
-            self._fix(t_s, x)
+        if self.fix_due(t_s):
+            self.fix(t_s, x)
         self._err[:, :3] = self._e_p + self._e_v * (t_s - self._t_fix_s)
         return x + self._err
