@@ -15,6 +15,8 @@ import time
 
 import numpy as np
 
+from sim.info.delivery import plan_delivery
+from sim.info.layer import datalink_config, info_generators
 from sim.models.integrate import rk4_step
 from sim.models.point_mass import point_mass_rhs
 from sim.runner import build_mission, run_scenario
@@ -31,6 +33,18 @@ def dynamics_only(n_uav: int, n_steps: int, dt_s: float) -> float:
     for _ in range(n_steps):
         x = rk4_step(point_mass_rhs, x, u, dt_s, 9.8)
     return time.perf_counter() - t0
+
+
+def plan_build_s(scn, n_steps: int, repeats: int) -> float:
+    """Best wall time of building the datalink delivery plan of ``scn`` (leader -> followers) for n_steps."""
+    cfg, _ = datalink_config(scn.datalink)
+    best = float("inf")
+    for _ in range(repeats):
+        rng_loss, rng_lat, _nav = info_generators(scn.scenario.seed)
+        t0 = time.perf_counter()
+        plan_delivery(cfg, 1, scn.n_followers, n_steps, scn.scenario.dt_s, loss_rng=rng_loss, latency_rng=rng_lat)
+        best = min(best, time.perf_counter() - t0)
+    return best
 
 
 def big_fleet_scenario(n_followers: int, duration_s: float):
@@ -108,6 +122,17 @@ def main() -> None:
     print(f"fleet of {args.n} followers: {steps} steps")
     print(f"  full loop     {w:6.3f} s -> {rate:,.0f} UAV-steps/s  (target >= 2,000,000)")
     print(f"  dynamics only {base:6.3f} s -> {(args.n + 1) * steps / base:,.0f} UAV-steps/s; ratio {w / base:.2f}")
+
+    # issue 10: the delivery plan of a position-free link is built once before the run (the bursty log-normal link)
+    bursty = {k: v for k, v in links["log-normal, bursty 10 %, nav"].items() if k.startswith("datalink.")}
+    n_def = int(round(mission.duration_s / base_scn.scenario.dt_s)) + 1
+    p_def = plan_build_s(with_overrides(base_scn, **bursty), n_def, args.repeats)
+    p_big = plan_build_s(with_overrides(big, **bursty), steps, args.repeats)
+    print("delivery plan build (log-normal, bursty 10 % link; best of the repeats)")
+    print(f"  default mission ({n_def} steps, {base_scn.n_followers} followers) {p_def * 1e3:7.2f} ms "
+          f"({p_def / ref_min:6.2%} of its best no-link run)")
+    print(f"  fleet of {args.n} followers ({steps} steps)       {p_big * 1e3:7.2f} ms "
+          f"({p_big / w:6.2%} of its no-link run)")
 
 
 if __name__ == "__main__":

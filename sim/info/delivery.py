@@ -8,7 +8,6 @@ guidance step at once, vectorised, drawing from the same generators in the same 
 
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import dataclass
 
@@ -110,17 +109,19 @@ def send_steps(config: DatalinkConfig, n_senders: int, t_s: np.ndarray) -> list[
     grid ``phase + j / rate_hz`` after the send time (at most one packet per step, no accumulated drift).
     """
     rate = config.rate_hz
-    t = t_s.tolist()
-    thr = (t_s + _EPS_S).tolist()
-    n_steps = len(t)
+    thr = t_s + _EPS_S
+    n_steps = t_s.shape[0]
+    after = np.arange(1, n_steps + 1)
     out = []
     for ph in config.phases_for(n_senders).tolist():
+        # the send step that follows a send at each step k (vectorised), then chased from the first send
+        nxt = ph + (np.floor((t_s - ph) * rate + 1e-6) + 1) / rate
+        follow = np.maximum(np.searchsorted(thr, nxt, side="left"), after).tolist()
         ks: list[int] = []
-        k = bisect.bisect_left(thr, ph)
+        k = int(np.searchsorted(thr, ph, side="left"))
         while k < n_steps:
             ks.append(k)
-            nxt = ph + (math.floor((t[k] - ph) * rate + 1e-6) + 1) / rate
-            k = bisect.bisect_left(thr, nxt, lo=k + 1)
+            k = follow[k]
         out.append(np.asarray(ks, dtype=np.int64))
     return out
 
