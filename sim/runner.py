@@ -67,6 +67,7 @@ def build_model(scn: Scenario) -> VehicleModel:
         aircraft_dirs=[Path(d) for d in j.aircraft_dirs] or None,
         autopilot_hz=j.autopilot_hz,
         terrain_height_m=scn.terrain_map().height_m,  # JSBSim's ground under each aircraft (ground contact, AGL)
+        autopilot=j.autopilot,
     )
 
 

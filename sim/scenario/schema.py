@@ -31,7 +31,13 @@ from planner.dem import DemError, DemPlacement, load_dem
 from planner.plan import PlannerConfig
 from planner.terrain import BaseTerrain, Box, Cylinder, GaussianPeak, TerrainMap, default_map, flat_map
 from sim.frames import GeoOrigin, deg_from_rad
-from sim.models.defaults import AUTOPILOT_HZ, JSBSIM_AIRCRAFT, JSBSIM_PHYSICS_HZ
+from sim.models.defaults import (
+    AUTOPILOT_HZ,
+    JSBSIM_AIRCRAFT,
+    JSBSIM_AUTOPILOT,
+    JSBSIM_PHYSICS_HZ,
+    JsbsimAutopilot,
+)
 from sim.scenario.budget import RunCost, run_cost
 from sim.scenario.errors import format_validation_error
 from sim.scenario.types import In, Text, check_name
@@ -425,6 +431,9 @@ class JsbsimSection(_Section):
     turbulence: Literal["none", "milspec"] = "none"
     #: MIL-F-8785C probability-of-exceedance index: 3 light, 4 moderate, 6 severe (0 = off: only with "none")
     turbulence_severity: Annotated[int, In(0, 7)] = 3
+    #: where the autopilot's loops run: "system" (a JSBSim system generated from autopilot.toml, in C++ inside
+    #: each aircraft) or "python" (guidance.autopilot, the reference)
+    autopilot: JsbsimAutopilot = JSBSIM_AUTOPILOT
     #: None = from the severity (15/30/45 kt light/moderate/severe); JSBSim reads W20 below 1000 ft above sea
     #: level and the severity above 2000 ft (blended between), so both keys act at every mission altitude
     turbulence_wind_20ft_mps: Annotated[float, In(0.0, 50.0, "m/s")] | None = None

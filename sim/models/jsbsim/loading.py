@@ -5,12 +5,15 @@ from __future__ import annotations
 import atexit
 import contextlib
 import functools
+import hashlib
 import os
+import re
 import shutil
 import sys
 import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from xml.sax.saxutils import escape
 
 import jsbsim
 
@@ -132,9 +135,70 @@ def _scratch_dir() -> Path:
     return path
 
 
-def load_fdm(name: str, xml_dir: Path, physics_hz: float) -> jsbsim.FGFDMExec:
-    """One quiet FGFDMExec with the model loaded; engines/systems from JSBSim's tree (own ones in <name>/Engines)."""
+_COMMENT = re.compile(r"<!--.*?-->", re.S)
+_FIRST_SYSTEM = re.compile(r"<system[\s/>]")
+
+
+def with_system(xml_text: str, system_path: Path) -> str:
+    """An aircraft document with ``<system file=system_path/>`` added as its first system.
+
+    JSBSim loads every ``<system>`` before ``<autopilot>`` and ``<flight_control>`` and runs them in that order,
+    so the added system's outputs (the surface commands) reach the aircraft's own control laws in the same tick.
+    """
+    tag = f'<system file="{escape(str(system_path), {chr(34): "&quot;"})}"/>\n  '
+    masked = _COMMENT.sub(lambda mt: " " * len(mt.group()), xml_text)
+    found = _FIRST_SYSTEM.search(masked)
+    at = found.start() if found else masked.rfind("</fdm_config>")
+    if at < 0:
+        raise ModelLoadError("aircraft XML has no </fdm_config> end tag; it is not a JSBSim aircraft file")
+    return xml_text[:at] + tag + xml_text[at:]
+
+
+@functools.cache
+def _aircraft_copy(name: str, xml_dir: Path, system_path: Path) -> Path:
+    """A private aircraft directory holding ``<name>/`` with the system included (cached per process).
+
+    Every other entry of the aircraft's directory is linked (copied where links are unavailable), so the
+    model's relative file references still resolve; nothing is written outside formflight's scratch directory.
+    """
+    src = xml_dir / name
+    root = Path(tempfile.mkdtemp(prefix="aircraft-", dir=_scratch_dir()))
+    dst = root / name
+    dst.mkdir()
+    for entry in src.iterdir():
+        if entry.name == f"{name}.xml":
+            continue
+        try:
+            (dst / entry.name).symlink_to(entry.resolve(), target_is_directory=entry.is_dir())
+        except OSError:
+            if entry.is_dir():
+                shutil.copytree(entry, dst / entry.name)
+            else:
+                shutil.copy2(entry, dst / entry.name)
+    text = (src / f"{name}.xml").read_text(encoding="utf-8", errors="surrogateescape")
+    (dst / f"{name}.xml").write_text(with_system(text, system_path), encoding="utf-8", errors="surrogateescape")
+    return root
+
+
+def write_system_file(xml_text: str) -> Path:
+    """Store a generated system document in the scratch directory (named by its content) and return its path."""
+    digest = hashlib.sha256(xml_text.encode()).hexdigest()[:16]
+    path = _scratch_dir() / f"system-{digest}.xml"
+    if not path.is_file():
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(xml_text, encoding="utf-8")
+        tmp.replace(path)
+    return path
+
+
+def load_fdm(name: str, xml_dir: Path, physics_hz: float, system_path: Path | None = None) -> jsbsim.FGFDMExec:
+    """One quiet FGFDMExec with the model loaded; engines/systems from JSBSim's tree (own ones in <name>/Engines).
+
+    system_path : a JSBSim system file to add to the aircraft (a private copy of its directory includes it).
+    """
     root = _jsbsim_root()
+    if system_path is not None:
+        xml_dir = _aircraft_copy(name, xml_dir.resolve(), system_path.resolve())
     # JSBSim prints a banner and load reports unless the class-wide debug level is lowered before instances exist
     jsbsim.FGJSBBase().debug_lvl = 0  # type: ignore[no-untyped-call]
     fdm = jsbsim.FGFDMExec(None)
@@ -158,3 +222,43 @@ def start_engines(fdm: jsbsim.FGFDMExec) -> None:
     if pm.hasNode(jp.MAGNETO_CMD):
         fdm[jp.MAGNETO_CMD] = 3
     fdm[jp.SET_RUNNING] = -1
+    full = Path(fdm.get_full_aircraft_path())
+    for i, pitch in enumerate(fine_pitch_stops_deg(full, full.name, Path(fdm.get_engine_path()))):
+        if pitch is not None:
+            fdm[jp.PROP_CONSTANT_SPEED_MODE.format(i=i)] = 0.0
+            fdm[jp.PROP_BLADE_ANGLE_DEG.format(i=i)] = pitch
+
+
+@functools.cache
+def fine_pitch_stops_deg(model_dir: Path, name: str, engine_dir: Path) -> tuple[float | None, ...]:
+    """Per engine, the fine-pitch stop of a variable-pitch propeller (``<minpitch>`` of its thruster file), or None.
+
+    A variable-pitch propeller is flown in manual pitch at that stop (the take-off setting): at JSBSim's default
+    advance (0) its governor holds minimum RPM at coarse pitch, which left c182 and pa28 with a fraction of their
+    power, and JSBSim's trim does not converge with the governor working (fcs/advance-cmd-norm 0.6-1).
+    A stop at or below 0 deg (a reversing range, pc7) is left to the model.
+    """
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(model_dir / f"{name}.xml").getroot()
+    except (OSError, ET.ParseError):
+        return ()
+    out: list[float | None] = []
+    for engine in root.iter("engine"):
+        thruster = engine.find("thruster")
+        pitch = None
+        file = thruster.get("file") if thruster is not None else None
+        if file:
+            for cand in (model_dir / "Engines" / f"{file}.xml", engine_dir / f"{file}.xml"):
+                if cand.is_file():
+                    try:
+                        prop = ET.parse(cand).getroot()
+                    except ET.ParseError:
+                        break
+                    lo, hi = prop.findtext("minpitch"), prop.findtext("maxpitch")
+                    if prop.tag == "propeller" and lo and hi and 0.0 < float(lo) < float(hi):  # not a reversing stop
+                        pitch = float(lo)
+                    break
+        out.append(pitch)
+    return tuple(out)
