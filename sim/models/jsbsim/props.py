@@ -45,6 +45,9 @@ ENGINE_SET_RUNNING = "propulsion/engine[{i}]/set-running"
 MIXTURE_CMD = "fcs/mixture-cmd-norm"
 MAGNETO_CMD = "propulsion/magneto_cmd"
 STARTER_CMD = "propulsion/starter_cmd"
+#: propeller pitch control per engine: 0 = manual pitch (blade-angle set directly), 1 = governor
+PROP_CONSTANT_SPEED_MODE = "propulsion/engine[{i}]/constant-speed-mode"
+PROP_BLADE_ANGLE_DEG = "propulsion/engine[{i}]/blade-angle"
 RANDOM_SEED_ATMOSPHERE = "atmosphere/randomseed"
 RANDOM_SEED_SIMULATION = "simulation/randomseed"
 
