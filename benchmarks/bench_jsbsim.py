@@ -2,14 +2,18 @@
 
 Both run in this process for the same simulated time at 120 Hz (guidance step 0.05 s, the default scenario's,
 unless --guidance-dt); printed: microseconds per 120 Hz tick,
-real-time factor (simulated / wall time) and the ratio full / bare. Targets (issue 4): full RTF >= 100x,
-ratio <= 2.0. The ratio compares figures measured seconds apart in one process, so machine load cancels
-mostly; absolute RTFs vary 30-50 % between runs on shared machines.
+real-time factor (simulated / wall time) and the ratio full / bare, for each autopilot kind ("system": the loops
+generated as a JSBSim system, in C++ inside each FDM; "python": guidance.autopilot) and rate. Targets (issue 14):
+the default mission <= 1.3x bare JSBSim with the inner loops at 120 Hz. The ratio compares figures measured
+seconds apart in one process, so machine load cancels mostly; absolute RTFs vary 30-50 % between runs on shared
+machines: state ``uptime`` with every figure.
 
 Run:  python benchmarks/bench_jsbsim.py [--sim-s 60] [--repeats 3] [--aircraft formflight_uav] [--mission]
-          [--guidance-dt 0.05] [--autopilot-hz 30 40 120]
+          [--guidance-dt 0.05] [--autopilot system python] [--autopilot-hz 30 120]
 ``--mission`` also flies the default 7-UAV mission (``run_scenario(..., model="jsbsim")``: guidance, metrics and
-the 6-DOF fleet) and compares its wall time with bare JSBSim stepping for the same simulated time.
+the 6-DOF fleet) per autopilot kind and rate and compares its wall time with bare JSBSim stepping for the same
+simulated time, split into JSBSim, the system's own cost inside JSBSim, the fleet's Python side (commands,
+property reads, telemetry; the terrain feed apart) and the runner.
 """
 
 from __future__ import annotations
@@ -29,8 +33,9 @@ N_UAV = 7
 GUIDANCE_DT_S = 0.05  # the default scenario's formation-guidance step (20 Hz)
 
 
-def _fleet(aircraft: str, autopilot_hz: float) -> tuple[JsbsimFleetModel, np.ndarray]:
-    m = JsbsimFleetModel(N_UAV, aircraft=aircraft, origin=GeoOrigin(45.0, 7.0, 200.0), autopilot_hz=autopilot_hz)
+def _fleet(aircraft: str, autopilot_hz: float, autopilot: str) -> tuple[JsbsimFleetModel, np.ndarray]:
+    m = JsbsimFleetModel(N_UAV, aircraft=aircraft, origin=GeoOrigin(45.0, 7.0, 200.0), autopilot_hz=autopilot_hz,
+                         autopilot=autopilot)
     x0 = np.zeros((N_UAV, 6))
     x0[:, 0] = -30.0 * np.arange(N_UAV)
     x0[:, 2] = 25.0 * np.arange(N_UAV)
@@ -40,7 +45,11 @@ def _fleet(aircraft: str, autopilot_hz: float) -> tuple[JsbsimFleetModel, np.nda
 
 
 def bare_run(m: JsbsimFleetModel, sim_s: float) -> float:
-    """Wall time of run() on every instance for sim_s simulated seconds (controls frozen at trim)."""
+    """Wall time of run() on every instance for sim_s simulated seconds.
+
+    Controls stay at trim, unless the fleet flies the "system" autopilot: then its loops run inside run() (the
+    difference to a python-kind fleet is the system's own cost).
+    """
     runs = [f.run for f in m._fdms]
     n = round(sim_s * m.physics_hz)
     t0 = time.perf_counter()
@@ -64,19 +73,22 @@ def full_run(m: JsbsimFleetModel, x: np.ndarray, sim_s: float, dt_s: float = GUI
     return time.perf_counter() - t0
 
 
-def mission_run(repeats: int) -> None:
+def mission_run(repeats: int, autopilot: str, autopilot_hz: float) -> None:
     """Default mission in 6-DOF vs bare run() of 7 aircraft for the same simulated time.
 
-    Also splits the mission's wall time into the fleet model's step (JSBSim + autopilot + property I/O) and the
-    rest (the runner: guidance, saturation, recording), timing JsbsimFleetModel.step from outside.
+    Also splits the mission's wall time into the fleet model's step (JSBSim + autopilot + property I/O; the
+    terrain feed timed apart) and the rest (the runner: guidance, saturation, recording), timing
+    JsbsimFleetModel.step from outside; with the "system" autopilot, bare run() of the same fleet with its system
+    on gives the system's cost inside JSBSim.
     """
     from sim.runner import run_scenario
     from sim.scenario import load_scenario
+    from sim.scenario.load import with_overrides
 
-    scn = load_scenario(None)
-    walls, sims, bares, models = [], [], [], []
-    step = JsbsimFleetModel.step
-    spent = [0.0]
+    scn = with_overrides(load_scenario(None), **{"jsbsim.autopilot": autopilot, "jsbsim.autopilot_hz": autopilot_hz})
+    walls, sims, bares, models, terrains, with_sys = [], [], [], [], [], []
+    step, ground = JsbsimFleetModel.step, JsbsimFleetModel._ground_asl_ft
+    spent = [0.0, 0.0]
 
     def timed_step(self: JsbsimFleetModel, u: np.ndarray, dt_s: float) -> np.ndarray:
         t0 = time.perf_counter()
@@ -85,27 +97,44 @@ def mission_run(repeats: int) -> None:
         finally:
             spent[0] += time.perf_counter() - t0
 
+    def timed_ground(self: JsbsimFleetModel, x_m: np.ndarray, z_m: np.ndarray) -> list[float]:
+        t0 = time.perf_counter()
+        try:
+            return ground(self, x_m, z_m)
+        finally:
+            spent[1] += time.perf_counter() - t0
+
     for _ in range(repeats):
-        spent[0] = 0.0
+        spent[0] = spent[1] = 0.0
         JsbsimFleetModel.step = timed_step  # type: ignore[method-assign,assignment]
+        JsbsimFleetModel._ground_asl_ft = timed_ground  # type: ignore[method-assign,assignment]
         try:
             out = run_scenario(scn, model="jsbsim")
         finally:
             JsbsimFleetModel.step = step  # type: ignore[method-assign,assignment]
+            JsbsimFleetModel._ground_asl_ft = ground  # type: ignore[method-assign,assignment]
         walls.append(out.summary.wall_time_s)
         sims.append(out.summary.sim_time_s)
         models.append(spent[0])
-        m, _ = _fleet(scn.jsbsim.aircraft, scn.jsbsim.autopilot_hz)
+        terrains.append(spent[1])
+        m, _ = _fleet(scn.jsbsim.aircraft, scn.jsbsim.autopilot_hz, "python")
         bares.append(bare_run(m, out.summary.sim_time_s))
         m.close()
+        if autopilot == "system":
+            m, _ = _fleet(scn.jsbsim.aircraft, scn.jsbsim.autopilot_hz, "system")
+            with_sys.append(bare_run(m, out.summary.sim_time_s))
+            m.close()
     w, b, t = statistics.median(walls), statistics.median(bares), statistics.median(sims)
-    md = statistics.median(models)
+    md, tr = statistics.median(models), statistics.median(terrains)
     n_steps = round(t / scn.scenario.dt_s)
-    print(f"default mission ({out.summary.outcome.value}, {t:g} s simulated, guidance dt {scn.scenario.dt_s} s, "
-          f"autopilot {scn.jsbsim.autopilot_hz:g} Hz): wall {w:.3f} s, RTF {t / w:.0f}x; bare JSBSim {b:.3f} s "
-          f"(RTF {t / b:.0f}x); ratio {w / b:.2f}")
-    print(f"  per guidance step: bare JSBSim {b / n_steps * 1e6:.0f} us, fleet model {md / n_steps * 1e6:.0f} us "
-          f"(overhead {(md - b) / n_steps * 1e6:.0f} us), runner {(w - md) / n_steps * 1e6:.0f} us")
+    us = 1e6 / n_steps
+    print(f"default mission, autopilot {autopilot} {autopilot_hz:g} Hz ({out.summary.outcome.value}, {t:g} s "
+          f"simulated, guidance dt {scn.scenario.dt_s} s): wall {w:.3f} s, RTF {t / w:.0f}x; bare JSBSim {b:.3f} s "
+          f"(RTF {t / b:.0f}x); ratio {w / b:.2f} (fleet model alone, without the runner: {md / b:.2f})")
+    sys_us = (statistics.median(with_sys) - b) * us if with_sys else 0.0
+    print(f"  per guidance step: bare JSBSim {b * us:.0f} us; fleet model {md * us:.0f} us = JSBSim + system in "
+          f"C++ {sys_us:.0f} us + terrain feed {tr * us:.0f} us + Python side {(md - b - tr) * us - sys_us:.0f} us; "
+          f"runner {(w - md) * us:.0f} us")
 
 
 def main() -> None:
@@ -113,28 +142,36 @@ def main() -> None:
     ap.add_argument("--sim-s", type=float, default=60.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--aircraft", default="formflight_uav")
-    ap.add_argument("--autopilot-hz", type=float, nargs="*", default=[30.0, 40.0, 120.0])
+    ap.add_argument("--autopilot", nargs="*", default=["system", "python"], choices=["system", "python"])
+    ap.add_argument("--autopilot-hz", type=float, nargs="*", default=[30.0, 120.0])
     ap.add_argument("--guidance-dt", type=float, default=GUIDANCE_DT_S, help="guidance step of the bench variants [s]")
     ap.add_argument("--mission", action="store_true", help="also fly the default mission in 6-DOF")
+    ap.add_argument("--mission-only", action="store_true", help="only the mission (implies --mission)")
     args = ap.parse_args()
     ticks = args.sim_s * 120.0
     print(f"{N_UAV} x {args.aircraft}, {args.sim_s:g} s simulated at 120 Hz, guidance step {args.guidance_dt:g} s, "
           f"median of {args.repeats}")
-    print(f"{'variant':<26}{'us/tick':>10}{'RTF':>10}{'ratio':>8}")
-    for hz in args.autopilot_hz:
-        bare, full = [], []
-        for _ in range(args.repeats):
-            m, x = _fleet(args.aircraft, hz)
-            full.append(full_run(m, x, args.sim_s, args.guidance_dt))
-            m2, _ = _fleet(args.aircraft, hz)
-            bare.append(bare_run(m2, args.sim_s))
-            m.close()
-            m2.close()
-        b, f = statistics.median(bare), statistics.median(full)
-        print(f"{'bare JSBSim run()':<26}{b / ticks * 1e6:>10.1f}{args.sim_s / b:>9.0f}x{'':>8}")
-        print(f"{f'full, autopilot {hz:g} Hz':<26}{f / ticks * 1e6:>10.1f}{args.sim_s / f:>9.0f}x{f / b:>8.2f}")
-    if args.mission:
-        mission_run(args.repeats)
+    if not args.mission_only:
+        print(f"{'variant':<30}{'us/tick':>10}{'RTF':>10}{'ratio':>8}")
+    for kind in args.autopilot:
+        for hz in args.autopilot_hz:
+            if args.mission_only:
+                continue
+            bare, full = [], []
+            for _ in range(args.repeats):
+                m, x = _fleet(args.aircraft, hz, kind)
+                full.append(full_run(m, x, args.sim_s, args.guidance_dt))
+                m2, _ = _fleet(args.aircraft, hz, "python")
+                bare.append(bare_run(m2, args.sim_s))
+                m.close()
+                m2.close()
+            b, f = statistics.median(bare), statistics.median(full)
+            print(f"{'bare JSBSim run()':<30}{b / ticks * 1e6:>10.1f}{args.sim_s / b:>9.0f}x{'':>8}")
+            print(f"{f'full, {kind} {hz:g} Hz':<30}{f / ticks * 1e6:>10.1f}{args.sim_s / f:>9.0f}x{f / b:>8.2f}")
+    if args.mission or args.mission_only:
+        for kind in args.autopilot:
+            for hz in args.autopilot_hz:
+                mission_run(args.repeats, kind, hz)
 
 
 if __name__ == "__main__":

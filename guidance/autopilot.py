@@ -257,6 +257,26 @@ class SurfaceCommand:
 
 
 @dataclass(frozen=True, slots=True)
+class LoopSeed:
+    """Per aircraft, what :meth:`FleetAutopilot.reset` derives from the trim: constant output parts and state.
+
+    Attributes
+    ----------
+    base : per aircraft (elevator, aileron, throttle, rudder): trims minus the trim-table values at the trim speed.
+    state : per aircraft (elevator, aileron, thrust integrators, speed reference [m/s], slew-limited throttle,
+        shaped load-factor demand, bank demand [rad]), the order :meth:`FleetAutopilot.step_rows` keeps them in.
+    """
+
+    base: tuple[tuple[float, ...], ...]
+    state: tuple[tuple[float, ...], ...]
+
+    def __post_init__(self) -> None:
+        if len(self.base) != len(self.state) or any(len(b) != 4 for b in self.base) or any(
+                len(s) != 7 for s in self.state):
+            raise ValueError("LoopSeed: base needs 4 and state 7 values per aircraft, for the same aircraft")
+
+
+@dataclass(frozen=True, slots=True)
 class LoopConstants:
     """The per-aircraft loop's constants, derived once from :class:`AutopilotParams` (named, not positional)."""
 
@@ -426,6 +446,12 @@ class FleetAutopilot:
         ])
         self._base = [tuple(col) for col in base.T.tolist()]
         self._s = [[0.0, 0.0, 0.0, vr, th, 1.0, 0.0] for vr, th in zip(v_ref.tolist(), thr.tolist(), strict=True)]
+
+    def loop_seed(self) -> LoopSeed:
+        """The loop's per-aircraft constants and state as :meth:`reset` left them (to seed another implementation
+        of the same loop, e.g. the JSBSim system generated from :class:`LoopConstants`).
+        """
+        return LoopSeed(base=tuple(self._base), state=tuple(tuple(s) for s in self._s))
 
     @property
     def speed_ref_mps(self) -> FloatArray:

@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import time
 from collections.abc import Sequence
@@ -22,7 +23,7 @@ from guidance.leader import (
     sample_reference,
 )
 from guidance.performance import Funnel
-from guidance.ppfc import DsfcController, FormationController, PpfcController
+from guidance.ppfc import DsfcController, DsfcParams, FormationController, PpfcController, PpfcParams
 from guidance.relative import LeaderInfo, relative_state
 from guidance.saturation import saturate, saturate_one
 from sim.checks import WallTimeout, collision, exact_outcome, health, terrain_strike
@@ -112,10 +113,24 @@ def requirements_for(scn: Scenario) -> Requirements:
     return Requirements(tol, req.formed_by_deadline, req.safety_distance_kept)
 
 
+def use_kernel(scn: Scenario) -> bool:
+    """True when the run's guidance takes the compiled path (``scenario.kernel``; "auto": when numba imports)."""
+    kernel = scn.scenario.kernel
+    if kernel != "auto":
+        return kernel == "numba"
+    return importlib.util.find_spec("numba") is not None  # a dependency; a broken install falls back to numpy
+
+
+def controller_params(scn: Scenario) -> PpfcParams | DsfcParams:
+    """The gains of the controller ``controller.type`` names."""
+    c = scn.controller
+    return c.ppfc.params() if c.type == "ppfc" else c.dsfc.params()
+
+
 def make_controller(scn: Scenario) -> FormationController:
     """PPFC or DSFC as ``controller.type`` says."""
-    c = scn.controller
-    return PpfcController(c.ppfc.params()) if c.type == "ppfc" else DsfcController(c.dsfc.params())
+    p = controller_params(scn)
+    return PpfcController(p) if isinstance(p, PpfcParams) else DsfcController(p)
 
 
 def run_scenario(
@@ -206,101 +221,205 @@ def _fly(
     e_zero = np.zeros((nf, 3))
 
     ref_p, ref_v, ref_a = sample_reference(mission.reference, np.arange(n_steps, dtype=np.float64) * dt)
-    ff = reference_feedforward(ref_p, ref_v, ref_a, track, g).tolist()
+    ff_arr = reference_feedforward(ref_p, ref_v, ref_a, track, g)
+    ff = ff_arr.tolist()
     u_all = np.empty((n, 3))
     bar = _progress_bar(n_steps, scn.name) if progress else None
     wall0 = time.perf_counter()
     k_end = n_steps
-    for k in range(n_steps):
-        t = k * dt
-        # every UAV flies on its own estimate (the truth itself without [navigation] and [datalink])
-        x_est = x if info is None else info.estimate(t, x)
-        x0l = x_est[0].tolist()
-        th_l, ps_l, v_l = x0l[THETA], x0l[PSI], x0l[V]
-        c_l = trajectory_rotation(th_l, ps_l)
-        u_l_raw = leader_command_floats(ff[k], x0l, th_l, ps_l, v_l, track)
-        u_all[0] = u_l_raw
-        ct_l = math.cos(th_l)
-        u_l_sat = saturate_one(u_l_raw, th_l, limits)
-        leader = LeaderInfo(
-            x_est[0, :3].copy(), v_l, th_l, ps_l, (u_l_sat[1] - g * ct_l) / v_l, -u_l_sat[2] / (v_l * ct_l), c_l
-        )
-        if info is None:
-            rel = relative_state(leader, x[1:], g)
-            x1_true = rel.x1_m
-        else:
-            # the leader broadcasts its estimate; each follower acts on what it has received, extrapolated
-            msg = [*x0l[:3], v_l, th_l, ps_l, leader.theta_dot_rps, leader.psi_dot_rps, u_l_sat[0] - g * math.sin(th_l)]
-            rel, on_fallback = info.relative(k, t, msg, x, x_est, g)
-            xt = x[0].tolist()  # the envelope and formation metrics stay on the true states
-            x1_true = (x[1:, :3] - x[0, :3]) @ trajectory_rotation(xt[THETA], xt[PSI]).T
-            info.rec_err[k] = rel.x1_m - x1_true
-        while next_cmd < len(commands) and commands[next_cmd].t_s <= t + 1e-9:
-            cmd = commands[next_cmd]
-            slots = tables[cmd.formation]
-            f_idx = names.index(cmd.formation)
-            ctrl.command_formation(t, slots, rel)
-            ref_funnel = Funnel.start(x1_true - slots, t, funnel_params)
-            funnels.append((k, ref_funnel))
-            events.append(CommandEvent(round(t, 9), cmd.formation, cmd.deadline_s))
-            next_cmd += 1
-        if next_cmd == 0:
+    n_resets = 0
+    compiled = use_kernel(scn)
+    if compiled:
+        from sim.fast_loop import KernelGuidance, command_steps
+
+        cmd_at, cmd_k = command_steps([(c.t_s, names.index(c.formation)) for c in commands], n_steps, dt)
+        if not cmd_k or cmd_k[0] != 0:
             raise ScenarioError("schedule: no formation command at t = 0; add [[schedule]] t_s = 0.0")
-        out = ctrl.step(t, dt, rel)
-        u_f = out.u_mps2
-        e_now = out.e1_m
-        if info is not None:
-            e_now = x1_true - slots
-            if info.hold_heading_altitude:
-                u_f = info.fallback_commands(x_est[1:], on_fallback, u_f, g)
-        u_all[1:] = u_f
-        u = np.empty((n, 3))
-        u[0] = u_l_sat
-        if nf:
-            trig = rel.trig_f
-            u[1:] = saturate(u_f, x_est[1:, THETA], limits, None if trig is None else (trig[1], trig[0]))
-        # the envelope prescribed at the last command; a funnel reset inside PPFC does not move it
+        kg = KernelGuidance(
+            controller_params(scn), limits, track, dt, g, tables=np.stack([tables[name] for name in names]),
+            cmd_at=cmd_at, ff=ff_arr, slots0=slots, f_idx0=f_idx,
+        )
+        rec_g = (rec_u, rec_raw, rec_e, rec_f, rec_w)
+        point_mass = isinstance(vehicle, PointMassModel)
+        fused = point_mass and info is None  # whole stretches of steps in one compiled call
+        xb = np.array(x, dtype=float)  # the compiled point-mass state (advanced in place)
+        dr = info is not None and info.buffer.extrapolation == "dead_reckoning"
+        k, pre, ci = 0, False, 0
+        while True:
+            if fused:
+                k1 = k + 1 if sinks else min(-(-k // check_every) * check_every, n_steps - 1) + 1
+                kg.chunk(k, k1, pre, xb, (rec_x, *rec_g))
+                x = xb
+            else:
+                k1 = k + 1
+                t = k * dt
+                rec_x[k] = x
+                if info is None:
+                    kg.step(k, x, rec_g)
+                else:
+                    x_est = info.estimate(t, x)
+                    msg_k = kg.leader(k, x_est, rec_u, rec_raw, rec_w)
+                    rows = info.leader_rows(k, t, msg_k.tolist(), x)
+                    on_fallback = rows.on_fallback
+                    views = kg.views(info.messages, rows.held_step, rows.age_s, rows.straight, rows.same, dr)
+                    kg.formation(k, views, x_est[1:], rec_raw[k, 1:], rec_e[k])
+                    xt = x[0].tolist()  # the envelope and formation metrics stay on the true states
+                    x1_true = (x[1:, :3] - x[0, :3]) @ trajectory_rotation(xt[THETA], xt[PSI]).T
+                    info.rec_err[k] = kg.x1_m - x1_true
+                    rec_e[k] = x1_true - kg.slots
+                    if info.hold_heading_altitude:
+                        rec_raw[k, 1:] = info.fallback_commands(x_est[1:], on_fallback, rec_raw[k, 1:], g)
+                    kg.saturate(rec_raw[k, 1:], x_est[1:], rec_u[k, 1:])
+                    rec_f[k] = kg.formation_index
+            kl = k1 - 1
+            while ci < len(commands) and cmd_k[ci] <= kl:
+                kc, cmd = cmd_k[ci], commands[ci]
+                # the envelope prescribed at the command, on the true error (the last command of a step wins)
+                e_c = rec_e[kc] + (kg.tables[cmd_at[kc]] - tables[cmd.formation])
+                funnels.append((kc, Funnel.start(e_c, kc * dt, funnel_params)))
+                events.append(CommandEvent(round(kc * dt, 9), cmd.formation, cmd.deadline_s))
+                ci += 1
+            if sinks:
+                slots_now = kg.tables[rec_f[kl]] if rec_f[kl] >= 0 else slots
+                desired_setpoints(rec_pd[kl : kl + 1], rec_vd[kl : kl + 1], rec_x[kl : kl + 1], rec_w[kl : kl + 1],
+                                  ref_p[kl : kl + 1], ref_v[kl : kl + 1], slots_now[None])
+                frame = SetpointFrame(kl * dt, rec_x[kl], rec_u[kl], rec_pd[kl], rec_vd[kl])
+                for s in sinks:
+                    s.send(frame)
+            if bar is not None:
+                bar.update(k1 - k)
+            if kl % check_every == 0:
+                if wall_timeout_s is not None and time.perf_counter() - wall0 > wall_timeout_s:
+                    raise WallTimeout(
+                        f"still flying at t = {kl * dt:.1f} s after the {wall_timeout_s:g} s wall-time limit"
+                    )
+                x_k = rec_x[kl]
+                bad = health(x_k, rec_e[kl] if nf else e_zero, v0)
+                if bad:
+                    outcome, detail, fault_uav = Outcome.DIVERGED, bad, None
+                    k_end = kl + 1
+                    break
+                strike = terrain_strike(terrain, x_k)
+                hit = collision(x_k, coll)
+                if strike or hit:
+                    outcome, detail = (Outcome.TERRAIN_STRIKE, strike) if strike else (Outcome.COLLISION, hit)
+                    k_end = kl + 1
+                    break
+            if kl == n_steps - 1:
+                break
+            if not fused:
+                if point_mass:
+                    kg.rk4(xb, rec_u[kl])
+                    x = xb
+                else:
+                    try:
+                        x = vehicle.step(rec_u[kl].copy(), dt)
+                    except VehicleFault as fault:
+                        outcome, detail, fault_uav = fault.outcome, str(fault), fault.uav
+                        k_end = kl + 1
+                        break
+                    tel = vehicle.telemetry()
+                    if tel is not None:
+                        tels.append(tel)
+            k, pre = k1, True
+        if point_mass:
+            vehicle.x = xb.copy()  # type: ignore[attr-defined]
+        n_resets = kg.n_resets
+    else:
+        for k in range(n_steps):
+            t = k * dt
+            # every UAV flies on its own estimate (the truth itself without [navigation] and [datalink])
+            x_est = x if info is None else info.estimate(t, x)
+            x0l = x_est[0].tolist()
+            th_l, ps_l, v_l = x0l[THETA], x0l[PSI], x0l[V]
+            c_l = trajectory_rotation(th_l, ps_l)
+            u_l_raw = leader_command_floats(ff[k], x0l, th_l, ps_l, v_l, track)
+            u_all[0] = u_l_raw
+            ct_l = math.cos(th_l)
+            u_l_sat = saturate_one(u_l_raw, th_l, limits)
+            leader = LeaderInfo(
+                x_est[0, :3].copy(), v_l, th_l, ps_l, (u_l_sat[1] - g * ct_l) / v_l, -u_l_sat[2] / (v_l * ct_l), c_l
+            )
+            if info is None:
+                rel = relative_state(leader, x[1:], g)
+                x1_true = rel.x1_m
+            else:
+                # the leader broadcasts its estimate; each follower acts on what it has received, extrapolated
+                msg = [
+                    *x0l[:3], v_l, th_l, ps_l, leader.theta_dot_rps, leader.psi_dot_rps, u_l_sat[0] - g * math.sin(th_l)
+                ]
+                rel, on_fallback = info.relative(k, t, msg, x, x_est, g)
+                xt = x[0].tolist()  # the envelope and formation metrics stay on the true states
+                x1_true = (x[1:, :3] - x[0, :3]) @ trajectory_rotation(xt[THETA], xt[PSI]).T
+                info.rec_err[k] = rel.x1_m - x1_true
+            while next_cmd < len(commands) and commands[next_cmd].t_s <= t + 1e-9:
+                cmd = commands[next_cmd]
+                slots = tables[cmd.formation]
+                f_idx = names.index(cmd.formation)
+                ctrl.command_formation(t, slots, rel)
+                ref_funnel = Funnel.start(x1_true - slots, t, funnel_params)
+                funnels.append((k, ref_funnel))
+                events.append(CommandEvent(round(t, 9), cmd.formation, cmd.deadline_s))
+                next_cmd += 1
+            if next_cmd == 0:
+                raise ScenarioError("schedule: no formation command at t = 0; add [[schedule]] t_s = 0.0")
+            out = ctrl.step(t, dt, rel)
+            u_f = out.u_mps2
+            e_now = out.e1_m
+            if info is not None:
+                e_now = x1_true - slots
+                if info.hold_heading_altitude:
+                    u_f = info.fallback_commands(x_est[1:], on_fallback, u_f, g)
+            u_all[1:] = u_f
+            u = np.empty((n, 3))
+            u[0] = u_l_sat
+            if nf:
+                trig = rel.trig_f
+                u[1:] = saturate(u_f, x_est[1:, THETA], limits, None if trig is None else (trig[1], trig[0]))
+            # the envelope prescribed at the last command; a funnel reset inside PPFC does not move it
 
-        rec_x[k] = x
-        rec_u[k] = u
-        rec_raw[k] = u_all
-        rec_e[k] = e_now
-        rec_f[k] = f_idx
-        rec_w[k] = leader.theta_dot_rps, leader.psi_dot_rps
-        if sinks:
-            desired_setpoints(rec_pd[k : k + 1], rec_vd[k : k + 1], rec_x[k : k + 1], rec_w[k : k + 1],
-                              ref_p[k : k + 1], ref_v[k : k + 1], slots[None])
-            frame = SetpointFrame(t, rec_x[k], rec_u[k], rec_pd[k], rec_vd[k])
-            for s in sinks:
-                s.send(frame)
-        if bar is not None and k % 50 == 0:
-            bar.update(min(50, n_steps - k))
+            rec_x[k] = x
+            rec_u[k] = u
+            rec_raw[k] = u_all
+            rec_e[k] = e_now
+            rec_f[k] = f_idx
+            rec_w[k] = leader.theta_dot_rps, leader.psi_dot_rps
+            if sinks:
+                desired_setpoints(rec_pd[k : k + 1], rec_vd[k : k + 1], rec_x[k : k + 1], rec_w[k : k + 1],
+                                  ref_p[k : k + 1], ref_v[k : k + 1], slots[None])
+                frame = SetpointFrame(t, rec_x[k], rec_u[k], rec_pd[k], rec_vd[k])
+                for s in sinks:
+                    s.send(frame)
+            if bar is not None and k % 50 == 0:
+                bar.update(min(50, n_steps - k))
 
-        if k % check_every == 0:
-            if wall_timeout_s is not None and time.perf_counter() - wall0 > wall_timeout_s:
-                raise WallTimeout(f"still flying at t = {k * dt:.1f} s after the {wall_timeout_s:g} s wall-time limit")
-            bad = health(x, e_now if e_now.size else e_zero, v0)
-            if bad:
-                outcome, detail, fault_uav = Outcome.DIVERGED, bad, None
+            if k % check_every == 0:
+                if wall_timeout_s is not None and time.perf_counter() - wall0 > wall_timeout_s:
+                    raise WallTimeout(
+                        f"still flying at t = {k * dt:.1f} s after the {wall_timeout_s:g} s wall-time limit"
+                    )
+                bad = health(x, e_now if e_now.size else e_zero, v0)
+                if bad:
+                    outcome, detail, fault_uav = Outcome.DIVERGED, bad, None
+                    k_end = k + 1
+                    break
+                strike = terrain_strike(terrain, x)
+                hit = collision(x, coll)
+                if strike or hit:
+                    outcome, detail = (Outcome.TERRAIN_STRIKE, strike) if strike else (Outcome.COLLISION, hit)
+                    k_end = k + 1
+                    break
+            if k == n_steps - 1:
+                break
+            try:
+                x = vehicle.step(u, dt)
+            except VehicleFault as fault:
+                outcome, detail, fault_uav = fault.outcome, str(fault), fault.uav
                 k_end = k + 1
                 break
-            strike = terrain_strike(terrain, x)
-            hit = collision(x, coll)
-            if strike or hit:
-                outcome, detail = (Outcome.TERRAIN_STRIKE, strike) if strike else (Outcome.COLLISION, hit)
-                k_end = k + 1
-                break
-        if k == n_steps - 1:
-            break
-        try:
-            x = vehicle.step(u, dt)
-        except VehicleFault as fault:
-            outcome, detail, fault_uav = fault.outcome, str(fault), fault.uav
-            k_end = k + 1
-            break
-        tel = vehicle.telemetry()
-        if tel is not None:
-            tels.append(tel)
+            tel = vehicle.telemetry()
+            if tel is not None:
+                tels.append(tel)
     wall = time.perf_counter() - wall0
     if bar is not None:
         bar.close()
@@ -345,7 +464,7 @@ def _fly(
         wall_time_s=wall,
         sim_time_s=(k_end - 1) * dt,
         formation_command_times_s=tuple(c.t_s for c in mission.commands),
-        funnel_resets=int(getattr(ctrl, "n_resets", 0)),
+        funnel_resets=n_resets or int(getattr(ctrl, "n_resets", 0)),
         plan=None if mission.plan is None else PlanSummary.from_plan(mission.plan),
         requirements=requirements_for(scn),
         link=link,

@@ -3,9 +3,17 @@
 The JSBSim fleet's constructor and the scenario schema's ``[jsbsim]`` table both take these defaults from here.
 """
 
+from typing import Literal, get_args
+
 #: JSBSim aircraft flown unless a scenario names another (``aircraft/formflight_uav``).
 JSBSIM_AIRCRAFT = "formflight_uav"
 #: JSBSim integration rate [Hz].
 JSBSIM_PHYSICS_HZ = 120.0
 #: Autopilot update rate [Hz]: the rate every built-in scenario flies (one autopilot step per 4 JSBSim steps).
 AUTOPILOT_HZ = 30.0
+#: Where the autopilot's loops run: "system" (generated JSBSim system, C++, inside each FDM) or "python"
+#: (guidance.autopilot.FleetAutopilot, the reference).
+JsbsimAutopilot = Literal["system", "python"]
+JSBSIM_AUTOPILOT: JsbsimAutopilot = "python"
+#: The values ``jsbsim.autopilot`` accepts.
+JSBSIM_AUTOPILOT_KINDS: tuple[str, ...] = get_args(JsbsimAutopilot)

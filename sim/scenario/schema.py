@@ -68,6 +68,9 @@ _LIMITS, _PLANNER, _DSFC = OverloadLimits(), PlannerConfig(), DsfcParams()
 #: the vehicle models and formation controllers a scenario can name (the CLI choices read these)
 ModelName = Literal["point-mass", "jsbsim"]
 ControllerName = Literal["ppfc", "dsfc"]
+#: how the guidance is computed: "numba" (compiled, sim.fast_loop), "numpy" (the reference classes of guidance/),
+#: "auto" (numba when it imports, else numpy); the two agree within floating-point tolerance
+KernelName = Literal["auto", "numba", "numpy"]
 
 class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
@@ -82,6 +85,7 @@ class RunSection(_Section):
     dt_s: Annotated[float, In(1e-4, 0.1, "s")] = 0.05
     seed: Annotated[int, In(0, 2**63 - 1)] = 0
     model: ModelName = "point-mass"
+    kernel: KernelName = "auto"
     g_mps2: Annotated[float, In(1.0, 30.0, "m/s^2")] = G_MPS2
 
 

@@ -44,9 +44,16 @@ from sim.frames import (
     ned_from_geodetic,
     ned_from_paper,
 )
-from sim.models.defaults import AUTOPILOT_HZ, JSBSIM_AIRCRAFT, JSBSIM_PHYSICS_HZ
+from sim.models.defaults import (
+    AUTOPILOT_HZ,
+    JSBSIM_AIRCRAFT,
+    JSBSIM_AUTOPILOT,
+    JSBSIM_AUTOPILOT_KINDS,
+    JSBSIM_PHYSICS_HZ,
+)
+from sim.models.jsbsim import autopilot_system as aps
 from sim.models.jsbsim import props as jp
-from sim.models.jsbsim.loading import ModelLoadError, load_fdm, resolve_aircraft, start_engines
+from sim.models.jsbsim.loading import ModelLoadError, load_fdm, resolve_aircraft, start_engines, write_system_file
 from sim.models.jsbsim.trim import TrimError, trim_level
 from sim.state import PSI, THETA, FloatArray, Outcome, Telemetry, V, VehicleFault
 
@@ -116,8 +123,11 @@ class JsbsimFleetModel:
         for light/moderate/severe), so the severity acts at every altitude.
     g_mps2 : gravity used by the autopilot and the achieved-acceleration estimate.
     aircraft_dirs : extra directories searched (first) for ``<name>/<name>.xml`` and ``<name>/autopilot.toml``.
-    autopilot_hz : autopilot update rate [Hz]; must divide physics_hz. The default, 30 Hz, is what every built-in
-        scenario flies; 120 tracks marginally better at a higher cost.
+    autopilot_hz : autopilot update rate [Hz]; must divide physics_hz.
+    autopilot : where the autopilot's loops run: "system" (generated from the configuration as a JSBSim system,
+        :mod:`sim.models.jsbsim.autopilot_system`, evaluated in C++ inside each FDM; Python writes only the
+        specific-force command once per guidance step) or "python" (:class:`guidance.autopilot.FleetAutopilot`,
+        the reference, called from the physics loop).
     terrain_height_m : terrain height [m above y = 0] at paper-frame (x, z) arrays, e.g. ``TerrainMap.height_m``;
         fed to JSBSim (``position/terrain-elevation-asl-ft`` = origin.alt_m + h under each aircraft) at reset and
         at the start of every guidance step, so altitude above ground and ground contact are real. None: the
@@ -141,6 +151,7 @@ class JsbsimFleetModel:
         aircraft_dirs: Sequence[str | Path] | None = None,
         autopilot_hz: float = AUTOPILOT_HZ,
         terrain_height_m: Callable[[FloatArray, FloatArray], FloatArray] | None = None,
+        autopilot: str = JSBSIM_AUTOPILOT,
     ) -> None:
         if n_uav < 1:
             raise ValueError(f"JsbsimFleetModel n_uav={n_uav} must be >= 1")
@@ -166,8 +177,13 @@ class JsbsimFleetModel:
         if every_f < 1.0 - 1e-9 or abs(every_f - round(every_f)) > 1e-6 * every_f:
             raise ValueError(f"jsbsim autopilot_hz={autopilot_hz} must divide physics_hz={physics_hz} "
                              "(physics_hz / autopilot_hz a whole number >= 1), e.g. 30, 40 or 60 with 120")
+        if autopilot not in JSBSIM_AUTOPILOT_KINDS:
+            raise ValueError(f"jsbsim autopilot={autopilot!r} must be one of {', '.join(JSBSIM_AUTOPILOT_KINDS)} "
+                             "('system': the loops in JSBSim, 'python': the reference)")
         self._n = n_uav
         self.aircraft = aircraft
+        self.autopilot_kind = autopilot
+        self._system = autopilot == "system"
         self.physics_hz = float(physics_hz)
         self.origin = origin
         self.wind_ned_mps = wind
@@ -180,8 +196,27 @@ class JsbsimFleetModel:
         xml_dir, config_path = resolve_aircraft(aircraft, aircraft_dirs)
         self.params: AutopilotParams = load_autopilot_params(config_path)
         self.autopilot = FleetAutopilot(self.params, n_uav, g_mps2)
-        self._fdms = [load_fdm(aircraft, xml_dir, self.physics_hz) for _ in range(n_uav)]
+        system_path = None
+        if self._system:
+            #: the generated system's text (aps.system_xml), loaded into every FDM
+            self.system_xml = aps.system_xml(self.params, g_mps2, dt_s=self.autopilot_every / self.physics_hz,
+                                             execrate=self.autopilot_every)
+            system_path = write_system_file(self.system_xml)
+        self._fdms = [load_fdm(aircraft, xml_dir, self.physics_hz, system_path) for _ in range(n_uav)]
         pms = [f.get_property_manager() for f in self._fdms]
+        if self._system:
+            # the system's inputs and state (written at reset), its command inputs (every guidance step) and the
+            # controls it wrote (read back for the telemetry)
+            self._set_enable = [self._node(pm, aps.ENABLE).set_double_value for pm in pms]
+            # below the physics rate: the clock that runs the loops on the first tick of every period
+            self._set_clock = ([(self._node(pm, aps.PHASE).set_double_value, self._node(pm, aps.DUE).set_double_value)
+                                for pm in pms] if self.autopilot_every > 1 else [])
+            self._set_seed = [tuple(self._node(pm, n).set_double_value for n in (*aps.BASE_PROPS, *aps.STATE_PROPS))
+                              for pm in pms]
+            self._get_state = [tuple(self._node(pm, n).get_double_value for n in aps.STATE_PROPS) for pm in pms]
+            self._set_cmd = [tuple(self._node(pm, n).set_double_value for n in (aps.AX_CMD, aps.AY_CMD, aps.AZ_CMD))
+                             for pm in pms]
+            self._get_ctrl = [tuple(self._node(pm, n).get_double_value for n in jp.CONTROL_PROPS) for pm in pms]
         # per aircraft: bound getters of the fast reads (_FAST_READS order) and the position reads
         # (jp.SLOW_READS), bound setters of the controls (jp.CONTROL_PROPS); cached nodes, no name lookups
         self._get_fast = [tuple(self._node(pm, name).get_double_value for name, _ in _FAST_READS) for pm in pms]
@@ -238,6 +273,12 @@ class JsbsimFleetModel:
         ground = self._ground_asl_ft(x0[:, 0], x0[:, 2])
         trims = np.zeros((len(jp.TRIM_READS), self._n))
         wn, we, wd = (jp.fps_from_mps(float(w)) for w in self.wind_ned_mps)
+        if self._system:  # JSBSim's trim must not see the autopilot
+            for off in self._set_enable:
+                off(0.0)
+            for phase, due in self._set_clock:
+                phase(self.autopilot_every - 1.0)  # the first update on the first tick
+                due(0.0)
         for i, fdm in enumerate(self._fdms):
             v_g, gamma, psi = float(x0[i, V]), float(x0[i, THETA]), float(x0[i, PSI])
             chi = -psi
@@ -291,7 +332,13 @@ class JsbsimFleetModel:
                               enumerate(("elevator", "aileron", "rudder", "throttle", "pitch_trim"))}
         self.trim_alpha_rad = f[F_ALPHA].copy()
         self.autopilot.reset(ff, x[:, V], f[F_VT].copy())
-        self._ctrl_rows = [(*col, 0.0) for col in trims[:4].T.tolist()]
+        self._ctrl_rows = [(c[0], c[1], c[2], c[3], 0.0) for c in trims[:4].T.tolist()]
+        if self._system:  # the system starts where the reference would: same constants, same state
+            seed = self.autopilot.loop_seed()
+            for setters, base, state, on in zip(self._set_seed, seed.base, seed.state, self._set_enable, strict=True):
+                for put, value in zip(setters, (*base, *state), strict=True):
+                    put(value)
+                on(1.0)
         self._telemetry = None
         self._tick = 0
         self._ready = True
@@ -380,8 +427,8 @@ class JsbsimFleetModel:
         pi, two_pi = math.pi, 2.0 * math.pi
         rows, h_agl = self._rows, self._h_agl_m
         out = []
-        # all of the autopilot's row only if the next guidance step starts with an autopilot update
-        full = self._tick % self.autopilot_every == 0
+        # all of the autopilot's row only if the next guidance step starts with a Python autopilot update
+        full = not self._system and self._tick % self.autopilot_every == 0
         for i, ((g_vt, g_phi, g_th, g_p, g_q, g_r, g_nz, g_beta, g_alpha, g_vn, g_ve, g_vd),
                 (g_lat, g_lon, g_hsl, g_hagl), (vn0, ve0, vd0), (th0, ps0), c) in enumerate(
                 zip(self._get_fast, self._get_slow, v0, x0, self._ctrl_rows, strict=True)):
@@ -462,25 +509,14 @@ class JsbsimFleetModel:
         u_rows = u.tolist()
         v0 = [(row[F_VN], row[F_VE], row[F_VD]) for row in self._rows]
         x0 = self._att
-        dt_ap = self.autopilot_every / self.physics_hz
-        runs, every, setters = self._runs, self.autopilot_every, self._set_ctrl
         tick0 = self._tick  # the autopilot keeps its own phase across guidance steps
         if self.terrain_height_m is not None:  # one write per aircraft per guidance step: the ground under it
             for s_g, g_ft in zip(self._set_terrain, self._ground_asl_ft(*self._xz), strict=True):
                 s_g(g_ft)
-        for k in range(n_sub):
-            if (tick0 + k) % every == 0:
-                if k:  # at k = 0 the read that ended the previous step is current
-                    self._read_fast()
-                ctrl = self._ctrl_rows = self.autopilot.step_rows(u_rows, self._rows, dt_ap)
-                for (s_e, s_a, s_r, s_t, s_b), (c_e, c_a, c_r, c_t, c_b) in zip(setters, ctrl, strict=True):
-                    s_e(c_e)
-                    s_a(c_a)
-                    s_r(c_r)
-                    s_t(c_t)
-                    s_b(c_b)
-            for run in runs:
-                run()
+        if self._system:
+            self._step_system(u_rows, n_sub)
+        else:
+            self._step_python(u_rows, n_sub, tick0)
         self._tick = tick0 + n_sub
         x, t = self._read_end(v0, x0, self.physics_hz / n_sub)
         self._xz = (x[:, 0].copy(), x[:, 2].copy())
@@ -498,6 +534,35 @@ class JsbsimFleetModel:
         )
         return x
 
+    def _step_python(self, u_rows: list[list[float]], n_sub: int, tick0: int) -> None:
+        """n_sub physics ticks with the Python autopilot every autopilot_every ticks (read, compute, write)."""
+        dt_ap = self.autopilot_every / self.physics_hz
+        runs, every, setters = self._runs, self.autopilot_every, self._set_ctrl
+        for k in range(n_sub):
+            if (tick0 + k) % every == 0:
+                if k:  # at k = 0 the read that ended the previous step is current
+                    self._read_fast()
+                ctrl = self._ctrl_rows = self.autopilot.step_rows(u_rows, self._rows, dt_ap)
+                for (s_e, s_a, s_r, s_t, s_b), (c_e, c_a, c_r, c_t, c_b) in zip(setters, ctrl, strict=True):
+                    s_e(c_e)
+                    s_a(c_a)
+                    s_r(c_r)
+                    s_t(c_t)
+                    s_b(c_b)
+            for run in runs:
+                run()
+
+    def _step_system(self, u_rows: list[list[float]], n_sub: int) -> None:
+        """n_sub physics ticks with the autopilot inside JSBSim: write the command, run, read the controls back."""
+        r = range(n_sub)
+        for (s_x, s_y, s_z), (a_x, a_y, a_z), run in zip(self._set_cmd, u_rows, self._runs, strict=True):
+            s_x(a_x)
+            s_y(a_y)
+            s_z(a_z)
+            for _ in r:
+                run()
+        self._ctrl_rows = [(g_e(), g_a(), g_r(), g_t(), g_b()) for g_e, g_a, g_r, g_t, g_b in self._get_ctrl]
+
     def telemetry(self) -> Telemetry | None:
         """Achieved accelerations (trajectory frame), phi, alpha, beta, surface and throttle commands."""
         return self._telemetry
@@ -505,7 +570,16 @@ class JsbsimFleetModel:
     @property
     def speed_ref_mps(self) -> FloatArray:
         """The autopilot's current speed references (n_uav,) [m/s]."""
+        if self._system:
+            return np.array([g[3]() for g in self._get_state])
         return self.autopilot.speed_ref_mps
+
+    @property
+    def loop_state(self) -> FloatArray:
+        """The autopilot loop's state (n_uav, 7), :class:`guidance.autopilot.LoopSeed` ``state`` order (tests)."""
+        if self._system:
+            return np.array([[g() for g in gs] for gs in self._get_state])
+        return np.array(self.autopilot.loop_seed().state)
 
     def close(self) -> None:
         """Drop the JSBSim instances."""

@@ -1,0 +1,313 @@
+"""The guidance step compiled with numba: leader tracking, relative state, PPFC/DSFC, filter and saturation.
+
+The same equations as :mod:`guidance.leader`, :mod:`guidance.relative`, :mod:`guidance.performance`,
+:mod:`guidance.ppfc` and :mod:`guidance.saturation` (those classes stay the reference path), written as scalar
+loops over followers so one call does a whole guidance step without temporaries. Model-agnostic: it reads
+estimated states and writes commands; the vehicle model (point-mass RK4, JSBSim) is not part of it.
+Parameters travel packed in float/int arrays (:func:`pack_params`); the controller state (slots, funnel,
+filter, counters) lives in arrays the caller owns, so a run can be chunked and resumed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+from numba import njit
+
+from guidance.leader import LeaderTrackingParams
+from guidance.performance import LAMBDA_MARGIN
+from guidance.ppfc import DsfcParams, PpfcParams
+from guidance.saturation import OverloadLimits
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+# float parameters (pack_params): step, gravity, leader PD, saturation box, PPFC gains, funnel, DSFC gain
+(P_DT, P_G, P_KP, P_KD, P_GLIM, P_BX, P_BY, P_BZ, P_K1, P_K2, P_K3, P_FILT, P_LIM, P_VF, P_VINF, P_P, P_LUP,
+ P_LDOWN, P_VMIN, N_PRM) = range(20)
+# int parameters: controller (0 PPFC, 1 DSFC), funnel reset, cross term, saturation (0 manoeuvre, 1 total)
+I_CTRL, I_RESET, I_CROSS, I_SAT, N_IPRM = range(5)
+# controller state (ints): filter initialised, funnel resets so far, formation index recorded
+S_READY, S_RESETS, S_FIDX, N_ISTATE = range(4)
+# funnel state rows (4, nf, 3): varpi0, l_up, l_down, t0
+F_VARPI0, F_LUP, F_LDOWN, F_T0 = range(4)
+# leader view columns (m, 8): position, speed, flight-path angle, heading, their rates
+LV_V, LV_TH, LV_PS, LV_THD, LV_PSD, N_VIEW = 3, 4, 5, 6, 7, 8
+
+
+def pack_params(
+    controller: PpfcParams | DsfcParams,
+    limits: OverloadLimits,
+    track: LeaderTrackingParams,
+    dt_s: float,
+    g_mps2: float,
+) -> tuple[FloatArray, IntArray]:
+    """The kernel's (float, int) parameter arrays for one run: the single source is the guidance records."""
+    prm = np.zeros(N_PRM)
+    iprm = np.zeros(N_IPRM, dtype=np.int64)
+    prm[P_DT], prm[P_G], prm[P_KP], prm[P_KD] = dt_s, g_mps2, track.kp_per_s2, track.kd_per_s
+    g = limits.g_mps2
+    prm[P_GLIM], prm[P_BX], prm[P_BY], prm[P_BZ] = g, limits.nx_max * g, limits.ny_max * g, limits.nz_max * g
+    iprm[I_SAT] = 0 if limits.saturation == "manoeuvre" else 1
+    if isinstance(controller, PpfcParams):
+        f = controller.funnel
+        prm[P_K1], prm[P_K2], prm[P_K3] = controller.k1, controller.k2, controller.k3_per_s
+        prm[P_FILT] = math.exp(-dt_s / controller.tau2_s)
+        prm[P_LIM] = controller.barrier_limit_mps
+        prm[P_VF], prm[P_VINF], prm[P_P] = f.varpi0_factor, f.varpi_inf_m, f.p_per_s
+        prm[P_LUP], prm[P_LDOWN], prm[P_VMIN] = f.l_up, f.l_down, f.varpi0_min_m
+        iprm[I_CTRL], iprm[I_RESET], iprm[I_CROSS] = 0, int(controller.funnel_reset), int(controller.cross_term)
+    else:
+        prm[P_K1], prm[P_K3] = controller.k1_per_s, controller.k3_per_s
+        prm[P_FILT] = math.exp(-dt_s / controller.tau2_s)
+        iprm[I_CTRL], iprm[I_CROSS] = 1, int(controller.cross_term)
+    return prm, iprm
+
+
+@njit(cache=True)
+def leader_command(
+    a_ff: FloatArray, x_l: FloatArray, prm: FloatArray, iprm: IntArray
+) -> tuple[float, float, float, float, float, float, float, float]:  # pragma: no cover
+    """The leader's raw and saturated commands and the angle rates they give (leader_command_floats, saturate_one).
+
+    Returns (raw x, y, z, saturated x, y, z, theta_dot_rps, psi_dot_rps) [m/s^2, rad/s].
+    """
+    th, ps, v = x_l[4], x_l[5], x_l[3]
+    ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+    kp, kd = prm[P_KP], prm[P_KD]
+    vx, vy, vz = v * ct * cp, v * st, -v * ct * sp
+    a0 = a_ff[0] - kp * x_l[0] - kd * vx
+    a1 = a_ff[1] - kp * x_l[1] - kd * vy
+    a2 = a_ff[2] - kp * x_l[2] - kd * vz
+    r0 = ct * cp * a0 + st * a1 - ct * sp * a2
+    r1 = -st * cp * a0 + ct * a1 + st * sp * a2
+    r2 = sp * a0 + cp * a2
+    g = prm[P_GLIM]
+    cx, cy = 0.0, 0.0
+    if iprm[I_SAT] == 0:
+        cx, cy = g * st, g * ct
+    bx, by, bz = prm[P_BX], prm[P_BY], prm[P_BZ]
+    s0 = cx + min(max(r0 - cx, -bx), bx)
+    s1 = cy + min(max(r1 - cy, -by), by)
+    s2 = min(max(r2, -bz), bz)
+    thd = (s1 - prm[P_G] * ct) / v
+    psd = -s2 / (v * ct)
+    return r0, r1, r2, s0, s1, s2, thd, psd
+
+
+@njit(cache=True)
+def _open_funnel(e: float, t: float, funnel: FloatArray, i: int, j: int, prm: FloatArray) -> None:  # pragma: no cover
+    """Funnel.start for one channel (R12)."""
+    ae = abs(e)
+    if ae > prm[P_VINF]:
+        funnel[F_VARPI0, i, j] = prm[P_VF] * ae
+        if e >= 0:
+            funnel[F_LUP, i, j], funnel[F_LDOWN, i, j] = prm[P_LUP], prm[P_LDOWN]
+        else:
+            funnel[F_LUP, i, j], funnel[F_LDOWN, i, j] = prm[P_LDOWN], prm[P_LUP]
+    else:
+        funnel[F_VARPI0, i, j] = prm[P_VMIN]
+        funnel[F_LUP, i, j], funnel[F_LDOWN, i, j] = 1.0, 1.0
+    funnel[F_T0, i, j] = t
+
+
+@njit(cache=True)
+def formation_step(
+    t_s: float,
+    views: FloatArray,
+    x_f: FloatArray,
+    cmd: int,
+    tables: FloatArray,
+    slots: FloatArray,
+    funnel: FloatArray,
+    filt: FloatArray,
+    istate: IntArray,
+    prm: FloatArray,
+    iprm: IntArray,
+    u_out: FloatArray,
+    e_out: FloatArray,
+    x1_out: FloatArray,
+) -> None:  # pragma: no cover
+    """One PPFC or DSFC step for nf followers from their leader views; raw commands into ``u_out`` (nf, 3).
+
+    ``views`` (1, 8) is one leader view shared by all followers, (nf, 8) one per follower (columns
+    :data:`LV_V` ...). ``x_f`` (nf, 6) the followers' estimated states. ``cmd`` >= 0 commands formation
+    ``tables[cmd]`` (nf, 3) at this step (new slots, funnel opened at the current error, filter restarted).
+    ``e_out`` receives e1 = X1 - X1c and ``x1_out`` X1 (both (nf, 3)). State arrays are updated in place.
+    """
+    nf = x_f.shape[0]
+    g = prm[P_G]
+    dt = prm[P_DT]
+    ppfc = iprm[I_CTRL] == 0
+    cross = iprm[I_CROSS] == 1
+    k1, k2, k3, lim = prm[P_K1], prm[P_K2], prm[P_K3], prm[P_LIM]
+    vinf, p, filt_a = prm[P_VINF], prm[P_P], prm[P_FILT]
+    shared = views.shape[0] == 1
+    if cmd >= 0:
+        istate[S_FIDX] = cmd
+        istate[S_READY] = 0
+    ready = istate[S_READY] == 1
+    c00 = c01 = c02 = c10 = c11 = c12 = c20 = c22 = 0.0
+    w1 = w2 = w3 = st_l = ct_l = 0.0
+    x1 = np.empty(3)
+    x2 = np.empty(3)
+    f1 = np.empty(3)
+    f2 = np.empty(3)
+    for i in range(nf):
+        r = 0 if shared else i
+        if i == 0 or not shared:
+            th_l, ps_l = views[r, LV_TH], views[r, LV_PS]
+            ct_l, st_l, cp_l, sp_l = math.cos(th_l), math.sin(th_l), math.cos(ps_l), math.sin(ps_l)
+            c00, c01, c02 = ct_l * cp_l, st_l, -ct_l * sp_l
+            c10, c11, c12 = -st_l * cp_l, ct_l, st_l * sp_l
+            c20, c22 = sp_l, cp_l
+            psd = views[r, LV_PSD]
+            w1, w2, w3 = psd * st_l, psd * ct_l, views[r, LV_THD]
+        v, th, ps = x_f[i, 3], x_f[i, 4], x_f[i, 5]
+        ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+        vct = v * ct
+        ve0, ve1, ve2 = vct * cp, v * st, -vct * sp
+        d0, d1, d2 = x_f[i, 0] - views[r, 0], x_f[i, 1] - views[r, 1], x_f[i, 2] - views[r, 2]
+        # X1 = C_L (p_f - p_l), X2 = C_L v_f (R6-R7); F = -omega_L x X (R8-R9)
+        x1[0] = c00 * d0 + c01 * d1 + c02 * d2
+        x1[1] = c10 * d0 + c11 * d1 + c12 * d2
+        x1[2] = c20 * d0 + c22 * d2
+        x2[0] = c00 * ve0 + c01 * ve1 + c02 * ve2
+        x2[1] = c10 * ve0 + c11 * ve1 + c12 * ve2
+        x2[2] = c20 * ve0 + c22 * ve2
+        x1_out[i, 0], x1_out[i, 1], x1_out[i, 2] = x1[0], x1[1], x1[2]
+        f1[0] = w3 * x1[1] - w2 * x1[2] - views[r, LV_V]
+        f1[1] = w1 * x1[2] - w3 * x1[0]
+        f1[2] = w2 * x1[0] - w1 * x1[1]
+        f2[0] = w3 * x2[1] - w2 * x2[2] - g * st_l
+        f2[1] = w1 * x2[2] - w3 * x2[0] - g * ct_l
+        f2[2] = w2 * x2[0] - w1 * x2[1]
+        q0 = q1 = q2 = 0.0
+        for j in range(3):
+            if cmd >= 0:
+                slots[i, j] = tables[cmd, i, j]
+            e = x1[j] - slots[i, j]
+            e_out[i, j] = e
+            if ppfc:
+                if cmd >= 0:
+                    _open_funnel(e, t_s, funnel, i, j, prm)
+                varpi, vdot, eps, rr = _envelope(e, t_s, funnel, i, j, vinf, p)
+                if iprm[I_RESET] == 1 and rr < 0.0:  # the error left the envelope: re-open the channel
+                    _open_funnel(e, t_s, funnel, i, j, prm)
+                    istate[S_RESETS] += 1
+                    varpi, vdot, eps, rr = _envelope(e, t_s, funnel, i, j, vinf, p)
+                rr = abs(rr)
+                follow = -f1[j] + (vdot / varpi) * e
+                b1 = k1 * eps / rr
+                b2 = k2 * rr * eps
+                x2c = follow - b1 - b2
+                if abs(b1 + b2) > lim:
+                    x2c = follow - math.copysign(lim, eps)
+                cr = min(max(rr * eps, -lim * k3), lim * k3) if cross else 0.0
+            else:
+                x2c = -f1[j] - k1 * e
+                cr = e if cross else 0.0
+            # first-order filter, exact for a held input (R18)
+            xd = filt[i, j] if ready else x2c
+            nxt = x2c + (xd - x2c) * filt_a
+            filt[i, j] = nxt
+            wj = (nxt - xd) / dt - f2[j] - k3 * (x2[j] - xd)
+            if cross:
+                wj = wj - cr
+            # q = C_L^T w (inertial), accumulated over j
+            if j == 0:
+                q0 += wj * c00
+                q1 += wj * c01
+                q2 += wj * c02
+            elif j == 1:
+                q0 += wj * c10
+                q1 += wj * c11
+                q2 += wj * c12
+            else:
+                q0 += wj * c20
+                q2 += wj * c22
+        # u = C_F q (R21): the leader-axes force in the follower's own trajectory frame
+        a = cp * q0 - sp * q2
+        u_out[i, 0] = ct * a + st * q1
+        u_out[i, 1] = ct * q1 - st * a
+        u_out[i, 2] = sp * q0 + cp * q2
+    istate[S_READY] = 1
+
+
+@njit(cache=True)
+def _envelope(
+    e: float, t: float, funnel: FloatArray, i: int, j: int, vinf: float, p: float
+) -> tuple[float, float, float, float]:  # pragma: no cover
+    """varpi, its rate, eps and r (R11, R14, R16) of one channel; r < 0 flags a clamped lambda."""
+    l_up, l_down = funnel[F_LUP, i, j], funnel[F_LDOWN, i, j]
+    decay = (funnel[F_VARPI0, i, j] - vinf) * math.exp(-p * (t - funnel[F_T0, i, j]))
+    varpi = decay + vinf
+    vdot = -p * decay
+    raw = e / varpi
+    lam = min(max(raw, LAMBDA_MARGIN - l_down), l_up - LAMBDA_MARGIN)
+    a = lam + l_down
+    b = l_up - lam
+    eps = 0.5 * math.log(a / b)
+    r = (0.5 / varpi) * (1.0 / a + 1.0 / b)
+    return varpi, vdot, eps, (-r if lam != raw else r)
+
+
+@njit(cache=True)
+def saturate_followers(u_f: FloatArray, x_f: FloatArray, prm: FloatArray, iprm: IntArray, out: FloatArray) -> None:
+    """Clip commands (nf, 3) into the overload box about each follower's trim (saturate) into ``out``."""
+    g, bx, by, bz = prm[P_GLIM], prm[P_BX], prm[P_BY], prm[P_BZ]
+    total = iprm[I_SAT] == 1
+    for i in range(u_f.shape[0]):
+        cx = cy = 0.0
+        if not total:
+            th = x_f[i, 4]
+            cx, cy = g * math.sin(th), g * math.cos(th)
+        out[i, 0] = cx + min(max(u_f[i, 0] - cx, -bx), bx)
+        out[i, 1] = cy + min(max(u_f[i, 1] - cy, -by), by)
+        out[i, 2] = min(max(u_f[i, 2], -bz), bz)
+
+
+@njit(cache=True)
+def guidance_step(
+    k: int,
+    x_est: FloatArray,
+    ff: FloatArray,
+    cmd_at: IntArray,
+    tables: FloatArray,
+    slots: FloatArray,
+    funnel: FloatArray,
+    filt: FloatArray,
+    istate: IntArray,
+    prm: FloatArray,
+    iprm: IntArray,
+    view: FloatArray,
+    x1_buf: FloatArray,
+    rec_u: FloatArray,
+    rec_raw: FloatArray,
+    rec_e: FloatArray,
+    rec_f: npt.NDArray[np.int16],
+    rec_w: FloatArray,
+) -> None:  # pragma: no cover
+    """Guidance step ``k`` with every follower on the leader's own estimate (no datalink), recorded in place.
+
+    ``x_est`` (n, 6) the UAVs' estimated states (leader first); ``ff`` (T, 3) the leader's reference
+    feedforward; ``cmd_at`` (T,) the formation commanded at each step (-1: none); ``view`` (1, 8) and ``x1_buf``
+    (nf, 3) are scratch buffers.
+    Writes rec_u[k] (saturated), rec_raw[k] (raw), rec_e[k], rec_f[k] and rec_w[k] (leader angle rates).
+    """
+    r0, r1, r2, s0, s1, s2, thd, psd = leader_command(ff[k], x_est[0], prm, iprm)
+    for c in range(3):
+        view[0, c] = x_est[0, c]
+    view[0, LV_V], view[0, LV_TH], view[0, LV_PS] = x_est[0, 3], x_est[0, 4], x_est[0, 5]
+    view[0, LV_THD], view[0, LV_PSD] = thd, psd
+    x_f = x_est[1:]
+    raw_f = rec_raw[k, 1:]
+    formation_step(k * prm[P_DT], view, x_f, cmd_at[k], tables, slots, funnel, filt, istate, prm, iprm,
+                   raw_f, rec_e[k], x1_buf)
+    saturate_followers(raw_f, x_f, prm, iprm, rec_u[k, 1:])
+    rec_raw[k, 0, 0], rec_raw[k, 0, 1], rec_raw[k, 0, 2] = r0, r1, r2
+    rec_u[k, 0, 0], rec_u[k, 0, 1], rec_u[k, 0, 2] = s0, s1, s2
+    rec_f[k] = istate[S_FIDX]
+    rec_w[k, 0], rec_w[k, 1] = thd, psd

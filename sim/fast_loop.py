@@ -1,0 +1,246 @@
+"""The compiled guidance path of the run loop (``scenario.kernel``): controller state for :mod:`guidance.kernel`.
+
+:class:`KernelGuidance` holds one run's packed parameters and controller state and offers three granularities:
+:meth:`~KernelGuidance.chunk` flies a stretch of point-mass steps (guidance, saturation, recording and RK4)
+in one compiled call, :meth:`~KernelGuidance.step` does one guidance step for any vehicle model, and
+:meth:`~KernelGuidance.leader` + :meth:`~KernelGuidance.formation` split a step around the information layer
+(each follower on its own leader view). The numpy classes of :mod:`guidance` remain the reference path.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+from numba import njit
+
+from guidance.kernel import (
+    N_ISTATE,
+    N_VIEW,
+    P_DT,
+    P_G,
+    S_FIDX,
+    S_RESETS,
+    formation_step,
+    guidance_step,
+    leader_command,
+    pack_params,
+    saturate_followers,
+)
+from guidance.leader import LeaderTrackingParams
+from guidance.ppfc import DsfcParams, PpfcParams
+from guidance.saturation import OverloadLimits
+from sim.models.point_mass_kernel import rk4_point_mass
+from sim.state import FloatArray
+
+IntArray = npt.NDArray[np.int64]
+
+
+@njit(cache=True)
+def point_mass_chunk(
+    k0: int,
+    k1: int,
+    pre_step: bool,
+    x: FloatArray,
+    ff: FloatArray,
+    cmd_at: IntArray,
+    tables: FloatArray,
+    slots: FloatArray,
+    funnel: FloatArray,
+    filt: FloatArray,
+    istate: IntArray,
+    prm: FloatArray,
+    iprm: IntArray,
+    view: FloatArray,
+    x1_buf: FloatArray,
+    rec_x: FloatArray,
+    rec_u: FloatArray,
+    rec_raw: FloatArray,
+    rec_e: FloatArray,
+    rec_f: npt.NDArray[np.int16],
+    rec_w: FloatArray,
+) -> None:  # pragma: no cover
+    """Steps k0 .. k1 - 1 of a point-mass fleet on the true states: guidance, recording, RK4 between them.
+
+    ``pre_step`` first advances ``x`` (n, 6) from step k0 - 1 under rec_u[k0 - 1]; the last step of the chunk
+    is recorded but not integrated, so the caller can run its checks on it.
+    """
+    dt, g = prm[P_DT], prm[P_G]
+    if pre_step:
+        rk4_point_mass(x, rec_u[k0 - 1], dt, g)
+    for k in range(k0, k1):
+        guidance_step(k, x, ff, cmd_at, tables, slots, funnel, filt, istate, prm, iprm, view, x1_buf,
+                      rec_u, rec_raw, rec_e, rec_f, rec_w)
+        rec_x[k] = x
+        if k < k1 - 1:
+            rk4_point_mass(x, rec_u[k], dt, g)
+
+
+@njit(cache=True)
+def _leader_step(
+    k: int, x_est: FloatArray, ff: FloatArray, prm: FloatArray, iprm: IntArray,
+    rec_u: FloatArray, rec_raw: FloatArray, rec_w: FloatArray, msg: FloatArray,
+) -> None:  # pragma: no cover
+    """The leader's commands at step k (recorded) and its broadcast message (sim.info.buffer.LEADER_FIELDS)."""
+    r0, r1, r2, s0, s1, s2, thd, psd = leader_command(ff[k], x_est[0], prm, iprm)
+    rec_raw[k, 0, 0], rec_raw[k, 0, 1], rec_raw[k, 0, 2] = r0, r1, r2
+    rec_u[k, 0, 0], rec_u[k, 0, 1], rec_u[k, 0, 2] = s0, s1, s2
+    rec_w[k, 0], rec_w[k, 1] = thd, psd
+    for c in range(6):
+        msg[c] = x_est[0, c]
+    msg[6], msg[7] = thd, psd
+    msg[8] = s0 - prm[P_G] * math.sin(x_est[0, 4])
+
+
+@njit(cache=True)
+def leader_views(
+    messages: FloatArray, held: IntArray, age_s: FloatArray, straight: npt.NDArray[np.bool_], same: bool,
+    dead_reckoning: bool, out: FloatArray,
+) -> FloatArray:  # pragma: no cover
+    """Each follower's held leader message moved on to now (sim.info.buffer.extrapolate_one), rows of ``out``.
+
+    ``messages`` (T, 9) the leader's message of every step; ``held`` (nf,) the step each follower holds, its
+    ``age_s`` and ``straight`` flag (nf,). Returns ``out[:1]`` when ``same`` (one shared view), else ``out`` (nf, 8).
+    """
+    m = 1 if same else held.shape[0]
+    for f in range(m):
+        msg = messages[held[f]]
+        px, py, pz, v, th, ps, thd, psd, vd = msg[0], msg[1], msg[2], msg[3], msg[4], msg[5], msg[6], msg[7], msg[8]
+        tau = age_s[f]
+        row = out[f]
+        if not dead_reckoning and not straight[f]:
+            row[0], row[1], row[2], row[3], row[4], row[5], row[6], row[7] = px, py, pz, v, th, ps, thd, psd
+            continue
+        ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+        vx, vy, vz = v * ct * cp, v * st, -v * ct * sp
+        if straight[f]:
+            row[0], row[1], row[2] = px + vx * tau, py + vy * tau, pz + vz * tau
+            row[3], row[4], row[5], row[6], row[7] = v, th, ps, 0.0, 0.0
+            continue
+        a_n, a_l = v * thd, -v * ct * psd
+        ax = vd * ct * cp - a_n * st * cp + a_l * sp
+        ay = vd * st + a_n * ct
+        az = -vd * ct * sp + a_n * st * sp + a_l * cp
+        h = 0.5 * tau * tau
+        row[0], row[1], row[2] = px + vx * tau + ax * h, py + vy * tau + ay * h, pz + vz * tau + az * h
+        row[3], row[4], row[5], row[6], row[7] = v + vd * tau, th + thd * tau, ps + psd * tau, thd, psd
+    return out[:m]
+
+
+class KernelGuidance:
+    """One run's guidance on the compiled path: packed parameters, slots, funnel, filter and counters.
+
+    ``tables`` (n_formations, nf, 3) are the formations' slots in :attr:`Scenario.formations` order;
+    ``cmd_at`` (T,) the formation commanded at each guidance step (-1: none); ``ff`` (T, 3) the leader's
+    reference feedforward; ``slots0`` (nf, 3) the slots before the first command, ``f_idx0`` their index.
+    """
+
+    def __init__(
+        self,
+        controller: PpfcParams | DsfcParams,
+        limits: OverloadLimits,
+        track: LeaderTrackingParams,
+        dt_s: float,
+        g_mps2: float,
+        *,
+        tables: FloatArray,
+        cmd_at: IntArray,
+        ff: FloatArray,
+        slots0: FloatArray,
+        f_idx0: int,
+    ) -> None:
+        self.prm, self.iprm = pack_params(controller, limits, track, dt_s, g_mps2)
+        nf = slots0.shape[0]
+        self.tables = np.ascontiguousarray(tables, dtype=np.float64)
+        self.cmd_at = np.ascontiguousarray(cmd_at, dtype=np.int64)
+        self.ff = np.ascontiguousarray(ff, dtype=np.float64)
+        self.slots = np.array(slots0, dtype=np.float64)
+        self.funnel = np.zeros((4, nf, 3))
+        self.filt = np.zeros((nf, 3))
+        self.istate = np.zeros(N_ISTATE, dtype=np.int64)
+        self.istate[S_FIDX] = f_idx0
+        self._view = np.zeros((1, N_VIEW))
+        self._x1 = np.zeros((nf, 3))
+        self._views = np.zeros((max(nf, 1), N_VIEW))
+        self.msg = np.zeros(9)
+
+    @property
+    def n_resets(self) -> int:
+        """Funnel re-openings so far (PpfcController.n_resets)."""
+        return int(self.istate[S_RESETS])
+
+    @property
+    def formation_index(self) -> int:
+        """Index of the formation last commanded (-1 before the first command)."""
+        return int(self.istate[S_FIDX])
+
+    @property
+    def x1_m(self) -> FloatArray:
+        """X1 (nf, 3) of the last :meth:`formation` call, each follower's position in its leader view's axes."""
+        return self._x1
+
+    def chunk(self, k0: int, k1: int, pre_step: bool, x: FloatArray, rec: Sequence[np.ndarray]) -> None:
+        """Point-mass steps k0 .. k1 - 1 in one call (:func:`point_mass_chunk`); ``x`` (n, 6) is updated in place.
+
+        ``rec`` = (rec_x, rec_u, rec_raw, rec_e, rec_f, rec_w), the runner's recording arrays.
+        """
+        point_mass_chunk(k0, k1, pre_step, x, self.ff, self.cmd_at, self.tables, self.slots, self.funnel,
+                         self.filt, self.istate, self.prm, self.iprm, self._view, self._x1, *rec)
+
+    def step(self, k: int, x_est: FloatArray, rec: Sequence[np.ndarray]) -> None:
+        """Guidance step k for any vehicle model, every follower on the leader's estimate; recorded in place.
+
+        ``rec`` = (rec_u, rec_raw, rec_e, rec_f, rec_w).
+        """
+        guidance_step(k, x_est, self.ff, self.cmd_at, self.tables, self.slots, self.funnel, self.filt,
+                      self.istate, self.prm, self.iprm, self._view, self._x1, *rec)
+
+    def leader(
+        self, k: int, x_est: FloatArray, rec_u: FloatArray, rec_raw: FloatArray, rec_w: FloatArray
+    ) -> FloatArray:
+        """The leader's commands at step k (recorded) and the message (9,) it broadcasts (LEADER_FIELDS)."""
+        _leader_step(k, x_est, self.ff, self.prm, self.iprm, rec_u, rec_raw, rec_w, self.msg)
+        return self.msg
+
+    def views(
+        self, messages: FloatArray, held: IntArray, age_s: FloatArray, straight: np.ndarray, same: bool,
+        dead_reckoning: bool,
+    ) -> FloatArray:
+        """The followers' leader views (1 or nf, 8) from their held messages (:func:`leader_views`)."""
+        return leader_views(messages, held, age_s, straight, same, dead_reckoning, self._views)
+
+    def formation(self, k: int, views: FloatArray, x_est_f: FloatArray, u_raw: FloatArray, e_out: FloatArray) -> None:
+        """The followers' raw commands at step k from their leader views (1 or nf, 8) into ``u_raw`` (nf, 3)."""
+        formation_step(k * float(self.prm[P_DT]), views, x_est_f, int(self.cmd_at[k]), self.tables, self.slots,
+                       self.funnel, self.filt, self.istate, self.prm, self.iprm, u_raw, e_out, self._x1)
+
+    def rk4(self, x: FloatArray, u: FloatArray) -> None:
+        """One point-mass RK4 step of ``x`` (n, 6) in place under the commands ``u`` (n, 3)."""
+        rk4_point_mass(x, u, float(self.prm[P_DT]), float(self.prm[P_G]))
+
+    def saturate(self, u_f: FloatArray, x_est_f: FloatArray, out: FloatArray) -> None:
+        """Followers' commands (nf, 3) clipped into the overload box (guidance.saturation.saturate) into ``out``."""
+        saturate_followers(u_f, x_est_f, self.prm, self.iprm, out)
+
+
+def command_steps(commands: Sequence[tuple[float, int]], n_steps: int, dt_s: float) -> tuple[IntArray, list[int]]:
+    """The guidance step of each formation command (t_s, formation index), as the numpy loop fires them.
+
+    A command fires at the first step k with t_s <= k dt + 1e-9 (later steps than the run has: never).
+    Returns ``cmd_at`` (n_steps,), the formation commanded at each step (-1: none; the last of a step wins),
+    and the firing step of every command that fires, in order.
+    """
+    cmd_at = np.full(n_steps, -1, dtype=np.int64)
+    steps: list[int] = []
+    k = 0
+    for t_s, idx in commands:
+        k = max(k, int(math.floor((t_s - 1e-9) / dt_s)) - 1)
+        while k < n_steps and t_s > k * dt_s + 1e-9:
+            k += 1
+        if k >= n_steps:
+            break
+        cmd_at[k] = idx
+        steps.append(k)
+    return cmd_at, steps

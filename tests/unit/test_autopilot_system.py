@@ -1,0 +1,89 @@
+"""The autopilot as a generated JSBSim system: the generator mirrors every loop constant, the aircraft copy
+includes it first, and JSBSim loads it for every configured aircraft."""
+
+from __future__ import annotations
+
+import dataclasses
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+from guidance.autopilot import LoopConstants, load_autopilot_params
+from sim.models.jsbsim import autopilot_system as aps
+from sim.models.jsbsim import loading
+from sim.models.jsbsim import props as jp
+
+pytestmark = pytest.mark.jsbsim
+
+
+def _params(name: str = "formflight_uav"):
+    return load_autopilot_params(loading.resolve_aircraft(name)[1])
+
+
+def test_every_loop_constant_appears_in_the_system() -> None:
+    """Each LoopConstants value (or what the loop derives from it) is written into the XML."""
+    xml = aps.system_xml(_params(), 9.8, dt_s=1 / 120)
+    root = ET.fromstring(xml)
+    assert root.tag == "system"
+    k = LoopConstants.from_params(_params(), 9.8)
+    text = xml
+    for name in ("bank_max", "n_max", "q_max", "p_max", "k_phi", "kp_e", "kp_a", "kp_t", "imax_e", "imax_a",
+                 "imax_t", "ff_e", "k_r", "k_beta", "lo_e", "hi_e", "lo_a", "hi_a", "lo_r", "hi_r", "v_min", "v_max"):
+        assert repr(abs(getattr(k, name))) in text, name
+    # the outputs are JSBSim's normalised commands, in the fleet's write order
+    outs = {o.text for o in root.iter("output")}
+    assert set(jp.CONTROL_PROPS) <= outs
+    assert set(aps.STATE_PROPS) <= outs
+
+
+def test_a_loop_constant_the_generator_does_not_use_is_refused(monkeypatch) -> None:
+    """Adding a constant to the Python loop without mirroring it in the system fails at generation."""
+
+    @dataclasses.dataclass(frozen=True)
+    class Extended(LoopConstants):  # type: ignore[misc]
+        new_gain: float = 1.0
+
+        @classmethod
+        def from_params(cls, p, g_mps2):  # type: ignore[no-untyped-def,override]
+            base = LoopConstants.from_params(p, g_mps2)
+            return cls(**{f.name: getattr(base, f.name) for f in dataclasses.fields(LoopConstants)})
+
+    monkeypatch.setattr(aps, "LoopConstants", Extended)
+    with pytest.raises(ValueError, match="new_gain.*not mirrored"):
+        aps.system_xml(_params(), 9.8, dt_s=1 / 120)
+
+
+def test_the_rate_and_period_are_validated() -> None:
+    with pytest.raises(ValueError, match="dt_s"):
+        aps.system_xml(_params(), 9.8, dt_s=0.0)
+    xml = aps.system_xml(_params(), 9.8, dt_s=4 / 120, execrate=4)
+    channels = [c.get("name") for c in ET.fromstring(xml).iter("channel")]
+    assert channels == ["formflight autopilot clock", "formflight inner loops"]
+    assert [c.get("name") for c in ET.fromstring(aps.system_xml(_params(), 9.8, dt_s=1 / 120)).iter("channel")] == [
+        "formflight inner loops"]
+
+
+def test_the_system_goes_before_the_aircraft_systems_and_not_into_a_comment() -> None:
+    doc = ('<fdm_config>\n  <!-- <system file="old"/> -->\n  <metrics/>\n  <system file="electrical"/>\n'
+           "  <flight_control/>\n</fdm_config>\n")
+    out = loading.with_system(doc, Path("/x/ap.xml"))
+    assert out.index('<system file="/x/ap.xml"/>') < out.index('<system file="electrical"/>')
+    assert out.index('<system file="/x/ap.xml"/>') > out.index("-->")
+    bare = loading.with_system("<fdm_config>\n  <metrics/>\n</fdm_config>\n", Path("/x/ap.xml"))
+    assert bare.index('<system file="/x/ap.xml"/>') < bare.index("</fdm_config>")
+    ET.fromstring(out)
+    with pytest.raises(loading.ModelLoadError, match="fdm_config"):
+        loading.with_system("<html/>", Path("/x/ap.xml"))
+
+
+@pytest.mark.parametrize("name", ["formflight_uav", "c172p"])
+def test_jsbsim_loads_the_system_into_a_private_copy(name: str) -> None:
+    """The copy lives in formflight's scratch directory; the aircraft's own directory is untouched."""
+    xml_dir = loading.resolve_aircraft(name)[0]
+    before = sorted(p.name for p in (xml_dir / name).iterdir())
+    path = loading.write_system_file(aps.system_xml(_params(name), 9.8, dt_s=1 / 120))
+    fdm = loading.load_fdm(name, xml_dir, 120.0, path)
+    assert fdm[aps.ENABLE] == 0.0
+    assert Path(fdm.get_full_aircraft_path()).resolve() != (xml_dir / name).resolve()
+    assert sorted(p.name for p in (xml_dir / name).iterdir()) == before
