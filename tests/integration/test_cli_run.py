@@ -14,6 +14,7 @@ import pytest
 
 from scenarios import SCENARIO_DIR
 from sim.cli import main
+from sim.scenario import with_overrides
 
 REQUIRED = {
     "outcome", "model", "controller", "sim_time_s", "wall_time_s", "formation_time_s", "max_bound_violation_m",
@@ -258,7 +259,8 @@ def test_diverging_simulation_is_reported(monkeypatch, scenario1):
         return x
 
     monkeypatch.setattr(PointMassModel, "step", bad_step)
-    out = runner.run_scenario(scenario1)
+    # the numpy path steps the model object (the compiled path: test_kernel_paths.py)
+    out = runner.run_scenario(with_overrides(scenario1, **{"scenario.kernel": "numpy"}))
     assert out.summary.outcome.value == "diverged"
     assert "non-finite" in out.summary.outcome_detail
     assert out.summary.sim_time_s <= 0.5 + 10 * 0.05  # caught at the next periodic check
