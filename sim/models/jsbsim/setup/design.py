@@ -235,6 +235,24 @@ def refine(bench: Bench, d: Design, v: float, bank_deg: float, n_step_g: float,
     return d
 
 
+def refine_thrust(bench: Bench, d: Design, ax_steps: tuple[tuple[float, float], ...], rounds: int = 4) -> Design:
+    """Fly the a_x steps ``(speed, a_x)`` and scale the thrust feedforward by 0.8 while one overshoots its target.
+
+    The feedforward uses the average a_x per throttle between trim and full throttle; where a piston engine's
+    thrust rises faster than that near the trim throttle (pa28: 66 % overshoot on a 0.28 m/s^2 step), the
+    feedforward over-delivers on the small steps the guidance asks for, and no feedback is fast enough to take
+    it back behind the engine lag.
+    """
+    for _ in range(rounds):
+        worst = max(((dict(ax_step(bench, d.params, v, d.targets, a).figures)["overshoot [%]"], v)
+                     for v, a in ax_steps), default=(0.0, 0.0))
+        if worst[0] <= 100 * d.targets.ax_overshoot_max:
+            break
+        d = _scaled(d, {"speed_k_ff_per_g": 0.8}, f"a_x overshoot {worst[0]:.0f} % at {worst[1]:g} m/s: thrust "
+                    "feedforward x0.8")
+    return d
+
+
 @dataclass(frozen=True, slots=True)
 class Envelope:
     """The guidance limits the airframe honours (scenario snippet) and the measurements behind them."""

@@ -9,7 +9,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from guidance.autopilot import AutopilotParams, load_autopilot_params
-from sim.models.jsbsim.setup.design import Design, Envelope, design, envelope, refine
+from sim.models.jsbsim.setup.design import Design, Envelope, design, envelope, refine, refine_thrust
 from sim.models.jsbsim.setup.harness import Bench, UntrimmableError
 from sim.models.jsbsim.setup.identify import (
     Linear,
@@ -104,6 +104,12 @@ def setup(name: str, speeds_mps: Sequence[float], *, alt_m: float = 500.0,
                                "automatically") from None
     plan = _plan(d.params, v_ver, resp)
     d = refine(bench, d, v_sched, plan.bank_deg, plan.n_step)
+    # after the pitch loop is settled (an oscillating pitch loop shows in a_x); on a bench of its own, so the
+    # main bench's run history stays as it was and an airframe whose thrust feedforward needs no de-tuning
+    # gets exactly the configuration and verification figures it got before this step existed
+    ax_steps = tuple((v, a) for k, v in enumerate(plan.speeds_mps)
+                     for a in (plan.ax_up_mps2[k], plan.ax_down_mps2[k]))
+    d = refine_thrust(Bench(name, aircraft_dirs, alt_m), d, ax_steps)
     cases = verify(bench, d.params, d.targets, plan)
     env = envelope_of(d.params, cases, plan, resp)
     return SetupResult(name, sw, d, plan, tuple(cases), env, time.perf_counter() - t0, resp, t_measured, alt_m,
