@@ -21,10 +21,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from planner.footprint_kernel import legs_safe, pack_raster
 from planner.raster import HeightRaster, build_raster
 from planner.terrain import TerrainMap
 
@@ -394,6 +396,22 @@ class FootprintChecker:
         safe[legs] = leg_ok
         return safe
 
+    def shape_args(self, shape: FormationShape) -> tuple[FloatArray, FloatArray, float, float, float]:
+        """The formation and safety distance as :func:`planner.footprint_kernel.leg_safe` takes them."""
+        hull = _xy_hull(shape.offsets_m)
+        z = shape.offsets_m[:, 2]
+        hx = np.ascontiguousarray(hull[:, 0], dtype=np.float64)
+        hy = np.ascontiguousarray(hull[:, 1], dtype=np.float64)
+        return hx, hy, float(z.min()), float(z.max()), self.safety_distance_m
+
+    def map_args(self) -> tuple[Any, ...]:
+        """Cylinders and the packed raster as :func:`planner.footprint_kernel.leg_safe` takes them."""
+        pk = pack_raster(self.raster)
+        return (
+            self._cx, self._cz, self._cr, self._ch, pk.upper, pk.off, pk.ni, pk.nj, pk.cell_m, pk.lower0, pk.x0_m,
+            pk.z0_m,
+        )  # fmt: skip
+
     def safe(
         self,
         shape: FormationShape,
@@ -402,7 +420,28 @@ class FootprintChecker:
         psi_rad: FloatArray,
         length_m: FloatArray | float,
     ) -> BoolArray:
-        """(k,) True where the leg's S4 clears the terrain (R37). p0_m (k, 3); angles, lengths (k,) or scalar."""
+        """(k,) True where the leg's S4 clears the terrain (R37). p0_m (k, 3); angles, lengths (k,) or scalar.
+
+        Compiled (planner.footprint_kernel); :meth:`safe_numpy` is the same test in numpy (same verdicts).
+        """
+        p0 = np.ascontiguousarray(np.atleast_2d(np.asarray(p0_m, dtype=np.float64)))
+        k = p0.shape[0]
+        th = np.ascontiguousarray(np.broadcast_to(np.asarray(theta_rad, dtype=np.float64), (k,)))
+        ps = np.ascontiguousarray(np.broadcast_to(np.asarray(psi_rad, dtype=np.float64), (k,)))
+        ln = np.ascontiguousarray(np.broadcast_to(np.asarray(length_m, dtype=np.float64), (k,)))
+        self.n_tests += k
+        out: BoolArray = legs_safe(p0, th, ps, ln, *self.shape_args(shape), *self.map_args())
+        return out
+
+    def safe_numpy(
+        self,
+        shape: FormationShape,
+        p0_m: FloatArray,
+        theta_rad: FloatArray,
+        psi_rad: FloatArray,
+        length_m: FloatArray | float,
+    ) -> BoolArray:
+        """:meth:`safe` in numpy, batched level by level (the reference the compiled test is checked against)."""
         fp = leg_footprint(shape, p0_m, theta_rad, psi_rad, np.asarray(length_m, dtype=float), self.safety_distance_m)
         self.n_tests += fp.p0_m.shape[0]
         ok = self._cylinders_safe(fp)

@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from planner.astar_kernel import expand_batch, new_bin_dict, root_key
 from planner.footprint import FootprintChecker, FormationShape
 
 FloatArray = npt.NDArray[np.float64]
@@ -194,36 +196,24 @@ def check_endpoints(
             )
 
 
-def sparse_astar(
-    checker: FootprintChecker,
-    shapes: dict[int, FormationShape],
-    start_m: npt.ArrayLike,
-    goal_m: npt.ArrayLike,
-    theta0_rad: float,
-    psi0_rad: float,
-    prm: SearchParams,
-) -> SearchResult:
-    """Plan leader legs from start to goal (pseudo-code of reconstruction section 7).
+@dataclass(frozen=True, slots=True)
+class _Lattice:
+    """The fan of leg angle changes (R38) and the packed closed-set key layout of one search."""
 
-    Parameters
-    ----------
-    checker : footprint test (R37) over the map.
-    shapes : {1: Formation 1, 2: Formation 2} slot shapes.
-    start_m, goal_m : (3,) paper-frame positions [m].
-    theta0_rad, psi0_rad : initial flight-path angle and heading of the root.
-    prm : search parameters.
+    dth: FloatArray
+    dps: FloatArray
+    ox: int
+    oz: int
+    by: int
+    ot: int
+    bz: int
+    bt: int
+    bp: int
+    n_psi_bins: int
 
-    Raises
-    ------
-    PlanningError : with reason start/goal_in_terrain, start/goal_out_of_bounds, blocked or expansion_limit.
-    """
-    start = np.asarray(start_m, dtype=float)
-    goal = np.asarray(goal_m, dtype=float)
-    check_endpoints(checker, start, goal, prm, psi0_rad)
-    l, c = prm.step_m, prm.cost_c_m  # noqa: E741
-    s1, s2 = shapes[1], shapes[2]
-    tests0 = checker.n_tests
 
+def _lattice(prm: SearchParams) -> _Lattice:
+    """Fan offsets (theta outer, psi inner) and key field widths from the map box and the angle limits."""
     di, dj = np.meshgrid(np.arange(-prm.m_theta, prm.m_theta + 1), np.arange(-prm.m_psi, prm.m_psi + 1), indexing="ij")
     dth = di.ravel() * (prm.dtheta_step_rad / max(prm.m_theta, 1))
     dps = dj.ravel() * (prm.dpsi_step_rad / max(prm.m_psi, 1))
@@ -236,7 +226,6 @@ def sparse_astar(
     xlo, xhi = prm.x_range_m
     zlo, zhi = prm.z_range_m
 
-    # closed-set key: the bins packed into one int64; field widths from the map box and the angle limits
     def _bits(n: int) -> int:
         return max(1, int(n).bit_length())
 
@@ -252,6 +241,174 @@ def sparse_astar(
         raise ValueError(
             f"closed_xyz_m={qxyz:g} / closed_angle_rad={qang:g} are too fine for this map box; coarsen them"
         )
+    return _Lattice(np.ascontiguousarray(dth, dtype=np.float64), np.ascontiguousarray(dps, dtype=np.float64),
+                    ox, oz, by, ot, bz, bt, bp, n_psi_bins)  # fmt: skip
+
+
+def _result(
+    tab: FloatArray,
+    npar: npt.NDArray[np.int64],
+    goal: FloatArray,
+    best: tuple[float, int, float],
+    expansions: int,
+    n_tests: int,
+) -> SearchResult:
+    """Backtrack the best goal node (cost, node, length of its direct leg to the goal) into a SearchResult."""
+    cost, i, dist_g = best
+    idx = []
+    while i >= 0:
+        idx.append(i)
+        i = int(npar[i])
+    idx = idx[::-1]
+    reach = dist_g >= 1e-6
+    wps = np.array([tab[j, 0:3].tolist() for j in idx] + ([list(goal)] if reach else []))
+    forms = [int(tab[j, 5]) for j in idx[1:]] + ([1] if reach else [])
+    seg = np.diff(wps, axis=0)
+    lens = np.linalg.norm(seg, axis=1)
+    ths = np.arcsin(np.clip(seg[:, 1] / np.maximum(lens, 1e-12), -1, 1))
+    d = goal[None, :] - tab[idx[-1], 0:3][None, :]
+    ps_g = np.arctan2(-d[:, 2], d[:, 0])  # the goal leg's heading, as the goal test computed it
+    pss = np.array([tab[j, 4] for j in idx[1:]] + ([float(ps_g[0])] if reach else []))
+    return SearchResult(wps, ths, pss, lens, np.array(forms, dtype=int), expansions, cost, n_tests)
+
+
+def _expansion_limit(prm: SearchParams, f_value: float) -> PlanningError:
+    return PlanningError(
+        "expansion_limit",
+        f"no path within max_expansions={prm.max_expansions} (best f {f_value:.0f} m); "
+        f"raise max_expansions, coarsen closed_xyz_m/closed_angle_rad or reduce m_psi",
+    )
+
+
+def _blocked(prm: SearchParams, expansions: int) -> PlanningError:
+    return PlanningError(
+        "blocked",
+        f"no safe path after {expansions} expansions: every leg fan is blocked by terrain, the map box or the "
+        f"ceiling y_max={prm.y_max_m:g} m; raise y_max, allow larger turns (dpsi/dtheta) or move start/goal",
+    )
+
+
+def sparse_astar(
+    checker: FootprintChecker,
+    shapes: dict[int, FormationShape],
+    start_m: npt.ArrayLike,
+    goal_m: npt.ArrayLike,
+    theta0_rad: float,
+    psi0_rad: float,
+    prm: SearchParams,
+) -> SearchResult:
+    """Plan leader legs from start to goal (pseudo-code of reconstruction section 7), compiled.
+
+    The loop of :func:`sparse_astar_numpy` with each batch processed by :func:`planner.astar_kernel.expand_batch`
+    (same batches, lazy tests, bins and open list; tested for the same paths and counts).
+
+    Parameters
+    ----------
+    checker : footprint test (R37) over the map.
+    shapes : {1: Formation 1, 2: Formation 2} slot shapes.
+    start_m, goal_m : (3,) paper-frame positions [m].
+    theta0_rad, psi0_rad : initial flight-path angle and heading of the root.
+    prm : search parameters.
+
+    Raises
+    ------
+    PlanningError : with reason start/goal_in_terrain, start/goal_out_of_bounds, blocked or expansion_limit.
+    """
+    start = np.asarray(start_m, dtype=float)
+    goal = np.ascontiguousarray(np.asarray(goal_m, dtype=float))
+    check_endpoints(checker, start, goal, prm, psi0_rad)
+    lat = _lattice(prm)
+    h0 = float(np.linalg.norm(goal - start))
+    root = np.array([start[0], start[1], start[2], theta0_rad, psi0_rad, 1.0, 0.0, h0, h0])
+    geo = np.array(
+        [
+            prm.closed_xyz_m, prm.closed_angle_rad, prm.step_m, prm.cost_c_m, prm.theta_max_rad, prm.y_max_m,
+            prm.dpsi_step_rad, prm.dtheta_step_rad, prm.goal_radius_m, prm.x_range_m[0], prm.x_range_m[1],
+            prm.z_range_m[0], prm.z_range_m[1],
+        ]
+    )  # fmt: skip
+    bits = np.array([lat.ox, lat.oz, lat.by, lat.ot, lat.bz, lat.bt, lat.bp, lat.n_psi_bins], dtype=np.int64)
+    h1x, h1y, z1lo, z1hi, r_safe = checker.shape_args(shapes[1])
+    h2x, h2y, z2lo, z2hi, _ = checker.shape_args(shapes[2])
+    fixed: tuple[Any, ...] = (
+        goal, lat.dth, lat.dps, geo, bits, h1x, h1y, np.array([z1lo, z1hi]), h2x, h2y, np.array([z2lo, z2hi]),
+        r_safe, *checker.map_args(),
+    )  # fmt: skip
+    n_fan = lat.dth.size
+    cap = 16384
+    tab = np.empty((cap, 9))
+    tab[0] = root
+    npar = np.full(cap, -1, dtype=np.int64)
+    nbin = np.zeros(cap, dtype=np.int64)  # dense closed-set bin id of the node
+    stage = np.zeros(cap, dtype=np.int8)
+    stage[0] = 2
+    closed = np.zeros(2 * cap, dtype=bool)  # closed[2 bin + f - 1]
+    bin_of = new_bin_dict()
+    bin_of[root_key(root, geo, bits)] = 0
+    # n_nodes, expansions, max_expansions, leg tests, best node, n_bins, error node
+    state = np.array([1, 0, prm.max_expansions, 0, -1, 1, -1], dtype=np.int64)
+    best = np.zeros(3)  # have, cost, length of the direct goal leg
+    queue = _OpenList()
+    queue.push(np.array([0], dtype=np.int64), np.array([h0]))
+    batch_n = max(1, int(prm.expansion_batch))
+    eps = 1e-9
+    while True:
+        want = min(batch_n, max(1, int(state[1])))
+        popped = queue.pop(_POP_FACTOR * want)
+        if popped.size == 0:
+            break
+        if best[0]:
+            popped = popped[tab[popped, 8] < best[1] - eps]
+            if popped.size == 0:
+                break
+        room = want * n_fan
+        while state[0] + room > tab.shape[0]:
+            tab = np.concatenate([tab, np.empty_like(tab)])
+            npar = np.concatenate([npar, np.full_like(npar, -1)])
+            nbin = np.concatenate([nbin, np.zeros_like(nbin)])
+            stage = np.concatenate([stage, np.zeros_like(stage)])
+        while 2 * (state[5] + room) > closed.size:
+            closed = np.concatenate([closed, np.zeros_like(closed)])
+        out: tuple[Any, ...] = expand_batch(
+            np.ascontiguousarray(popped), want, state, best, tab, npar, nbin, stage, closed, bin_of, *fixed
+        )
+        if out[0] < 0:
+            raise _expansion_limit(prm, float(tab[state[6], 8]))
+        for q in range(1, 9, 2):  # spilled, re-queued, deferred, children: the numpy loop's push order
+            if out[q].size:
+                queue.push(out[q], out[q + 1])
+    checker.n_tests += int(state[3])
+    if not best[0]:
+        raise _blocked(prm, int(state[1]))
+    return _result(tab, npar, goal, (float(best[1]), int(state[4]), float(best[2])), int(state[1]), int(state[3]))
+
+
+def sparse_astar_numpy(
+    checker: FootprintChecker,
+    shapes: dict[int, FormationShape],
+    start_m: npt.ArrayLike,
+    goal_m: npt.ArrayLike,
+    theta0_rad: float,
+    psi0_rad: float,
+    prm: SearchParams,
+) -> SearchResult:
+    """:func:`sparse_astar` in numpy, batch by batch (the reference the compiled search is tested against).
+
+    Same parameters, result and errors as :func:`sparse_astar`; footprint tests through ``checker.safe_numpy``.
+    """
+    start = np.asarray(start_m, dtype=float)
+    goal = np.asarray(goal_m, dtype=float)
+    check_endpoints(checker, start, goal, prm, psi0_rad)
+    l, c = prm.step_m, prm.cost_c_m  # noqa: E741
+    s1, s2 = shapes[1], shapes[2]
+    tests0 = checker.n_tests
+    lat = _lattice(prm)
+    dth, dps = lat.dth, lat.dps
+    qxyz, qang = prm.closed_xyz_m, prm.closed_angle_rad
+    n_psi_bins = lat.n_psi_bins
+    xlo, xhi = prm.x_range_m
+    zlo, zhi = prm.z_range_m
+    ox, oz, by, ot, bz, bt, bp = lat.ox, lat.oz, lat.by, lat.ot, lat.bz, lat.bt, lat.bp
 
     def keys(px: FloatArray, py: FloatArray, pz: FloatArray, th: FloatArray, ps: FloatArray) -> npt.NDArray[np.int64]:
         kx = np.rint(px / qxyz).astype(np.int64) + ox
@@ -288,13 +445,6 @@ def sparse_astar(
     expansions = 0
     eps = 1e-9
 
-    def backtrack(i: int) -> list[int]:
-        out = []
-        while i >= 0:
-            out.append(i)
-            i = int(npar[i])
-        return out[::-1]
-
     best: tuple[float, int, float, float] | None = None  # (cost, node, dist, psi of the goal leg)
     batch_n = max(1, int(prm.expansion_batch))
     while True:
@@ -328,7 +478,7 @@ def sparse_astar(
             tl = np.flatnonzero(need)
             if tl.size:
                 ui = popped[tl]
-                ok_out[tl] = checker.safe(shape, tab[npar[ui], 0:3], tab[ui, 3], tab[ui, 4], l)
+                ok_out[tl] = checker.safe_numpy(shape, tab[npar[ui], 0:3], tab[ui, 3], tab[ui, 4], l)
         e1 = s0 & ok1 & ~c1
         e2 = (s1m | s3) & ok2 & ~ok1 & ~c2
         er = (st == 2) & ~closed[b2 + tab[popped, 5].astype(np.int64) - 1]
@@ -350,12 +500,7 @@ def sparse_astar(
                 first.sort()
                 cand, ck = cand[first], ck[first]
             if expansions + cand.size > prm.max_expansions:
-                i = int(popped[cand[max(0, prm.max_expansions - expansions)]])
-                raise PlanningError(
-                    "expansion_limit",
-                    f"no path within max_expansions={prm.max_expansions} (best f {tab[i, 8]:.0f} m); "
-                    f"raise max_expansions, coarsen closed_xyz_m/closed_angle_rad or reduce m_psi",
-                )
+                raise _expansion_limit(prm, float(tab[int(popped[cand[max(0, prm.max_expansions - expansions)]]), 8]))
             closed[ck] = True
             expansions += cand.size
         if spill.size:
@@ -401,7 +546,7 @@ def sparse_astar(
             cand = np.flatnonzero(ang_ok)
             if cand.size:
                 sel = near[cand]
-                ok_g = checker.safe(s1, P[sel], th_g[cand], ps_g[cand], dist[sel])
+                ok_g = checker.safe_numpy(s1, P[sel], th_g[cand], ps_g[cand], dist[sel])
                 for m in np.flatnonzero(ok_g).tolist():
                     j = int(sel[m])
                     cost = float(G[j] + dist[j] + c * (FC[j] != 1.0))
@@ -462,19 +607,5 @@ def sparse_astar(
         n_nodes += n_new
 
     if best is not None:
-        cost, i, dist_g, ps_g = best
-        idx = backtrack(i)
-        reach = dist_g >= 1e-6
-        wps = np.array([tab[j, 0:3].tolist() for j in idx] + ([list(goal)] if reach else []))
-        forms = [int(tab[j, 5]) for j in idx[1:]] + ([1] if reach else [])
-        seg = np.diff(wps, axis=0)
-        lens = np.linalg.norm(seg, axis=1)
-        ths = np.arcsin(np.clip(seg[:, 1] / np.maximum(lens, 1e-12), -1, 1))
-        pss = np.array([tab[j, 4] for j in idx[1:]] + ([ps_g] if reach else []))
-        return SearchResult(wps, ths, pss, lens, np.array(forms, dtype=int), expansions, cost, checker.n_tests - tests0)
-
-    raise PlanningError(
-        "blocked",
-        f"no safe path after {expansions} expansions: every leg fan is blocked by terrain, the map box or the "
-        f"ceiling y_max={prm.y_max_m:g} m; raise y_max, allow larger turns (dpsi/dtheta) or move start/goal",
-    )
+        return _result(tab, npar, goal, best[:3], expansions, checker.n_tests - tests0)
+    raise _blocked(prm, expansions)

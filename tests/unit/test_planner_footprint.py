@@ -218,15 +218,17 @@ def test_extents_from_hull_match_every_slot(offsets: list[tuple[float, float, fl
 
 
 def test_raster_edge_clipping_does_not_change_verdicts() -> None:
-    """Legs well inside the raster are judged the same with and without the edge-clipping path."""
+    """Legs well inside the raster are judged the same with and without the numpy test's edge-clipping path."""
     tm = default_map()
     chk = FootprintChecker(tm, R_SAFE, F1.extent_m, 5.0)
     rng = np.random.default_rng(3)
     k = 300
     p0 = np.column_stack([rng.uniform(200, 1800, k), rng.uniform(60, 320, k), rng.uniform(200, 1800, k)])
     th, ps = rng.uniform(-0.25, 0.25, k), rng.uniform(-math.pi, math.pi, k)
-    inside = chk.safe(F1, p0, th, ps, 400.0)
+    inside = chk.safe_numpy(F1, p0, th, ps, 400.0)
     far = np.vstack([p0, [[-50_000.0, 200.0, -50_000.0]]])  # a leg far outside forces index clipping
-    both = chk.safe(F1, far, np.append(th, 0.0), np.append(ps, 0.0), 400.0)
+    both = chk.safe_numpy(F1, far, np.append(th, 0.0), np.append(ps, 0.0), 400.0)
     assert 0 < inside.sum() < k
     assert np.array_equal(inside, both[:k])
+    # the compiled test clips every index (a no-op inside the raster): same verdicts
+    assert np.array_equal(chk.safe(F1, far, np.append(th, 0.0), np.append(ps, 0.0), 400.0), both)

@@ -1,0 +1,327 @@
+"""One batch of the sparse A* compiled with numba: tests, batch cut, closed set and successors in one call.
+
+A line-by-line translation of the batch body of :func:`planner.sparse_astar.sparse_astar_numpy` (same stages,
+cut, closed-set bins, arithmetic and node numbering), with the footprint test of :mod:`planner.footprint_kernel`
+called per leg. The numpy body pays about a millisecond of interpreter and array overhead per batch; here a batch
+costs its leg tests. The open list stays the numpy one in the caller, fed in the same order, so tied ranks pop in
+the same order too; only last-bit differences of tan/asin/atan2 (libm here, numpy's SIMD loops there) could
+flip a verdict that sits exactly on a bound (tested: same paths on the reference cases).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from numba import njit, types
+from numba.typed import Dict
+
+from planner.footprint_kernel import leg_safe, new_stack
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+_TWO_PI = 2.0 * math.pi
+_EPS = 1e-9
+
+
+@njit(cache=True)
+def _npmod(a: float, b: float) -> float:
+    """numpy's float remainder (sign of the divisor), bit for bit: fmod, then one correction."""
+    m = np.fmod(a, b)
+    if m != 0.0 and ((b < 0.0) != (m < 0.0)):
+        m += b
+    return m
+
+
+@njit(cache=True)
+def _key(
+    px: float, py: float, pz: float, th: float, ps: float, geo: FloatArray, bits: IntArray
+) -> int:  # fmt: skip
+    """Packed closed-set bin of a state (sparse_astar_numpy's keys(), same rounding)."""
+    qxyz, qang = geo[0], geo[1]
+    ox, oz, by, ot, bz, bt, bp, n_psi = bits[0], bits[1], bits[2], bits[3], bits[4], bits[5], bits[6], bits[7]
+    kx = np.int64(np.rint(px / qxyz)) + ox
+    kz = np.int64(np.rint(pz / qxyz)) + oz
+    ky = np.int64(np.rint(py / qxyz)) + (np.int64(1) << (by - 1))
+    kt = np.int64(np.rint(th / qang)) + ot
+    kp = np.int64(np.rint(_npmod(ps, _TWO_PI) / qang)) % n_psi
+    return ((((kx << bz) | kz) << by | ky) << bt | kt) << bp | kp
+
+
+@njit(cache=True)
+def new_bin_dict() -> Any:
+    """Closed-set bins: packed key -> dense bin id (a numba typed dict, kept by the caller between batches)."""
+    return Dict.empty(key_type=types.int64, value_type=types.int64)
+
+
+@njit(cache=True)
+def root_key(root: FloatArray, geo: FloatArray, bits: IntArray) -> int:
+    """Packed bin key of the root state (x, y, z, theta, psi, ...)."""
+    return _key(root[0], root[1], root[2], root[3], root[4], geo, bits)
+
+
+@njit(cache=True)
+def expand_batch(
+    popped: IntArray,
+    want: int,
+    state: IntArray,
+    best: FloatArray,
+    tab: FloatArray,
+    npar: IntArray,
+    nbin: IntArray,
+    stage: npt.NDArray[np.int8],
+    closed: npt.NDArray[np.bool_],
+    bin_of: Any,
+    goal: FloatArray,
+    dth: FloatArray,
+    dps: FloatArray,
+    geo: FloatArray,
+    bits: IntArray,
+    hull1_x: FloatArray,
+    hull1_y: FloatArray,
+    z1: FloatArray,
+    hull2_x: FloatArray,
+    hull2_y: FloatArray,
+    z2: FloatArray,
+    r_safe: float,
+    cyl_x: FloatArray,
+    cyl_z: FloatArray,
+    cyl_r: FloatArray,
+    cyl_h: FloatArray,
+    upper: FloatArray,
+    off: IntArray,
+    ni: IntArray,
+    nj: IntArray,
+    cell_m: FloatArray,
+    lower0: FloatArray,
+    x0_m: float,
+    z0_m: float,
+) -> tuple[int, IntArray, FloatArray, IntArray, FloatArray, IntArray, FloatArray, IntArray, FloatArray]:
+    """Process one popped batch (in rank order, already filtered by the best goal's cost) in place.
+
+    geo = (closed_xyz_m, closed_angle_rad, step_m, cost_c_m, theta_max_rad, y_max_m, dpsi_step_rad,
+    dtheta_step_rad, goal_radius_m, x_lo, x_hi, z_lo, z_hi); bits = (ox, oz, by, ot, bz, bt, bp, n_psi_bins);
+    state = (n_nodes, expansions, max_expansions, leg tests, best node, n_bins, error node) and best = (have,
+    cost, dist) are updated; z1, z2 = (z_min, z_max) of each formation. The caller provides room for
+    want * fan children in the node arrays and for their bins in ``closed``.
+    Returns (n expanded, then ids and ranks to push, in this order: spilled tested nodes, F1-unsafe nodes re-queued
+    at their F2 cost, nodes deferred at their F2 cost, new children); -1 expanded = expansion limit (state[6] is
+    the node whose f-value the error reports).
+    """
+    l, c = geo[2], geo[3]  # noqa: E741
+    theta_max, y_max, dpsi_step, dth_step, goal_radius = geo[4], geo[5], geo[6], geo[7], geo[8]
+    xlo, xhi, zlo, zhi = geo[9], geo[10], geo[11], geo[12]
+    g0, g1, g2 = goal[0], goal[1], goal[2]
+    stack = new_stack(cell_m.size)
+    n_fan = dth.size
+    m = popped.size
+    fl = np.zeros(m, dtype=np.int64)
+    ck = np.empty(m, dtype=np.int64)
+    V_OK1, V_EXP, V_VIS, V_REQ, V_DEF = 1, 2, 4, 8, 16
+    n_tests = 0
+    e_ids = np.empty(0, dtype=np.int64)
+    e_rank = np.empty(0)
+
+    # flags of the popped batch against the closed set as it stands before the batch
+    for k in range(m):
+        i = popped[k]
+        st = stage[i]
+        b2 = 2 * nbin[i]
+        c1 = closed[b2]
+        c2 = closed[b2 + 1]
+        s0 = st == 0
+        s1m = st == 1
+        s3 = st == 3
+        need1 = (s0 and not c1) or (s3 and not c2)
+        need2 = (s1m or s3) and not c2
+        ok1 = False
+        ok2 = False
+        p = npar[i]
+        if need1:
+            n_tests += 1
+            ok1 = leg_safe(
+                tab[p, 0], tab[p, 1], tab[p, 2], tab[i, 3], tab[i, 4], l, hull1_x, hull1_y, z1[0], z1[1],
+                r_safe, cyl_x, cyl_z, cyl_r, cyl_h, upper, off, ni, nj, cell_m, lower0, x0_m, z0_m, stack,
+            )  # fmt: skip
+        if need2:
+            n_tests += 1
+            ok2 = leg_safe(
+                tab[p, 0], tab[p, 1], tab[p, 2], tab[i, 3], tab[i, 4], l, hull2_x, hull2_y, z2[0], z2[1],
+                r_safe, cyl_x, cyl_z, cyl_r, cyl_h, upper, off, ni, nj, cell_m, lower0, x0_m, z0_m, stack,
+            )  # fmt: skip
+        e1 = s0 and ok1 and not c1
+        e2 = (s1m or s3) and ok2 and not ok1 and not c2
+        fc1 = np.int64(tab[i, 5]) - 1
+        er = st == 2 and not closed[b2 + fc1]
+        f = 0
+        if ok1:
+            f |= V_OK1
+        if e1 or e2 or er:
+            f |= V_EXP
+            ck[k] = b2 if e1 else (b2 + 1 if e2 else b2 + fc1)
+        if (s0 and ok1) or s1m or (s3 and not ok1) or st == 2:
+            f |= V_VIS
+        if s0 and need1 and not ok1 and not c2:
+            f |= V_REQ
+        if s0 and c1 and not c2:
+            f |= V_DEF
+        fl[k] = f
+    state[3] += n_tests
+
+    # the batch cut: the want-th node the eagerly tested search would have had open at this rank
+    total = 0
+    for k in range(m):
+        if fl[k] & V_VIS:
+            total += 1
+    cut = m
+    if total > want:
+        cum = 0
+        for k in range(m):
+            if fl[k] & V_VIS:
+                cum += 1
+                if cum == want:
+                    cut = k + 1
+                    break
+    # several popped nodes in one bin: the first in rank order claims it
+    cand = np.empty(m, dtype=np.int64)
+    n_c = 0
+    for k in range(cut):
+        if fl[k] & V_EXP:
+            dup = False
+            for q in range(n_c):
+                if ck[cand[q]] == ck[k]:
+                    dup = True
+                    break
+            if not dup:
+                cand[n_c] = k
+                n_c += 1
+    expansions, max_exp = state[1], state[2]
+    if n_c > 0:
+        if expansions + n_c > max_exp:
+            state[6] = popped[cand[max(0, max_exp - expansions)]]
+            return -1, e_ids, e_rank, e_ids, e_rank, e_ids, e_rank, e_ids, e_rank
+        for q in range(n_c):
+            closed[ck[cand[q]]] = True
+        state[1] = expansions + n_c
+    # tested nodes after the cut go back at the same rank (stage 2)
+    n_sp = 0
+    for k in range(cut, m):
+        if fl[k] & V_EXP:
+            n_sp += 1
+    sp_ids = np.empty(n_sp, dtype=np.int64)
+    sp_rank = np.empty(n_sp)
+    q = 0
+    for k in range(cut, m):
+        if fl[k] & V_EXP:
+            i = popped[k]
+            stage[i] = 2
+            sp_ids[q] = i
+            sp_rank[q] = tab[i, 8] - 1e-9 * tab[i, 6]
+            q += 1
+    # not F1-safe (stage 1) and F1 bin closed (stage 3): re-queued at their exact F2 cost
+    outs = []
+    for flag, st_new in ((V_REQ, 1), (V_DEF, 3)):
+        n_r = 0
+        for k in range(m):
+            if fl[k] & flag:
+                n_r += 1
+        r_ids = np.empty(n_r, dtype=np.int64)
+        r_rank = np.empty(n_r)
+        q = 0
+        for k in range(m):
+            if fl[k] & flag:
+                i = popped[k]
+                p = npar[i]
+                g2n = tab[p, 6] + l + (c if tab[p, 5] != 2.0 else 0.0)
+                tab[i, 5] = 2.0
+                tab[i, 6] = g2n
+                tab[i, 8] = g2n + tab[i, 7] + c
+                stage[i] = st_new
+                r_ids[q] = i
+                r_rank[q] = tab[i, 8] - 1e-9 * g2n
+                q += 1
+        outs.append((r_ids, r_rank))
+    if n_c == 0:
+        return 0, sp_ids, sp_rank, outs[0][0], outs[0][1], outs[1][0], outs[1][1], e_ids, e_rank
+
+    n_nodes = state[0]
+    n_bins = state[5]
+    first = n_nodes
+    ch_rank = np.empty(n_c * n_fan)
+    for q in range(n_c):
+        i = popped[cand[q]]
+        stage[i] = 2
+        px, py, pz, th, ps, fc, g = tab[i, 0], tab[i, 1], tab[i, 2], tab[i, 3], tab[i, 4], tab[i, 5], tab[i, 6]
+        # goal test: a direct F1 leg within the turn and climb limits
+        d0 = g0 - px
+        d1 = g1 - py
+        d2 = g2 - pz
+        dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        if dist <= goal_radius + _EPS:
+            dn = max(dist, 1e-12)
+            th_g = math.asin(min(max(d1 / dn, -1.0), 1.0))
+            ps_g = math.atan2(-d2, d0)
+            dpsi_g = _npmod(ps_g - ps + math.pi, _TWO_PI) - math.pi
+            ang_ok = (
+                abs(dpsi_g) <= dpsi_step + _EPS and abs(th_g - th) <= dth_step + _EPS and abs(th_g) <= theta_max + _EPS
+            ) or dist < 1e-6
+            if ang_ok:
+                state[3] += 1
+                if leg_safe(
+                    px, py, pz, th_g, ps_g, dist, hull1_x, hull1_y, z1[0], z1[1], r_safe,
+                    cyl_x, cyl_z, cyl_r, cyl_h, upper, off, ni, nj, cell_m, lower0, x0_m, z0_m, stack,
+                ):  # fmt: skip
+                    cost = g + dist + (c if fc != 1.0 else 0.0)
+                    if best[0] == 0.0 or cost < best[1]:
+                        best[0] = 1.0
+                        best[1] = cost
+                        best[2] = dist
+                        state[4] = i
+        # fan of successors (R38), queued untested with their F1 cost
+        gcs = g + l + (c if fc != 1.0 else 0.0)
+        for jf in range(n_fan):
+            th_c = th + dth[jf]
+            ps_c = ps + dps[jf]
+            ct = math.cos(th_c)
+            lct = l * ct
+            cx = px + lct * math.cos(ps_c)
+            cy = py + l * math.sin(th_c)
+            cz = pz - lct * math.sin(ps_c)
+            inside = cx >= xlo and cx <= xhi and cz >= zlo and cz <= zhi and cy <= y_max
+            if not (abs(th_c) <= theta_max + _EPS and inside):
+                continue
+            key = _key(cx, cy, cz, th_c, ps_c, geo, bits)
+            b = bin_of.get(key, -1)
+            if b < 0:
+                b = n_bins
+                bin_of[key] = b
+                n_bins += 1
+            if closed[2 * b] and closed[2 * b + 1]:
+                continue
+            e0 = cx - g0
+            e1_ = cy - g1
+            e2_ = cz - g2
+            hk = math.sqrt(e0 * e0 + e1_ * e1_ + e2_ * e2_)
+            fvs = gcs + hk
+            j = n_nodes
+            tab[j, 0] = cx
+            tab[j, 1] = cy
+            tab[j, 2] = cz
+            tab[j, 3] = th_c
+            tab[j, 4] = ps_c
+            tab[j, 5] = 1.0
+            tab[j, 6] = gcs
+            tab[j, 7] = hk
+            tab[j, 8] = fvs
+            npar[j] = i
+            nbin[j] = b
+            stage[j] = 0
+            ch_rank[j - first] = fvs - 1e-9 * gcs
+            n_nodes += 1
+    state[0] = n_nodes
+    state[5] = n_bins
+    ch_ids = np.arange(first, n_nodes)
+    return n_c, sp_ids, sp_rank, outs[0][0], outs[0][1], outs[1][0], outs[1][1], ch_ids, ch_rank[: n_nodes - first]
