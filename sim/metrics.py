@@ -15,6 +15,8 @@ from sim.results import (
     FormationEvent,
     LinkRecord,
     LinkSummary,
+    NeighbourRecord,
+    NeighbourSummary,
     PlanSummary,
     Requirements,
     RunSummary,
@@ -195,9 +197,20 @@ def link_summaries(link: LinkRecord, dt_s: float) -> list[LinkSummary]:
                 est_error_rms_m=float(np.sqrt(np.mean(err[:, f] ** 2))),
                 est_error_max_m=float(err[:, f].max()),
                 fallback_spans_s=_spans(fb[:, f], dt_s),
+                neighbours=None if link.neighbours is None else neighbour_summary(link.neighbours, f),
             )
         )
     return out
+
+
+def neighbour_summary(nb: NeighbourRecord, f: int) -> NeighbourSummary:
+    """Follower ``f``'s (0-based) view of the other followers' broadcasts (topology "all")."""
+    others = [s for s in range(nb.sent.shape[0]) if s != f]
+    if not others or nb.msg_age_s.shape[0] == 0:
+        return NeighbourSummary(len(others), 0.0, 0.0, 0.0)
+    age = nb.msg_age_s[:, others, f]
+    sent, lost = int(nb.sent[others, f].sum()), int(nb.lost[others, f].sum())
+    return NeighbourSummary(len(others), float(age.mean()), float(age.max()), lost / sent if sent else 0.0)
 
 
 def summarize(

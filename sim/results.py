@@ -210,6 +210,29 @@ def _late(ev: FormationEvent) -> bool:
 
 
 @dataclass(frozen=True, slots=True)
+class NeighbourRecord:
+    """Topology "all": what each follower held of every other follower's broadcast (runner -> metrics).
+
+    ``msg_age_s`` (T, nf, nf): [k, s, r] age at step k of the newest message of follower s held by follower r
+    (the diagonal, a follower itself, is NaN); ``sent`` and ``lost`` (nf, nf): packets follower s sent to
+    follower r and those lost (loss model, range, terrain; diagonal 0).
+    """
+
+    msg_age_s: FloatArray
+    sent: np.ndarray
+    lost: np.ndarray
+
+    def __post_init__(self) -> None:
+        nf = self.sent.shape[0]
+        if self.sent.shape != (nf, nf) or self.lost.shape != (nf, nf):
+            raise ValueError(f"NeighbourRecord: sent {self.sent.shape} / lost {self.lost.shape}, expected ({nf}, {nf})")
+        if self.msg_age_s.ndim != 3 or self.msg_age_s.shape[1:] != (nf, nf):
+            raise ValueError(f"NeighbourRecord.msg_age_s: shape {self.msg_age_s.shape}, expected (T, {nf}, {nf})")
+        if (self.lost > self.sent).any():
+            raise ValueError("NeighbourRecord: more packets lost than sent on a link")
+
+
+@dataclass(frozen=True, slots=True)
 class LinkRecord:
     """What the information layer saw in a run with a [datalink] or [navigation] (runner -> metrics).
 
@@ -229,6 +252,8 @@ class LinkRecord:
     on_fallback: np.ndarray
     msg_age_s: FloatArray
     est_err_m: FloatArray
+    #: topology "all": the followers' broadcasts to each other (None: topology "leader")
+    neighbours: NeighbourRecord | None = None
 
     def __post_init__(self) -> None:
         nf = self.sent.shape[0]
@@ -241,6 +266,38 @@ class LinkRecord:
                 raise ValueError(f"LinkRecord.{name}: shape {getattr(self, name).shape}, expected ({t}, {nf})")
         if self.est_err_m.shape != (t, nf, 3):
             raise ValueError(f"LinkRecord.est_err_m: shape {self.est_err_m.shape}, expected ({t}, {nf}, 3)")
+        nb = self.neighbours
+        if nb is not None and nb.msg_age_s.shape != (t, nf, nf):
+            raise ValueError(f"LinkRecord.neighbours: age shape {nb.msg_age_s.shape}, expected ({t}, {nf}, {nf})")
+
+
+@dataclass(frozen=True, slots=True)
+class NeighbourSummary:
+    """Topology "all": one follower's view of the other followers' broadcasts (``link.neighbours`` in summary.json).
+
+    ``count`` other followers; age [s] of their newest messages it held, mean over steps and neighbours and
+    max; ``loss_fraction`` of the packets they sent it that were lost (not those in flight at the end).
+    """
+
+    count: int
+    msg_age_mean_s: float
+    msg_age_max_s: float
+    loss_fraction: float
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.loss_fraction <= 1.0:
+            raise ValueError(f"NeighbourSummary: loss_fraction {self.loss_fraction} outside [0, 1]")
+        if self.count < 0 or self.msg_age_max_s < self.msg_age_mean_s - 1e-12:
+            raise ValueError("NeighbourSummary: negative count or max age below the mean")
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``neighbours`` entry of a follower's ``link`` (rounded to 4 decimals)."""
+        return {
+            "count": self.count,
+            "msg_age_mean_s": _r(self.msg_age_mean_s),
+            "msg_age_max_s": _r(self.msg_age_max_s),
+            "loss_fraction": _r(self.loss_fraction),
+        }
 
 
 @dataclass(frozen=True, slots=True)
@@ -270,6 +327,8 @@ class LinkSummary:
     est_error_max_m: float
     #: each time on the fallback: (start, end) [s]; end = the last sample when it lasted to the end of the run
     fallback_spans_s: tuple[tuple[float, float], ...] = ()
+    #: topology "all": the other followers' broadcasts as this follower held them (None: topology "leader")
+    neighbours: NeighbourSummary | None = None
 
     def __post_init__(self) -> None:
         if len(self.fallback_spans_s) != self.fallback_entries:
@@ -296,6 +355,7 @@ class LinkSummary:
             "est_error_rms_m": _r(self.est_error_rms_m),
             "est_error_max_m": _r(self.est_error_max_m),
             "fallback_spans_s": [[_r(a), _r(b)] for a, b in self.fallback_spans_s],
+            **({} if self.neighbours is None else {"neighbours": self.neighbours.to_json()}),
         }
 
 

@@ -271,11 +271,15 @@ def _describe_info(scn: Scenario) -> list[str]:
             loss = f"Bernoulli: loss rate {dl.stationary_loss:.2%}"
         reach = "unlimited range" if dl.range_m is None else f"range {dl.range_m:g} m"
         reach += ", terrain line of sight" if dl.line_of_sight else ""
-        out.append(f"datalink  leader -> followers at {dl.rate_hz:g} Hz, latency {lat}, {loss}; {reach}")
+        who = "leader -> followers" if dl.topology == "leader" else "every UAV -> every other UAV"
+        out.append(f"datalink  topology {dl.topology}: {who} at {dl.rate_hz:g} Hz, latency {lat}, {loss}; {reach}")
         out.append(
             f"          followers: {dl.extrapolation}, timeout {dl.timeout_ms:g} ms -> {dl.fallback}"
             f"{', packets may reorder' if dl.reorder else ''}"
         )
+        if dl.topology == "all":
+            out.append("          followers fly on the leader's messages; the neighbours' are recorded "
+                       "(summary followers[i].link.neighbours)")
     nav = scn.navigation
     if nav is not None:
         out.append(

@@ -9,6 +9,7 @@ records what it did for the summary (:class:`sim.results.LinkRecord`).
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
@@ -19,6 +20,7 @@ from sim.info.buffer import N_FIELDS, BufferConfig, extrapolate_one, hold_headin
 from sim.info.datalink import Datalink, DatalinkConfig, HeightFn, LatencyModel, LossModel
 from sim.info.delivery import DeliveryPlan, plan_applies, plan_delivery
 from sim.info.navigation import Navigation, NavigationConfig
+from sim.info.neighbours import NeighbourLink, NeighbourRows
 from sim.results import LinkRecord
 from sim.scenario import Scenario
 from sim.scenario.schema import DatalinkSection, NavigationSection
@@ -26,6 +28,8 @@ from sim.state import FloatArray, V, Y
 
 #: spawn keys of the seed's child generators: (loss, latency, navigation); independent of the runner's own stream
 STREAM_LOSS, STREAM_LATENCY, STREAM_NAVIGATION = 0, 1, 2
+#: topology "all": the followers' broadcasts draw from two further children (loss, latency)
+STREAM_NEIGHBOUR_LOSS, STREAM_NEIGHBOUR_LATENCY = 3, 4
 
 
 def datalink_config(sec: DatalinkSection) -> tuple[DatalinkConfig, BufferConfig]:
@@ -58,6 +62,11 @@ def navigation_config(sec: NavigationSection) -> NavigationConfig:
 def info_generators(seed: int) -> list[np.random.Generator]:
     """The (loss, latency, navigation) generators: children spawned from the scenario seed."""
     return [np.random.default_rng(c) for c in np.random.SeedSequence(seed).spawn(3)]
+
+
+def neighbour_generators(seed: int) -> list[np.random.Generator]:
+    """The followers' broadcast (loss, latency) generators: the seed's children 3 and 4 (0-2 as before)."""
+    return [np.random.default_rng(c) for c in np.random.SeedSequence(seed).spawn(5)[3:]]
 
 
 class LeaderRows(NamedTuple):
@@ -93,6 +102,9 @@ class InfoLayer:
         self.nav = Navigation(navigation_config(scn.navigation), n, rng_nav) if scn.navigation is not None else None
         self.link: Datalink | None = None
         self.plan: DeliveryPlan | None = None
+        #: topology "all": the followers' broadcasts (None: topology "leader")
+        self.neighbours: NeighbourLink | None = None
+        self._x_est_now: FloatArray | None = None
         self.buffer = BufferConfig()
         #: the leader's message of every step (row k: what it sent, or would have sent, at step k)
         self.messages = np.zeros((n_steps, N_FIELDS))
@@ -105,6 +117,14 @@ class InfoLayer:
         self._k_run = 0
         if scn.datalink is not None:
             cfg, self.buffer = datalink_config(scn.datalink)
+            if scn.datalink.topology == "all":
+                # one phase per sender (leader first) or one for all; the followers' links on their own draws
+                nb_cfg = replace(cfg, phase_s=cfg.phase_s[1:]) if len(cfg.phase_s) > 1 else cfg
+                cfg = replace(cfg, phase_s=cfg.phase_s[:1])
+                nb_loss, nb_lat = neighbour_generators(scn.scenario.seed)
+                self.neighbours = NeighbourLink(
+                    nb_cfg, n, n_steps, dt_s, loss_rng=nb_loss, latency_rng=nb_lat, height_m=height_m
+                )
             if plan_applies(cfg):
                 self.plan = plan_delivery(cfg, 1, nf, n_steps, dt_s, loss_rng=rng_loss, latency_rng=rng_lat)
             else:
@@ -138,15 +158,23 @@ class InfoLayer:
         """True when the scenario has a [datalink] (planned or incremental)."""
         return self.plan is not None or self.link is not None
 
-    def leader_rows(self, k: int, t_s: float, message: list[float], x: FloatArray) -> LeaderRows:
+    def leader_rows(
+        self, k: int, t_s: float, message: list[float], x: FloatArray, x_est: FloatArray | None = None
+    ) -> LeaderRows:
         """The followers' rows of step ``k`` at ``t_s``, after the leader sent ``message`` (N_FIELDS floats).
 
         Called once per guidance step in order from step 0; ``x`` the true states (range and terrain of the
         incremental link). A planned link (or none) costs only the message's copy into :attr:`messages` and
-        row indexing; the incremental link is stepped.
+        row indexing; the incremental link is stepped. Topology "all" also keeps every UAV's own estimate
+        ``x_est`` (n, 6) for the followers' broadcasts (default: what :meth:`estimate` returned last).
         """
         self.messages[k] = message
         self._k_run = k + 1
+        if self.neighbours is not None:
+            own = x_est if x_est is not None else self._x_est_now
+            if own is None:
+                raise ValueError("InfoLayer.leader_rows: topology 'all' needs x_est (or estimate() called first)")
+            self.neighbours.step(k, t_s, own, x)
         link = self.link
         if link is not None:
             if k == 0:
@@ -161,9 +189,21 @@ class InfoLayer:
             self._same[k] = link.same_held[0]
         return LeaderRows(self.held_step[k], self.rec_age[k], self.rec_fb[k], self.rec_straight[k], self._same[k])
 
+    def mark_run(self, k_run: int) -> None:
+        """Steps 0 .. k_run - 1 ran in a compiled loop that wrote :attr:`messages` itself (no leader_rows calls)."""
+        if self.neighbours is not None:
+            raise ValueError("InfoLayer.mark_run: topology 'all' records every step through leader_rows")
+        self._k_run = k_run
+
     def estimate(self, t_s: float, x: FloatArray) -> FloatArray:
         """Every UAV's estimate of its own state at ``t_s`` (the truth ``x`` itself without [navigation])."""
-        return x if self.nav is None else self.nav.estimate(t_s, x)
+        est = x if self.nav is None else self.nav.estimate(t_s, x)
+        self._x_est_now = est
+        return est
+
+    def neighbour_rows(self, k: int) -> NeighbourRows | None:
+        """Topology "all": what every UAV holds of every follower at step ``k`` (None: topology "leader")."""
+        return None if self.neighbours is None else self.neighbours.rows(k)
 
     def relative(
         self, k: int, t_s: float, message: list[float], x: FloatArray, x_est: FloatArray, g_mps2: float
@@ -175,7 +215,7 @@ class InfoLayer:
         itself, age 0. When every follower holds the same message (the common case) the leader view is
         extrapolated once, in floats, and the shared-leader :func:`relative_state` is used.
         """
-        rows = self.leader_rows(k, t_s, message, x)
+        rows = self.leader_rows(k, t_s, message, x, x_est)
         held = rows.held_step
         if rows.same:  # scalars: every follower holds the same message
             msg = self.messages[int(held[0])].tolist()
@@ -247,6 +287,7 @@ class InfoLayer:
             on_fallback=self.rec_fb[:k_end].copy(),
             msg_age_s=self.rec_age[:k_end].copy(),
             est_err_m=self.rec_err[:k_end].copy(),
+            neighbours=None if self.neighbours is None else self.neighbours.record(k_end),
         )
 
 
@@ -272,5 +313,6 @@ def random_keys(scn: Scenario) -> tuple[str, ...]:
 
 
 __all__ = [
-    "InfoLayer", "LeaderRows", "build_info", "datalink_config", "info_generators", "navigation_config", "random_keys",
+    "InfoLayer", "LeaderRows", "build_info", "datalink_config", "info_generators", "navigation_config",
+    "neighbour_generators", "random_keys",
 ]

@@ -474,10 +474,15 @@ class DatalinkSection(_Section):
     ``"gilbert-elliott"`` with either ``ge_p_gb`` and ``ge_p_bg`` (transition probabilities per packet) or
     ``loss_p`` (the stationary loss rate) and ``ge_burst_packets`` (mean burst length), and ``ge_loss_good`` /
     ``ge_loss_bad``. A follower whose newest message is older than ``timeout_ms`` flies its ``fallback``.
+    ``topology = "all"``: every UAV broadcasts on the same link model (own phase, own draws).
     """
 
     rate_hz: Annotated[float, In(0.0, 1000.0, "Hz", lo_open=True)] = 20.0
-    #: the first broadcast of each sender after t = 0 (one value, or one per sender: the leader only today)
+    #: who broadcasts: "leader" (the leader's state to every follower, as in the paper) or "all" (every UAV its
+    #: own estimate to every other; the followers still fly on the leader's messages, the rest is recorded)
+    topology: Literal["leader", "all"] = "leader"
+    #: the first broadcast of each sender after t = 0: one value for all, or one per sender (topology "all":
+    #: the leader then each follower)
     phase_offset_ms: Millis | tuple[Millis, ...] = 0.0
     latency: Literal["fixed", "uniform", "normal", "lognormal"] = "fixed"
     latency_ms: Millis = 0.0
@@ -740,6 +745,19 @@ class Scenario(_Section):
         return min_decay_rate_per_s(varpi0, pp.varpi_inf_m, pp.ts_s, pp.delta, e0, pp.p_bound)
 
     # ---- cross-field checks ------------------------------------------------------------------------------
+    def _check_link_senders(self) -> None:
+        """A tuple of datalink phases has one offset per sender: the leader, or (topology "all") every UAV."""
+        dl = self.datalink
+        if dl is None or not isinstance(dl.phase_offset_ms, tuple) or len(dl.phase_offset_ms) == 1:
+            return
+        n = 1 if dl.topology == "leader" else self.n_followers + 1
+        if len(dl.phase_offset_ms) != n:
+            who = "the leader only" if n == 1 else f"the leader and {self.n_followers} followers"
+            raise ValueError(
+                f"datalink.phase_offset_ms has {len(dl.phase_offset_ms)} offsets but topology = '{dl.topology}' "
+                f"has {n} sender(s) ({who}); give one value for all or {n}"
+            )
+
     def _check_globe(self) -> None:
         """The scenario's area must not reach a pole or the antimeridian: the geodetic mapping does not wrap."""
         pts = [self.leader.position_m, *((x, 0.0, z) for x in self.terrain.x_range_m for z in self.terrain.z_range_m)]
@@ -878,6 +896,7 @@ class Scenario(_Section):
                 )
         self._check_globe()
         self._check_ground()
+        self._check_link_senders()
         ratio = self.output.sample_dt_s / dt
         if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
             raise ValueError(
