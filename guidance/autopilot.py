@@ -26,7 +26,7 @@ import difflib
 import math
 import tomllib
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -112,9 +112,18 @@ class AutopilotParams:
     trim_speeds_mps: tuple[float, ...]
     trim_throttle: tuple[float, ...]
     trim_elevator: tuple[float, ...]
+    #: optional: the bank of those trims [rad] (propeller torque and rudder side force are balanced by a small
+    #: bank in JSBSim's level trims); the bank demand is offset by it, so a straight path (a_z = 0) asks for the
+    #: bank the airframe flies straight at. Empty (the default): no offset, the loop is unchanged
+    trim_bank_rad: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         tables = ("trim_speeds_mps", "trim_throttle", "trim_elevator")
+        if self.trim_bank_rad != () and (
+                not isinstance(self.trim_bank_rad, tuple) or len(self.trim_bank_rad) != len(self.trim_speeds_mps)
+                or not all(isinstance(e, float) and math.isfinite(e) and abs(e) < 0.2 for e in self.trim_bank_rad)):
+            raise ValueError(f"autopilot trim_bank_deg={self.trim_bank_rad!r}: one finite bank per trim_speeds_mps "
+                             "entry, each within +-11 deg (or leave the key out)")
         for name in tables:
             v = getattr(self, name)
             if not isinstance(v, tuple) or len(v) < 2 or not all(
@@ -125,7 +134,7 @@ class AutopilotParams:
         if any(b <= a for a, b in zip(self.trim_speeds_mps, self.trim_speeds_mps[1:], strict=False)):
             raise ValueError(f"autopilot trim_speeds_mps={self.trim_speeds_mps} must increase strictly")
         for f in fields(self):
-            if f.name in tables:
+            if f.name in tables or f.name == "trim_bank_rad":
                 continue
             v = getattr(self, f.name)
             if not isinstance(v, int | float) or not math.isfinite(v):
@@ -190,7 +199,8 @@ def autopilot_params_from_dict(data: dict[str, object], source: str = "autopilot
             if isinstance(raw, bool) or not isinstance(raw, int | float):
                 raise ValueError(f"{source}: [{section}] {key} = {raw!r} must be a number")
             values[name] = float(raw) * scale
-    missing = sorted(names - values.keys())
+    optional = {f.name for f in fields(AutopilotParams) if f.default is not MISSING}
+    missing = sorted(names - values.keys() - optional)
     if missing:
         raise ValueError(f"{source}: missing keys {', '.join(missing)}; copy them from "
                          "aircraft/formflight_uav/autopilot.toml")
@@ -412,6 +422,7 @@ class FleetAutopilot:
         self._tab_v = tuple(float(v) for v in p.trim_speeds_mps)
         self._tab_thr = tuple(float(v) for v in p.trim_throttle)
         self._tab_elev = tuple(float(v) for v in p.trim_elevator)
+        self._tab_bank = tuple(float(v) for v in p.trim_bank_rad)
         #: constants of the per-aircraft loop, read into locals once per call
         self._k = LoopConstants.from_params(p, g_mps2)
         z = np.zeros(n_uav)
@@ -546,7 +557,7 @@ class FleetAutopilot:
         thr_min = k.thr_min
         thr_rate = k.thr_rate
         brake_per = k.brake_per
-        tab_v, tab_thr, tab_elev = self._tab_v, self._tab_thr, self._tab_elev
+        tab_v, tab_thr, tab_elev, tab_bank = self._tab_v, self._tab_thr, self._tab_elev, self._tab_bank
         n_tab = len(tab_v)
         bisect_right = bisect.bisect_right
         n_gain = min(1.0, dt_s / n_tau)
@@ -570,6 +581,15 @@ class FleetAutopilot:
             # 1. lift-vector inversion (guidance.attitude.bank_and_load_factor, scalar; a unit test checks it
             # against that function) and envelope limits
             phi_c = math.atan2(a_z, a_y if a_y > 0.5 else 0.5)
+            if tab_bank:  # the trimmed bank at this airspeed (np.interp written out): straight flight flies it
+                j = bisect_right(tab_v, v_air)
+                if 0 < j < n_tab:
+                    x0 = tab_v[j - 1]
+                    y0 = tab_bank[j - 1]
+                    phi_t = (tab_bank[j] - y0) / (tab_v[j] - x0) * (v_air - x0) + y0
+                else:
+                    phi_t = tab_bank[0] if j == 0 else tab_bank[-1]
+                phi_c += phi_t
             phi_c = -bank_max if phi_c < -bank_max else (bank_max if phi_c > bank_max else phi_c)
             # load factor for the commanded vertical-plane component at the CURRENT bank: while the aircraft
             # rolls into a turn, n = |(a_y, a_z)|/g along a still-level lift vector would climb it (n -> hypot
@@ -649,7 +669,8 @@ class FleetAutopilot:
                 s[2] = -imax_t if i_t < -imax_t else (imax_t if i_t > imax_t else i_t)
 
             # 4. coordinated-turn rudder with sideslip feedback (beta > 0: yaw right to null it)
-            yaw_right = k_r * (g_over_v * sin(phi) * cos(theta) - r) + k_beta * beta
+            # (turn rate from the bank beyond the trimmed one, which flies straight)
+            yaw_right = k_r * (g_over_v * sin(phi - phi_t if tab_bank else phi) * cos(theta) - r) + k_beta * beta
             rud = b[3] + (sign_r * sched) * yaw_right
             rud = lo_r if rud < lo_r else (hi_r if rud > hi_r else rud)
             # thrust below idle goes to the speed brake; throttle slew limit (motor spool-up)

@@ -109,11 +109,44 @@ def test_trim_state_and_trim_command_return_the_trim_controls(name: str) -> None
     p = load_autopilot_params(AIRCRAFT_DIR / name / "autopilot.toml")
     v = min(max(40.0, p.speed_min_mps + 1.0), p.speed_max_mps - 1.0)  # a trim inside the configured speed range
     ap = _autopilot(name, 3, v)
-    out = ap.step(np.tile([0.0, G, 0.0], (3, 1)), _level_meas(3, v), DT_AP)
-    np.testing.assert_allclose(out.elevator_norm, 0.02, atol=1e-12)
-    np.testing.assert_allclose(out.aileron_norm, -0.01, atol=1e-12)
-    np.testing.assert_allclose(out.rudder_norm, 0.015, atol=1e-12)
+    meas = _level_meas(3, v)
+    # a configuration with a trimmed-bank table trims at that bank: the trim state flies it (the turn-rate and
+    # 1/cos terms of a 0.1-0.4 deg bank move the surfaces by < 1e-3)
+    tol = 1e-12
+    if p.trim_bank_rad:
+        meas[M_PHI] = np.interp(v, p.trim_speeds_mps, p.trim_bank_rad)
+        tol = 1e-3
+    out = ap.step(np.tile([0.0, G, 0.0], (3, 1)), meas, DT_AP)
+    np.testing.assert_allclose(out.elevator_norm, 0.02, atol=tol)
+    np.testing.assert_allclose(out.aileron_norm, -0.01, atol=tol)
+    np.testing.assert_allclose(out.rudder_norm, 0.015, atol=tol)
     np.testing.assert_allclose(out.throttle_norm, 0.3, atol=1e-12)
+
+
+def _with_bank_table(bank_deg: list[float] | None) -> FleetAutopilot:
+    data = tomllib.loads((AIRCRAFT_DIR / "formflight_uav" / "autopilot.toml").read_text())
+    if bank_deg is not None:
+        data["trim"]["trim_bank_deg"] = bank_deg
+    ap = FleetAutopilot(autopilot_params_from_dict(data), 2, G)
+    ap.reset(_trim(2), np.full(2, 40.0))
+    return ap
+
+
+def test_trimmed_bank_table_offsets_the_bank_demand_and_its_absence_changes_nothing() -> None:
+    speeds = load_autopilot_params(AIRCRAFT_DIR / "formflight_uav" / "autopilot.toml").trim_speeds_mps
+    u = np.array([[0.5, G, 0.0], [-0.3, 1.2 * G, 2.0]])
+    meas = _level_meas(2)
+    meas[M_PHI] = [0.01, -0.02]
+    plain, zeros = _with_bank_table(None), _with_bank_table([0.0] * len(speeds))
+    ramp = _with_bank_table([0.1 * k for k in range(len(speeds))])  # 0.1 deg more per trim speed
+    for _ in range(5):
+        a, b, c = (ap.step(u, meas, DT_AP) for ap in (plain, zeros, ramp))
+    assert all(np.array_equal(getattr(a, f), getattr(b, f)) for f in a.__slots__)  # bit-identical
+    want = np.radians(np.interp(40.0, speeds, [0.1 * k for k in range(len(speeds))]))
+    np.testing.assert_allclose(ramp.phi_cmd_rad - plain.phi_cmd_rad, want, atol=1e-12)
+    assert not np.array_equal(c.aileron_norm, a.aileron_norm)
+    with pytest.raises(ValueError, match="trim_bank_deg"):
+        _with_bank_table([0.0])  # one bank per trim speed
 
 
 @pytest.mark.parametrize("name", CONFIGS)
@@ -126,7 +159,8 @@ def test_right_turn_and_pull_up_move_the_surfaces_the_configured_way(name: str) 
     assert np.sign(out.aileron_norm[0] - (-0.01)) == p.aileron_roll_right_sign
     # pull up: elevator moves in the sign that gives positive q
     assert np.sign(out.elevator_norm[1] - 0.02) == p.elevator_nose_up_sign
-    assert ap.phi_cmd_rad[0] == pytest.approx(math.atan2(3.0, G))
+    bank_trim = float(np.interp(40.0, p.trim_speeds_mps, p.trim_bank_rad)) if p.trim_bank_rad else 0.0
+    assert ap.phi_cmd_rad[0] == pytest.approx(math.atan2(3.0, G) + bank_trim)
 
 
 def test_bank_and_load_factor_demands_are_limited() -> None:

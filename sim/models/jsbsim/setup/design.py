@@ -28,6 +28,11 @@ E0_REF_M, VARPI0_FACTOR, VARPI_INF_M, FORMED_TOL_M = 30.0, 1.5, 0.1, 0.4
 #: the followers trail the envelope by the closed-loop lags: the settling time gets this margin over the time the
 #: envelope itself needs (airframe-matched paper missions: without it, c172p / c172r / c182 formed F1 1-15 s late)
 TS_MARGIN = 1.25
+#: the [trim] bank table is written when a trim inside the speed range banks more than this: a straight path then
+#: costs a lateral specific-force bias of g tan(bank) (c182: 0.24 deg at 40 m/s, 0.04 m/s^2, held its followers
+#: 0.3-0.55 m off their slots on the airframe-matched mission, never "formed"); below it (c172p 0.11, c172r 0.06,
+#: J3Cub 0.002 deg) the bias is < 0.026 m/s^2 and the configuration stays as it was without the table
+BANK_TRIM_MIN_DEG = 0.15
 
 Entry = tuple[str, float | list[float], str]  #: (toml key, value, how it was found)
 
@@ -103,6 +108,12 @@ def design(sw: Sweep, signs: Signs, resp: Responses, resp_lo: Responses, resp_hi
     brake_gain = resp.ax_idle_mps2 - resp.ax_brake_mps2
     brake = a_thr / brake_gain if brake_gain > 0.2 else 0.0
     tau_ax = tau_e + 0.1
+    in_range = [abs(math.degrees(tp.phi_rad)) for tp in sw.points if speed_min <= tp.speed_mps <= speed_max]
+    bank_trim = max(in_range, default=0.0)
+    bank_table: tuple[Entry, ...] = (
+        (("trim_bank_deg", [_r(math.degrees(tp.phi_rad), 4) for tp in sw.points],
+          f"trimmed bank (up to {bank_trim:.2f} deg in the speed range > {BANK_TRIM_MIN_DEG} deg: the bank demand is "
+          "offset by it)"),) if bank_trim > BANK_TRIM_MIN_DEG else ())
     sections: tuple[tuple[str, tuple[Entry, ...]], ...] = (
         ("airframe", (
             ("sched_speed_mps", _r(v_sched, 1), "middle of the verified speed range; gains below are designed here"),
@@ -179,6 +190,7 @@ def design(sw: Sweep, signs: Signs, resp: Responses, resp_lo: Responses, resp_hi
             ("trim_speeds_mps", [_r(tp.speed_mps, 2) for tp in sw.points], "JSBSim full trims, level flight"),
             ("trim_throttle", [_r(tp.throttle, 4) for tp in sw.points], "trimmed throttle"),
             ("trim_elevator", [_r(tp.elevator, 4) for tp in sw.points], "pitch trim + elevator command"),
+            *bank_table,
         )),
     )
     targets = Targets(bank_tau_s=tau_bank + 0.3 * math.radians(30.0) / math.radians(roll_rate_max), n_tau_s=tau_n,

@@ -47,6 +47,7 @@ class TrimPoint:
     elevator_cmd: float  #: the elevator command alone (the autopilot's feedforward; JSBSim keeps the pitch trim)
     aileron: float
     rudder: float
+    phi_rad: float = 0.0  #: bank of the trim (JSBSim balances propeller torque and rudder side force with it)
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,7 +118,7 @@ class Bench:
             return "trimmed only at full throttle"
         return TrimPoint(speed_mps=float(v_mps), alpha_rad=alpha, throttle=fdm[jp.THROTTLE_CMD],
                          elevator=fdm[jp.PITCH_TRIM_CMD] + fdm[jp.ELEVATOR_CMD], elevator_cmd=fdm[jp.ELEVATOR_CMD],
-                         aileron=fdm[jp.AILERON_CMD], rudder=fdm[jp.RUDDER_CMD])
+                         aileron=fdm[jp.AILERON_CMD], rudder=fdm[jp.RUDDER_CMD], phi_rad=fdm[jp.PHI[0]])
 
     def trimmed(self, v_mps: float) -> TrimPoint:
         """:meth:`trim` that raises :class:`UntrimmableError` with the reason."""
