@@ -66,7 +66,7 @@ def pack_raster(raster: HeightRaster) -> PackedRaster:
 @njit(cache=True)
 def new_stack(n_levels: int) -> FloatArray:
     """Scratch space of :func:`leg_safe`: depth first, each refinement replaces one box by 4 (3 more per level)."""
-    return np.empty((4, 3 * n_levels + 4))
+    return np.empty((5, 3 * n_levels + 4))
 
 
 @njit(cache=True)
@@ -76,6 +76,51 @@ def _clip_index(i: int, n: int) -> int:
     if i > n - 1:
         return n - 1
     return i
+
+
+_CLEAR, _VIOLATION, _UNDECIDED = 0, 1, 2
+
+
+@njit(cache=True, inline="always")
+def _judge(
+    u: float,
+    qx: float,
+    qz: float,
+    d: int,
+    top: int,
+    p0a: float,
+    p4: float,
+    p5: float,
+    run: float,
+    tt: float,
+    y_base: float,
+    upper: FloatArray,
+    off: IntArray,
+    ni: IntArray,
+    nj: IntArray,
+    cell_m: FloatArray,
+    lower0: FloatArray,
+) -> tuple[int, float]:
+    """Judge the box centred at (u, qx, qz), d levels below the top: (code, upper bound - envelope minimum)."""
+    level = max(0, top - d)
+    scale = 1.0
+    for _ in range(d):
+        scale *= 0.5
+    inv = 1.0 / cell_m[level]
+    x = min(max(u - p0a * scale, 0.0), run) * tt + y_base
+    i = _clip_index(int((qx - p4 * scale) * inv), ni[level])
+    j = _clip_index(int((qz - p5 * scale) * inv), nj[level])
+    ub = upper[off[level] + i * nj[level] + j]
+    if not (x <= ub):
+        return _CLEAR, 0.0
+    if level == 0:
+        return _VIOLATION, 0.0  # undecided at the finest level
+    xc = min(max(u, 0.0), run) * tt + y_base
+    i = _clip_index(int(qx * (1.0 / cell_m[0])), lower0.shape[0])
+    j = _clip_index(int(qz * (1.0 / cell_m[0])), lower0.shape[1])
+    if xc <= lower0[i, j]:
+        return _VIOLATION, 0.0  # certain violation at the box centre
+    return _UNDECIDED, ub - x
 
 
 @njit(cache=True)
@@ -107,7 +152,7 @@ def leg_safe(
 ) -> bool:
     """True when the leg's swept footprint S4 (R32-R35) clears the terrain (R37); see FootprintChecker.
 
-    ``stack`` is scratch space of at least (4, 4 * levels) (see :func:`new_stack`).
+    ``stack`` is scratch space (see :func:`new_stack`).
     """
     # extents of the heading-horizontal frame (FormationShape.extents) and the leg footprint (leg_footprint)
     ct = math.cos(th)
@@ -170,60 +215,77 @@ def leg_safe(
     p8 = -ha0 * spsi
     p9 = hb0 * spsi
     p10 = hb0 * cpsi
-    n0i = lower0.shape[0]
-    n0j = lower0.shape[1]
-    inv0 = 1.0 / cell_m[0]
     bx = p0x - x0_m
     bz = p0z - z0_m
-    # stack of boxes: centre (u, qx, qz) and depth below the top level
+    # Boxes are judged when they are made: clear (dropped), violating (the leg is unsafe: undecided at the finest
+    # level, or a certain violation at the centre) or undecided (refined later). The verdict is the numpy test's
+    # (the same boxes are made); only the order differs: all top-level boxes first, then depth first, the most
+    # violating child first, so unsafe legs end early.
     su = stack[0]
     sx = stack[1]
     sz = stack[2]
     sd = stack[3]
-    for ia in range(na):
-        ac = a_lo + (2 * ia + 1) * ha0
-        for ib in range(nb):
-            bc = b_lo + (2 * ib + 1) * hb0
-            n = 1
-            su[0] = ac - a_ref
-            sx[0] = bx + ac * cpsi + bc * spsi
-            sz[0] = bz - ac * spsi + bc * cpsi
-            sd[0] = 0
-            while n > 0:
-                n -= 1
-                u = su[n]
-                qx = sx[n]
-                qz = sz[n]
-                d = int(sd[n])
-                level = max(0, top - d)
-                scale = 1.0
-                for _ in range(d):
-                    scale *= 0.5
-                inv = 1.0 / cell_m[level]
-                x = min(max(u - p0a * scale, 0.0), run) * tt + y_base
-                i = _clip_index(int((qx - p4 * scale) * inv), ni[level])
-                j = _clip_index(int((qz - p5 * scale) * inv), nj[level])
-                if not (x <= upper[off[level] + i * nj[level] + j]):
-                    continue  # box clear
-                if level == 0:
-                    return False  # undecided at the finest level
-                x = min(max(u, 0.0), run) * tt + y_base
-                i = _clip_index(int(qx * inv0), n0i)
-                j = _clip_index(int(qz * inv0), n0j)
-                if x <= lower0[i, j]:
-                    return False  # certain violation at the box centre
-                ha = ha0 * scale
-                a7 = p7 * scale
-                a8 = p8 * scale
-                a9 = p9 * scale
-                a10 = p10 * scale
-                for oa in (-0.5, 0.5):
-                    for ob in (-0.5, 0.5):
-                        su[n] = u + ha * oa
-                        sx[n] = qx + a7 * oa + a9 * ob
-                        sz[n] = qz + a8 * oa + a10 * ob
-                        sd[n] = d + 1
-                        n += 1
+    sm = stack[4]
+    for sweep in range(2):
+        for ia in range(na):
+            ac = a_lo + (2 * ia + 1) * ha0
+            for ib in range(nb):
+                bc = b_lo + (2 * ib + 1) * hb0
+                u = ac - a_ref
+                qx = bx + ac * cpsi + bc * spsi
+                qz = bz - ac * spsi + bc * cpsi
+                code, _ = _judge(u, qx, qz, 0, top, p0a, p4, p5, run, tt, y_base, upper, off, ni, nj, cell_m, lower0)
+                if code == _VIOLATION:
+                    return False
+                if sweep == 0 or code == _CLEAR:
+                    continue
+                n = 1
+                su[0] = u
+                sx[0] = qx
+                sz[0] = qz
+                sd[0] = 0
+                while n > 0:
+                    n -= 1
+                    u = su[n]
+                    qx = sx[n]
+                    qz = sz[n]
+                    d = int(sd[n])
+                    scale = 1.0
+                    for _ in range(d):
+                        scale *= 0.5
+                    ha = ha0 * scale
+                    a7 = p7 * scale
+                    a8 = p8 * scale
+                    a9 = p9 * scale
+                    a10 = p10 * scale
+                    n0 = n
+                    for oa in (-0.5, 0.5):
+                        for ob in (-0.5, 0.5):
+                            cu = u + ha * oa
+                            cx = qx + a7 * oa + a9 * ob
+                            cz = qz + a8 * oa + a10 * ob
+                            code, m = _judge(
+                                cu, cx, cz, d + 1, top, p0a, p4, p5, run, tt, y_base, upper, off, ni, nj, cell_m, lower0
+                            )
+                            if code == _VIOLATION:
+                                return False
+                            if code == _CLEAR:
+                                continue
+                            # insert by margin: ascending, so the most violating child is popped first
+                            k = n
+                            while k > n0 and sm[k - 1] > m:
+                                su[k] = su[k - 1]
+                                sx[k] = sx[k - 1]
+                                sz[k] = sz[k - 1]
+                                sd[k] = sd[k - 1]
+                                sm[k] = sm[k - 1]
+                                k -= 1
+                            su[k] = cu
+                            sx[k] = cx
+                            sz[k] = cz
+                            sd[k] = d + 1
+                            sm[k] = m
+                            n += 1
     return True
 
 

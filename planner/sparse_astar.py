@@ -94,76 +94,123 @@ class SearchResult:
     footprint_tests: int
 
 
+def _kth_smallest(rank: FloatArray, k: int) -> float:
+    """The k-th smallest (0-based) value of ``rank`` (size > k): np.partition's value, found on a sampled prefilter.
+
+    Exact: a sample bounds a candidate threshold c; when at least k + 1 values are <= c, the k-th smallest of those
+    is the k-th smallest of all (else c is raised). Costs one pass over ``rank`` instead of a full selection.
+    """
+    n = rank.size
+    stride = max(1, n // (8 * (k + 1)))
+    if stride < 4:
+        return float(np.partition(rank, k)[k])
+    sample = rank[::stride]
+    j = min(sample.size - 1, 2 * ((k + 1) // stride) + 16)
+    while True:
+        c = float(np.partition(sample, j)[j]) if j < sample.size - 1 else math.inf
+        sub = rank[rank <= c]
+        if sub.size > k:
+            return float(np.partition(sub, k)[k])
+        j = min(sample.size - 1, 2 * j)
+
+
 class _OpenList:
     """Open list of node ids by rank, popped in batches of the smallest ranks (two-level, amortised O(batch)).
 
-    ``front`` holds ranks <= ``thr``, ``back`` (unsorted chunks) ranks >= ``thr``, so the smallest n ranks of the
-    front are the smallest n of the whole list while the front has >= n entries. The front is refilled from the
-    back (np.argpartition) when it runs short and trimmed back when it grows large, so a pop never scans the
-    whole list.
+    ``front`` holds ranks <= ``thr``, ``back`` ranks > ``thr``, so the smallest n ranks of the front are the
+    smallest n of the whole list while the front has >= n entries. The front is refilled from the back when it
+    runs short and trimmed back when it grows large, so a pop never scans the whole list. Both are growable
+    buffers (appends amortised O(k)); the back is one buffer in push order (the chunks concatenated). Pops use
+    np.argpartition on the front as it stands, so tied ranks come out in the same order as with plain arrays.
     """
 
     FRONT = 4096
 
     def __init__(self) -> None:
-        self.f_ids = np.empty(0, dtype=np.int64)
-        self.f_rank = np.empty(0)
-        self.b_ids: list[npt.NDArray[np.int64]] = []
-        self.b_rank: list[FloatArray] = []
+        self._fi = np.empty(1024, dtype=np.int64)
+        self._fr = np.empty(1024)
+        self._nf = 0
+        self._bi = np.empty(1024, dtype=np.int64)
+        self._br = np.empty(1024)
+        self._nb = 0
         self.thr = math.inf
+
+    @property
+    def size(self) -> int:
+        """Number of queued ids."""
+        return self._nf + self._nb
+
+    def _append_front(self, ids: npt.NDArray[np.int64], rank: FloatArray) -> None:
+        n = self._nf + ids.size
+        if n > self._fi.size:
+            cap = max(2 * self._fi.size, n)
+            self._fi = np.concatenate([self._fi[: self._nf], np.empty(cap - self._nf, dtype=np.int64)])
+            self._fr = np.concatenate([self._fr[: self._nf], np.empty(cap - self._nf)])
+        self._fi[self._nf : n] = ids
+        self._fr[self._nf : n] = rank
+        self._nf = n
+
+    def _append_back(self, ids: npt.NDArray[np.int64], rank: FloatArray) -> None:
+        n = self._nb + ids.size
+        if n > self._bi.size:
+            cap = max(2 * self._bi.size, n)
+            self._bi = np.concatenate([self._bi[: self._nb], np.empty(cap - self._nb, dtype=np.int64)])
+            self._br = np.concatenate([self._br[: self._nb], np.empty(cap - self._nb)])
+        self._bi[self._nb : n] = ids
+        self._br[self._nb : n] = rank
+        self._nb = n
 
     def push(self, ids: npt.NDArray[np.int64], rank: FloatArray) -> None:
         lo = rank <= self.thr
-        if lo.all():
-            self.f_ids = np.concatenate([self.f_ids, ids])
-            self.f_rank = np.concatenate([self.f_rank, rank])
-            if self.f_ids.size > 8 * self.FRONT:
-                self._trim()
+        n_lo = int(np.count_nonzero(lo))
+        if n_lo == ids.size:
+            self._append_front(ids, rank)
+            if self._nf > 8 * self.FRONT:
+                self._split(self._fi[: self._nf].copy(), self._fr[: self._nf].copy(), self.FRONT)
             return
         hi = ~lo
-        self.b_ids.append(ids[hi])
-        self.b_rank.append(rank[hi])
-        if lo.any():
-            self.f_ids = np.concatenate([self.f_ids, ids[lo]])
-            self.f_rank = np.concatenate([self.f_rank, rank[lo]])
+        self._append_back(ids[hi], rank[hi])
+        if n_lo:
+            self._append_front(ids[lo], rank[lo])
 
     def _split(self, ids: npt.NDArray[np.int64], rank: FloatArray, keep: int) -> None:
-        """Front = entries with rank <= the keep-th smallest of (ids, rank), back += the rest."""
-        part = np.argpartition(rank, keep)
-        t = float(rank[part[keep]])
+        """Front = entries with rank <= the keep-th smallest of (ids, rank) in their order, back += the rest."""
+        t = _kth_smallest(rank, keep)
         lo = rank <= t
-        self.f_ids, self.f_rank = ids[lo], rank[lo]
+        self._nf = 0
+        self._append_front(ids[lo], rank[lo])
         hi = ~lo
         if hi.any():
-            self.b_ids.append(ids[hi])
-            self.b_rank.append(rank[hi])
+            self._append_back(ids[hi], rank[hi])
         self.thr = t
-
-    def _trim(self) -> None:
-        self._split(self.f_ids, self.f_rank, self.FRONT)
 
     def pop(self, n: int) -> npt.NDArray[np.int64]:
         """Remove and return the n smallest-rank ids (fewer if the list is shorter), in rank order."""
-        if self.f_ids.size < n and self.b_ids:
-            ids = np.concatenate([self.f_ids, *self.b_ids])
-            rank = np.concatenate([self.f_rank, *self.b_rank])
-            self.b_ids, self.b_rank = [], []
+        if self._nf < n and self._nb:
+            ids = np.concatenate([self._fi[: self._nf], self._bi[: self._nb]])
+            rank = np.concatenate([self._fr[: self._nf], self._br[: self._nb]])
+            self._nb = 0
             keep = max(self.FRONT, 2 * n)
             if ids.size <= keep + 1:
-                self.f_ids, self.f_rank, self.thr = ids, rank, math.inf
+                self._nf = 0
+                self._append_front(ids, rank)
+                self.thr = math.inf
             else:
                 self._split(ids, rank, keep)
-        fr = self.f_rank
+        fi, fr = self._fi[: self._nf], self._fr[: self._nf]
         if n < fr.size:
             part = np.argpartition(fr, n - 1)
             take, rest = part[:n], part[n:]
             take = take[np.argsort(fr[take], kind="stable")]
-            out = self.f_ids[take]
-            self.f_ids, self.f_rank = self.f_ids[rest], fr[rest]
+            out = fi[take]
+            ri, rr = fi[rest], fr[rest]
+            self._nf = rest.size
+            self._fi[: self._nf] = ri
+            self._fr[: self._nf] = rr
             return out
         order = np.argsort(fr, kind="stable")
-        out = self.f_ids[order]
-        self.f_ids, self.f_rank = np.empty(0, dtype=np.int64), np.empty(0)
+        out = fi[order]
+        self._nf = 0
         return out
 
 
