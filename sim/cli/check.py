@@ -143,7 +143,8 @@ def _check_trim(scn: Scenario) -> str:
     j = scn.jsbsim
     return (
         f"6-DOF     {j.aircraft}: {len(x0)} UAVs trimmed at their initial states (physics {j.physics_hz:g} Hz, "
-        f"autopilot {j.autopilot_hz:g} Hz, wind {list(j.wind_ned_mps)} m/s NED, turbulence {j.turbulence})"
+        f"autopilot {j.autopilot} {j.autopilot_hz:g} Hz, wind {list(j.wind_ned_mps)} m/s NED, "
+        f"turbulence {j.turbulence})"
     )
 
 

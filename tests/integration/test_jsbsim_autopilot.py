@@ -1,8 +1,9 @@
 """Autopilot flying JSBSim: step responses, acceleration tracking, wind/turbulence, the second airframe.
 
 A small harness stands in for the runner: leader straight and level, followers under constant commands, at the
-rates every scenario flies: autopilot at the scenario default ``jsbsim.autopilot_hz`` (30 Hz), JSBSim at 120 Hz,
-guidance commands every ``scenario.dt_s`` = 0.05 s. Stated bounds (formflight_uav; measured at 40 m/s:
+rates every scenario flies: autopilot at the scenario default ``jsbsim.autopilot_hz`` (120 Hz, the generated
+JSBSim system), JSBSim at 120 Hz, guidance commands every ``scenario.dt_s`` = 0.05 s. Stated bounds
+(formflight_uav; measured at 40 m/s with the Python autopilot at 30 Hz:
 bank rise 0.20 s, load-factor rise 0.17 s, a_x rise 0.10 s with 9 % overshoot, |beta| 1.1 deg):
 * bank step 0 -> 30 deg: 63 % rise <= 0.35 s, overshoot <= 10 %, |beta| <= 2 deg;
 * load factor step 1 -> 1.5 g: 63 % rise <= 0.4 s, overshoot <= 10 %;

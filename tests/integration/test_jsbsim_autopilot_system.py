@@ -116,3 +116,22 @@ def test_stall_is_detected_with_the_system(hz: float) -> None:
 def test_an_unknown_autopilot_kind_is_refused() -> None:
     with pytest.raises(ValueError, match="autopilot='c\\+\\+' must be one of system, python"):
         JsbsimFleetModel(1, origin=ORIGIN, autopilot="c++")
+
+
+@pytest.mark.skipif("trim_bank_rad" not in {f.name for f in dataclasses.fields(fleet_module.AutopilotParams)},
+                    reason="the configuration has no trimmed-bank table")
+def test_a_trimmed_bank_table_is_mirrored(monkeypatch) -> None:
+    """With a trimmed-bank table (straight flight at a small bank) the two still agree, and both fly the offset."""
+    load = fleet_module.load_autopilot_params
+
+    def banked(path):  # type: ignore[no-untyped-def]
+        p = load(path)
+        return dataclasses.replace(p, trim_bank_rad=tuple(math.radians(3.0) for _ in p.trim_speeds_mps))
+
+    monkeypatch.setattr(fleet_module, "load_autopilot_params", banked)
+    ref, sys_ = _steps("python", 120.0, "formflight_uav", 40.0), _steps("system", 120.0, "formflight_uav", 40.0)
+    tol_pos, tol_phi, tol_acc, tol_ctrl = TOL[120.0]
+    d = {k: float(np.abs(sys_[k] - ref[k]).max()) for k in ref}
+    assert d["pos"] < tol_pos and d["phi"] < tol_phi and d["acc"] < tol_acc and d["ctrl"] < tol_ctrl, d
+    # the level-flying aircraft (load-factor step, no lateral command) holds the 3 deg offset
+    assert abs(sys_["phi"][-20:, 1].mean() - 3.0) < 1.0

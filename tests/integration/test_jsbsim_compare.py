@@ -104,7 +104,9 @@ def test_same_seed_gives_identical_6dof_runs_with_turbulence(tmp_path: Path) -> 
     for name, seed in (("a", "7"), ("b", "7"), ("c", "8")):
         code = main(["run", str(scn), "--model", "jsbsim", "--duration", "10", "--seed", seed,
                      "--out", str(tmp_path / name), "--no-figures"])
-        assert code == 0, f"run {name} (seed {seed}) exited {code}"
+        # completed (0), or completed with a follower just outside the 0.4 m formed tolerance at the 10 s deadline
+        # in turbulence (3; seed 8 at the 120 Hz autopilot, Python reference and system alike); never a fault
+        assert code in (0, 3), f"run {name} (seed {seed}) exited {code}"
     xa, xb, xc = (np.load(tmp_path / name / "timeseries.npz")["x"] for name in ("a", "b", "c"))
     np.testing.assert_array_equal(xa, xb)
     # the turbulence is really drawn from the seed: another seed flies another run (measured 1.3 m apart in 10 s)

@@ -262,7 +262,7 @@ def test_telemetry_reports_the_commands_written_and_the_state_read() -> None:
 
 def test_autopilot_rate_is_kept_across_guidance_steps(monkeypatch) -> None:
     """A 30 Hz autopilot (every 4 physics steps) under a 40 Hz guidance step (3 physics steps) runs 30 times/s."""
-    m = _model(1, autopilot_hz=30.0)
+    m = _model(1, autopilot_hz=30.0, autopilot="python")  # counts the Python loop's calls
     m.reset(_x0(1), _level(1), rng=np.random.default_rng(0))
     calls = []
     step = m.autopilot.step_rows

@@ -49,6 +49,8 @@ STATE_PROPS = ("formflight/integ-elevator", "formflight/integ-aileron", "formfli
 SYSTEM_NAME = "formflight_autopilot"
 
 _I_E, _I_A, _I_T, _VREF, _THR, _NCMD, _PHIC = STATE_PROPS
+#: the configuration's tables (AutopilotParams) the system mirrors
+_TABLES = {"trim_speeds_mps", "trim_throttle", "trim_elevator", "trim_bank_rad"}
 
 
 def _v(x: float) -> str:
@@ -214,9 +216,16 @@ def system_xml(params: AutopilotParams, g_mps2: float, *, dt_s: float, execrate:
     sched = comp(a + "sched", raw, clip=(k.sched_lo, k.sched_hi))
     g_over_v = comp(a + "g-over-v", _op("quotient", _v(k.g), _p(v_air)))
     cos_phi = comp(a + "cos-phi", _op("cos", _p(phi)))
-    # 1. lift-vector inversion and envelope limits
+    # 1. lift-vector inversion and envelope limits; with a trimmed-bank table the demand is offset by the bank
+    # the airframe flies straight at
     bank_max = k.bank_max
-    comp(a + "phi-cmd", _op("atan2", _p(AZ_CMD), _op("max", _p(AY_CMD), _v(0.5))), _PHIC, clip=(-bank_max, bank_max))
+    tab_v = tuple(float(v) for v in params.trim_speeds_mps)
+    tab_bank = tuple(float(v) for v in getattr(params, "trim_bank_rad", ()))
+    phi_cmd = _op("atan2", _p(AZ_CMD), _op("max", _p(AY_CMD), _v(0.5)))
+    phi_t = comp(a + "bank-table", _interp(v_air, tab_v, tab_bank)) if tab_bank else None
+    if phi_t is not None:
+        phi_cmd = _op("sum", phi_cmd, _p(phi_t))
+    comp(a + "phi-cmd", phi_cmd, _PHIC, clip=(-bank_max, bank_max))
     n_raw = _op("quotient", _p(AY_CMD), _op("product", _v(k.g), _op("max", _p(cos_phi), _v(k.cos_bank_max))))
     bank = _op("product", _op("max", _op("abs", _p(_PHIC)), _op("abs", _p(phi))), _v(k.inv_push_bank))
     n_lo = _op("sum", _v(k.n_min), _op("product", _v(k.n_floor_span), _op("min", bank, _v(1.0))))
@@ -248,7 +257,6 @@ def system_xml(params: AutopilotParams, g_mps2: float, *, dt_s: float, execrate:
     # k = sign * schedule: the sign (+-1) is the property read's sign
     k_e = _signed(sched, k.sign_e)
     k_a = _signed(sched, k.sign_a)
-    tab_v = tuple(float(v) for v in params.trim_speeds_mps)
     elev_tab = comp(a + "elevator-table", _interp(v_air, tab_v, tuple(float(v) for v in params.trim_elevator)))
     thr_tab = comp(a + "throttle-table", _interp(_VREF, tab_v, tuple(float(v) for v in params.trim_throttle)))
     b_e, b_a, b_t, b_r = BASE_PROPS
@@ -277,8 +285,10 @@ def system_xml(params: AutopilotParams, g_mps2: float, *, dt_s: float, execrate:
     integ("integ-aileron", _I_A, e_a, k.ki_a * dt_s, k.imax_a, o_a, c_a, k_a)
     integ("integ-speed", _I_T, e_t, k.ki_t * dt_s, k.imax_t, o_t, c_t, None)
     # 4. coordinated-turn rudder with sideslip feedback
+    # (turn rate from the bank beyond the trimmed one, which flies straight)
+    bank_turn = _p(phi) if phi_t is None else _op("difference", _p(phi), _p(phi_t))
     yaw_right = _op("sum", _op("product", _v(k.k_r), _op("difference", _op(
-        "product", _p(g_over_v), _op("sin", _p(phi)), _op("cos", _p(theta))), _p(r_))),
+        "product", _p(g_over_v), _op("sin", bank_turn), _op("cos", _p(theta))), _p(r_))),
         _op("product", _v(k.k_beta), _p(beta)))
     comp(a + "rudder", _op("sum", _p(b_r), _op("product", _signed(sched, k.sign_r), yaw_right)), jp.RUDDER_CMD,
          clip=(k.lo_r, k.hi_r))
@@ -291,6 +301,10 @@ def system_xml(params: AutopilotParams, g_mps2: float, *, dt_s: float, execrate:
         "product", _op("difference", _v(thr_min), _p(c_t)), _v(k.brake_per)), _v(0.0)), jp.SPEEDBRAKE_CMD)
 
     comps = _resolve(comps)
+    tables = {f.name for f in fields(params) if isinstance(getattr(params, f.name), tuple)}
+    if tables - _TABLES:
+        raise ValueError(f"autopilot system: configuration tables {sorted(tables - _TABLES)} are not mirrored in the "
+                         "JSBSim system; add them to sim/models/jsbsim/autopilot_system.py")
     missing = {f.name for f in fields(LoopConstants)} - k.used
     if missing:
         raise ValueError(f"autopilot system: LoopConstants {sorted(missing)} are not mirrored in the JSBSim "
