@@ -134,3 +134,46 @@ def check(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float, 
     if r.misses:
         fail(f"{name} ({config}): {len(r.misses)} target(s) missed: {r.misses[0]}", EXIT_BAD_RUN)
     click.echo(f"{name} ({config}): verified, {len(r.cases)} cases")
+
+
+@aircraft.command(name="export-system")
+@click.argument("name")
+@click.option("--aircraft-dir", "aircraft_dirs", multiple=True, help="Directory holding NAME/ (repeatable).")
+@click.option("--physics-hz", default=120.0, show_default=True, type=float, help="JSBSim rate the file is for [Hz].")
+@click.option("--autopilot-hz", default=120.0, show_default=True, type=float,
+              help="Autopilot rate [Hz]; must divide --physics-hz.")
+@click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path), help="System file to write.")
+def export_system(name: str, aircraft_dirs: tuple[str, ...], physics_hz: float, autopilot_hz: float,
+                  out: Path) -> None:
+    """Write NAME's autopilot as a JSBSim <system> file (what the 6-DOF model loads into every aircraft).
+
+    Include it in an aircraft with <system file="..."/>; its header says which properties to set.
+    """
+    import math
+
+    from guidance.autopilot import load_autopilot_params
+    from guidance.constants import G_MPS2
+    from sim.models.jsbsim.autopilot_system import GENERATED_MARK, system_xml
+    from sim.models.jsbsim.loading import ModelLoadError, resolve_aircraft
+
+    every = physics_hz / autopilot_hz if autopilot_hz > 0 and math.isfinite(autopilot_hz) else 0.0
+    if not (10.0 <= physics_hz <= 2000.0):
+        fail(f"--physics-hz {physics_hz:g} must lie in [10, 2000] Hz (120 is the 6-DOF model's)")
+    if every < 1.0 - 1e-9 or abs(every - round(every)) > 1e-6 * every:
+        fail(f"--autopilot-hz {autopilot_hz:g} must divide --physics-hz {physics_hz:g} (e.g. 120, 60, 40 or 30)")
+    try:
+        _, config = resolve_aircraft(name, aircraft_dirs)
+        params = load_autopilot_params(config)
+    except (ModelLoadError, ValueError) as exc:
+        fail(str(exc))
+    if out.exists() and (not out.is_file() or GENERATED_MARK not in out.read_text(errors="replace")):
+        fail(f"--out {out} exists and is not a system file formflight wrote; move it or choose another --out")
+    text = system_xml(params, G_MPS2, dt_s=round(every) / physics_hz, execrate=round(every))
+    tmp = out.with_name(f".{out.name}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        tmp.replace(out)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        fail(f"--out {out}: cannot write ({exc.strerror})")
+    click.echo(f"{name}: autopilot system ({config}) at {autopilot_hz:g} Hz of {physics_hz:g} Hz written to {out}")

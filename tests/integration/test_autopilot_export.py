@@ -1,0 +1,52 @@
+"""``formflight aircraft export-system``: the generated autopilot as a file JSBSim loads and flies on its own."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from sim.cli.app import main
+from sim.models.jsbsim import autopilot_system as aps
+from sim.models.jsbsim import loading
+from sim.models.jsbsim import props as jp
+
+pytestmark = pytest.mark.jsbsim
+
+
+def test_exported_system_flies_a_bank_command_in_plain_jsbsim(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "ap.xml"
+    assert main(["aircraft", "export-system", "formflight_uav", "--out", str(out)]) == 0
+    assert "written to" in capsys.readouterr().out
+    fdm = loading.load_fdm("formflight_uav", loading.resolve_aircraft("formflight_uav")[0], 120.0, out)
+    fdm[jp.IC_H_SL_FT] = jp.ft_from_m(600.0)
+    fdm[jp.IC_VT_FPS] = jp.fps_from_mps(40.0)
+    fdm.run_ic()
+    loading.start_engines(fdm)
+    fdm[jp.DO_SIMPLE_TRIM] = jp.TRIM_FULL
+    # what the header asks for: the state near the trim, then the switch and the commands
+    fdm[aps.STATE_PROPS[3]] = fdm[jp.VT[0]] * jp.VT[1]
+    fdm[aps.STATE_PROPS[4]] = fdm[jp.THROTTLE_CMD]
+    fdm[aps.ENABLE] = 1.0
+    fdm[aps.AZ_CMD] = 9.8 * math.tan(math.radians(20.0))
+    for _ in range(360):  # 3 s
+        fdm.run()
+    assert abs(math.degrees(fdm[jp.PHI[0]]) - 20.0) < 3.0
+    assert abs(fdm[jp.VT[0]] * jp.VT[1] - 40.0) < 2.0
+
+
+def test_export_refuses_a_foreign_file_and_bad_rates(tmp_path: Path, capsys) -> None:
+    mine = tmp_path / "notes.xml"
+    mine.write_text("<mine/>")
+    assert main(["aircraft", "export-system", "c172p", "--out", str(mine)]) == 2
+    assert "not a system file formflight wrote" in capsys.readouterr().err and mine.read_text() == "<mine/>"
+    assert main(["aircraft", "export-system", "c172p", "--autopilot-hz", "50", "--out", str(tmp_path / "a.xml")]) == 2
+    assert "--autopilot-hz 50 must divide --physics-hz 120" in capsys.readouterr().err
+    assert main(["aircraft", "export-system", "no_such_plane", "--out", str(tmp_path / "a.xml")]) == 2
+    assert not (tmp_path / "a.xml").exists()
+    # its own file is replaced (here by the 30 Hz variant with its clock channel)
+    own = tmp_path / "own.xml"
+    assert main(["aircraft", "export-system", "c172p", "--out", str(own)]) == 0
+    assert main(["aircraft", "export-system", "c172p", "--autopilot-hz", "30", "--out", str(own)]) == 0
+    assert aps.DUE in own.read_text() and sorted(p.name for p in tmp_path.iterdir()) == ["notes.xml", "own.xml"]
