@@ -11,12 +11,10 @@ flip a verdict that sits exactly on a bound (tested: same paths on the reference
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit, types
-from numba.typed import Dict
+from numba import njit
 
 from planner.footprint_kernel import leg_safe, new_stack
 
@@ -51,16 +49,47 @@ def _key(
     return ((((kx << bz) | kz) << by | ky) << bt | kt) << bp | kp
 
 
-@njit(cache=True)
-def new_bin_dict() -> Any:
-    """Closed-set bins: packed key -> dense bin id (a numba typed dict, kept by the caller between batches)."""
-    return Dict.empty(key_type=types.int64, value_type=types.int64)
+_EMPTY = -1  # packed keys are >= 0 (at most 62 bits)
+
+
+@njit(cache=True, inline="always")
+def _slot(hkeys: IntArray, key: int) -> int:
+    """Slot of ``key`` in the open-addressing table, or of the empty slot where it belongs (linear probing)."""
+    mask = hkeys.size - 1
+    h = np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)
+    h ^= h >> np.uint64(31)
+    i = np.int64(h & np.uint64(mask))
+    while hkeys[i] != key and hkeys[i] != _EMPTY:
+        i = (i + 1) & mask
+    return int(i)
+
+
+def new_bin_table(capacity: int) -> tuple[IntArray, IntArray]:
+    """Closed-set bins, packed key -> dense bin id: an open-addressing table (keys, ids) of 2^k >= capacity slots."""
+    n = 1 << max(4, int(capacity - 1).bit_length())
+    return np.full(n, _EMPTY, dtype=np.int64), np.zeros(n, dtype=np.int64)
 
 
 @njit(cache=True)
-def root_key(root: FloatArray, geo: FloatArray, bits: IntArray) -> int:
-    """Packed bin key of the root state (x, y, z, theta, psi, ...)."""
-    return _key(root[0], root[1], root[2], root[3], root[4], geo, bits)
+def rehash(hkeys: IntArray, hvals: IntArray, capacity: int) -> tuple[IntArray, IntArray]:
+    """The table moved into ``capacity`` (a power of two) slots."""
+    nk = np.full(capacity, _EMPTY, dtype=np.int64)
+    nv = np.zeros(capacity, dtype=np.int64)
+    for q in range(hkeys.size):
+        if hkeys[q] != _EMPTY:
+            i = _slot(nk, hkeys[q])
+            nk[i] = hkeys[q]
+            nv[i] = hvals[q]
+    return nk, nv
+
+
+@njit(cache=True)
+def insert_root(hkeys: IntArray, hvals: IntArray, root: FloatArray, geo: FloatArray, bits: IntArray) -> None:
+    """Give the root state's bin the id 0."""
+    key = _key(root[0], root[1], root[2], root[3], root[4], geo, bits)
+    i = _slot(hkeys, key)
+    hkeys[i] = key
+    hvals[i] = 0
 
 
 @njit(cache=True)
@@ -74,7 +103,8 @@ def expand_batch(
     nbin: IntArray,
     stage: npt.NDArray[np.int8],
     closed: npt.NDArray[np.bool_],
-    bin_of: Any,
+    hkeys: IntArray,
+    hvals: IntArray,
     goal: FloatArray,
     dth: FloatArray,
     dps: FloatArray,
@@ -106,7 +136,8 @@ def expand_batch(
     dtheta_step_rad, goal_radius_m, x_lo, x_hi, z_lo, z_hi); bits = (ox, oz, by, ot, bz, bt, bp, n_psi_bins);
     state = (n_nodes, expansions, max_expansions, leg tests, best node, n_bins, error node) and best = (have,
     cost, dist) are updated; z1, z2 = (z_min, z_max) of each formation. The caller provides room for
-    want * fan children in the node arrays and for their bins in ``closed``.
+    want * fan children in the node arrays, for their bins in ``closed`` and in the bin table (hkeys, hvals; at
+    most half full).
     Returns (n expanded, then ids and ranks to push, in this order: spilled tested nodes, F1-unsafe nodes re-queued
     at their F2 cost, nodes deferred at their F2 cost, new children); -1 expanded = expansion limit (state[6] is
     the node whose f-value the error reports).
@@ -294,11 +325,14 @@ def expand_batch(
             if not (abs(th_c) <= theta_max + _EPS and inside):
                 continue
             key = _key(cx, cy, cz, th_c, ps_c, geo, bits)
-            b = bin_of.get(key, -1)
-            if b < 0:
+            slot = _slot(hkeys, key)
+            if hkeys[slot] == _EMPTY:
                 b = n_bins
-                bin_of[key] = b
+                hkeys[slot] = key
+                hvals[slot] = b
                 n_bins += 1
+            else:
+                b = hvals[slot]
             if closed[2 * b] and closed[2 * b + 1]:
                 continue
             e0 = cx - g0

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from planner.astar_kernel import expand_batch, new_bin_dict, root_key
+from planner.astar_kernel import expand_batch, insert_root, new_bin_table, rehash
 from planner.footprint import FootprintChecker, FormationShape
 
 FloatArray = npt.NDArray[np.float64]
@@ -390,8 +390,8 @@ def sparse_astar(
     stage = np.zeros(cap, dtype=np.int8)
     stage[0] = 2
     closed = np.zeros(2 * cap, dtype=bool)  # closed[2 bin + f - 1]
-    bin_of = new_bin_dict()
-    bin_of[root_key(root, geo, bits)] = 0
+    hkeys, hvals = new_bin_table(2 * cap)
+    insert_root(hkeys, hvals, root, geo, bits)
     # n_nodes, expansions, max_expansions, leg tests, best node, n_bins, error node
     state = np.array([1, 0, prm.max_expansions, 0, -1, 1, -1], dtype=np.int64)
     best = np.zeros(3)  # have, cost, length of the direct goal leg
@@ -416,8 +416,10 @@ def sparse_astar(
             stage = np.concatenate([stage, np.zeros_like(stage)])
         while 2 * (state[5] + room) > closed.size:
             closed = np.concatenate([closed, np.zeros_like(closed)])
+        while 2 * (state[5] + room) > hkeys.size:
+            hkeys, hvals = rehash(hkeys, hvals, 2 * hkeys.size)
         out: tuple[Any, ...] = expand_batch(
-            np.ascontiguousarray(popped), want, state, best, tab, npar, nbin, stage, closed, bin_of, *fixed
+            np.ascontiguousarray(popped), want, state, best, tab, npar, nbin, stage, closed, hkeys, hvals, *fixed
         )
         if out[0] < 0:
             raise _expansion_limit(prm, float(tab[state[6], 8]))
