@@ -30,12 +30,15 @@ def _speeds(spec: str) -> list[float]:
 
 
 def _default_out(name: str, dirs: tuple[str, ...]) -> Path:
-    from aircraft import AIRCRAFT_DIR
+    """Beside the XML when it is in an --aircraft-dir, else in the user's aircraft directory (never formflight's
+    package folder, which is site-packages in an installed copy); scenarios and `aircraft list` find both.
+    """
+    from sim.models.jsbsim.loading import user_aircraft_dir
 
     for d in dirs:
         if (Path(d) / name / f"{name}.xml").is_file():
             return Path(d) / name / "autopilot.toml"
-    return AIRCRAFT_DIR / name / "autopilot.toml"
+    return user_aircraft_dir() / name / "autopilot.toml"
 
 
 @click.group()
@@ -49,7 +52,8 @@ def aircraft() -> None:
 @click.option("--speeds", default=DEFAULT_SPEEDS, show_default=True, help="Trim sweep A:B:STEP [m/s].")
 @click.option("--alt-m", default=500.0, show_default=True, type=float, help="Altitude of the trims [m MSL].")
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="autopilot.toml to write (default: beside the XML in --aircraft-dir, else aircraft/NAME/).")
+              help="autopilot.toml to write (default: beside the XML in --aircraft-dir, else NAME/autopilot.toml in "
+                   "the user aircraft directory: $FORMFLIGHT_AIRCRAFT_DIR, or ~/.local/share/formflight/aircraft).")
 def setup(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float, out: Path | None) -> None:
     """Measure NAME in JSBSim, design its autopilot configuration, verify it and write it.
 
@@ -58,13 +62,25 @@ def setup(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float, 
     not trim or misses a verification target (then only the report and figure are written).
     """
     from sim.models.jsbsim import ModelLoadError
-    from sim.models.jsbsim.setup import REPORT_FILE, UntrimmableError, write_setup
+    from sim.models.jsbsim.setup import (
+        FIGURE_FILE,
+        REPORT_FILE,
+        SNIPPET_FILE,
+        ForeignFileError,
+        UntrimmableError,
+        check_writable,
+        write_setup,
+    )
     from sim.models.jsbsim.setup import setup as run_setup
 
     sweep = _speeds(speeds)
     if not 0.0 <= alt_m <= 10000.0:
         fail(f"--alt-m {alt_m:g} must lie in [0, 10000] m")
     target = out or _default_out(name, aircraft_dirs)
+    try:  # before the measurements: a set-up that could not write its files is refused at once
+        check_writable(target.parent.resolve(), [target.name, SNIPPET_FILE, REPORT_FILE, FIGURE_FILE])
+    except ForeignFileError as exc:
+        fail(str(exc))
     t0 = time.perf_counter()
     try:
         r = run_setup(name, sweep, alt_m=alt_m, aircraft_dirs=aircraft_dirs)
@@ -72,7 +88,10 @@ def setup(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float, 
         fail(str(exc))
     except UntrimmableError as exc:
         fail(f"{exc}; nothing written", EXIT_BAD_RUN)
-    write_setup(r, target, write_on_miss=False)
+    try:
+        write_setup(r, target, write_on_miss=False)
+    except ForeignFileError as exc:  # appeared while measuring
+        fail(str(exc))
     if r.misses:
         from sim.models.jsbsim.setup import report_md
         from sim.models.jsbsim.setup.write import write_files
@@ -86,6 +105,15 @@ def setup(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float, 
                f"{r.sweep.stall_mps:.1f} m/s, max level {r.sweep.vmax_mps:.1f} m/s; wrote {target}")
     click.echo(f"guidance  nx/ny/nz_max {e.nx_max:g}/{e.ny_max:g}/{e.nz_max:g} g, p_per_s <= {e.p_per_s:g}, "
                f"ts_s >= {e.ts_s:g} ({target.parent / 'guidance_limits.toml'})")
+    from sim.models.jsbsim import resolve_aircraft
+
+    try:
+        used = resolve_aircraft(name, aircraft_dirs)[1].resolve()
+    except ModelLoadError:
+        used = None
+    if used is not None and used != target.resolve():
+        click.echo(f"note: scenarios naming {name} use {used} (searched first); fly this one with "
+                   f"--set 'jsbsim.aircraft_dirs=[\"{target.parent.parent.resolve()}\"]'", err=True)
 
 
 @aircraft.command(name="list")
@@ -126,11 +154,14 @@ def check(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float, 
         figs = ", ".join(f"{k} {v:.3g}" for k, v in c.figures if "target" not in k)
         click.echo(f"{'ok    ' if c.ok else 'MISSED'} {c.name} @ {c.speed_mps:g} m/s: {figs}")
     if write_report:
-        from sim.models.jsbsim.setup import REPORT_FILE, SNIPPET_FILE, report_md
+        from sim.models.jsbsim.setup import REPORT_FILE, SNIPPET_FILE, ForeignFileError, report_md
         from sim.models.jsbsim.setup.write import snippet_toml, write_files
 
-        write_files(config.parent, {REPORT_FILE: report_md(r, f"Verification of {config}"),
-                                    SNIPPET_FILE: snippet_toml(name, r.envelope)}, list(r.cases))
+        try:
+            write_files(config.parent, {REPORT_FILE: report_md(r, f"Verification of {config}"),
+                                        SNIPPET_FILE: snippet_toml(name, r.envelope)}, list(r.cases))
+        except ForeignFileError as exc:
+            fail(str(exc))
     if r.misses:
         fail(f"{name} ({config}): {len(r.misses)} target(s) missed: {r.misses[0]}", EXIT_BAD_RUN)
     click.echo(f"{name} ({config}): verified, {len(r.cases)} cases")

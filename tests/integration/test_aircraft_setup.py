@@ -13,7 +13,7 @@ from guidance.autopilot import load_autopilot_params
 from sim.cli import main
 from sim.models.jsbsim.setup import UntrimmableError, setup
 from sim.models.jsbsim.setup.harness import Bench
-from sim.models.jsbsim.setup.identify import linearize, measure_signs
+from sim.models.jsbsim.setup.identify import linearize, measure_responses, measure_signs
 
 UAV_SPEEDS = [float(v) for v in range(15, 75, 5)]
 
@@ -79,8 +79,8 @@ def test_untrimmable_glider_fails_with_one_line_and_writes_nothing(tmp_path: Pat
 def test_unconfigured_aircraft_error_suggests_setup(tmp_path: Path) -> None:
     from sim.models.jsbsim import ModelLoadError, resolve_aircraft
 
-    with pytest.raises(ModelLoadError, match="formflight aircraft setup pa28"):
-        resolve_aircraft("pa28", [tmp_path])
+    with pytest.raises(ModelLoadError, match="formflight aircraft setup c310"):
+        resolve_aircraft("c310", [tmp_path])
 
 
 def test_check_warns_naming_keys_beyond_the_measured_authority(tmp_path: Path,
@@ -103,18 +103,20 @@ def test_list_shows_sources_and_configuration(capsys: pytest.CaptureFixture[str]
 
 
 @pytest.mark.slow
-def test_generated_configuration_flies_the_airframe_matched_mission(tmp_path: Path) -> None:
-    """J3Cub (generated configuration) on the paper mission with the guidance limits of its guidance_limits.toml,
+@pytest.mark.parametrize("name", ["J3Cub", "pa28"])
+def test_generated_configuration_flies_the_airframe_matched_mission(tmp_path: Path, name: str) -> None:
+    """A generated configuration on the paper mission with the guidance limits of its guidance_limits.toml,
     long enough for the last formation's deadline: completed, every formation by its deadline, separation kept."""
     import json
     import tomllib
 
-    env = tomllib.loads((AIRCRAFT_DIR / "J3Cub" / "guidance_limits.toml").read_text())
+    env = tomllib.loads((AIRCRAFT_DIR / name / "guidance_limits.toml").read_text())
     lim, pp = env["limits"], env["controller"]["ppfc"]
     sets = [f"limits.{k}={lim[k]}" for k in ("nx_max", "ny_max", "nz_max")]
     sets += [f"controller.ppfc.{k}={pp[k]}" for k in ("p_per_s", "ts_s", "k3_per_s")]
-    args = ["run", "paper_mission", "--model", "jsbsim", "--set", "jsbsim.aircraft=J3Cub", "--set",
-            "scenario.duration_s=160", "--no-figures", "--out", str(tmp_path / "r")]
+    # the autopilot the set-up verified: guidance.autopilot (the harness flies it), not the generated JSBSim system
+    args = ["run", "paper_mission", "--model", "jsbsim", "--set", f"jsbsim.aircraft={name}", "--set",
+            "jsbsim.autopilot=python", "--set", "scenario.duration_s=160", "--no-figures", "--out", str(tmp_path / "r")]
     for s in sets:
         args += ["--set", s]
     assert main(args) == 0
@@ -132,3 +134,72 @@ def test_a_model_that_needs_flightgear_properties_fails_with_one_line(tmp_path, 
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "JSBSim cannot run this model on its own" in err[0] and "pushback" in err[0]
     assert not out.parent.exists()
+
+
+def test_variable_pitch_propellers_fly_at_their_fine_pitch_stop() -> None:
+    """A constant-speed propeller left to JSBSim's default advance (0) sat at minimum RPM and coarse pitch: pa28
+    trimmed at 0.89 throttle with 0.1 m/s^2 to spare. At the fine-pitch stop it has its power."""
+    from sim.models.jsbsim import props as jp
+    from sim.models.jsbsim.loading import _jsbsim_root, fine_pitch_stops_deg
+
+    root = _jsbsim_root()
+    stops = {n: fine_pitch_stops_deg(root / "aircraft" / n, n, root / "engine")
+             for n in ("pa28", "c182", "c172p", "pc7")}
+    assert stops == {"pa28": (11.0,), "c182": (17.0,), "c172p": (None,), "pc7": (None,)}  # fixed pitch; reversing
+    bench = Bench("pa28")
+    tp = bench.trimmed(45.0)
+    assert bench.fdm[jp.PROP_BLADE_ANGLE_DEG.format(i=0)] == pytest.approx(11.0)
+    assert bench.fdm["propulsion/engine/propeller-rpm"] > 2400.0 and tp.throttle < 0.86
+    resp = measure_responses(bench, 45.0, measure_signs(bench, 45.0))
+    assert resp.ax_up_mps2 > 0.4  # 0.11 at the coarse-pitch governor setting
+
+
+def test_pa28_is_configured_unattended_with_its_thrust_feedforward_detuned() -> None:
+    """pa28 (JSBSim's Piper Cherokee) verifies with the default sweep: its piston engine's thrust rises faster
+    near the trim throttle than the full-throttle average, so the set-up de-tunes the thrust feedforward until the
+    a_x steps stop overshooting (57 % before)."""
+    from sim.cli.aircraft import DEFAULT_SPEEDS, _speeds
+
+    r = setup("pa28", _speeds(DEFAULT_SPEEDS))
+    assert r.misses == [], r.misses
+    assert any("thrust feedforward x0.8" in n for n in r.design.notes), r.design.notes
+    assert all(dict(c.figures)["overshoot [%]"] <= 50.0 for c in r.cases if c.name.startswith("a_x"))
+    assert r.elapsed_s < 300.0
+    assert r.envelope.ts_s * 40.0 <= 2300.0  # legs the 2 km paper map still has room for at 40 m/s
+
+
+def test_setup_writes_to_the_user_aircraft_dir_by_default(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    """Not into formflight's package folder (site-packages in an installed copy); scenarios and `aircraft list`
+    search it after formflight's own directory, and the set-up says so when the shipped one is used instead."""
+    from sim.models.jsbsim import resolve_aircraft
+    from sim.models.jsbsim.loading import catalogue
+
+    user = tmp_path / "user"
+    monkeypatch.setenv("FORMFLIGHT_AIRCRAFT_DIR", str(user))
+    shipped = (AIRCRAFT_DIR / "J3Cub" / "autopilot.toml").read_bytes()
+    assert main(["aircraft", "setup", "J3Cub"]) == 0
+    assert (user / "J3Cub" / "autopilot.toml").is_file() and (user / "J3Cub" / "setup_verification.png").is_file()
+    assert (AIRCRAFT_DIR / "J3Cub" / "autopilot.toml").read_bytes() == shipped
+    assert f"note: scenarios naming J3Cub use {AIRCRAFT_DIR / 'J3Cub' / 'autopilot.toml'}" in capsys.readouterr().err
+    # an airframe formflight does not configure is found there
+    (user / "c310").mkdir()
+    shutil.copy(user / "J3Cub" / "autopilot.toml", user / "c310" / "autopilot.toml")
+    assert resolve_aircraft("c310")[1] == user / "c310" / "autopilot.toml"
+    assert ("c310", "JSBSim shipped", str(user / "c310" / "autopilot.toml")) in catalogue()
+
+
+def test_setup_refuses_to_replace_a_file_it_did_not_write(tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "mine" / "autopilot.toml"
+    out.parent.mkdir()
+    out.write_text("# my hand-tuned gains\n")
+    assert main(["aircraft", "setup", "J3Cub", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(out) in err[0] and "not written by `formflight aircraft setup`" in err[0]
+    assert out.read_text() == "# my hand-tuned gains\n" and sorted(p.name for p in out.parent.iterdir()) == [
+        "autopilot.toml"]
+    # its own files it replaces (a second set-up into the same place)
+    out2 = tmp_path / "gen" / "autopilot.toml"
+    assert main(["aircraft", "setup", "J3Cub", "--out", str(out2)]) == 0
+    assert main(["aircraft", "setup", "J3Cub", "--out", str(out2)]) == 0

@@ -45,8 +45,29 @@ def quiet_stdout() -> Iterator[None]:
         os.close(saved)
 
 
+#: environment variable naming the user's aircraft directory (see :func:`user_aircraft_dir`)
+USER_AIRCRAFT_ENV = "FORMFLIGHT_AIRCRAFT_DIR"
+
+
+def user_aircraft_dir() -> Path:
+    """Where ``formflight aircraft setup`` writes configurations by default, and a search directory after
+    formflight's own: ``$FORMFLIGHT_AIRCRAFT_DIR``, else ``$XDG_DATA_HOME/formflight/aircraft`` (default
+    ``~/.local/share/formflight/aircraft``). Never formflight's package folder (site-packages in an installed copy).
+    """
+    env = os.environ.get(USER_AIRCRAFT_ENV)
+    if env:
+        return Path(env).expanduser().resolve()
+    data = os.environ.get("XDG_DATA_HOME") or str(Path("~/.local/share").expanduser())
+    return (Path(data) / "formflight" / "aircraft").resolve()
+
+
 def _search_dirs(aircraft_dirs: Sequence[str | Path] | None) -> list[Path]:
-    return [Path(d).resolve() for d in (aircraft_dirs or ())] + [AIRCRAFT_DIR]
+    """--aircraft-dir entries, formflight's aircraft/, then the user's aircraft directory (which therefore never
+    changes what a built-in scenario flies).
+    """
+    dirs = [Path(d).resolve() for d in (aircraft_dirs or ())] + [AIRCRAFT_DIR]
+    user = user_aircraft_dir()
+    return dirs if user in dirs else [*dirs, user]
 
 
 def _jsbsim_root() -> Path:
@@ -73,8 +94,9 @@ def available_aircraft(aircraft_dirs: Sequence[str | Path] | None = None) -> lis
 def resolve_aircraft(name: str, aircraft_dirs: Sequence[str | Path] | None = None) -> tuple[Path, Path]:
     """Locate an aircraft: (directory holding ``<name>/<name>.xml``, path of its ``autopilot.toml``).
 
-    The XML is looked up in the user's directories, then formflight's ``aircraft/``, then JSBSim's shipped
-    aircraft; the autopilot configuration only in the first two. Raises :class:`ModelLoadError` listing the
+    The XML is looked up in the user's directories, then formflight's ``aircraft/``, then the user aircraft
+    directory (:func:`user_aircraft_dir`), then JSBSim's shipped aircraft; the autopilot configuration in all but
+    the last. Raises :class:`ModelLoadError` listing the
     available aircraft when either is missing.
     """
     dirs = _search_dirs(aircraft_dirs)
@@ -102,7 +124,8 @@ def catalogue(aircraft_dirs: Sequence[str | Path] | None = None) -> list[tuple[s
     """
     rows: dict[str, tuple[str, str, str]] = {}
     sources = [(Path(d).resolve(), f"user dir {d}") for d in (aircraft_dirs or ())]
-    sources += [(AIRCRAFT_DIR, "formflight aircraft/"), (_jsbsim_root() / "aircraft", "JSBSim shipped")]
+    sources += [(AIRCRAFT_DIR, "formflight aircraft/"), (user_aircraft_dir(), "user aircraft dir"),
+                (_jsbsim_root() / "aircraft", "JSBSim shipped")]
     for d, label in sources:
         if not d.is_dir():
             continue

@@ -8,7 +8,7 @@ into limits, gains and the guidance envelope, ``verify`` flies the verification 
 
 from sim.models.jsbsim.setup.harness import UntrimmableError
 from sim.models.jsbsim.setup.run import SetupResult, check_existing, report_md, setup, write_setup
-from sim.models.jsbsim.setup.write import FIGURE_FILE, REPORT_FILE, SNIPPET_FILE
+from sim.models.jsbsim.setup.write import FIGURE_FILE, REPORT_FILE, SNIPPET_FILE, ForeignFileError, check_writable
 
-__all__ = ["FIGURE_FILE", "REPORT_FILE", "SNIPPET_FILE", "SetupResult", "UntrimmableError", "check_existing",
-           "report_md", "setup", "write_setup"]
+__all__ = ["FIGURE_FILE", "REPORT_FILE", "SNIPPET_FILE", "ForeignFileError", "SetupResult", "UntrimmableError",
+           "check_existing", "check_writable", "report_md", "setup", "write_setup"]

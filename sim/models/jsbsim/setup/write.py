@@ -23,6 +23,42 @@ from sim.models.jsbsim.setup.verify import Case  # noqa: E402
 SNIPPET_FILE = "guidance_limits.toml"
 REPORT_FILE = "setup_report.md"
 FIGURE_FILE = "setup_verification.png"
+#: what marks a file as the set-up's own: in the first line of a text file, in the PNG's Software text chunk
+_TEXT_MARKS = ("`formflight aircraft setup ", "# Aircraft set-up: ", "# Verification of ")
+_PNG_MARK = "formflight aircraft setup"
+
+
+class ForeignFileError(ValueError):
+    """An output would replace a file the set-up did not write (the message names it and the fix)."""
+
+
+def _is_ours(path: Path) -> bool:
+    """True when path is absent or was written by the set-up (a legacy figure counts if its report does)."""
+    if not path.exists():
+        return True
+    if not path.is_file():
+        return False
+    if path.suffix == ".png":
+        head = path.read_bytes()[:4096]
+        return _PNG_MARK.encode() in head or (path.name == FIGURE_FILE and path.with_name(REPORT_FILE).is_file()
+                                               and _is_ours(path.with_name(REPORT_FILE)))
+    try:
+        with path.open(encoding="utf-8") as fh:
+            first = fh.readline()
+    except (OSError, UnicodeDecodeError):
+        return False
+    return any(m in first for m in _TEXT_MARKS)
+
+
+def check_writable(out_dir: Path, names: list[str]) -> None:
+    """Raise :class:`ForeignFileError` when writing ``names`` into out_dir would replace a file formflight's set-up
+    did not write (a hand-written autopilot.toml, your own notes under one of these names).
+    """
+    for name in names:
+        path = out_dir / name
+        if not _is_ours(path):
+            raise ForeignFileError(f"{path} exists and was not written by `formflight aircraft setup`; move it or "
+                                   "choose another --out (nothing written)")
 
 
 def _fmt(v: float | list[float]) -> str:
@@ -79,13 +115,16 @@ def figure(cases: list[Case], path: Path) -> None:
         ax.axis("off")
     axes.flat[0].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=80)
+    fig.savefig(path, dpi=80, metadata={"Software": _PNG_MARK})
     plt.close(fig)
 
 
 def write_files(out_dir: Path, files: dict[str, str], cases: list[Case] | None) -> None:
-    """Write ``files`` (name -> text) and the figure into out_dir, all or nothing (replaces only these files)."""
+    """Write ``files`` (name -> text) and the figure into out_dir, all or nothing (replaces only these files, and
+    only where formflight's set-up wrote them: :func:`check_writable`).
+    """
     out_dir = out_dir.resolve()
+    check_writable(out_dir, [*files, *([FIGURE_FILE] if cases else [])])
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     existed = out_dir.is_dir()
     tmp = Path(tempfile.mkdtemp(prefix=".setup-", dir=out_dir.parent))
