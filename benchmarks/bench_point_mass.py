@@ -2,7 +2,9 @@
 
 Prints figures and ratios against a baseline measured in the same process: RK4 stepping of the same fleet with
 constant commands (the dynamics alone), so the ratio is what guidance, saturation and recording cost on top.
-Targets (issue 2): default scenario >= 200x real time; >= 2e6 UAV-steps/s at N = 1000.
+Every case runs on both guidance paths (scenario.kernel = "numba", the compiled one, and "numpy", the reference).
+Targets (issue 14): default mission >= 1000x real time at 20 Hz; >= 5e6 UAV-steps/s at N = 1000 through the full
+loop; (issue 10) with an active datalink >= 80 % of the speed without one. Also the kernels' compile cost.
 
     python benchmarks/bench_point_mass.py [--repeats 5] [--n 1000]
 """
@@ -10,7 +12,11 @@ Targets (issue 2): default scenario >= 200x real time; >= 2e6 UAV-steps/s at N =
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -65,63 +71,121 @@ def big_fleet_scenario(n_followers: int, duration_s: float):
     return parse_scenario(data, source="bench")
 
 
+KERNELS = ("numba", "numpy")
+
+
+def on(scn, kernel: str):
+    """The scenario on the compiled ("numba") or the reference ("numpy") guidance path."""
+    return with_overrides(scn, **{"scenario.kernel": kernel})
+
+
+def compile_cost_s(fresh_cache: bool) -> tuple[float, float]:
+    """(first run, second run) wall time [s] of a 3 s scenario-1 run in a new process.
+
+    ``fresh_cache``: numba's cache in an empty directory, so the first run compiles every kernel (the cost a new
+    install pays once); otherwise the install's own cache (what every later process pays to load it).
+    """
+    code = (
+        "import time; from sim.runner import run_scenario; from sim.scenario import load_scenario, with_overrides;"
+        "s = with_overrides(load_scenario('paper_scenario1'),"
+        " **{'scenario.duration_s': 3.0, 'scenario.kernel': 'numba'});"
+        "t0 = time.perf_counter(); run_scenario(s); t1 = time.perf_counter(); run_scenario(s);"
+        "print(t1 - t0, time.perf_counter() - t1)"
+    )
+    env = dict(os.environ)
+    with tempfile.TemporaryDirectory() as tmp:
+        if fresh_cache:
+            env["NUMBA_CACHE_DIR"] = tmp
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    first, second = (float(v) for v in out.stdout.split())
+    return first, second
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--n", type=int, default=1000, help="followers in the big-fleet case")
     args = ap.parse_args()
+    print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} (1, 5, 15 min)")
+
+    cold, warm = compile_cost_s(True)
+    hit, _ = compile_cost_s(False)
+    print(f"compiled kernels: first run with an empty numba cache {cold:.2f} s (compiling, once per install), "
+          f"with the cache {hit:.3f} s (loading, once per process); a later run {warm * 1e3:.1f} ms")
 
     base_scn = load_scenario()
     mission = build_mission(base_scn)
     for dt in (base_scn.scenario.dt_s, 0.025):
         scn = with_overrides(base_scn, **{"scenario.dt_s": dt, "output.sample_dt_s": 0.05})
-        run_scenario(scn, mission=mission)  # warm-up
-        walls = [run_scenario(scn, mission=mission).summary.wall_time_s for _ in range(args.repeats)]
         n_steps = int(round(mission.duration_s / dt)) + 1
         base = statistics.median(dynamics_only(scn.n_followers + 1, n_steps, dt) for _ in range(3))
-        w = statistics.median(walls)
         tag = "default" if dt == base_scn.scenario.dt_s else "finer"
-        print(f"{tag} '{scn.name}' at dt {dt:g} s: {mission.duration_s:.1f} s simulated, {n_steps} steps, 7 UAVs")
-        rtf = mission.duration_s / w
-        print(f"  full loop     median {w * 1e3:7.1f} ms  -> {rtf:6.0f}x real time  (target >= 200x)")
-        print(f"  dynamics only median {base * 1e3:7.1f} ms  -> {mission.duration_s / base:6.0f}x real time")
-        print(f"  ratio full / dynamics-only: {w / base:.2f}")
+        print(f"{tag} '{scn.name}' at dt {dt:g} s: {mission.duration_s:.1f} s simulated, {n_steps} steps, 7 UAVs "
+              f"(dynamics only, numpy RK4: {base * 1e3:.1f} ms -> {mission.duration_s / base:.0f}x real time)")
+        med: dict[str, float] = {}
+        for kernel in KERNELS:
+            sk = on(scn, kernel)
+            run_scenario(sk, mission=mission)  # warm-up
+            walls = [run_scenario(sk, mission=mission).summary.wall_time_s for _ in range(args.repeats)]
+            w = med[kernel] = statistics.median(walls)
+            print(f"  {kernel:5s} full loop median {w * 1e3:7.1f} ms -> {mission.duration_s / w:6.0f}x real time "
+                  f"(target >= 1000x at 20 Hz); full / dynamics-only {w / base:.2f}")
+        print(f"  numba / numpy speed-up {med['numpy'] / med['numba']:.1f}x")
 
     # issue 10: the same default mission with an active datalink (the ideal link bypasses the information layer)
     links = {
         "100 ms link": {"datalink.latency_ms": 100.0},
         "100 ms link, 10 % loss": {"datalink.latency_ms": 100.0, "datalink.loss_p": 0.1},
+        "log-normal, bursty 10 %": {
+            "datalink.latency": "lognormal", "datalink.latency_ms": 60.0, "datalink.latency_log_sigma": 0.4,
+            "datalink.loss": "gilbert-elliott", "datalink.loss_p": 0.1,
+        },
         "log-normal, bursty 10 %, nav": {
             "datalink.latency": "lognormal", "datalink.latency_ms": 60.0, "datalink.latency_log_sigma": 0.4,
             "datalink.loss": "gilbert-elliott", "datalink.loss_p": 0.1, "navigation.position_sigma_m": 0.05,
             "navigation.velocity_sigma_mps": 0.02, "navigation.bias_sigma_m": 0.1,
         },
+        "datalink_demo link (range, LOS)": {
+            "datalink.latency": "lognormal", "datalink.latency_ms": 60.0, "datalink.latency_log_sigma": 0.4,
+            "datalink.loss": "gilbert-elliott", "datalink.loss_p": 0.1, "datalink.range_m": 2000.0,
+            "datalink.line_of_sight": True,
+        },
     }
-    scns = {"no datalink": base_scn, **{k: with_overrides(base_scn, **v) for k, v in links.items()}}
-    walls: dict[str, list[float]] = {k: [] for k in scns}
-    for s in scns.values():
-        run_scenario(s, mission=mission)  # warm-up
-    for _ in range(args.repeats):  # interleaved, so a change of machine load hits every case alike
-        for k, s in scns.items():
-            walls[k].append(run_scenario(s, mission=mission).summary.wall_time_s)
-    ref, ref_min = statistics.median(walls["no datalink"]), min(walls["no datalink"])
-    print(f"default mission with a datalink ({args.repeats} interleaved runs; target >= 80 % of the speed; the best"
-          " run is the figure least disturbed by other load)")
-    for k, w_k in walls.items():
-        w, w_min = statistics.median(w_k), min(w_k)
-        print(f"  {k:30s} median {w * 1e3:7.1f} ms ({ref / w:6.1%} of no link)  best {w_min * 1e3:7.1f} ms "
-              f"-> {mission.duration_s / w_min:5.0f}x real time ({ref_min / w_min:6.1%})")
+    ref_min = 0.0
+    for kernel in KERNELS:
+        scns = {"no datalink": on(base_scn, kernel), **{k: on(with_overrides(base_scn, **v), kernel)
+                                                         for k, v in links.items()}}
+        walls_k: dict[str, list[float]] = {k: [] for k in scns}
+        for s in scns.values():
+            run_scenario(s, mission=mission)  # warm-up
+        for _ in range(args.repeats):  # interleaved, so a change of machine load hits every case alike
+            for k, s in scns.items():
+                walls_k[k].append(run_scenario(s, mission=mission).summary.wall_time_s)
+        ref, best = statistics.median(walls_k["no datalink"]), min(walls_k["no datalink"])
+        ref_min = best if kernel == "numba" else ref_min
+        print(f"default mission with a datalink, {kernel} path ({args.repeats} interleaved runs; target >= 80 % of "
+              "the speed without; the best run is the figure least disturbed by other load)")
+        for k, w_k in walls_k.items():
+            w, w_min = statistics.median(w_k), min(w_k)
+            print(f"  {k:32s} median {w * 1e3:7.1f} ms ({ref / w:6.1%} of no link)  best {w_min * 1e3:7.1f} ms "
+                  f"-> {mission.duration_s / w_min:5.0f}x real time ({best / w_min:6.1%})")
 
     big = big_fleet_scenario(args.n, 5.0)
     bm = build_mission(big)
     steps = int(round(5.0 / 0.025)) + 1
-    walls = [run_scenario(big, mission=bm).summary.wall_time_s for _ in range(max(1, args.repeats // 2))]
-    w = statistics.median(walls)
     base = dynamics_only(args.n + 1, steps, 0.025)
-    rate = (args.n + 1) * steps / w
-    print(f"fleet of {args.n} followers: {steps} steps")
-    print(f"  full loop     {w:6.3f} s -> {rate:,.0f} UAV-steps/s  (target >= 2,000,000)")
-    print(f"  dynamics only {base:6.3f} s -> {(args.n + 1) * steps / base:,.0f} UAV-steps/s; ratio {w / base:.2f}")
+    print(f"fleet of {args.n} followers: {steps} steps (dynamics only, numpy RK4: {base:6.3f} s -> "
+          f"{(args.n + 1) * steps / base:,.0f} UAV-steps/s)")
+    fleet_w: dict[str, float] = {}
+    for kernel in KERNELS:
+        sk = on(big, kernel)
+        walls = [run_scenario(sk, mission=bm).summary.wall_time_s for _ in range(max(2, args.repeats // 2))]
+        w = fleet_w[kernel] = statistics.median(walls)
+        rate = (args.n + 1) * steps / w
+        print(f"  {kernel:5s} full loop {w:6.3f} s -> {rate:,.0f} UAV-steps/s (target >= 5,000,000); "
+              f"full / dynamics-only {w / base:.2f}")
+    w = fleet_w["numba"]
+    print(f"  numba / numpy speed-up {fleet_w['numpy'] / w:.1f}x")
 
     # issue 10: the delivery plan of a position-free link is built once before the run (the bursty log-normal link)
     bursty = {k: v for k, v in links["log-normal, bursty 10 %, nav"].items() if k.startswith("datalink.")}

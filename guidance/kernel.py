@@ -129,13 +129,15 @@ def formation_step(
     u_out: FloatArray,
     e_out: FloatArray,
     x1_out: FloatArray,
+    trig_out: FloatArray,
 ) -> None:  # pragma: no cover
     """One PPFC or DSFC step for nf followers from their leader views; raw commands into ``u_out`` (nf, 3).
 
     ``views`` (1, 8) is one leader view shared by all followers, (nf, 8) one per follower (columns
     :data:`LV_V` ...). ``x_f`` (nf, 6) the followers' estimated states. ``cmd`` >= 0 commands formation
     ``tables[cmd]`` (nf, 3) at this step (new slots, funnel opened at the current error, filter restarted).
-    ``e_out`` receives e1 = X1 - X1c and ``x1_out`` X1 (both (nf, 3)). State arrays are updated in place.
+    ``e_out`` receives e1 = X1 - X1c and ``x1_out`` X1 (both (nf, 3)), ``trig_out`` (nf, 4) cos/sin of the
+    followers' theta and psi (for the saturation and a model's first RK4 stage). State arrays are updated in place.
     """
     nf = x_f.shape[0]
     g = prm[P_G]
@@ -151,6 +153,7 @@ def formation_step(
     ready = istate[S_READY] == 1
     c00 = c01 = c02 = c10 = c11 = c12 = c20 = c22 = 0.0
     w1 = w2 = w3 = st_l = ct_l = 0.0
+    exp_t0, exp_v = math.nan, 1.0
     x1 = np.empty(3)
     x2 = np.empty(3)
     f1 = np.empty(3)
@@ -167,6 +170,7 @@ def formation_step(
             w1, w2, w3 = psd * st_l, psd * ct_l, views[r, LV_THD]
         v, th, ps = x_f[i, 3], x_f[i, 4], x_f[i, 5]
         ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+        trig_out[i, 0], trig_out[i, 1], trig_out[i, 2], trig_out[i, 3] = ct, st, cp, sp
         vct = v * ct
         ve0, ve1, ve2 = vct * cp, v * st, -vct * sp
         d0, d1, d2 = x_f[i, 0] - views[r, 0], x_f[i, 1] - views[r, 1], x_f[i, 2] - views[r, 2]
@@ -193,13 +197,16 @@ def formation_step(
             if ppfc:
                 if cmd >= 0:
                     _open_funnel(e, t_s, funnel, i, j, prm)
-                varpi, vdot, eps, rr = _envelope(e, t_s, funnel, i, j, vinf, p)
+                t0 = funnel[F_T0, i, j]
+                if t0 != exp_t0:  # channels opened at the same time share exp(-p (t - t0))
+                    exp_t0, exp_v = t0, math.exp(-p * (t_s - t0))
+                rate, eps, rr = _envelope(e, exp_v, funnel, i, j, vinf, p)
                 if iprm[I_RESET] == 1 and rr < 0.0:  # the error left the envelope: re-open the channel
                     _open_funnel(e, t_s, funnel, i, j, prm)
                     istate[S_RESETS] += 1
-                    varpi, vdot, eps, rr = _envelope(e, t_s, funnel, i, j, vinf, p)
+                    rate, eps, rr = _envelope(e, 1.0, funnel, i, j, vinf, p)  # t0 = t now
                 rr = abs(rr)
-                follow = -f1[j] + (vdot / varpi) * e
+                follow = -f1[j] + rate * e
                 b1 = k1 * eps / rr
                 b2 = k2 * rr * eps
                 x2c = follow - b1 - b2
@@ -238,32 +245,36 @@ def formation_step(
 
 @njit(cache=True)
 def _envelope(
-    e: float, t: float, funnel: FloatArray, i: int, j: int, vinf: float, p: float
-) -> tuple[float, float, float, float]:  # pragma: no cover
-    """varpi, its rate, eps and r (R11, R14, R16) of one channel; r < 0 flags a clamped lambda."""
+    e: float, exp_v: float, funnel: FloatArray, i: int, j: int, vinf: float, p: float
+) -> tuple[float, float, float]:  # pragma: no cover
+    """varpi_dot / varpi, eps and r (R11, R14, R16) of one channel given exp(-p (t - t0)); r < 0: lambda clamped."""
     l_up, l_down = funnel[F_LUP, i, j], funnel[F_LDOWN, i, j]
-    decay = (funnel[F_VARPI0, i, j] - vinf) * math.exp(-p * (t - funnel[F_T0, i, j]))
+    decay = (funnel[F_VARPI0, i, j] - vinf) * exp_v
     varpi = decay + vinf
-    vdot = -p * decay
+    # the numpy path's operations in its order: a high-gain loop (cross term near the envelope's floor)
+    # amplifies any other rounding by ~1e6 over a mission
+    rate = (-p * decay) / varpi
     raw = e / varpi
     lam = min(max(raw, LAMBDA_MARGIN - l_down), l_up - LAMBDA_MARGIN)
     a = lam + l_down
     b = l_up - lam
     eps = 0.5 * math.log(a / b)
     r = (0.5 / varpi) * (1.0 / a + 1.0 / b)
-    return varpi, vdot, eps, (-r if lam != raw else r)
+    return rate, eps, (-r if lam != raw else r)
 
 
 @njit(cache=True)
-def saturate_followers(u_f: FloatArray, x_f: FloatArray, prm: FloatArray, iprm: IntArray, out: FloatArray) -> None:
-    """Clip commands (nf, 3) into the overload box about each follower's trim (saturate) into ``out``."""
+def saturate_followers(u_f: FloatArray, trig_f: FloatArray, prm: FloatArray, iprm: IntArray, out: FloatArray) -> None:
+    """Clip commands (nf, 3) into the overload box about each follower's trim (saturate) into ``out``.
+
+    ``trig_f`` (nf, >= 2): cos and sin of each follower's theta (columns 0, 1).
+    """
     g, bx, by, bz = prm[P_GLIM], prm[P_BX], prm[P_BY], prm[P_BZ]
     total = iprm[I_SAT] == 1
     for i in range(u_f.shape[0]):
         cx = cy = 0.0
         if not total:
-            th = x_f[i, 4]
-            cx, cy = g * math.sin(th), g * math.cos(th)
+            cx, cy = g * trig_f[i, 1], g * trig_f[i, 0]
         out[i, 0] = cx + min(max(u_f[i, 0] - cx, -bx), bx)
         out[i, 1] = cy + min(max(u_f[i, 1] - cy, -by), by)
         out[i, 2] = min(max(u_f[i, 2], -bz), bz)
@@ -284,6 +295,7 @@ def guidance_step(
     iprm: IntArray,
     view: FloatArray,
     x1_buf: FloatArray,
+    trig: FloatArray,
     rec_u: FloatArray,
     rec_raw: FloatArray,
     rec_e: FloatArray,
@@ -294,7 +306,7 @@ def guidance_step(
 
     ``x_est`` (n, 6) the UAVs' estimated states (leader first); ``ff`` (T, 3) the leader's reference
     feedforward; ``cmd_at`` (T,) the formation commanded at each step (-1: none); ``view`` (1, 8) and ``x1_buf``
-    (nf, 3) are scratch buffers.
+    (nf, 3) are scratch buffers; ``trig`` (n, 4) receives cos/sin of every UAV's theta and psi.
     Writes rec_u[k] (saturated), rec_raw[k] (raw), rec_e[k], rec_f[k] and rec_w[k] (leader angle rates).
     """
     r0, r1, r2, s0, s1, s2, thd, psd = leader_command(ff[k], x_est[0], prm, iprm)
@@ -305,8 +317,10 @@ def guidance_step(
     x_f = x_est[1:]
     raw_f = rec_raw[k, 1:]
     formation_step(k * prm[P_DT], view, x_f, cmd_at[k], tables, slots, funnel, filt, istate, prm, iprm,
-                   raw_f, rec_e[k], x1_buf)
-    saturate_followers(raw_f, x_f, prm, iprm, rec_u[k, 1:])
+                   raw_f, rec_e[k], x1_buf, trig[1:])
+    saturate_followers(raw_f, trig[1:], prm, iprm, rec_u[k, 1:])
+    th, ps = x_est[0, 4], x_est[0, 5]
+    trig[0, 0], trig[0, 1], trig[0, 2], trig[0, 3] = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
     rec_raw[k, 0, 0], rec_raw[k, 0, 1], rec_raw[k, 0, 2] = r0, r1, r2
     rec_u[k, 0, 0], rec_u[k, 0, 1], rec_u[k, 0, 2] = s0, s1, s2
     rec_f[k] = istate[S_FIDX]

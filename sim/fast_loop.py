@@ -32,7 +32,7 @@ from guidance.kernel import (
 from guidance.leader import LeaderTrackingParams
 from guidance.ppfc import DsfcParams, PpfcParams
 from guidance.saturation import OverloadLimits
-from sim.models.point_mass_kernel import rk4_point_mass
+from sim.models.point_mass_kernel import rk4_point_mass, rk4_point_mass_trig
 from sim.state import FloatArray
 
 IntArray = npt.NDArray[np.int64]
@@ -55,6 +55,7 @@ def point_mass_chunk(
     iprm: IntArray,
     view: FloatArray,
     x1_buf: FloatArray,
+    trig: FloatArray,
     rec_x: FloatArray,
     rec_u: FloatArray,
     rec_raw: FloatArray,
@@ -68,14 +69,117 @@ def point_mass_chunk(
     is recorded but not integrated, so the caller can run its checks on it.
     """
     dt, g = prm[P_DT], prm[P_G]
-    if pre_step:
-        rk4_point_mass(x, rec_u[k0 - 1], dt, g)
+    if pre_step:  # trig still holds the cos/sin of step k0 - 1's state
+        rk4_point_mass_trig(x, rec_u[k0 - 1], dt, g, trig)
     for k in range(k0, k1):
-        guidance_step(k, x, ff, cmd_at, tables, slots, funnel, filt, istate, prm, iprm, view, x1_buf,
+        guidance_step(k, x, ff, cmd_at, tables, slots, funnel, filt, istate, prm, iprm, view, x1_buf, trig,
                       rec_u, rec_raw, rec_e, rec_f, rec_w)
         rec_x[k] = x
         if k < k1 - 1:
-            rk4_point_mass(x, rec_u[k], dt, g)
+            rk4_point_mass_trig(x, rec_u[k], dt, g, trig)
+
+
+@njit(cache=True)
+def point_mass_link_chunk(
+    k0: int,
+    k1: int,
+    pre_step: bool,
+    x: FloatArray,
+    ff: FloatArray,
+    cmd_at: IntArray,
+    tables: FloatArray,
+    slots: FloatArray,
+    funnel: FloatArray,
+    filt: FloatArray,
+    istate: IntArray,
+    prm: FloatArray,
+    iprm: IntArray,
+    link_state: FloatArray,
+    was_fb: npt.NDArray[np.bool_],
+    views: FloatArray,
+    x1_buf: FloatArray,
+    trig: FloatArray,
+    messages: FloatArray,
+    held_step: IntArray,
+    age_s: FloatArray,
+    straight: npt.NDArray[np.bool_],
+    on_fallback: npt.NDArray[np.bool_],
+    same: npt.NDArray[np.bool_],
+    dead_reckoning: bool,
+    hold_heading_altitude: bool,
+    rec_err: FloatArray,
+    nav: bool,
+    nav_err: FloatArray,
+    t_fix_s: float,
+    x_est: FloatArray,
+    rec_x: FloatArray,
+    rec_u: FloatArray,
+    rec_raw: FloatArray,
+    rec_e: FloatArray,
+    rec_f: npt.NDArray[np.int16],
+    rec_w: FloatArray,
+) -> None:  # pragma: no cover
+    """:func:`point_mass_chunk` with a planned datalink: each follower flies on the leader message it holds.
+
+    ``messages`` (T, 9) receives the leader's message of every step; ``held_step``, ``age_s``, ``straight``,
+    ``on_fallback`` (T, nf) and ``same`` (T,) are the delivery plan's rows (sim.info.layer.InfoLayer). The
+    envelope error and the estimation error are taken on the true states, as the numpy loop does; a follower on
+    a ``hold_heading_altitude`` fallback flies level at the altitude and speed it had when the fallback began
+    (``link_state`` (2, nf): those, ``was_fb`` (nf,): on fallback at the previous step).
+    With ``nav`` every UAV flies on its estimate x + err (sim.info.navigation.Navigation.estimate): ``nav_err``
+    (3, n, 3) the position error, the velocity error and the speed/angle errors of the last fix at ``t_fix_s``
+    (no fix may fall inside the chunk), ``x_est`` (n, 6) a buffer.
+    """
+    dt, g = prm[P_DT], prm[P_G]
+    nf = x.shape[0] - 1
+    if pre_step:
+        rk4_point_mass(x, rec_u[k0 - 1], dt, g)
+    xe = x_est if nav else x
+    for k in range(k0, k1):
+        if nav:
+            tau = k * dt - t_fix_s
+            for i in range(nf + 1):
+                for c in range(3):
+                    x_est[i, c] = x[i, c] + (nav_err[0, i, c] + nav_err[1, i, c] * tau)
+                    x_est[i, 3 + c] = x[i, 3 + c] + nav_err[2, i, c]
+        _leader_step(k, xe, ff, prm, iprm, rec_u, rec_raw, rec_w, messages[k])
+        th, ps = x[0, 4], x[0, 5]
+        trig[0, 0], trig[0, 1], trig[0, 2], trig[0, 3] = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+        v = leader_views(messages, held_step[k], age_s[k], straight[k], same[k], dead_reckoning, views)
+        x_f = xe[1:]
+        raw_f = rec_raw[k, 1:]
+        formation_step(k * dt, v, x_f, cmd_at[k], tables, slots, funnel, filt, istate, prm, iprm, raw_f,
+                       rec_e[k], x1_buf, trig[1:])
+        # X1 on the true leader (the envelope and formation metrics stay on the true states)
+        ct, st, cp, sp = trig[0, 0], trig[0, 1], trig[0, 2], trig[0, 3]
+        for i in range(nf):
+            d0, d1, d2 = x[i + 1, 0] - x[0, 0], x[i + 1, 1] - x[0, 1], x[i + 1, 2] - x[0, 2]
+            t0 = ct * cp * d0 + st * d1 - ct * sp * d2
+            t1 = -st * cp * d0 + ct * d1 + st * sp * d2
+            t2 = sp * d0 + cp * d2
+            rec_err[k, i, 0] = x1_buf[i, 0] - t0
+            rec_err[k, i, 1] = x1_buf[i, 1] - t1
+            rec_err[k, i, 2] = x1_buf[i, 2] - t2
+            rec_e[k, i, 0], rec_e[k, i, 1], rec_e[k, i, 2] = t0 - slots[i, 0], t1 - slots[i, 1], t2 - slots[i, 2]
+            if hold_heading_altitude:
+                fb = on_fallback[k, i]
+                if fb and not was_fb[i]:
+                    link_state[0, i], link_state[1, i] = x_f[i, 1], x_f[i, 3]
+                was_fb[i] = fb
+                if fb:  # sim.info.buffer.hold_heading_altitude_command
+                    vi, thi = x_f[i, 3], x_f[i, 4]
+                    th_cmd = min(max(0.005 * (link_state[0, i] - x_f[i, 1]), -0.1), 0.1)
+                    raw_f[i, 0] = g * math.sin(thi) + 0.2 * (link_state[1, i] - vi)
+                    raw_f[i, 1] = g * math.cos(thi) + vi * 1.0 * (th_cmd - thi)
+                    raw_f[i, 2] = 0.0
+        saturate_followers(raw_f, trig[1:], prm, iprm, rec_u[k, 1:])
+        rec_f[k] = istate[S_FIDX]
+        rec_x[k] = x
+        if k < k1 - 1:
+            if nav:  # trig holds the estimates' angles
+                rk4_point_mass(x, rec_u[k], dt, g)
+            else:
+                rk4_point_mass_trig(x, rec_u[k], dt, g, trig)
 
 
 @njit(cache=True)
@@ -163,7 +267,12 @@ class KernelGuidance:
         self.istate[S_FIDX] = f_idx0
         self._view = np.zeros((1, N_VIEW))
         self._x1 = np.zeros((nf, 3))
+        self._trig = np.zeros((nf + 1, 4))  # cos/sin of every UAV's theta and psi at the current step
         self._views = np.zeros((max(nf, 1), N_VIEW))
+        self._link_state = np.zeros((2, nf))  # held altitude and speed of a hold_heading_altitude fallback
+        self._was_fb = np.zeros(nf, dtype=np.bool_)
+        self._x_est = np.zeros((nf + 1, 6))  # the UAVs' own-state estimates (navigation errors added)
+        self._no_nav = np.zeros((3, nf + 1, 3))
         self.msg = np.zeros(9)
 
     @property
@@ -187,7 +296,25 @@ class KernelGuidance:
         ``rec`` = (rec_x, rec_u, rec_raw, rec_e, rec_f, rec_w), the runner's recording arrays.
         """
         point_mass_chunk(k0, k1, pre_step, x, self.ff, self.cmd_at, self.tables, self.slots, self.funnel,
-                         self.filt, self.istate, self.prm, self.iprm, self._view, self._x1, *rec)
+                         self.filt, self.istate, self.prm, self.iprm, self._view, self._x1, self._trig, *rec)
+
+    def link_chunk(
+        self, k0: int, k1: int, pre_step: bool, x: FloatArray, plan_rows: Sequence[np.ndarray],
+        dead_reckoning: bool, hold_heading_altitude: bool, nav: tuple[FloatArray, float] | None,
+        rec: Sequence[np.ndarray],
+    ) -> None:
+        """:meth:`chunk` with a planned datalink and/or navigation errors (:func:`point_mass_link_chunk`).
+
+        ``plan_rows`` = (messages, held_step, age_s, straight, on_fallback, same, rec_err) of the information
+        layer; ``nav`` None (perfect navigation) or (errors (3, n, 3), time of the last fix); ``rec`` as for
+        :meth:`chunk`.
+        """
+        err, t_fix = (self._no_nav, 0.0) if nav is None else nav
+        point_mass_link_chunk(k0, k1, pre_step, x, self.ff, self.cmd_at, self.tables, self.slots, self.funnel,
+                              self.filt, self.istate, self.prm, self.iprm, self._link_state, self._was_fb,
+                              self._views, self._x1, self._trig, plan_rows[0], plan_rows[1], plan_rows[2],
+                              plan_rows[3], plan_rows[4], plan_rows[5], dead_reckoning, hold_heading_altitude,
+                              plan_rows[6], nav is not None, err, t_fix, self._x_est, *rec)
 
     def step(self, k: int, x_est: FloatArray, rec: Sequence[np.ndarray]) -> None:
         """Guidance step k for any vehicle model, every follower on the leader's estimate; recorded in place.
@@ -195,7 +322,7 @@ class KernelGuidance:
         ``rec`` = (rec_u, rec_raw, rec_e, rec_f, rec_w).
         """
         guidance_step(k, x_est, self.ff, self.cmd_at, self.tables, self.slots, self.funnel, self.filt,
-                      self.istate, self.prm, self.iprm, self._view, self._x1, *rec)
+                      self.istate, self.prm, self.iprm, self._view, self._x1, self._trig, *rec)
 
     def leader(
         self, k: int, x_est: FloatArray, rec_u: FloatArray, rec_raw: FloatArray, rec_w: FloatArray
@@ -214,15 +341,19 @@ class KernelGuidance:
     def formation(self, k: int, views: FloatArray, x_est_f: FloatArray, u_raw: FloatArray, e_out: FloatArray) -> None:
         """The followers' raw commands at step k from their leader views (1 or nf, 8) into ``u_raw`` (nf, 3)."""
         formation_step(k * float(self.prm[P_DT]), views, x_est_f, int(self.cmd_at[k]), self.tables, self.slots,
-                       self.funnel, self.filt, self.istate, self.prm, self.iprm, u_raw, e_out, self._x1)
+                       self.funnel, self.filt, self.istate, self.prm, self.iprm, u_raw, e_out, self._x1,
+                       self._trig[1:])
 
     def rk4(self, x: FloatArray, u: FloatArray) -> None:
         """One point-mass RK4 step of ``x`` (n, 6) in place under the commands ``u`` (n, 3)."""
         rk4_point_mass(x, u, float(self.prm[P_DT]), float(self.prm[P_G]))
 
-    def saturate(self, u_f: FloatArray, x_est_f: FloatArray, out: FloatArray) -> None:
-        """Followers' commands (nf, 3) clipped into the overload box (guidance.saturation.saturate) into ``out``."""
-        saturate_followers(u_f, x_est_f, self.prm, self.iprm, out)
+    def saturate(self, u_f: FloatArray, out: FloatArray) -> None:
+        """Followers' commands (nf, 3) clipped into the overload box (guidance.saturation.saturate) into ``out``.
+
+        About the trims of the followers' estimated states of the last :meth:`formation` call.
+        """
+        saturate_followers(u_f, self._trig[1:], self.prm, self.iprm, out)
 
 
 def command_steps(commands: Sequence[tuple[float, int]], n_steps: int, dt_s: float) -> tuple[IntArray, list[int]]:

@@ -67,8 +67,8 @@ def build_model(scn: Scenario) -> VehicleModel:
         g_mps2=scn.g_mps2,
         aircraft_dirs=[Path(d) for d in j.aircraft_dirs] or None,
         autopilot_hz=j.autopilot_hz,
-        terrain_height_m=scn.terrain_map().height_m,  # JSBSim's ground under each aircraft (ground contact, AGL)
         autopilot=j.autopilot,
+        terrain_height_m=scn.terrain_map().height_m,  # JSBSim's ground under each aircraft (ground contact, AGL)
     )
 
 
@@ -241,14 +241,40 @@ def _fly(
         )
         rec_g = (rec_u, rec_raw, rec_e, rec_f, rec_w)
         point_mass = isinstance(vehicle, PointMassModel)
-        fused = point_mass and info is None  # whole stretches of steps in one compiled call
+        # whole stretches of steps in one compiled call: all but the incremental (range, line of sight) link and
+        # topology "all" (the followers' broadcasts are stepped with the estimates, in Python)
+        planned = info is not None and info.link is None and info.neighbours is None
+        fused = point_mass and (info is None or planned)
+        nav = None if info is None else info.nav
+        plan_rows: tuple[np.ndarray, ...] = ()
+        if info is not None and planned:
+            same = np.ones(n_steps, dtype=bool) if info.plan is None else info.plan.same_held[:, 0]
+            plan_rows = (info.messages, info.held_step, info.rec_age, info.rec_straight, info.rec_fb,
+                         np.ascontiguousarray(same), info.rec_err)
         xb = np.array(x, dtype=float)  # the compiled point-mass state (advanced in place)
         dr = info is not None and info.buffer.extrapolation == "dead_reckoning"
         k, pre, ci = 0, False, 0
         while True:
             if fused:
                 k1 = k + 1 if sinks else min(-(-k // check_every) * check_every, n_steps - 1) + 1
-                kg.chunk(k, k1, pre, xb, (rec_x, *rec_g))
+                if info is None:
+                    kg.chunk(k, k1, pre, xb, (rec_x, *rec_g))
+                else:
+                    nav_now = None
+                    if nav is not None:  # a fix draws from the navigation's generator: taken here, between chunks
+                        if pre:
+                            kg.rk4(xb, rec_u[k - 1])
+                            pre = False
+                        if nav.fix_due(k * dt):
+                            nav.fix(k * dt, xb)
+                        k_fix = k + 1
+                        while k_fix < k1 and not nav.fix_due(k_fix * dt):
+                            k_fix += 1
+                        k1 = k_fix
+                        nav_now = (np.stack([nav.e_p_m, nav.e_v_mps, nav.e_motion]), nav.t_fix_s)
+                    kg.link_chunk(k, k1, pre, xb, plan_rows, dr, info.hold_heading_altitude, nav_now,
+                                  (rec_x, *rec_g))
+                    info.mark_run(k1)
                 x = xb
             else:
                 k1 = k + 1
@@ -259,7 +285,7 @@ def _fly(
                 else:
                     x_est = info.estimate(t, x)
                     msg_k = kg.leader(k, x_est, rec_u, rec_raw, rec_w)
-                    rows = info.leader_rows(k, t, msg_k.tolist(), x)
+                    rows = info.leader_rows(k, t, msg_k.tolist(), x, x_est)
                     on_fallback = rows.on_fallback
                     views = kg.views(info.messages, rows.held_step, rows.age_s, rows.straight, rows.same, dr)
                     kg.formation(k, views, x_est[1:], rec_raw[k, 1:], rec_e[k])
@@ -269,7 +295,7 @@ def _fly(
                     rec_e[k] = x1_true - kg.slots
                     if info.hold_heading_altitude:
                         rec_raw[k, 1:] = info.fallback_commands(x_est[1:], on_fallback, rec_raw[k, 1:], g)
-                    kg.saturate(rec_raw[k, 1:], x_est[1:], rec_u[k, 1:])
+                    kg.saturate(rec_raw[k, 1:], rec_u[k, 1:])
                     rec_f[k] = kg.formation_index
             kl = k1 - 1
             while ci < len(commands) and cmd_k[ci] <= kl:

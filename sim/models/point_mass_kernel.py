@@ -1,5 +1,10 @@
 """The point-mass RK4 step compiled with numba: :func:`sim.models.point_mass.point_mass_rhs` under
 :func:`sim.models.integrate.rk4_step`, one UAV at a time in scalars (the numpy model stays the reference).
+
+Only the first stage evaluates cos/sin of the state's angles; the later stages rotate them by the small stage
+increments (angle addition with the increments' Taylor series, exact to rounding for |increment| < 0.1 rad, libm
+beyond), so an RK4 step costs 4 transcendental calls instead of 16. Results agree with the numpy model to
+rounding (the tests compare them).
 """
 
 from __future__ import annotations
@@ -10,32 +15,72 @@ from numba import njit
 
 from sim.state import FloatArray
 
+#: largest stage increment of an angle [rad] rotated by series instead of a libm call (series error < 1e-18)
+_SERIES_MAX_RAD = 0.1
 
-@njit(cache=True)
-def _rhs(
-    v: float, th: float, ps: float, u0: float, u1: float, u2: float, g: float
+
+@njit(cache=True, inline="always")
+def _cos_sin_shift(c: float, s: float, angle: float, d: float) -> tuple[float, float]:  # pragma: no cover
+    """cos and sin of ``angle`` + ``d`` given c = cos(angle), s = sin(angle)."""
+    if abs(d) >= _SERIES_MAX_RAD:
+        a = angle + d
+        return math.cos(a), math.sin(a)
+    d2 = d * d  # Horner forms of the sin and cos series to d^9 and d^10 (multiplications only: divisions are slow)
+    sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0)
+                                                                  * (1.0 - d2 * (1.0 / 72.0)))))
+    cd = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (1.0 - d2 * (1.0 / 56.0)
+                                                                                 * (1.0 - d2 * (1.0 / 90.0)))))
+    return c * cd - s * sd, s * cd + c * sd
+
+
+@njit(cache=True, inline="always")
+def _rates(
+    v: float, ct: float, st: float, cp: float, sp: float, u0: float, u1: float, u2: float, g: float
 ) -> tuple[float, float, float, float, float, float]:  # pragma: no cover
-    """dx/dt of one UAV (R2-R3), the same operations as point_mass_rhs."""
-    ct, st = math.cos(th), math.sin(th)
+    """dx/dt of one UAV (R2-R3) from its speed and the angles' cos/sin, the same operations as point_mass_rhs."""
     vct = v * ct
-    return vct * math.cos(ps), v * st, -vct * math.sin(ps), u0 - g * st, (u1 - g * ct) / v, -u2 / vct
+    return vct * cp, v * st, -vct * sp, u0 - g * st, (u1 - g * ct) / v, -u2 / vct
+
+
+@njit(cache=True, inline="always")
+def rk4_one(
+    x: FloatArray, i: int, u0: float, u1: float, u2: float, dt_s: float, g: float,
+    ct: float, st: float, cp: float, sp: float,
+) -> None:  # pragma: no cover
+    """One RK4 step of UAV ``i`` of ``x`` in place; (ct, st, cp, sp) are cos/sin of its theta and psi now."""
+    h = 0.5 * dt_s
+    y0, y1, y2, y3, y4, y5 = x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4], x[i, 5]
+    a0, a1, a2, a3, a4, a5 = _rates(y3, ct, st, cp, sp, u0, u1, u2, g)
+    ct2, st2 = _cos_sin_shift(ct, st, y4, h * a4)
+    cp2, sp2 = _cos_sin_shift(cp, sp, y5, h * a5)
+    b0, b1, b2, b3, b4, b5 = _rates(y3 + h * a3, ct2, st2, cp2, sp2, u0, u1, u2, g)
+    ct3, st3 = _cos_sin_shift(ct, st, y4, h * b4)
+    cp3, sp3 = _cos_sin_shift(cp, sp, y5, h * b5)
+    c0, c1, c2, c3, c4, c5 = _rates(y3 + h * b3, ct3, st3, cp3, sp3, u0, u1, u2, g)
+    ct4, st4 = _cos_sin_shift(ct, st, y4, dt_s * c4)
+    cp4, sp4 = _cos_sin_shift(cp, sp, y5, dt_s * c5)
+    d0, d1, d2, d3, d4, d5 = _rates(y3 + dt_s * c3, ct4, st4, cp4, sp4, u0, u1, u2, g)
+    s6 = dt_s / 6.0
+    x[i, 0] = y0 + s6 * (a0 + 2.0 * (b0 + c0) + d0)
+    x[i, 1] = y1 + s6 * (a1 + 2.0 * (b1 + c1) + d1)
+    x[i, 2] = y2 + s6 * (a2 + 2.0 * (b2 + c2) + d2)
+    x[i, 3] = y3 + s6 * (a3 + 2.0 * (b3 + c3) + d3)
+    x[i, 4] = y4 + s6 * (a4 + 2.0 * (b4 + c4) + d4)
+    x[i, 5] = y5 + s6 * (a5 + 2.0 * (b5 + c5) + d5)
 
 
 @njit(cache=True)
 def rk4_point_mass(x: FloatArray, u: FloatArray, dt_s: float, g_mps2: float) -> None:  # pragma: no cover
     """Advance every UAV of ``x`` (n, 6) in place by one RK4 step of dt_s under the held commands ``u`` (n, 3)."""
-    h = 0.5 * dt_s
-    s6 = dt_s / 6.0
     for i in range(x.shape[0]):
-        u0, u1, u2 = u[i, 0], u[i, 1], u[i, 2]
-        y0, y1, y2, y3, y4, y5 = x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4], x[i, 5]
-        a0, a1, a2, a3, a4, a5 = _rhs(y3, y4, y5, u0, u1, u2, g_mps2)
-        b0, b1, b2, b3, b4, b5 = _rhs(y3 + h * a3, y4 + h * a4, y5 + h * a5, u0, u1, u2, g_mps2)
-        c0, c1, c2, c3, c4, c5 = _rhs(y3 + h * b3, y4 + h * b4, y5 + h * b5, u0, u1, u2, g_mps2)
-        d0, d1, d2, d3, d4, d5 = _rhs(y3 + dt_s * c3, y4 + dt_s * c4, y5 + dt_s * c5, u0, u1, u2, g_mps2)
-        x[i, 0] = y0 + s6 * (a0 + 2.0 * (b0 + c0) + d0)
-        x[i, 1] = y1 + s6 * (a1 + 2.0 * (b1 + c1) + d1)
-        x[i, 2] = y2 + s6 * (a2 + 2.0 * (b2 + c2) + d2)
-        x[i, 3] = y3 + s6 * (a3 + 2.0 * (b3 + c3) + d3)
-        x[i, 4] = y4 + s6 * (a4 + 2.0 * (b4 + c4) + d4)
-        x[i, 5] = y5 + s6 * (a5 + 2.0 * (b5 + c5) + d5)
+        th, ps = x[i, 4], x[i, 5]
+        rk4_one(x, i, u[i, 0], u[i, 1], u[i, 2], dt_s, g_mps2, math.cos(th), math.sin(th), math.cos(ps), math.sin(ps))
+
+
+@njit(cache=True)
+def rk4_point_mass_trig(
+    x: FloatArray, u: FloatArray, dt_s: float, g_mps2: float, trig: FloatArray
+) -> None:  # pragma: no cover
+    """:func:`rk4_point_mass` given ``trig`` (n, 4): cos theta, sin theta, cos psi, sin psi of ``x`` now."""
+    for i in range(x.shape[0]):
+        rk4_one(x, i, u[i, 0], u[i, 1], u[i, 2], dt_s, g_mps2, trig[i, 0], trig[i, 1], trig[i, 2], trig[i, 3])

@@ -104,10 +104,45 @@ def test_kernel_matches_numpy_with_funnel_resets():
         {},  # datalink_demo itself: range and line of sight (the incremental link), log-normal, bursty loss
         {"datalink.fallback": "hold_heading_altitude", "datalink.timeout_ms": 150.0},
         {"datalink.extrapolation": "hold"},
+        {"datalink.topology": "all"},  # the followers broadcast too (stepped per step on both paths)
     ],
 )
 def test_kernel_matches_numpy_with_a_datalink(overrides):
     a, b = both(with_overrides(load_scenario("datalink_demo"), **overrides))
+    assert_agree(a, b)
+    assert_links_agree(a, b)
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        {"datalink.latency_ms": 100.0, "datalink.loss_p": 0.3, "datalink.timeout_ms": 200.0},
+        {"datalink.latency_ms": 100.0, "datalink.loss_p": 0.3, "datalink.timeout_ms": 200.0,
+         "datalink.fallback": "hold_heading_altitude"},
+        {"datalink.latency": "lognormal", "datalink.latency_ms": 60.0, "datalink.latency_log_sigma": 0.4,
+         "datalink.loss": "gilbert-elliott", "datalink.loss_p": 0.2, "datalink.extrapolation": "hold"},
+    ],
+)
+def test_fused_planned_link_matches_numpy(monkeypatch, overrides):
+    from sim import fast_loop
+
+    calls = []
+    real = fast_loop.KernelGuidance.link_chunk
+    monkeypatch.setattr(fast_loop.KernelGuidance, "link_chunk", lambda self, *a: calls.append(1) or real(self, *a))
+    a, b = both(with_overrides(load_scenario("paper_mission"), **overrides))
+    assert len(calls) > 50  # the whole run went through the fused link loop
+    assert b.summary.followers[0].link is not None and b.summary.followers[0].link.fallback_time_s > 0
+    assert_agree(a, b)
+    assert_links_agree(a, b)
+    np.testing.assert_array_equal(a.result.extra["leader_msg_age_s"], b.result.extra["leader_msg_age_s"])
+
+
+def test_kernel_matches_numpy_with_navigation_alone():
+    scn = with_overrides(load_scenario("paper_scenario1"), **{
+        "navigation.position_sigma_m": 0.2, "navigation.velocity_sigma_mps": 0.05, "navigation.bias_sigma_m": 0.3,
+    })
+    a, b = both(scn)
+    assert b.summary.followers[0].link is not None and b.summary.followers[0].link.est_error_rms_m > 0.05
     assert_agree(a, b)
     assert_links_agree(a, b)
 

@@ -44,7 +44,8 @@ def test_saturation_kernel_matches_numpy(rng, saturation):
     lim = OverloadLimits(saturation=saturation)
     prm, iprm = pack_params(PpfcParams(), lim, LeaderTrackingParams(), 0.05, 9.8)
     out = np.empty_like(u)
-    saturate_followers(u, x, prm, iprm, out)
+    trig = np.stack([np.cos(x[:, 4]), np.sin(x[:, 4])], axis=1)
+    saturate_followers(u, trig, prm, iprm, out)
     np.testing.assert_allclose(out, saturate(u, x[:, 4], lim), rtol=0, atol=1e-12)
     assert (out != u).any()
 
@@ -74,7 +75,7 @@ def test_formation_step_matches_the_controllers(rng, params):
     tables = slots[None].copy()
     kg_slots, funnel, filt = np.zeros((nf, 3)), np.zeros((4, nf, 3)), np.zeros((nf, 3))
     istate = np.zeros(3, dtype=np.int64)
-    u, e, x1 = np.empty((nf, 3)), np.empty((nf, 3)), np.empty((nf, 3))
+    u, e, x1, trig = np.empty((nf, 3)), np.empty((nf, 3)), np.empty((nf, 3)), np.empty((nf, 4))
     for step in range(6):
         t = step * 0.05
         rel = relative_state_each(lead[:, :3], lead[:, 3], lead[:, 4], lead[:, 5], lead[:, 6], lead[:, LV_PSD],
@@ -83,10 +84,12 @@ def test_formation_step_matches_the_controllers(rng, params):
             ref.command_formation(t, slots, rel)
         out = ref.step(t, 0.05, rel)
         formation_step(t, lead, x_f, 0 if step == 0 else -1, tables, kg_slots, funnel, filt, istate, prm, iprm,
-                       u, e, x1)
+                       u, e, x1, trig)
         np.testing.assert_allclose(x1, rel.x1_m, rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(e, out.e1_m, rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(u, out.u_mps2, rtol=1e-9, atol=1e-9)
+        np.testing.assert_array_equal(trig, np.stack([np.cos(x_f[:, 4]), np.sin(x_f[:, 4]), np.cos(x_f[:, 5]),
+                                                      np.sin(x_f[:, 5])], axis=1))
         # kick the followers so errors leave the shrinking envelope
         x_f[:, :3] += rng.normal(0, 3.0, (nf, 3))
     assert istate[1] == getattr(ref, "n_resets", 0)
