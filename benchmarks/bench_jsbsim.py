@@ -86,9 +86,11 @@ def mission_run(repeats: int, autopilot: str, autopilot_hz: float) -> None:
     from sim.scenario.load import with_overrides
 
     scn = with_overrides(load_scenario(None), **{"jsbsim.autopilot": autopilot, "jsbsim.autopilot_hz": autopilot_hz})
-    walls, sims, bares, models, terrains, with_sys = [], [], [], [], [], []
+    walls, sims, bares, models, terrains, loops, with_sys = [], [], [], [], [], [], []
     step, ground = JsbsimFleetModel.step, JsbsimFleetModel._ground_asl_ft
-    spent = [0.0, 0.0]
+    loop_name = "_step_system" if autopilot == "system" else "_step_python"
+    loop = getattr(JsbsimFleetModel, loop_name)
+    spent = [0.0, 0.0, 0.0]
 
     def timed_step(self: JsbsimFleetModel, u: np.ndarray, dt_s: float) -> np.ndarray:
         t0 = time.perf_counter()
@@ -104,19 +106,29 @@ def mission_run(repeats: int, autopilot: str, autopilot_hz: float) -> None:
         finally:
             spent[1] += time.perf_counter() - t0
 
+    def timed_loop(self: JsbsimFleetModel, *args: object) -> None:
+        t0 = time.perf_counter()
+        try:
+            loop(self, *args)
+        finally:
+            spent[2] += time.perf_counter() - t0
+
     for _ in range(repeats):
-        spent[0] = spent[1] = 0.0
+        spent[0] = spent[1] = spent[2] = 0.0
         JsbsimFleetModel.step = timed_step  # type: ignore[method-assign,assignment]
         JsbsimFleetModel._ground_asl_ft = timed_ground  # type: ignore[method-assign,assignment]
+        setattr(JsbsimFleetModel, loop_name, timed_loop)
         try:
             out = run_scenario(scn, model="jsbsim")
         finally:
             JsbsimFleetModel.step = step  # type: ignore[method-assign,assignment]
             JsbsimFleetModel._ground_asl_ft = ground  # type: ignore[method-assign,assignment]
+            setattr(JsbsimFleetModel, loop_name, loop)
         walls.append(out.summary.wall_time_s)
         sims.append(out.summary.sim_time_s)
         models.append(spent[0])
         terrains.append(spent[1])
+        loops.append(spent[2])
         m, _ = _fleet(scn.jsbsim.aircraft, scn.jsbsim.autopilot_hz, "python")
         bares.append(bare_run(m, out.summary.sim_time_s))
         m.close()
@@ -125,16 +137,18 @@ def mission_run(repeats: int, autopilot: str, autopilot_hz: float) -> None:
             with_sys.append(bare_run(m, out.summary.sim_time_s))
             m.close()
     w, b, t = statistics.median(walls), statistics.median(bares), statistics.median(sims)
-    md, tr = statistics.median(models), statistics.median(terrains)
+    md, tr, lp = statistics.median(models), statistics.median(terrains), statistics.median(loops)
     n_steps = round(t / scn.scenario.dt_s)
     us = 1e6 / n_steps
     print(f"default mission, autopilot {autopilot} {autopilot_hz:g} Hz ({out.summary.outcome.value}, {t:g} s "
           f"simulated, guidance dt {scn.scenario.dt_s} s): wall {w:.3f} s, RTF {t / w:.0f}x; bare JSBSim {b:.3f} s "
           f"(RTF {t / b:.0f}x); ratio {w / b:.2f} (fleet model alone, without the runner: {md / b:.2f})")
-    sys_us = (statistics.median(with_sys) - b) * us if with_sys else 0.0
-    print(f"  per guidance step: bare JSBSim {b * us:.0f} us; fleet model {md * us:.0f} us = JSBSim + system in "
-          f"C++ {sys_us:.0f} us + terrain feed {tr * us:.0f} us + Python side {(md - b - tr) * us - sys_us:.0f} us; "
-          f"runner {(w - md) * us:.0f} us")
+    inside = ("JSBSim with the system (commands written, controls read back)" if autopilot == "system"
+              else "JSBSim with the Python autopilot (its reads, loop and writes)")
+    print(f"  per guidance step: bare JSBSim {b * us:.0f} us (straight flight, controls at trim)"
+          + (f", with the system on {statistics.median(with_sys) * us:.0f} us" if with_sys else ""))
+    print(f"  in the mission: fleet model {md * us:.0f} us = {inside} {lp * us:.0f} us + terrain feed "
+          f"{tr * us:.0f} us + state read and telemetry {(md - lp - tr) * us:.0f} us; runner {(w - md) * us:.0f} us")
 
 
 def main() -> None:
