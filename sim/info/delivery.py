@@ -169,6 +169,14 @@ def plan_delivery(
     t_s = np.arange(n_steps, dtype=np.float64) * dt_s
     loss, lat = config.loss, config.latency
     bad0 = loss.initial_bad(loss_rng, ns * nr).reshape(ns, nr)
+    lossy = loss.kind != "none" and loss.random
+    if nr > 1 and not lossy and not lat.random:  # no draws: every receiver gets every packet at the same step
+        one = plan_delivery(config, ns, 1, n_steps, dt_s, loss_rng=loss_rng, latency_rng=latency_rng)
+        return DeliveryPlan(
+            np.repeat(one.held_step, nr, axis=2), np.repeat(one.held_id, nr, axis=2),
+            np.repeat(one.received, nr, axis=2), one.same_held, one.packet_sender, one.packet_step,
+            np.repeat(one.packet_lost, nr, axis=1), np.repeat(one.delivery_step, nr, axis=1),
+        )
     steps = send_steps(config, ns, t_s)
     sender = np.concatenate([np.full(len(st), s, dtype=np.int64) for s, st in enumerate(steps)] + [_NONE])
     pstep = np.concatenate([*steps, _NONE])
@@ -176,7 +184,7 @@ def plan_delivery(
     sender, pstep = sender[order], pstep[order]
     n_p = int(pstep.shape[0])
     lost = np.zeros((n_p, nr), dtype=bool)
-    if loss.kind != "none" and loss.random:
+    if lossy:
         if loss.kind == "bernoulli":
             lost = loss_rng.random(n_p * nr).reshape(n_p, nr) < loss.p
         else:
