@@ -12,6 +12,7 @@ loop; (issue 10) with an active datalink >= 80 % of the speed without one. Also 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import statistics
 import subprocess
@@ -101,6 +102,71 @@ def compile_cost_s(fresh_cache: bool) -> tuple[float, float]:
     return first, second
 
 
+def guidance_step_cost_us(scn, repeats: int) -> tuple[float, float]:
+    """Per-step cost [us] of the model-agnostic guidance step alone (what a JSBSim run pays per guidance step).
+
+    Replays the recorded states of a point-mass run through the numpy reference (leader command, relative
+    state, PPFC, saturation, as sim.runner does per step) and through KernelGuidance.step; best of ``repeats``.
+    """
+    from guidance.frames import trajectory_rotation
+    from guidance.leader import LeaderTrackingParams, leader_command_floats, reference_feedforward, sample_reference
+    from guidance.relative import LeaderInfo, relative_state
+    from guidance.saturation import saturate, saturate_one
+    from sim.fast_loop import KernelGuidance
+    from sim.runner import controller_params, make_controller
+
+    out = run_scenario(on(scn, "numpy"))
+    xs, dt, g = out.result.x, scn.scenario.dt_s, scn.g_mps2
+    n_steps, n = xs.shape[0], xs.shape[1]
+    limits = scn.overload_limits()
+    track = LeaderTrackingParams(scn.leader.tracking_kp_per_s2, scn.leader.tracking_kd_per_s)
+    ref = build_mission(scn).reference
+    rp, rv, ra = sample_reference(ref, np.arange(n_steps, dtype=np.float64) * dt)
+    ff_arr = reference_feedforward(rp, rv, ra, track, g)
+    ff = ff_arr.tolist()
+    slots = np.asarray(scn.formations.tables()[scn.schedule[0].formation].offsets_m, dtype=float)
+
+    def numpy_pass() -> float:
+        ctrl = make_controller(scn)
+        t0 = time.perf_counter()
+        for k in range(n_steps):
+            x = xs[k]
+            x0l = x[0].tolist()
+            th, ps, v = x0l[4], x0l[5], x0l[3]
+            c_l = trajectory_rotation(th, ps)
+            u_raw = leader_command_floats(ff[k], x0l, th, ps, v, track)
+            u_sat = saturate_one(u_raw, th, limits)
+            ct = math.cos(th)
+            lead = LeaderInfo(x[0, :3].copy(), v, th, ps, (u_sat[1] - g * ct) / v, -u_sat[2] / (v * ct), c_l)
+            rel = relative_state(lead, x[1:], g)
+            if k == 0:
+                ctrl.command_formation(0.0, slots, rel)
+            o = ctrl.step(k * dt, dt, rel)
+            u = np.empty((n, 3))
+            u[0] = u_sat
+            trig = rel.trig_f
+            assert trig is not None
+            u[1:] = saturate(o.u_mps2, x[1:, 4], limits, (trig[1], trig[0]))
+        return time.perf_counter() - t0
+
+    def kernel_pass() -> float:
+        cmd_at = np.full(n_steps, -1, dtype=np.int64)
+        cmd_at[0] = 0
+        kg = KernelGuidance(controller_params(scn), limits, track, dt, g, tables=slots[None], cmd_at=cmd_at,
+                            ff=ff_arr, slots0=slots, f_idx0=-1)
+        rec = (np.empty((n_steps, n, 3)), np.empty((n_steps, n, 3)), np.empty((n_steps, n - 1, 3)),
+               np.empty(n_steps, dtype=np.int16), np.empty((n_steps, 2)))
+        t0 = time.perf_counter()
+        for k in range(n_steps):
+            kg.step(k, xs[k], rec)
+        return time.perf_counter() - t0
+
+    kernel_pass()  # warm-up (loads the compiled kernel)
+    t_np = min(numpy_pass() for _ in range(repeats))
+    t_nb = min(kernel_pass() for _ in range(repeats))
+    return t_np / n_steps * 1e6, t_nb / n_steps * 1e6
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
@@ -115,6 +181,10 @@ def main() -> None:
 
     base_scn = load_scenario()
     mission = build_mission(base_scn)
+    s1 = load_scenario("paper_scenario1")
+    g_np, g_nb = guidance_step_cost_us(s1, args.repeats)
+    print(f"guidance step alone, 7 UAVs (any model; a JSBSim run pays it per guidance step): numpy {g_np:.1f} us, "
+          f"numba {g_nb:.1f} us per step ({g_np / g_nb:.1f}x)")
     for dt in (base_scn.scenario.dt_s, 0.025):
         scn = with_overrides(base_scn, **{"scenario.dt_s": dt, "output.sample_dt_s": 0.05})
         n_steps = int(round(mission.duration_s / dt)) + 1
