@@ -1,11 +1,16 @@
 """Planner benchmark: sparse A* planning time and path length vs baselines measured in the same process.
 
-Cases: the default map (c = 0 through the gap, c = 400 detour; target <= 50 ms median each) and a generated
-20 km x 20 km map with 100 obstacles (target <= 1 s). Baselines, given the SAME footprint clearance test
-(Formation 1 on every edge, |theta| <= theta_max; they cannot switch formations):
+Cases: the default map (c = 0 through the gap, c = 400 detour; targets (issue 14) <= 5 ms and <= 20 ms median)
+and a generated 20 km x 20 km map with 100 obstacles (target <= 200 ms). Baselines, given the SAME footprint
+clearance test (Formation 1 on every edge, |theta| <= theta_max; they cannot switch formations):
 
 - OMPL RRT* (the optional ``ompl`` wheel), with the sparse A*'s own time and 10x that time as budget;
-- a plain 3-D grid A* (26-connected, 50 m x 25 m x 50 m cells), always run on the default map.
+- a plain 3-D grid A* (26-connected, 50 m x 25 m x 50 m cells), always run on the default map;
+- the planner's own numpy search (``sparse_astar_numpy``, the reference the compiled search is tested against:
+  same path, expansions and leg tests), interleaved with the compiled one in this process.
+
+The machine's load (os.getloadavg, as ``uptime``) is printed at the start and the end: medians on a shared
+machine move with it, the ratios much less.
 
 Run:  python benchmarks/bench_planner.py [--repeat 7] [--no-big] [--no-ompl]
 """
@@ -15,6 +20,7 @@ from __future__ import annotations
 import argparse
 import heapq
 import math
+import os
 import statistics
 import time
 from collections.abc import Callable
@@ -24,7 +30,17 @@ import numpy as np
 
 from planner.footprint import FootprintChecker, FormationShape
 from planner.maps import benchmark_map
-from planner.plan import PAPER_F1_OFFSETS_M, PAPER_F2_OFFSETS_M, PAPER_KW, Plan, PlannerConfig, plan_leader_path
+from planner.plan import (
+    PAPER_F1_OFFSETS_M,
+    PAPER_F2_OFFSETS_M,
+    PAPER_KW,
+    Plan,
+    PlannerConfig,
+    auto_raster_m,
+    plan_leader_path,
+    turn_limits_rad,
+)
+from planner.sparse_astar import SearchParams, sparse_astar, sparse_astar_numpy
 from planner.terrain import TerrainMap, default_map
 
 F1 = FormationShape.of(PAPER_F1_OFFSETS_M)
@@ -165,6 +181,50 @@ def _note(p: Plan) -> str:
     return f"{p.n_f2_legs} F2 legs, {p.expansions} exp, {p.footprint_tests} leg tests"
 
 
+def compiled_vs_numpy(tm: TerrainMap, cfg: PlannerConfig, repeat: int) -> tuple[float, float, bool]:
+    """Median search times (compiled, numpy) interleaved on the same inputs, and whether the paths are equal."""
+    shapes = {1: FormationShape.of(PAPER_F1_OFFSETS_M), 2: FormationShape.of(PAPER_F2_OFFSETS_M)}
+    step = PAPER_KW["speed_mps"] * PAPER_KW["ts_s"]
+    dpsi, dth = turn_limits_rad(step, PAPER_KW["speed_mps"], PAPER_KW["g_mps2"], PAPER_KW["nz_max"], PAPER_KW["ny_max"])
+    checker = FootprintChecker(
+        tm, PAPER_KW["safety_distance_m"], max(s.extent_m for s in shapes.values()), auto_raster_m(tm)
+    )
+    prm = SearchParams(
+        step_m=step,
+        dpsi_step_rad=min(cfg.dpsi_step_max_rad, dpsi),
+        dtheta_step_rad=min(cfg.dtheta_step_max_rad, dth),
+        theta_max_rad=cfg.theta_max_rad,
+        y_max_m=cfg.y_max_m,
+        m_theta=cfg.m_theta,
+        m_psi=cfg.m_psi,
+        cost_c_m=cfg.cost_c_m,
+        max_expansions=cfg.max_expansions,
+        goal_radius_m=cfg.goal_radius_factor * step,
+        closed_xyz_m=cfg.closed_xyz_m,
+        closed_angle_rad=cfg.closed_angle_rad,
+        x_range_m=tm.x_range_m,
+        z_range_m=tm.z_range_m,
+        expansion_batch=cfg.expansion_batch,
+    )
+    start, goal = np.array(cfg.start_m), np.array(cfg.goal_m)
+    psi0 = math.atan2(-(goal[2] - start[2]), goal[0] - start[0])
+    times: dict[str, list[float]] = {"compiled": [], "numpy": []}
+    wps = {}
+    for _ in range(repeat):
+        for name, fn in (("compiled", sparse_astar), ("numpy", sparse_astar_numpy)):
+            t0 = time.perf_counter()
+            res = fn(checker, shapes, start, goal, cfg.theta0_rad, psi0, prm)
+            times[name].append(time.perf_counter() - t0)
+            wps[name] = res.waypoints_m
+    same = wps["compiled"].shape == wps["numpy"].shape and bool(np.all(wps["compiled"] == wps["numpy"]))
+    return statistics.median(times["compiled"]), statistics.median(times["numpy"]), same
+
+
+def _load() -> str:
+    one, five, fifteen = os.getloadavg()
+    return f"load average {one:.2f}, {five:.2f}, {fifteen:.2f} ({os.cpu_count()} CPUs)"
+
+
 def _median_plan(tm: TerrainMap, cfg: PlannerConfig, repeat: int) -> tuple[Plan, float]:
     times = []
     plan = None
@@ -190,7 +250,9 @@ def main() -> None:
         have_ompl = False
         print("ompl not installed (pip install ompl): RRT* baseline skipped")
 
+    print(f"start: {_load()}")
     rows: list[tuple[str, str, float, float, str]] = []
+    ratios: list[tuple[str, float, float, bool]] = []
     tm = default_map()
     t0 = time.perf_counter()
     p_first, _ = _median_plan(tm, PlannerConfig(cost_c_m=0.0), 1)  # builds and caches the raster
@@ -203,6 +265,8 @@ def main() -> None:
     )
     rows.append(("default c=0", "sparse A*", t_gap, p_gap.length_m, _note(p_gap)))
     rows.append(("default c=400", "sparse A*", t_det, p_det.length_m, _note(p_det)))
+    for c in (0.0, 400.0):
+        ratios.append((f"default c={c:g}", *compiled_vs_numpy(tm, PlannerConfig(cost_c_m=c), args.repeat)))
     start, goal = np.array([0.0, 100.0, 0.0]), np.array([2000.0, 100.0, 2000.0])
     checker = FootprintChecker(tm, PAPER_KW["safety_distance_m"], F1.extent_m, 2.5)
     gl, gt, ge = grid_astar(tm, start, goal, checker)
@@ -238,6 +302,9 @@ def main() -> None:
         )
         rows.append(("20 km c=0", "sparse A*", tb0, pb0.length_m, _note(pb0)))
         rows.append(("20 km c=400", "sparse A*", tb4, pb4.length_m, _note(pb4)))
+        for c in (0.0, 400.0):
+            cfg_c = PlannerConfig(goal_m=(20000.0, 100.0, 20000.0), cost_c_m=c)
+            ratios.append((f"20 km c={c:g}", *compiled_vs_numpy(big, cfg_c, reps)))
         if have_ompl:
             checker_b = FootprintChecker(big, PAPER_KW["safety_distance_m"], F1.extent_m, pb0.raster_m)
             gb = np.array([20000.0, 100.0, 20000.0])
@@ -270,8 +337,17 @@ def main() -> None:
         f"\nlength(c=0) / length(c=400) on the default map: {p_gap.length_m / p_det.length_m:.3f} "
         f"(paper 0.859, reconstruction 0.891)"
     )
-    print(f"targets: default-map median <= 50 ms: c=0 {t_gap * 1e3:.1f} ms, c=400 {t_det * 1e3:.1f} ms")
+    print("\ncompiled search vs the numpy search (same inputs, interleaved, medians; search only):")
+    for case, tc, tn, same in ratios:
+        print(f"  {case:14s} compiled {tc * 1e3:8.1f} ms  numpy {tn * 1e3:8.1f} ms  x{tn / tc:5.2f}  same path: {same}")
 
+    def verdict(t: float, limit: float) -> str:
+        return f"{t * 1e3:.1f} ms ({'met' if t <= limit else 'MISSED'}, target {limit * 1e3:g} ms)"
+
+    print(f"\ntargets (issue 14): default map c=0 {verdict(t_gap, 0.005)}, c=400 {verdict(t_det, 0.020)}")
+    if not args.no_big:
+        print(f"                    20 km map c=0 {verdict(tb0, 0.200)}, c=400 {verdict(tb4, 0.200)}")
+    print(f"end: {_load()}")
 
 if __name__ == "__main__":
     main()

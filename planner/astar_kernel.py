@@ -49,38 +49,63 @@ def _key(
     return ((((kx << bz) | kz) << by | ky) << bt | kt) << bp | kp
 
 
-_EMPTY = -1  # packed keys are >= 0 (at most 62 bits)
+_EMPTY = 0  # slots hold key + 1 (packed keys are >= 0, at most 62 bits), so a zeroed table is empty
 
 
 @njit(cache=True, inline="always")
 def _slot(hkeys: IntArray, key: int) -> int:
     """Slot of ``key`` in the open-addressing table, or of the empty slot where it belongs (linear probing)."""
     mask = hkeys.size - 1
+    stored = key + 1
     h = np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)
     h ^= h >> np.uint64(31)
     i = np.int64(h & np.uint64(mask))
-    while hkeys[i] != key and hkeys[i] != _EMPTY:
+    while hkeys[i] != stored and hkeys[i] != _EMPTY:
         i = (i + 1) & mask
     return int(i)
 
 
 def new_bin_table(capacity: int) -> tuple[IntArray, IntArray]:
-    """Closed-set bins, packed key -> dense bin id: an open-addressing table (keys, ids) of 2^k >= capacity slots."""
+    """Closed-set bins, packed key -> dense bin id: an open-addressing table (keys + 1, ids), 2^k >= capacity slots.
+
+    Zeroed, so pages the search never reaches are never touched.
+    """
     n = 1 << max(4, int(capacity - 1).bit_length())
-    return np.full(n, _EMPTY, dtype=np.int64), np.zeros(n, dtype=np.int64)
+    return np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
 
 
 @njit(cache=True)
 def rehash(hkeys: IntArray, hvals: IntArray, capacity: int) -> tuple[IntArray, IntArray]:
     """The table moved into ``capacity`` (a power of two) slots."""
-    nk = np.full(capacity, _EMPTY, dtype=np.int64)
+    nk = np.zeros(capacity, dtype=np.int64)
     nv = np.zeros(capacity, dtype=np.int64)
     for q in range(hkeys.size):
         if hkeys[q] != _EMPTY:
-            i = _slot(nk, hkeys[q])
+            i = _slot(nk, hkeys[q] - 1)
             nk[i] = hkeys[q]
             nv[i] = hvals[q]
     return nk, nv
+
+
+@njit(cache=True)
+def move_back_to_front(
+    bi: IntArray, br: FloatArray, nb: int, t: float, fi: IntArray, fr: FloatArray, nf: int
+) -> tuple[int, int]:
+    """Open-list refill: back entries with rank <= t appended to the front, the rest compacted, orders kept.
+
+    The front buffer must hold nf + nb entries. Returns the new (front, back) sizes.
+    """
+    k = 0
+    for q in range(nb):
+        if br[q] <= t:
+            fi[nf] = bi[q]
+            fr[nf] = br[q]
+            nf += 1
+        else:
+            bi[k] = bi[q]
+            br[k] = br[q]
+            k += 1
+    return nf, k
 
 
 @njit(cache=True)
@@ -88,7 +113,7 @@ def insert_root(hkeys: IntArray, hvals: IntArray, root: FloatArray, geo: FloatAr
     """Give the root state's bin the id 0."""
     key = _key(root[0], root[1], root[2], root[3], root[4], geo, bits)
     i = _slot(hkeys, key)
-    hkeys[i] = key
+    hkeys[i] = key + 1
     hvals[i] = 0
 
 
@@ -328,7 +353,7 @@ def expand_batch(
             slot = _slot(hkeys, key)
             if hkeys[slot] == _EMPTY:
                 b = n_bins
-                hkeys[slot] = key
+                hkeys[slot] = key + 1
                 hvals[slot] = b
                 n_bins += 1
             else:

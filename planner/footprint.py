@@ -241,8 +241,10 @@ class FootprintChecker:
         lv = self.raster.levels
         self._x_lim = min([lv[0].lower.shape[0] * lv[0].cell_m] + [v.upper2.shape[0] * v.cell_m for v in lv])
         self._z_lim = min([lv[0].lower.shape[1] * lv[0].cell_m] + [v.upper2.shape[1] * v.cell_m for v in lv])
-        #: pyramid levels skipped per refinement (boxes split into 2^k x 2^k children)
+        #: pyramid levels skipped per refinement (boxes split into 2^k x 2^k children); the compiled test does 1,
+        #: other values run the numpy test
         self.refine_levels = 1
+        pack_raster(self.raster)  # the compiled test's view of the raster, built with it (cached per raster)
 
     # -- cylinders: exact --------------------------------------------------------------------------------------
     def _cylinders_safe(self, fp: LegFootprint) -> BoolArray:
@@ -424,6 +426,8 @@ class FootprintChecker:
 
         Compiled (planner.footprint_kernel); :meth:`safe_numpy` is the same test in numpy (same verdicts).
         """
+        if self.refine_levels != 1:
+            return self.safe_numpy(shape, p0_m, theta_rad, psi_rad, length_m)
         p0 = np.ascontiguousarray(np.atleast_2d(np.asarray(p0_m, dtype=np.float64)))
         k = p0.shape[0]
         th = np.ascontiguousarray(np.broadcast_to(np.asarray(theta_rad, dtype=np.float64), (k,)))

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from planner.astar_kernel import expand_batch, insert_root, new_bin_table, rehash
+from planner.astar_kernel import expand_batch, insert_root, move_back_to_front, new_bin_table, rehash
 from planner.footprint import FootprintChecker, FormationShape
 
 FloatArray = npt.NDArray[np.float64]
@@ -31,6 +31,11 @@ REASONS = frozenset(
 #: (or in a closed bin) and are not expanded, and a footprint call pays off from about 1000 legs
 _POP_FACTOR = 8
 _LEADER_ONLY = FormationShape(np.zeros((1, 3)))
+#: nodes the compiled search reserves room for up front (38 MB of address space for the node table; the 20 km
+#: benchmark map needs about 300 000); beyond, the arrays grow 4x at a time
+_PREALLOC_NODES = 1 << 19
+#: initial slots of the closed-set bin table, grown 4x by rehashing (a compact table keeps the probes in cache)
+_BIN_SLOTS = 1 << 16
 
 
 class PlanningError(Exception):
@@ -140,10 +145,11 @@ class _OpenList:
         """Number of queued ids."""
         return self._nf + self._nb
 
-    def _append_front(self, ids: npt.NDArray[np.int64], rank: FloatArray) -> None:
+    def _append_front(self, ids: npt.NDArray[np.int64], rank: FloatArray, room: int = 0) -> None:
+        """Append to the front, with space for ``room`` more entries after them."""
         n = self._nf + ids.size
-        if n > self._fi.size:
-            cap = max(2 * self._fi.size, n)
+        if n + room > self._fi.size:
+            cap = max(2 * self._fi.size, n + room)
             self._fi = np.concatenate([self._fi[: self._nf], np.empty(cap - self._nf, dtype=np.int64)])
             self._fr = np.concatenate([self._fr[: self._nf], np.empty(cap - self._nf)])
         self._fi[self._nf : n] = ids
@@ -187,16 +193,17 @@ class _OpenList:
     def pop(self, n: int) -> npt.NDArray[np.int64]:
         """Remove and return the n smallest-rank ids (fewer if the list is shorter), in rank order."""
         if self._nf < n and self._nb:
-            ids = np.concatenate([self._fi[: self._nf], self._bi[: self._nb]])
-            rank = np.concatenate([self._fr[: self._nf], self._br[: self._nb]])
-            self._nb = 0
+            # every front rank is <= thr < every back rank, so the keep-th smallest of (front, back) is the
+            # (keep - front size)-th of the back, and the new front is the front followed by the back's entries
+            # up to it (the order a concatenation and a mask would give)
             keep = max(self.FRONT, 2 * n)
-            if ids.size <= keep + 1:
-                self._nf = 0
-                self._append_front(ids, rank)
-                self.thr = math.inf
+            self._append_front(self._bi[:0], self._br[:0], room=self._nb)
+            if self._nf + self._nb <= keep + 1:
+                t = math.inf
             else:
-                self._split(ids, rank, keep)
+                t = _kth_smallest(self._br[: self._nb], keep - self._nf)
+            self._nf, self._nb = move_back_to_front(self._bi, self._br, self._nb, t, self._fi, self._fr, self._nf)
+            self.thr = t
         fi, fr = self._fi[: self._nf], self._fr[: self._nf]
         if n < fr.size:
             part = np.argpartition(fr, n - 1)
@@ -361,6 +368,8 @@ def sparse_astar(
     ------
     PlanningError : with reason start/goal_in_terrain, start/goal_out_of_bounds, blocked or expansion_limit.
     """
+    if checker.refine_levels != 1:  # the compiled footprint test refines one level at a time
+        return sparse_astar_numpy(checker, shapes, start_m, goal_m, theta0_rad, psi0_rad, prm)
     start = np.asarray(start_m, dtype=float)
     goal = np.ascontiguousarray(np.asarray(goal_m, dtype=float))
     check_endpoints(checker, start, goal, prm, psi0_rad)
@@ -382,15 +391,19 @@ def sparse_astar(
         r_safe, *checker.map_args(),
     )  # fmt: skip
     n_fan = lat.dth.size
-    cap = 16384
+    # Room for every node the expansion limit allows, up to _PREALLOC_NODES: empty and zeroed arrays are only
+    # reserved address space until the search writes to them, so a small search pays little for it.
+    cap = max(16384, min(_PREALLOC_NODES, prm.max_expansions * n_fan + 1))
     tab = np.empty((cap, 9))
     tab[0] = root
-    npar = np.full(cap, -1, dtype=np.int64)
-    nbin = np.zeros(cap, dtype=np.int64)  # dense closed-set bin id of the node
-    stage = np.zeros(cap, dtype=np.int8)
+    npar = np.empty(cap, dtype=np.int64)
+    npar[0] = -1
+    nbin = np.empty(cap, dtype=np.int64)  # dense closed-set bin id of the node
+    nbin[0] = 0
+    stage = np.empty(cap, dtype=np.int8)
     stage[0] = 2
     closed = np.zeros(2 * cap, dtype=bool)  # closed[2 bin + f - 1]
-    hkeys, hvals = new_bin_table(2 * cap)
+    hkeys, hvals = new_bin_table(_BIN_SLOTS)
     insert_root(hkeys, hvals, root, geo, bits)
     # n_nodes, expansions, max_expansions, leg tests, best node, n_bins, error node
     state = np.array([1, 0, prm.max_expansions, 0, -1, 1, -1], dtype=np.int64)
@@ -410,14 +423,15 @@ def sparse_astar(
                 break
         room = want * n_fan
         while state[0] + room > tab.shape[0]:
-            tab = np.concatenate([tab, np.empty_like(tab)])
-            npar = np.concatenate([npar, np.full_like(npar, -1)])
-            nbin = np.concatenate([nbin, np.zeros_like(nbin)])
-            stage = np.concatenate([stage, np.zeros_like(stage)])
+            grow = 3 * tab.shape[0]
+            tab = np.concatenate([tab, np.empty((grow, 9))])
+            npar = np.concatenate([npar, np.empty(grow, dtype=np.int64)])
+            nbin = np.concatenate([nbin, np.empty(grow, dtype=np.int64)])
+            stage = np.concatenate([stage, np.empty(grow, dtype=np.int8)])
         while 2 * (state[5] + room) > closed.size:
-            closed = np.concatenate([closed, np.zeros_like(closed)])
+            closed = np.concatenate([closed, np.zeros(3 * closed.size, dtype=bool)])
         while 2 * (state[5] + room) > hkeys.size:
-            hkeys, hvals = rehash(hkeys, hvals, 2 * hkeys.size)
+            hkeys, hvals = rehash(hkeys, hvals, 4 * hkeys.size)
         out: tuple[Any, ...] = expand_batch(
             np.ascontiguousarray(popped), want, state, best, tab, npar, nbin, stage, closed, hkeys, hvals, *fixed
         )

@@ -147,3 +147,20 @@ def test_compiled_search_fails_like_numpy(kw: dict[str, object], reason: str) ->
         errs.append(info.value)
     assert [e.reason for e in errs] == [reason, reason]
     assert str(errs[0]) == str(errs[1])
+
+
+def test_compiled_search_grows_its_tables(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With the up-front room cut to the minimum the node table, closed flags and bin table grow: same search."""
+    import planner.sparse_astar as sa
+
+    tm = default_map()
+    cfg = PlannerConfig(cost_c_m=400.0)
+    checker, prm, start, goal = _search_args(tm, cfg)
+    psi0 = math.atan2(-(goal[2] - start[2]), goal[0] - start[0])
+    ref = sparse_astar_numpy(checker, {1: F1, 2: F2}, start, goal, 0.0, psi0, prm)
+    monkeypatch.setattr(sa, "_PREALLOC_NODES", 1)
+    monkeypatch.setattr(sa, "_BIN_SLOTS", 16)
+    grown = sparse_astar(checker, {1: F1, 2: F2}, start, goal, 0.0, psi0, prm)
+    assert np.array_equal(grown.waypoints_m, ref.waypoints_m)
+    assert (grown.expansions, grown.footprint_tests) == (ref.expansions, ref.footprint_tests)
+    assert grown.expansions * 15 > 16384  # more nodes than the minimum room: the table had to grow
