@@ -5,6 +5,9 @@
 in one compiled call, :meth:`~KernelGuidance.step` does one guidance step for any vehicle model, and
 :meth:`~KernelGuidance.leader` + :meth:`~KernelGuidance.formation` split a step around the information layer
 (each follower on its own leader view). The numpy classes of :mod:`guidance` remain the reference path.
+numba caches the compiled code per install (``cache=True``); its cache does not follow edits across modules,
+so after editing :mod:`guidance.kernel` or :mod:`sim.models.point_mass_kernel` alone, delete the ``*.nbi`` and
+``*.nbc`` files in this package's ``__pycache__`` (an install always starts afresh).
 """
 
 from __future__ import annotations

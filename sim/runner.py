@@ -298,7 +298,7 @@ def _fly(
                     kg.saturate(rec_raw[k, 1:], rec_u[k, 1:])
                     rec_f[k] = kg.formation_index
             kl = k1 - 1
-            while ci < len(commands) and cmd_k[ci] <= kl:
+            while ci < len(cmd_k) and cmd_k[ci] <= kl:  # commands after the run's end never fire
                 kc, cmd = cmd_k[ci], commands[ci]
                 # the envelope prescribed at the command, on the true error (the last command of a step wins)
                 e_c = rec_e[kc] + (kg.tables[cmd_at[kc]] - tables[cmd.formation])

@@ -74,6 +74,7 @@ def test_auto_selects_the_kernel_and_the_key_is_validated():
     ("name", "overrides"),
     [
         ("paper_mission", {}),
+        ("paper_mission", {"scenario.duration_s": 4.0}),  # the run ends before the later formation commands
         ("paper_scenario1", {}),
         ("paper_scenario1", {"controller.type": "dsfc"}),
         ("paper_scenario1", {"controller.type": "dsfc", "controller.dsfc.cross_term": True}),
