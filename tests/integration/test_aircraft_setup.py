@@ -203,3 +203,27 @@ def test_setup_refuses_to_replace_a_file_it_did_not_write(tmp_path: Path,
     out2 = tmp_path / "gen" / "autopilot.toml"
     assert main(["aircraft", "setup", "J3Cub", "--out", str(out2)]) == 0
     assert main(["aircraft", "setup", "J3Cub", "--out", str(out2)]) == 0
+
+
+def test_level_flight_hold_has_no_load_factor_bias_without_the_nz_feedback() -> None:
+    """Body-axis Nz reads cos(alpha) in level flight: fed back (pitch_k_n 1, pitch_k_nz 0.2, the former design),
+    c172r at 40 m/s (alpha 5 deg) answered a level command with a steady climb; the generated configuration
+    (feedback off) holds the path."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from guidance.constants import G_MPS2
+    from sim.models.jsbsim.setup.harness import H, T
+
+    p = load_autopilot_params(AIRCRAFT_DIR / "c172r" / "autopilot.toml")
+    assert p.pitch_k_n == 0.0 and p.pitch_k_nz == 0.0
+    bench = Bench("c172r")
+    out = {}
+    for label, q in (("generated", p), ("nz feedback", replace(p, pitch_k_n=1.0, pitch_k_nz=0.2))):
+        tr = bench.closed_loop(q, 40.0, 20.0, lambda _t, _r: (0.0, G_MPS2, 0.0))
+        t = tr.col(T) - tr.col(T)[0]
+        late = t >= 5.0
+        out[label] = (float(np.mean(tr.a_up_mps2()[late]) - G_MPS2), float(np.mean(np.gradient(tr.col(H), t)[late])))
+    assert abs(out["generated"][0]) < 0.01 and abs(out["generated"][1]) < 0.2, out
+    assert out["nz feedback"][0] > 0.02 and out["nz feedback"][1] > 0.3, out  # the bias the design removes

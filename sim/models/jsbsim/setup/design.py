@@ -52,8 +52,14 @@ def _r(x: float, nd: int = 3) -> float:
 
 
 def design(sw: Sweep, signs: Signs, resp: Responses, resp_lo: Responses, resp_hi: Responses, clmax: float,
-           v_sched: float, v_lo: float) -> Design:
+           v_sched: float, v_lo: float, nz_feedback: bool = False) -> Design:
     """Limits and gains from the measurements (``resp`` at v_sched, ``resp_lo``/``resp_hi`` at the ends).
+
+    nz_feedback: feed the body-axis load factor back into the pitch loop (pitch_k_n, pitch_k_nz). Off by default:
+    level flight reads Nz = cos(alpha), so the feedback holds the path's normal specific force g (1 - cos alpha)
+    x K / (g/V + K) below the command (c172r 0.027 m/s^2, c182 0.02 at 40 m/s, alpha 4-5 deg), which kept their
+    followers 0.3-0.7 m off their slots on the airframe-matched mission ("never formed"); the PI on the pitch-rate
+    error already holds the commanded path curvature. On only where the load-factor step is too slow without it.
 
     The thrust feedforward uses the largest a_x per throttle of the three speeds: the speed loop is mostly
     feedforward on a lagging engine, and over-delivering overshoots while under-delivering only slows it.
@@ -160,11 +166,13 @@ def design(sw: Sweep, signs: Signs, resp: Responses, resp_lo: Responses, resp_hi
             ("roll_imax", 0.3, "design: 30 % of the aileron range"),
         )),
         ("pitch", (
-            ("pitch_k_n", 1.0, "design: load-factor error adds (g/V) k_n to the pitch-rate demand"),
+            ("pitch_k_n", 1.0 if nz_feedback else 0.0, "design: load-factor error adds (g/V) k_n to the "
+             "pitch-rate demand" + ("" if nz_feedback else "; 0: body Nz reads cos(alpha) in level flight, a bias")),
             ("pitch_kp", _r(w_q * tau_q / k_q, 4), f"rate-loop crossover {w_q:.1f} rad/s x load-factor lag "
              f"{tau_q:.3f} s / (q per elevator {k_q:.2f} rad/s)"),
             ("pitch_ki", _r(0.3 * w_q / k_q, 4), "PI zero at 0.3 x crossover"),
-            ("pitch_k_nz", 0.2, "design: load-factor error in the elevator error"),
+            ("pitch_k_nz", 0.2 if nz_feedback else 0.0, "design: load-factor error in the elevator error"
+             + ("" if nz_feedback else "; 0 (see pitch_k_n)")),
             ("pitch_ff_per_g", _r(ff_e, 4), f"measured: {resp.nz_per_elevator:.2f} g per elevator at {v_sched:g} m/s"),
             ("pitch_imax", 0.6, "design: 60 % of the elevator range"),
         )),

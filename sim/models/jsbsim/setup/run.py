@@ -14,6 +14,7 @@ from sim.models.jsbsim.setup.harness import Bench, UntrimmableError
 from sim.models.jsbsim.setup.identify import (
     Linear,
     Responses,
+    Signs,
     Sweep,
     cl_max,
     linearize,
@@ -97,8 +98,28 @@ def setup(name: str, speeds_mps: Sequence[float], *, alt_m: float = 500.0,
         linear = f"FGLinearization failed ({type(exc).__name__}: {exc})"
     t_measured = time.perf_counter() - t0
     clmax = cl_max(bench, sw)
+    d, plan, cases = _design_and_verify(bench, Bench(name, aircraft_dirs, alt_m), name, sw, signs, resp, clmax,
+                                        v_sched, v_ver, nz_feedback=False)
+    if any(c.name.startswith("load-factor") and "t63" in m for c in cases for m in c.misses):
+        # too slow without the load-factor feedback (pa28): the design with it, if that verifies
+        alt = _design_and_verify(bench, Bench(name, aircraft_dirs, alt_m), name, sw, signs, resp, clmax, v_sched,
+                                 v_ver, nz_feedback=True)
+        if len(misses(alt[2])) < len(misses(cases)):
+            slow = next(m for c in cases for m in c.misses if c.name.startswith("load-factor") and "t63" in m)
+            d, plan, cases = alt
+            d = replace(d, notes=(*d.notes, f"without the load-factor feedback {slow}: designed with it"))
+    env = envelope_of(d.params, cases, plan, resp)
+    return SetupResult(name, sw, d, plan, tuple(cases), env, time.perf_counter() - t0, resp, t_measured, alt_m,
+                       linear)
+
+
+def _design_and_verify(bench: Bench, ax_bench: Bench, name: str, sw: Sweep, signs: Signs,
+                       resp: dict[float, Responses], clmax: float, v_sched: float, v_ver: list[float], *,
+                       nz_feedback: bool) -> tuple[Design, Plan, list[Case]]:
+    """Design, refine at the schedule speed, de-tune the thrust feedforward (on ax_bench) and verify."""
     try:
-        d = design(sw, signs, resp[v_sched], resp[v_ver[0]], resp[v_ver[-1]], clmax, v_sched, v_ver[0])
+        d = design(sw, signs, resp[v_sched], resp[v_ver[0]], resp[v_ver[-1]], clmax, v_sched, v_ver[0],
+                   nz_feedback=nz_feedback)
     except ValueError as exc:  # a measured value outside what autopilot.toml accepts
         raise UntrimmableError(f"{name}: the designed configuration is invalid ({exc}); not configurable "
                                "automatically") from None
@@ -109,11 +130,8 @@ def setup(name: str, speeds_mps: Sequence[float], *, alt_m: float = 500.0,
     # gets exactly the configuration and verification figures it got before this step existed
     ax_steps = tuple((v, a) for k, v in enumerate(plan.speeds_mps)
                      for a in (plan.ax_up_mps2[k], plan.ax_down_mps2[k]))
-    d = refine_thrust(Bench(name, aircraft_dirs, alt_m), d, ax_steps)
-    cases = verify(bench, d.params, d.targets, plan)
-    env = envelope_of(d.params, cases, plan, resp)
-    return SetupResult(name, sw, d, plan, tuple(cases), env, time.perf_counter() - t0, resp, t_measured, alt_m,
-                       linear)
+    d = refine_thrust(ax_bench, d, ax_steps)
+    return d, plan, verify(bench, d.params, d.targets, plan)
 
 
 def envelope_of(p: AutopilotParams, cases: Sequence[Case], plan: Plan, resp: dict[float, Responses]) -> Envelope:
