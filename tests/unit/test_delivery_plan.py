@@ -134,7 +134,9 @@ def s1() -> Scenario:
 def test_a_planned_run_flies_exactly_as_the_incremental_link(
     s1: Scenario, overrides: dict[str, object], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    scn = with_overrides(s1, **overrides)
+    # the numpy guidance path: both links go through InfoLayer.relative, so the flights must agree bit for bit
+    # (the compiled path flies a planned link in its fused loop, the stepped one per step: equal to rounding)
+    scn = with_overrides(s1, **overrides, **{"scenario.kernel": "numpy"})
     planned = run_scenario(scn)
     monkeypatch.setattr(layer, "plan_applies", lambda cfg: False)
     stepped = run_scenario(scn)
