@@ -16,6 +16,8 @@ from sim.runner import run_scenario
 from sim.scenario import Scenario, ScenarioError, load_scenario, with_overrides
 
 LOSSY = {"datalink.latency_ms": 100.0, "datalink.loss_p": 0.1}
+#: flights compared bit for bit on one guidance path (the compiled one flies topology "all" step by step)
+NUMPY = {"scenario.kernel": "numpy"}
 ALL = {"datalink.topology": "all"}
 
 
@@ -25,9 +27,9 @@ def s1() -> Scenario:
 
 
 def test_followers_broadcasting_leave_the_leaders_packets_and_the_flight_unchanged(s1: Scenario) -> None:
-    lead = run_scenario(with_overrides(s1, **LOSSY))
+    lead = run_scenario(with_overrides(s1, **LOSSY, **NUMPY))
     phases = {"datalink.phase_offset_ms": [0, 10, 20, 30, 40, 50, 60]}
-    every = run_scenario(with_overrides(s1, **LOSSY, **ALL, **phases))
+    every = run_scenario(with_overrides(s1, **LOSSY, **ALL, **phases, **NUMPY))
     np.testing.assert_array_equal(lead.result.x, every.result.x)
     for a, b in zip(lead.summary.followers, every.summary.followers, strict=True):
         assert a.link is not None and b.link is not None and a.link.neighbours is None
@@ -75,7 +77,7 @@ def test_every_uav_holds_the_other_followers_estimates_with_their_own_phase(s1: 
 
 
 def test_a_stepped_neighbour_link_gives_the_planned_ones_packets(s1: Scenario, monkeypatch: pytest.MonkeyPatch) -> None:
-    scn = with_overrides(s1, **ALL, **{"datalink.latency": "lognormal", "datalink.latency_ms": 60.0,
+    scn = with_overrides(s1, **ALL, **NUMPY, **{"datalink.latency": "lognormal", "datalink.latency_ms": 60.0,
                                        "datalink.latency_log_sigma": 0.5, "datalink.loss": "gilbert-elliott",
                                        "datalink.loss_p": 0.2})
     planned = run_scenario(scn).summary
