@@ -431,17 +431,25 @@ class JsbsimSection(_Section):
     aircraft: Name = JSBSIM_AIRCRAFT
     physics_hz: Annotated[float, In(10.0, 2000.0, "Hz")] = JSBSIM_PHYSICS_HZ
     autopilot_hz: Annotated[float, In(0.0, 2000.0, "Hz", lo_open=True)] = AUTOPILOT_HZ
+    #: where the autopilot's loops run: "system" (a JSBSim system generated from autopilot.toml, in C++ inside
+    #: each aircraft) or "python" (guidance.autopilot, the reference)
+    autopilot: JsbsimAutopilot = JSBSIM_AUTOPILOT
     wind_ned_mps: tuple[Wind, Wind, Wind] = (0.0, 0.0, 0.0)
     turbulence: Literal["none", "milspec"] = "none"
     #: MIL-F-8785C probability-of-exceedance index: 3 light, 4 moderate, 6 severe (0 = off: only with "none")
     turbulence_severity: Annotated[int, In(0, 7)] = 3
-    #: where the autopilot's loops run: "system" (a JSBSim system generated from autopilot.toml, in C++ inside
-    #: each aircraft) or "python" (guidance.autopilot, the reference)
-    autopilot: JsbsimAutopilot = JSBSIM_AUTOPILOT
     #: None = from the severity (15/30/45 kt light/moderate/severe); JSBSim reads W20 below 1000 ft above sea
     #: level and the severity above 2000 ft (blended between), so both keys act at every mission altitude
     turbulence_wind_20ft_mps: Annotated[float, In(0.0, 50.0, "m/s")] | None = None
     aircraft_dirs: tuple[Annotated[str, Text(1, 4096)], ...] = ()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _autopilot_at_the_physics_rate(cls, data: Any) -> Any:
+        """A [jsbsim] table that sets physics_hz but not autopilot_hz flies the loops at its physics rate."""
+        if isinstance(data, dict) and "physics_hz" in data and "autopilot_hz" not in data:
+            return {**data, "autopilot_hz": data["physics_hz"]}
+        return data
 
     @model_validator(mode="after")
     def _milspec_on(self) -> JsbsimSection:

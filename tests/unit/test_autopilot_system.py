@@ -87,3 +87,16 @@ def test_jsbsim_loads_the_system_into_a_private_copy(name: str) -> None:
     assert fdm[aps.ENABLE] == 0.0
     assert Path(fdm.get_full_aircraft_path()).resolve() != (xml_dir / name).resolve()
     assert sorted(p.name for p in (xml_dir / name).iterdir()) == before
+
+
+def test_the_scenario_key_and_its_rate_default() -> None:
+    """jsbsim.autopilot is validated; the loops run at the physics rate unless autopilot_hz says otherwise."""
+    from pydantic import ValidationError
+
+    from sim.scenario.schema import JsbsimSection
+
+    assert (JsbsimSection().autopilot, JsbsimSection().autopilot_hz) == ("system", 120.0)
+    assert JsbsimSection(physics_hz=60.0).autopilot_hz == 60.0
+    assert JsbsimSection(physics_hz=240.0, autopilot_hz=120.0).autopilot_hz == 120.0
+    with pytest.raises(ValidationError, match="'system' or 'python'"):
+        JsbsimSection(autopilot="c++")
