@@ -127,7 +127,9 @@ def test_sigkill_while_writing_leaves_a_partial_the_next_run_removes(tmp_path: P
 
 def _sweep(out: Path) -> subprocess.Popen[str]:
     # 8 cases of ~300 s simulated each: the workers are busy (and the queue not empty) when the parent dies
-    return start("sweep", S1, "--seeds", "0-7", "--jobs", "2", "--set", "scenario.duration_s=300", "--out", str(out))
+    # the numpy guidance path: the compiled one flies a 300 s case in ~0.1 s, before a signal could reach it
+    return start("sweep", S1, "--seeds", "0-7", "--jobs", "2", "--set", "scenario.duration_s=300",
+                 "--set", "scenario.kernel=numpy", "--out", str(out))
 
 
 def _workers_of(proc: subprocess.Popen[str]) -> list[int]:
@@ -260,7 +262,8 @@ LATE = textwrap.dedent(
 def test_ctrl_c_swallowed_in_a_finalizer_still_stops_the_run_at_once(tmp_path: Path):
     out = tmp_path / "R"
     # 3000 s simulated: several seconds of run loop, so "at once" is distinguishable from "at the end"
-    proc = start("run", S1, "--out", str(out), "--duration", "3000", "--no-figures", code=SWALLOWED)
+    proc = start("run", S1, "--out", str(out), "--duration", "3000", "--no-figures", "--set", "scenario.kernel=numpy",
+                 code=SWALLOWED)
     stdout, err = proc.communicate(timeout=TIMEOUT_S)
     assert proc.returncode == 130, err
     assert not out.exists() and partials(out) == []
@@ -280,7 +283,7 @@ def test_ctrl_c_after_the_outputs_are_complete_reports_normally(tmp_path: Path):
 
 def test_ctrl_c_during_the_run_exits_130_and_writes_nothing(tmp_path: Path):
     out = tmp_path / "R"
-    proc = start("run", S1, "--out", str(out), "--duration", "600", "--no-figures")
+    proc = start("run", S1, "--out", str(out), "--duration", "600", "--no-figures", "--set", "scenario.kernel=numpy")
     try:
         time.sleep(1.5)
         assert proc.poll() is None
