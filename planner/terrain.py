@@ -102,6 +102,15 @@ class TerrainMap:
     z_range_m: tuple[float, float] = (0.0, 2000.0)
     boxes: tuple[Box, ...] = ()
     dem: HeightGrid | None = None
+    #: constant columns built once, so that a query pays only its own arithmetic (a fleet's ground feed asks for a
+    #: few points every guidance step): peak centres and sigmas (2, P) (x row, z row), peak heights (P,),
+    #: cylinder centres (2, C), squared radii and tops (C,)
+    _peak_c: FloatArray = field(init=False, repr=False, compare=False)
+    _peak_s: FloatArray = field(init=False, repr=False, compare=False)
+    _peak_h: FloatArray = field(init=False, repr=False, compare=False)
+    _cyl_c: FloatArray = field(init=False, repr=False, compare=False)
+    _cyl_r2: FloatArray = field(init=False, repr=False, compare=False)
+    _cyl_top: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.dem is not None and self.base is not None:
@@ -110,12 +119,27 @@ class TerrainMap:
             raise ValueError(f"peaks_combine={self.peaks_combine!r} must be 'max' or 'sum'")
         if not (self.x_range_m[0] < self.x_range_m[1] and self.z_range_m[0] < self.z_range_m[1]):
             raise ValueError("terrain x_range_m and z_range_m must be increasing (min < max)")
+        pk, cy = self.peaks, self.cylinders
+        put = object.__setattr__
+        put(self, "_peak_c", np.array([[p.x_m for p in pk], [p.z_m for p in pk]], dtype=float).reshape(2, -1))
+        put(self, "_peak_s", np.array([[p.sigma_x_m for p in pk], [p.sigma_z_m for p in pk]], dtype=float)
+            .reshape(2, -1))
+        put(self, "_peak_h", np.array([p.height_m for p in pk], dtype=float))
+        put(self, "_cyl_c", np.array([[c.x_m for c in cy], [c.z_m for c in cy]], dtype=float).reshape(2, -1))
+        put(self, "_cyl_r2", np.array([c.radius_m**2 for c in cy], dtype=float))
+        put(self, "_cyl_top", np.array([c.height_m for c in cy], dtype=float))
 
     def height_m(self, x_m: FloatArray | float, z_m: FloatArray | float) -> FloatArray:
-        """Terrain height [m] at horizontal positions; any broadcastable shapes, vectorised."""
+        """Terrain height [m] at horizontal positions; any broadcastable shapes, vectorised.
+
+        x and z go through the peaks and the cylinders as one stacked array (fewer numpy calls, which is what a
+        few-point query costs); every element sees the same operations in the same order as written out per
+        axis, so the values are bit for bit those of the per-axis form (tests/unit/test_terrain_lean.py keeps it).
+        """
         x = np.asarray(x_m, dtype=float)
         z = np.asarray(z_m, dtype=float)
-        x, z = np.broadcast_arrays(x, z)
+        if x.shape != z.shape:
+            x, z = np.broadcast_arrays(x, z)
         if self.base is not None:
             b = self.base
             xi, ze = x / b.scale_m, z / b.scale_m
@@ -131,20 +155,20 @@ class TerrainMap:
             h = self.dem.height_m(x, z)
         else:
             h = np.zeros(x.shape)
+        if self.peaks or self.cylinders:
+            xz = np.array((x, z))[..., None]  # (2, ..., 1)
+            shape = (2,) + (1,) * x.ndim + (-1,)
         if self.peaks:
-            px = np.array([p.x_m for p in self.peaks])
-            pz = np.array([p.z_m for p in self.peaks])
-            ph = np.array([p.height_m for p in self.peaks])
-            sx = np.array([p.sigma_x_m for p in self.peaks])
-            sz = np.array([p.sigma_z_m for p in self.peaks])
-            dx = (x[..., None] - px) / sx
-            dz = (z[..., None] - pz) / sz
-            g = ph * np.exp(-(dx * dx) - dz * dz)
-            y2 = g.max(axis=-1) if self.peaks_combine == "max" else g.sum(axis=-1)
+            d = (xz - self._peak_c.reshape(shape)) / self._peak_s.reshape(shape)  # (dx, dz) per peak
+            d *= d
+            g = self._peak_h * np.exp(-d[0] - d[1])
+            y2 = np.maximum.reduce(g, axis=-1) if self.peaks_combine == "max" else g.sum(axis=-1)
             h = np.maximum(h, y2)
-        for c in self.cylinders:
-            inside = (x - c.x_m) ** 2 + (z - c.z_m) ** 2 <= c.radius_m**2
-            h = np.where(inside, np.maximum(h, c.height_m), h)
+        if self.cylinders:
+            d = xz - self._cyl_c.reshape(shape)
+            d *= d
+            top = np.where(d[0] + d[1] <= self._cyl_r2, self._cyl_top, -np.inf)  # the tops of the cylinders hit
+            h = np.maximum(h, np.maximum.reduce(top, axis=-1))
         for bx in self.boxes:
             inside = (x >= bx.x_min_m) & (x <= bx.x_max_m) & (z >= bx.z_min_m) & (z <= bx.z_max_m)
             h = np.where(inside, np.maximum(h, bx.height_m), h)
