@@ -253,6 +253,13 @@ def _fly(
                          np.ascontiguousarray(same), info.rec_err)
         xb = np.array(x, dtype=float)  # the compiled point-mass state (advanced in place)
         dr = info is not None and info.buffer.extrapolation == "dead_reckoning"
+        # load the compiled loop (from numba's cache) before the clock starts: an empty stretch of steps
+        if fused and info is None:
+            kg.chunk(0, 0, False, xb, (rec_x, *rec_g))
+        elif fused and info is not None:
+            nav0 = None if nav is None else (np.zeros((3, n, 3)), 0.0)
+            kg.link_chunk(0, 0, False, xb, plan_rows, dr, info.hold_heading_altitude, nav0, (rec_x, *rec_g))
+        wall0 = time.perf_counter()
         k, pre, ci = 0, False, 0
         while True:
             if fused:
