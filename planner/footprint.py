@@ -26,7 +26,6 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from planner.footprint_kernel import legs_safe, pack_raster
 from planner.raster import HeightRaster, build_raster
 from planner.terrain import TerrainMap
 
@@ -244,6 +243,8 @@ class FootprintChecker:
         #: pyramid levels skipped per refinement (boxes split into 2^k x 2^k children); the compiled test does 1,
         #: other values run the numpy test
         self.refine_levels = 1
+        from planner.footprint_kernel import pack_raster  # numba loads with the first checker, not on import
+
         pack_raster(self.raster)  # the compiled test's view of the raster, built with it (cached per raster)
 
     # -- cylinders: exact --------------------------------------------------------------------------------------
@@ -408,6 +409,8 @@ class FootprintChecker:
 
     def map_args(self) -> tuple[Any, ...]:
         """Cylinders and the packed raster as :func:`planner.footprint_kernel.leg_safe` takes them."""
+        from planner.footprint_kernel import pack_raster
+
         pk = pack_raster(self.raster)
         return (
             self._cx, self._cz, self._cr, self._ch, pk.upper, pk.off, pk.ni, pk.nj, pk.cell_m, pk.lower0, pk.x0_m,
@@ -434,6 +437,8 @@ class FootprintChecker:
         ps = np.ascontiguousarray(np.broadcast_to(np.asarray(psi_rad, dtype=np.float64), (k,)))
         ln = np.ascontiguousarray(np.broadcast_to(np.asarray(length_m, dtype=np.float64), (k,)))
         self.n_tests += k
+        from planner.footprint_kernel import legs_safe
+
         out: BoolArray = legs_safe(p0, th, ps, ln, *self.shape_args(shape), *self.map_args())
         return out
 

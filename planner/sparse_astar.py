@@ -18,7 +18,6 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from planner.astar_kernel import expand_batch, insert_root, move_back_to_front, new_bin_table, rehash
 from planner.footprint import FootprintChecker, FormationShape
 
 FloatArray = npt.NDArray[np.float64]
@@ -196,6 +195,8 @@ class _OpenList:
             # every front rank is <= thr < every back rank, so the keep-th smallest of (front, back) is the
             # (keep - front size)-th of the back, and the new front is the front followed by the back's entries
             # up to it (the order a concatenation and a mask would give)
+            from planner.astar_kernel import move_back_to_front
+
             keep = max(self.FRONT, 2 * n)
             self._append_front(self._bi[:0], self._br[:0], room=self._nb)
             if self._nf + self._nb <= keep + 1:
@@ -370,6 +371,8 @@ def sparse_astar(
     """
     if checker.refine_levels != 1:  # the compiled footprint test refines one level at a time
         return sparse_astar_numpy(checker, shapes, start_m, goal_m, theta0_rad, psi0_rad, prm)
+    from planner.astar_kernel import expand_batch, insert_root, new_bin_table, rehash  # numba: loaded on first use
+
     start = np.asarray(start_m, dtype=float)
     goal = np.ascontiguousarray(np.asarray(goal_m, dtype=float))
     check_endpoints(checker, start, goal, prm, psi0_rad)
