@@ -8,14 +8,39 @@ and its figure are written); 2 bad input (unknown aircraft, bad --speeds).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import click
 
 from sim.cli.common import EXIT_BAD_RUN, fail
+from sim.models.defaults import AUTOPILOT_HZ, JSBSIM_AUTOPILOT, JSBSIM_AUTOPILOT_KINDS
 
 #: default sweep: wide enough for small UAVs and light aircraft [m/s]
 DEFAULT_SPEEDS = "15:100:5"
+
+
+def _autopilot_options(f: Callable[..., None]) -> Callable[..., None]:
+    """--autopilot / --autopilot-hz: how the verification flies the configuration (the scenario keys
+    jsbsim.autopilot / jsbsim.autopilot_hz; defaults: what 6-DOF runs fly).
+    """
+    f = click.option("--autopilot-hz", default=AUTOPILOT_HZ, show_default=True, type=float,
+                     help="Autopilot rate the verification flies [Hz]; must divide the 120 Hz physics and the 30 Hz "
+                          "recording (120, 60, 40 or 30).")(f)
+    return click.option("--autopilot", default=JSBSIM_AUTOPILOT, show_default=True,
+                        type=click.Choice(JSBSIM_AUTOPILOT_KINDS),
+                        help="Autopilot the verification flies: 'system' (the generated JSBSim system, as 6-DOF runs "
+                             "fly it) or 'python' (guidance.autopilot, the reference).")(f)
+
+
+def _check_autopilot(autopilot: str, autopilot_hz: float) -> None:
+    """Exit 2 with one line for a rate the bench cannot fly (before any measurement)."""
+    from sim.models.jsbsim.setup.harness import autopilot_every
+
+    try:
+        autopilot_every(autopilot, autopilot_hz)
+    except ValueError as exc:
+        fail(f"--{exc}")
 
 
 def _speeds(spec: str) -> list[float]:
@@ -51,10 +76,12 @@ def aircraft() -> None:
 @click.option("--aircraft-dir", "aircraft_dirs", multiple=True, help="Directory holding NAME/NAME.xml (repeatable).")
 @click.option("--speeds", default=DEFAULT_SPEEDS, show_default=True, help="Trim sweep A:B:STEP [m/s].")
 @click.option("--alt-m", default=500.0, show_default=True, type=float, help="Altitude of the trims [m MSL].")
+@_autopilot_options
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="autopilot.toml to write (default: beside the XML in --aircraft-dir, else NAME/autopilot.toml in "
                    "the user aircraft directory: $FORMFLIGHT_AIRCRAFT_DIR, or ~/.local/share/formflight/aircraft).")
-def setup(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float, out: Path | None) -> None:
+def setup(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float, autopilot: str,
+          autopilot_hz: float, out: Path | None) -> None:
     """Measure NAME in JSBSim, design its autopilot configuration, verify it and write it.
 
     Writes autopilot.toml (a comment on every value), guidance_limits.toml (the scenario snippet with the
@@ -72,10 +99,12 @@ def setup(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float, 
         write_setup,
     )
     from sim.models.jsbsim.setup import setup as run_setup
+    from sim.models.jsbsim.setup.run import autopilot_label
 
     sweep = _speeds(speeds)
     if not 0.0 <= alt_m <= 10000.0:
         fail(f"--alt-m {alt_m:g} must lie in [0, 10000] m")
+    _check_autopilot(autopilot, autopilot_hz)
     target = out or _default_out(name, aircraft_dirs)
     try:  # before the measurements: a set-up that could not write its files is refused at once
         check_writable(target.parent.resolve(), [target.name, SNIPPET_FILE, REPORT_FILE, FIGURE_FILE])
@@ -83,7 +112,8 @@ def setup(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float, 
         fail(str(exc))
     t0 = time.perf_counter()
     try:
-        r = run_setup(name, sweep, alt_m=alt_m, aircraft_dirs=aircraft_dirs)
+        r = run_setup(name, sweep, alt_m=alt_m, aircraft_dirs=aircraft_dirs, autopilot=autopilot,
+                      autopilot_hz=autopilot_hz)
     except ModelLoadError as exc:
         fail(str(exc))
     except UntrimmableError as exc:
@@ -100,7 +130,8 @@ def setup(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float, 
         fail(f"{name}: verification missed {len(r.misses)} target(s): {r.misses[0]} (report: "
              f"{target.parent / REPORT_FILE}; no autopilot.toml written)", EXIT_BAD_RUN)
     e = r.envelope
-    click.echo(f"{name}: verified ({len(r.cases)} cases) in {time.perf_counter() - t0:.1f} s; trimmed "
+    click.echo(f"{name}: verified ({len(r.cases)} cases, {autopilot_label(r)}) in {time.perf_counter() - t0:.1f} s; "
+               "trimmed "
                f"{len(r.sweep.points)} of {len(sweep)} speeds (the others and why: {REPORT_FILE}); stall "
                f"{r.sweep.stall_mps:.1f} m/s, max level {r.sweep.vmax_mps:.1f} m/s; wrote {target}")
     click.echo(f"guidance  nx/ny/nz_max {e.nx_max:g}/{e.ny_max:g}/{e.nz_max:g} g, p_per_s <= {e.p_per_s:g}, "
@@ -137,19 +168,25 @@ def list_(aircraft_dirs: tuple[str, ...]) -> None:
 @click.option("--write-report", is_flag=True,
               help="Also write setup_report.md, its figure and guidance_limits.toml (the measured authority with "
                    "this configuration's limits) beside autopilot.toml; the configuration itself is not changed.")
-def check(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float, write_report: bool) -> None:
+@_autopilot_options
+def check(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float, write_report: bool, autopilot: str,
+          autopilot_hz: float) -> None:
     """Re-run the verification of NAME's existing autopilot.toml (exit 1 naming the first missed target)."""
     from sim.models.jsbsim import ModelLoadError, resolve_aircraft
     from sim.models.jsbsim.setup import UntrimmableError, check_existing
+    from sim.models.jsbsim.setup.run import autopilot_label
 
     sweep = _speeds(speeds)
+    _check_autopilot(autopilot, autopilot_hz)
     try:
         _, config = resolve_aircraft(name, aircraft_dirs)
-        r = check_existing(name, config, sweep, alt_m=alt_m, aircraft_dirs=aircraft_dirs)
+        r = check_existing(name, config, sweep, alt_m=alt_m, aircraft_dirs=aircraft_dirs, autopilot=autopilot,
+                           autopilot_hz=autopilot_hz)
     except ModelLoadError as exc:
         fail(str(exc))
     except (UntrimmableError, ValueError) as exc:
         fail(str(exc), EXIT_BAD_RUN)
+    click.echo(f"{name}: verifying {config} with the {autopilot_label(r)}")
     for c in r.cases:
         figs = ", ".join(f"{k} {v:.3g}" for k, v in c.figures if "target" not in k)
         click.echo(f"{'ok    ' if c.ok else 'MISSED'} {c.name} @ {c.speed_mps:g} m/s: {figs}")
@@ -163,8 +200,9 @@ def check(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float, 
         except ForeignFileError as exc:
             fail(str(exc))
     if r.misses:
-        fail(f"{name} ({config}): {len(r.misses)} target(s) missed: {r.misses[0]}", EXIT_BAD_RUN)
-    click.echo(f"{name} ({config}): verified, {len(r.cases)} cases")
+        fail(f"{name} ({config}): {len(r.misses)} target(s) missed with the {autopilot_label(r)}: {r.misses[0]}",
+             EXIT_BAD_RUN)
+    click.echo(f"{name} ({config}): verified, {len(r.cases)} cases, {autopilot_label(r)}")
 
 
 @aircraft.command(name="export-system")

@@ -1,7 +1,9 @@
 """One JSBSim aircraft on the bench: trim at a speed, open-loop control steps, closed-loop autopilot runs.
 
-The set-up's only contact with JSBSim. Every run starts from a fresh level trim, records at the autopilot rate
-and returns a :class:`Trace` (SI units, ground-relative velocities; no wind on the bench).
+The set-up's only contact with JSBSim. Every run starts from a fresh level trim, records at :data:`RECORD_HZ`
+and returns a :class:`Trace` (SI units, ground-relative velocities; no wind on the bench). Closed-loop runs fly the
+autopilot as 6-DOF runs fly it: by default the generated JSBSim system at the default autopilot rate
+(sim.models.defaults), or the Python reference; both are a :class:`Bench` setting.
 """
 
 from __future__ import annotations
@@ -16,13 +18,17 @@ import numpy as np
 
 from guidance.autopilot import AutopilotParams, FleetAutopilot, TrimFeedforward
 from guidance.constants import G_MPS2
+from sim.models.defaults import AUTOPILOT_HZ, JSBSIM_AUTOPILOT, JSBSIM_AUTOPILOT_KINDS, JSBSIM_PHYSICS_HZ
+from sim.models.jsbsim import autopilot_system as aps
 from sim.models.jsbsim import props as jp
-from sim.models.jsbsim.loading import find_xml_dir, load_fdm, quiet_stdout, start_engines
+from sim.models.jsbsim.loading import find_xml_dir, load_fdm, quiet_stdout, start_engines, write_system_file
 from sim.state import FloatArray
 
-PHYSICS_HZ = 120.0
-AUTOPILOT_HZ = 30.0
-_EVERY = round(PHYSICS_HZ / AUTOPILOT_HZ)
+PHYSICS_HZ = JSBSIM_PHYSICS_HZ
+#: traces are recorded (and closed-loop commands updated) at this rate: the design's lags and the verification
+#: figures are read from these samples. A measurement setting of the bench, not the autopilot's rate.
+RECORD_HZ = 30.0
+_EVERY = round(PHYSICS_HZ / RECORD_HZ)
 #: columns of Trace.data
 T, VT, VG, GAMMA, PHI, THETA, P, Q, R, NZ, BETA, ALPHA, H, ELEV, AIL, RUD, THR, CHI = range(18)
 _N_COLS = 18
@@ -52,7 +58,7 @@ class TrimPoint:
 
 @dataclass(frozen=True, slots=True)
 class Trace:
-    """A recorded run: ``data`` (n, 18) at the autopilot rate, columns T, VT, ... CHI of this module."""
+    """A recorded run: ``data`` (n, 18) at :data:`RECORD_HZ`, columns T, VT, ... CHI of this module."""
 
     data: FloatArray
     fault: str | None  #: why the run stopped early (stall, ground), or None
@@ -77,21 +83,50 @@ class Trace:
         return v * np.cos(g) * np.gradient(np.unwrap(self.col(CHI)), t)
 
 
-class Bench:
-    """One loaded aircraft; every method starts from a fresh level trim at the asked speed and altitude."""
+def autopilot_every(autopilot: str, autopilot_hz: float) -> int:
+    """Physics ticks per autopilot update; ValueError (one line naming the option and the fix) for a kind the
+    6-DOF model does not fly or a rate that does not divide both the physics rate and the recording rate.
+    """
+    if autopilot not in JSBSIM_AUTOPILOT_KINDS:
+        raise ValueError(f"autopilot {autopilot!r} must be one of {', '.join(JSBSIM_AUTOPILOT_KINDS)} ('system': "
+                         "the generated JSBSim system the 6-DOF runs fly, 'python': the reference)")
+    every_f = PHYSICS_HZ / autopilot_hz if autopilot_hz > 0.0 and math.isfinite(autopilot_hz) else 0.0
+    every = round(every_f)
+    if every < 1 or abs(every_f - every) > 1e-6 * every_f or _EVERY % every:
+        ok = ", ".join(f"{PHYSICS_HZ / k:g}" for k in range(1, _EVERY + 1) if _EVERY % k == 0)
+        raise ValueError(f"autopilot_hz {autopilot_hz:g} must divide the bench's {PHYSICS_HZ:g} Hz physics and its "
+                         f"{RECORD_HZ:g} Hz recording: one of {ok}")
+    return every
 
-    def __init__(self, name: str, aircraft_dirs: Sequence[str | Path] | None = None, alt_m: float = 500.0) -> None:
+
+class Bench:
+    """One loaded aircraft; every method starts from a fresh level trim at the asked speed and altitude.
+
+    ``autopilot`` / ``autopilot_hz`` (defaults: sim.models.defaults, what 6-DOF runs fly): how closed-loop runs
+    fly a configuration: "system" (generated JSBSim system, one FDM per configuration) or "python"
+    (guidance.autopilot.FleetAutopilot on the bench's own FDM).
+    """
+
+    def __init__(self, name: str, aircraft_dirs: Sequence[str | Path] | None = None, alt_m: float = 500.0, *,
+                 autopilot: str = JSBSIM_AUTOPILOT, autopilot_hz: float = AUTOPILOT_HZ) -> None:
+        self.autopilot_every = autopilot_every(autopilot, autopilot_hz)
+        self.autopilot = autopilot
+        self.autopilot_hz = float(autopilot_hz)
         self.name = name
         self.alt_m = float(alt_m)
         self.xml_dir = find_xml_dir(name, aircraft_dirs)
         self.fdm: jsbsim.FGFDMExec = load_fdm(name, self.xml_dir, PHYSICS_HZ)
         self.has_speedbrake = self.fdm.get_property_manager().hasNode(_SPEEDBRAKE_POS)
         self.n_engines = int(self.fdm.get_propulsion().get_num_engines())
+        #: FDMs with a generated autopilot system loaded, by system file (one per configuration flown)
+        self._system_fdms: dict[Path, jsbsim.FGFDMExec] = {}
 
     # ---- trim ------------------------------------------------------------------------------------------
     def trim(self, v_mps: float) -> TrimPoint | str:
         """Level trim at airspeed v_mps; the converged point, or a one-phrase reason it failed."""
-        fdm = self.fdm
+        return self._trim_on(self.fdm, v_mps)
+
+    def _trim_on(self, fdm: jsbsim.FGFDMExec, v_mps: float) -> TrimPoint | str:
         fdm[jp.IC_H_SL_FT] = jp.ft_from_m(self.alt_m)
         fdm[jp.IC_TERRAIN_ELEVATION_FT] = 0.0
         fdm[jp.IC_VT_FPS] = jp.fps_from_mps(float(v_mps))
@@ -120,12 +155,19 @@ class Bench:
                          elevator=fdm[jp.PITCH_TRIM_CMD] + fdm[jp.ELEVATOR_CMD], elevator_cmd=fdm[jp.ELEVATOR_CMD],
                          aileron=fdm[jp.AILERON_CMD], rudder=fdm[jp.RUDDER_CMD], phi_rad=fdm[jp.PHI[0]])
 
-    def trimmed(self, v_mps: float) -> TrimPoint:
-        """:meth:`trim` that raises :class:`UntrimmableError` with the reason."""
-        tp = self.trim(v_mps)
+    def trimmed(self, v_mps: float, system: Path | None = None) -> TrimPoint:
+        """:meth:`trim` that raises :class:`UntrimmableError` with the reason (on the FDM of ``system``, with
+        the autopilot system off, when given).
+        """
+        fdm = self.fdm if system is None else self._system_fdm(system)
+        tp = self._trim_on(fdm, v_mps)
         if isinstance(tp, str):  # some models' trims depend on the state left by the last run: retry afresh
-            self.fdm = load_fdm(self.name, self.xml_dir, PHYSICS_HZ)
-            tp = self.trim(v_mps)
+            fdm = load_fdm(self.name, self.xml_dir, PHYSICS_HZ, system)
+            if system is None:
+                self.fdm = fdm
+            else:
+                self._system_fdms[system] = fdm
+            tp = self._trim_on(fdm, v_mps)
         if isinstance(tp, str):
             raise UntrimmableError(f"{self.name} does not trim at {v_mps:g} m/s: {tp}")
         return tp
@@ -138,8 +180,8 @@ class Bench:
                 "rho_kgpm3": fdm["atmosphere/rho-slugs_ft3"] * 515.378818}
 
     # ---- runs ------------------------------------------------------------------------------------------
-    def _row(self) -> list[float]:
-        f = self.fdm
+    def _row(self, fdm: jsbsim.FGFDMExec | None = None) -> list[float]:
+        f = self.fdm if fdm is None else fdm
         vn, ve, vd = (f[p] * s for p, s in (jp.V_NORTH, jp.V_EAST, jp.V_DOWN))
         vg = math.sqrt(vn * vn + ve * ve + vd * vd)
         return [f.get_sim_time(), f[jp.VT[0]] * jp.VT[1], vg, math.asin(max(-1.0, min(1.0, -vd / max(vg, 1e-6)))),
@@ -178,35 +220,65 @@ class Bench:
                     break
         return Trace(np.array(rows), fault)
 
+    def _system_fdm(self, system: Path) -> jsbsim.FGFDMExec:
+        if system not in self._system_fdms:
+            self._system_fdms[system] = load_fdm(self.name, self.xml_dir, PHYSICS_HZ, system)
+        return self._system_fdms[system]
+
     def closed_loop(self, params: AutopilotParams, v_mps: float, duration_s: float,
                     command: Callable[[float, list[float]], tuple[float, float, float]]) -> Trace:
         """Trim at v_mps and fly ``command(t, row) -> (a_x, a_y up, a_z right)`` [m/s^2] with the autopilot.
 
-        ``t`` is the time since the trim, ``row`` the last recorded row (Trace columns). Stops early on a stall
-        fault (the configuration's alpha and airspeed limits), divergence or the ground.
+        ``t`` is the time since the trim, ``row`` the last recorded row (Trace columns); the command is held
+        between records (as the guidance holds it between its steps), the autopilot updates every
+        ``autopilot_every`` physics ticks. Stops early on a stall fault (the configuration's alpha and airspeed
+        limits), divergence or the ground.
         """
-        tp = self.trimmed(v_mps)
-        fdm = self.fdm
+        system = None
+        if self.autopilot == "system":
+            system = write_system_file(aps.system_xml(params, G_MPS2, dt_s=self.autopilot_every / PHYSICS_HZ,
+                                                      execrate=self.autopilot_every))
+            self._system_fdm(system)[aps.ENABLE] = 0.0  # JSBSim's trim must not see the autopilot
+        tp = self.trimmed(v_mps, system)
+        fdm = self.fdm if system is None else self._system_fdms[system]
         ap = FleetAutopilot(params, 1, G_MPS2)
         one = np.ones(1)
         ap.reset(TrimFeedforward(elevator=one * tp.elevator_cmd, aileron=one * tp.aileron, rudder=one * tp.rudder,
                                  throttle=one * tp.throttle, a_x_mps2=one * 0.0), one * v_mps, one * v_mps)
-        row = self._row()
+        every = self.autopilot_every
+        if system is not None:  # the system starts where the reference would: same constants, same state
+            seed = ap.loop_seed()
+            for name, value in zip((*aps.BASE_PROPS, *aps.STATE_PROPS), (*seed.base[0], *seed.state[0]),
+                                   strict=True):
+                fdm[name] = value
+            if every > 1:
+                fdm[aps.PHASE] = every - 1.0  # the first update on the first tick
+                fdm[aps.DUE] = 0.0
+            fdm[aps.ENABLE] = 1.0
+        row = self._row(fdm)
         rows = [row]
         fault = None
-        dt = 1.0 / AUTOPILOT_HZ
+        dt = every / PHYSICS_HZ
         t0 = row[T]
-        for _ in range(round(duration_s * AUTOPILOT_HZ)):
-            t = row[T]
-            meas = [row[VT], row[VG], row[GAMMA], row[PHI], row[THETA], row[P], row[Q], row[R], row[NZ], row[BETA]]
-            (c,) = ap.step_rows([command(t - t0, row)], [meas], dt)
-            for name, value in zip(jp.CONTROL_PROPS, c, strict=True):
-                fdm[name] = value
-            for _k in range(_EVERY):
-                fdm.run()
-            row = self._row()
-            rows.append(row)
-            fault = self._fault(row, params.alpha_fault_rad, params.speed_fault_mps)
-            if fault:
-                break
+        cmd = [0.0, 0.0, 0.0]
+        for i in range(round(duration_s * PHYSICS_HZ)):
+            if i % _EVERY == 0:
+                cmd = list(command(row[T] - t0, row))
+                if system is not None:
+                    fdm[aps.AX_CMD], fdm[aps.AY_CMD], fdm[aps.AZ_CMD] = cmd
+            if system is None and i % every == 0:
+                r = row if i % _EVERY == 0 else self._row(fdm)
+                meas = [r[VT], r[VG], r[GAMMA], r[PHI], r[THETA], r[P], r[Q], r[R], r[NZ], r[BETA]]
+                (c,) = ap.step_rows([cmd], [meas], dt)
+                for name, value in zip(jp.CONTROL_PROPS, c, strict=True):
+                    fdm[name] = value
+            fdm.run()
+            if (i + 1) % _EVERY == 0:
+                row = self._row(fdm)
+                rows.append(row)
+                fault = self._fault(row, params.alpha_fault_rad, params.speed_fault_mps)
+                if fault:
+                    break
+        if system is not None:
+            fdm[aps.ENABLE] = 0.0
         return Trace(np.array(rows), fault)

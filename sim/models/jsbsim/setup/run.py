@@ -9,8 +9,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from guidance.autopilot import AutopilotParams, load_autopilot_params
+from sim.models.defaults import AUTOPILOT_HZ, JSBSIM_AUTOPILOT
 from sim.models.jsbsim.setup.design import Design, Envelope, design, envelope, refine, refine_thrust
-from sim.models.jsbsim.setup.harness import Bench, UntrimmableError
+from sim.models.jsbsim.setup.harness import PHYSICS_HZ, RECORD_HZ, Bench, UntrimmableError
 from sim.models.jsbsim.setup.identify import (
     Linear,
     Responses,
@@ -41,6 +42,8 @@ class SetupResult:
     measure_s: float  #: time spent trimming and identifying
     alt_m: float
     linear: Linear | str  #: JSBSim's linearisation at the schedule speed, or why it failed
+    autopilot: str = JSBSIM_AUTOPILOT  #: what the design was refined and verified with: "system" or "python"
+    autopilot_hz: float = AUTOPILOT_HZ  #: at this autopilot rate [Hz]
 
     @property
     def misses(self) -> list[str]:
@@ -72,10 +75,19 @@ def verification_speeds(sw: Sweep, speed_min: float, speed_max: float) -> list[f
 
 
 def setup(name: str, speeds_mps: Sequence[float], *, alt_m: float = 500.0,
-          aircraft_dirs: Sequence[str | Path] | None = None) -> SetupResult:
-    """Measure, design and verify ``name``; raises :class:`UntrimmableError` when it cannot fly level."""
+          aircraft_dirs: Sequence[str | Path] | None = None, autopilot: str = JSBSIM_AUTOPILOT,
+          autopilot_hz: float = AUTOPILOT_HZ) -> SetupResult:
+    """Measure, design and verify ``name``; raises :class:`UntrimmableError` when it cannot fly level.
+
+    The design is refined and verified flying ``autopilot`` ("system" or "python") at ``autopilot_hz``: by
+    default as 6-DOF runs fly it (sim.models.defaults); ValueError for a kind or rate the bench cannot fly.
+    """
     t0 = time.perf_counter()
-    bench = Bench(name, aircraft_dirs, alt_m)
+
+    def new_bench() -> Bench:
+        return Bench(name, aircraft_dirs, alt_m, autopilot=autopilot, autopilot_hz=autopilot_hz)
+
+    bench = new_bench()
     sw = sweep(bench, speeds_mps)
     lo, hi = min(tp.speed_mps for tp in sw.points), max(tp.speed_mps for tp in sw.points)
     speed_min = max(1.2 * sw.stall_mps, lo)
@@ -93,16 +105,16 @@ def setup(name: str, speeds_mps: Sequence[float], *, alt_m: float = 500.0,
     resp = {v: measure_responses(bench, v, signs) for v in sorted({*v_ver, v_sched})}
     try:
         # on its own FDM: FGLinearization leaves the instance it perturbs unusable for further runs
-        linear: Linear | str = linearize(Bench(name, aircraft_dirs, alt_m), v_sched)
+        linear: Linear | str = linearize(new_bench(), v_sched)
     except Exception as exc:  # noqa: BLE001 - a cross-check only: the design uses the step responses
         linear = f"FGLinearization failed ({type(exc).__name__}: {exc})"
     t_measured = time.perf_counter() - t0
     clmax = cl_max(bench, sw)
-    d, plan, cases = _design_and_verify(bench, Bench(name, aircraft_dirs, alt_m), name, sw, signs, resp, clmax,
+    d, plan, cases = _design_and_verify(bench, new_bench(), name, sw, signs, resp, clmax,
                                         v_sched, v_ver, nz_feedback=False)
     if any(c.name.startswith("load-factor") and "t63" in m for c in cases for m in c.misses):
         # too slow without the load-factor feedback (pa28): the design with it, if that verifies
-        alt = _design_and_verify(bench, Bench(name, aircraft_dirs, alt_m), name, sw, signs, resp, clmax, v_sched,
+        alt = _design_and_verify(bench, new_bench(), name, sw, signs, resp, clmax, v_sched,
                                  v_ver, nz_feedback=True)
         if len(misses(alt[2])) < len(misses(cases)):
             slow = next(m for c in cases for m in c.misses if c.name.startswith("load-factor") and "t63" in m)
@@ -110,7 +122,7 @@ def setup(name: str, speeds_mps: Sequence[float], *, alt_m: float = 500.0,
             d = replace(d, notes=(*d.notes, f"without the load-factor feedback {slow}: designed with it"))
     env = envelope_of(d.params, cases, plan, resp)
     return SetupResult(name, sw, d, plan, tuple(cases), env, time.perf_counter() - t0, resp, t_measured, alt_m,
-                       linear)
+                       linear, bench.autopilot, bench.autopilot_hz)
 
 
 def _design_and_verify(bench: Bench, ax_bench: Bench, name: str, sw: Sweep, signs: Signs,
@@ -146,6 +158,14 @@ def envelope_of(p: AutopilotParams, cases: Sequence[Case], plan: Plan, resp: dic
                     lag("bank"), lag("load"), lag("a_x"))
 
 
+def autopilot_label(r: SetupResult) -> str:
+    """The autopilot a result was verified with: 'JSBSim system autopilot at 120 Hz' (jsbsim.autopilot = "system")
+    or 'Python autopilot at 30 Hz' ("python").
+    """
+    kind = "JSBSim system" if r.autopilot == "system" else "Python"
+    return f"{kind} autopilot at {r.autopilot_hz:g} Hz"
+
+
 def _table(header: list[str], rows: list[list[str]]) -> list[str]:
     return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header),
             *("| " + " | ".join(r) + " |" for r in rows)]
@@ -156,7 +176,8 @@ def report_md(r: SetupResult, title: str) -> str:
     sw, d = r.sweep, r.design
     verdict = "VERIFIED: every target met" if not r.misses else f"NOT VERIFIED: {len(r.misses)} target(s) missed"
     out = [f"# {title}: {r.name}", "", f"**{verdict}** (set-up {r.elapsed_s:.1f} s: measuring {r.measure_s:.1f} s; "
-           f"level flight at {r.alt_m:g} m MSL; JSBSim 120 Hz, autopilot 30 Hz)", ""]
+           f"level flight at {r.alt_m:g} m MSL; JSBSim {PHYSICS_HZ:g} Hz; verified with the {autopilot_label(r)}, "
+           f"traces recorded at {RECORD_HZ:g} Hz)", ""]
     out += [f"* {m}" for m in r.misses]
     out += ["", "## Trim sweep", "",
             f"1 g stall speed {sw.stall_mps:.2f} m/s (alpha {math.degrees(sw.stall_alpha_rad):.1f} deg)"
@@ -186,7 +207,7 @@ def report_md(r: SetupResult, title: str) -> str:
               if math.isfinite(lin.short_period_wn_radps) else "no oscillatory short period (overdamped)")
         out += [f"* {lin.speed_mps:g} m/s: input-matrix signs {lin.signs} {agree} the measured "
                 f"{measured}; roll subsidence time constant {lin.roll_tau_s:.3f} s"
-                + (f" (step: 63 % at {step.roll_tau_s:.3f} s, 30 Hz samples)" if step else "") + f"; {sp}"]
+                + (f" (step: 63 % at {step.roll_tau_s:.3f} s, {RECORD_HZ:g} Hz samples)" if step else "") + f"; {sp}"]
     tg = d.targets
     out += ["", "## Targets", "",
             f"bank t63 <= {tg.tau_slack:g} x {tg.bank_tau_s:.2f} s, overshoot <= {100 * tg.bank_overshoot_max:.0f} %; "
@@ -214,7 +235,7 @@ def write_setup(r: SetupResult, out_file: Path, *, write_on_miss: bool = True) -
 
     The configuration is re-read with :func:`load_autopilot_params` before anything is moved in place.
     """
-    header = [f"Level-flight trims at {r.alt_m:g} m MSL; verification: "
+    header = [f"Level-flight trims at {r.alt_m:g} m MSL; verification ({autopilot_label(r)}): "
               + ("every target met" if not r.misses else "; ".join(r.misses)),
               f"Set-up time {r.elapsed_s:.1f} s. Details: {REPORT_FILE}; guidance limits: {SNIPPET_FILE}."]
     text = autopilot_toml(r.name, r.design.sections, header)
@@ -230,13 +251,17 @@ def write_setup(r: SetupResult, out_file: Path, *, write_on_miss: bool = True) -
 
 
 def check_existing(name: str, config: Path, speeds_mps: Sequence[float], *, alt_m: float = 500.0,
-                   aircraft_dirs: Sequence[str | Path] | None = None) -> SetupResult:
-    """Re-run the verification of an existing configuration (its own limits; targets and plan re-measured)."""
+                   aircraft_dirs: Sequence[str | Path] | None = None, autopilot: str = JSBSIM_AUTOPILOT,
+                   autopilot_hz: float = AUTOPILOT_HZ) -> SetupResult:
+    """Re-run the verification of an existing configuration (its own limits; targets and plan re-measured), flying
+    ``autopilot`` at ``autopilot_hz`` (default: as 6-DOF runs fly it).
+    """
     p = load_autopilot_params(config)
-    fresh = setup(name, speeds_mps, alt_m=alt_m, aircraft_dirs=aircraft_dirs)
-    bench = Bench(name, aircraft_dirs, alt_m)
+    fresh = setup(name, speeds_mps, alt_m=alt_m, aircraft_dirs=aircraft_dirs, autopilot=autopilot,
+                  autopilot_hz=autopilot_hz)
+    bench = Bench(name, aircraft_dirs, alt_m, autopilot=autopilot, autopilot_hz=autopilot_hz)
     plan = _plan(p, list(fresh.plan.speeds_mps), fresh.responses)
     cases = verify(bench, p, fresh.design.targets, plan)
     env = envelope_of(p, cases, plan, fresh.responses)
     return SetupResult(name, fresh.sweep, replace(fresh.design, notes=()), plan, tuple(cases), env, fresh.elapsed_s,
-                       fresh.responses, fresh.measure_s, alt_m, fresh.linear)
+                       fresh.responses, fresh.measure_s, alt_m, fresh.linear, bench.autopilot, bench.autopilot_hz)

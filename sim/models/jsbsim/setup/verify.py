@@ -1,7 +1,8 @@
 """Verification of an autopilot configuration on its JSBSim model: steps, a coordinated turn and a climb.
 
-Each case starts from a fresh level trim and flies the configuration's own autopilot (guidance.autopilot) at
-30 Hz inside JSBSim at 120 Hz; the metrics are compared with stated :class:`Targets`.
+Each case starts from a fresh level trim and flies the configuration's autopilot as the bench flies it (by default
+the generated JSBSim system at the 6-DOF runs' autopilot rate; see :class:`.harness.Bench`); the metrics are
+compared with stated :class:`Targets`.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import numpy as np
 
 from guidance.autopilot import AutopilotParams
 from guidance.constants import G_MPS2
-from sim.models.jsbsim.setup.harness import BETA, GAMMA, NZ, PHI, VG, Bench, T, Trace
+from sim.models.jsbsim.setup.harness import BETA, GAMMA, NZ, PHI, RECORD_HZ, VG, Bench, T, Trace
 from sim.state import FloatArray
 
 T_STEP_S = 0.5  #: every step is commanded this long after the trim (a settled start)
@@ -113,8 +114,8 @@ def ax_step(bench: Bench, p: AutopilotParams, v: float, tg: Targets, a_x: float)
     tr = bench.closed_loop(p, v, T_STEP_S + 5.0, lambda t, _r: (a_x if t >= T_STEP_S else 0.0, G_MPS2, 0.0))
     t = tr.col(T) - tr.col(T)[0]
     cmd = np.where(t >= T_STEP_S, a_x, 0.0)
-    # dV/dt from 30 Hz samples is noisy (engine pulses, phugoid): a 0.3 s centred moving average
-    k = 9
+    # dV/dt from the recorded samples is noisy (engine pulses, phugoid): a 0.3 s centred moving average
+    k = round(0.3 * RECORD_HZ) | 1
     ax = np.convolve(np.pad(tr.a_x_mps2(), k // 2, mode="edge"), np.ones(k) / k, mode="valid")
     return _step_figures(f"a_x step 0->{a_x:+.2f} m/s^2", v, tr, t, ax, cmd, 0.0, a_x, tg.ax_tau_s,
                          tg.ax_overshoot_max, tg.tau_slack, "m/s^2")
