@@ -16,8 +16,10 @@ from dataclasses import dataclass
 #: peak memory per guidance step [bytes]: per UAV (recorded arrays, their post-processing copies) and fixed
 #: (reference samples, feed-forward rows); measured 4.9 kB/step for 7 UAVs (paper scenario 1 at dt 1 ms)
 BYTES_PER_UAV_STEP, BYTES_PER_STEP = 650.0, 400.0
-#: point-mass wall time per guidance step [s]: fixed part (runner, guidance) and per UAV (1000-follower bench)
+#: point-mass wall time per guidance step [s]: fixed part (runner, guidance) and per UAV (1000-follower bench),
+#: on the numpy reference path (``scenario.kernel = "numpy"``) and on the compiled one (the default)
 PM_S_PER_STEP, PM_S_PER_UAV_STEP = 150e-6, 0.5e-6
+PM_COMPILED_S_PER_STEP, PM_COMPILED_S_PER_UAV_STEP = 10e-6, 0.3e-6
 #: JSBSim wall time per physics step per aircraft [s], and per guidance step (runner, autopilot I/O)
 JSB_S_PER_UAV_PHYSICS_STEP, JSB_S_PER_STEP = 6e-6, 150e-6
 #: refuse a run whose recorded arrays would exceed this [bytes]
@@ -76,12 +78,18 @@ def run_cost(
     model: str = "point-mass",
     physics_hz: float = 120.0,
     lower_bound: bool = False,
+    compiled: bool = False,
 ) -> RunCost:
-    """Estimate the steps, peak memory and wall time of flying ``n_uav`` UAVs for ``duration_s`` at ``dt_s``."""
+    """Estimate the steps, peak memory and wall time of flying ``n_uav`` UAVs for ``duration_s`` at ``dt_s``.
+
+    ``compiled``: the guidance runs on the compiled path (point-mass: the fused loop; about 20x faster).
+    """
     steps = int(round(duration_s / dt_s)) + 1
     memory = steps * (BYTES_PER_STEP + BYTES_PER_UAV_STEP * n_uav)
     if model == "jsbsim":
         per_step = JSB_S_PER_STEP + JSB_S_PER_UAV_PHYSICS_STEP * n_uav * max(1.0, dt_s * physics_hz)
+    elif compiled:
+        per_step = PM_COMPILED_S_PER_STEP + PM_COMPILED_S_PER_UAV_STEP * n_uav
     else:
         per_step = PM_S_PER_STEP + PM_S_PER_UAV_STEP * n_uav
     return RunCost(duration_s, lower_bound, steps, n_uav, memory, steps * per_step)

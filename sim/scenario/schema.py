@@ -742,7 +742,8 @@ class Scenario(_Section):
             goal = self.planner.goal_m or lead.position_m
             dur, lower = max(math.dist(lead.position_m, goal) / lead.speed_mps, s.dt_s), True
         return run_cost(
-            dur, s.dt_s, self.n_followers + 1, model=s.model, physics_hz=self.jsbsim.physics_hz, lower_bound=lower
+            dur, s.dt_s, self.n_followers + 1, model=s.model, physics_hz=self.jsbsim.physics_hz, lower_bound=lower,
+            compiled=s.kernel != "numpy",
         )
 
     def p_min_per_s(self) -> float:

@@ -227,6 +227,16 @@ def test_run_cost_scales_with_steps_and_uavs(raw):
     assert jsb.wall_s > c.wall_s  # six physics steps per guidance step per aircraft
 
 
+def test_run_cost_follows_the_guidance_path(raw):
+    """The wall-time estimate is the compiled path's unless scenario.kernel = "numpy" asks for the reference."""
+    compiled, reference = run_cost(60.0, 0.05, 7, compiled=True), run_cost(60.0, 0.05, 7)
+    assert 10 * compiled.wall_s < reference.wall_s
+    d = copy.deepcopy(raw)
+    d["scenario"]["kernel"] = "numpy"
+    assert parse_scenario(d).run_cost().wall_s == pytest.approx(run_cost(30.0, 0.05, 7).wall_s)
+    assert parse_scenario(raw).run_cost().wall_s == pytest.approx(run_cost(30.0, 0.05, 7, compiled=True).wall_s)
+
+
 def test_planned_run_cost_is_a_lower_bound_without_the_plan():
     s = load_scenario("paper_mission")
     c = s.run_cost()
