@@ -12,13 +12,15 @@ Run:  python benchmarks/bench_jsbsim.py [--sim-s 60] [--repeats 3] [--aircraft f
           [--guidance-dt 0.05] [--autopilot system python] [--autopilot-hz 30 120]
 ``--mission`` also flies the default 7-UAV mission (``run_scenario(..., model="jsbsim")``: guidance, metrics and
 the 6-DOF fleet) per autopilot kind and rate and compares its wall time with bare JSBSim stepping for the same
-simulated time, split into JSBSim, the system's own cost inside JSBSim, the fleet's Python side (commands,
-property reads, telemetry; the terrain feed apart) and the runner.
+simulated time (the mean of a bare run just before and one just after each mission), split into JSBSim, the
+system's own cost inside JSBSim, the fleet's Python side (commands, property reads, telemetry; the terrain feed
+apart) and the runner.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -113,7 +115,17 @@ def mission_run(repeats: int, autopilot: str, autopilot_hz: float) -> None:
         finally:
             spent[2] += time.perf_counter() - t0
 
+    def bare_s(sim_s: float) -> float:
+        m, _ = _fleet(scn.jsbsim.aircraft, scn.jsbsim.autopilot_hz, "python")
+        try:
+            return bare_run(m, sim_s)
+        finally:
+            m.close()
+
     for _ in range(repeats):
+        # bare stepping just before and just after each mission, averaged: load drifting during the mission
+        # weighs on both sides of the ratio
+        before = bare_s(60.0)
         spent[0] = spent[1] = spent[2] = 0.0
         JsbsimFleetModel.step = timed_step  # type: ignore[method-assign,assignment]
         JsbsimFleetModel._ground_asl_ft = timed_ground  # type: ignore[method-assign,assignment]
@@ -129,9 +141,7 @@ def mission_run(repeats: int, autopilot: str, autopilot_hz: float) -> None:
         models.append(spent[0])
         terrains.append(spent[1])
         loops.append(spent[2])
-        m, _ = _fleet(scn.jsbsim.aircraft, scn.jsbsim.autopilot_hz, "python")
-        bares.append(bare_run(m, out.summary.sim_time_s))
-        m.close()
+        bares.append(0.5 * (before * out.summary.sim_time_s / 60.0 + bare_s(out.summary.sim_time_s)))
         if autopilot == "system":
             m, _ = _fleet(scn.jsbsim.aircraft, scn.jsbsim.autopilot_hz, "system")
             with_sys.append(bare_run(m, out.summary.sim_time_s))
@@ -164,7 +174,8 @@ def main() -> None:
     args = ap.parse_args()
     ticks = args.sim_s * 120.0
     print(f"{N_UAV} x {args.aircraft}, {args.sim_s:g} s simulated at 120 Hz, guidance step {args.guidance_dt:g} s, "
-          f"median of {args.repeats}")
+          f"median of {args.repeats}; load average {' '.join(f'{v:.2f}' for v in os.getloadavg())} "
+          f"on {os.cpu_count()} cores")
     if not args.mission_only:
         print(f"{'variant':<30}{'us/tick':>10}{'RTF':>10}{'ratio':>8}")
     for kind in args.autopilot:

@@ -198,6 +198,10 @@ def test_bad_commands_and_unset_model_are_rejected() -> None:
     m.reset(_x0(1), _level(1), rng=np.random.default_rng(0))
     with pytest.raises(ValueError, match="u_cmd shape"):
         m.step(np.full((1, 3), np.nan), 0.1)
+    with pytest.raises(ValueError, match="u_cmd shape"):
+        m.step(np.array([[0.0, 9.8, -np.inf]]), 0.1)
+    with pytest.raises(ValueError, match=r"u_cmd shape \(2, 3\) must be \(1, 3\)"):
+        m.step(np.zeros((2, 3)), 0.1)
     with pytest.raises(ValueError, match="turbulence='gusty'"):
         _model(1, turbulence="gusty")
 

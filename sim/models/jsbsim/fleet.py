@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from itertools import chain
 from pathlib import Path
 
 import jsbsim
@@ -349,8 +350,8 @@ class JsbsimFleetModel:
         alt0 = self.origin.alt_m
         if self.terrain_height_m is None:
             return [jp.ft_from_m(alt0)] * len(x_m)
-        h = np.asarray(self.terrain_height_m(x_m, z_m), dtype=float)
-        return ((h + alt0) * jp.ft_from_m(1.0)).tolist()
+        k = jp.ft_from_m(1.0)  # Python floats: the numpy expression's values, without its two array operations
+        return [(h + alt0) * k for h in np.asarray(self.terrain_height_m(x_m, z_m), dtype=float).tolist()]
 
     def _trim(self, i: int, fdm: jsbsim.FGFDMExec, v_air: float, alt_m: float, gamma_rad: float) -> None:
         where = (f"UAV {i} ({self.aircraft}) at airspeed {v_air:.1f} m/s, altitude {alt_m:.0f} m MSL, "
@@ -504,9 +505,9 @@ class JsbsimFleetModel:
             raise ValueError(f"guidance step dt_s={dt_s} s must be an integer multiple of the JSBSim physics step "
                              f"1/physics_hz = 1/{self.physics_hz:g} s; change dt_s or physics_hz")
         u = np.asarray(u_cmd_mps2, dtype=float)
-        if u.shape != (self._n, 3) or not np.isfinite(u).all():
-            raise ValueError(f"jsbsim step u_cmd shape {u.shape} must be ({self._n}, 3) and finite")
         u_rows = u.tolist()
+        if u.shape != (self._n, 3) or not all(map(math.isfinite, chain.from_iterable(u_rows))):
+            raise ValueError(f"jsbsim step u_cmd shape {u.shape} must be ({self._n}, 3) and finite")
         v0 = [(row[F_VN], row[F_VE], row[F_VD]) for row in self._rows]
         x0 = self._att
         tick0 = self._tick  # the autopilot keeps its own phase across guidance steps
