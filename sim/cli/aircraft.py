@@ -26,7 +26,7 @@ def _autopilot_options(f: Callable[..., None]) -> Callable[..., None]:
     """
     f = click.option("--autopilot-hz", default=AUTOPILOT_HZ, show_default=True, type=float,
                      help="Autopilot rate the verification flies [Hz]; must divide the 120 Hz physics and the 30 Hz "
-                          "recording (120, 60, 40 or 30).")(f)
+                          "recording: 120, 60 or 30.")(f)
     return click.option("--autopilot", default=JSBSIM_AUTOPILOT, show_default=True,
                         type=click.Choice(JSBSIM_AUTOPILOT_KINDS),
                         help="Autopilot the verification flies: 'system' (the generated JSBSim system, as 6-DOF runs "
@@ -40,7 +40,7 @@ def _check_autopilot(autopilot: str, autopilot_hz: float) -> None:
     try:
         autopilot_every(autopilot, autopilot_hz)
     except ValueError as exc:
-        fail(f"--{exc}")
+        fail("--" + str(exc).replace("autopilot_hz", "autopilot-hz", 1))
 
 
 def _speeds(spec: str) -> list[float]:

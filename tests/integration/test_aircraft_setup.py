@@ -53,9 +53,22 @@ def test_setup_reproduces_the_uav_trim_table_and_meets_its_targets() -> None:
     assert r.elapsed_s < 60.0
 
 
-def test_generated_configuration_is_loadable_and_reverifies(tmp_path: Path) -> None:
+def _verified_label() -> str:
+    """How the set-up and check name the autopilot they verify with by default (the 6-DOF runs' defaults)."""
+    from sim.models.defaults import AUTOPILOT_HZ, JSBSIM_AUTOPILOT
+
+    return f"{'JSBSim system' if JSBSIM_AUTOPILOT == 'system' else 'Python'} autopilot at {AUTOPILOT_HZ:g} Hz"
+
+
+def test_generated_configuration_is_loadable_and_reverifies(tmp_path: Path,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "c172r" / "autopilot.toml"
     assert main(["aircraft", "setup", "c172r", "--speeds", "20:80:5", "--out", str(out)]) == 0
+    label = _verified_label()
+    assert label in capsys.readouterr().out
+    # the report and the configuration's header say which autopilot, at which rate, was verified
+    assert f"verified with the {label}" in (out.parent / "setup_report.md").read_text()
+    assert f"verification ({label}): every target met" in out.read_text()
     p = load_autopilot_params(out)
     assert p.elevator_nose_up_sign == -1.0 and p.load_factor_max > 1.5
     assert {f.name for f in out.parent.iterdir()} >= {"autopilot.toml", "guidance_limits.toml", "setup_report.md",
@@ -63,6 +76,51 @@ def test_generated_configuration_is_loadable_and_reverifies(tmp_path: Path) -> N
     text = out.read_text()
     assert all("#" in line for line in text.splitlines() if "=" in line), "every value carries a comment"
     assert main(["aircraft", "check", "c172r", "--aircraft-dir", str(tmp_path), "--speeds", "20:80:5"]) == 0
+    last = capsys.readouterr().out.strip().splitlines()
+    assert last[0].endswith(f"with the {label}") and last[-1].endswith(f"verified, 12 cases, {label}"), last
+
+
+def test_bench_flies_the_autopilot_and_rate_of_the_6dof_runs_by_default() -> None:
+    """The bench's autopilot kind and rate are the 6-DOF defaults (sim.models.defaults), not a rate of its own:
+    its default closed loop is, bit for bit, the generated system at AUTOPILOT_HZ, and differs from the Python
+    loop at 30 Hz the set-up verified with before."""
+    import math
+
+    import numpy as np
+
+    from guidance.constants import G_MPS2
+    from sim.models.defaults import AUTOPILOT_HZ, JSBSIM_AUTOPILOT, JSBSIM_PHYSICS_HZ
+    from sim.models.jsbsim.setup.harness import PHI, PHYSICS_HZ
+
+    p = load_autopilot_params(AIRCRAFT_DIR / "formflight_uav" / "autopilot.toml")
+    bench = Bench("formflight_uav")
+    assert (bench.autopilot, bench.autopilot_hz, PHYSICS_HZ) == (JSBSIM_AUTOPILOT, AUTOPILOT_HZ, JSBSIM_PHYSICS_HZ)
+    assert bench.autopilot_every == round(JSBSIM_PHYSICS_HZ / AUTOPILOT_HZ)
+
+    def turn(t: float, _r: list[float]) -> tuple[float, float, float]:
+        return 0.0, G_MPS2, G_MPS2 * math.tan(math.radians(30.0)) if t >= 0.5 else 0.0
+
+    runs = {(kind, hz): Bench("formflight_uav", autopilot=kind, autopilot_hz=hz).closed_loop(p, 40.0, 3.0, turn)
+            for kind, hz in (("system", AUTOPILOT_HZ), ("python", AUTOPILOT_HZ), ("python", 30.0))}
+    assert not any(r.fault for r in runs.values())
+    default = bench.closed_loop(p, 40.0, 3.0, turn).data
+    assert np.array_equal(default, runs[(JSBSIM_AUTOPILOT, AUTOPILOT_HZ)].data)
+    phi = {k: np.degrees(r.data[:, PHI]) for k, r in runs.items()}
+    # the system flies the Python loop (JSBSim's update order aside); the rate is what moves the bank
+    d_kind = np.max(np.abs(phi[("system", AUTOPILOT_HZ)] - phi[("python", AUTOPILOT_HZ)]))
+    d_rate = np.max(np.abs(phi[("python", 30.0)] - phi[("python", AUTOPILOT_HZ)]))
+    assert d_kind < 1.0 and d_kind < d_rate, (d_kind, d_rate)  # 0.55 and 1.28 deg on the 30 deg step
+
+
+@pytest.mark.parametrize(("opts", "word"), [(["--autopilot-hz", "50"], "--autopilot-hz 50"),
+                                            (["--autopilot-hz", "0"], "--autopilot-hz 0"),
+                                            (["--autopilot", "rust"], "--autopilot")])
+def test_bad_autopilot_options_exit_2_naming_the_option(opts: list[str], word: str,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    for cmd in ("setup", "check"):
+        assert main(["aircraft", cmd, "c172p", *opts]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert word in err[-1], err
 
 
 def test_untrimmable_glider_fails_with_one_line_and_writes_nothing(tmp_path: Path,
@@ -114,9 +172,9 @@ def test_generated_configuration_flies_the_airframe_matched_mission(tmp_path: Pa
     lim, pp = env["limits"], env["controller"]["ppfc"]
     sets = [f"limits.{k}={lim[k]}" for k in ("nx_max", "ny_max", "nz_max")]
     sets += [f"controller.ppfc.{k}={pp[k]}" for k in ("p_per_s", "ts_s", "k3_per_s")]
-    # the autopilot the set-up verified: guidance.autopilot (the harness flies it), not the generated JSBSim system
+    # the autopilot the set-up verified: the runs' default (the generated JSBSim system at 120 Hz)
     args = ["run", "paper_mission", "--model", "jsbsim", "--set", f"jsbsim.aircraft={name}", "--set",
-            "jsbsim.autopilot=python", "--set", "scenario.duration_s=160", "--no-figures", "--out", str(tmp_path / "r")]
+            "scenario.duration_s=160", "--no-figures", "--out", str(tmp_path / "r")]
     for s in sets:
         args += ["--set", s]
     assert main(args) == 0
@@ -155,12 +213,18 @@ def test_variable_pitch_propellers_fly_at_their_fine_pitch_stop() -> None:
 
 
 def test_pa28_is_configured_unattended_with_its_thrust_feedforward_detuned() -> None:
-    """pa28 (JSBSim's Piper Cherokee) verifies with the default sweep: its piston engine's thrust rises faster
-    near the trim throttle than the full-throttle average, so the set-up de-tunes the thrust feedforward until the
-    a_x steps stop overshooting (57 % before)."""
+    """pa28 (JSBSim's Piper Cherokee) verifies with the default sweep on the Python autopilot at 30 Hz: its piston
+    engine's thrust rises faster near the trim throttle than the full-throttle average, so the set-up de-tunes the
+    thrust feedforward until the a_x steps stop overshooting (57 % before). At the runs' autopilot (the system at
+    120 Hz) its pitch loop is slower: only load-factor 63 % times miss (0.73 s > 1.5 x 0.47 s; aircraft/README.md).
+    """
     from sim.cli.aircraft import DEFAULT_SPEEDS, _speeds
 
-    r = setup("pa28", _speeds(DEFAULT_SPEEDS))
+    r_runs = setup("pa28", _speeds(DEFAULT_SPEEDS))
+    assert r_runs.misses and all(m.startswith("load-factor step") and ": t63 " in m for m in r_runs.misses), \
+        r_runs.misses
+    r = setup("pa28", _speeds(DEFAULT_SPEEDS), autopilot="python", autopilot_hz=30.0)
+    assert (r.autopilot, r.autopilot_hz) == ("python", 30.0)
     assert r.misses == [], r.misses
     assert any("thrust feedforward x0.8" in n for n in r.design.notes), r.design.notes
     assert all(dict(c.figures)["overshoot [%]"] <= 50.0 for c in r.cases if c.name.startswith("a_x"))
