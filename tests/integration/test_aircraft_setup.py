@@ -76,8 +76,9 @@ def test_generated_configuration_is_loadable_and_reverifies(tmp_path: Path,
     text = out.read_text()
     assert all("#" in line for line in text.splitlines() if "=" in line), "every value carries a comment"
     assert main(["aircraft", "check", "c172r", "--aircraft-dir", str(tmp_path), "--speeds", "20:80:5"]) == 0
-    last = capsys.readouterr().out.strip().splitlines()
-    assert last[0].endswith(f"with the {label}") and last[-1].endswith(f"verified, 12 cases, {label}"), last
+    lines = capsys.readouterr().out.strip().splitlines()  # JSBSim's trim may print between them
+    assert any(ln.startswith("c172r: verifying") and ln.endswith(f"with the {label}") for ln in lines), lines
+    assert any(ln.endswith(f"verified, 12 cases, {label}") for ln in lines), lines
 
 
 def test_bench_flies_the_autopilot_and_rate_of_the_6dof_runs_by_default() -> None:
