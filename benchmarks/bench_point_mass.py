@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 from sim.info.delivery import plan_delivery
-from sim.info.layer import datalink_config, info_generators
+from sim.info.layer import build_info, datalink_config, info_generators
 from sim.models.integrate import rk4_step
 from sim.models.point_mass import point_mass_rhs
 from sim.runner import build_mission, run_scenario
@@ -52,6 +52,20 @@ def plan_build_s(scn, n_steps: int, repeats: int) -> float:
         plan_delivery(cfg, 1, scn.n_followers, n_steps, scn.scenario.dt_s, loss_rng=rng_loss, latency_rng=rng_lat)
         best = min(best, time.perf_counter() - t0)
     return best
+
+
+def info_build_s(scn, n_steps: int, repeats: int) -> float:
+    """Median wall time of building the run's information layer (delivery plan, record, navigation) for n_steps.
+
+    The runner builds it before its clock starts, so a run's wall_time_s leaves it out; it is part of the run.
+    """
+    height = scn.terrain_map().height_m
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        build_info(scn, n_steps, height)
+        walls.append(time.perf_counter() - t0)
+    return statistics.median(walls)
 
 
 def big_fleet_scenario(n_followers: int, duration_s: float):
@@ -171,102 +185,115 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--n", type=int, default=1000, help="followers in the big-fleet case")
+    ap.add_argument("--part", choices=("all", "mission", "links", "fleet"), default="all",
+                    help="one part only: compile cost + guidance step + mission, the datalink cases, the fleet")
     args = ap.parse_args()
     print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} (1, 5, 15 min)")
 
-    cold, warm = compile_cost_s(True)
-    hit, _ = compile_cost_s(False)
-    print(f"compiled kernels: first run with an empty numba cache {cold:.2f} s (compiling, once per install), "
-          f"with the cache {hit:.3f} s (loading, once per process); a later run {warm * 1e3:.1f} ms")
+    if args.part in ("all", "mission"):
+        cold, warm = compile_cost_s(True)
+        hit, _ = compile_cost_s(False)
+        print(f"compiled kernels: first run with an empty numba cache {cold:.2f} s (compiling, once per install), "
+              f"with the cache {hit:.3f} s (loading, once per process); a later run {warm * 1e3:.1f} ms")
 
     base_scn = load_scenario()
     mission = build_mission(base_scn)
-    s1 = load_scenario("paper_scenario1")
-    g_np, g_nb = guidance_step_cost_us(s1, args.repeats)
-    print(f"guidance step alone, 7 UAVs (any model; a JSBSim run pays it per guidance step): numpy {g_np:.1f} us, "
-          f"numba {g_nb:.1f} us per step ({g_np / g_nb:.1f}x)")
-    for dt in (base_scn.scenario.dt_s, 0.025):
-        scn = with_overrides(base_scn, **{"scenario.dt_s": dt, "output.sample_dt_s": 0.05})
-        n_steps = int(round(mission.duration_s / dt)) + 1
-        base = statistics.median(dynamics_only(scn.n_followers + 1, n_steps, dt) for _ in range(3))
-        tag = "default" if dt == base_scn.scenario.dt_s else "finer"
-        print(f"{tag} '{scn.name}' at dt {dt:g} s: {mission.duration_s:.1f} s simulated, {n_steps} steps, 7 UAVs "
-              f"(dynamics only, numpy RK4: {base * 1e3:.1f} ms -> {mission.duration_s / base:.0f}x real time)")
-        med: dict[str, float] = {}
+    if args.part in ("all", "mission"):
+        s1 = load_scenario("paper_scenario1")
+        g_np, g_nb = guidance_step_cost_us(s1, args.repeats)
+        print(f"guidance step alone, 7 UAVs (any model; a JSBSim run pays it per guidance step): numpy {g_np:.1f} us, "
+              f"numba {g_nb:.1f} us per step ({g_np / g_nb:.1f}x)")
+        for dt in (base_scn.scenario.dt_s, 0.025):
+            scn = with_overrides(base_scn, **{"scenario.dt_s": dt, "output.sample_dt_s": 0.05})
+            n_steps = int(round(mission.duration_s / dt)) + 1
+            base = statistics.median(dynamics_only(scn.n_followers + 1, n_steps, dt) for _ in range(3))
+            tag = "default" if dt == base_scn.scenario.dt_s else "finer"
+            print(f"{tag} '{scn.name}' at dt {dt:g} s: {mission.duration_s:.1f} s simulated, {n_steps} steps, 7 UAVs "
+                  f"(dynamics only, numpy RK4: {base * 1e3:.1f} ms -> {mission.duration_s / base:.0f}x real time)")
+            med: dict[str, float] = {}
+            for kernel in KERNELS:
+                sk = on(scn, kernel)
+                run_scenario(sk, mission=mission)  # warm-up
+                walls = [run_scenario(sk, mission=mission).summary.wall_time_s for _ in range(args.repeats)]
+                w = med[kernel] = statistics.median(walls)
+                print(f"  {kernel:5s} full loop median {w * 1e3:7.1f} ms -> {mission.duration_s / w:6.0f}x real time "
+                      f"(target >= 1000x at 20 Hz); full / dynamics-only {w / base:.2f}")
+            print(f"  numba / numpy speed-up {med['numpy'] / med['numba']:.1f}x")
+
+    if args.part in ("all", "links"):
+        # issue 10: the same default mission with an active datalink (the ideal link bypasses the information layer)
+        links = {
+            "100 ms link": {"datalink.latency_ms": 100.0},
+            "100 ms link, 10 % loss": {"datalink.latency_ms": 100.0, "datalink.loss_p": 0.1},
+            "log-normal, bursty 10 %": {
+                "datalink.latency": "lognormal", "datalink.latency_ms": 60.0, "datalink.latency_log_sigma": 0.4,
+                "datalink.loss": "gilbert-elliott", "datalink.loss_p": 0.1,
+            },
+            "log-normal, bursty 10 %, nav": {
+                "datalink.latency": "lognormal", "datalink.latency_ms": 60.0, "datalink.latency_log_sigma": 0.4,
+                "datalink.loss": "gilbert-elliott", "datalink.loss_p": 0.1, "navigation.position_sigma_m": 0.05,
+                "navigation.velocity_sigma_mps": 0.02, "navigation.bias_sigma_m": 0.1,
+            },
+            "datalink_demo link (range, LOS)": {
+                "datalink.latency": "lognormal", "datalink.latency_ms": 60.0, "datalink.latency_log_sigma": 0.4,
+                "datalink.loss": "gilbert-elliott", "datalink.loss_p": 0.1, "datalink.range_m": 2000.0,
+                "datalink.line_of_sight": True,
+            },
+        }
+        ref_min = 0.0
+        n_mission = int(round(mission.duration_s / base_scn.scenario.dt_s)) + 1
         for kernel in KERNELS:
-            sk = on(scn, kernel)
-            run_scenario(sk, mission=mission)  # warm-up
-            walls = [run_scenario(sk, mission=mission).summary.wall_time_s for _ in range(args.repeats)]
-            w = med[kernel] = statistics.median(walls)
-            print(f"  {kernel:5s} full loop median {w * 1e3:7.1f} ms -> {mission.duration_s / w:6.0f}x real time "
-                  f"(target >= 1000x at 20 Hz); full / dynamics-only {w / base:.2f}")
-        print(f"  numba / numpy speed-up {med['numpy'] / med['numba']:.1f}x")
+            scns = {"no datalink": on(base_scn, kernel), **{k: on(with_overrides(base_scn, **v), kernel)
+                                                             for k, v in links.items()}}
+            walls_k: dict[str, list[float]] = {k: [] for k in scns}
+            for s in scns.values():
+                run_scenario(s, mission=mission)  # warm-up
+            for _ in range(args.repeats):  # interleaved, so a change of machine load hits every case alike
+                for k, s in scns.items():
+                    walls_k[k].append(run_scenario(s, mission=mission).summary.wall_time_s)
+            # the information layer is built before the run's clock starts: added here (the honest figure)
+            build = {k: info_build_s(s, n_mission, args.repeats) for k, s in scns.items()}
+            ref, best = statistics.median(walls_k["no datalink"]), min(walls_k["no datalink"])
+            ref_min = best if kernel == "numba" else ref_min
+            print(f"default mission with a datalink, {kernel} path ({args.repeats} interleaved runs; target >= 80 % of "
+                  "the speed without; 'run' = the flight (wall_time_s) + the information layer's build (delivery "
+                  "plan), the headline; 'flight' = wall_time_s alone; best = the run least disturbed by other load)")
+            for k, w_k in walls_k.items():
+                w, w_min, b = statistics.median(w_k), min(w_k), build[k]
+                print(f"  {k:32s} run median {(w + b) * 1e3:7.1f} ms ({ref / (w + b):6.1%} of no link), "
+                      f"best {(w_min + b) * 1e3:7.1f} ms -> {mission.duration_s / (w_min + b):5.0f}x real time "
+                      f"({best / (w_min + b):6.1%}) | flight median {w * 1e3:7.1f} ms ({ref / w:6.1%}), "
+                      f"best {w_min * 1e3:7.1f} ms ({best / w_min:6.1%}); build {b * 1e3:6.2f} ms")
 
-    # issue 10: the same default mission with an active datalink (the ideal link bypasses the information layer)
-    links = {
-        "100 ms link": {"datalink.latency_ms": 100.0},
-        "100 ms link, 10 % loss": {"datalink.latency_ms": 100.0, "datalink.loss_p": 0.1},
-        "log-normal, bursty 10 %": {
-            "datalink.latency": "lognormal", "datalink.latency_ms": 60.0, "datalink.latency_log_sigma": 0.4,
-            "datalink.loss": "gilbert-elliott", "datalink.loss_p": 0.1,
-        },
-        "log-normal, bursty 10 %, nav": {
-            "datalink.latency": "lognormal", "datalink.latency_ms": 60.0, "datalink.latency_log_sigma": 0.4,
-            "datalink.loss": "gilbert-elliott", "datalink.loss_p": 0.1, "navigation.position_sigma_m": 0.05,
-            "navigation.velocity_sigma_mps": 0.02, "navigation.bias_sigma_m": 0.1,
-        },
-        "datalink_demo link (range, LOS)": {
-            "datalink.latency": "lognormal", "datalink.latency_ms": 60.0, "datalink.latency_log_sigma": 0.4,
-            "datalink.loss": "gilbert-elliott", "datalink.loss_p": 0.1, "datalink.range_m": 2000.0,
-            "datalink.line_of_sight": True,
-        },
-    }
-    ref_min = 0.0
-    for kernel in KERNELS:
-        scns = {"no datalink": on(base_scn, kernel), **{k: on(with_overrides(base_scn, **v), kernel)
-                                                         for k, v in links.items()}}
-        walls_k: dict[str, list[float]] = {k: [] for k in scns}
-        for s in scns.values():
-            run_scenario(s, mission=mission)  # warm-up
-        for _ in range(args.repeats):  # interleaved, so a change of machine load hits every case alike
-            for k, s in scns.items():
-                walls_k[k].append(run_scenario(s, mission=mission).summary.wall_time_s)
-        ref, best = statistics.median(walls_k["no datalink"]), min(walls_k["no datalink"])
-        ref_min = best if kernel == "numba" else ref_min
-        print(f"default mission with a datalink, {kernel} path ({args.repeats} interleaved runs; target >= 80 % of "
-              "the speed without; the best run is the figure least disturbed by other load)")
-        for k, w_k in walls_k.items():
-            w, w_min = statistics.median(w_k), min(w_k)
-            print(f"  {k:32s} median {w * 1e3:7.1f} ms ({ref / w:6.1%} of no link)  best {w_min * 1e3:7.1f} ms "
-                  f"-> {mission.duration_s / w_min:5.0f}x real time ({best / w_min:6.1%})")
+    if args.part in ("all", "fleet"):
+        big = big_fleet_scenario(args.n, 5.0)
+        bm = build_mission(big)
+        steps = int(round(5.0 / 0.025)) + 1
+        base = dynamics_only(args.n + 1, steps, 0.025)
+        print(f"fleet of {args.n} followers: {steps} steps (dynamics only, numpy RK4: {base:6.3f} s -> "
+              f"{(args.n + 1) * steps / base:,.0f} UAV-steps/s)")
+        fleet_w: dict[str, float] = {}
+        for kernel in KERNELS:
+            sk = on(big, kernel)
+            walls = [run_scenario(sk, mission=bm).summary.wall_time_s for _ in range(max(2, args.repeats // 2))]
+            w = fleet_w[kernel] = statistics.median(walls)
+            rate = (args.n + 1) * steps / w
+            print(f"  {kernel:5s} full loop {w:6.3f} s -> {rate:,.0f} UAV-steps/s (target >= 5,000,000); "
+                  f"full / dynamics-only {w / base:.2f}")
+        w = fleet_w["numba"]
+        print(f"  numba / numpy speed-up {fleet_w['numpy'] / w:.1f}x")
 
-    big = big_fleet_scenario(args.n, 5.0)
-    bm = build_mission(big)
-    steps = int(round(5.0 / 0.025)) + 1
-    base = dynamics_only(args.n + 1, steps, 0.025)
-    print(f"fleet of {args.n} followers: {steps} steps (dynamics only, numpy RK4: {base:6.3f} s -> "
-          f"{(args.n + 1) * steps / base:,.0f} UAV-steps/s)")
-    fleet_w: dict[str, float] = {}
-    for kernel in KERNELS:
-        sk = on(big, kernel)
-        walls = [run_scenario(sk, mission=bm).summary.wall_time_s for _ in range(max(2, args.repeats // 2))]
-        w = fleet_w[kernel] = statistics.median(walls)
-        rate = (args.n + 1) * steps / w
-        print(f"  {kernel:5s} full loop {w:6.3f} s -> {rate:,.0f} UAV-steps/s (target >= 5,000,000); "
-              f"full / dynamics-only {w / base:.2f}")
-    w = fleet_w["numba"]
-    print(f"  numba / numpy speed-up {fleet_w['numpy'] / w:.1f}x")
-
-    # issue 10: the delivery plan of a position-free link is built once before the run (the bursty log-normal link)
-    bursty = {k: v for k, v in links["log-normal, bursty 10 %, nav"].items() if k.startswith("datalink.")}
-    n_def = int(round(mission.duration_s / base_scn.scenario.dt_s)) + 1
-    p_def = plan_build_s(with_overrides(base_scn, **bursty), n_def, args.repeats)
-    p_big = plan_build_s(with_overrides(big, **bursty), steps, args.repeats)
-    print("delivery plan build (log-normal, bursty 10 % link; best of the repeats)")
-    print(f"  default mission ({n_def} steps, {base_scn.n_followers} followers) {p_def * 1e3:7.2f} ms "
-          f"({p_def / ref_min:6.2%} of its best no-link run)")
-    print(f"  fleet of {args.n} followers ({steps} steps)       {p_big * 1e3:7.2f} ms "
-          f"({p_big / w:6.2%} of its no-link run)")
+    if args.part in ("all",):
+        # issue 10: the delivery plan of a position-free link is built once before the run (the bursty log-normal link)
+        bursty = {k: v for k, v in links["log-normal, bursty 10 %, nav"].items() if k.startswith("datalink.")}
+        n_def = int(round(mission.duration_s / base_scn.scenario.dt_s)) + 1
+        p_def = plan_build_s(with_overrides(base_scn, **bursty), n_def, args.repeats)
+        p_big = plan_build_s(with_overrides(big, **bursty), steps, args.repeats)
+        print("delivery plan build (log-normal, bursty 10 % link; best of the repeats)")
+        print(f"  default mission ({n_def} steps, {base_scn.n_followers} followers) {p_def * 1e3:7.2f} ms "
+              f"({p_def / ref_min:6.2%} of its best no-link run)")
+        print(f"  fleet of {args.n} followers ({steps} steps)       {p_big * 1e3:7.2f} ms "
+              f"({p_big / w:6.2%} of its no-link run)")
 
 
 if __name__ == "__main__":

@@ -112,8 +112,14 @@ def point_mass_link_chunk(
     hold_heading_altitude: bool,
     rec_err: FloatArray,
     nav: bool,
+    nav_sig: FloatArray,
+    nav_bias: FloatArray,
     nav_err: FloatArray,
-    t_fix_s: float,
+    nav_t: FloatArray,
+    fix_k: IntArray,
+    fix_t: FloatArray,
+    fix_step_bias: npt.NDArray[np.bool_],
+    fix_z: FloatArray,
     x_est: FloatArray,
     rec_x: FloatArray,
     rec_u: FloatArray,
@@ -129,18 +135,27 @@ def point_mass_link_chunk(
     envelope error and the estimation error are taken on the true states, as the numpy loop does; a follower on
     a ``hold_heading_altitude`` fallback flies level at the altitude and speed it had when the fallback began
     (``link_state`` (2, nf): those, ``was_fb`` (nf,): on fallback at the previous step).
-    With ``nav`` every UAV flies on its estimate x + err (sim.info.navigation.Navigation.estimate): ``nav_err``
-    (3, n, 3) the position error, the velocity error and the speed/angle errors of the last fix at ``t_fix_s``
-    (no fix may fall inside the chunk), ``x_est`` (n, 6) a buffer.
+    With ``nav`` every UAV flies on its estimate x + err (sim.info.navigation.Navigation.estimate), the fixes
+    of steps k0 .. k1 - 1 taken in the loop (:func:`nav_fix`; ``fix_*`` the fields of sim.info.navigation.FixDraws
+    for a stretch of steps that covers the chunk);
+    ``nav_sig`` (4,) the position, velocity and bias sigmas and the bias time constant, ``nav_bias`` (n, 3) the bias,
+    ``nav_err`` (3, n, 3) the position error, the velocity error and the speed/angle errors of the last fix at
+    ``nav_t[0]`` (all updated in place), ``x_est`` (n, 6) a buffer.
     """
     dt, g = prm[P_DT], prm[P_G]
     nf = x.shape[0] - 1
     if pre_step:
         rk4_point_mass(x, rec_u[k0 - 1], dt, g)
     xe = x_est if nav else x
+    j = 0  # the first fix of the chunk (the fixes may cover later chunks too)
+    while j < fix_k.shape[0] and fix_k[j] < k0:
+        j += 1
     for k in range(k0, k1):
         if nav:
-            tau = k * dt - t_fix_s
+            if j < fix_k.shape[0] and fix_k[j] == k:
+                nav_fix(x, fix_step_bias[j], fix_t[j], fix_z[:, j], nav_sig, nav_bias, nav_err, nav_t)
+                j += 1
+            tau = k * dt - nav_t[0]
             for i in range(nf + 1):
                 for c in range(3):
                     x_est[i, c] = x[i, c] + (nav_err[0, i, c] + nav_err[1, i, c] * tau)
@@ -183,6 +198,40 @@ def point_mass_link_chunk(
                 rk4_point_mass(x, rec_u[k], dt, g)
             else:
                 rk4_point_mass_trig(x, rec_u[k], dt, g, trig)
+
+
+@njit(cache=True)
+def nav_fix(
+    x: FloatArray, step_bias: bool, t_s: float, z: FloatArray, nav_sig: FloatArray, nav_bias: FloatArray,
+    nav_err: FloatArray, nav_t: FloatArray,
+) -> None:  # pragma: no cover
+    """The fix at ``t_s`` on the true states ``x`` (n, 6), as sim.info.navigation.Navigation.fix takes it.
+
+    ``z`` (3, n, 3) its unit normals (bias, position, velocity); bias stepped (Gauss-Markov from the last fix
+    at ``nav_t[0]``, then set to ``t_s``), position error = bias + noise, velocity noise along the velocity,
+    up-normal and right-lateral axes -> speed/angle errors and the inertial velocity error (rows of C).
+    """
+    sp_m, sv, sb, tau_s = nav_sig[0], nav_sig[1], nav_sig[2], nav_sig[3]
+    a = c_m = 0.0
+    if step_bias:
+        a = math.exp(-(t_s - nav_t[0]) / tau_s)
+        c_m = sb * math.sqrt(1.0 - a * a)
+    nav_t[0] = t_s
+    for i in range(x.shape[0]):
+        for d in range(3):
+            if step_bias:
+                nav_bias[i, d] = a * nav_bias[i, d] + c_m * z[0, i, d]
+            nav_err[0, i, d] = nav_bias[i, d] + sp_m * z[1, i, d] if sp_m > 0.0 else nav_bias[i, d]
+        if sv > 0.0:
+            w0, w1, w2 = sv * z[2, i, 0], sv * z[2, i, 1], sv * z[2, i, 2]
+            v, th, ps = x[i, 3], x[i, 4], x[i, 5]
+            ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+            nav_err[2, i, 0] = w0
+            nav_err[2, i, 1] = w1 / v
+            nav_err[2, i, 2] = -w2 / (v * ct)
+            nav_err[1, i, 0] = w0 * (ct * cp) + w1 * (-st * cp) + w2 * sp
+            nav_err[1, i, 1] = w0 * st + w1 * ct + w2 * 0.0
+            nav_err[1, i, 2] = w0 * (-ct * sp) + w1 * (st * sp) + w2 * cp
 
 
 @njit(cache=True)
@@ -275,7 +324,13 @@ class KernelGuidance:
         self._link_state = np.zeros((2, nf))  # held altitude and speed of a hold_heading_altitude fallback
         self._was_fb = np.zeros(nf, dtype=np.bool_)
         self._x_est = np.zeros((nf + 1, 6))  # the UAVs' own-state estimates (navigation errors added)
-        self._no_nav = np.zeros((3, nf + 1, 3))
+        # navigation (see point_mass_link_chunk): sigmas and bias time constant, bias, errors of the last fix, its time
+        self._nav_sig = np.zeros(4)
+        self._nav_bias = np.zeros((nf + 1, 3))
+        self._nav_err = np.zeros((3, nf + 1, 3))
+        self._nav_t = np.zeros(1)
+        self._no_fix = (np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0, dtype=np.bool_),
+                        np.zeros((3, 0, nf + 1, 3)))
         self.msg = np.zeros(9)
 
     @property
@@ -301,23 +356,32 @@ class KernelGuidance:
         point_mass_chunk(k0, k1, pre_step, x, self.ff, self.cmd_at, self.tables, self.slots, self.funnel,
                          self.filt, self.istate, self.prm, self.iprm, self._view, self._x1, self._trig, *rec)
 
+    def start_navigation(
+        self, position_sigma_m: float, velocity_sigma_mps: float, bias_sigma_m: float, bias_tau_s: float,
+        bias_m: FloatArray,
+    ) -> None:
+        """Navigation errors in :meth:`link_chunk` from now on: the sensor (NavigationConfig) and its bias (n, 3)."""
+        self._nav_sig[:] = position_sigma_m, velocity_sigma_mps, bias_sigma_m, bias_tau_s
+        self._nav_bias[:] = bias_m
+
     def link_chunk(
         self, k0: int, k1: int, pre_step: bool, x: FloatArray, plan_rows: Sequence[np.ndarray],
-        dead_reckoning: bool, hold_heading_altitude: bool, nav: tuple[FloatArray, float] | None,
+        dead_reckoning: bool, hold_heading_altitude: bool, fixes: Sequence[np.ndarray] | None,
         rec: Sequence[np.ndarray],
     ) -> None:
         """:meth:`chunk` with a planned datalink and/or navigation errors (:func:`point_mass_link_chunk`).
 
         ``plan_rows`` = (messages, held_step, age_s, straight, on_fallback, same, rec_err) of the information
-        layer; ``nav`` None (perfect navigation) or (errors (3, n, 3), time of the last fix); ``rec`` as for
-        :meth:`chunk`.
+        layer; ``fixes`` None (perfect navigation) or fixes covering the chunk, after :meth:`start_navigation`: (steps,
+        t_s, step_bias, z) of sim.info.navigation.FixDraws; ``rec`` as for :meth:`chunk`.
         """
-        err, t_fix = (self._no_nav, 0.0) if nav is None else nav
+        fx = self._no_fix if fixes is None else fixes
         point_mass_link_chunk(k0, k1, pre_step, x, self.ff, self.cmd_at, self.tables, self.slots, self.funnel,
                               self.filt, self.istate, self.prm, self.iprm, self._link_state, self._was_fb,
                               self._views, self._x1, self._trig, plan_rows[0], plan_rows[1], plan_rows[2],
                               plan_rows[3], plan_rows[4], plan_rows[5], dead_reckoning, hold_heading_altitude,
-                              plan_rows[6], nav is not None, err, t_fix, self._x_est, *rec)
+                              plan_rows[6], fixes is not None, self._nav_sig, self._nav_bias, self._nav_err,
+                              self._nav_t, fx[0], fx[1], fx[2], fx[3], self._x_est, *rec)
 
     def step(self, k: int, x_est: FloatArray, rec: Sequence[np.ndarray]) -> None:
         """Guidance step k for any vehicle model, every follower on the leader's estimate; recorded in place.

@@ -28,6 +28,7 @@ from guidance.relative import LeaderInfo, relative_state
 from guidance.saturation import saturate, saturate_one
 from sim.checks import WallTimeout, collision, exact_outcome, health, terrain_strike
 from sim.info import InfoLayer, build_info, random_keys
+from sim.info.navigation import FixDraws
 from sim.metrics import summarize
 from sim.mission import Mission, build_mission
 from sim.models.base import SetpointSink, VehicleModel
@@ -232,6 +233,9 @@ def _fly(
     if compiled:
         from sim.fast_loop import KernelGuidance, command_steps
 
+        def fix_arrays(f: FixDraws) -> tuple[np.ndarray, ...]:
+            return f.steps, f.t_s, f.step_bias, f.z
+
         cmd_at, cmd_k = command_steps([(c.t_s, names.index(c.formation)) for c in commands], n_steps, dt)
         if not cmd_k or cmd_k[0] != 0:
             raise ScenarioError("schedule: no formation command at t = 0; add [[schedule]] t_s = 0.0")
@@ -254,32 +258,29 @@ def _fly(
         xb = np.array(x, dtype=float)  # the compiled point-mass state (advanced in place)
         dr = info is not None and info.buffer.extrapolation == "dead_reckoning"
         # load the compiled loop (from numba's cache) before the clock starts: an empty stretch of steps
+        fix0 = None
         if fused and info is None:
             kg.chunk(0, 0, False, xb, (rec_x, *rec_g))
         elif fused and info is not None:
-            nav0 = None if nav is None else (np.zeros((3, n, 3)), 0.0)
-            kg.link_chunk(0, 0, False, xb, plan_rows, dr, info.hold_heading_altitude, nav0, (rec_x, *rec_g))
+            if nav is not None:
+                nc = nav.config
+                kg.start_navigation(nc.position_sigma_m, nc.velocity_sigma_mps, nc.bias_sigma_m, nc.bias_tau_s,
+                                    nav.bias_m)
+            fix0 = None if nav is None else fix_arrays(nav.draw_fixes(0, 0, dt))
+            kg.link_chunk(0, 0, False, xb, plan_rows, dr, info.hold_heading_altitude, fix0, (rec_x, *rec_g))
         wall0 = time.perf_counter()
         k, pre, ci = 0, False, 0
+        fix_end, fixes, stretch = 0, fix0, 1 if sinks else check_every  # stretches end at k1 = 1 + m stretch
         while True:
             if fused:
                 k1 = k + 1 if sinks else min(-(-k // check_every) * check_every, n_steps - 1) + 1
                 if info is None:
                     kg.chunk(k, k1, pre, xb, (rec_x, *rec_g))
                 else:
-                    nav_now = None
-                    if nav is not None:  # a fix draws from the navigation's generator: taken here, between chunks
-                        if pre:
-                            kg.rk4(xb, rec_u[k - 1])
-                            pre = False
-                        if nav.fix_due(k * dt):
-                            nav.fix(k * dt, xb)
-                        k_fix = k + 1
-                        while k_fix < k1 and not nav.fix_due(k_fix * dt):
-                            k_fix += 1
-                        k1 = k_fix
-                        nav_now = (np.stack([nav.e_p_m, nav.e_v_mps, nav.e_motion]), nav.t_fix_s)
-                    kg.link_chunk(k, k1, pre, xb, plan_rows, dr, info.hold_heading_altitude, nav_now,
+                    if nav is not None and k >= fix_end:  # fixes drawn for whole stretches ahead, taken in the loop
+                        fix_end = min(n_steps, k1 + nav.draw_block_steps(stretch) - stretch)
+                        fixes = fix_arrays(nav.draw_fixes(k, fix_end, dt))
+                    kg.link_chunk(k, k1, pre, xb, plan_rows, dr, info.hold_heading_altitude, fixes,
                                   (rec_x, *rec_g))
                     info.mark_run(k1)
                 x = xb

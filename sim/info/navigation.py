@@ -14,9 +14,16 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from guidance.frames import trajectory_rotation
 from sim.state import PSI, THETA, FloatArray, V
+
+IntArray = npt.NDArray[np.int64]
+
+
+#: unit normals a compiled loop's draw_fixes call holds at most (2 MB): whole runs of small fleets in one call
+DRAW_BLOCK_NORMALS = 1 << 18
 
 
 @dataclass(frozen=True, slots=True)
@@ -45,11 +52,37 @@ class NavigationConfig:
         return self.position_sigma_m > 0 or self.velocity_sigma_mps > 0 or self.bias_sigma_m > 0
 
 
+@dataclass(frozen=True, slots=True)
+class FixDraws:
+    """The fixes of guidance steps k0 .. k1 - 1 and their random numbers, drawn up front for a compiled loop.
+
+    Per fix j: ``steps[j]`` its guidance step, ``t_s[j]`` its time [s], ``step_bias[j]`` whether the bias takes a
+    Gauss-Markov step (not at the first fix); ``z`` (3, m, n, 3) its unit normals: bias innovation, position
+    noise, velocity noise (zeros where the fix draws none; the generator's sequence is that of
+    :meth:`Navigation.fix`).
+    """
+
+    steps: IntArray
+    t_s: FloatArray
+    step_bias: npt.NDArray[np.bool_]
+    z: FloatArray
+
+    def __post_init__(self) -> None:
+        m = self.steps.shape[0]
+        for name in ("t_s", "step_bias"):
+            if getattr(self, name).shape != (m,):
+                raise ValueError(f"FixDraws.{name}: shape {getattr(self, name).shape}, must be ({m},) like steps")
+        if self.z.ndim != 4 or self.z.shape[:2] != (3, m) or self.z.shape[3] != 3:
+            raise ValueError(f"FixDraws.z: shape {self.z.shape}, must be (3, {m}, n, 3)")
+
+
 class Navigation:
     """Own-state estimates of ``n_uav`` UAVs; :meth:`estimate` is called once per guidance step, in time order.
 
     A compiled loop may add the error itself: at a step where :meth:`fix_due`, call :meth:`fix`; then the
     estimate is x + (``e_p_m`` + ``e_v_mps`` (t - ``t_fix_s``), ``e_motion``), what :meth:`estimate` returns.
+    Or it takes the fixes itself: :meth:`draw_fixes` gives a stretch's fixes and random numbers (starting from
+    :attr:`bias_m`), and the loop applies them as :meth:`fix` does (sim.fast_loop.nav_fix).
     """
 
     def __init__(self, config: NavigationConfig, n_uav: int, rng: np.random.Generator) -> None:
@@ -70,6 +103,11 @@ class Navigation:
     def fix_due(self, t_s: float) -> bool:
         """True when a fix falls due at ``t_s`` (then :meth:`fix` before adding the error)."""
         return t_s + 1e-9 >= self._next_fix_s
+
+    @property
+    def bias_m(self) -> FloatArray:
+        """Gauss-Markov position bias (n, 3) [m] as of the last fix (drawn at start: the stationary law)."""
+        return self._bias
 
     @property
     def e_p_m(self) -> FloatArray:
@@ -113,6 +151,56 @@ class Navigation:
         self._t_fix_s = t_s
         self._fix_count += 1
         self._next_fix_s = self._fix_count * self._period_s
+
+    def draw_block_steps(self, stretch_steps: int) -> int:
+        """Steps per :meth:`draw_fixes` call: whole stretches of ``stretch_steps``, ~DRAW_BLOCK_NORMALS at most."""
+        return stretch_steps * max(1, DRAW_BLOCK_NORMALS // (9 * self._n * stretch_steps))
+
+    def draw_fixes(self, k0: int, k1: int, dt_s: float) -> FixDraws:
+        """The fixes falling due at guidance steps k0 .. k1 - 1 (step k at k dt_s), their random numbers drawn.
+
+        Advances the fix schedule as :meth:`fix` would (fix c at the first step after the last fix with
+        k dt + 1e-9 >= c / rate_hz) and draws from the generator in the same order, in one or two calls (a
+        Generator's normals are one sequence whatever the call sizes); the errors are left to the caller's loop
+        (sim.fast_loop.nav_fix). Stretches must come in order, each after the last.
+        """
+        cfg, n, c0 = self.config, self._n, self._fix_count
+        cnt = c0 + np.arange(max(k1 - k0, 0), dtype=np.int64)  # at most one fix per step
+        due = cnt * self._period_s
+        first = np.ceil((due - 1e-9) / dt_s).astype(np.int64) - 2  # a step or two before the first one due
+        while True:
+            late = ~(first * dt_s + 1e-9 >= due)
+            if not late.any():
+                break
+            first[late] += 1
+        if first.size:
+            first[0] = max(first[0], k0)
+        i = np.arange(first.size, dtype=np.int64)
+        steps = i + np.maximum.accumulate(first - i) if first.size else first  # each after the fix before
+        steps = steps[steps < k1]
+        m = steps.shape[0]
+        t_s = (steps * dt_s).astype(np.float64)
+        sb = cfg.bias_sigma_m > 0
+        step_bias = (cnt[:m] > 0) & sb
+        z = np.zeros((3, m, n, 3))
+        kinds = [r for r, on in ((0, sb), (1, cfg.position_sigma_m > 0), (2, cfg.velocity_sigma_mps > 0)) if on]
+        j0 = 0
+        if m and c0 == 0 and sb:  # the first fix draws no bias step
+            rest = kinds[1:]
+            if rest:
+                d = self._rng.standard_normal((len(rest), n, 3))
+                for r_i, r in enumerate(rest):
+                    z[r, 0] = d[r_i]
+            j0 = 1
+        if m > j0 and kinds:
+            d = self._rng.standard_normal((m - j0, len(kinds), n, 3))
+            for r_i, r in enumerate(kinds):
+                z[r, j0:] = d[:, r_i]
+        if m:
+            self._t_fix_s = float(t_s[-1])
+            self._fix_count = c0 + m
+            self._next_fix_s = self._fix_count * self._period_s
+        return FixDraws(steps, t_s, step_bias, z)
 
     def estimate(self, t_s: float, x: FloatArray) -> FloatArray:
         """The UAVs' estimates of their own states at ``t_s`` given the true states ``x`` (n_uav, 6)."""

@@ -158,6 +158,37 @@ def test_kernel_matches_numpy_with_a_planned_link_and_navigation():
     assert_links_agree(a, b)
 
 
+NAV = {"navigation.position_sigma_m": 0.2, "navigation.velocity_sigma_mps": 0.05, "navigation.bias_sigma_m": 0.3,
+       "navigation.rate_hz": 7.0, "datalink.latency_ms": 100.0, "datalink.loss_p": 0.2}
+
+
+def test_navigation_fixes_drawn_per_stretch_or_per_run_fly_the_same(monkeypatch):
+    """The compiled loop's fixes drawn a stretch at a time (a big fleet) or all at once (a small one): bit for bit."""
+    from sim.info import navigation
+
+    scn = with_overrides(load_scenario("paper_scenario1"), **{**NAV, "scenario.kernel": "numba"})
+    whole = run_scenario(scn)
+    monkeypatch.setattr(navigation, "DRAW_BLOCK_NORMALS", 1)
+    per_stretch = run_scenario(scn)
+    for name in ARRAYS:
+        np.testing.assert_array_equal(getattr(whole.result, name), getattr(per_stretch.result, name), err_msg=name)
+    b = run_scenario(with_overrides(scn, **{"scenario.kernel": "numpy"}))
+    assert_agree(whole, b)
+    assert_links_agree(whole, b)
+
+
+def test_sinks_with_navigation_get_the_same_frames_on_both_paths():
+    scn = with_overrides(load_scenario("paper_scenario1"), **{**NAV, "scenario.duration_s": 4.0})
+    ra, rb = Recorder(), Recorder()
+    run_scenario(with_overrides(scn, **{"scenario.kernel": "numba"}), sinks=[ra])
+    run_scenario(with_overrides(scn, **{"scenario.kernel": "numpy"}), sinks=[rb])
+    assert len(ra.frames) == len(rb.frames) == 81
+    for fa, fb in zip(ra.frames, rb.frames, strict=True):
+        assert fa[0] == fb[0]
+        for va, vb in zip(fa[1:], fb[1:], strict=True):
+            np.testing.assert_allclose(va, vb, rtol=0, atol=TOL)
+
+
 def fleet(n_followers: int, duration_s: float) -> Scenario:
     side = int(np.ceil(n_followers ** (1 / 3)))
     grid = np.array([(-(i + 1) * 20.0, (j - side / 2) * 20.0, (k - side / 2) * 20.0)

@@ -11,8 +11,9 @@ from guidance.performance import FunnelParams
 from guidance.ppfc import DsfcController, DsfcParams, PpfcController, PpfcParams
 from guidance.relative import relative_state_each
 from guidance.saturation import OverloadLimits, saturate
-from sim.fast_loop import KernelGuidance, command_steps, leader_views
+from sim.fast_loop import KernelGuidance, command_steps, leader_views, nav_fix
 from sim.info.buffer import extrapolate_one
+from sim.info.navigation import Navigation, NavigationConfig
 from sim.models.integrate import rk4_step
 from sim.models.point_mass import point_mass_rhs
 from sim.models.point_mass_kernel import rk4_point_mass
@@ -139,3 +140,42 @@ def test_kernel_guidance_packs_one_source_of_parameters():
     from guidance import kernel as gk
 
     assert kg.prm[gk.P_P] == 0.9 and kg.prm[gk.P_K1] == 0.2 and kg.prm[gk.P_BX] == pytest.approx(0.5 * 9.8)
+
+
+def test_one_big_normal_draw_is_the_successive_small_draws():
+    a, b = np.random.default_rng(7), np.random.default_rng(7)
+    small = np.stack([a.standard_normal((5, 3)) for _ in range(9)])
+    np.testing.assert_array_equal(b.standard_normal((9, 5, 3)), small)
+    assert a.standard_normal() == b.standard_normal()
+
+
+@pytest.mark.parametrize(("rate_hz", "chunks"), [(7.0, (1, 13, 20, 3, 40, 1, 22)), (30.0, (20, 20, 60))])
+@pytest.mark.parametrize("sigmas", [(0.3, 0.1, 0.5), (0.0, 0.1, 0.0), (0.2, 0.0, 0.4)])
+def test_fixes_drawn_up_front_and_taken_in_the_kernel_give_the_estimate(rng, rate_hz, chunks, sigmas):
+    """Navigation.draw_fixes + nav_fix reproduce Navigation.estimate: same fix steps, errors, generator use."""
+    ps, vs, sb = sigmas
+    cfg = NavigationConfig(rate_hz=rate_hz, position_sigma_m=ps, velocity_sigma_mps=vs, bias_sigma_m=sb,
+                           bias_tau_s=10.0)
+    n, dt = 4, 0.05  # 30 Hz > 20 Hz guidance: a fix at every step, the schedule falling behind
+    ref, nav = Navigation(cfg, n, np.random.default_rng(3)), Navigation(cfg, n, np.random.default_rng(3))
+    sig, bias, err, t_fix = np.array([ps, vs, sb, 10.0]), nav.bias_m.copy(), np.zeros((3, n, 3)), np.zeros(1)
+    k, fixes = 0, 0
+    for size in chunks:
+        d = nav.draw_fixes(k, k + size, dt)
+        j = 0
+        for kk in range(k, k + size):
+            x = states(rng, n)
+            want = ref.estimate(kk * dt, x)
+            if j < d.steps.shape[0] and d.steps[j] == kk:
+                nav_fix(x, bool(d.step_bias[j]), float(d.t_s[j]), d.z[:, j], sig, bias, err, t_fix)
+                j += 1
+            got = x.copy()
+            got[:, :3] += err[0] + err[1] * (kk * dt - t_fix[0])
+            got[:, 3:] += err[2]
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+        assert j == d.steps.shape[0]
+        fixes += j
+        k += size
+    assert fixes == ref._fix_count and nav._next_fix_s == ref._next_fix_s
+    assert nav._rng.standard_normal() == ref._rng.standard_normal()  # the same draws used up
+    assert fixes > 10 and np.any(err != 0)
