@@ -90,8 +90,35 @@ def terrain_strike(terrain: TerrainMap, x: FloatArray) -> str:
     return ""
 
 
+#: fleets above this many UAVs are first screened by :func:`may_collide` (below it the exact pair is as cheap)
+_SCREEN_MIN_N = 64
+
+
+def may_collide(p: FloatArray, dist_m: float) -> bool:
+    """False only when no two of the points p (n, 3) are within dist_m of each other (a screen, no false no).
+
+    Two points closer than dist_m share a cell of side 2 dist_m in at least one of the 8 grids shifted by 0 or
+    dist_m per axis (per axis, the two grids' cell borders alternate dist_m apart), so duplicate cells in
+    none of them rule every pair out: 8 integer sorts instead of a k-d tree's neighbour search.
+    """
+    if not np.isfinite(p).all() or not dist_m > 0:
+        return True
+    side = 2.0 * dist_m
+    q = (p - p.min(axis=0)) / side  # >= 0
+    span = np.floor(q.max(axis=0)).astype(np.int64) + 2
+    if float(span[0]) * float(span[1]) * float(span[2]) >= 2.0**62:
+        return True
+    shifts = np.array([[a, b, c] for a in (0.0, 0.5) for b in (0.0, 0.5) for c in (0.0, 0.5)])
+    cells = np.floor(q[None, :, :] + shifts[:, None, :]).astype(np.int64)  # (8, n, 3)
+    keys = (cells[..., 0] * span[1] + cells[..., 1]) * span[2] + cells[..., 2]
+    keys.sort(axis=1)
+    return bool((keys[:, 1:] == keys[:, :-1]).any())
+
+
 def collision(x: FloatArray, dist_m: float) -> str:
     """Why two UAVs of x (n_uav, 6) are closer than dist_m (the pair and distance), or "" when none are."""
+    if x.shape[0] > _SCREEN_MIN_N and not may_collide(x[:, :3], dist_m):
+        return ""
     d, i, j = closest_pair(x[:, :3])
     if d < dist_m:
         return f"UAVs {i} and {j} came within {d:.2f} m (collision distance {dist_m:g} m)"
