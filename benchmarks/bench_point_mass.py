@@ -68,6 +68,38 @@ def info_build_s(scn, n_steps: int, repeats: int) -> float:
     return statistics.median(walls)
 
 
+def fleet_threads(big, bm, uav_steps: int, repeats: int) -> None:
+    """The compiled fleet serial (the default) and on numba's threads (sim.fast_loop.PARALLEL_ENABLED), interleaved."""
+    import numba
+
+    import sim.fast_loop as fl
+
+    sk = on(big, "numba")
+    n_thr = numba.config.NUMBA_NUM_THREADS
+    cases = {"serial chunk": (False, 1), "parallel chunk, 1 thread": (True, 1),
+             f"parallel chunk, {n_thr} threads": (True, n_thr)}
+    walls: dict[str, list[float]] = {k: [] for k in cases}
+    try:
+        for enabled, n in cases.values():  # warm-up (the parallel chunk compiles or loads here)
+            fl.PARALLEL_ENABLED = enabled
+            numba.set_num_threads(n)
+            run_scenario(sk, mission=bm)
+        for _ in range(repeats):
+            for k, (enabled, n) in cases.items():
+                fl.PARALLEL_ENABLED = enabled
+                numba.set_num_threads(n)
+                walls[k].append(run_scenario(sk, mission=bm).summary.wall_time_s)
+    finally:
+        fl.PARALLEL_ENABLED = False
+        numba.set_num_threads(n_thr)
+    print(f"  compiled fleet, threading layer {numba.threading_layer()}, {os.cpu_count()} CPUs, load "
+          f"{os.getloadavg()[0]:.2f} ({repeats} interleaved runs; serial is the default)")
+    for k, v in walls.items():
+        med, best = statistics.median(v), min(v)
+        print(f"    {k:26s} median {med * 1e3:6.1f} ms -> {uav_steps / med:,.0f} UAV-steps/s, "
+              f"best {best * 1e3:6.1f} ms -> {uav_steps / best:,.0f}")
+
+
 def big_fleet_scenario(n_followers: int, duration_s: float):
     """A leader and n followers on a 3-D grid (20 m pitch) switching to a 10 % tighter grid at t = 0."""
     side = int(np.ceil(n_followers ** (1 / 3)))
@@ -282,6 +314,7 @@ def main() -> None:
                   f"full / dynamics-only {w / base:.2f}")
         w = fleet_w["numba"]
         print(f"  numba / numpy speed-up {fleet_w['numpy'] / w:.1f}x")
+        fleet_threads(big, bm, (args.n + 1) * steps, args.repeats)
 
     if args.part in ("all",):
         # issue 10: the delivery plan of a position-free link is built once before the run (the bursty log-normal link)

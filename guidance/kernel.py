@@ -140,6 +140,39 @@ def formation_step(
     followers' theta and psi (for the saturation and a model's first RK4 stage). State arrays are updated in place.
     """
     nf = x_f.shape[0]
+    if cmd >= 0:
+        istate[S_FIDX] = cmd
+        istate[S_READY] = 0
+    ready = istate[S_READY] == 1
+    istate[S_RESETS] += formation_rows(0, nf, t_s, views, x_f, cmd, ready, tables, slots, funnel, filt, prm, iprm,
+                                       u_out, e_out, x1_out, trig_out)
+    istate[S_READY] = 1
+
+
+@njit(cache=True)
+def formation_rows(
+    i0: int,
+    i1: int,
+    t_s: float,
+    views: FloatArray,
+    x_f: FloatArray,
+    cmd: int,
+    ready: bool,
+    tables: FloatArray,
+    slots: FloatArray,
+    funnel: FloatArray,
+    filt: FloatArray,
+    prm: FloatArray,
+    iprm: IntArray,
+    u_out: FloatArray,
+    e_out: FloatArray,
+    x1_out: FloatArray,
+    trig_out: FloatArray,
+) -> int:  # pragma: no cover
+    """:func:`formation_step` for followers i0 .. i1 - 1 (rows apart: blocks may run in parallel); its funnel resets.
+
+    ``ready``: the filter holds a state (no command at this step or the last); the counters are the caller's.
+    """
     g = prm[P_G]
     dt = prm[P_DT]
     ppfc = iprm[I_CTRL] == 0
@@ -147,10 +180,6 @@ def formation_step(
     k1, k2, k3, lim = prm[P_K1], prm[P_K2], prm[P_K3], prm[P_LIM]
     vinf, p, filt_a = prm[P_VINF], prm[P_P], prm[P_FILT]
     shared = views.shape[0] == 1
-    if cmd >= 0:
-        istate[S_FIDX] = cmd
-        istate[S_READY] = 0
-    ready = istate[S_READY] == 1
     c00 = c01 = c02 = c10 = c11 = c12 = c20 = c22 = 0.0
     w1 = w2 = w3 = st_l = ct_l = 0.0
     exp_t0, exp_v = math.nan, 1.0
@@ -158,9 +187,10 @@ def formation_step(
     x2 = np.empty(3)
     f1 = np.empty(3)
     f2 = np.empty(3)
-    for i in range(nf):
+    resets = 0
+    for i in range(i0, i1):
         r = 0 if shared else i
-        if i == 0 or not shared:
+        if i == i0 or not shared:
             th_l, ps_l = views[r, LV_TH], views[r, LV_PS]
             ct_l, st_l, cp_l, sp_l = math.cos(th_l), math.sin(th_l), math.cos(ps_l), math.sin(ps_l)
             c00, c01, c02 = ct_l * cp_l, st_l, -ct_l * sp_l
@@ -203,7 +233,7 @@ def formation_step(
                 rate, eps, rr = _envelope(e, exp_v, funnel, i, j, vinf, p)
                 if iprm[I_RESET] == 1 and rr < 0.0:  # the error left the envelope: re-open the channel
                     _open_funnel(e, t_s, funnel, i, j, prm)
-                    istate[S_RESETS] += 1
+                    resets += 1
                     rate, eps, rr = _envelope(e, 1.0, funnel, i, j, vinf, p)  # t0 = t now
                 rr = abs(rr)
                 follow = -f1[j] + rate * e
@@ -240,7 +270,7 @@ def formation_step(
         u_out[i, 0] = ct * a + st * q1
         u_out[i, 1] = ct * q1 - st * a
         u_out[i, 2] = sp * q0 + cp * q2
-    istate[S_READY] = 1
+    return resets
 
 
 @njit(cache=True)
@@ -269,9 +299,17 @@ def saturate_followers(u_f: FloatArray, trig_f: FloatArray, prm: FloatArray, ipr
 
     ``trig_f`` (nf, >= 2): cos and sin of each follower's theta (columns 0, 1).
     """
+    saturate_rows(0, u_f.shape[0], u_f, trig_f, prm, iprm, out)
+
+
+@njit(cache=True)
+def saturate_rows(
+    i0: int, i1: int, u_f: FloatArray, trig_f: FloatArray, prm: FloatArray, iprm: IntArray, out: FloatArray
+) -> None:  # pragma: no cover
+    """:func:`saturate_followers` for rows i0 .. i1 - 1 only (blocks of a big fleet)."""
     g, bx, by, bz = prm[P_GLIM], prm[P_BX], prm[P_BY], prm[P_BZ]
     total = iprm[I_SAT] == 1
-    for i in range(u_f.shape[0]):
+    for i in range(i0, i1):
         cx = cy = 0.0
         if not total:
             cx, cy = g * trig_f[i, 1], g * trig_f[i, 0]

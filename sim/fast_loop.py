@@ -17,25 +17,33 @@ from collections.abc import Sequence
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
+from numba import njit, prange
 
 from guidance.kernel import (
+    LV_PS,
+    LV_PSD,
+    LV_TH,
+    LV_THD,
+    LV_V,
     N_ISTATE,
     N_VIEW,
     P_DT,
     P_G,
     S_FIDX,
+    S_READY,
     S_RESETS,
+    formation_rows,
     formation_step,
     guidance_step,
     leader_command,
     pack_params,
     saturate_followers,
+    saturate_rows,
 )
 from guidance.leader import LeaderTrackingParams
 from guidance.ppfc import DsfcParams, PpfcParams
 from guidance.saturation import OverloadLimits
-from sim.models.point_mass_kernel import rk4_point_mass, rk4_point_mass_trig
+from sim.models.point_mass_kernel import rk4_one, rk4_point_mass, rk4_point_mass_trig
 from sim.state import FloatArray
 
 IntArray = npt.NDArray[np.int64]
@@ -80,6 +88,102 @@ def point_mass_chunk(
         rec_x[k] = x
         if k < k1 - 1:
             rk4_point_mass_trig(x, rec_u[k], dt, g, trig)
+
+
+#: fly fleets of PARALLEL_MIN_FOLLOWERS or more on numba's threads (:func:`point_mass_chunk_parallel`). Off: on
+#: the shared 2-core test machine the second thread won as often as it lost (benchmarks/bench_point_mass.py
+#: measures both); results are bit for bit the same either way
+PARALLEL_ENABLED = False
+#: the smallest fleet (followers) flown in parallel when enabled (below it threads cost more than they save)
+PARALLEL_MIN_FOLLOWERS = 256
+#: followers per parallel block: fixed, so the blocks and every result are the same whatever the thread count
+BLOCK_FOLLOWERS = 64
+
+
+@njit(cache=True, parallel=True)
+def point_mass_chunk_parallel(
+    k0: int,
+    k1: int,
+    pre_step: bool,
+    x: FloatArray,
+    ff: FloatArray,
+    cmd_at: IntArray,
+    tables: FloatArray,
+    slots: FloatArray,
+    funnel: FloatArray,
+    filt: FloatArray,
+    istate: IntArray,
+    prm: FloatArray,
+    iprm: IntArray,
+    view: FloatArray,
+    x1_buf: FloatArray,
+    trig: FloatArray,
+    rec_x: FloatArray,
+    rec_u: FloatArray,
+    rec_raw: FloatArray,
+    rec_e: FloatArray,
+    rec_f: npt.NDArray[np.int16],
+    rec_w: FloatArray,
+) -> None:  # pragma: no cover
+    """:func:`point_mass_chunk` for a big fleet: the leader's steps first, then blocks of followers on threads.
+
+    Without a datalink a follower needs only the leader's view of each step and its own state, so the leader
+    flies the whole chunk first (its views kept), and each block of :data:`BLOCK_FOLLOWERS` flies all the
+    chunk's steps (PPFC/DSFC rows, saturation, recording, RK4): one parallel region per chunk. Per UAV the
+    operations of the serial chunk, so the results are bit for bit its own whatever the thread count; the
+    funnel resets are an integer sum over the blocks (exact in any order).
+    """
+    dt, g = prm[P_DT], prm[P_G]
+    nf = x.shape[0] - 1
+    m = k1 - k0
+    if pre_step:
+        rk4_point_mass_trig(x, rec_u[k0 - 1], dt, g, trig)
+    views = np.empty((m, N_VIEW))
+    ready_at = np.empty(m, dtype=np.bool_)
+    fidx, ready = istate[S_FIDX], istate[S_READY] == 1
+    for k in range(k0, k1):  # the leader, as guidance_step does it
+        r0, r1, r2, s0, s1, s2, thd, psd = leader_command(ff[k], x[0], prm, iprm)
+        row = views[k - k0]
+        for c in range(3):
+            row[c] = x[0, c]
+        row[LV_V], row[LV_TH], row[LV_PS], row[LV_THD], row[LV_PSD] = x[0, 3], x[0, 4], x[0, 5], thd, psd
+        if cmd_at[k] >= 0:
+            fidx, ready = cmd_at[k], False
+        ready_at[k - k0] = ready
+        ready = True
+        rec_f[k] = fidx
+        th, ps = x[0, 4], x[0, 5]
+        ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+        trig[0, 0], trig[0, 1], trig[0, 2], trig[0, 3] = ct, st, cp, sp
+        rec_raw[k, 0, 0], rec_raw[k, 0, 1], rec_raw[k, 0, 2] = r0, r1, r2
+        rec_u[k, 0, 0], rec_u[k, 0, 1], rec_u[k, 0, 2] = s0, s1, s2
+        rec_w[k, 0], rec_w[k, 1] = thd, psd
+        for c in range(6):
+            rec_x[k, 0, c] = x[0, c]
+        if k < k1 - 1:
+            rk4_one(x, 0, s0, s1, s2, dt, g, ct, st, cp, sp)
+    x_f, trig_f = x[1:], trig[1:]
+    resets = 0
+    for b in prange((nf + BLOCK_FOLLOWERS - 1) // BLOCK_FOLLOWERS):
+        i0 = b * BLOCK_FOLLOWERS
+        i1 = min(i0 + BLOCK_FOLLOWERS, nf)
+        for k in range(k0, k1):
+            u_f = rec_u[k, 1:]
+            resets += formation_rows(i0, i1, k * dt, views[k - k0 : k - k0 + 1], x_f, cmd_at[k], ready_at[k - k0],
+                                     tables, slots, funnel, filt, prm, iprm, rec_raw[k, 1:], rec_e[k], x1_buf,
+                                     trig_f)
+            saturate_rows(i0, i1, rec_raw[k, 1:], trig_f, prm, iprm, u_f)
+            x_k = rec_x[k, 1:]
+            for i in range(i0, i1):
+                for c in range(6):
+                    x_k[i, c] = x_f[i, c]
+                if k < k1 - 1:
+                    rk4_one(x_f, i, u_f[i, 0], u_f[i, 1], u_f[i, 2], dt, g, trig_f[i, 0], trig_f[i, 1],
+                            trig_f[i, 2], trig_f[i, 3])
+    istate[S_RESETS] += resets
+    istate[S_FIDX] = fidx
+    if m > 0:
+        istate[S_READY] = 1
 
 
 @njit(cache=True)
@@ -332,6 +436,8 @@ class KernelGuidance:
         self._no_fix = (np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0, dtype=np.bool_),
                         np.zeros((3, 0, nf + 1, 3)))
         self.msg = np.zeros(9)
+        #: :meth:`chunk` flies the follower blocks on threads (PARALLEL_ENABLED, PARALLEL_MIN_FOLLOWERS)
+        self.parallel = PARALLEL_ENABLED and nf >= PARALLEL_MIN_FOLLOWERS
 
     @property
     def n_resets(self) -> int:
@@ -349,12 +455,14 @@ class KernelGuidance:
         return self._x1
 
     def chunk(self, k0: int, k1: int, pre_step: bool, x: FloatArray, rec: Sequence[np.ndarray]) -> None:
-        """Point-mass steps k0 .. k1 - 1 in one call (:func:`point_mass_chunk`); ``x`` (n, 6) is updated in place.
+        """Point-mass steps k0 .. k1 - 1 in one call (:func:`point_mass_chunk`, :func:`point_mass_chunk_parallel`
+        when :attr:`parallel`); ``x`` (n, 6) is updated in place.
 
         ``rec`` = (rec_x, rec_u, rec_raw, rec_e, rec_f, rec_w), the runner's recording arrays.
         """
-        point_mass_chunk(k0, k1, pre_step, x, self.ff, self.cmd_at, self.tables, self.slots, self.funnel,
-                         self.filt, self.istate, self.prm, self.iprm, self._view, self._x1, self._trig, *rec)
+        fly = point_mass_chunk_parallel if self.parallel else point_mass_chunk
+        fly(k0, k1, pre_step, x, self.ff, self.cmd_at, self.tables, self.slots, self.funnel, self.filt, self.istate,
+            self.prm, self.iprm, self._view, self._x1, self._trig, *rec)
 
     def start_navigation(
         self, position_sigma_m: float, velocity_sigma_mps: float, bias_sigma_m: float, bias_tau_s: float,

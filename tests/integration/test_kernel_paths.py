@@ -204,6 +204,31 @@ def fleet(n_followers: int, duration_s: float) -> Scenario:
     })
 
 
+@pytest.mark.slow  # compiles the parallel chunk (~17 s once per numba cache)
+def test_the_parallel_fleet_chunk_flies_bit_for_bit_the_serial_one_whatever_the_threads(monkeypatch):
+    import numba
+
+    import sim.fast_loop as fl
+
+    scn = with_overrides(fleet(300, 3.0), **{"scenario.kernel": "numba"})
+    serial = run_scenario(scn)
+    monkeypatch.setattr(fl, "PARALLEL_ENABLED", True)
+    threads = numba.get_num_threads()
+    try:
+        outs = []
+        for n_threads in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
+            numba.set_num_threads(n_threads)
+            outs.append(run_scenario(scn))
+    finally:
+        numba.set_num_threads(threads)
+    assert serial.summary.funnel_resets > 100  # the reset count is summed over the blocks
+    for out in outs:
+        for name in ARRAYS:
+            np.testing.assert_array_equal(getattr(out.result, name), getattr(serial.result, name), err_msg=name)
+        assert out.summary.funnel_resets == serial.summary.funnel_resets
+        assert out.summary.formation_events == serial.summary.formation_events
+
+
 def test_kernel_matches_numpy_on_a_1000_follower_fleet():
     a, b = both(fleet(1000, 2.0))
     assert_agree(a, b)
