@@ -305,6 +305,10 @@ def _fly(
                         rec_raw[k, 1:] = info.fallback_commands(x_est[1:], on_fallback, rec_raw[k, 1:], g)
                     kg.saturate(rec_raw[k, 1:], rec_u[k, 1:])
                     rec_f[k] = kg.formation_index
+                if k == 0:
+                    # the first step loaded the per-step kernels from numba's cache (about 1 s): the clock starts
+                    # after it, as it does after the fused loop's warm-up (wall_time_s measures the flight)
+                    wall0 = time.perf_counter()
             kl = k1 - 1
             while ci < len(cmd_k) and cmd_k[ci] <= kl:  # commands after the run's end never fire
                 kc, cmd = cmd_k[ci], commands[ci]

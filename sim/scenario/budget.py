@@ -66,7 +66,7 @@ class RunCost:
         at_least = "at least " if self.duration_is_lower_bound else ""
         return (
             f"cost      {at_least}{self.steps:,} steps x {self.n_uav} UAVs: memory ~{_size(self.memory_bytes)}, "
-            f"wall time ~{_duration(self.wall_s)} (rough estimate)"
+            f"wall time {_about(_duration(self.wall_s))} (rough estimate)"
         )
 
 
@@ -99,5 +99,11 @@ def _size(b: float) -> str:
     return f"{b / 1e9:.1f} GB" if b >= 1e9 else f"{b / 1e6:.0f} MB" if b >= 1e6 else f"{b / 1e3:.0f} kB"
 
 
+def _about(d: str) -> str:
+    return d if d.startswith("<") else f"~{d}"
+
+
 def _duration(s: float) -> str:
+    if s < 0.05:
+        return "< 0.1 s"
     return f"{s / 3600:.1f} h" if s >= 3600 else f"{s / 60:.0f} min" if s >= 60 else f"{s:.1f} s"

@@ -49,7 +49,15 @@ def _anchor_dem_paths(data: dict[str, Any], base: Path) -> None:
 
 
 def with_overrides(scn: Scenario, **changes: Any) -> Scenario:
-    """Re-validate ``scn`` with dotted-path overrides, e.g. ``{"controller.type": "dsfc"}``."""
+    """Re-validate ``scn`` with dotted-path overrides, e.g. ``{"controller.type": "dsfc"}``.
+
+    A new ``jsbsim.physics_hz`` carries the autopilot along when its loops ran at the physics rate (as a [jsbsim]
+    table that sets only ``physics_hz`` does), unless ``jsbsim.autopilot_hz`` is overridden too.
+    """
+    jsb = scn.jsbsim
+    if (changes.get("jsbsim.physics_hz") is not None and changes.get("jsbsim.autopilot_hz") is None
+            and jsb.autopilot_hz == jsb.physics_hz):
+        changes = {**changes, "jsbsim.autopilot_hz": changes["jsbsim.physics_hz"]}
     data = scn.model_dump(mode="python", exclude_none=False)
     data = _strip_none(data)
     for dotted, value in changes.items():

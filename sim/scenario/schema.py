@@ -901,7 +901,8 @@ class Scenario(_Section):
             if every < 1 - 1e-9 or abs(every - round(every)) > 1e-6 * every:
                 raise ValueError(
                     f"jsbsim.autopilot_hz = {jsb.autopilot_hz:g} Hz must divide jsbsim.physics_hz = "
-                    f"{jsb.physics_hz:g} Hz (whole physics steps per autopilot step); e.g. 30, 40 or 60 with 120"
+                    f"{jsb.physics_hz:g} Hz (whole physics steps per autopilot step); e.g. "
+                    + ", ".join(f"{jsb.physics_hz / m:g}" for m in (1, 2, 3, 4)) + f" with {jsb.physics_hz:g}"
                 )
         self._check_globe()
         self._check_ground()

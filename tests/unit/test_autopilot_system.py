@@ -100,3 +100,20 @@ def test_the_scenario_key_and_its_rate_default() -> None:
     assert JsbsimSection(physics_hz=240.0, autopilot_hz=120.0).autopilot_hz == 120.0
     with pytest.raises(ValidationError, match="'system' or 'python'"):
         JsbsimSection(autopilot="c++")
+
+
+def test_a_physics_rate_override_carries_the_autopilot_rate_along() -> None:
+    """--set jsbsim.physics_hz acts as a [jsbsim] table setting only physics_hz: loops at the physics rate stay."""
+    from sim.scenario import ScenarioError, load_scenario, with_overrides
+
+    scn = load_scenario("paper_scenario1")
+    assert scn.jsbsim.autopilot_hz == scn.jsbsim.physics_hz == 120.0
+    for hz in (60.0, 240.0):
+        j = with_overrides(scn, **{"jsbsim.physics_hz": hz}).jsbsim
+        assert (j.physics_hz, j.autopilot_hz) == (hz, hz)
+    j = with_overrides(scn, **{"jsbsim.physics_hz": 240.0, "jsbsim.autopilot_hz": 120.0}).jsbsim
+    assert (j.physics_hz, j.autopilot_hz) == (240.0, 120.0)
+    slow = with_overrides(scn, **{"jsbsim.autopilot_hz": 30.0})  # loops below the physics rate keep their rate
+    assert with_overrides(slow, **{"jsbsim.physics_hz": 240.0}).jsbsim.autopilot_hz == 30.0
+    with pytest.raises(ScenarioError, match=r"physics_hz = 100 Hz .*e.g. 100, 50, 33.3333, 25 with 100"):
+        with_overrides(slow, **{"jsbsim.physics_hz": 100.0, "scenario.model": "jsbsim"})

@@ -235,6 +235,7 @@ def test_run_cost_follows_the_guidance_path(raw):
     d["scenario"]["kernel"] = "numpy"
     assert parse_scenario(d).run_cost().wall_s == pytest.approx(run_cost(30.0, 0.05, 7).wall_s)
     assert parse_scenario(raw).run_cost().wall_s == pytest.approx(run_cost(30.0, 0.05, 7, compiled=True).wall_s)
+    assert "wall time < 0.1 s" in parse_scenario(raw).run_cost().line()  # not "0.0 s"
 
 
 def test_planned_run_cost_is_a_lower_bound_without_the_plan():
