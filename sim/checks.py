@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -123,3 +124,31 @@ def collision(x: FloatArray, dist_m: float) -> str:
     if d < dist_m:
         return f"UAVs {i} and {j} came within {d:.2f} m (collision distance {dist_m:g} m)"
     return ""
+
+
+def early_stop(
+    t_s: float,
+    x: FloatArray,
+    e_m: FloatArray,
+    v0_mps: float,
+    terrain: TerrainMap,
+    collision_distance_m: float,
+    wall0: float,
+    wall_timeout_s: float | None,
+) -> tuple[Outcome, str] | None:
+    """The loop's once-per-second checks: the wall-time limit (raises), divergence, terrain strike, collision.
+
+    Returns the outcome and its one-line detail when the run must end at this step, else None.
+    """
+    if wall_timeout_s is not None and time.perf_counter() - wall0 > wall_timeout_s:
+        raise WallTimeout(f"still flying at t = {t_s:.1f} s after the {wall_timeout_s:g} s wall-time limit")
+    bad = health(x, e_m, v0_mps)
+    if bad:
+        return Outcome.DIVERGED, bad
+    strike = terrain_strike(terrain, x)
+    if strike:
+        return Outcome.TERRAIN_STRIKE, strike
+    hit = collision(x, collision_distance_m)
+    if hit:
+        return Outcome.COLLISION, hit
+    return None

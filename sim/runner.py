@@ -26,7 +26,7 @@ from guidance.performance import Funnel
 from guidance.ppfc import DsfcController, DsfcParams, FormationController, PpfcController, PpfcParams
 from guidance.relative import LeaderInfo, relative_state
 from guidance.saturation import saturate, saturate_one
-from sim.checks import WallTimeout, collision, exact_outcome, health, terrain_strike
+from sim.checks import early_stop, exact_outcome
 from sim.info import InfoLayer, build_info, random_keys
 from sim.info.navigation import FixDraws
 from sim.metrics import summarize
@@ -327,21 +327,10 @@ def _fly(
             if bar is not None:
                 bar.update(k1 - k)
             if kl % check_every == 0:
-                if wall_timeout_s is not None and time.perf_counter() - wall0 > wall_timeout_s:
-                    raise WallTimeout(
-                        f"still flying at t = {kl * dt:.1f} s after the {wall_timeout_s:g} s wall-time limit"
-                    )
-                x_k = rec_x[kl]
-                bad = health(x_k, rec_e[kl] if nf else e_zero, v0)
-                if bad:
-                    outcome, detail, fault_uav = Outcome.DIVERGED, bad, None
-                    k_end = kl + 1
-                    break
-                strike = terrain_strike(terrain, x_k)
-                hit = collision(x_k, coll)
-                if strike or hit:
-                    outcome, detail = (Outcome.TERRAIN_STRIKE, strike) if strike else (Outcome.COLLISION, hit)
-                    k_end = kl + 1
+                stop = early_stop(kl * dt, rec_x[kl], rec_e[kl] if nf else e_zero, v0, terrain, coll,
+                                   wall0, wall_timeout_s)
+                if stop is not None:
+                    (outcome, detail), fault_uav, k_end = stop, None, kl + 1
                     break
             if kl == n_steps - 1:
                 break
@@ -432,20 +421,10 @@ def _fly(
                 bar.update(min(50, n_steps - k))
 
             if k % check_every == 0:
-                if wall_timeout_s is not None and time.perf_counter() - wall0 > wall_timeout_s:
-                    raise WallTimeout(
-                        f"still flying at t = {k * dt:.1f} s after the {wall_timeout_s:g} s wall-time limit"
-                    )
-                bad = health(x, e_now if e_now.size else e_zero, v0)
-                if bad:
-                    outcome, detail, fault_uav = Outcome.DIVERGED, bad, None
-                    k_end = k + 1
-                    break
-                strike = terrain_strike(terrain, x)
-                hit = collision(x, coll)
-                if strike or hit:
-                    outcome, detail = (Outcome.TERRAIN_STRIKE, strike) if strike else (Outcome.COLLISION, hit)
-                    k_end = k + 1
+                stop = early_stop(k * dt, x, e_now if e_now.size else e_zero, v0, terrain, coll,
+                                   wall0, wall_timeout_s)
+                if stop is not None:
+                    (outcome, detail), fault_uav, k_end = stop, None, k + 1
                     break
             if k == n_steps - 1:
                 break
