@@ -38,9 +38,10 @@ from planner.plan import (
     PlannerConfig,
     auto_raster_m,
     plan_leader_path,
+    search_params,
     turn_limits_rad,
 )
-from planner.sparse_astar import SearchParams, sparse_astar, sparse_astar_numpy
+from planner.sparse_astar import sparse_astar, sparse_astar_numpy
 from planner.terrain import TerrainMap, default_map
 
 F1 = FormationShape.of(PAPER_F1_OFFSETS_M)
@@ -189,23 +190,7 @@ def compiled_vs_numpy(tm: TerrainMap, cfg: PlannerConfig, repeat: int) -> tuple[
     checker = FootprintChecker(
         tm, PAPER_KW["safety_distance_m"], max(s.extent_m for s in shapes.values()), auto_raster_m(tm)
     )
-    prm = SearchParams(
-        step_m=step,
-        dpsi_step_rad=min(cfg.dpsi_step_max_rad, dpsi),
-        dtheta_step_rad=min(cfg.dtheta_step_max_rad, dth),
-        theta_max_rad=cfg.theta_max_rad,
-        y_max_m=cfg.y_max_m,
-        m_theta=cfg.m_theta,
-        m_psi=cfg.m_psi,
-        cost_c_m=cfg.cost_c_m,
-        max_expansions=cfg.max_expansions,
-        goal_radius_m=cfg.goal_radius_factor * step,
-        closed_xyz_m=cfg.closed_xyz_m,
-        closed_angle_rad=cfg.closed_angle_rad,
-        x_range_m=tm.x_range_m,
-        z_range_m=tm.z_range_m,
-        expansion_batch=cfg.expansion_batch,
-    )
+    prm = search_params(cfg, tm, step, min(cfg.dpsi_step_max_rad, dpsi), min(cfg.dtheta_step_max_rad, dth))
     start, goal = np.array(cfg.start_m), np.array(cfg.goal_m)
     psi0 = math.atan2(-(goal[2] - start[2]), goal[0] - start[0])
     times: dict[str, list[float]] = {"compiled": [], "numpy": []}

@@ -287,6 +287,29 @@ class Plan:
         }
 
 
+def search_params(
+    cfg: PlannerConfig, terrain: TerrainMap, step_m: float, dpsi_step_rad: float, dtheta_step_rad: float
+) -> SearchParams:
+    """The sparse A*'s parameters from a planner configuration, the map's box and the per-step limits (one place)."""
+    return SearchParams(
+        step_m=step_m,
+        dpsi_step_rad=dpsi_step_rad,
+        dtheta_step_rad=dtheta_step_rad,
+        theta_max_rad=cfg.theta_max_rad,
+        y_max_m=cfg.y_max_m,
+        m_theta=cfg.m_theta,
+        m_psi=cfg.m_psi,
+        cost_c_m=cfg.cost_c_m,
+        max_expansions=cfg.max_expansions,
+        goal_radius_m=cfg.goal_radius_factor * step_m,
+        closed_xyz_m=cfg.closed_xyz_m,
+        closed_angle_rad=cfg.closed_angle_rad,
+        x_range_m=terrain.x_range_m,
+        z_range_m=terrain.z_range_m,
+        expansion_batch=cfg.expansion_batch,
+    )
+
+
 def turn_limits_rad(
     step_m: float, speed_mps: float, g_mps2: float, nz_max: float, ny_max: float
 ) -> tuple[float, float]:
@@ -416,23 +439,7 @@ def plan_leader_path(
     psi0 = cfg.psi0_rad
     if psi0 is None:
         psi0 = math.atan2(-(goal[2] - start[2]), goal[0] - start[0])
-    prm = SearchParams(
-        step_m=step,
-        dpsi_step_rad=dpsi,
-        dtheta_step_rad=dth,
-        theta_max_rad=cfg.theta_max_rad,
-        y_max_m=cfg.y_max_m,
-        m_theta=cfg.m_theta,
-        m_psi=cfg.m_psi,
-        cost_c_m=cfg.cost_c_m,
-        max_expansions=cfg.max_expansions,
-        goal_radius_m=cfg.goal_radius_factor * step,
-        closed_xyz_m=cfg.closed_xyz_m,
-        closed_angle_rad=cfg.closed_angle_rad,
-        x_range_m=terrain.x_range_m,
-        z_range_m=terrain.z_range_m,
-        expansion_batch=cfg.expansion_batch,
-    )
+    prm = search_params(cfg, terrain, step, dpsi, dth)
     res: SearchResult = sparse_astar(checker, shapes, start, goal, cfg.theta0_rad, psi0, prm)
     t2 = time.perf_counter()
 

@@ -15,7 +15,7 @@ import pytest
 from planner.footprint import FootprintChecker, FormationShape
 from planner.grid import HeightGrid
 from planner.maps import random_map
-from planner.plan import PAPER_F1_OFFSETS_M, PAPER_F2_OFFSETS_M, PlannerConfig
+from planner.plan import PAPER_F1_OFFSETS_M, PAPER_F2_OFFSETS_M, PlannerConfig, search_params
 from planner.sparse_astar import PlanningError, SearchParams, sparse_astar, sparse_astar_numpy
 from planner.terrain import Box, Cylinder, GaussianPeak, TerrainMap, default_map, flat_map
 
@@ -82,23 +82,7 @@ def _search_args(tm: TerrainMap, cfg: PlannerConfig) -> tuple[FootprintChecker, 
     """
     step = cfg.step_m if cfg.step_m is not None else 400.0
     checker = FootprintChecker(tm, R_SAFE, max(F1.extent_m, F2.extent_m), 5.0 if tm.dem is not None else 2.5)
-    prm = SearchParams(
-        step_m=step,
-        dpsi_step_rad=cfg.dpsi_step_max_rad,
-        dtheta_step_rad=cfg.dtheta_step_max_rad,
-        theta_max_rad=cfg.theta_max_rad,
-        y_max_m=cfg.y_max_m,
-        m_theta=cfg.m_theta,
-        m_psi=cfg.m_psi,
-        cost_c_m=cfg.cost_c_m,
-        max_expansions=cfg.max_expansions,
-        goal_radius_m=cfg.goal_radius_factor * step,
-        closed_xyz_m=cfg.closed_xyz_m,
-        closed_angle_rad=cfg.closed_angle_rad,
-        x_range_m=tm.x_range_m,
-        z_range_m=tm.z_range_m,
-        expansion_batch=cfg.expansion_batch,
-    )
+    prm = search_params(cfg, tm, step, cfg.dpsi_step_max_rad, cfg.dtheta_step_max_rad)
     return checker, prm, np.array(cfg.start_m), np.array(cfg.goal_m)
 
 
