@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -200,8 +201,17 @@ class FormationEvent:
 
 
 def _judged(ev: FormationEvent, end_s: float) -> bool:
-    """Whether a command can be judged: formed, or without a deadline, or its deadline within the run."""
+    """Whether a command can be judged: formed, or without a deadline, or its deadline before ``end_s``.
+
+    ``end_s`` is when the command stopped being the one flown: the next command, or the run's end (a command
+    superseded before its deadline, or a run ending before it, cannot have missed that deadline).
+    """
     return ev.formed_at_s is not None or ev.deadline_s is None or ev.deadline_s <= end_s + 1e-9
+
+
+def _command_ends_s(events: Sequence[FormationEvent], sim_time_s: float) -> list[float]:
+    """When each command stopped being flown: the next command's time, the last one the run's end."""
+    return [min(nxt.t_command_s, sim_time_s) for nxt in events[1:]] + [sim_time_s] if events else []
 
 
 def _late(ev: FormationEvent) -> bool:
@@ -543,7 +553,8 @@ class RunSummary:
         """
         req = self.requirements
         tol = req.envelope_tolerance_m
-        judged = [ev for ev in self.formation_events if _judged(ev, self.sim_time_s)]
+        ends = _command_ends_s(self.formation_events, self.sim_time_s)
+        judged = [ev for ev, end in zip(self.formation_events, ends, strict=True) if _judged(ev, end)]
         return {
             "completed": self.completed,
             "formed_by_deadline": (
@@ -566,11 +577,14 @@ class RunSummary:
         so a scenario whose own duration ends before a deadline does not pass silently.
         """
         q = fmt_quantity
+        ends = _command_ends_s(self.formation_events, self.sim_time_s)
         return tuple(
-            f"{ev.formation} commanded at {q(ev.t_command_s)} s not formed when the run ended at "
-            f"{q(self.sim_time_s)} s, before its deadline {q(ev.deadline_s)} s"
-            for ev in self.formation_events
-            if not _judged(ev, self.sim_time_s) and ev.deadline_s is not None
+            f"{ev.formation} commanded at {q(ev.t_command_s)} s not formed when "
+            + (f"the run ended at {q(end)} s" if end >= self.sim_time_s - 1e-9
+               else f"the next command came at {q(end)} s")
+            + f", before its deadline {q(ev.deadline_s)} s"
+            for ev, end in zip(self.formation_events, ends, strict=True)
+            if not _judged(ev, end) and ev.deadline_s is not None
         )
 
     @property
@@ -582,8 +596,9 @@ class RunSummary:
         if not checks["completed"]:
             out.append(f"outcome {self.outcome.value}" + (f" ({self.outcome_detail})" if self.outcome_detail else ""))
         if checks["formed_by_deadline"] is False:
-            for ev in self.formation_events:
-                if not (_judged(ev, self.sim_time_s) and _late(ev)):
+            ends = _command_ends_s(self.formation_events, self.sim_time_s)
+            for ev, end in zip(self.formation_events, ends, strict=True):
+                if not (_judged(ev, end) and _late(ev)):
                     continue
                 got = "never formed" if ev.formed_at_s is None else f"formed at {q(ev.formed_at_s)} s"
                 what = f"{ev.formation} commanded at {q(ev.t_command_s)} s"

@@ -121,6 +121,24 @@ def test_run_ending_before_the_deadline_does_not_judge_it(tmp_path):
     assert s["requirements_met"] is True
 
 
+def test_command_superseded_before_its_deadline_is_not_judged(tmp_path):
+    """F2 (0 s, deadline 10 s, forms at ~6.5 s) is replaced by F1 at 4 s: it cannot have missed its deadline, so it
+    is listed as not judged instead of failing the verdict; F1 (deadline 14 s) is judged as usual."""
+    p = tmp_path / "switch.toml"
+    p.write_text((SCENARIO_DIR / "paper_scenario1.toml").read_text()
+                 + '\n[[schedule]]\nt_s = 4.0\nformation = "F1"\n')
+    out = tmp_path / "switch"
+    code = run_cli("run", str(p), "--out", str(out), "--no-figures")
+    s = json.loads((out / "summary.json").read_text())
+    f2, f1 = s["formation_events"]
+    assert f2["formed_at_s"] is None and f2["formed_by_deadline"] is False  # the event itself stays as measured
+    assert s["requirements_not_judged"] == [
+        "F2 commanded at 0 s not formed when the next command came at 4 s, before its deadline 10 s"]
+    assert not any(r.startswith("F2") for r in s["requirements_failed"])
+    assert f1["formed_at_s"] is not None and s["requirements"]["formed_by_deadline"] is f1["formed_by_deadline"]
+    assert code == (0 if s["requirements_met"] else 3)
+
+
 def test_requirements_table_sets_the_tolerance_and_switches_checks_off(tmp_path):
     """[requirements]: a tolerance below scenario 1's measured violation fails the envelope check; a switched-off
     safety check is null, so DSFC then meets its (remaining) requirements."""
