@@ -87,10 +87,16 @@ def vehicles() -> Iterator[Vehicles]:
     v.stop()
 
 
+#: how long guide waits for the vehicles' first HEARTBEAT: they start with it, and under a loaded 2-core machine
+#: loading JSBSim and trimming N_UAV aircraft has taken more than guide's 10 s default (the tests are not about it)
+VEHICLE_START_S = "30"
+
+
 def _guide(port: int, out: Path, *args: str, timeout_s: float = 60.0,
            n: int = N_UAV) -> subprocess.CompletedProcess[str]:
     eps = [a for k in range(n) for a in ("--vehicle", f"udpout:127.0.0.1:{port + k}")]
-    return subprocess.run([*EXE, "guide", SCENARIO, *eps, "--out", str(out), "--no-figures", *args],
+    wait = () if "--heartbeat-timeout" in args else ("--heartbeat-timeout", VEHICLE_START_S)
+    return subprocess.run([*EXE, "guide", SCENARIO, *eps, "--out", str(out), "--no-figures", *wait, *args],
                           capture_output=True, text=True, timeout=timeout_s)
 
 
@@ -306,7 +312,8 @@ def test_ctrl_c_stops_cleanly(tmp_path: Path, vehicles: Vehicles) -> None:
     vehicles.start(port, "--start", "setpoint")
     eps = [a for k in range(N_UAV) for a in ("--vehicle", f"udpout:127.0.0.1:{port + k}")]
     p = subprocess.Popen([*EXE, "guide", SCENARIO, *eps, "--profile", "ardupilot", "--out", str(tmp_path / "g"),
-                          "--no-figures"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                          "--no-figures", "--heartbeat-timeout", VEHICLE_START_S],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert p.stderr is not None
         line = p.stderr.readline()  # the "ready" line comes once guidance starts
