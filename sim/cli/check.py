@@ -6,7 +6,17 @@ import math
 
 import click
 
-from sim.cli.common import ERROR_PREFIX, fail, fmt_value, load_or_fail, model_option
+from sim.cli.common import (
+    ERROR_PREFIX,
+    controller_option,
+    duration_option,
+    fail,
+    fmt_value,
+    load_with_options,
+    model_option,
+    seed_option,
+    set_option,
+)
 from sim.mission import Mission
 from sim.results import uav_name
 from sim.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
@@ -17,17 +27,30 @@ WARNING_PREFIX = ERROR_PREFIX.replace("error", "warning")
 
 @click.command()
 @click.argument("scenario", required=False)
+@controller_option
 @model_option
+@seed_option
+@duration_option
+@set_option
 @click.option(
     "--quick", is_flag=True, help="Validate the file only: do not plan the leader path or trim the 6-DOF aircraft."
 )
-def check(scenario: str | None, model: str | None, quick: bool) -> None:
+def check(
+    scenario: str | None,
+    controller: str | None,
+    model: str | None,
+    seed: int | None,
+    duration_s: float | None,
+    sets: tuple[str, ...],
+    quick: bool,
+) -> None:
     """Validate SCENARIO (file or built-in name), plan and trim as `run` would, and print what it will run.
 
-    Exit 0 when `run` can start it; 2 with one line when it cannot (bad value, no leader path, unknown aircraft,
-    trim failure, a run too large for memory).
+    Takes the overrides `run` takes (--controller, --model, --seed, --duration, --set), so what it checks is
+    what `run` with the same options flies. Exit 0 when `run` can start it; 2 with one line when it cannot (bad
+    value, no leader path, unknown aircraft, trim failure, a run too large for memory).
     """
-    scn = load_or_fail(scenario, **{"scenario.model": model})
+    scn = load_with_options(scenario, sets, controller=controller, model=model, seed=seed, duration_s=duration_s)
     lines = describe(scn)  # everything is checked before anything is printed: a failure prints one line only
     lines.append(_check_start(scn))
     duration_s = None

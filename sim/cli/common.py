@@ -26,6 +26,17 @@ model_option = click.option("--model", type=click.Choice(typing.get_args(ModelNa
                             help="Vehicle model (overrides the file).")
 controller_option = click.option("--controller", type=click.Choice(typing.get_args(ControllerName)), default=None,
                                  help="Formation controller (overrides the file).")
+set_option = click.option(
+    "--set",
+    "sets",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="Override one dotted scenario key, e.g. --set jsbsim.wind_ned_mps=[0,5,0] (repeatable; TOML values).",
+)
+seed_option = click.option("--seed", type=click.IntRange(min=0), help="Random seed (overrides the file).")
+duration_option = click.option(
+    "--duration", "duration_s", type=click.FloatRange(min=0, min_open=True), help="Simulated time [s] (overrides)."
+)
 
 
 def fail(msg: str, code: int = EXIT_BAD_INPUT) -> NoReturn:
@@ -41,6 +52,37 @@ def load_or_fail(spec: str | None, **overrides: Any) -> Scenario:
         return with_overrides(scn, **overrides) if any(v is not None for v in overrides.values()) else scn
     except ScenarioError as exc:
         fail(str(exc))
+
+
+def parse_sets(sets: tuple[str, ...]) -> dict[str, Any]:
+    """``--set KEY=VALUE`` options as dotted overrides; a malformed one exits 2 with one line naming it."""
+    from sim.scenario.load import parse_override_value
+
+    out: dict[str, Any] = {}
+    for spec in sets:
+        key, sep, raw = spec.partition("=")
+        if not sep or not key.strip():
+            fail(f"--set {spec!r}: expected KEY=VALUE, e.g. --set controller.ppfc.p_per_s=0.8")
+        try:
+            out[key.strip()] = parse_override_value(raw)
+        except ScenarioError as exc:
+            fail(f"--set {key.strip()}: {exc}")
+    return out
+
+
+def load_with_options(
+    spec: str | None,
+    sets: tuple[str, ...],
+    *,
+    controller: str | None = None,
+    model: str | None = None,
+    seed: int | None = None,
+    duration_s: float | None = None,
+) -> Scenario:
+    """A scenario with ``--set`` overrides, then the named options (which win over --set for the same key)."""
+    options = {"controller.type": controller, "scenario.model": model, "scenario.seed": seed,
+               "scenario.duration_s": duration_s}
+    return load_or_fail(spec, **{**parse_sets(sets), **{k: v for k, v in options.items() if v is not None}})
 
 
 def fmt_value(v: float | None, unit: str) -> str:

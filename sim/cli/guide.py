@@ -14,10 +14,10 @@ from sim.cli.common import (
     fail,
     fmt_value,
     load_or_fail,
+    parse_sets,
     slug,
     verdict_text,
 )
-from sim.cli.run import _parse_sets
 from sim.mavlink.config import PROFILES
 
 
@@ -64,7 +64,7 @@ def guide(scenario: str, vehicles: tuple[str, ...], profile: str, leader: str, o
     from sim.output.rundir import OutputError, check_out_dir, write_run_dir
     from sim.scenario import ScenarioError
 
-    over = _parse_sets(sets)
+    over = parse_sets(sets)
     if duration_s is not None:
         over["scenario.duration_s"] = duration_s
     scn = load_or_fail(scenario, **over)

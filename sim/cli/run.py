@@ -13,12 +13,15 @@ from sim.cli.common import (
     EXIT_BAD_RUN,
     EXIT_INTERRUPTED,
     controller_option,
+    duration_option,
     exit_code,
     fail,
     fmt_rtf,
     fmt_value,
-    load_or_fail,
+    load_with_options,
     model_option,
+    seed_option,
+    set_option,
     slug,
     verdict_text,
 )
@@ -33,17 +36,9 @@ from sim.scenario import Scenario, ScenarioError
 @click.option(
     "--out", "out_dir", type=click.Path(path_type=Path), help="Output directory [runs/<scenario>-<controller>-<model>]."
 )
-@click.option("--seed", type=click.IntRange(min=0), help="Random seed (overrides the file).")
-@click.option(
-    "--duration", "duration_s", type=click.FloatRange(min=0, min_open=True), help="Simulated time [s] (overrides)."
-)
-@click.option(
-    "--set",
-    "sets",
-    multiple=True,
-    metavar="KEY=VALUE",
-    help="Override one dotted scenario key, e.g. --set jsbsim.wind_ned_mps=[0,5,0] (repeatable; TOML values).",
-)
+@seed_option
+@duration_option
+@set_option
 @click.option("--figures/--no-figures", default=None, help="Draw the PNG figures [from the file: output.figures].")
 @click.option(
     "--compare-controller/--no-compare-controller",
@@ -78,10 +73,7 @@ def run(
     from sim.output.rundir import OutputError, check_out_dir, write_run_dir
     from sim.runner import run_scenario
 
-    options = {"controller.type": controller, "scenario.model": model, "scenario.seed": seed,
-               "scenario.duration_s": duration_s}
-    # the named options win over --set for the same key
-    scn = load_or_fail(scenario, **{**_parse_sets(sets), **{k: v for k, v in options.items() if v is not None}})
+    scn = load_with_options(scenario, sets, controller=controller, model=model, seed=seed, duration_s=duration_s)
     out = out_dir or Path("runs") / f"{slug(scn.name)}-{scn.controller.type}-{scn.scenario.model}"
     try:
         check_out_dir(out)
@@ -143,19 +135,3 @@ def _mavlink_sinks(endpoints: tuple[str, ...], profile: str, allow_remote: bool,
     except (ValueError, OSError) as exc:
         fail(str(exc))
         raise
-
-
-def _parse_sets(sets: tuple[str, ...]) -> dict[str, Any]:
-    """``--set KEY=VALUE`` options as dotted overrides (the options --controller, --seed ... apply after them)."""
-    from sim.scenario.load import parse_override_value
-
-    out: dict[str, Any] = {}
-    for spec in sets:
-        key, sep, raw = spec.partition("=")
-        if not sep or not key.strip():
-            fail(f"--set {spec!r}: expected KEY=VALUE, e.g. --set controller.ppfc.p_per_s=0.8")
-        try:
-            out[key.strip()] = parse_override_value(raw)
-        except ScenarioError as exc:
-            fail(f"--set {key.strip()}: {exc}")
-    return out

@@ -200,3 +200,26 @@ def test_a_deadline_after_the_end_of_the_run_is_warned_and_reported(tmp_path, ca
                                             "deadline 10 s"]
     assert "not judged: F2 commanded at 0 s" in capsys.readouterr().out
     assert main(["check", str(S1)]) == 0 and "deadline" not in capsys.readouterr().err
+
+
+def test_check_takes_the_overrides_run_takes(capsys):
+    """`check --set/--seed/--controller/--duration` checks what `run` with the same options would fly."""
+    assert main(["check", str(S1), "--quick", "--set", "controller.ppfc.p_per_s=0.8", "--seed", "7",
+                 "--controller", "dsfc", "--duration", "12"]) == 0
+    out = capsys.readouterr().out
+    assert "seed=7" in out and "duration=12 s" in out and "controller DSFC" in out
+    assert main(["check", str(S1), "--quick", "--set", "controller.ppfc.p_per_s=0.8"]) == 0
+    assert "p_per_s=0.8" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("spec", "needle"),
+    [
+        ("controller.ppfc.p_per_s=nan", "controller.ppfc.p_per_s = nan: not a finite number"),
+        ("nosuchsection.x=1", "nosuchsection: unknown key"),
+        ("controller.ppfc.p_per_s", "expected KEY=VALUE"),
+    ],
+)
+def test_check_refuses_a_bad_override_in_one_line(capsys, spec, needle):
+    assert main(["check", str(S1), "--quick", "--set", spec]) == 2
+    assert needle in one_line_error(capsys)
