@@ -25,6 +25,7 @@ from sim.state import STATE_COLUMNS
 
 if TYPE_CHECKING:
     from sim.runner import RunOutput
+    from sim.scenario import Scenario
 
 SUMMARY_JSON = "summary.json"
 TIMESERIES_CSV = "timeseries.csv"
@@ -62,7 +63,34 @@ def manifest() -> dict[str, Any]:
         "scipy": ver("scipy"),
         "jsbsim": ver("jsbsim"),
         "pymavlink": ver("pymavlink"),
+        "numba": ver("numba"),
     }
+
+
+def run_manifest(scn: Scenario) -> dict[str, Any]:
+    """What a run was flown with beyond the scenario: the guidance path taken and, 6-DOF, the autopilot file.
+
+    ``kernel`` is ``scenario.kernel`` resolved ("auto" -> "numba" or "numpy"); a 6-DOF run records the
+    aircraft's autopilot configuration (path and SHA-256), which an ``aircraft setup`` may have rewritten.
+    """
+    import hashlib
+
+    from sim.runner import use_kernel
+
+    out: dict[str, Any] = {"kernel": "numba" if use_kernel(scn) else "numpy"}
+    if scn.scenario.model == "jsbsim":
+        from sim.models.jsbsim.loading import resolve_aircraft
+
+        j = scn.jsbsim
+        xml_dir, config = resolve_aircraft(j.aircraft, [Path(d) for d in j.aircraft_dirs] or None)
+        out["aircraft"] = {
+            "name": j.aircraft,
+            "xml": str(xml_dir / j.aircraft / f"{j.aircraft}.xml"),
+            "autopilot_config": str(config),
+            "autopilot_config_sha256": hashlib.sha256(config.read_bytes()).hexdigest(),
+            "autopilot": j.autopilot,
+        }
+    return out
 
 
 def write_json(path: Path, data: Any) -> None:
@@ -140,7 +168,7 @@ def write_run_dir(
         write_timeseries_csv(tmp / TIMESERIES_CSV, run.result, every)
         run.result.save_npz(tmp)
         write_json(tmp / SCENARIO_JSON, scn.resolved_dump())
-        write_json(tmp / MANIFEST_JSON, manifest())
+        write_json(tmp / MANIFEST_JSON, {**manifest(), **run_manifest(scn)})
         if run.mission.plan is not None:
             write_json(tmp / "plan.json", run.mission.plan.to_json_dict())
         for name, data in (extra_files or {}).items():

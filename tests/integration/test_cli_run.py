@@ -323,3 +323,27 @@ def test_jsbsim_input_errors_exit_2_without_output(tmp_path, capsys, edit, needl
     err = capsys.readouterr().err.strip()
     assert needle in err and len(err.splitlines()) == 1
     assert not out.exists()
+
+
+def test_manifest_records_the_guidance_path_taken(default_run: Path, tmp_path: Path):
+    """manifest.json says which guidance path flew the run ("auto" resolved), and the versions that made it."""
+    m = json.loads((default_run / "manifest.json").read_text())
+    assert m["kernel"] == "numba" and m["numba"] and m["numpy"] and "aircraft" not in m
+    out = tmp_path / "numpy"
+    assert run_cli("run", S1, "--duration", "2", "--no-figures", "--set", "scenario.kernel=numpy",
+                   "--out", str(out)) == 0
+    assert json.loads((out / "manifest.json").read_text())["kernel"] == "numpy"
+
+
+@pytest.mark.jsbsim
+def test_manifest_of_a_6dof_run_names_its_autopilot_file(tmp_path: Path):
+    """A 6-DOF run's manifest points at the autopilot configuration it flew, with the file's SHA-256."""
+    import hashlib
+
+    out = tmp_path / "six"
+    assert run_cli("run", S1, "--model", "jsbsim", "--duration", "1", "--no-figures", "--out", str(out)) in (0, 3)
+    a = json.loads((out / "manifest.json").read_text())["aircraft"]
+    cfg = Path(a["autopilot_config"])
+    assert a["name"] == "formflight_uav" and cfg.name == "autopilot.toml" and Path(a["xml"]).is_file()
+    assert a["autopilot_config_sha256"] == hashlib.sha256(cfg.read_bytes()).hexdigest()
+    assert a["autopilot"] == "system"
