@@ -9,6 +9,7 @@ from typing import Any
 import click
 
 from sim.cli.common import EXIT_BAD_INPUT, EXIT_BAD_RUN, EXIT_INTERRUPTED, EXIT_OK, fail
+from sim.cli.notice import announce_compiles
 
 
 class _DefaultRunGroup(click.Group):
@@ -47,6 +48,7 @@ def run_campaign_cmd(
     Exit 0 when every case was flown (its verdict is in the data), 1 when some cases ended in error, timeout or
     worker_lost, 2 for bad input (nothing is flown), 130 when interrupted (resume with --resume).
     """
+    announce_compiles()
     from sim.experiments.campaign.engine import CampaignDirError, run_campaign
     from sim.experiments.campaign.report import build_report
     from sim.experiments.campaign.spec import CampaignError, load_campaign

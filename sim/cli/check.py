@@ -17,6 +17,7 @@ from sim.cli.common import (
     seed_option,
     set_option,
 )
+from sim.cli.notice import announce_compiles
 from sim.mission import Mission
 from sim.results import uav_name
 from sim.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
@@ -50,6 +51,8 @@ def check(
     what `run` with the same options flies. Exit 0 when `run` can start it; 2 with one line when it cannot (bad
     value, no leader path, unknown aircraft, trim failure, a run too large for memory).
     """
+    if not quick:
+        announce_compiles()
     scn = load_with_options(scenario, sets, controller=controller, model=model, seed=seed, duration_s=duration_s)
     lines = describe(scn)  # everything is checked before anything is printed: a failure prints one line only
     lines.append(_check_start(scn))

@@ -12,6 +12,7 @@ from pathlib import Path
 import click
 
 from sim.cli.common import controller_option
+from sim.cli.notice import announce_compiles
 
 
 @click.command("compare")
@@ -31,6 +32,7 @@ def compare(
     duration_s: float | None, figures: bool,
 ) -> None:
     """Fly SCENARIO (file or built-in name; default: the paper mission) with both models; write comparison.md."""
+    announce_compiles()
     from planner.sparse_astar import PlanningError
     from sim.cli.common import exit_code, fail, fmt_rtf, fmt_value, load_or_fail, slug, verdict_text
     from sim.experiments.compare import MODELS, run_comparison, write_comparison

@@ -18,6 +18,7 @@ from sim.cli.common import (
     slug,
     verdict_text,
 )
+from sim.cli.notice import announce_compiles
 from sim.mavlink.config import PROFILES
 
 
@@ -59,6 +60,7 @@ def guide(scenario: str, vehicles: tuple[str, ...], profile: str, leader: str, o
     scenario rate, paced to wall time. Exit 0 requirements met, 1 ended badly (collision, left the map box, no
     heartbeat, wrong mode, link lost), 2 bad input, 3 requirements not met, 130 Ctrl-C.
     """
+    announce_compiles()
     from sim.mavlink import LinkError, SigningKeyError, load_signing_key
     from sim.mavlink.guide import GuideOptions, GuideSession, PreflightError, guide_config
     from sim.output.rundir import OutputError, check_out_dir, write_run_dir

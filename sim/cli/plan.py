@@ -40,8 +40,11 @@ def plan(scenario: str | None, cost_c: float | None, step_m: float | None, out_d
     """Plan the leader path of SCENARIO (a .toml file or built-in name; default: the paper mission)."""
     from planner.sparse_astar import PlanningError
     from sim.cli.common import fail, load_or_fail, slug
+    from sim.cli.notice import announce_compiles
     from sim.mission import plan_for
     from sim.output.rundir import OutputError, atomic_dir, check_out_dir, manifest, write_json
+
+    announce_compiles()
 
     if cost_c is not None and not (math.isfinite(cost_c) and cost_c >= 0):
         fail(f"--cost-c {cost_c}: must be a finite number >= 0 [m] (e.g. 0 or 400)")

@@ -35,8 +35,11 @@ from sim.experiments.reproduce import DEFAULT_DT_S
 def reproduce(out_dir: Path, dt_s: float | None, figures: bool) -> None:
     """Run the paper's experiments; write reproduction.json, reproduction.md, the runs and the figures."""
     from sim.cli.common import fail
+    from sim.cli.notice import announce_compiles
     from sim.experiments.reproduce import write_reproduction
     from sim.output.rundir import OutputError, check_out_dir
+
+    announce_compiles()
 
     try:
         check_out_dir(out_dir)

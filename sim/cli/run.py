@@ -25,6 +25,7 @@ from sim.cli.common import (
     slug,
     verdict_text,
 )
+from sim.cli.notice import announce_compiles
 from sim.mavlink.config import DEFAULT_PROFILE, PROFILES
 from sim.scenario import Scenario, ScenarioError
 
@@ -69,6 +70,7 @@ def run(
     allow_remote: bool,
 ) -> None:
     """Fly SCENARIO (a .toml file or built-in name; default: the paper mission) and write its outputs."""
+    announce_compiles()
     from planner.sparse_astar import PlanningError
     from sim.output.rundir import OutputError, check_out_dir, write_run_dir
     from sim.runner import run_scenario

@@ -9,6 +9,7 @@ from pathlib import Path
 import click
 
 from sim.cli.common import model_option
+from sim.cli.notice import announce_compiles
 
 
 @click.command("sweep")
@@ -28,6 +29,7 @@ def sweep(
     scenario: str | None, sets: tuple[str, ...], seeds: str | None, model: str | None, jobs: int, out_dir: Path
 ) -> None:
     """Fly SCENARIO for every combination of --set values and seeds; write sweep.csv and sweep.json."""
+    announce_compiles()
     from sim.cli.common import (
         EXIT_BAD_RUN,
         EXIT_OK,
