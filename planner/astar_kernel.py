@@ -384,3 +384,232 @@ def expand_batch(
     state[5] = n_bins
     ch_ids = np.arange(first, n_nodes)
     return n_c, sp_ids, sp_rank, outs[0][0], outs[0][1], outs[1][0], outs[1][1], ch_ids, ch_rank[: n_nodes - first]
+
+
+# -- the whole search loop, compiled ---------------------------------------------------------------------------
+# The open list is planner.sparse_astar._OpenList transcribed (same buffers, same push/split/refill order), so the
+# search pops the same ids in the same order. The one step left to numpy is np.argpartition of the front: its
+# order among tied ranks (which of two equal-cost nodes pops first) is numpy's (SIMD) selection's and decides
+# between equal-cost paths, so the loop returns to the caller for that call and resumes with its result.
+
+#: run_search return codes
+RUN_DONE, RUN_PARTITION, RUN_GROW, RUN_LIMIT = 0, 1, 2, 3
+#: olc fields: front size, back size, pending pop size (0 = none), pending batch size (want)
+OL_NF, OL_NB, OL_PEND, OL_WANT = 0, 1, 2, 3
+
+
+@njit(cache=True)
+def _split(
+    olc: IntArray, olf: FloatArray, fi: IntArray, fr: FloatArray, bi: IntArray, br: FloatArray, keep: int
+) -> None:  # fmt: skip
+    """_OpenList._split of the whole front: front = ranks <= the keep-th smallest (order kept), back += the rest."""
+    nf = olc[OL_NF]
+    ids = fi[:nf].copy()
+    rank = fr[:nf].copy()
+    t = np.partition(rank, keep)[keep]
+    k = 0
+    nb = olc[OL_NB]
+    for q in range(nf):
+        if rank[q] <= t:
+            fi[k] = ids[q]
+            fr[k] = rank[q]
+            k += 1
+    for q in range(nf):
+        if not rank[q] <= t:
+            bi[nb] = ids[q]
+            br[nb] = rank[q]
+            nb += 1
+    olc[OL_NF] = k
+    olc[OL_NB] = nb
+    olf[0] = t
+
+
+@njit(cache=True)
+def _push(
+    ids: IntArray, rank: FloatArray, olc: IntArray, olf: FloatArray, fi: IntArray, fr: FloatArray, bi: IntArray,
+    br: FloatArray, front: int,
+) -> None:  # fmt: skip
+    """_OpenList.push: ranks <= thr to the front, the others to the back, each in push order; a front grown past
+    8 ``front`` entries is split at its ``front``-th smallest rank.
+    """
+    thr = olf[0]
+    n_lo = 0
+    for q in range(rank.size):
+        if rank[q] <= thr:
+            n_lo += 1
+    nf = olc[OL_NF]
+    if n_lo == ids.size:
+        for q in range(ids.size):
+            fi[nf] = ids[q]
+            fr[nf] = rank[q]
+            nf += 1
+        olc[OL_NF] = nf
+        if nf > 8 * front:
+            _split(olc, olf, fi, fr, bi, br, front)
+        return
+    nb = olc[OL_NB]
+    for q in range(ids.size):
+        if rank[q] <= thr:
+            fi[nf] = ids[q]
+            fr[nf] = rank[q]
+            nf += 1
+        else:
+            bi[nb] = ids[q]
+            br[nb] = rank[q]
+            nb += 1
+    olc[OL_NF] = nf
+    olc[OL_NB] = nb
+
+
+@njit(cache=True)
+def _refill(
+    n: int, olc: IntArray, olf: FloatArray, fi: IntArray, fr: FloatArray, bi: IntArray, br: FloatArray, front: int
+) -> None:  # fmt: skip
+    """_OpenList.pop's refill: the front followed by the back's entries up to the keep-th smallest of both."""
+    nf, nb = olc[OL_NF], olc[OL_NB]
+    keep = max(front, 2 * n)
+    if nf + nb <= keep + 1:
+        t = math.inf
+    else:
+        t = np.partition(br[:nb].copy(), keep - nf)[keep - nf]
+    nf, nb = move_back_to_front(bi, br, nb, t, fi, fr, nf)
+    olc[OL_NF] = nf
+    olc[OL_NB] = nb
+    olf[0] = t
+
+
+@njit(cache=True)
+def _take(part: IntArray, n: int, olc: IntArray, fi: IntArray, fr: FloatArray) -> IntArray:
+    """_OpenList.pop after np.argpartition(front ranks, n - 1) = ``part``: the n smallest in rank order (stable
+    among ties, in ``part``'s order); the rest stays in the front in ``part``'s order.
+    """
+    nf = olc[OL_NF]
+    take = part[:n]
+    rest = part[n:nf]
+    tr = np.empty(n)
+    for q in range(n):
+        tr[q] = fr[take[q]]
+    order = np.argsort(tr, kind="mergesort")
+    out = np.empty(n, dtype=np.int64)
+    for q in range(n):
+        out[q] = fi[take[order[q]]]
+    ri = fi[rest]
+    rr = fr[rest]
+    m = rest.size
+    fi[:m] = ri
+    fr[:m] = rr
+    olc[OL_NF] = m
+    return out
+
+
+@njit(cache=True)
+def run_search(
+    part: IntArray,
+    olc: IntArray,
+    olf: FloatArray,
+    fi: IntArray,
+    fr: FloatArray,
+    bi: IntArray,
+    br: FloatArray,
+    ctl: IntArray,
+    state: IntArray,
+    best: FloatArray,
+    tab: FloatArray,
+    npar: IntArray,
+    nbin: IntArray,
+    stage: npt.NDArray[np.int8],
+    closed: npt.NDArray[np.bool_],
+    hkeys: IntArray,
+    hvals: IntArray,
+    goal: FloatArray,
+    dth: FloatArray,
+    dps: FloatArray,
+    geo: FloatArray,
+    bits: IntArray,
+    hull1_x: FloatArray,
+    hull1_y: FloatArray,
+    z1: FloatArray,
+    hull2_x: FloatArray,
+    hull2_y: FloatArray,
+    z2: FloatArray,
+    r_safe: float,
+    cyl_x: FloatArray,
+    cyl_z: FloatArray,
+    cyl_r: FloatArray,
+    cyl_h: FloatArray,
+    upper: FloatArray,
+    off: IntArray,
+    ni: IntArray,
+    nj: IntArray,
+    cell_m: FloatArray,
+    lower0: FloatArray,
+    x0_m: float,
+    z0_m: float,
+) -> int:
+    """The loop of planner.sparse_astar.sparse_astar: pop, filter by the best goal, expand_batch, push; repeated.
+
+    ctl = (batch size, pop factor, front size of the open list). Returns RUN_DONE (open list exhausted or no open
+    node beats the best goal), RUN_LIMIT (expansion limit, state[6] set), RUN_GROW (the caller must enlarge the
+    arrays named by the room checks below, then call again) or RUN_PARTITION (the caller sets ``part`` to
+    np.argpartition(fr[:olc[OL_NF]], olc[OL_PEND] - 1) and calls again; otherwise ``part`` is ignored).
+    """
+    batch_n, pop_factor, front = ctl[0], ctl[1], ctl[2]
+    n_fan = dth.size
+    eps = 1e-9
+    while True:
+        if olc[OL_PEND] > 0:
+            n = olc[OL_PEND]
+            want = olc[OL_WANT]
+            olc[OL_PEND] = 0
+            popped = _take(part, n, olc, fi, fr)
+        else:
+            want = min(batch_n, max(1, state[1]))
+            n = pop_factor * want
+            room = want * n_fan
+            size = olc[OL_NF] + olc[OL_NB]
+            if (
+                state[0] + room > tab.shape[0]
+                or 2 * (state[5] + room) > closed.size
+                or 2 * (state[5] + room) > hkeys.size
+                or size + n + room > fi.size
+            ):
+                return RUN_GROW
+            if olc[OL_NF] < n and olc[OL_NB] > 0:
+                _refill(n, olc, olf, fi, fr, bi, br, front)
+            nf = olc[OL_NF]
+            if n < nf:
+                olc[OL_PEND] = n
+                olc[OL_WANT] = want
+                return RUN_PARTITION
+            order = np.argsort(fr[:nf], kind="mergesort")
+            popped = np.empty(nf, dtype=np.int64)
+            for q in range(nf):
+                popped[q] = fi[order[q]]
+            olc[OL_NF] = 0
+        if popped.size == 0:
+            return RUN_DONE
+        if best[0] != 0.0:
+            keep = 0
+            for q in range(popped.size):
+                if tab[popped[q], 8] < best[1] - eps:
+                    popped[keep] = popped[q]
+                    keep += 1
+            if keep == 0:
+                return RUN_DONE
+            popped = popped[:keep].copy()
+        out = expand_batch(
+            popped, want, state, best, tab, npar, nbin, stage, closed, hkeys, hvals, goal, dth, dps, geo, bits,
+            hull1_x, hull1_y, z1, hull2_x, hull2_y, z2, r_safe, cyl_x, cyl_z, cyl_r, cyl_h, upper, off, ni, nj,
+            cell_m, lower0, x0_m, z0_m,
+        )  # fmt: skip
+        if out[0] < 0:
+            return RUN_LIMIT
+        # spilled, re-queued, deferred, children: the numpy loop's push order
+        if out[1].size:
+            _push(out[1], out[2], olc, olf, fi, fr, bi, br, front)
+        if out[3].size:
+            _push(out[3], out[4], olc, olf, fi, fr, bi, br, front)
+        if out[5].size:
+            _push(out[5], out[6], olc, olf, fi, fr, bi, br, front)
+        if out[7].size:
+            _push(out[7], out[8], olc, olf, fi, fr, bi, br, front)

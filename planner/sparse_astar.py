@@ -371,7 +371,15 @@ def sparse_astar(
     """
     if checker.refine_levels != 1:  # the compiled footprint test refines one level at a time
         return sparse_astar_numpy(checker, shapes, start_m, goal_m, theta0_rad, psi0_rad, prm)
-    from planner.astar_kernel import expand_batch, insert_root, new_bin_table, rehash  # numba: loaded on first use
+    from planner.astar_kernel import (  # numba: loaded on first use
+        RUN_GROW,
+        RUN_LIMIT,
+        RUN_PARTITION,
+        insert_root,
+        new_bin_table,
+        rehash,
+        run_search,
+    )  # fmt: skip
 
     start = np.asarray(start_m, dtype=float)
     goal = np.ascontiguousarray(np.asarray(goal_m, dtype=float))
@@ -411,38 +419,43 @@ def sparse_astar(
     # n_nodes, expansions, max_expansions, leg tests, best node, n_bins, error node
     state = np.array([1, 0, prm.max_expansions, 0, -1, 1, -1], dtype=np.int64)
     best = np.zeros(3)  # have, cost, length of the direct goal leg
-    queue = _OpenList()
-    queue.push(np.array([0], dtype=np.int64), np.array([h0]))
-    batch_n = max(1, int(prm.expansion_batch))
-    eps = 1e-9
+    # the open list (_OpenList's buffers): front ids/ranks, back ids/ranks, sizes and pending pop, threshold
+    ol_cap = 2 * cap  # entries ever queued: nodes plus their re-queues
+    fi, fr = np.empty(ol_cap, dtype=np.int64), np.empty(ol_cap)
+    bi, br = np.empty(ol_cap, dtype=np.int64), np.empty(ol_cap)
+    fi[0], fr[0] = 0, h0
+    olc = np.array([1, 0, 0, 0], dtype=np.int64)
+    olf = np.array([math.inf])
+    ctl = np.array([max(1, int(prm.expansion_batch)), _POP_FACTOR, _OpenList.FRONT], dtype=np.int64)
+    part = np.empty(0, dtype=np.int64)
     while True:
-        want = min(batch_n, max(1, int(state[1])))
-        popped = queue.pop(_POP_FACTOR * want)
-        if popped.size == 0:
-            break
-        if best[0]:
-            popped = popped[tab[popped, 8] < best[1] - eps]
-            if popped.size == 0:
-                break
-        room = want * n_fan
-        while state[0] + room > tab.shape[0]:
-            grow = 3 * tab.shape[0]
-            tab = np.concatenate([tab, np.empty((grow, 9))])
-            npar = np.concatenate([npar, np.empty(grow, dtype=np.int64)])
-            nbin = np.concatenate([nbin, np.empty(grow, dtype=np.int64)])
-            stage = np.concatenate([stage, np.empty(grow, dtype=np.int8)])
-        while 2 * (state[5] + room) > closed.size:
-            closed = np.concatenate([closed, np.zeros(3 * closed.size, dtype=bool)])
-        while 2 * (state[5] + room) > hkeys.size:
-            hkeys, hvals = rehash(hkeys, hvals, 4 * hkeys.size)
-        out: tuple[Any, ...] = expand_batch(
-            np.ascontiguousarray(popped), want, state, best, tab, npar, nbin, stage, closed, hkeys, hvals, *fixed
+        code = run_search(
+            part, olc, olf, fi, fr, bi, br, ctl, state, best, tab, npar, nbin, stage, closed, hkeys, hvals, *fixed
         )
-        if out[0] < 0:
+        if code == RUN_PARTITION:
+            # numpy's selection, whose order among tied ranks the search has always followed (see astar_kernel)
+            part = np.argpartition(fr[: olc[0]], olc[2] - 1)
+        elif code == RUN_GROW:
+            want = min(int(ctl[0]), max(1, int(state[1])))
+            room = want * n_fan
+            while state[0] + room > tab.shape[0]:
+                grow = 3 * tab.shape[0]
+                tab = np.concatenate([tab, np.empty((grow, 9))])
+                npar = np.concatenate([npar, np.empty(grow, dtype=np.int64)])
+                nbin = np.concatenate([nbin, np.empty(grow, dtype=np.int64)])
+                stage = np.concatenate([stage, np.empty(grow, dtype=np.int8)])
+            while 2 * (state[5] + room) > closed.size:
+                closed = np.concatenate([closed, np.zeros(3 * closed.size, dtype=bool)])
+            while 2 * (state[5] + room) > hkeys.size:
+                hkeys, hvals = rehash(hkeys, hvals, 4 * hkeys.size)
+            while olc[0] + olc[1] + _POP_FACTOR * want + room > fi.size:
+                more = 3 * fi.size
+                fi, fr = np.concatenate([fi, np.empty(more, dtype=np.int64)]), np.concatenate([fr, np.empty(more)])
+                bi, br = np.concatenate([bi, np.empty(more, dtype=np.int64)]), np.concatenate([br, np.empty(more)])
+        elif code == RUN_LIMIT:
             raise _expansion_limit(prm, float(tab[state[6], 8]))
-        for q in range(1, 9, 2):  # spilled, re-queued, deferred, children: the numpy loop's push order
-            if out[q].size:
-                queue.push(out[q], out[q + 1])
+        else:
+            break
     checker.n_tests += int(state[3])
     if not best[0]:
         raise _blocked(prm, int(state[1]))
