@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
-from planner.footprint_kernel import leg_safe, new_stack
+from planner.footprint_kernel import leg_safe, leg_safe_trig, new_stack
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -127,6 +127,7 @@ def expand_batch(
     npar: IntArray,
     nbin: IntArray,
     stage: npt.NDArray[np.int8],
+    trig: FloatArray,
     closed: npt.NDArray[np.bool_],
     hkeys: IntArray,
     hvals: IntArray,
@@ -158,7 +159,8 @@ def expand_batch(
     """Process one popped batch (in rank order, already filtered by the best goal's cost) in place.
 
     geo = (closed_xyz_m, closed_angle_rad, step_m, cost_c_m, theta_max_rad, y_max_m, dpsi_step_rad,
-    dtheta_step_rad, goal_radius_m, x_lo, x_hi, z_lo, z_hi); bits = (ox, oz, by, ot, bz, bt, bp, n_psi_bins);
+    dtheta_step_rad, goal_radius_m, x_lo, x_hi, z_lo, z_hi); bits = (ox, oz, by, ot, bz, bt, bp, n_psi_bins,
+    psi values of the fan); trig (node, 5) = cos, sin, tan of theta, cos, sin of psi of every node, written with it;
     state = (n_nodes, expansions, max_expansions, leg tests, best node, n_bins, error node) and best = (have,
     cost, dist) are updated; z1, z2 = (z_min, z_max) of each formation. The caller provides room for
     want * fan children in the node arrays, for their bins in ``closed`` and in the bin table (hkeys, hvals; at
@@ -198,15 +200,17 @@ def expand_batch(
         p = npar[i]
         if need1:
             n_tests += 1
-            ok1 = leg_safe(
-                tab[p, 0], tab[p, 1], tab[p, 2], tab[i, 3], tab[i, 4], l, hull1_x, hull1_y, z1[0], z1[1],
-                r_safe, cyl_x, cyl_z, cyl_r, cyl_h, upper, off, ni, nj, cell_m, lower0, x0_m, z0_m, stack,
+            ok1 = leg_safe_trig(
+                tab[p, 0], tab[p, 1], tab[p, 2], tab[i, 3], trig[i, 0], trig[i, 1], trig[i, 2], trig[i, 3],
+                trig[i, 4], l, hull1_x, hull1_y, z1[0], z1[1], r_safe, cyl_x, cyl_z, cyl_r, cyl_h, upper, off, ni,
+                nj, cell_m, lower0, x0_m, z0_m, stack,
             )  # fmt: skip
         if need2:
             n_tests += 1
-            ok2 = leg_safe(
-                tab[p, 0], tab[p, 1], tab[p, 2], tab[i, 3], tab[i, 4], l, hull2_x, hull2_y, z2[0], z2[1],
-                r_safe, cyl_x, cyl_z, cyl_r, cyl_h, upper, off, ni, nj, cell_m, lower0, x0_m, z0_m, stack,
+            ok2 = leg_safe_trig(
+                tab[p, 0], tab[p, 1], tab[p, 2], tab[i, 3], trig[i, 0], trig[i, 1], trig[i, 2], trig[i, 3],
+                trig[i, 4], l, hull2_x, hull2_y, z2[0], z2[1], r_safe, cyl_x, cyl_z, cyl_r, cyl_h, upper, off, ni,
+                nj, cell_m, lower0, x0_m, z0_m, stack,
             )  # fmt: skip
         e1 = s0 and ok1 and not c1
         e2 = (s1m or s3) and ok2 and not ok1 and not c2
@@ -307,6 +311,17 @@ def expand_batch(
     n_bins = state[5]
     first = n_nodes
     ch_rank = np.empty(n_c * n_fan)
+    # the fan is theta outer, psi inner (planner.sparse_astar._lattice): its angles' sines and cosines are taken
+    # once per theta and once per psi value (the same sums th + dth[jf], ps + dps[jf], so the same values)
+    n_ps = bits[8]
+    n_th = n_fan // n_ps
+    tv = np.empty(n_th)
+    tc = np.empty(n_th)
+    tsn = np.empty(n_th)
+    ttn = np.empty(n_th)
+    pv = np.empty(n_ps)
+    pc = np.empty(n_ps)
+    psn = np.empty(n_ps)
     for q in range(n_c):
         i = popped[cand[q]]
         stage[i] = 2
@@ -338,14 +353,27 @@ def expand_batch(
                         state[4] = i
         # fan of successors (R38), queued untested with their F1 cost
         gcs = g + l + (c if fc != 1.0 else 0.0)
+        for it in range(n_th):
+            v = th + dth[it * n_ps]
+            tv[it] = v
+            tc[it] = math.cos(v)
+            tsn[it] = math.sin(v)
+            ttn[it] = math.tan(v)
+        for ip in range(n_ps):
+            v = ps + dps[ip]
+            pv[ip] = v
+            pc[ip] = math.cos(v)
+            psn[ip] = math.sin(v)
         for jf in range(n_fan):
-            th_c = th + dth[jf]
-            ps_c = ps + dps[jf]
-            ct = math.cos(th_c)
+            it = jf // n_ps
+            ip = jf - it * n_ps
+            th_c = tv[it]
+            ps_c = pv[ip]
+            ct = tc[it]
             lct = l * ct
-            cx = px + lct * math.cos(ps_c)
-            cy = py + l * math.sin(th_c)
-            cz = pz - lct * math.sin(ps_c)
+            cx = px + lct * pc[ip]
+            cy = py + l * tsn[it]
+            cz = pz - lct * psn[ip]
             inside = cx >= xlo and cx <= xhi and cz >= zlo and cz <= zhi and cy <= y_max
             if not (abs(th_c) <= theta_max + _EPS and inside):
                 continue
@@ -375,6 +403,11 @@ def expand_batch(
             tab[j, 6] = gcs
             tab[j, 7] = hk
             tab[j, 8] = fvs
+            trig[j, 0] = ct
+            trig[j, 1] = tsn[it]
+            trig[j, 2] = ttn[it]
+            trig[j, 3] = pc[ip]
+            trig[j, 4] = psn[ip]
             npar[j] = i
             nbin[j] = b
             stage[j] = 0
@@ -518,6 +551,7 @@ def run_search(
     npar: IntArray,
     nbin: IntArray,
     stage: npt.NDArray[np.int8],
+    trig: FloatArray,
     closed: npt.NDArray[np.bool_],
     hkeys: IntArray,
     hvals: IntArray,
@@ -598,7 +632,7 @@ def run_search(
                 return RUN_DONE
             popped = popped[:keep].copy()
         out = expand_batch(
-            popped, want, state, best, tab, npar, nbin, stage, closed, hkeys, hvals, goal, dth, dps, geo, bits,
+            popped, want, state, best, tab, npar, nbin, stage, trig, closed, hkeys, hvals, goal, dth, dps, geo, bits,
             hull1_x, hull1_y, z1, hull2_x, hull2_y, z2, r_safe, cyl_x, cyl_z, cyl_r, cyl_h, upper, off, ni, nj,
             cell_m, lower0, x0_m, z0_m,
         )  # fmt: skip

@@ -154,9 +154,47 @@ def leg_safe(
 
     ``stack`` is scratch space (see :func:`new_stack`).
     """
+    return leg_safe_trig(
+        p0x, p0y, p0z, th, math.cos(th), math.sin(th), math.tan(th), math.cos(ps), math.sin(ps), ln, hull_x, hull_y,
+        z_min, z_max, r_safe, cyl_x, cyl_z, cyl_r, cyl_h, upper, off, ni, nj, cell_m, lower0, x0_m, z0_m, stack,
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def leg_safe_trig(
+    p0x: float,
+    p0y: float,
+    p0z: float,
+    th: float,
+    ct: float,
+    st: float,
+    tt: float,
+    cpsi: float,
+    spsi: float,
+    ln: float,
+    hull_x: FloatArray,
+    hull_y: FloatArray,
+    z_min: float,
+    z_max: float,
+    r_safe: float,
+    cyl_x: FloatArray,
+    cyl_z: FloatArray,
+    cyl_r: FloatArray,
+    cyl_h: FloatArray,
+    upper: FloatArray,
+    off: IntArray,
+    ni: IntArray,
+    nj: IntArray,
+    cell_m: FloatArray,
+    lower0: FloatArray,
+    x0_m: float,
+    z0_m: float,
+    stack: FloatArray,
+) -> bool:
+    """:func:`leg_safe` given cos, sin, tan of theta and cos, sin of psi (the search computes them once per leg,
+    when it makes the node, and shares them across a fan).
+    """
     # extents of the heading-horizontal frame (FormationShape.extents) and the leg footprint (leg_footprint)
-    ct = math.cos(th)
-    st = math.sin(th)
     xf = 0.0
     xb = 0.0
     yd = 0.0
@@ -178,9 +216,6 @@ def leg_safe(
     b_hi = z_max + r_safe
     y_base = p0y + yd - r_safe
     a_ref = xf + r_safe if th >= 0.0 else xb - r_safe
-    tt = math.tan(th)
-    cpsi = math.cos(ps)
-    spsi = math.sin(ps)
 
     # cylinders: exact disc-rectangle intersection, envelope minimum at one end of the along-track interval
     for q in range(cyl_x.size):

@@ -394,7 +394,10 @@ def sparse_astar(
             prm.z_range_m[0], prm.z_range_m[1],
         ]
     )  # fmt: skip
-    bits = np.array([lat.ox, lat.oz, lat.by, lat.ot, lat.bz, lat.bt, lat.bp, lat.n_psi_bins], dtype=np.int64)
+    n_fan_psi = 2 * prm.m_psi + 1
+    bits = np.array(
+        [lat.ox, lat.oz, lat.by, lat.ot, lat.bz, lat.bt, lat.bp, lat.n_psi_bins, n_fan_psi], dtype=np.int64
+    )
     h1x, h1y, z1lo, z1hi, r_safe = checker.shape_args(shapes[1])
     h2x, h2y, z2lo, z2hi, _ = checker.shape_args(shapes[2])
     fixed: tuple[Any, ...] = (
@@ -413,6 +416,7 @@ def sparse_astar(
     nbin[0] = 0
     stage = np.empty(cap, dtype=np.int8)
     stage[0] = 2
+    trig = np.empty((cap, 5))  # cos, sin, tan theta, cos, sin psi of the node's leg (the root has none)
     closed = np.zeros(2 * cap, dtype=bool)  # closed[2 bin + f - 1]
     hkeys, hvals = new_bin_table(_BIN_SLOTS)
     insert_root(hkeys, hvals, root, geo, bits)
@@ -430,7 +434,8 @@ def sparse_astar(
     part = np.empty(0, dtype=np.int64)
     while True:
         code = run_search(
-            part, olc, olf, fi, fr, bi, br, ctl, state, best, tab, npar, nbin, stage, closed, hkeys, hvals, *fixed
+            part, olc, olf, fi, fr, bi, br, ctl, state, best, tab, npar, nbin, stage, trig, closed, hkeys, hvals,
+            *fixed,
         )
         if code == RUN_PARTITION:
             # numpy's selection, whose order among tied ranks the search has always followed (see astar_kernel)
@@ -444,6 +449,7 @@ def sparse_astar(
                 npar = np.concatenate([npar, np.empty(grow, dtype=np.int64)])
                 nbin = np.concatenate([nbin, np.empty(grow, dtype=np.int64)])
                 stage = np.concatenate([stage, np.empty(grow, dtype=np.int8)])
+                trig = np.concatenate([trig, np.empty((grow, 5))])
             while 2 * (state[5] + room) > closed.size:
                 closed = np.concatenate([closed, np.zeros(3 * closed.size, dtype=bool)])
             while 2 * (state[5] + room) > hkeys.size:
