@@ -23,10 +23,11 @@ import time
 import numpy as np
 
 from sim.info.delivery import plan_delivery
+from sim.info.delivery_kernel import plan_delivery_compiled
 from sim.info.layer import build_info, datalink_config, info_generators
 from sim.models.integrate import rk4_step
 from sim.models.point_mass import point_mass_rhs
-from sim.runner import build_mission, run_scenario
+from sim.runner import build_mission, run_scenario, use_kernel
 from sim.scenario import load_scenario, parse_scenario, with_overrides
 
 
@@ -42,14 +43,17 @@ def dynamics_only(n_uav: int, n_steps: int, dt_s: float) -> float:
     return time.perf_counter() - t0
 
 
-def plan_build_s(scn, n_steps: int, repeats: int) -> float:
-    """Best wall time of building the datalink delivery plan of ``scn`` (leader -> followers) for n_steps."""
+def plan_build_s(scn, n_steps: int, repeats: int, build=plan_delivery) -> float:
+    """Best wall time of building the datalink delivery plan of ``scn`` (leader -> followers) for n_steps.
+
+    ``build``: plan_delivery (the numpy reference) or plan_delivery_compiled (the compiled path's).
+    """
     cfg, _ = datalink_config(scn.datalink)
     best = float("inf")
     for _ in range(repeats):
         rng_loss, rng_lat, _nav = info_generators(scn.scenario.seed)
         t0 = time.perf_counter()
-        plan_delivery(cfg, 1, scn.n_followers, n_steps, scn.scenario.dt_s, loss_rng=rng_loss, latency_rng=rng_lat)
+        build(cfg, 1, scn.n_followers, n_steps, scn.scenario.dt_s, loss_rng=rng_loss, latency_rng=rng_lat)
         best = min(best, time.perf_counter() - t0)
     return best
 
@@ -58,12 +62,13 @@ def info_build_s(scn, n_steps: int, repeats: int) -> float:
     """Median wall time of building the run's information layer (delivery plan, record, navigation) for n_steps.
 
     The runner builds it before its clock starts, so a run's wall_time_s leaves it out; it is part of the run.
+    The compiled path's runs build their delivery plan compiled (sim.info.delivery_kernel), as the runner does.
     """
     height = scn.terrain_map().height_m
     walls = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        build_info(scn, n_steps, height)
+        build_info(scn, n_steps, height, compiled=use_kernel(scn))
         walls.append(time.perf_counter() - t0)
     return statistics.median(walls)
 
@@ -320,13 +325,13 @@ def main() -> None:
         # issue 10: the delivery plan of a position-free link is built once before the run (the bursty log-normal link)
         bursty = {k: v for k, v in links["log-normal, bursty 10 %, nav"].items() if k.startswith("datalink.")}
         n_def = int(round(mission.duration_s / base_scn.scenario.dt_s)) + 1
-        p_def = plan_build_s(with_overrides(base_scn, **bursty), n_def, args.repeats)
-        p_big = plan_build_s(with_overrides(big, **bursty), steps, args.repeats)
-        print("delivery plan build (log-normal, bursty 10 % link; best of the repeats)")
-        print(f"  default mission ({n_def} steps, {base_scn.n_followers} followers) {p_def * 1e3:7.2f} ms "
-              f"({p_def / ref_min:6.2%} of its best no-link run)")
-        print(f"  fleet of {args.n} followers ({steps} steps)       {p_big * 1e3:7.2f} ms "
-              f"({p_big / w:6.2%} of its no-link run)")
+        print("delivery plan build (log-normal, bursty 10 % link; best of the repeats): numpy reference / compiled")
+        for tag, s_b, n_b, ref_b in ((f"default mission ({n_def} steps, {base_scn.n_followers} followers)", base_scn,
+                                      n_def, ref_min), (f"fleet of {args.n} followers ({steps} steps)", big, steps, w)):
+            p_np = plan_build_s(with_overrides(s_b, **bursty), n_b, args.repeats)
+            p_nb = plan_build_s(with_overrides(s_b, **bursty), n_b, args.repeats, plan_delivery_compiled)
+            print(f"  {tag:44s} {p_np * 1e3:7.2f} ms / {p_nb * 1e3:7.2f} ms ({p_np / p_nb:4.1f}x; compiled "
+                  f"{p_nb / ref_b:6.2%} of its no-link run)")
 
 
 if __name__ == "__main__":

@@ -216,7 +216,7 @@ def _fly(
     # early-stop checks only; the exact terrain/collision pass runs on every step after the loop
     check_every = max(1, int(round(1.0 / dt)))
     terrain = scn.terrain_map()
-    info: InfoLayer | None = build_info(scn, n_steps, terrain.height_m)
+    info: InfoLayer | None = build_info(scn, n_steps, terrain.height_m, compiled=use_kernel(scn))
     coll = scn.formations.collision_distance_m
     v0 = scn.leader.speed_mps
     e_zero = np.zeros((nf, 3))

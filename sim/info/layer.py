@@ -94,7 +94,9 @@ class InfoLayer:
     stepped every guidance step. Either way :meth:`leader_rows` gives the followers' rows of the current step.
     """
 
-    def __init__(self, scn: Scenario, n_steps: int, height_m: HeightFn | None = None) -> None:
+    def __init__(
+        self, scn: Scenario, n_steps: int, height_m: HeightFn | None = None, *, compiled: bool = False
+    ) -> None:
         n = scn.n_followers + 1
         nf = self.nf = n - 1
         dt_s = scn.scenario.dt_s
@@ -126,7 +128,14 @@ class InfoLayer:
                     nb_cfg, n, n_steps, dt_s, loss_rng=nb_loss, latency_rng=nb_lat, height_m=height_m
                 )
             if plan_applies(cfg):
-                self.plan = plan_delivery(cfg, 1, nf, n_steps, dt_s, loss_rng=rng_loss, latency_rng=rng_lat)
+                if compiled:  # the same plan, built by compiled loops (the numpy build stays the reference)
+                    from sim.info.delivery_kernel import plan_delivery_compiled
+
+                    self.plan = plan_delivery_compiled(
+                        cfg, 1, nf, n_steps, dt_s, loss_rng=rng_loss, latency_rng=rng_lat
+                    )
+                else:
+                    self.plan = plan_delivery(cfg, 1, nf, n_steps, dt_s, loss_rng=rng_loss, latency_rng=rng_lat)
             else:
                 self.link = Datalink(
                     cfg, (0,), tuple(range(1, n)), N_FIELDS,
@@ -291,11 +300,17 @@ class InfoLayer:
         )
 
 
-def build_info(scn: Scenario, n_steps: int, height_m: HeightFn | None = None) -> InfoLayer | None:
-    """The information layer of a scenario, or None for the ideal one (no [datalink], no [navigation])."""
+def build_info(
+    scn: Scenario, n_steps: int, height_m: HeightFn | None = None, *, compiled: bool = False
+) -> InfoLayer | None:
+    """The information layer of a scenario, or None for the ideal one (no [datalink], no [navigation]).
+
+    ``compiled``: the compiled path's run; its delivery plan is built by :mod:`sim.info.delivery_kernel` (the same
+    plan).
+    """
     if scn.datalink is None and scn.navigation is None:
         return None
-    return InfoLayer(scn, n_steps, height_m)
+    return InfoLayer(scn, n_steps, height_m, compiled=compiled)
 
 
 def random_keys(scn: Scenario) -> tuple[str, ...]:
