@@ -43,6 +43,7 @@ from guidance.kernel import (
 from guidance.leader import LeaderTrackingParams
 from guidance.ppfc import DsfcParams, PpfcParams
 from guidance.saturation import OverloadLimits
+from sim.fast_link import link_step
 from sim.models.point_mass_kernel import rk4_one, rk4_point_mass, rk4_point_mass_trig
 from sim.state import FloatArray
 
@@ -231,6 +232,9 @@ def point_mass_link_chunk(
     rec_e: FloatArray,
     rec_f: npt.NDArray[np.int16],
     rec_w: FloatArray,
+    live: bool,
+    link: tuple,  # type: ignore[type-arg]
+    rec_rx: npt.NDArray[np.bool_],
 ) -> None:  # pragma: no cover
     """:func:`point_mass_chunk` with a planned datalink: each follower flies on the leader message it holds.
 
@@ -245,12 +249,17 @@ def point_mass_link_chunk(
     ``nav_sig`` (4,) the position, velocity and bias sigmas and the bias time constant, ``nav_bias`` (n, 3) the bias,
     ``nav_err`` (3, n, 3) the position error, the velocity error and the speed/angle errors of the last fix at
     ``nav_t[0]`` (all updated in place), ``x_est`` (n, 6) a buffer.
+    With ``live`` the link is not planned but stepped here (range and line of sight on the true states,
+    :func:`sim.fast_link.link_step` on ``link``, sim.info.live.LiveLink.kernel_args): it writes the rows of
+    ``held_step``, ``age_s``, ``straight``, ``on_fallback``, ``same`` and the arrivals ``rec_rx`` (T, nf) step by step.
     """
     dt, g = prm[P_DT], prm[P_G]
     nf = x.shape[0] - 1
     if pre_step:
         rk4_point_mass(x, rec_u[k0 - 1], dt, g)
     xe = x_est if nav else x
+    (l_prm, l_iprm, l_send, l_loss, l_lat, l_bad, l_cnt, l_hid, l_hstep, l_sent, l_last, l_counts, l_fa, l_ff, l_fs,
+     l_fk, l_ok, l_tprm, l_peaks, l_cyl, l_boxes, l_dem, l_work) = link
     j = 0  # the first fix of the chunk (the fixes may cover later chunks too)
     while j < fix_k.shape[0] and fix_k[j] < k0:
         j += 1
@@ -265,6 +274,10 @@ def point_mass_link_chunk(
                     x_est[i, c] = x[i, c] + (nav_err[0, i, c] + nav_err[1, i, c] * tau)
                     x_est[i, 3 + c] = x[i, 3 + c] + nav_err[2, i, c]
         _leader_step(k, xe, ff, prm, iprm, rec_u, rec_raw, rec_w, messages[k])
+        if live:
+            link_step(k, k * dt, x, l_prm, l_iprm, l_send, l_loss, l_lat, l_bad, l_cnt, l_hid, l_hstep, l_sent, l_last,
+                      l_counts, l_fa, l_ff, l_fs, l_fk, l_ok, l_tprm, l_peaks, l_cyl, l_boxes, l_dem, l_work, rec_rx[k],
+                      held_step[k], age_s[k], straight[k], on_fallback[k], same)
         th, ps = x[0, 4], x[0, 5]
         trig[0, 0], trig[0, 1], trig[0, 2], trig[0, 3] = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
         v = leader_views(messages, held_step[k], age_s[k], straight[k], same[k], dead_reckoning, views)
@@ -475,21 +488,25 @@ class KernelGuidance:
     def link_chunk(
         self, k0: int, k1: int, pre_step: bool, x: FloatArray, plan_rows: Sequence[np.ndarray],
         dead_reckoning: bool, hold_heading_altitude: bool, fixes: Sequence[np.ndarray] | None,
-        rec: Sequence[np.ndarray],
+        rec: Sequence[np.ndarray], live: bool, link: tuple[np.ndarray, ...], rec_rx: np.ndarray,
     ) -> None:
         """:meth:`chunk` with a planned datalink and/or navigation errors (:func:`point_mass_link_chunk`).
 
         ``plan_rows`` = (messages, held_step, age_s, straight, on_fallback, same, rec_err) of the information
         layer; ``fixes`` None (perfect navigation) or fixes covering the chunk, after :meth:`start_navigation`: (steps,
-        t_s, step_bias, z) of sim.info.navigation.FixDraws; ``rec`` as for :meth:`chunk`.
+        t_s, step_bias, z) of sim.info.navigation.FixDraws; ``rec`` as for :meth:`chunk`; ``live``: the link is
+        stepped in the loop on ``link`` (sim.info.live.LiveLink.kernel_args; a planned link: the idle one,
+        sim.info.live.idle_link_args) recording arrivals in ``rec_rx`` (T, nf).
         """
         fx = self._no_fix if fixes is None else fixes
+        rec_x, rec_u, rec_raw, rec_e, rec_f, rec_w = rec
         point_mass_link_chunk(k0, k1, pre_step, x, self.ff, self.cmd_at, self.tables, self.slots, self.funnel,
                               self.filt, self.istate, self.prm, self.iprm, self._link_state, self._was_fb,
                               self._views, self._x1, self._trig, plan_rows[0], plan_rows[1], plan_rows[2],
                               plan_rows[3], plan_rows[4], plan_rows[5], dead_reckoning, hold_heading_altitude,
                               plan_rows[6], fixes is not None, self._nav_sig, self._nav_bias, self._nav_err,
-                              self._nav_t, fx[0], fx[1], fx[2], fx[3], self._x_est, *rec)
+                              self._nav_t, fx[0], fx[1], fx[2], fx[3], self._x_est, rec_x, rec_u, rec_raw, rec_e, rec_f,
+                              rec_w, live, link, rec_rx)
 
     def step(self, k: int, x_est: FloatArray, rec: Sequence[np.ndarray]) -> None:
         """Guidance step k for any vehicle model, every follower on the leader's estimate; recorded in place.

@@ -216,7 +216,14 @@ def _fly(
     # early-stop checks only; the exact terrain/collision pass runs on every step after the loop
     check_every = max(1, int(round(1.0 / dt)))
     terrain = scn.terrain_map()
-    info: InfoLayer | None = build_info(scn, n_steps, terrain.height_m, compiled=use_kernel(scn))
+    compiled = use_kernel(scn)
+    point_mass = isinstance(vehicle, PointMassModel)
+    packed = None  # the compiled loop steps a range / line-of-sight link itself, on the packed terrain
+    if compiled and point_mass and scn.datalink is not None:
+        from planner.terrain_kernel import pack_terrain
+
+        packed = pack_terrain(terrain).arrays()
+    info: InfoLayer | None = build_info(scn, n_steps, terrain.height_m, packed, compiled=compiled)
     coll = scn.formations.collision_distance_m
     v0 = scn.leader.speed_mps
     e_zero = np.zeros((nf, 3))
@@ -229,9 +236,9 @@ def _fly(
     wall0 = time.perf_counter()
     k_end = n_steps
     n_resets = 0
-    compiled = use_kernel(scn)
     if compiled:
         from sim.fast_loop import KernelGuidance, command_steps
+        from sim.info.live import idle_link_args
 
         def fix_arrays(f: FixDraws) -> tuple[np.ndarray, ...]:
             return f.steps, f.t_s, f.step_bias, f.z
@@ -244,15 +251,16 @@ def _fly(
             cmd_at=cmd_at, ff=ff_arr, slots0=slots, f_idx0=f_idx,
         )
         rec_g = (rec_u, rec_raw, rec_e, rec_f, rec_w)
-        point_mass = isinstance(vehicle, PointMassModel)
-        # whole stretches of steps in one compiled call: all but the incremental (range, line of sight) link and
-        # topology "all" (the followers' broadcasts are stepped with the estimates, in Python)
+        # whole stretches of steps in one compiled call: all but the incremental link stepped in Python (a range /
+        # line-of-sight link on the 6-DOF model) and topology "all" (the followers' broadcasts, with the estimates)
         planned = info is not None and info.link is None and info.neighbours is None
         fused = point_mass and (info is None or planned)
         nav = None if info is None else info.nav
         plan_rows: tuple[np.ndarray, ...] = ()
+        live = info is not None and info.live is not None
+        link_args = info.live.kernel_args() if info is not None and info.live is not None else idle_link_args(nf)
         if info is not None and planned:
-            same = np.ones(n_steps, dtype=bool) if info.plan is None else info.plan.same_held[:, 0]
+            same = info.rec_same if info.plan is None else info.plan.same_held[:, 0]
             plan_rows = (info.messages, info.held_step, info.rec_age, info.rec_straight, info.rec_fb,
                          np.ascontiguousarray(same), info.rec_err)
         xb = np.array(x, dtype=float)  # the compiled point-mass state (advanced in place)
@@ -267,7 +275,8 @@ def _fly(
                 kg.start_navigation(nc.position_sigma_m, nc.velocity_sigma_mps, nc.bias_sigma_m, nc.bias_tau_s,
                                     nav.bias_m)
             fix0 = None if nav is None else fix_arrays(nav.draw_fixes(0, 0, dt))
-            kg.link_chunk(0, 0, False, xb, plan_rows, dr, info.hold_heading_altitude, fix0, (rec_x, *rec_g))
+            kg.link_chunk(0, 0, False, xb, plan_rows, dr, info.hold_heading_altitude, fix0, (rec_x, *rec_g), live,
+                          link_args, info.rec_rx)
         wall0 = time.perf_counter()
         k, pre, ci = 0, False, 0
         fix_end, fixes, stretch = 0, fix0, 1 if sinks else check_every  # stretches end at k1 = 1 + m stretch
@@ -281,7 +290,7 @@ def _fly(
                         fix_end = min(n_steps, k1 + nav.draw_block_steps(stretch) - stretch)
                         fixes = fix_arrays(nav.draw_fixes(k, fix_end, dt))
                     kg.link_chunk(k, k1, pre, xb, plan_rows, dr, info.hold_heading_altitude, fixes,
-                                  (rec_x, *rec_g))
+                                  (rec_x, *rec_g), live, link_args, info.rec_rx)
                     info.mark_run(k1)
                 x = xb
             else:

@@ -19,6 +19,7 @@ from guidance.relative import LeaderInfo, RelativeState, relative_state, relativ
 from sim.info.buffer import N_FIELDS, BufferConfig, extrapolate_one, hold_heading_altitude_command
 from sim.info.datalink import Datalink, DatalinkConfig, HeightFn, LatencyModel, LossModel
 from sim.info.delivery import DeliveryPlan, plan_applies, plan_delivery
+from sim.info.live import LiveLink, build_live_link
 from sim.info.navigation import Navigation, NavigationConfig
 from sim.info.neighbours import NeighbourLink, NeighbourRows
 from sim.results import LinkRecord
@@ -92,10 +93,13 @@ class InfoLayer:
     (:func:`sim.info.delivery.plan_delivery`: the same packets as the incremental :class:`Datalink`), and the
     per-step record (message age, fallback, arrivals) is filled up front; otherwise the incremental link is
     stepped every guidance step. Either way :meth:`leader_rows` gives the followers' rows of the current step.
+    For the compiled point-mass loop the range / line-of-sight link is instead a :class:`sim.info.live.LiveLink`
+    (``compiled_terrain`` given) that the loop steps itself, filling the same records.
     """
 
     def __init__(
-        self, scn: Scenario, n_steps: int, height_m: HeightFn | None = None, *, compiled: bool = False
+        self, scn: Scenario, n_steps: int, height_m: HeightFn | None = None,
+        compiled_terrain: tuple[FloatArray, ...] | None = None, *, compiled: bool = False,
     ) -> None:
         n = scn.n_followers + 1
         nf = self.nf = n - 1
@@ -104,6 +108,8 @@ class InfoLayer:
         self.nav = Navigation(navigation_config(scn.navigation), n, rng_nav) if scn.navigation is not None else None
         self.link: Datalink | None = None
         self.plan: DeliveryPlan | None = None
+        #: the range / line-of-sight link stepped in the compiled loop (compiled_terrain given; else :attr:`link`)
+        self.live: LiveLink | None = None
         #: topology "all": the followers' broadcasts (None: topology "leader")
         self.neighbours: NeighbourLink | None = None
         self._x_est_now: FloatArray | None = None
@@ -136,6 +142,11 @@ class InfoLayer:
                     )
                 else:
                     self.plan = plan_delivery(cfg, 1, nf, n_steps, dt_s, loss_rng=rng_loss, latency_rng=rng_lat)
+            elif compiled_terrain is not None and self.neighbours is None:
+                self.live = build_live_link(
+                    cfg, nf, n_steps, dt_s, self.buffer.timeout_s + 1e-9, self.buffer.fallback == "hold_offset",
+                    loss_rng=rng_loss, latency_rng=rng_lat, terrain=compiled_terrain,
+                )
             else:
                 self.link = Datalink(
                     cfg, (0,), tuple(range(1, n)), N_FIELDS,
@@ -152,12 +163,15 @@ class InfoLayer:
             self.rec_rx = np.ascontiguousarray(self.plan.received[:, 0, :])
             self._same = self.plan.same_held[:, 0].tolist()
         else:
-            # without a link every follower holds the current message; with the incremental one, filled per step
+            # without a link every follower holds the current message; with the incremental or the live one, filled
+            # per step
             self.held_step = np.repeat(np.arange(n_steps, dtype=np.int64)[:, None], nf, axis=1)
-            if self.link is None:
+            if self.link is None and self.live is None:
                 self.rec_rx[:] = True
             self._same = [True] * n_steps
         self.rec_straight = self.rec_fb if self._straight else np.zeros_like(self.rec_fb)
+        #: per step: every follower holds the same packet (written by the compiled loop of a live link)
+        self.rec_same = np.ones(n_steps, dtype=bool)
         self._was_fb = np.zeros(nf, dtype=bool)
         self._hold_alt_m = np.zeros(nf)
         self._hold_v_mps = np.zeros(nf)
@@ -165,7 +179,7 @@ class InfoLayer:
     @property
     def datalink(self) -> bool:
         """True when the scenario has a [datalink] (planned or incremental)."""
-        return self.plan is not None or self.link is not None
+        return self.plan is not None or self.link is not None or self.live is not None
 
     def leader_rows(
         self, k: int, t_s: float, message: list[float], x: FloatArray, x_est: FloatArray | None = None
@@ -177,6 +191,8 @@ class InfoLayer:
         row indexing; the incremental link is stepped. Topology "all" also keeps every UAV's own estimate
         ``x_est`` (n, 6) for the followers' broadcasts (default: what :meth:`estimate` returned last).
         """
+        if self.live is not None:
+            raise ValueError("InfoLayer.leader_rows: a live link is stepped by the compiled loop (mark_run)")
         self.messages[k] = message
         self._k_run = k + 1
         if self.neighbours is not None:
@@ -279,6 +295,10 @@ class InfoLayer:
         if self.plan is not None:
             c = self.plan.counts_until(self._k_run)
             sent, delivered, lost_m, lost_r, lost_t = c.sent[0], c.delivered[0], c.lost_model[0], z, z
+        elif self.live is not None:
+            c = self.live.counts_now()
+            sent, delivered, lost_m, lost_r, lost_t = c.sent[0], c.delivered[0], c.lost_model[0], c.lost_range[0], \
+                c.lost_terrain[0]
         elif self.link is not None:
             link = self.link
             sent, delivered = link.n_sent[0], link.n_delivered[0]
@@ -301,16 +321,18 @@ class InfoLayer:
 
 
 def build_info(
-    scn: Scenario, n_steps: int, height_m: HeightFn | None = None, *, compiled: bool = False
+    scn: Scenario, n_steps: int, height_m: HeightFn | None = None,
+    compiled_terrain: tuple[FloatArray, ...] | None = None, *, compiled: bool = False,
 ) -> InfoLayer | None:
     """The information layer of a scenario, or None for the ideal one (no [datalink], no [navigation]).
 
-    ``compiled``: the compiled path's run; its delivery plan is built by :mod:`sim.info.delivery_kernel` (the same
-    plan).
+    ``compiled_terrain`` (planner.terrain_kernel.PackedTerrain.arrays of the terrain ``height_m`` queries): a range /
+    line-of-sight link of topology "leader" is built for the compiled loop (:attr:`InfoLayer.live`). ``compiled``:
+    the compiled path's run; its delivery plan is built by :mod:`sim.info.delivery_kernel` (the same plan).
     """
     if scn.datalink is None and scn.navigation is None:
         return None
-    return InfoLayer(scn, n_steps, height_m, compiled=compiled)
+    return InfoLayer(scn, n_steps, height_m, compiled_terrain, compiled=compiled)
 
 
 def random_keys(scn: Scenario) -> tuple[str, ...]:
