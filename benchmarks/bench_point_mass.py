@@ -24,10 +24,10 @@ import numpy as np
 
 from sim.info.delivery import plan_delivery
 from sim.info.delivery_kernel import plan_delivery_compiled
-from sim.info.layer import build_info, datalink_config, info_generators
+from sim.info.layer import datalink_config, info_generators
 from sim.models.integrate import rk4_step
 from sim.models.point_mass import point_mass_rhs
-from sim.runner import build_mission, run_scenario, use_kernel
+from sim.runner import build_mission, run_info, run_scenario
 from sim.scenario import load_scenario, parse_scenario, with_overrides
 
 
@@ -62,13 +62,14 @@ def info_build_s(scn, n_steps: int, repeats: int) -> float:
     """Median wall time of building the run's information layer (delivery plan, record, navigation) for n_steps.
 
     The runner builds it before its clock starts, so a run's wall_time_s leaves it out; it is part of the run.
-    The compiled path's runs build their delivery plan compiled (sim.info.delivery_kernel), as the runner does.
+    Built as the runner builds it (sim.runner.run_info): on the compiled path the delivery plan compiled
+    (sim.info.delivery_kernel), a range / line-of-sight link's draws and packed terrain (sim.info.live).
     """
-    height = scn.terrain_map().height_m
+    terrain = scn.terrain_map()
     walls = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        build_info(scn, n_steps, height, compiled=use_kernel(scn))
+        run_info(scn, n_steps, terrain, scn.scenario.model == "point-mass")
         walls.append(time.perf_counter() - t0)
     return statistics.median(walls)
 

@@ -26,6 +26,7 @@ from guidance.performance import Funnel
 from guidance.ppfc import DsfcController, DsfcParams, FormationController, PpfcController, PpfcParams
 from guidance.relative import LeaderInfo, relative_state
 from guidance.saturation import saturate, saturate_one
+from planner.terrain import TerrainMap
 from sim.checks import early_stop, exact_outcome
 from sim.info import InfoLayer, build_info, random_keys
 from sim.info.navigation import FixDraws
@@ -134,6 +135,19 @@ def make_controller(scn: Scenario) -> FormationController:
     return PpfcController(p) if isinstance(p, PpfcParams) else DsfcController(p)
 
 
+def run_info(scn: Scenario, n_steps: int, terrain: TerrainMap, point_mass: bool) -> InfoLayer | None:
+    """The run's information layer (None: the ideal one), built as the run needs it: on the compiled point-mass
+    path the delivery plan compiled and a range / line-of-sight link for the fused loop (on the packed terrain).
+    """
+    compiled = use_kernel(scn)
+    packed = None
+    if compiled and point_mass and scn.datalink is not None:
+        from planner.terrain_kernel import pack_terrain
+
+        packed = pack_terrain(terrain).arrays()
+    return build_info(scn, n_steps, terrain.height_m, packed, compiled=compiled)
+
+
 def run_scenario(
     scn: Scenario,
     *,
@@ -218,12 +232,7 @@ def _fly(
     terrain = scn.terrain_map()
     compiled = use_kernel(scn)
     point_mass = isinstance(vehicle, PointMassModel)
-    packed = None  # the compiled loop steps a range / line-of-sight link itself, on the packed terrain
-    if compiled and point_mass and scn.datalink is not None:
-        from planner.terrain_kernel import pack_terrain
-
-        packed = pack_terrain(terrain).arrays()
-    info: InfoLayer | None = build_info(scn, n_steps, terrain.height_m, packed, compiled=compiled)
+    info = run_info(scn, n_steps, terrain, point_mass)
     coll = scn.formations.collision_distance_m
     v0 = scn.leader.speed_mps
     e_zero = np.zeros((nf, 3))
