@@ -149,7 +149,19 @@ def formation_step(
     istate[S_READY] = 1
 
 
-@njit(cache=True)
+#: followers per pass block of :func:`formation_rows`: its scratch (_N_ROWS x this) stays in the L1 cache
+LANES = 32
+# scratch rows of formation_rows (each LANES long): the leader view's frame and speed, the follower's cos/sin,
+# speed and position offset, its command u, then per channel j (row _CH0 + j * _N_CH + _SLOT ...): slot, X1, X2,
+# F1, F2 (later the channel's force w), e, funnel (varpi0, l_up, l_down, exp(-p (t - t0))), envelope (rate, later
+# the X2 command; a/b, later eps; r, later the cross term), filter state
+(_C00, _C01, _C02, _C10, _C11, _C12, _C20, _C22, _W1, _W2, _W3, _STL, _CTL, _LV, _CT, _ST, _CP, _SP, _V, _D0, _D1,
+ _D2, _U0, _U1, _U2, _CH0) = range(26)
+(_SLOT, _X1, _X2, _F1, _F2, _E, _VP0, _LUP, _LDN, _EXP, _RATE, _EPS, _R, _FILT, _N_CH) = range(15)
+_N_ROWS = _CH0 + 3 * _N_CH
+
+
+@njit(cache=True, error_model="numpy")
 def formation_rows(
     i0: int,
     i1: int,
@@ -172,25 +184,41 @@ def formation_rows(
     """:func:`formation_step` for followers i0 .. i1 - 1 (rows apart: blocks may run in parallel); its funnel resets.
 
     ``ready``: the filter holds a state (no command at this step or the last); the counters are the caller's.
+    Blocks of :data:`LANES` followers in passes over a scratch laid out by quantity (the arithmetic passes
+    vectorise; the libm calls and the (n, 3) arrays stay in scalar passes); per follower the operations, and so
+    the results, of the one-follower-at-a-time loop (error_model numpy: IEEE division, no zero check).
     """
-    g = prm[P_G]
-    dt = prm[P_DT]
+    w = np.empty(_N_ROWS * LANES)
+    resets = 0
+    for b0 in range(i0, i1, LANES):
+        resets += _formation_block(b0, min(b0 + LANES, i1), i0, t_s, views, x_f, cmd, ready, tables, slots, funnel,
+                                   filt, prm, iprm, u_out, e_out, x1_out, trig_out, w)
+    return resets
+
+
+@njit(cache=True, error_model="numpy")
+def _formation_block(
+    b0: int, b1: int, i0: int, t_s: float, views: FloatArray, x_f: FloatArray, cmd: int, ready: bool,
+    tables: FloatArray, slots: FloatArray, funnel: FloatArray, filt: FloatArray, prm: FloatArray, iprm: IntArray,
+    u_out: FloatArray, e_out: FloatArray, x1_out: FloatArray, trig_out: FloatArray, w: FloatArray,
+) -> int:  # pragma: no cover
+    """The passes of :func:`formation_rows` over followers b0 .. b1 - 1 (at most LANES); its funnel resets."""
+    B = LANES
+    m = b1 - b0
+    g, dt = prm[P_G], prm[P_DT]
     ppfc = iprm[I_CTRL] == 0
     cross = iprm[I_CROSS] == 1
     k1, k2, k3, lim = prm[P_K1], prm[P_K2], prm[P_K3], prm[P_LIM]
     vinf, p, filt_a = prm[P_VINF], prm[P_P], prm[P_FILT]
     shared = views.shape[0] == 1
+    resets = 0
     c00 = c01 = c02 = c10 = c11 = c12 = c20 = c22 = 0.0
     w1 = w2 = w3 = st_l = ct_l = 0.0
-    exp_t0, exp_v = math.nan, 1.0
-    x1 = np.empty(3)
-    x2 = np.empty(3)
-    f1 = np.empty(3)
-    f2 = np.empty(3)
-    resets = 0
-    for i in range(i0, i1):
+    # pass 1 (scalar): the leader view's frame, the followers' cos/sin (libm), positions and slots into the scratch
+    for ii in range(m):
+        i = b0 + ii
         r = 0 if shared else i
-        if i == i0 or not shared:
+        if ii == 0 or not shared:
             th_l, ps_l = views[r, LV_TH], views[r, LV_PS]
             ct_l, st_l, cp_l, sp_l = math.cos(th_l), math.sin(th_l), math.cos(ps_l), math.sin(ps_l)
             c00, c01, c02 = ct_l * cp_l, st_l, -ct_l * sp_l
@@ -198,45 +226,100 @@ def formation_rows(
             c20, c22 = sp_l, cp_l
             psd = views[r, LV_PSD]
             w1, w2, w3 = psd * st_l, psd * ct_l, views[r, LV_THD]
+        w[_C00 * B + ii], w[_C01 * B + ii], w[_C02 * B + ii] = c00, c01, c02
+        w[_C10 * B + ii], w[_C11 * B + ii], w[_C12 * B + ii] = c10, c11, c12
+        w[_C20 * B + ii], w[_C22 * B + ii] = c20, c22
+        w[_W1 * B + ii], w[_W2 * B + ii], w[_W3 * B + ii] = w1, w2, w3
+        w[_STL * B + ii], w[_CTL * B + ii], w[_LV * B + ii] = st_l, ct_l, views[r, LV_V]
         v, th, ps = x_f[i, 3], x_f[i, 4], x_f[i, 5]
         ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
         trig_out[i, 0], trig_out[i, 1], trig_out[i, 2], trig_out[i, 3] = ct, st, cp, sp
-        vct = v * ct
-        ve0, ve1, ve2 = vct * cp, v * st, -vct * sp
-        d0, d1, d2 = x_f[i, 0] - views[r, 0], x_f[i, 1] - views[r, 1], x_f[i, 2] - views[r, 2]
-        # X1 = C_L (p_f - p_l), X2 = C_L v_f (R6-R7); F = -omega_L x X (R8-R9)
-        x1[0] = c00 * d0 + c01 * d1 + c02 * d2
-        x1[1] = c10 * d0 + c11 * d1 + c12 * d2
-        x1[2] = c20 * d0 + c22 * d2
-        x2[0] = c00 * ve0 + c01 * ve1 + c02 * ve2
-        x2[1] = c10 * ve0 + c11 * ve1 + c12 * ve2
-        x2[2] = c20 * ve0 + c22 * ve2
-        x1_out[i, 0], x1_out[i, 1], x1_out[i, 2] = x1[0], x1[1], x1[2]
-        f1[0] = w3 * x1[1] - w2 * x1[2] - views[r, LV_V]
-        f1[1] = w1 * x1[2] - w3 * x1[0]
-        f1[2] = w2 * x1[0] - w1 * x1[1]
-        f2[0] = w3 * x2[1] - w2 * x2[2] - g * st_l
-        f2[1] = w1 * x2[2] - w3 * x2[0] - g * ct_l
-        f2[2] = w2 * x2[0] - w1 * x2[1]
-        q0 = q1 = q2 = 0.0
+        w[_CT * B + ii], w[_ST * B + ii], w[_CP * B + ii], w[_SP * B + ii], w[_V * B + ii] = ct, st, cp, sp, v
+        w[_D0 * B + ii] = x_f[i, 0] - views[r, 0]
+        w[_D1 * B + ii] = x_f[i, 1] - views[r, 1]
+        w[_D2 * B + ii] = x_f[i, 2] - views[r, 2]
         for j in range(3):
             if cmd >= 0:
                 slots[i, j] = tables[cmd, i, j]
-            e = x1[j] - slots[i, j]
-            e_out[i, j] = e
+            w[(_CH0 + j * _N_CH + _SLOT) * B + ii] = slots[i, j]
+    # pass 2 (vector): X1 = C_L (p_f - p_l), X2 = C_L v_f (R6-R7), F = -omega_L x X (R8-R9), e1 = X1 - slot
+    for ii in range(m):
+        c00, c01, c02 = w[_C00 * B + ii], w[_C01 * B + ii], w[_C02 * B + ii]
+        c10, c11, c12 = w[_C10 * B + ii], w[_C11 * B + ii], w[_C12 * B + ii]
+        c20, c22 = w[_C20 * B + ii], w[_C22 * B + ii]
+        w1, w2, w3 = w[_W1 * B + ii], w[_W2 * B + ii], w[_W3 * B + ii]
+        v, ct, st, cp, sp = w[_V * B + ii], w[_CT * B + ii], w[_ST * B + ii], w[_CP * B + ii], w[_SP * B + ii]
+        d0, d1, d2 = w[_D0 * B + ii], w[_D1 * B + ii], w[_D2 * B + ii]
+        vct = v * ct
+        ve0, ve1, ve2 = vct * cp, v * st, -vct * sp
+        x10 = c00 * d0 + c01 * d1 + c02 * d2
+        x11 = c10 * d0 + c11 * d1 + c12 * d2
+        x12 = c20 * d0 + c22 * d2
+        x20 = c00 * ve0 + c01 * ve1 + c02 * ve2
+        x21 = c10 * ve0 + c11 * ve1 + c12 * ve2
+        x22 = c20 * ve0 + c22 * ve2
+        o0, o1, o2 = _CH0 * B + ii, (_CH0 + _N_CH) * B + ii, (_CH0 + 2 * _N_CH) * B + ii
+        w[o0 + _X1 * B], w[o1 + _X1 * B], w[o2 + _X1 * B] = x10, x11, x12
+        w[o0 + _X2 * B], w[o1 + _X2 * B], w[o2 + _X2 * B] = x20, x21, x22
+        w[o0 + _F1 * B] = w3 * x11 - w2 * x12 - w[_LV * B + ii]
+        w[o1 + _F1 * B] = w1 * x12 - w3 * x10
+        w[o2 + _F1 * B] = w2 * x10 - w1 * x11
+        w[o0 + _F2 * B] = w3 * x21 - w2 * x22 - g * w[_STL * B + ii]
+        w[o1 + _F2 * B] = w1 * x22 - w3 * x20 - g * w[_CTL * B + ii]
+        w[o2 + _F2 * B] = w2 * x20 - w1 * x21
+        w[o0 + _E * B] = x10 - w[o0 + _SLOT * B]
+        w[o1 + _E * B] = x11 - w[o1 + _SLOT * B]
+        w[o2 + _E * B] = x12 - w[o2 + _SLOT * B]
+    # pass 3 (scalar): funnels opened by a command, each channel's funnel and exp(-p (t - t0)), the filter state
+    exp_t0, exp_v = math.nan, 1.0
+    for ii in range(m):
+        i = b0 + ii
+        for j in range(3):
+            o = (_CH0 + j * _N_CH) * B + ii
+            w[o + _FILT * B] = filt[i, j]
             if ppfc:
                 if cmd >= 0:
-                    _open_funnel(e, t_s, funnel, i, j, prm)
+                    _open_funnel(w[o + _E * B], t_s, funnel, i, j, prm)
                 t0 = funnel[F_T0, i, j]
                 if t0 != exp_t0:  # channels opened at the same time share exp(-p (t - t0))
                     exp_t0, exp_v = t0, math.exp(-p * (t_s - t0))
-                rate, eps, rr = _envelope(e, exp_v, funnel, i, j, vinf, p)
-                if iprm[I_RESET] == 1 and rr < 0.0:  # the error left the envelope: re-open the channel
-                    _open_funnel(e, t_s, funnel, i, j, prm)
-                    resets += 1
-                    rate, eps, rr = _envelope(e, 1.0, funnel, i, j, vinf, p)  # t0 = t now
-                rr = abs(rr)
-                follow = -f1[j] + rate * e
+                w[o + _EXP * B] = exp_v
+                w[o + _VP0 * B], w[o + _LUP * B], w[o + _LDN * B] = (funnel[F_VARPI0, i, j], funnel[F_LUP, i, j],
+                                                                     funnel[F_LDOWN, i, j])
+    if ppfc:
+        # pass 4 (vector): the envelope (R11, R14, R16); a/b into the eps row (its log in pass 5)
+        for j in range(3):
+            for ii in range(m):
+                o = (_CH0 + j * _N_CH) * B + ii
+                rate, ratio, rr = _envelope(w[o + _E * B], w[o + _EXP * B], w[o + _VP0 * B], w[o + _LUP * B],
+                                            w[o + _LDN * B], vinf, p)
+                w[o + _RATE * B], w[o + _EPS * B], w[o + _R * B] = rate, ratio, rr
+        # pass 4b (scalar): a channel whose error left the envelope is re-opened (funnel reset), its envelope anew
+        if iprm[I_RESET] == 1:
+            for ii in range(m):
+                i = b0 + ii
+                for j in range(3):
+                    o = (_CH0 + j * _N_CH) * B + ii
+                    if w[o + _R * B] < 0.0:
+                        e = w[o + _E * B]
+                        _open_funnel(e, t_s, funnel, i, j, prm)
+                        resets += 1
+                        rate, ratio, rr = _envelope(e, 1.0, funnel[F_VARPI0, i, j], funnel[F_LUP, i, j],
+                                                    funnel[F_LDOWN, i, j], vinf, p)  # t0 = t now
+                        w[o + _RATE * B], w[o + _EPS * B], w[o + _R * B] = rate, ratio, rr
+        # pass 5 (scalar, libm): eps = log(a / b) / 2
+        for j in range(3):
+            for ii in range(m):
+                o = (_CH0 + j * _N_CH + _EPS) * B + ii
+                w[o] = 0.5 * math.log(w[o])
+    # pass 6 (vector): the law's X2 command and cross term (PPFC R17 / DSFC), into the rate and r rows
+    for j in range(3):
+        for ii in range(m):
+            o = (_CH0 + j * _N_CH) * B + ii
+            e = w[o + _E * B]
+            if ppfc:
+                rate, eps, rr = w[o + _RATE * B], w[o + _EPS * B], abs(w[o + _R * B])
+                follow = -w[o + _F1 * B] + rate * e
                 b1 = k1 * eps / rr
                 b2 = k2 * rr * eps
                 x2c = follow - b1 - b2
@@ -244,42 +327,58 @@ def formation_rows(
                     x2c = follow - math.copysign(lim, eps)
                 cr = min(max(rr * eps, -lim * k3), lim * k3) if cross else 0.0
             else:
-                x2c = -f1[j] - k1 * e
+                x2c = -w[o + _F1 * B] - k1 * e
                 cr = e if cross else 0.0
-            # first-order filter, exact for a held input (R18)
-            xd = filt[i, j] if ready else x2c
+            w[o + _RATE * B], w[o + _R * B] = x2c, cr
+    # pass 7 (vector): the first-order filter (R18) and the channel's force w (R19-R20), into the F2 row
+    for j in range(3):
+        for ii in range(m):
+            o = (_CH0 + j * _N_CH) * B + ii
+            x2c = w[o + _RATE * B]
+            xd = w[o + _FILT * B] if ready else x2c
             nxt = x2c + (xd - x2c) * filt_a
-            filt[i, j] = nxt
-            wj = (nxt - xd) / dt - f2[j] - k3 * (x2[j] - xd)
+            w[o + _FILT * B] = nxt
+            wj = (nxt - xd) / dt - w[o + _F2 * B] - k3 * (w[o + _X2 * B] - xd)
             if cross:
-                wj = wj - cr
-            # q = C_L^T w (inertial), accumulated over j
-            if j == 0:
-                q0 += wj * c00
-                q1 += wj * c01
-                q2 += wj * c02
-            elif j == 1:
-                q0 += wj * c10
-                q1 += wj * c11
-                q2 += wj * c12
-            else:
-                q0 += wj * c20
-                q2 += wj * c22
-        # u = C_F q (R21): the leader-axes force in the follower's own trajectory frame
+                wj = wj - w[o + _R * B]
+            w[o + _F2 * B] = wj
+    # pass 8 (vector): u = C_F C_L^T w (R21): the leader-axes force in the follower's own trajectory frame
+    for ii in range(m):
+        o0, o1, o2 = (_CH0 + _F2) * B + ii, (_CH0 + _N_CH + _F2) * B + ii, (_CH0 + 2 * _N_CH + _F2) * B + ii
+        q0 = q1 = q2 = 0.0
+        q0 += w[o0] * w[_C00 * B + ii]
+        q1 += w[o0] * w[_C01 * B + ii]
+        q2 += w[o0] * w[_C02 * B + ii]
+        q0 += w[o1] * w[_C10 * B + ii]
+        q1 += w[o1] * w[_C11 * B + ii]
+        q2 += w[o1] * w[_C12 * B + ii]
+        q0 += w[o2] * w[_C20 * B + ii]
+        q2 += w[o2] * w[_C22 * B + ii]
+        ct, st, cp, sp = w[_CT * B + ii], w[_ST * B + ii], w[_CP * B + ii], w[_SP * B + ii]
         a = cp * q0 - sp * q2
-        u_out[i, 0] = ct * a + st * q1
-        u_out[i, 1] = ct * q1 - st * a
-        u_out[i, 2] = sp * q0 + cp * q2
+        w[_U0 * B + ii] = ct * a + st * q1
+        w[_U1 * B + ii] = ct * q1 - st * a
+        w[_U2 * B + ii] = sp * q0 + cp * q2
+    # pass 9 (scalar): commands, errors, X1 and the filter state back into the (n, 3) arrays
+    for ii in range(m):
+        i = b0 + ii
+        u_out[i, 0], u_out[i, 1], u_out[i, 2] = w[_U0 * B + ii], w[_U1 * B + ii], w[_U2 * B + ii]
+        for j in range(3):
+            o = (_CH0 + j * _N_CH) * B + ii
+            e_out[i, j] = w[o + _E * B]
+            x1_out[i, j] = w[o + _X1 * B]
+            filt[i, j] = w[o + _FILT * B]
     return resets
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always", error_model="numpy")
 def _envelope(
-    e: float, exp_v: float, funnel: FloatArray, i: int, j: int, vinf: float, p: float
+    e: float, exp_v: float, varpi0: float, l_up: float, l_down: float, vinf: float, p: float
 ) -> tuple[float, float, float]:  # pragma: no cover
-    """varpi_dot / varpi, eps and r (R11, R14, R16) of one channel given exp(-p (t - t0)); r < 0: lambda clamped."""
-    l_up, l_down = funnel[F_LUP, i, j], funnel[F_LDOWN, i, j]
-    decay = (funnel[F_VARPI0, i, j] - vinf) * exp_v
+    """varpi_dot / varpi, a / b (eps = log(a / b) / 2) and r (R11, R14, R16) of one channel given exp(-p (t - t0));
+    r < 0: lambda clamped.
+    """
+    decay = (varpi0 - vinf) * exp_v
     varpi = decay + vinf
     # the numpy path's operations in its order: a high-gain loop (cross term near the envelope's floor)
     # amplifies any other rounding by ~1e6 over a mission
@@ -288,9 +387,8 @@ def _envelope(
     lam = min(max(raw, LAMBDA_MARGIN - l_down), l_up - LAMBDA_MARGIN)
     a = lam + l_down
     b = l_up - lam
-    eps = 0.5 * math.log(a / b)
     r = (0.5 / varpi) * (1.0 / a + 1.0 / b)
-    return rate, eps, (-r if lam != raw else r)
+    return rate, a / b, (-r if lam != raw else r)
 
 
 @njit(cache=True)
