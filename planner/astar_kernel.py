@@ -45,7 +45,14 @@ def _key(
     kz = np.int64(np.rint(pz / qxyz)) + oz
     ky = np.int64(np.rint(py / qxyz)) + (np.int64(1) << (by - 1))
     kt = np.int64(np.rint(th / qang)) + ot
-    kp = np.int64(np.rint(_npmod(ps, _TWO_PI) / qang)) % n_psi
+    # np.mod(ps, 2 pi): for |ps| < 2 pi fmod returns ps itself, so only its sign correction is left
+    if 0.0 <= ps < _TWO_PI:
+        m = ps
+    elif -_TWO_PI < ps < 0.0:
+        m = ps + _TWO_PI
+    else:
+        m = _npmod(ps, _TWO_PI)
+    kp = np.int64(np.rint(m / qang)) % n_psi
     return ((((kx << bz) | kz) << by | ky) << bt | kt) << bp | kp
 
 
@@ -53,38 +60,43 @@ _EMPTY = 0  # slots hold key + 1 (packed keys are >= 0, at most 62 bits), so a z
 
 
 @njit(cache=True, inline="always")
-def _slot(hkeys: IntArray, key: int) -> int:
-    """Slot of ``key`` in the open-addressing table, or of the empty slot where it belongs (linear probing)."""
-    mask = hkeys.size - 1
-    stored = key + 1
+def _home(key: int, mask: int) -> np.int64:
+    """Home slot of ``key`` in a table of mask + 1 slots (Fibonacci hashing)."""
     h = np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)
     h ^= h >> np.uint64(31)
-    i = np.int64(h & np.uint64(mask))
-    while hkeys[i] != stored and hkeys[i] != _EMPTY:
+    return np.int64(h & np.uint64(mask))
+
+
+@njit(cache=True, inline="always")
+def _slot(htab: IntArray, key: int) -> int:
+    """Slot of ``key`` in the open-addressing table, or of the empty slot where it belongs (linear probing)."""
+    mask = htab.shape[0] - 1
+    stored = key + 1
+    i = _home(key, mask)
+    while htab[i, 0] != stored and htab[i, 0] != _EMPTY:
         i = (i + 1) & mask
     return int(i)
 
 
-def new_bin_table(capacity: int) -> tuple[IntArray, IntArray]:
-    """Closed-set bins, packed key -> dense bin id: an open-addressing table (keys + 1, ids), 2^k >= capacity slots.
+def new_bin_table(capacity: int) -> IntArray:
+    """Closed-set bins, packed key -> dense bin id: an open-addressing table of 2^k >= capacity slots (key + 1, id).
 
-    Zeroed, so pages the search never reaches are never touched.
+    A slot's key and id share a cache line. Zeroed, so pages the search never reaches are never touched.
     """
     n = 1 << max(4, int(capacity - 1).bit_length())
-    return np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
+    return np.zeros((n, 2), dtype=np.int64)
 
 
 @njit(cache=True)
-def rehash(hkeys: IntArray, hvals: IntArray, capacity: int) -> tuple[IntArray, IntArray]:
+def rehash(htab: IntArray, capacity: int) -> IntArray:
     """The table moved into ``capacity`` (a power of two) slots."""
-    nk = np.zeros(capacity, dtype=np.int64)
-    nv = np.zeros(capacity, dtype=np.int64)
-    for q in range(hkeys.size):
-        if hkeys[q] != _EMPTY:
-            i = _slot(nk, hkeys[q] - 1)
-            nk[i] = hkeys[q]
-            nv[i] = hvals[q]
-    return nk, nv
+    nt = np.zeros((capacity, 2), dtype=np.int64)
+    for q in range(htab.shape[0]):
+        if htab[q, 0] != _EMPTY:
+            i = _slot(nt, htab[q, 0] - 1)
+            nt[i, 0] = htab[q, 0]
+            nt[i, 1] = htab[q, 1]
+    return nt
 
 
 @njit(cache=True)
@@ -109,12 +121,12 @@ def move_back_to_front(
 
 
 @njit(cache=True)
-def insert_root(hkeys: IntArray, hvals: IntArray, root: FloatArray, geo: FloatArray, bits: IntArray) -> None:
+def insert_root(htab: IntArray, root: FloatArray, geo: FloatArray, bits: IntArray) -> None:
     """Give the root state's bin the id 0."""
     key = _key(root[0], root[1], root[2], root[3], root[4], geo, bits)
-    i = _slot(hkeys, key)
-    hkeys[i] = key + 1
-    hvals[i] = 0
+    i = _slot(htab, key)
+    htab[i, 0] = key + 1
+    htab[i, 1] = 0
 
 
 @njit(cache=True)
@@ -127,10 +139,9 @@ def expand_batch(
     npar: IntArray,
     nbin: IntArray,
     stage: npt.NDArray[np.int8],
-    trig: FloatArray,
+    leg: FloatArray,
     closed: npt.NDArray[np.bool_],
-    hkeys: IntArray,
-    hvals: IntArray,
+    htab: IntArray,
     goal: FloatArray,
     dth: FloatArray,
     dps: FloatArray,
@@ -160,10 +171,11 @@ def expand_batch(
 
     geo = (closed_xyz_m, closed_angle_rad, step_m, cost_c_m, theta_max_rad, y_max_m, dpsi_step_rad,
     dtheta_step_rad, goal_radius_m, x_lo, x_hi, z_lo, z_hi); bits = (ox, oz, by, ot, bz, bt, bp, n_psi_bins,
-    psi values of the fan); trig (node, 5) = cos, sin, tan of theta, cos, sin of psi of every node, written with it;
+    psi values of the fan); leg (node, 9) = the node's leg as its test reads it, written with the node: start
+    (the parent's x, y, z), theta, cos, sin, tan theta, cos, sin psi (one row: one cache miss per test);
     state = (n_nodes, expansions, max_expansions, leg tests, best node, n_bins, error node) and best = (have,
     cost, dist) are updated; z1, z2 = (z_min, z_max) of each formation. The caller provides room for
-    want * fan children in the node arrays, for their bins in ``closed`` and in the bin table (hkeys, hvals; at
+    want * fan children in the node arrays, for their bins in ``closed`` and in the bin table (htab; at
     most half full).
     Returns (n expanded, then ids and ranks to push, in this order: spilled tested nodes, F1-unsafe nodes re-queued
     at their F2 cost, nodes deferred at their F2 cost, new children); -1 expanded = expansion limit (state[6] is
@@ -183,13 +195,30 @@ def expand_batch(
     e_ids = np.empty(0, dtype=np.int64)
     e_rank = np.empty(0)
 
-    # flags of the popped batch against the closed set as it stands before the batch
+    # What the flags need of each popped node, gathered first: the nodes lie all over the node table and these
+    # loads do not depend on each other, so their cache misses overlap instead of each one stalling a leg test.
+    g_st = np.empty(m, dtype=np.int64)
+    g_b2 = np.empty(m, dtype=np.int64)
+    g_fc1 = np.empty(m, dtype=np.int64)
+    g_cl = np.empty(m, dtype=np.int64)  # bit 0: F1 bin closed, bit 1: F2 bin closed, bit 2: own formation's closed
+    g_leg = np.empty((m, 9))
     for k in range(m):
         i = popped[k]
-        st = stage[i]
         b2 = 2 * nbin[i]
-        c1 = closed[b2]
-        c2 = closed[b2 + 1]
+        fc1 = np.int64(tab[i, 5]) - 1
+        g_st[k] = stage[i]
+        g_b2[k] = b2
+        g_fc1[k] = fc1
+        g_cl[k] = np.int64(closed[b2]) | (np.int64(closed[b2 + 1]) << 1) | (np.int64(closed[b2 + fc1]) << 2)
+        for q in range(9):
+            g_leg[k, q] = leg[i, q]
+
+    # flags of the popped batch against the closed set as it stands before the batch
+    for k in range(m):
+        st = g_st[k]
+        b2 = g_b2[k]
+        c1 = (g_cl[k] & 1) != 0
+        c2 = (g_cl[k] & 2) != 0
         s0 = st == 0
         s1m = st == 1
         s3 = st == 3
@@ -197,25 +226,23 @@ def expand_batch(
         need2 = (s1m or s3) and not c2
         ok1 = False
         ok2 = False
-        p = npar[i]
+        lg = g_leg[k]
         if need1:
             n_tests += 1
             ok1 = leg_safe_trig(
-                tab[p, 0], tab[p, 1], tab[p, 2], tab[i, 3], trig[i, 0], trig[i, 1], trig[i, 2], trig[i, 3],
-                trig[i, 4], l, hull1_x, hull1_y, z1[0], z1[1], r_safe, cyl_x, cyl_z, cyl_r, cyl_h, upper, off, ni,
-                nj, cell_m, lower0, x0_m, z0_m, stack,
+                lg[0], lg[1], lg[2], lg[3], lg[4], lg[5], lg[6], lg[7], lg[8], l, hull1_x, hull1_y, z1[0], z1[1],
+                r_safe, cyl_x, cyl_z, cyl_r, cyl_h, upper, off, ni, nj, cell_m, lower0, x0_m, z0_m, stack,
             )  # fmt: skip
         if need2:
             n_tests += 1
             ok2 = leg_safe_trig(
-                tab[p, 0], tab[p, 1], tab[p, 2], tab[i, 3], trig[i, 0], trig[i, 1], trig[i, 2], trig[i, 3],
-                trig[i, 4], l, hull2_x, hull2_y, z2[0], z2[1], r_safe, cyl_x, cyl_z, cyl_r, cyl_h, upper, off, ni,
-                nj, cell_m, lower0, x0_m, z0_m, stack,
+                lg[0], lg[1], lg[2], lg[3], lg[4], lg[5], lg[6], lg[7], lg[8], l, hull2_x, hull2_y, z2[0], z2[1],
+                r_safe, cyl_x, cyl_z, cyl_r, cyl_h, upper, off, ni, nj, cell_m, lower0, x0_m, z0_m, stack,
             )  # fmt: skip
         e1 = s0 and ok1 and not c1
         e2 = (s1m or s3) and ok2 and not ok1 and not c2
-        fc1 = np.int64(tab[i, 5]) - 1
-        er = st == 2 and not closed[b2 + fc1]
+        fc1 = g_fc1[k]
+        er = st == 2 and (g_cl[k] & 4) == 0
         f = 0
         if ok1:
             f |= V_OK1
@@ -245,26 +272,21 @@ def expand_batch(
                 if cum == want:
                     cut = k + 1
                     break
-    # several popped nodes in one bin: the first in rank order claims it
+    # several popped nodes in one bin: the first in rank order claims it. Every expandable node's bin was open
+    # before the batch, so closing bins as they are claimed finds the later claims (on the expansion-limit error
+    # the search ends, so the bins it closed do not matter)
     cand = np.empty(m, dtype=np.int64)
     n_c = 0
     for k in range(cut):
-        if fl[k] & V_EXP:
-            dup = False
-            for q in range(n_c):
-                if ck[cand[q]] == ck[k]:
-                    dup = True
-                    break
-            if not dup:
-                cand[n_c] = k
-                n_c += 1
+        if fl[k] & V_EXP and not closed[ck[k]]:
+            closed[ck[k]] = True
+            cand[n_c] = k
+            n_c += 1
     expansions, max_exp = state[1], state[2]
     if n_c > 0:
         if expansions + n_c > max_exp:
             state[6] = popped[cand[max(0, max_exp - expansions)]]
             return -1, e_ids, e_rank, e_ids, e_rank, e_ids, e_rank, e_ids, e_rank
-        for q in range(n_c):
-            closed[ck[cand[q]]] = True
         state[1] = expansions + n_c
     # tested nodes after the cut go back at the same rank (stage 2)
     n_sp = 0
@@ -322,6 +344,12 @@ def expand_batch(
     pv = np.empty(n_ps)
     pc = np.empty(n_ps)
     psn = np.empty(n_ps)
+    ch_x = np.empty(n_fan)
+    ch_y = np.empty(n_fan)
+    ch_z = np.empty(n_fan)
+    ch_key = np.empty(n_fan, dtype=np.int64)
+    ch_home = np.empty(n_fan, dtype=np.int64)
+    ch_pre = np.empty(n_fan, dtype=np.int64)
     for q in range(n_c):
         i = popped[cand[q]]
         stage[i] = 2
@@ -364,28 +392,52 @@ def expand_batch(
             pv[ip] = v
             pc[ip] = math.cos(v)
             psn[ip] = math.sin(v)
+        # children's bins: keys and home slots first, so that the table's cache misses overlap (a key found in
+        # its home slot is used from there; otherwise the probe reads the table again, inserted keys included)
+        mask = htab.shape[0] - 1
         for jf in range(n_fan):
+            it = jf // n_ps
+            ip = jf - it * n_ps
+            th_c = tv[it]
+            lct = l * tc[it]
+            cx = px + lct * pc[ip]
+            cy = py + l * tsn[it]
+            cz = pz - lct * psn[ip]
+            ch_x[jf] = cx
+            ch_y[jf] = cy
+            ch_z[jf] = cz
+            inside = cx >= xlo and cx <= xhi and cz >= zlo and cz <= zhi and cy <= y_max
+            if not (abs(th_c) <= theta_max + _EPS and inside):
+                ch_key[jf] = -1
+                continue
+            key = _key(cx, cy, cz, th_c, pv[ip], geo, bits)
+            ch_key[jf] = key
+            home = _home(key, mask)
+            ch_home[jf] = home
+            ch_pre[jf] = htab[home, 0]
+        for jf in range(n_fan):
+            key = ch_key[jf]
+            if key < 0:
+                continue
             it = jf // n_ps
             ip = jf - it * n_ps
             th_c = tv[it]
             ps_c = pv[ip]
             ct = tc[it]
-            lct = l * ct
-            cx = px + lct * pc[ip]
-            cy = py + l * tsn[it]
-            cz = pz - lct * psn[ip]
-            inside = cx >= xlo and cx <= xhi and cz >= zlo and cz <= zhi and cy <= y_max
-            if not (abs(th_c) <= theta_max + _EPS and inside):
-                continue
-            key = _key(cx, cy, cz, th_c, ps_c, geo, bits)
-            slot = _slot(hkeys, key)
-            if hkeys[slot] == _EMPTY:
+            cx = ch_x[jf]
+            cy = ch_y[jf]
+            cz = ch_z[jf]
+            if ch_pre[jf] == key + 1:
+                slot = ch_home[jf]
+            else:
+                slot = _slot(htab, key)
+            if htab[slot, 0] == _EMPTY:
                 b = n_bins
-                hkeys[slot] = key + 1
-                hvals[slot] = b
+                htab[slot, 0] = key + 1
+                htab[slot, 1] = b
                 n_bins += 1
             else:
-                b = hvals[slot]
+                b = htab[slot, 1]
             if closed[2 * b] and closed[2 * b + 1]:
                 continue
             e0 = cx - g0
@@ -403,11 +455,16 @@ def expand_batch(
             tab[j, 6] = gcs
             tab[j, 7] = hk
             tab[j, 8] = fvs
-            trig[j, 0] = ct
-            trig[j, 1] = tsn[it]
-            trig[j, 2] = ttn[it]
-            trig[j, 3] = pc[ip]
-            trig[j, 4] = psn[ip]
+            lg = leg[j]
+            lg[0] = px
+            lg[1] = py
+            lg[2] = pz
+            lg[3] = th_c
+            lg[4] = ct
+            lg[5] = tsn[it]
+            lg[6] = ttn[it]
+            lg[7] = pc[ip]
+            lg[8] = psn[ip]
             npar[j] = i
             nbin[j] = b
             stage[j] = 0
@@ -551,10 +608,9 @@ def run_search(
     npar: IntArray,
     nbin: IntArray,
     stage: npt.NDArray[np.int8],
-    trig: FloatArray,
+    leg: FloatArray,
     closed: npt.NDArray[np.bool_],
-    hkeys: IntArray,
-    hvals: IntArray,
+    htab: IntArray,
     goal: FloatArray,
     dth: FloatArray,
     dps: FloatArray,
@@ -604,7 +660,7 @@ def run_search(
             if (
                 state[0] + room > tab.shape[0]
                 or 2 * (state[5] + room) > closed.size
-                or 2 * (state[5] + room) > hkeys.size
+                or 2 * (state[5] + room) > htab.shape[0]
                 or size + n + room > fi.size
             ):
                 return RUN_GROW
@@ -632,7 +688,7 @@ def run_search(
                 return RUN_DONE
             popped = popped[:keep].copy()
         out = expand_batch(
-            popped, want, state, best, tab, npar, nbin, stage, trig, closed, hkeys, hvals, goal, dth, dps, geo, bits,
+            popped, want, state, best, tab, npar, nbin, stage, leg, closed, htab, goal, dth, dps, geo, bits,
             hull1_x, hull1_y, z1, hull2_x, hull2_y, z2, r_safe, cyl_x, cyl_z, cyl_r, cyl_h, upper, off, ni, nj,
             cell_m, lower0, x0_m, z0_m,
         )  # fmt: skip

@@ -416,10 +416,10 @@ def sparse_astar(
     nbin[0] = 0
     stage = np.empty(cap, dtype=np.int8)
     stage[0] = 2
-    trig = np.empty((cap, 5))  # cos, sin, tan theta, cos, sin psi of the node's leg (the root has none)
+    leg = np.empty((cap, 9))  # the node's leg as its test reads it (astar_kernel.expand_batch; the root has none)
     closed = np.zeros(2 * cap, dtype=bool)  # closed[2 bin + f - 1]
-    hkeys, hvals = new_bin_table(_BIN_SLOTS)
-    insert_root(hkeys, hvals, root, geo, bits)
+    htab = new_bin_table(_BIN_SLOTS)
+    insert_root(htab, root, geo, bits)
     # n_nodes, expansions, max_expansions, leg tests, best node, n_bins, error node
     state = np.array([1, 0, prm.max_expansions, 0, -1, 1, -1], dtype=np.int64)
     best = np.zeros(3)  # have, cost, length of the direct goal leg
@@ -434,7 +434,7 @@ def sparse_astar(
     part = np.empty(0, dtype=np.int64)
     while True:
         code = run_search(
-            part, olc, olf, fi, fr, bi, br, ctl, state, best, tab, npar, nbin, stage, trig, closed, hkeys, hvals,
+            part, olc, olf, fi, fr, bi, br, ctl, state, best, tab, npar, nbin, stage, leg, closed, htab,
             *fixed,
         )
         if code == RUN_PARTITION:
@@ -449,11 +449,11 @@ def sparse_astar(
                 npar = np.concatenate([npar, np.empty(grow, dtype=np.int64)])
                 nbin = np.concatenate([nbin, np.empty(grow, dtype=np.int64)])
                 stage = np.concatenate([stage, np.empty(grow, dtype=np.int8)])
-                trig = np.concatenate([trig, np.empty((grow, 5))])
+                leg = np.concatenate([leg, np.empty((grow, 9))])
             while 2 * (state[5] + room) > closed.size:
                 closed = np.concatenate([closed, np.zeros(3 * closed.size, dtype=bool)])
-            while 2 * (state[5] + room) > hkeys.size:
-                hkeys, hvals = rehash(hkeys, hvals, 4 * hkeys.size)
+            while 2 * (state[5] + room) > htab.shape[0]:
+                htab = rehash(htab, 4 * htab.shape[0])
             while olc[0] + olc[1] + _POP_FACTOR * want + room > fi.size:
                 more = 3 * fi.size
                 fi, fr = np.concatenate([fi, np.empty(more, dtype=np.int64)]), np.concatenate([fr, np.empty(more)])
