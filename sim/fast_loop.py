@@ -258,6 +258,7 @@ def point_mass_link_chunk(
     if pre_step:
         rk4_point_mass(x, rec_u[k0 - 1], dt, g)
     xe = x_est if nav else x
+    trig_x = np.empty((nf + 1, 4))  # with nav: cos/sin of the true angles (the fixes, X1 and the RK4 share them)
     (l_prm, l_iprm, l_send, l_loss, l_lat, l_bad, l_cnt, l_hid, l_hstep, l_sent, l_last, l_counts, l_fa, l_ff, l_fs,
      l_fk, l_ok, l_tprm, l_peaks, l_cyl, l_boxes, l_dem, l_work) = link
     j = 0  # the first fix of the chunk (the fixes may cover later chunks too)
@@ -265,8 +266,12 @@ def point_mass_link_chunk(
         j += 1
     for k in range(k0, k1):
         if nav:
+            for i in range(nf + 1):
+                th, ps = x[i, 4], x[i, 5]
+                trig_x[i, 0], trig_x[i, 1], trig_x[i, 2], trig_x[i, 3] = math.cos(th), math.sin(th), math.cos(ps), \
+                    math.sin(ps)
             if j < fix_k.shape[0] and fix_k[j] == k:
-                nav_fix(x, fix_step_bias[j], fix_t[j], fix_z[:, j], nav_sig, nav_bias, nav_err, nav_t)
+                nav_fix(x, fix_step_bias[j], fix_t[j], fix_z[j], nav_sig, nav_bias, nav_err, nav_t, trig_x)
                 j += 1
             tau = k * dt - nav_t[0]
             for i in range(nf + 1):
@@ -278,8 +283,11 @@ def point_mass_link_chunk(
             link_step(k, k * dt, x, l_prm, l_iprm, l_send, l_loss, l_lat, l_bad, l_cnt, l_hid, l_hstep, l_sent, l_last,
                       l_counts, l_fa, l_ff, l_fs, l_fk, l_ok, l_tprm, l_peaks, l_cyl, l_boxes, l_dem, l_work, rec_rx[k],
                       held_step[k], age_s[k], straight[k], on_fallback[k], same)
-        th, ps = x[0, 4], x[0, 5]
-        trig[0, 0], trig[0, 1], trig[0, 2], trig[0, 3] = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+        if nav:
+            trig[0, 0], trig[0, 1], trig[0, 2], trig[0, 3] = trig_x[0, 0], trig_x[0, 1], trig_x[0, 2], trig_x[0, 3]
+        else:
+            th, ps = x[0, 4], x[0, 5]
+            trig[0, 0], trig[0, 1], trig[0, 2], trig[0, 3] = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
         v = leader_views(messages, held_step[k], age_s[k], straight[k], same[k], dead_reckoning, views)
         x_f = xe[1:]
         raw_f = rec_raw[k, 1:]
@@ -311,8 +319,8 @@ def point_mass_link_chunk(
         rec_f[k] = istate[S_FIDX]
         rec_x[k] = x
         if k < k1 - 1:
-            if nav:  # trig holds the estimates' angles
-                rk4_point_mass(x, rec_u[k], dt, g)
+            if nav:  # trig holds the estimates' angles, trig_x the true ones
+                rk4_point_mass_trig(x, rec_u[k], dt, g, trig_x)
             else:
                 rk4_point_mass_trig(x, rec_u[k], dt, g, trig)
 
@@ -320,9 +328,11 @@ def point_mass_link_chunk(
 @njit(cache=True)
 def nav_fix(
     x: FloatArray, step_bias: bool, t_s: float, z: FloatArray, nav_sig: FloatArray, nav_bias: FloatArray,
-    nav_err: FloatArray, nav_t: FloatArray,
+    nav_err: FloatArray, nav_t: FloatArray, trig_x: FloatArray,
 ) -> None:  # pragma: no cover
     """The fix at ``t_s`` on the true states ``x`` (n, 6), as sim.info.navigation.Navigation.fix takes it.
+
+    ``trig_x`` (n, 4): cos/sin of the true theta and psi (math.cos/sin of ``x``'s angles, computed once per step).
 
     ``z`` (3, n, 3) its unit normals (bias, position, velocity); bias stepped (Gauss-Markov from the last fix
     at ``nav_t[0]``, then set to ``t_s``), position error = bias + noise, velocity noise along the velocity,
@@ -341,8 +351,8 @@ def nav_fix(
             nav_err[0, i, d] = nav_bias[i, d] + sp_m * z[1, i, d] if sp_m > 0.0 else nav_bias[i, d]
         if sv > 0.0:
             w0, w1, w2 = sv * z[2, i, 0], sv * z[2, i, 1], sv * z[2, i, 2]
-            v, th, ps = x[i, 3], x[i, 4], x[i, 5]
-            ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+            v = x[i, 3]
+            ct, st, cp, sp = trig_x[i, 0], trig_x[i, 1], trig_x[i, 2], trig_x[i, 3]
             nav_err[2, i, 0] = w0
             nav_err[2, i, 1] = w1 / v
             nav_err[2, i, 2] = -w2 / (v * ct)
@@ -447,7 +457,7 @@ class KernelGuidance:
         self._nav_err = np.zeros((3, nf + 1, 3))
         self._nav_t = np.zeros(1)
         self._no_fix = (np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0, dtype=np.bool_),
-                        np.zeros((3, 0, nf + 1, 3)))
+                        np.zeros((0, 3, nf + 1, 3)))
         self.msg = np.zeros(9)
         #: :meth:`chunk` flies the follower blocks on threads (PARALLEL_ENABLED, PARALLEL_MIN_FOLLOWERS)
         self.parallel = PARALLEL_ENABLED and nf >= PARALLEL_MIN_FOLLOWERS

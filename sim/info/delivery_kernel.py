@@ -164,17 +164,14 @@ def held_packets(
                 cnt[first[r], r] += 1
                 if d < n_steps:
                     received[d, s, r] = True
-        for r in range(nr):
-            h = 0
-            for k in range(n_steps):
-                h += cnt[k, r]
-                held_id[k, s, r] = h
-                held_step[k, s, r] = lookup[h]
+        h = np.zeros(nr, dtype=np.int64)
         for k in range(n_steps):
-            for r in range(1, nr):
-                if held_id[k, s, r] != held_id[k, s, 0]:
+            for r in range(nr):
+                h[r] += cnt[k, r]
+                held_id[k, s, r] = h[r]
+                held_step[k, s, r] = lookup[h[r]]
+                if h[r] != h[0]:
                     same[k, s] = False
-                    break
     return held_step, held_id, received, same
 
 

@@ -57,9 +57,9 @@ class FixDraws:
     """The fixes of guidance steps k0 .. k1 - 1 and their random numbers, drawn up front for a compiled loop.
 
     Per fix j: ``steps[j]`` its guidance step, ``t_s[j]`` its time [s], ``step_bias[j]`` whether the bias takes a
-    Gauss-Markov step (not at the first fix); ``z`` (3, m, n, 3) its unit normals: bias innovation, position
+    Gauss-Markov step (not at the first fix); ``z[j]`` (3, n, 3) its unit normals: bias innovation, position
     noise, velocity noise (zeros where the fix draws none; the generator's sequence is that of
-    :meth:`Navigation.fix`).
+    :meth:`Navigation.fix`). Fix-major, so a fix's normals are one contiguous block, drawn in place.
     """
 
     steps: IntArray
@@ -72,8 +72,8 @@ class FixDraws:
         for name in ("t_s", "step_bias"):
             if getattr(self, name).shape != (m,):
                 raise ValueError(f"FixDraws.{name}: shape {getattr(self, name).shape}, must be ({m},) like steps")
-        if self.z.ndim != 4 or self.z.shape[:2] != (3, m) or self.z.shape[3] != 3:
-            raise ValueError(f"FixDraws.z: shape {self.z.shape}, must be (3, {m}, n, 3)")
+        if self.z.ndim != 4 or self.z.shape[0] != m or self.z.shape[1] != 3 or self.z.shape[3] != 3:
+            raise ValueError(f"FixDraws.z: shape {self.z.shape}, must be ({m}, 3, n, 3)")
 
 
 class Navigation:
@@ -165,7 +165,9 @@ class Navigation:
         (sim.fast_loop.nav_fix). Stretches must come in order, each after the last.
         """
         cfg, n, c0 = self.config, self._n, self._fix_count
-        cnt = c0 + np.arange(max(k1 - k0, 0), dtype=np.int64)  # at most one fix per step
+        # at most one fix per step, and none due after step k1 - 1 (two spare for the rounding of the bound)
+        due_by_end = int(math.floor(((k1 - 1) * dt_s + 1e-9) * cfg.rate_hz)) + 1 - c0 + 2
+        cnt = c0 + np.arange(max(min(k1 - k0, due_by_end), 0), dtype=np.int64)
         due = cnt * self._period_s
         first = np.ceil((due - 1e-9) / dt_s).astype(np.int64) - 2  # a step or two before the first one due
         while True:
@@ -182,20 +184,26 @@ class Navigation:
         t_s = (steps * dt_s).astype(np.float64)
         sb = cfg.bias_sigma_m > 0
         step_bias = (cnt[:m] > 0) & sb
-        z = np.zeros((3, m, n, 3))
         kinds = [r for r, on in ((0, sb), (1, cfg.position_sigma_m > 0), (2, cfg.velocity_sigma_mps > 0)) if on]
-        j0 = 0
-        if m and c0 == 0 and sb:  # the first fix draws no bias step
-            rest = kinds[1:]
-            if rest:
-                d = self._rng.standard_normal((len(rest), n, 3))
-                for r_i, r in enumerate(rest):
-                    z[r, 0] = d[r_i]
-            j0 = 1
-        if m > j0 and kinds:
-            d = self._rng.standard_normal((m - j0, len(kinds), n, 3))
-            for r_i, r in enumerate(kinds):
-                z[r, j0:] = d[:, r_i]
+        j0 = 1 if m and c0 == 0 and sb else 0  # the first fix draws no bias step
+        rng = self._rng
+        if len(kinds) == 3:  # every normal drawn straight into its place (a fix's block is contiguous)
+            z = np.empty((m, 3, n, 3))
+            if j0:
+                z[0, 0] = 0.0
+                rng.standard_normal(out=z[0, 1:])
+            if m > j0:
+                rng.standard_normal(out=z[j0:])
+        else:
+            z = np.zeros((m, 3, n, 3))
+            if j0 and len(kinds) > 1:
+                d = rng.standard_normal((len(kinds) - 1, n, 3))
+                for r_i, r in enumerate(kinds[1:]):
+                    z[0, r] = d[r_i]
+            if m > j0 and kinds:
+                d = rng.standard_normal((m - j0, len(kinds), n, 3))
+                for r_i, r in enumerate(kinds):
+                    z[j0:, r] = d[:, r_i]
         if m:
             self._t_fix_s = float(t_s[-1])
             self._fix_count = c0 + m

@@ -167,7 +167,8 @@ def test_fixes_drawn_up_front_and_taken_in_the_kernel_give_the_estimate(rng, rat
             x = states(rng, n)
             want = ref.estimate(kk * dt, x)
             if j < d.steps.shape[0] and d.steps[j] == kk:
-                nav_fix(x, bool(d.step_bias[j]), float(d.t_s[j]), d.z[:, j], sig, bias, err, t_fix)
+                trig_x = np.stack([np.cos(x[:, 4]), np.sin(x[:, 4]), np.cos(x[:, 5]), np.sin(x[:, 5])], axis=1)
+                nav_fix(x, bool(d.step_bias[j]), float(d.t_s[j]), d.z[j], sig, bias, err, t_fix, trig_x)
                 j += 1
             got = x.copy()
             got[:, :3] += err[0] + err[1] * (kk * dt - t_fix[0])
