@@ -593,6 +593,18 @@ def _take(part: IntArray, n: int, olc: IntArray, fi: IntArray, fr: FloatArray) -
 
 
 @njit(cache=True)
+def _take_all(olc: IntArray, fi: IntArray, fr: FloatArray) -> IntArray:
+    """_OpenList.pop of the whole front (no more than asked for): every entry in rank order, stable among ties."""
+    nf = olc[OL_NF]
+    order = np.argsort(fr[:nf], kind="mergesort")
+    out = np.empty(nf, dtype=np.int64)
+    for q in range(nf):
+        out[q] = fi[order[q]]
+    olc[OL_NF] = 0
+    return out
+
+
+@njit(cache=True)
 def run_search(
     part: IntArray,
     olc: IntArray,
@@ -671,11 +683,7 @@ def run_search(
                 olc[OL_PEND] = n
                 olc[OL_WANT] = want
                 return RUN_PARTITION
-            order = np.argsort(fr[:nf], kind="mergesort")
-            popped = np.empty(nf, dtype=np.int64)
-            for q in range(nf):
-                popped[q] = fi[order[q]]
-            olc[OL_NF] = 0
+            popped = _take_all(olc, fi, fr)
         if popped.size == 0:
             return RUN_DONE
         if best[0] != 0.0:

@@ -105,3 +105,61 @@ def test_kth_smallest_matches_partition() -> None:
     for n, k in ((10, 3), (5000, 4096), (300_000, 4096), (300_000, 8191), (100_000, 0)):
         r = np.round(rng.exponential(1000.0, n), 0)
         assert _kth_smallest(r, k) == np.partition(r, k)[k]
+
+
+class _CompiledOpenList:
+    """The compiled search's open list (planner.astar_kernel), driven the way run_search drives it."""
+
+    def __init__(self, capacity: int) -> None:
+        self.fi, self.fr = np.empty(capacity, dtype=np.int64), np.empty(capacity)
+        self.bi, self.br = np.empty(capacity, dtype=np.int64), np.empty(capacity)
+        self.olc = np.zeros(4, dtype=np.int64)
+        self.olf = np.array([math.inf])
+
+    @property
+    def size(self) -> int:
+        return int(self.olc[0] + self.olc[1])
+
+    def push(self, ids: npt.NDArray[np.int64], rank: npt.NDArray[np.float64]) -> None:
+        from planner import astar_kernel as ak
+
+        ak._push(ids, rank, self.olc, self.olf, self.fi, self.fr, self.bi, self.br, _OpenList.FRONT)
+
+    def pop(self, n: int) -> npt.NDArray[np.int64]:
+        from planner import astar_kernel as ak
+
+        if self.olc[0] < n and self.olc[1] > 0:
+            ak._refill(n, self.olc, self.olf, self.fi, self.fr, self.bi, self.br, _OpenList.FRONT)
+        nf = int(self.olc[0])
+        if n < nf:
+            part = np.argpartition(self.fr[:nf], n - 1)  # what sparse_astar computes for RUN_PARTITION
+            out: npt.NDArray[np.int64] = ak._take(part, n, self.olc, self.fi, self.fr)
+            return out
+        out = ak._take_all(self.olc, self.fi, self.fr)
+        return out
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_compiled_open_list_pops_the_same_ids(seed: int) -> None:
+    """The compiled search's open list against _OpenList, with many ties, splits of the front and refills."""
+    rng = np.random.default_rng(100 + seed)
+    new, ref = _CompiledOpenList(1_000_000), _OpenList()
+    nxt = 0
+    splits = refills = 0
+    for step in range(600):
+        n_push = int(rng.integers(0, 3000))
+        ids = np.arange(nxt, nxt + n_push, dtype=np.int64)
+        rank = np.round(rng.uniform(0.0, 50.0, n_push) + 0.05 * step, 1 if seed % 2 else 0)
+        nxt += n_push
+        thr_before = ref.thr
+        if n_push:
+            new.push(ids, rank)
+            ref.push(ids, rank)
+        splits += int(ref.thr != thr_before)  # the front grew too large and was trimmed
+        n_pop = int(rng.choice([1, 8, 64, 1024, 4096]))
+        refills += int(ref._nf < n_pop and ref._nb > 0)
+        got, want = new.pop(n_pop), ref.pop(n_pop)
+        assert np.array_equal(got, want), f"step {step}: popped ids differ"
+        assert new.size == ref.size
+        assert new.olf[0] == ref.thr
+    assert splits >= 1 and refills >= 2, (splits, refills)
