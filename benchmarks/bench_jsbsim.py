@@ -14,7 +14,8 @@ Run:  python benchmarks/bench_jsbsim.py [--sim-s 60] [--repeats 3] [--aircraft f
 the 6-DOF fleet) per autopilot kind and rate and compares its wall time with bare JSBSim stepping for the same
 simulated time (the mean of a bare run just before and one just after each mission), split into JSBSim, the
 system's own cost inside JSBSim, the fleet's Python side (commands, property reads, telemetry; the terrain feed
-apart) and the runner.
+apart) and the runner, and restated as the terms that add up to the ratio (what bounds it). Instructions per tick,
+independent of the load: bench_jsbsim_instructions.py.
 """
 
 from __future__ import annotations
@@ -159,6 +160,18 @@ def mission_run(repeats: int, autopilot: str, autopilot_hz: float) -> None:
           + (f", with the system on {statistics.median(with_sys) * us:.0f} us" if with_sys else ""))
     print(f"  in the mission: fleet model {md * us:.0f} us = {inside} {lp * us:.0f} us + terrain feed "
           f"{tr * us:.0f} us + state read and telemetry {(md - lp - tr) * us:.0f} us; runner {(w - md) * us:.0f} us")
+    # what bounds the ratio: each part of the mission's wall time in units of bare JSBSim stepping (they add up
+    # to the ratio); the system's own cost is measured on straight flight, the rest of the loop's time is the
+    # mission's (manoeuvres, cache misses between the runner's work)
+    s = statistics.median(with_sys) if with_sys else None
+    parts = [("bare JSBSim", b)]
+    if s is not None:
+        parts += [("the system's own cost", s - b), ("JSBSim in the mission beyond that", lp - s)]
+    else:
+        parts += [("the Python autopilot and JSBSim in the mission beyond bare", lp - b)]
+    parts += [("terrain feed", tr), ("state read and telemetry", md - lp - tr), ("runner", w - md)]
+    print(f"  ratio {w / b:.2f} = " + " + ".join(f"{v / b:.2f} {k}" for k, v in parts)
+          + (f"; the mission / bare JSBSim with the system on: {w / s:.2f}" if s is not None else ""))
 
 
 def main() -> None:
