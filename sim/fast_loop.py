@@ -232,7 +232,13 @@ def point_mass_link_chunk(
     rec_f: npt.NDArray[np.int16],
     rec_w: FloatArray,
     live: bool,
-    link: tuple,  # type: ignore[type-arg]
+    lf: FloatArray,
+    li: IntArray,
+    tprm: FloatArray,
+    peaks: FloatArray,
+    cyl: FloatArray,
+    boxes: FloatArray,
+    dem: FloatArray,
     rec_rx: npt.NDArray[np.bool_],
 ) -> None:  # pragma: no cover
     """:func:`point_mass_chunk` with a planned datalink: each follower flies on the leader message it holds.
@@ -249,7 +255,7 @@ def point_mass_link_chunk(
     ``nav_err`` (3, n, 3) the position error, the velocity error and the speed/angle errors of the last fix at
     ``nav_t[0]`` (all updated in place), ``x_est`` (n, 6) a buffer.
     With ``live`` the link is not planned but stepped here (range and line of sight on the true states,
-    :func:`sim.fast_link.link_step` on ``link``, sim.info.live.LiveLink.kernel_args): it writes the rows of
+    :func:`sim.fast_link.link_step` on ``lf`` ... ``dem``, sim.info.live.LiveLink.kernel_args): it writes the rows of
     ``held_step``, ``age_s``, ``straight``, ``on_fallback``, ``same`` and the arrivals ``rec_rx`` (T, nf) step by step.
     """
     dt, g = prm[P_DT], prm[P_G]
@@ -258,8 +264,6 @@ def point_mass_link_chunk(
         rk4_point_mass(x, rec_u[k0 - 1], dt, g)
     xe = x_est if nav else x
     trig_x = np.empty((nf + 1, 4))  # with nav: cos/sin of the true angles (the fixes, X1 and the RK4 share them)
-    (l_prm, l_iprm, l_send, l_loss, l_lat, l_bad, l_cnt, l_hid, l_hstep, l_sent, l_last, l_counts, l_fa, l_ff, l_fs,
-     l_fk, l_ok, l_tprm, l_peaks, l_cyl, l_boxes, l_dem, l_work) = link
     j = 0  # the first fix of the chunk (the fixes may cover later chunks too)
     while j < fix_k.shape[0] and fix_k[j] < k0:
         j += 1
@@ -279,9 +283,8 @@ def point_mass_link_chunk(
                     x_est[i, 3 + c] = x[i, 3 + c] + nav_err[2, i, c]
         _leader_step(k, xe, ff, prm, iprm, rec_u, rec_raw, rec_w, messages[k])
         if live:
-            link_step(k, k * dt, x, l_prm, l_iprm, l_send, l_loss, l_lat, l_bad, l_cnt, l_hid, l_hstep, l_sent, l_last,
-                      l_counts, l_fa, l_ff, l_fs, l_fk, l_ok, l_tprm, l_peaks, l_cyl, l_boxes, l_dem, l_work, rec_rx[k],
-                      held_step[k], age_s[k], straight[k], on_fallback[k], same)
+            link_step(k, k * dt, x, lf, li, tprm, peaks, cyl, boxes, dem, rec_rx[k], held_step[k], age_s[k],
+                      straight[k], on_fallback[k], same)
         if nav:
             trig[0, 0], trig[0, 1], trig[0, 2], trig[0, 3] = trig_x[0, 0], trig_x[0, 1], trig_x[0, 2], trig_x[0, 3]
         else:
@@ -515,7 +518,7 @@ class KernelGuidance:
                               plan_rows[3], plan_rows[4], plan_rows[5], dead_reckoning, hold_heading_altitude,
                               plan_rows[6], fixes is not None, self._nav_sig, self._nav_bias, self._nav_err,
                               self._nav_t, fx[0], fx[1], fx[2], fx[3], self._x_est, rec_x, rec_u, rec_raw, rec_e, rec_f,
-                              rec_w, live, link, rec_rx)
+                              rec_w, live, link[0], link[1], link[2], link[3], link[4], link[5], link[6], rec_rx)
 
     def step(self, k: int, x_est: FloatArray, rec: Sequence[np.ndarray]) -> None:
         """Guidance step k for any vehicle model, every follower on the leader's estimate; recorded in place.

@@ -19,8 +19,6 @@ from sim.info.datalink import _EPS_S, DatalinkConfig
 from sim.info.delivery import LinkCounts, send_steps
 from sim.state import FloatArray
 
-# the kernel's parameter layout (sim.fast_link L_*, I_*, C_*, K_*: kept in step, tests/unit/test_fast_link.py)
-_N_LPRM, _N_LIPRM, _N_CNT = 10, 6, 3
 _LOSS_KIND = {"none": 0, "bernoulli": 1, "gilbert-elliott": 2}
 #: terrain arrays of a link without line of sight (never read): sim.fast_link's terrain arguments
 _NO_TERRAIN: tuple[FloatArray, ...] = (np.zeros(15), np.zeros((0, 5)), np.zeros((0, 4)), np.zeros((0, 5)),
@@ -29,60 +27,39 @@ _NO_TERRAIN: tuple[FloatArray, ...] = (np.zeros(15), np.zeros((0, 5)), np.zeros(
 
 @dataclass(frozen=True, slots=True)
 class LiveLink:
-    """One run's leader -> followers link for the compiled loop: parameters, draws, state (arrays, in place).
-
-    ``lprm``/``liprm`` the parameters, ``send_at`` (T,) the packet sent at each step (-1: none), ``loss_u``
-    (P, 2, nr) each packet's uniforms (Gilbert-Elliott: transition, loss; Bernoulli: row 0), ``lat_s`` (P nr,)
-    the latency pool [s]; the state: Gilbert-Elliott ``bad`` (nr,), ``cnt`` (sent, latencies used, first packet
-    in flight), per receiver the held packet ``held_id`` / ``held_step`` / ``sent_s`` and the last arrival
-    ``last_arrival_s``, ``counts`` (4, nr) delivered / lost model / range / terrain, packets in flight
-    ``fl_*``; ``terrain`` the packed terrain (planner.terrain_kernel.PackedTerrain.arrays), ``work`` scratch.
+    """One run's leader -> followers link for the compiled loop: its float and int buffers ``lf``/``li``
+    (parameters, draws, state, in the segments of sim.fast_link.link_layout; updated in place by the loop) and the
+    packed terrain ``terrain`` (planner.terrain_kernel.PackedTerrain.arrays).
     """
 
-    lprm: FloatArray
-    liprm: np.ndarray
-    send_at: np.ndarray
-    loss_u: FloatArray
-    lat_s: FloatArray
-    bad: np.ndarray
-    cnt: np.ndarray
-    held_id: np.ndarray
-    held_step: np.ndarray
-    sent_s: FloatArray
-    last_arrival_s: FloatArray
-    counts: np.ndarray
-    fl_arrival: FloatArray
-    fl_first: FloatArray
-    fl_sent: FloatArray
-    fl_step: np.ndarray
-    ok: np.ndarray
+    lf: FloatArray
+    li: np.ndarray
     terrain: tuple[FloatArray, ...]
-    work: FloatArray
 
     def __post_init__(self) -> None:
-        nr = self.held_id.shape[0]
-        n_p = self.fl_first.shape[0]
-        if self.lprm.shape != (_N_LPRM,) or self.liprm.shape != (_N_LIPRM,) or self.cnt.shape != (_N_CNT,):
-            raise ValueError("LiveLink: lprm, liprm or cnt has the wrong length for sim.fast_link")
-        short = bool(self.liprm[3]) and self.lat_s.shape[0] < n_p * nr  # random latency: one per packet and link
-        if self.loss_u.shape != (n_p, 2, nr) or self.fl_arrival.shape != (n_p, nr) or short:
-            raise ValueError(f"LiveLink: draws or flight arrays disagree with {n_p} packets to {nr} receivers")
-        if self.counts.shape != (4, nr) or len(self.terrain) != 5:
-            raise ValueError("LiveLink: counts must be (4, nr) and terrain the five packed terrain arrays")
-        if int(self.send_at.max(initial=-1)) >= n_p:
-            raise ValueError("LiveLink.send_at names a packet beyond the draws")
+        from sim.fast_link import F_END, J_END, link_layout
+
+        if self.li.dtype != np.int64 or self.lf.dtype != np.float64 or self.li.ndim != 1 or self.lf.ndim != 1:
+            raise ValueError("LiveLink: lf must be a float64 and li an int64 1-D buffer (sim.fast_link.link_layout)")
+        fo, jo = link_layout(*(int(v) for v in self.li[:5]))
+        if self.lf.shape[0] != fo[F_END] or self.li.shape[0] != jo[J_END]:
+            raise ValueError(f"LiveLink: buffers of {self.lf.shape[0]} / {self.li.shape[0]} values, the layout of "
+                             f"their header needs {fo[F_END]} / {jo[J_END]}")
+        if len(self.terrain) != 5:
+            raise ValueError("LiveLink.terrain: the five packed terrain arrays (planner.terrain_kernel)")
 
     def kernel_args(self) -> tuple[np.ndarray, ...]:
-        """The arrays of :func:`sim.fast_link.link_step` from ``lprm`` to ``work``, in its order."""
-        return (self.lprm, self.liprm, self.send_at, self.loss_u, self.lat_s, self.bad, self.cnt, self.held_id,
-                self.held_step, self.sent_s, self.last_arrival_s, self.counts, self.fl_arrival, self.fl_first,
-                self.fl_sent, self.fl_step, self.ok, *self.terrain, self.work)
+        """(lf, li, *terrain): the link's arrays of :func:`sim.fast_link.link_step`, in its order."""
+        return (self.lf, self.li, *self.terrain)
 
     def counts_now(self) -> LinkCounts:
         """The per-link counters (1, nr) so far (Datalink's n_sent, n_delivered, n_lost_*)."""
-        nr = self.held_id.shape[0]
-        c = self.counts
-        sent = np.full((1, nr), int(self.cnt[0]), dtype=np.int64)
+        from sim.fast_link import C_SENT, J_CNT, J_COUNTS, link_layout
+
+        nr = int(self.li[0])
+        _, jo = link_layout(*(int(v) for v in self.li[:5]))
+        c = self.li[jo[J_COUNTS] : jo[J_COUNTS] + 4 * nr].reshape(4, nr)
+        sent = np.full((1, nr), int(self.li[jo[J_CNT] + C_SENT]), dtype=np.int64)
         return LinkCounts(sent, c[0:1].copy(), c[1:2].copy(), c[2:3].copy(), c[3:4].copy())
 
 
@@ -105,40 +82,48 @@ def build_live_link(
     link. ``fallback_after_s``: a message older than this puts its follower on the fallback; ``straight``: the
     fallback flies a straight-line leader (hold_offset). ``terrain``: the packed terrain (needed for line of sight).
     """
+    from sim import fast_link as fk  # the kernel's buffer layout (numba: only on the compiled path)
+
     nr = n_receivers
     if config.line_of_sight and terrain is None:
         raise ValueError("build_live_link: line_of_sight needs the packed terrain (planner.terrain_kernel)")
     t_s = np.arange(n_steps, dtype=np.float64) * dt_s
     steps = send_steps(config, 1, t_s)[0]
     n_p = int(steps.shape[0])
-    send_at = np.full(n_steps, -1, dtype=np.int64)
-    send_at[steps] = np.arange(n_p, dtype=np.int64)
     loss, lat = config.loss, config.latency
-    bad = np.ascontiguousarray(loss.initial_bad(loss_rng, nr))
-    loss_u = np.zeros((n_p, 2, nr))
+    bad = loss.initial_bad(loss_rng, nr)
     lossy = loss.kind != "none" and loss.random
+    loss_u = np.zeros((n_p, 2, nr))
     if lossy:
         if loss.kind == "bernoulli":
             loss_u[:, 0] = loss_rng.random(n_p * nr).reshape(n_p, nr)
         else:
             loss_u[:] = loss_rng.random(n_p * 2 * nr).reshape(n_p, 2, nr)
-    lat_s = np.ascontiguousarray(lat.draw(latency_rng, n_p * nr)) if lat.random else np.zeros(0)
-    lprm = np.array([
+    lat_s = lat.draw(latency_rng, n_p * nr) if lat.random else np.zeros(0)
+    packed = _NO_TERRAIN if terrain is None or not config.line_of_sight else terrain
+    n_work = max(1, packed[1].shape[0])
+    fo, jo = fk.link_layout(nr, n_p, n_steps, lat_s.shape[0], n_work)
+    lf = np.zeros(fo[fk.F_END])
+    lf[: fk.N_LPRM] = (
         math.inf if config.range_m is None else float(config.range_m) ** 2, config.los_spacing_m, fallback_after_s,
         loss.p_gb, loss.p_bg, loss.loss_good, loss.loss_bad, loss.p, lat.value_s, _EPS_S,
-    ])
-    liprm = np.array([config.range_m is not None, config.line_of_sight, _LOSS_KIND[loss.kind] if lossy else 0,
-                      lat.random, config.reorder, straight], dtype=np.int64)
-    packed = _NO_TERRAIN if terrain is None or not config.line_of_sight else terrain
-    return LiveLink(
-        lprm=lprm, liprm=liprm, send_at=send_at, loss_u=loss_u, lat_s=lat_s, bad=bad,
-        cnt=np.zeros(_N_CNT, dtype=np.int64), held_id=np.zeros(nr, dtype=np.int64),
-        held_step=np.zeros(nr, dtype=np.int64), sent_s=np.zeros(nr), last_arrival_s=np.full(nr, -math.inf),
-        counts=np.zeros((4, nr), dtype=np.int64), fl_arrival=np.full((n_p, nr), math.inf),
-        fl_first=np.full(n_p, math.inf), fl_sent=np.zeros(n_p), fl_step=np.zeros(n_p, dtype=np.int64),
-        ok=np.ones(nr, dtype=np.bool_), terrain=tuple(np.ascontiguousarray(a, dtype=np.float64) for a in packed),
-        work=np.zeros(max(1, packed[1].shape[0])),
     )
+    lf[fo[fk.F_SENT] : fo[fk.F_LAST]] = 0.0  # the briefing, sent at t = 0
+    lf[fo[fk.F_LAST] : fo[fk.F_FIRST]] = -math.inf
+    lf[fo[fk.F_FIRST] : fo[fk.F_FSENT]] = math.inf
+    lf[fo[fk.F_ARR] : fo[fk.F_LAT]] = math.inf
+    lf[fo[fk.F_LAT] : fo[fk.F_LOSS]] = lat_s
+    lf[fo[fk.F_LOSS] : fo[fk.F_WORK]] = loss_u.ravel()
+    li = np.zeros(jo[fk.J_END], dtype=np.int64)
+    li[: fk.N_HEAD] = nr, n_p, n_steps, lat_s.shape[0], n_work
+    li[jo[fk.J_PRM] : jo[fk.J_CNT]] = (config.range_m is not None, config.line_of_sight,
+                                       _LOSS_KIND[loss.kind] if lossy else fk.LOSS_NONE, lat.random, config.reorder,
+                                       straight)
+    send_at = li[jo[fk.J_SEND] : jo[fk.J_BAD]]
+    send_at[:] = -1
+    send_at[steps] = np.arange(n_p, dtype=np.int64)
+    li[jo[fk.J_BAD] : jo[fk.J_OK]] = bad
+    return LiveLink(lf, li, tuple(np.ascontiguousarray(a, dtype=np.float64) for a in packed))
 
 
 def idle_link_args(n_receivers: int) -> tuple[np.ndarray, ...]:
