@@ -226,18 +226,19 @@ def expand_batch(
         need2 = (s1m or s3) and not c2
         ok1 = False
         ok2 = False
-        lg = g_leg[k]
         if need1:
             n_tests += 1
             ok1 = leg_safe_trig(
-                lg[0], lg[1], lg[2], lg[3], lg[4], lg[5], lg[6], lg[7], lg[8], l, hull1_x, hull1_y, z1[0], z1[1],
-                r_safe, cyl_x, cyl_z, cyl_r, cyl_h, upper, off, ni, nj, cell_m, lower0, x0_m, z0_m, stack,
+                g_leg[k, 0], g_leg[k, 1], g_leg[k, 2], g_leg[k, 3], g_leg[k, 4], g_leg[k, 5], g_leg[k, 6],
+                g_leg[k, 7], g_leg[k, 8], l, hull1_x, hull1_y, z1[0], z1[1], r_safe, cyl_x, cyl_z, cyl_r, cyl_h,
+                upper, off, ni, nj, cell_m, lower0, x0_m, z0_m, stack,
             )  # fmt: skip
         if need2:
             n_tests += 1
             ok2 = leg_safe_trig(
-                lg[0], lg[1], lg[2], lg[3], lg[4], lg[5], lg[6], lg[7], lg[8], l, hull2_x, hull2_y, z2[0], z2[1],
-                r_safe, cyl_x, cyl_z, cyl_r, cyl_h, upper, off, ni, nj, cell_m, lower0, x0_m, z0_m, stack,
+                g_leg[k, 0], g_leg[k, 1], g_leg[k, 2], g_leg[k, 3], g_leg[k, 4], g_leg[k, 5], g_leg[k, 6],
+                g_leg[k, 7], g_leg[k, 8], l, hull2_x, hull2_y, z2[0], z2[1], r_safe, cyl_x, cyl_z, cyl_r, cyl_h,
+                upper, off, ni, nj, cell_m, lower0, x0_m, z0_m, stack,
             )  # fmt: skip
         e1 = s0 and ok1 and not c1
         e2 = (s1m or s3) and ok2 and not ok1 and not c2
@@ -455,16 +456,15 @@ def expand_batch(
             tab[j, 6] = gcs
             tab[j, 7] = hk
             tab[j, 8] = fvs
-            lg = leg[j]
-            lg[0] = px
-            lg[1] = py
-            lg[2] = pz
-            lg[3] = th_c
-            lg[4] = ct
-            lg[5] = tsn[it]
-            lg[6] = ttn[it]
-            lg[7] = pc[ip]
-            lg[8] = psn[ip]
+            leg[j, 0] = px
+            leg[j, 1] = py
+            leg[j, 2] = pz
+            leg[j, 3] = th_c
+            leg[j, 4] = ct
+            leg[j, 5] = tsn[it]
+            leg[j, 6] = ttn[it]
+            leg[j, 7] = pc[ip]
+            leg[j, 8] = psn[ip]
             npar[j] = i
             nbin[j] = b
             stage[j] = 0

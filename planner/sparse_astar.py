@@ -30,9 +30,11 @@ REASONS = frozenset(
 #: (or in a closed bin) and are not expanded, and a footprint call pays off from about 1000 legs
 _POP_FACTOR = 8
 _LEADER_ONLY = FormationShape(np.zeros((1, 3)))
-#: nodes the compiled search reserves room for up front (38 MB of address space for the node table; the 20 km
-#: benchmark map needs about 300 000); beyond, the arrays grow 4x at a time
-_PREALLOC_NODES = 1 << 19
+#: nodes the compiled search reserves room for up front (the default map's c = 400 search makes 34 000, the 20 km
+#: benchmark map's about 300 000); beyond, the arrays grow 4x at a time. Each node array stays under glibc's 32 MB
+#: mmap ceiling (node table and leg rows 9.4 MB each), so a process's later searches reuse freed heap memory
+#: instead of faulting in (and zeroing) fresh pages: at 2^19 nodes the default search paid 200-500 page faults
+_PREALLOC_NODES = 1 << 17
 #: initial slots of the closed-set bin table, grown 4x by rehashing (a compact table keeps the probes in cache)
 _BIN_SLOTS = 1 << 16
 
