@@ -28,6 +28,9 @@ N_TPRM = 15
 GROUND_FLAT, GROUND_BASE, GROUND_DEM = 0.0, 1.0, 2.0
 #: a DEM box bound scans at most this many nodes (else no bound: the caller samples)
 _MAX_BOUND_NODES = 256
+#: a peak this many squared sigmas from a box is bounded by height x exp(-_FAR) over it (no exp to take)
+_FAR = 36.0
+_EXP_FAR = math.exp(-_FAR)
 
 
 @dataclass(frozen=True, slots=True)
@@ -263,7 +266,8 @@ def upper_bound_m(
                 continue
             dx = _gap(peaks[p, 0], x_lo, x_hi) / peaks[p, 2]
             dz = _gap(peaks[p, 1], z_lo, z_hi) / peaks[p, 3]
-            g = hp * math.exp(-dx * dx - dz * dz)
+            e = dx * dx + dz * dz
+            g = hp * (math.exp(-e) if e < _FAR else _EXP_FAR)  # a far peak: bounded without its exp
             y2 = y2 + g if prm[T_SUM] != 0.0 else max(y2, g)
         ub = max(ub, y2)
     for c in range(cyl.shape[0]):

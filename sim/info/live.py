@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim.info.datalink import _EPS_S, DatalinkConfig
-from sim.info.delivery import LinkCounts, send_steps
+from sim.info.delivery import LinkCounts
 from sim.state import FloatArray
 
 _LOSS_KIND = {"none": 0, "bernoulli": 1, "gilbert-elliott": 2}
@@ -83,12 +83,13 @@ def build_live_link(
     fallback flies a straight-line leader (hold_offset). ``terrain``: the packed terrain (needed for line of sight).
     """
     from sim import fast_link as fk  # the kernel's buffer layout (numba: only on the compiled path)
+    from sim.info.delivery_kernel import send_steps_one
 
     nr = n_receivers
     if config.line_of_sight and terrain is None:
         raise ValueError("build_live_link: line_of_sight needs the packed terrain (planner.terrain_kernel)")
     t_s = np.arange(n_steps, dtype=np.float64) * dt_s
-    steps = send_steps(config, 1, t_s)[0]
+    steps = send_steps_one(t_s, float(config.phases_for(1)[0]), config.rate_hz)  # = send_steps (compiled)
     n_p = int(steps.shape[0])
     loss, lat = config.loss, config.latency
     bad = loss.initial_bad(loss_rng, nr)
