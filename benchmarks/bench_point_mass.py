@@ -19,6 +19,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import types
 
 import numpy as np
 
@@ -29,6 +30,22 @@ from sim.models.integrate import rk4_step
 from sim.models.point_mass import point_mass_rhs
 from sim.runner import build_mission, run_info, run_scenario
 from sim.scenario import load_scenario, parse_scenario, with_overrides
+
+#: the clock of the build timings (--clock cpu: this thread's CPU time, as the runner's then)
+CLOCK = time.perf_counter
+
+
+def use_cpu_clock() -> None:
+    """Time the runs (the runner's wall_time_s) and the builds on this thread's CPU time (time.thread_time).
+
+    On a shared machine other work stretches wall times by 1.5-3x; a thread's CPU time counts only what the run
+    itself executes (cache and core sharing still show), so ratios between cases vary less from run to run.
+    """
+    import sim.runner as runner
+
+    global CLOCK
+    CLOCK = time.thread_time
+    runner.time = types.SimpleNamespace(perf_counter=time.thread_time)  # type: ignore[assignment]
 
 
 def dynamics_only(n_uav: int, n_steps: int, dt_s: float) -> float:
@@ -68,9 +85,9 @@ def info_build_s(scn, n_steps: int, repeats: int) -> float:
     terrain = scn.terrain_map()
     walls = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         run_info(scn, n_steps, terrain, scn.scenario.model == "point-mass")
-        walls.append(time.perf_counter() - t0)
+        walls.append(CLOCK() - t0)
     return statistics.median(walls)
 
 
@@ -225,7 +242,13 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=1000, help="followers in the big-fleet case")
     ap.add_argument("--part", choices=("all", "mission", "links", "fleet"), default="all",
                     help="one part only: compile cost + guidance step + mission, the datalink cases, the fleet")
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                    help="time runs and builds on the wall clock or on this thread's CPU time (less disturbed by "
+                         "other work on a shared machine)")
     args = ap.parse_args()
+    if args.clock == "cpu":
+        use_cpu_clock()
+        print("clock: this thread's CPU time (time.thread_time), the runs' wall_time_s and the builds")
     print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} (1, 5, 15 min)")
 
     if args.part in ("all", "mission"):
