@@ -65,8 +65,10 @@ def pack_raster(raster: HeightRaster) -> PackedRaster:
 
 @njit(cache=True)
 def new_stack(n_levels: int) -> FloatArray:
-    """Scratch space of :func:`leg_safe`: depth first, each refinement replaces one box by 4 (3 more per level)."""
-    return np.empty((5, 3 * n_levels + 4))
+    """Scratch space of :func:`leg_safe`: 5 rows, flat; depth first, a refinement replaces one box by 4 (3 more per
+    level).
+    """
+    return np.empty(5 * (3 * n_levels + 4))
 
 
 @njit(cache=True)
@@ -123,7 +125,7 @@ def _judge(
     return _UNDECIDED, ub - x
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # a wrapper: its callers call leg_safe_trig directly
 def leg_safe(
     p0x: float,
     p0y: float,
@@ -256,11 +258,9 @@ def leg_safe_trig(
     # level, or a certain violation at the centre) or undecided (refined later). The verdict is the numpy test's
     # (the same boxes are made); only the order differs: all top-level boxes first, then depth first, the most
     # violating child first, so unsafe legs end early.
-    su = stack[0]
-    sx = stack[1]
-    sz = stack[2]
-    sd = stack[3]
-    sm = stack[4]
+    # stack rows of w entries: u, qx, qz, depth, margin (one flat array indexed in place: row views would cost
+    # reference counting on every call)
+    w = stack.size // 5
     for sweep in range(2):
         for ia in range(na):
             ac = a_lo + (2 * ia + 1) * ha0
@@ -275,16 +275,16 @@ def leg_safe_trig(
                 if sweep == 0 or code == _CLEAR:
                     continue
                 n = 1
-                su[0] = u
-                sx[0] = qx
-                sz[0] = qz
-                sd[0] = 0
+                stack[0] = u
+                stack[w + 0] = qx
+                stack[2 * w + 0] = qz
+                stack[3 * w + 0] = 0
                 while n > 0:
                     n -= 1
-                    u = su[n]
-                    qx = sx[n]
-                    qz = sz[n]
-                    d = int(sd[n])
+                    u = stack[n]
+                    qx = stack[w + n]
+                    qz = stack[2 * w + n]
+                    d = int(stack[3 * w + n])
                     scale = 1.0
                     for _ in range(d):
                         scale *= 0.5
@@ -308,18 +308,18 @@ def leg_safe_trig(
                                 continue
                             # insert by margin: ascending, so the most violating child is popped first
                             k = n
-                            while k > n0 and sm[k - 1] > m:
-                                su[k] = su[k - 1]
-                                sx[k] = sx[k - 1]
-                                sz[k] = sz[k - 1]
-                                sd[k] = sd[k - 1]
-                                sm[k] = sm[k - 1]
+                            while k > n0 and stack[4 * w + k - 1] > m:
+                                stack[k] = stack[k - 1]
+                                stack[w + k] = stack[w + k - 1]
+                                stack[2 * w + k] = stack[2 * w + k - 1]
+                                stack[3 * w + k] = stack[3 * w + k - 1]
+                                stack[4 * w + k] = stack[4 * w + k - 1]
                                 k -= 1
-                            su[k] = cu
-                            sx[k] = cx
-                            sz[k] = cz
-                            sd[k] = d + 1
-                            sm[k] = m
+                            stack[k] = cu
+                            stack[w + k] = cx
+                            stack[2 * w + k] = cz
+                            stack[3 * w + k] = d + 1
+                            stack[4 * w + k] = m
                             n += 1
     return True
 
