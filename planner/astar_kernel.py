@@ -489,6 +489,74 @@ OL_NF, OL_NB, OL_PEND, OL_WANT = 0, 1, 2, 3
 
 
 @njit(cache=True)
+def _kth_value(x: FloatArray, k: int) -> float:
+    """The k-th smallest (0-based) of ``x``, which it reorders (quickselect, Hoare partition; np.partition's value,
+    written out because numba's np.partition takes seconds to compile).
+    """
+    lo = 0
+    hi = x.size - 1
+    while lo < hi:
+        pivot = x[(lo + hi) >> 1]
+        i = lo
+        j = hi
+        while i <= j:
+            while x[i] < pivot:
+                i += 1
+            while x[j] > pivot:
+                j -= 1
+            if i <= j:
+                t = x[i]
+                x[i] = x[j]
+                x[j] = t
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            return x[k]
+    return x[k]
+
+
+@njit(cache=True)
+def _stable_order(r: FloatArray) -> IntArray:
+    """Indices that sort ``r`` ascending, ties in index order (bottom-up merge sort: np.argsort(kind="stable")'s
+    result, written out because numba's mergesort takes seconds to compile).
+    """
+    n = r.size
+    a = np.arange(n)
+    b = np.empty(n, dtype=np.int64)
+    width = 1
+    while width < n:
+        for lo in range(0, n, 2 * width):
+            mid = min(lo + width, n)
+            hi = min(lo + 2 * width, n)
+            i = lo
+            j = mid
+            k = lo
+            while i < mid and j < hi:
+                if r[a[j]] < r[a[i]]:
+                    b[k] = a[j]
+                    j += 1
+                else:
+                    b[k] = a[i]
+                    i += 1
+                k += 1
+            while i < mid:
+                b[k] = a[i]
+                i += 1
+                k += 1
+            while j < hi:
+                b[k] = a[j]
+                j += 1
+                k += 1
+        a, b = b, a
+        width *= 2
+    return a
+
+
+@njit(cache=True)
 def _split(
     olc: IntArray, olf: FloatArray, fi: IntArray, fr: FloatArray, bi: IntArray, br: FloatArray, keep: int
 ) -> None:  # fmt: skip
@@ -496,7 +564,7 @@ def _split(
     nf = olc[OL_NF]
     ids = fi[:nf].copy()
     rank = fr[:nf].copy()
-    t = np.partition(rank, keep)[keep]
+    t = _kth_value(rank.copy(), keep)
     k = 0
     nb = olc[OL_NB]
     for q in range(nf):
@@ -561,7 +629,7 @@ def _refill(
     if nf + nb <= keep + 1:
         t = math.inf
     else:
-        t = np.partition(br[:nb].copy(), keep - nf)[keep - nf]
+        t = _kth_value(br[:nb].copy(), keep - nf)
     nf, nb = move_back_to_front(bi, br, nb, t, fi, fr, nf)
     olc[OL_NF] = nf
     olc[OL_NB] = nb
@@ -574,20 +642,22 @@ def _take(part: IntArray, n: int, olc: IntArray, fi: IntArray, fr: FloatArray) -
     among ties, in ``part``'s order); the rest stays in the front in ``part``'s order.
     """
     nf = olc[OL_NF]
-    take = part[:n]
-    rest = part[n:nf]
     tr = np.empty(n)
     for q in range(n):
-        tr[q] = fr[take[q]]
-    order = np.argsort(tr, kind="mergesort")
+        tr[q] = fr[part[q]]
+    order = _stable_order(tr)
     out = np.empty(n, dtype=np.int64)
     for q in range(n):
-        out[q] = fi[take[order[q]]]
-    ri = fi[rest]
-    rr = fr[rest]
-    m = rest.size
-    fi[:m] = ri
-    fr[:m] = rr
+        out[q] = fi[part[order[q]]]
+    m = nf - n
+    ri = np.empty(m, dtype=np.int64)
+    rr = np.empty(m)
+    for q in range(m):
+        ri[q] = fi[part[n + q]]
+        rr[q] = fr[part[n + q]]
+    for q in range(m):
+        fi[q] = ri[q]
+        fr[q] = rr[q]
     olc[OL_NF] = m
     return out
 
@@ -596,7 +666,7 @@ def _take(part: IntArray, n: int, olc: IntArray, fi: IntArray, fr: FloatArray) -
 def _take_all(olc: IntArray, fi: IntArray, fr: FloatArray) -> IntArray:
     """_OpenList.pop of the whole front (no more than asked for): every entry in rank order, stable among ties."""
     nf = olc[OL_NF]
-    order = np.argsort(fr[:nf], kind="mergesort")
+    order = _stable_order(fr[:nf])
     out = np.empty(nf, dtype=np.int64)
     for q in range(nf):
         out[q] = fi[order[q]]
