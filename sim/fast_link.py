@@ -136,7 +136,7 @@ def fan_clear(
     return y_lo > ub + _CLEAR_MARGIN_M
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # inlined: a call would pass its 16 arrays by value every step
 def link_step(
     k: int, t_s: float, x: FloatArray, lf: FloatArray, li: IntArray, tprm: FloatArray, peaks: FloatArray,
     cyl: FloatArray, boxes: FloatArray, dem: FloatArray, rx: BoolArray, held_out: IntArray, age_out: FloatArray,
