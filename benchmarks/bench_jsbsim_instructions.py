@@ -1,14 +1,18 @@
 """Benchmark: JSBSim's cost per aircraft and physics tick in CPU instructions (valgrind), bare and with the system.
 
 Wall-time ratios on this shared 2-core machine drift by 30-50 % with the other jobs' load; an instruction count
-does not. Under ``valgrind --tool=callgrind`` counting only inside ``FGFDMExec::Run()``, this flies the fleet of
-bench_jsbsim.py (7 x formflight_uav at 120 Hz) for ``--ticks`` ticks and for none (set-up and trim, subtracted),
-once bare (controls at trim) and once with the generated autopilot system on at each ``--autopilot-hz``, and
-prints instructions per aircraft-tick and the ratio to bare: the system's own share of issue 14's 1.3x budget,
-whatever the load. Instructions are not time (cache misses, branches): bench_jsbsim.py --mission stays the
-measure of the target; this one tells whether a change to the system made it cheaper.
+hardly does (about 1 % between runs). Under ``valgrind --tool=callgrind`` counting only inside
+``FGFDMExec::Run()``, this flies the fleet of bench_jsbsim.py (7 x formflight_uav at 120 Hz) for ``--ticks``
+ticks more than a short warm-up run (set-up, trim and the warm-up cancel), once bare (controls at trim) and once
+with the generated autopilot system on at each ``--autopilot-hz``, and prints instructions per aircraft-tick and
+the ratio to bare: the system's own share of issue 14's 1.3x budget, whatever the load. ``--step`` also counts
+every instruction of the process (Python's included) for one guidance step of JsbsimFleetModel.step (system at
+120 Hz, 0.05 s, the default map's terrain under the aircraft) and for its parts: JSBSim with the system (commands
+written, controls read back), the terrain feed's height query, the state read and telemetry, and the rest, in
+units of bare stepping of the same 6 ticks. Instructions are not time (cache misses, branches): bench_jsbsim.py
+--mission stays the measure of the target; this one tells whether a change made the work smaller.
 
-Run:  python benchmarks/bench_jsbsim_instructions.py [--ticks 240] [--autopilot-hz 120 30]
+Run:  python benchmarks/bench_jsbsim_instructions.py [--ticks 480] [--autopilot-hz 120 30] [--step]
 Needs valgrind on PATH (exit 2 otherwise). Takes ~1 min per variant (valgrind runs ~50x slower).
 """
 
@@ -27,22 +31,46 @@ N_UAV = 7  # bench_jsbsim.N_UAV (imported in the child only: the parent needs no
 _TOTALS = re.compile(r"^totals:\s+(\d+)", re.M)
 
 
+#: the parts of one guidance step that --step counts (child modes), and what they are
+STEP_PARTS = (("step", "JsbsimFleetModel.step"), ("loop", "JSBSim with the system"),
+              ("ground", "terrain feed (height query)"), ("read", "state read and telemetry"))
+_STEP_DT_S = 0.05
+
+
 def _child(kind: str, autopilot_hz: float, ticks: int) -> None:
-    """Build the fleet, then call run() ticks times on every aircraft (the counted part)."""
+    """Build the fleet, then repeat the counted part: ticks physics ticks on every aircraft (kind python/system)
+    or ticks repetitions of one part of a guidance step (kind step/loop/ground/read, system at autopilot_hz).
+    """
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import bench_jsbsim
+    import numpy as np
 
-    m, _ = bench_jsbsim._fleet("formflight_uav", autopilot_hz, kind)
-    runs = [f.run for f in m._fdms]
+    from sim.scenario import load_scenario
+
+    fleet_kind = kind if kind in ("python", "system") else "system"
+    m, _ = bench_jsbsim._fleet("formflight_uav", autopilot_hz, fleet_kind)
+    if fleet_kind == kind:
+        runs = [f.run for f in m._fdms]
+        for _ in range(ticks):
+            for run in runs:
+                run()
+        return
+    m.terrain_height_m = load_scenario(None).terrain_map().height_m
+    u = np.tile([0.0, bench_jsbsim.G, 0.0], (N_UAV, 1))
+    u_rows, n_sub = u.tolist(), round(_STEP_DT_S * m.physics_hz)
+    v0 = [(0.0, 0.0, 0.0)] * N_UAV
+    part = {"step": lambda: m.step(u, _STEP_DT_S), "loop": lambda: m._step_system(u_rows, n_sub),
+            "ground": lambda: m._ground_asl_ft(*m._xz),
+            "read": lambda: m._read_end(v0, m._att, 1.0 / _STEP_DT_S)}[kind]
     for _ in range(ticks):
-        for run in runs:
-            run()
+        part()
 
 
 def _count(kind: str, autopilot_hz: float, ticks: int, tmp: Path) -> int:
-    """Instructions inside FGFDMExec::Run() of one child run."""
+    """Instructions inside FGFDMExec::Run() (kind python/system) or of the whole process (a step part)."""
     out = tmp / f"callgrind-{kind}-{autopilot_hz:g}-{ticks}.out"
-    cmd = ["valgrind", "--tool=callgrind", "--toggle-collect=JSBSim::FGFDMExec::Run()",
+    only_run = ["--toggle-collect=JSBSim::FGFDMExec::Run()"] if kind in ("python", "system") else []
+    cmd = ["valgrind", "--tool=callgrind", *only_run,
            f"--callgrind-out-file={out}", sys.executable, __file__, "--child", kind, f"{autopilot_hz:g}", str(ticks)]
     done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, check=False)
     if done.returncode != 0 or not out.exists():
@@ -55,9 +83,18 @@ def _count(kind: str, autopilot_hz: float, ticks: int, tmp: Path) -> int:
     return int(found.group(1))
 
 
+#: repetitions flown in both counts of a difference (first calls' one-off costs cancel with the set-up's)
+_WARM = 6
+
+
+def per_rep(kind: str, autopilot_hz: float, reps: int, tmp: Path) -> float:
+    """Instructions per repetition of a child's counted part: reps + _WARM repetitions minus _WARM."""
+    return (_count(kind, autopilot_hz, reps + _WARM, tmp) - _count(kind, autopilot_hz, _WARM, tmp)) / reps
+
+
 def per_tick(kind: str, autopilot_hz: float, ticks: int, tmp: Path) -> float:
-    """Instructions per aircraft-tick of run(): ticks ticks minus none (set-up and trim cancel)."""
-    return (_count(kind, autopilot_hz, ticks, tmp) - _count(kind, autopilot_hz, 0, tmp)) / (ticks * N_UAV)
+    """Instructions per aircraft-tick of run() (set-up, trim and the first ticks cancel)."""
+    return per_rep(kind, autopilot_hz, ticks, tmp) / N_UAV
 
 
 def main() -> None:
@@ -65,8 +102,10 @@ def main() -> None:
         _child(sys.argv[2], float(sys.argv[3]), int(sys.argv[4]))
         return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--ticks", type=int, default=240, help="physics ticks counted per variant (default 240)")
+    ap.add_argument("--ticks", type=int, default=480, help="physics ticks counted per variant (default 480; "
+                    "--step counts a sixth as many guidance steps per part)")
     ap.add_argument("--autopilot-hz", type=float, nargs="*", default=[120.0])
+    ap.add_argument("--step", action="store_true", help="also count one guidance step of the fleet and its parts")
     args = ap.parse_args()
     if args.ticks < 1:
         ap.exit(2, f"bench_jsbsim_instructions: --ticks={args.ticks} must be >= 1\n")
@@ -82,6 +121,16 @@ def main() -> None:
             s = per_tick("system", hz, args.ticks, tmp)
             print(f"{f'with the system at {hz:g} Hz':<34}{s:>10.0f} instructions per aircraft-tick, "
                   f"{s / bare:.3f}x bare (the system: +{s - bare:.0f})")
+        if args.step:
+            reps = max(1, args.ticks // 6)  # guidance steps counted per part
+            bare_step = bare * N_UAV * round(_STEP_DT_S * 120.0)
+            counts = {k: per_rep(k, 120.0, reps, tmp) for k, _ in STEP_PARTS}
+            rest = counts["step"] - counts["loop"] - counts["ground"] - counts["read"]
+            print(f"one {_STEP_DT_S:g} s guidance step (system at 120 Hz, {reps} steps counted; bare JSBSim "
+                  f"{bare_step:.0f} instructions = 1):")
+            for k, what in STEP_PARTS:
+                print(f"  {what:<34}{counts[k]:>10.0f} instructions, {counts[k] / bare_step:.3f}")
+            print(f"  {'the rest of step()':<34}{rest:>10.0f} instructions, {rest / bare_step:.3f}")
 
 
 if __name__ == "__main__":
