@@ -212,8 +212,9 @@ def check(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float, 
 @click.option("--autopilot-hz", default=120.0, show_default=True, type=float,
               help="Autopilot rate [Hz]; must divide --physics-hz.")
 @click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path), help="System file to write.")
+@click.option("--force", is_flag=True, help="Replace --out even if it is not a system file formflight wrote.")
 def export_system(name: str, aircraft_dirs: tuple[str, ...], physics_hz: float, autopilot_hz: float,
-                  out: Path) -> None:
+                  out: Path, force: bool) -> None:
     """Write NAME's autopilot as a JSBSim <system> file (what the 6-DOF model loads into every aircraft).
 
     Include it in an aircraft with <system file="..."/>; its header says which properties to set.
@@ -235,8 +236,11 @@ def export_system(name: str, aircraft_dirs: tuple[str, ...], physics_hz: float, 
         params = load_autopilot_params(config)
     except (ModelLoadError, ValueError) as exc:
         fail(str(exc))
-    if out.exists() and (not out.is_file() or GENERATED_MARK not in out.read_text(errors="replace")):
-        fail(f"--out {out} exists and is not a system file formflight wrote; move it or choose another --out")
+    if out.is_dir():
+        fail(f"--out {out}: is a directory; give a file name")
+    if out.exists() and not force and (not out.is_file() or GENERATED_MARK not in out.read_text(errors="replace")):
+        fail(f"--out {out} exists and is not a system file formflight wrote; choose another --out, or pass --force "
+             "to replace it")
     text = system_xml(params, G_MPS2, dt_s=round(every) / physics_hz, execrate=round(every))
     tmp = out.with_name(f".{out.name}.tmp")
     try:

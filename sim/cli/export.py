@@ -18,13 +18,17 @@ import click
 )
 @click.option("--out", "out", type=click.Path(path_type=Path), required=True, help="Output file (.acmi / .kml).")
 @click.option("--rate-hz", type=float, default=None, help="Sample rate (default: 10 Hz ACMI, 2 Hz KML).")
-def export(run_dir: Path, fmt: str, out: Path, rate_hz: float | None) -> None:
-    """Write RUN_DIR (from formflight run --out) as a replay file for Tacview or Google Earth."""
+@click.option("--force", is_flag=True, help="Replace --out even if formflight did not write it.")
+def export(run_dir: Path, fmt: str, out: Path, rate_hz: float | None, force: bool) -> None:
+    """Write RUN_DIR (from formflight run --out) as a replay file for Tacview or Google Earth.
+
+    An existing --out is replaced only if formflight wrote it (an earlier export), or with --force.
+    """
     from sim.cli.common import fail
     from sim.output.export import export_run
 
     try:
-        path = export_run(run_dir, fmt, out, rate_hz=rate_hz)
+        path = export_run(run_dir, fmt, out, rate_hz=rate_hz, force=force)
     except (FileNotFoundError, ValueError) as exc:
         fail(str(exc))
         return

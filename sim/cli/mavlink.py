@@ -296,12 +296,22 @@ def mavlink_cmd() -> None:
     default=None,
     help="timestamp of t = 0: Unix seconds or ISO 8601 (default: when the run was written)",
 )
+@click.option("--force", is_flag=True, help="Replace an existing --out file (formflight cannot tell its own .tlog).")
 @_config_options
-def export_cmd(run_dir: Path, out_path: Path, start_time: str | None, **kw: Any) -> None:
-    """Write RUN_DIR's setpoints for the whole formation as a timestamped .tlog (one sysid per UAV)."""
+def export_cmd(run_dir: Path, out_path: Path, start_time: str | None, force: bool, **kw: Any) -> None:
+    """Write RUN_DIR's setpoints for the whole formation as a timestamped .tlog (one sysid per UAV).
+
+    An existing --out file is never replaced without --force.
+    """
+    from sim.output.atomic import OutputError, check_out_file
+
     cfg, key = _build_config(kw)
     if not run_dir.is_dir():
         _fail(f"{run_dir} is not a directory; give a run directory written by formflight run --out")
+    try:
+        check_out_file(out_path, force=force)
+    except OutputError as exc:
+        _fail(str(exc))
     result = _load_run(run_dir)
     origin = _origin_from_run(run_dir, kw["origin_text"])
     start = _parse_start(start_time, run_dir)

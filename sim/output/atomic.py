@@ -233,6 +233,27 @@ def check_out_dir(out_dir: Path) -> None:
         raise OutputError(f"--out {out_dir}: cannot write in {parent}; choose a writable location")
 
 
+def check_out_file(path: Path, *, ours: Callable[[Path], bool] | None = None, force: bool = False) -> None:
+    """Refuse a single-file ``--out`` that would replace a file formflight did not write, before any work is done.
+
+    An existing file is replaced only when ``ours(path)`` recognises it as formflight's own earlier output (its
+    header) or with ``force`` (the user's ``--force``); a directory is never a file output.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"--out {path}: is a directory; give a file name")
+    if not (path.exists() or path.is_symlink()) or force:
+        return
+    if ours is not None and path.is_file():
+        try:
+            if ours(path):
+                return
+        except OSError:
+            pass
+    what = "formflight did not write it" if ours is not None else "formflight cannot tell whether it wrote it"
+    raise OutputError(f"--out {path}: exists and {what}; choose another file name, or pass --force to replace it")
+
+
 def _clashes(out_dir: Path, new: set[str], ours: frozenset[str] | None) -> list[str]:
     """New output paths that would overwrite, or need to replace, something formflight did not write."""
     bad = []

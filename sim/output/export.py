@@ -20,10 +20,15 @@ from guidance.attitude import bank_and_load_factor
 from guidance.constants import G_MPS2
 from sim.files import chmod_like_new_file
 from sim.frames import GeoOrigin, course_from_psi, geodetic_from_ned, ned_from_paper
+from sim.output.atomic import OutputError, check_out_file
 from sim.results import SimResult, load_resolved_scenario, load_result, uav_name
 from sim.state import PSI, THETA
 
 FORMATS = ("acmi", "kml")
+
+
+#: the comment line after the XML declaration of every KML formflight writes (how it knows its own files)
+KML_MARK = "<!-- written by formflight export -->"
 
 
 def _geo(res: SimResult, origin: GeoOrigin) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -113,6 +118,7 @@ def kml_text(res: SimResult, scn: dict[str, Any], *, rate_hz: float = 2.0, start
     name = escape(str(scn.get("scenario", {}).get("name", "formflight")))
     out = [
         '<?xml version="1.0" encoding="UTF-8"?>',
+        KML_MARK,
         '<kml xmlns="http://www.opengis.net/kml/2.2" xmlns:gx="http://www.google.com/kml/ext/2.2"><Document>',
         f"<name>{name}</name>",
     ]
@@ -133,8 +139,22 @@ def kml_text(res: SimResult, scn: dict[str, Any], *, rate_hz: float = 2.0, start
     return "\n".join(out) + "\n"
 
 
-def export_run(run_dir: Path | str, fmt: str, out: Path | str, *, rate_hz: float | None = None) -> Path:
-    """Write ``run_dir``'s trajectories as ``fmt`` (acmi or kml) to ``out``."""
+def written_by_formflight(path: Path) -> bool:
+    """True when ``path`` starts like an ACMI or KML file this module writes (so an export may replace it)."""
+    with open(path, "rb") as fh:
+        head = fh.read(4096).decode("utf-8", errors="replace")
+    return head.startswith("FileType=text/acmi/tacview") and "DataSource=formflight" in head or (
+        head.startswith("<?xml") and KML_MARK in head
+    )
+
+
+def export_run(
+    run_dir: Path | str, fmt: str, out: Path | str, *, rate_hz: float | None = None, force: bool = False
+) -> Path:
+    """Write ``run_dir``'s trajectories as ``fmt`` (acmi or kml) to ``out``.
+
+    An existing ``out`` is replaced only if formflight wrote it (:func:`written_by_formflight`) or with ``force``.
+    """
     if fmt not in FORMATS:
         raise ValueError(f"--format {fmt!r}: use one of {', '.join(FORMATS)}")
     if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
@@ -142,6 +162,10 @@ def export_run(run_dir: Path | str, fmt: str, out: Path | str, *, rate_hz: float
     out = Path(out)
     if out.is_dir():
         raise ValueError(f"--out {out}: is a directory; give a file name, e.g. {out / f'run.{fmt}'}")
+    try:
+        check_out_file(out, ours=written_by_formflight, force=force)
+    except OutputError as exc:
+        raise ValueError(str(exc)) from None
     res = load_result(run_dir)
     scn = load_resolved_scenario(run_dir)
     if fmt == "acmi":

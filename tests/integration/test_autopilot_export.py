@@ -41,6 +41,8 @@ def test_export_refuses_a_foreign_file_and_bad_rates(tmp_path: Path, capsys) -> 
     mine.write_text("<mine/>")
     assert main(["aircraft", "export-system", "c172p", "--out", str(mine)]) == 2
     assert "not a system file formflight wrote" in capsys.readouterr().err and mine.read_text() == "<mine/>"
+    assert main(["aircraft", "export-system", "c172p", "--out", str(mine), "--force"]) == 0  # the user's consent
+    assert "<system" in mine.read_text()
     assert main(["aircraft", "export-system", "c172p", "--autopilot-hz", "50", "--out", str(tmp_path / "a.xml")]) == 2
     assert "--autopilot-hz 50 must divide --physics-hz 120" in capsys.readouterr().err
     assert main(["aircraft", "export-system", "no_such_plane", "--out", str(tmp_path / "a.xml")]) == 2

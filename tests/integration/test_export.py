@@ -58,3 +58,21 @@ def test_export_bad_input(tmp_path, capsys):
     assert main(["export", str(tmp_path), "--format", "kml", "--out", str(tmp_path / "x.kml")]) == 2
     assert "not found" in capsys.readouterr().err
     assert not (tmp_path / "x.kml").exists()
+
+
+@pytest.mark.parametrize("fmt", ["acmi", "kml"])
+def test_export_never_replaces_a_file_formflight_did_not_write(run_dir, tmp_path, capsys, fmt):
+    """A user's file at --out stays untouched (exit 2, one line) unless --force; an earlier export is replaced."""
+    mine = tmp_path / f"precious.{fmt}"
+    mine.write_text("my notes\n")
+    assert main(["export", str(run_dir), "--format", fmt, "--out", str(mine)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "formflight did not write it" in err and "--force" in err
+    assert mine.read_text() == "my notes\n"
+    ours = tmp_path / f"ours.{fmt}"
+    assert main(["export", str(run_dir), "--format", fmt, "--out", str(ours)]) == 0
+    first = ours.read_text()
+    assert main(["export", str(run_dir), "--format", fmt, "--out", str(ours), "--rate-hz", "1"]) == 0  # replaced
+    assert ours.read_text() != first
+    assert main(["export", str(run_dir), "--format", fmt, "--out", str(mine), "--force"]) == 0
+    assert mine.read_text() != "my notes\n"

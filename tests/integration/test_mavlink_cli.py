@@ -234,3 +234,14 @@ def test_one_default_profile_and_help_for_every_mavlink_option() -> None:
     opts = [*export.params, *stream.params, run_p["mavlink_to"], run_p["mavlink_profile"], run_p["allow_remote"]]
     missing = [p.name for p in opts if isinstance(p, click.Option) and not (p.help or "").strip()]
     assert missing == []
+
+
+def test_export_never_replaces_an_existing_file_without_force(run_dir: Path, tmp_path: Path) -> None:
+    """formflight cannot tell its own .tlog from another's: an existing --out needs --force."""
+    mine = tmp_path / "flight.tlog"
+    mine.write_bytes(b"someone else's log")
+    code, text = _invoke("export", str(run_dir), "--out", str(mine))
+    assert code == 2 and "--force" in text and mine.read_bytes() == b"someone else's log"
+    code, text = _invoke("export", str(run_dir), "--out", str(mine), "--force")
+    assert code == 0, text
+    assert len(read_tlog(mine, ("SET_ATTITUDE_TARGET",))) > 0
