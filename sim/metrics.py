@@ -131,17 +131,24 @@ def nearest_neighbour_m(p: FloatArray) -> FloatArray:
 
 
 def obstacle_wall_distance_m(terrain: Any, x: FloatArray) -> FloatArray | None:
-    """(T, n) horizontal distance of each UAV to the nearest cylinder wall it is below the top of (None: no walls).
+    """(T, n) horizontal distance of each UAV to the nearest obstacle wall it is below the top of (None: no walls).
 
-    Vertical clearance alone hides how close a UAV passes beside a vertical obstacle (the gap's cylinders).
+    The walls are the cylinders' and the boxes' (buildings: the distance to the rectangle, 0 inside it); vertical
+    clearance alone hides how close a UAV passes beside a vertical obstacle (the gap's cylinders, a street).
     """
     cyl = getattr(terrain, "cylinders", ())
-    if not cyl:
+    boxes = getattr(terrain, "boxes", ())
+    if not cyl and not boxes:
         return None
     best = np.full(x.shape[:-1], np.inf)
+    px, py, pz = x[..., 0], x[..., 1], x[..., 2]
     for c in cyl:
-        d = np.hypot(x[..., 0] - c.x_m, x[..., 2] - c.z_m) - c.radius_m
-        best = np.minimum(best, np.where(x[..., 1] < c.height_m, d, np.inf))
+        d = np.hypot(px - c.x_m, pz - c.z_m) - c.radius_m
+        best = np.minimum(best, np.where(py < c.height_m, d, np.inf))
+    for b in boxes:
+        dx = np.maximum(np.maximum(b.x_min_m - px, px - b.x_max_m), 0.0)
+        dz = np.maximum(np.maximum(b.z_min_m - pz, pz - b.z_max_m), 0.0)
+        best = np.minimum(best, np.where(py < b.height_m, np.hypot(dx, dz), np.inf))
     return best
 
 

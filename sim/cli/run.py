@@ -111,12 +111,14 @@ def run(
     except KeyboardInterrupt:
         fail("interrupted; no output directory written", EXIT_INTERRUPTED)
     s = result.summary
+    wall_m = s.min_obstacle_distance_m
+    beside = "" if wall_m is None else f" ({fmt_value(wall_m, 'm')} beside obstacles)"
     click.echo(
         f"{scn.name}: {verdict_text(s)} | "
         f"{s.controller} on {s.model} | formed {fmt_value(s.formation_time_s, 's')} | "
         f"bound violation {fmt_value(s.max_bound_violation_m, 'm')} | overshoot {fmt_value(s.max_overshoot_m, 'm')} | "
         f"min separation {fmt_value(s.min_separation_m, 'm')} | "
-        f"min clearance {fmt_value(s.min_terrain_clearance_m, 'm')} | RTF {fmt_rtf(s.real_time_factor)}"
+        f"min clearance {fmt_value(s.min_terrain_clearance_m, 'm')}{beside} | RTF {fmt_rtf(s.real_time_factor)}"
     )
     click.echo(f"outputs: {out}")
     for sink in sinks:
