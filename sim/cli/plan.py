@@ -11,6 +11,8 @@ from pathlib import Path
 
 import click
 
+from sim.cli.common import set_option
+
 
 @click.command("plan")
 @click.argument("scenario", required=False)
@@ -36,10 +38,17 @@ import click
     help="Output directory (default: runs/plan-<scenario>-c<C>).",
 )
 @click.option("--figures/--no-figures", default=True, show_default=True, help="Draw plan_top.png and plan_3d.png.")
-def plan(scenario: str | None, cost_c: float | None, step_m: float | None, out_dir: Path | None, figures: bool) -> None:
-    """Plan the leader path of SCENARIO (a .toml file or built-in name; default: the paper mission)."""
+@set_option
+def plan(
+    scenario: str | None, cost_c: float | None, step_m: float | None, out_dir: Path | None, figures: bool,
+    sets: tuple[str, ...],
+) -> None:
+    """Plan the leader path of SCENARIO (a .toml file or built-in name; default: the paper mission).
+
+    ``--set`` overrides scenario keys as for ``run`` (e.g. --set planner.goal_m=[1800,100,1900]).
+    """
     from planner.sparse_astar import PlanningError
-    from sim.cli.common import fail, load_or_fail, slug
+    from sim.cli.common import fail, load_with_options, slug
     from sim.cli.notice import announce_compiles
     from sim.mission import plan_for
     from sim.output.rundir import OutputError, atomic_dir, check_out_dir, manifest, write_json
@@ -50,7 +59,7 @@ def plan(scenario: str | None, cost_c: float | None, step_m: float | None, out_d
         fail(f"--cost-c {cost_c}: must be a finite number >= 0 [m] (e.g. 0 or 400)")
     if step_m is not None and not (math.isfinite(step_m) and step_m > 0):
         fail(f"--step-m {step_m}: must be a finite number > 0 [m] (e.g. 400 or 200)")
-    scn = load_or_fail(scenario)
+    scn = load_with_options(scenario, sets)
     c_used = scn.planner.cost_c_m if cost_c is None else cost_c
     out = out_dir or Path("runs") / f"plan-{slug(scn.name)}-c{c_used:g}"
     try:

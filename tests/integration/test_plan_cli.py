@@ -70,3 +70,21 @@ def test_bad_input_exits_2(tmp_path: Path, args: list[str]) -> None:
 
 def test_unknown_scenario_exits_2(tmp_path: Path) -> None:
     assert main(["plan", "no-such-scenario", "--out", str(tmp_path / "o")]) == 2
+
+
+def test_set_overrides_the_scenario_like_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`plan --set` plans what `run --set` would fly: another goal, another path; a bad value is one line."""
+    out = tmp_path / "near"
+    assert main(["plan", str(MISSION), "--set", "planner.goal_m=[1800.0,100.0,1900.0]", "--no-figures",
+                 "--out", str(out)]) == 0
+    data = json.loads((out / "plan.json").read_text())
+    assert np_close(data["waypoints"][-1], [1800.0, 100.0, 1900.0])
+    capsys.readouterr()
+    bad = tmp_path / "bad"
+    assert main(["plan", str(MISSION), "--set", "planner.goal_m=[1800.0,nan,1900.0]", "--out", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "planner.goal_m[1] = nan" in err and not bad.exists()
+
+
+def np_close(a: list[float], b: list[float], tol: float = 1e-6) -> bool:
+    return len(a) == len(b) and all(abs(x - y) <= tol for x, y in zip(a, b, strict=True))
