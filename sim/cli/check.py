@@ -272,8 +272,8 @@ def describe(scn: Scenario) -> list[str]:
         f"limits    nx_max={lim.nx_max:g} ny_max={lim.ny_max:g} nz_max={lim.nz_max:g} saturation={lim.saturation}"
     )
     ter = scn.terrain
-    extra = ", ".join(f"{len(v)} {k}" for k, v in (("peaks", ter.peaks), ("cylinders", ter.cylinders),
-                                                    ("boxes", ter.boxes)) if v)
+    kinds = (("peak", "peaks", ter.peaks), ("cylinder", "cylinders", ter.cylinders), ("box", "boxes", ter.boxes))
+    extra = ", ".join(f"{len(v)} {one if len(v) == 1 else many}" for one, many, v in kinds if v)
     dem = scn.terrain_map().dem if ter.map == "dem" else None
     lines.append(f"terrain   {ter.map}" + (f" + {extra}" if extra else "") + (f": {dem.source}" if dem else ""))
     lines += _describe_info(scn)

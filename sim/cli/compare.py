@@ -59,7 +59,7 @@ def compare(
         fail(f"no leader path ({exc.reason}): {exc}")
         raise AssertionError from exc  # unreachable
     except KeyboardInterrupt:
-        fail("interrupted; no output directory written", 130)
+        fail("interrupted; nothing written (an earlier output in --out is unchanged)", 130)
         raise
     rep = comp.report
     acc = rep.acceleration_tracking_jsbsim

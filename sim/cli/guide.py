@@ -108,7 +108,7 @@ def guide(scenario: str, vehicles: tuple[str, ...], profile: str, leader: str, o
              "directory written", EXIT_INTERRUPTED)
     except LinkError as exc:
         session.close()
-        fail(f"MAVLink link lost: {exc}; no output directory written", EXIT_BAD_RUN)
+        fail(f"MAVLink link lost: {exc}; nothing written (an earlier output in --out is unchanged)", EXIT_BAD_RUN)
     session.close()
     draw = scn.output.figures if figures is None else figures
     try:

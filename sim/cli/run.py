@@ -44,7 +44,8 @@ from sim.scenario import Scenario, ScenarioError
 @click.option(
     "--compare-controller/--no-compare-controller",
     default=True,
-    help="Also fly the other controller (point-mass only) for the PPFC-vs-DSFC figure.",
+    help="Also fly the other controller (point-mass runs that draw figures only) for the PPFC-vs-DSFC figure and "
+    "summary.json's other_controller [on].",
 )
 @click.option("--mavlink", "mavlink_to", multiple=True, help="Also stream the setpoints live to this MAVLink endpoint.")
 @click.option(
@@ -102,14 +103,14 @@ def run(
     except RuntimeError as exc:
         if type(exc).__name__ != "LinkError":
             raise
-        fail(f"MAVLink link lost: {exc}; no output directory written", EXIT_BAD_RUN)
+        fail(f"MAVLink link lost: {exc}; nothing written (an earlier output in --out is unchanged)", EXIT_BAD_RUN)
     except ValueError as exc:
         # the 6-DOF model's input errors: unknown aircraft (lists those available), trim failure (speed, altitude)
         if type(exc).__name__ not in ("ModelLoadError", "TrimError"):
             raise
         fail(str(exc))
     except KeyboardInterrupt:
-        fail("interrupted; no output directory written", EXIT_INTERRUPTED)
+        fail("interrupted; nothing written (an earlier output in --out is unchanged)", EXIT_INTERRUPTED)
     s = result.summary
     wall_m = s.min_obstacle_distance_m
     beside = "" if wall_m is None else f" ({fmt_value(wall_m, 'm')} beside obstacles)"

@@ -28,11 +28,24 @@ def load_scenario(spec: str | Path | None = None) -> Scenario:
         # utf-8-sig: a UTF-8 byte-order mark (written by some Windows editors) is dropped, not a TOML error
         data = tomllib.loads(path.read_text(encoding="utf-8-sig"))
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML ({exc}); fix the syntax at that line") from None
+        hint = toml_hint(str(exc))
+        raise ScenarioError(f"{path}: not valid TOML ({exc}); {hint or 'fix the syntax at that line'}") from None
     except UnicodeDecodeError:
         raise ScenarioError(f"{path}: not a UTF-8 text file; give a TOML scenario file") from None
     _anchor_dem_paths(data, path.parent)
     return parse_scenario(data, source=str(path))
+
+
+#: the scenario's arrays of tables: written [name] twice, TOML says only "Cannot declare ('name',) twice"
+ARRAY_TABLES = ("schedule", "terrain.peaks", "terrain.cylinders", "terrain.boxes")
+
+
+def toml_hint(message: str) -> str | None:
+    """The fix for a TOML error that has an obvious one: a repeated [schedule] meant [[schedule]]."""
+    for name in ARRAY_TABLES:
+        if f"Cannot declare {tuple(name.split('.'))!r} twice" in message:
+            return f"a list of [{name}] entries is written [[{name}]] (double brackets) for every entry"
+    return None
 
 
 def _anchor_dem_paths(data: dict[str, Any], base: Path) -> None:

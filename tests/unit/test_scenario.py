@@ -114,6 +114,14 @@ def test_malformed_toml(tmp_path):
         load_scenario(p)
 
 
+@pytest.mark.parametrize("table", ["schedule", "terrain.boxes"])
+def test_a_repeated_single_bracket_table_suggests_double_brackets(tmp_path, table):
+    p = tmp_path / "twice.toml"
+    p.write_text(f'[scenario]\nname = "x"\n[{table}]\nt_s = 0.0\n[{table}]\nt_s = 1.0\n')
+    with pytest.raises(ScenarioError, match=rf"written \[\[{table.replace('.', '[.]')}\]\] \(double brackets\)"):
+        load_scenario(p)
+
+
 def test_missing_file_suggests_builtin():
     with pytest.raises(ScenarioError, match="Did you mean 'paper_scenario1'"):
         load_scenario("paper_scenario")
