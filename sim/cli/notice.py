@@ -1,7 +1,7 @@
 """A one-line notice on a terminal while numba compiles the flight kernels (the first use after an install).
 
 The compiled guidance, point-mass and planner kernels are cached per install; the first command that needs them
-compiles them, which takes 15-60 s on a 2-core machine and used to look like a hang. Only on a terminal (stderr a
+compiles them, which takes about a minute on a 2-core machine and used to look like a hang. Only on a terminal (stderr a
 TTY): pipes and tests see the same one-line output as before.
 """
 
@@ -11,7 +11,7 @@ import sys
 from typing import Any
 
 _state: dict[str, Any] = {"installed": False, "said": False, "listener": None}
-NOTICE = "formflight: compiling the flight kernels (first use after an install, 15-60 s; cached afterwards) ..."
+NOTICE = "formflight: compiling the flight kernels (first use after an install: about a minute; cached afterwards) ..."
 
 
 def announce_compiles() -> None:
