@@ -149,6 +149,18 @@ def formation_step(
     istate[S_READY] = 1
 
 
+#: per-follower leader views: how many earlier rows :func:`_formation_block` (and sim.fast_loop.leader_views) look
+#: back for one with the same inputs, whose results they copy (the same operations on the same values: the same
+#: bits). With a lossy, jittery link most followers hold one of two or three packets (datalink_demo: 2.9 of 6)
+VIEW_MEMO = 8
+
+
+@njit(cache=True, inline="always")
+def same_float(a: float, b: float) -> bool:  # pragma: no cover
+    """a and b the same value, signed zeros told apart (sin(-0.0) is -0.0): the same result of any function."""
+    return a == b and math.copysign(1.0, a) == math.copysign(1.0, b)
+
+
 #: followers per pass block of :func:`formation_rows`: its scratch (_N_ROWS x this) stays in the L1 cache
 LANES = 32
 # scratch rows of formation_rows (each LANES long): the leader view's frame and speed, the follower's cos/sin,
@@ -220,10 +232,22 @@ def _formation_block(
         r = 0 if shared else i
         if ii == 0 or not shared:
             th_l, ps_l = views[r, LV_TH], views[r, LV_PS]
-            ct_l, st_l, cp_l, sp_l = math.cos(th_l), math.sin(th_l), math.cos(ps_l), math.sin(ps_l)
-            c00, c01, c02 = ct_l * cp_l, st_l, -ct_l * sp_l
-            c10, c11, c12 = -st_l * cp_l, ct_l, st_l * sp_l
-            c20, c22 = sp_l, cp_l
+            src = -1  # an earlier follower of the block on a view with the very same angles: its frame, no libm
+            if not shared:
+                for jj in range(ii - 1, max(ii - VIEW_MEMO, 0) - 1, -1):
+                    if same_float(views[b0 + jj, LV_TH], th_l) and same_float(views[b0 + jj, LV_PS], ps_l):
+                        src = jj
+                        break
+            if src >= 0:
+                c00, c01, c02 = w[_C00 * B + src], w[_C01 * B + src], w[_C02 * B + src]
+                c10, c11, c12 = w[_C10 * B + src], w[_C11 * B + src], w[_C12 * B + src]
+                c20, c22 = w[_C20 * B + src], w[_C22 * B + src]
+                st_l, ct_l = w[_STL * B + src], w[_CTL * B + src]
+            else:
+                ct_l, st_l, cp_l, sp_l = math.cos(th_l), math.sin(th_l), math.cos(ps_l), math.sin(ps_l)
+                c00, c01, c02 = ct_l * cp_l, st_l, -ct_l * sp_l
+                c10, c11, c12 = -st_l * cp_l, ct_l, st_l * sp_l
+                c20, c22 = sp_l, cp_l
             psd = views[r, LV_PSD]
             w1, w2, w3 = psd * st_l, psd * ct_l, views[r, LV_THD]
         w[_C00 * B + ii], w[_C01 * B + ii], w[_C02 * B + ii] = c00, c01, c02

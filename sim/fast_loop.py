@@ -32,11 +32,13 @@ from guidance.kernel import (
     S_FIDX,
     S_READY,
     S_RESETS,
+    VIEW_MEMO,
     formation_rows,
     formation_step,
     guidance_step,
     leader_command,
     pack_params,
+    same_float,
     saturate_followers,
     saturate_rows,
 )
@@ -391,10 +393,19 @@ def leader_views(
     """
     m = 1 if same else held.shape[0]
     for f in range(m):
-        msg = messages[held[f]]
-        px, py, pz, v, th, ps, thd, psd, vd = msg[0], msg[1], msg[2], msg[3], msg[4], msg[5], msg[6], msg[7], msg[8]
         tau = age_s[f]
         row = out[f]
+        src = -1  # an earlier follower on the same message, age and mode: its view (the same operations, bits)
+        for f2 in range(f - 1, max(f - VIEW_MEMO, 0) - 1, -1):
+            if held[f2] == held[f] and same_float(age_s[f2], tau) and straight[f2] == straight[f]:
+                src = f2
+                break
+        if src >= 0:
+            for c in range(N_VIEW):
+                row[c] = out[src, c]
+            continue
+        msg = messages[held[f]]
+        px, py, pz, v, th, ps, thd, psd, vd = msg[0], msg[1], msg[2], msg[3], msg[4], msg[5], msg[6], msg[7], msg[8]
         if not dead_reckoning and not straight[f]:
             row[0], row[1], row[2], row[3], row[4], row[5], row[6], row[7] = px, py, pz, v, th, ps, thd, psd
             continue

@@ -112,6 +112,26 @@ def test_leader_views_match_the_buffer(rng, mode):
     assert leader_views(msgs, held, age, straight, True, True, out).shape == (1, N_VIEW)
 
 
+@pytest.mark.parametrize("mode", ["dead_reckoning", "hold"])
+def test_leader_views_on_shared_messages_are_each_followers_own(rng, mode):
+    """Followers on the same message, age and mode copy an earlier one's view (VIEW_MEMO): the bits of their own."""
+    msgs = np.concatenate([states(rng, 5), rng.normal(0, 0.05, (5, 3))], axis=1)
+    nf = 40
+    held = rng.integers(0, 3, nf)
+    age = np.array([0.05, 0.1, 0.0])[held]
+    age[7::9] += 0.05  # the same message, held longer
+    age[np.flatnonzero(age == 0.0)[1::2]] = -0.0  # signed zeros are not the same age
+    straight = held == 2
+    straight[4::6] = ~straight[4::6]
+    out = np.empty((nf, N_VIEW))
+    got = leader_views(msgs, held, age, straight, False, mode == "dead_reckoning", out).copy()
+    for f in range(nf):
+        one = np.empty((1, N_VIEW))
+        np.testing.assert_array_equal(leader_views(msgs, held[f : f + 1], age[f : f + 1], straight[f : f + 1], False,
+                                                   mode == "dead_reckoning", one), got[f : f + 1], err_msg=str(f))
+    assert len({tuple(r) for r in got}) < nf  # followers did share views
+
+
 def reference_steps(times: list[float], n_steps: int, dt: float) -> list[int]:
     """The numpy loop's rule: at step k, fire every pending command with t_s <= k dt + 1e-9."""
     fired, nxt = [], 0

@@ -48,18 +48,40 @@ def test_blocked_rk4_is_rk4_one_for_every_uav(rng, n):
         assert (np.abs(got[fast, 5] - x[fast, 5]) > 0.2).all()
 
 
-@pytest.mark.parametrize("shared", [True, False], ids=["one-view", "view-each"])
+def repeating_views(rng: np.random.Generator, nf: int) -> np.ndarray:
+    """Per-follower views drawn from a few (as on a lossy link): the same rows, rows with the same angles but
+    another position, speed and rates, the same theta but another psi, and angles that differ only in the sign of a
+    zero (sin(-0.0) = -0.0)."""
+    pool = np.empty((3, N_VIEW))
+    pool[:, :6] = states(rng, 3)
+    pool[:, 6:] = rng.normal(0, 0.05, (3, 2))
+    pool[2, 4] = 0.0
+    views = pool[rng.integers(0, 3, nf)]
+    views[5::7, :4] += rng.normal(0, 5.0, (len(views[5::7]), 4))  # same angles, another position and speed
+    views[6::7, 6:] += 0.01  # same angles, other rates
+    views[2::11, 5] += 0.3  # the same theta, another psi
+    views[3::5, 4] = np.where(views[3::5, 4] == 0.0, -0.0, views[3::5, 4])
+    return views
+
+
+@pytest.mark.parametrize("shared", ["one", "each", "repeating"], ids=["one-view", "view-each", "views-repeat"])
 @pytest.mark.parametrize(
     "params", [PpfcParams(), PpfcParams(cross_term=True, barrier_limit_mps=0.2), DsfcParams(cross_term=True)],
     ids=["ppfc", "ppfc-cross-clip", "dsfc-cross"],
 )
 def test_formation_step_on_a_fleet_is_each_follower_alone(rng, params, shared):
-    """Several blocks and a partial one; a command, then kicks that push errors out of the envelope (resets)."""
+    """Several blocks and a partial one; a command, then kicks that push errors out of the envelope (resets).
+
+    views-repeat: followers on equal views copy an earlier follower's frame (VIEW_MEMO): still each one's own bits.
+    """
     nf = 2 * LANES + 7
-    nv = 1 if shared else nf
+    nv = 1 if shared == "one" else nf
     views = np.empty((nv, N_VIEW))
     views[:, :6] = states(rng, nv)
     views[:, 6:] = rng.normal(0, 0.05, (nv, 2))
+    if shared == "repeating":
+        views = repeating_views(rng, nf)
+    shared = shared == "one"
     x_f = views[np.zeros(nf, dtype=int) if shared else np.arange(nf), :6] + np.concatenate(
         [rng.normal(0, 20, (nf, 3)), rng.normal(0, 0.05, (nf, 3))], axis=1)
     tables = rng.normal(0, 30, (1, nf, 3))
