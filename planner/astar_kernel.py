@@ -478,14 +478,13 @@ def expand_batch(
 
 # -- the whole search loop, compiled ---------------------------------------------------------------------------
 # The open list is planner.sparse_astar._OpenList transcribed (same buffers, same push/split/refill order), so the
-# search pops the same ids in the same order. The one step left to numpy is np.argpartition of the front: its
-# order among tied ranks (which of two equal-cost nodes pops first) is numpy's (SIMD) selection's and decides
-# between equal-cost paths, so the loop returns to the caller for that call and resumes with its result.
+# search pops the same ids in the same order, selecting as planner.sparse_astar.stable_selection does (ties: the
+# earlier front entry first, on every machine; np.argpartition's tie order depended on the CPU's SIMD selection).
 
 #: run_search return codes
-RUN_DONE, RUN_PARTITION, RUN_GROW, RUN_LIMIT = 0, 1, 2, 3
-#: olc fields: front size, back size, pending pop size (0 = none), pending batch size (want)
-OL_NF, OL_NB, OL_PEND, OL_WANT = 0, 1, 2, 3
+RUN_DONE, RUN_GROW, RUN_LIMIT = 0, 2, 3
+#: olc fields: front size, back size (two more slots unused)
+OL_NF, OL_NB = 0, 1
 
 
 @njit(cache=True)
@@ -637,8 +636,33 @@ def _refill(
 
 
 @njit(cache=True)
+def _stable_selection(fr: FloatArray, nf: int, n: int) -> IntArray:
+    """planner.sparse_astar.stable_selection of fr[:nf]: the n smallest positions (ties: the earlier), then the
+    rest, each ascending, in one array (the layout _take reads).
+    """
+    t = _kth_value(fr[:nf].copy(), n - 1)
+    need = n
+    for q in range(nf):
+        if fr[q] < t:
+            need -= 1
+    part = np.empty(nf, dtype=np.int64)
+    a, b = 0, n
+    for q in range(nf):
+        v = fr[q]
+        if v < t or (v == t and need > 0):
+            if v == t:
+                need -= 1
+            part[a] = q
+            a += 1
+        else:
+            part[b] = q
+            b += 1
+    return part
+
+
+@njit(cache=True)
 def _take(part: IntArray, n: int, olc: IntArray, fi: IntArray, fr: FloatArray) -> IntArray:
-    """_OpenList.pop after np.argpartition(front ranks, n - 1) = ``part``: the n smallest in rank order (stable
+    """_OpenList.pop after the selection ``part`` (:func:`_stable_selection`): the n smallest in rank order (stable
     among ties, in ``part``'s order); the rest stays in the front in ``part``'s order.
     """
     nf = olc[OL_NF]
@@ -676,7 +700,6 @@ def _take_all(olc: IntArray, fi: IntArray, fr: FloatArray) -> IntArray:
 
 @njit(cache=True)
 def run_search(
-    part: IntArray,
     olc: IntArray,
     olf: FloatArray,
     fi: IntArray,
@@ -721,38 +744,30 @@ def run_search(
     """The loop of planner.sparse_astar.sparse_astar: pop, filter by the best goal, expand_batch, push; repeated.
 
     ctl = (batch size, pop factor, front size of the open list). Returns RUN_DONE (open list exhausted or no open
-    node beats the best goal), RUN_LIMIT (expansion limit, state[6] set), RUN_GROW (the caller must enlarge the
-    arrays named by the room checks below, then call again) or RUN_PARTITION (the caller sets ``part`` to
-    np.argpartition(fr[:olc[OL_NF]], olc[OL_PEND] - 1) and calls again; otherwise ``part`` is ignored).
+    node beats the best goal), RUN_LIMIT (expansion limit, state[6] set) or RUN_GROW (the caller must enlarge the
+    arrays named by the room checks below, then call again).
     """
     batch_n, pop_factor, front = ctl[0], ctl[1], ctl[2]
     n_fan = dth.size
     eps = 1e-9
     while True:
-        if olc[OL_PEND] > 0:
-            n = olc[OL_PEND]
-            want = olc[OL_WANT]
-            olc[OL_PEND] = 0
-            popped = _take(part, n, olc, fi, fr)
+        want = min(batch_n, max(1, state[1]))
+        n = pop_factor * want
+        room = want * n_fan
+        size = olc[OL_NF] + olc[OL_NB]
+        if (
+            state[0] + room > tab.shape[0]
+            or 2 * (state[5] + room) > closed.size
+            or 2 * (state[5] + room) > htab.shape[0]
+            or size + n + room > fi.size
+        ):
+            return RUN_GROW
+        if olc[OL_NF] < n and olc[OL_NB] > 0:
+            _refill(n, olc, olf, fi, fr, bi, br, front)
+        nf = olc[OL_NF]
+        if n < nf:
+            popped = _take(_stable_selection(fr, nf, n), n, olc, fi, fr)
         else:
-            want = min(batch_n, max(1, state[1]))
-            n = pop_factor * want
-            room = want * n_fan
-            size = olc[OL_NF] + olc[OL_NB]
-            if (
-                state[0] + room > tab.shape[0]
-                or 2 * (state[5] + room) > closed.size
-                or 2 * (state[5] + room) > htab.shape[0]
-                or size + n + room > fi.size
-            ):
-                return RUN_GROW
-            if olc[OL_NF] < n and olc[OL_NB] > 0:
-                _refill(n, olc, olf, fi, fr, bi, br, front)
-            nf = olc[OL_NF]
-            if n < nf:
-                olc[OL_PEND] = n
-                olc[OL_WANT] = want
-                return RUN_PARTITION
             popped = _take_all(olc, fi, fr)
         if popped.size == 0:
             return RUN_DONE

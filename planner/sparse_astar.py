@@ -120,6 +120,19 @@ def _kth_smallest(rank: FloatArray, k: int) -> float:
         j = min(sample.size - 1, 2 * j)
 
 
+def stable_selection(rank: FloatArray, n: int) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    """Positions of the n smallest ``rank`` values (ties: the earlier position) and of the rest, each ascending.
+
+    The selection the open list pops by: machine-independent (np.argpartition's order among equal values depends
+    on the CPU's SIMD selection, so equal-cost paths differed between machines). 0 < n < rank.size.
+    """
+    t = float(np.partition(rank, n - 1)[n - 1])  # the n-th smallest value: the same on every machine
+    sel = rank < t
+    ties = np.flatnonzero(rank == t)
+    sel[ties[: n - int(np.count_nonzero(sel))]] = True
+    return np.flatnonzero(sel), np.flatnonzero(~sel)
+
+
 class _OpenList:
     """Open list of node ids by rank, popped in batches of the smallest ranks (two-level, amortised O(batch)).
 
@@ -127,7 +140,8 @@ class _OpenList:
     smallest n of the whole list while the front has >= n entries. The front is refilled from the back when it
     runs short and trimmed back when it grows large, so a pop never scans the whole list. Both are growable
     buffers (appends amortised O(k)); the back is one buffer in push order (the chunks concatenated). Pops use
-    np.argpartition on the front as it stands, so tied ranks come out in the same order as with plain arrays.
+    :func:`stable_selection` on the front as it stands: among tied ranks the earlier entry pops first, on every
+    machine (numpy's argpartition orders ties by its SIMD selection, which differs between CPUs).
     """
 
     FRONT = 4096
@@ -209,8 +223,7 @@ class _OpenList:
             self.thr = t
         fi, fr = self._fi[: self._nf], self._fr[: self._nf]
         if n < fr.size:
-            part = np.argpartition(fr, n - 1)
-            take, rest = part[:n], part[n:]
+            take, rest = stable_selection(fr, n)
             take = take[np.argsort(fr[take], kind="stable")]
             out = fi[take]
             ri, rr = fi[rest], fr[rest]
@@ -345,6 +358,34 @@ def _blocked(prm: SearchParams, expansions: int) -> PlanningError:
     )
 
 
+#: whether this process has loaded the compiled search (numba loads it from its cache, or compiles it, on first use)
+_KERNELS = {"loaded": False}
+
+
+def load_search_kernels(
+    checker: FootprintChecker, shapes: dict[int, FormationShape], start_m: npt.ArrayLike, theta0_rad: float,
+    psi0_rad: float, prm: SearchParams,
+) -> float:
+    """Load the compiled search once per process, before a timed search: the wall time it took [s] (0 later).
+
+    Loading ~0.5 s of kernels from numba's cache (a minute compiling them after an install) used to be counted as
+    the first plan's planning time. It flies a search to a goal 1 m from the start on the same map and settings
+    (the same compiled signatures); a failure there is the real search's to report, so it is ignored.
+    """
+    if _KERNELS["loaded"] or checker.refine_levels != 1:
+        return 0.0
+    import time
+
+    t0 = time.perf_counter()
+    start = np.asarray(start_m, dtype=float)
+    try:
+        sparse_astar(checker, shapes, start, start + np.array([1.0, 0.0, 0.0]), theta0_rad, psi0_rad, prm)
+    except PlanningError:
+        pass
+    _KERNELS["loaded"] = True
+    return time.perf_counter() - t0
+
+
 def sparse_astar(
     checker: FootprintChecker,
     shapes: dict[int, FormationShape],
@@ -376,7 +417,6 @@ def sparse_astar(
     from planner.astar_kernel import (  # numba: loaded on first use
         RUN_GROW,
         RUN_LIMIT,
-        RUN_PARTITION,
         insert_root,
         new_bin_table,
         rehash,
@@ -433,16 +473,11 @@ def sparse_astar(
     olc = np.array([1, 0, 0, 0], dtype=np.int64)
     olf = np.array([math.inf])
     ctl = np.array([max(1, int(prm.expansion_batch)), _POP_FACTOR, _OpenList.FRONT], dtype=np.int64)
-    part = np.empty(0, dtype=np.int64)
     while True:
         code = run_search(
-            part, olc, olf, fi, fr, bi, br, ctl, state, best, tab, npar, nbin, stage, leg, closed, htab,
-            *fixed,
+            olc, olf, fi, fr, bi, br, ctl, state, best, tab, npar, nbin, stage, leg, closed, htab, *fixed,
         )
-        if code == RUN_PARTITION:
-            # numpy's selection, whose order among tied ranks the search has always followed (see astar_kernel)
-            part = np.argpartition(fr[: olc[0]], olc[2] - 1)
-        elif code == RUN_GROW:
+        if code == RUN_GROW:
             want = min(int(ctl[0]), max(1, int(state[1])))
             room = want * n_fan
             while state[0] + room > tab.shape[0]:

@@ -1,8 +1,9 @@
-"""The sparse A*'s open list pops exactly what the plain-array version before the issue-14 speed work popped.
+"""The sparse A*'s open list pops exactly what a plain-array open list with a stable selection pops.
 
 Tied ranks are common in the search (equal-cost lattice nodes) and the order they pop in decides which of two
-equal-cost paths is returned, so the buffered open list must reproduce the previous one id for id, tie order
-included; ``_ArrayOpenList`` below is that version verbatim (commit d19a8f3).
+equal-cost paths is returned, so the buffered open list must reproduce the plain one id for id, tie order
+included. ``_ArrayOpenList`` below is the version of commit d19a8f3 with its pop's np.argpartition replaced by
+the definition the search now follows on every machine: the n smallest by (rank, position in the front).
 """
 
 from __future__ import annotations
@@ -66,9 +67,8 @@ class _ArrayOpenList:
                 self._split(ids, rank, keep)
         fr = self.f_rank
         if n < fr.size:
-            part = np.argpartition(fr, n - 1)
-            take, rest = part[:n], part[n:]
-            take = take[np.argsort(fr[take], kind="stable")]
+            order = np.argsort(fr, kind="stable")  # by rank, ties by position: the definition
+            take, rest = order[:n], np.sort(order[n:])
             out = self.f_ids[take]
             self.f_ids, self.f_rank = self.f_ids[rest], fr[rest]
             return out
@@ -98,6 +98,27 @@ def test_open_list_pops_the_same_ids_as_the_array_version(seed: int) -> None:
         assert np.array_equal(got, want), f"step {step}: popped ids differ"
         assert new.size == ref.f_ids.size + sum(b.size for b in ref.b_ids)
     assert refills > 5
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_stable_selection_is_the_n_smallest_by_rank_then_position(seed: int) -> None:
+    """numpy and compiled selections: the n smallest by (rank, position), the rest ascending; ties the earlier."""
+    from planner import astar_kernel as ak
+    from planner.sparse_astar import stable_selection
+
+    rng = np.random.default_rng(seed)
+    for _ in range(50):
+        m = int(rng.integers(2, 3000))
+        rank = np.round(rng.uniform(0.0, 5.0, m), 0)  # few distinct values: ties everywhere
+        n = int(rng.integers(1, m))
+        take, rest = stable_selection(rank, n)
+        order = np.argsort(rank, kind="stable")
+        assert np.array_equal(np.sort(take), np.sort(order[:n])) and np.array_equal(rest, np.sort(order[n:]))
+        part = ak._stable_selection(rank, m, n)
+        assert np.array_equal(part[:n], take) and np.array_equal(part[n:], rest)
+    # ties at the threshold: the earlier positions are taken
+    take, rest = stable_selection(np.array([1.0, 0.0, 1.0, 1.0, 0.0]), 3)
+    assert take.tolist() == [0, 1, 4] and rest.tolist() == [2, 3]
 
 
 def test_kth_smallest_matches_partition() -> None:
@@ -132,7 +153,7 @@ class _CompiledOpenList:
             ak._refill(n, self.olc, self.olf, self.fi, self.fr, self.bi, self.br, _OpenList.FRONT)
         nf = int(self.olc[0])
         if n < nf:
-            part = np.argpartition(self.fr[:nf], n - 1)  # what sparse_astar computes for RUN_PARTITION
+            part = ak._stable_selection(self.fr, nf, n)  # what run_search selects
             out: npt.NDArray[np.int64] = ak._take(part, n, self.olc, self.fi, self.fr)
             return out
         out = ak._take_all(self.olc, self.fi, self.fr)
