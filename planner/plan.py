@@ -17,7 +17,7 @@ import numpy.typing as npt
 from guidance.constants import G_MPS2
 from planner.footprint import FootprintChecker, FormationShape, bruteforce_margin_m
 from planner.smoothing import SmoothedPath, SplineLeaderReference, angles_from_tangent, polyline_distance_m
-from planner.sparse_astar import PlanningError, SearchParams, SearchResult, sparse_astar
+from planner.sparse_astar import PlanningError, SearchParams, SearchResult, load_search_kernels, sparse_astar
 from planner.terrain import TerrainMap
 from planner.transition import commanded_formations, formation_commands
 
@@ -216,7 +216,9 @@ class Plan:
     length_m: float
     smoothed_length_m: float
     cost_m: float
+    #: the search's wall time [s] (after the compiled kernels are loaded)
     planning_time_s: float
+    #: the footprint checker's build (height raster; cached per map) [s]
     preprocess_time_s: float
     expansions: int
     footprint_tests: int
@@ -232,6 +234,8 @@ class Plan:
     raster_m: float
     #: the leader's initial heading the fan of legs starts from [rad]
     psi0_rad: float
+    #: loading the compiled search on this process's first plan (0 later; a minute compiling after an install) [s]
+    kernel_load_time_s: float = 0.0
 
     @property
     def n_f2_legs(self) -> int:
@@ -248,6 +252,7 @@ class Plan:
             "cost_c_m": self.cost_c_m,
             "planning_time_s": self.planning_time_s,
             "preprocess_time_s": self.preprocess_time_s,
+            "kernel_load_time_s": self.kernel_load_time_s,
             "expansions": self.expansions,
             "footprint_tests": self.footprint_tests,
             "step_m": self.step_m,
@@ -433,13 +438,15 @@ def plan_leader_path(
 
     t0 = time.perf_counter()
     checker = FootprintChecker(terrain, safety_distance_m, max(s.extent_m for s in shapes.values()), raster)
-    t1 = time.perf_counter()
+    preprocess_s = time.perf_counter() - t0
     start = np.array(cfg.start_m)
     goal = np.array(cfg.goal_m)
     psi0 = cfg.psi0_rad
     if psi0 is None:
         psi0 = math.atan2(-(goal[2] - start[2]), goal[0] - start[0])
     prm = search_params(cfg, terrain, step, dpsi, dth)
+    load_s = load_search_kernels(checker, shapes, start, cfg.theta0_rad, psi0, prm)
+    t1 = time.perf_counter()
     res: SearchResult = sparse_astar(checker, shapes, start, goal, cfg.theta0_rad, psi0, prm)
     t2 = time.perf_counter()
 
@@ -485,7 +492,8 @@ def plan_leader_path(
         smoothed_length_m=path.length_m,
         cost_m=float(res.cost),
         planning_time_s=t2 - t1,
-        preprocess_time_s=t1 - t0,
+        preprocess_time_s=preprocess_s,
+        kernel_load_time_s=load_s,
         expansions=res.expansions,
         footprint_tests=res.footprint_tests,
         formation_commands=tuple(commands),

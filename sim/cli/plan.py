@@ -93,7 +93,10 @@ def plan(
     click.echo(
         f"plan: {result.length_m:.0f} m ({result.smoothed_length_m:.0f} m smoothed), {len(result.legs)} legs, "
         f"{result.n_f2_legs} in F2, commands: {cmds}; {result.expansions} expansions in "
-        f"{result.planning_time_s * 1e3:.0f} ms -> {out / 'plan.json'}"
+        f"{result.planning_time_s * 1e3:.0f} ms"
+        + (f" (+{result.kernel_load_time_s:.2f} s loading the compiled planner, once per process)"
+           if result.kernel_load_time_s > 0 else "")
+        + f" -> {out / 'plan.json'}"
     )
     if not sm.clearance_ok:
         click.echo(

@@ -257,3 +257,16 @@ def test_open_list_pops_smallest_ranks_in_order() -> None:
         assert [ref[i] for i in got.tolist()] == want
         for i in got.tolist():
             del ref[i]
+
+
+def test_the_compiled_planner_is_loaded_outside_the_timed_search(monkeypatch):
+    """The first plan of a process loads the kernels before its clock starts and reports that time apart."""
+    from planner import sparse_astar as sa
+    from planner.plan import plan_paper_example
+
+    monkeypatch.setattr(sa, "_KERNELS", {"loaded": False})
+    first = plan_paper_example()
+    second = plan_paper_example()
+    assert first.kernel_load_time_s > 0.0 and second.kernel_load_time_s == 0.0
+    assert np.array_equal(first.waypoints_m, second.waypoints_m)  # the warm-up search changes nothing
+    assert first.to_json_dict()["kernel_load_time_s"] == first.kernel_load_time_s
