@@ -209,6 +209,7 @@ def point_mass_link_chunk(
     x1_buf: FloatArray,
     trig: FloatArray,
     messages: FloatArray,
+    msg_trig: FloatArray,
     held_step: IntArray,
     age_s: FloatArray,
     straight: npt.NDArray[np.bool_],
@@ -245,7 +246,8 @@ def point_mass_link_chunk(
 ) -> None:  # pragma: no cover
     """:func:`point_mass_chunk` with a planned datalink: each follower flies on the leader message it holds.
 
-    ``messages`` (T, 9) receives the leader's message of every step; ``held_step``, ``age_s``, ``straight``,
+    ``messages`` (T, 9) receives the leader's message of every step, ``msg_trig`` (T, 4) its cos/sin (leader_views);
+    ``held_step``, ``age_s``, ``straight``,
     ``on_fallback`` (T, nf) and ``same`` (T,) are the delivery plan's rows (sim.info.layer.InfoLayer). The
     envelope error and the estimation error are taken on the true states, as the numpy loop does; a follower on
     a ``hold_heading_altitude`` fallback flies level at the altitude and speed it had when the fallback began
@@ -287,12 +289,16 @@ def point_mass_link_chunk(
         if live:
             link_step(k, k * dt, x, lf, li, tprm, peaks, cyl, boxes, dem, rec_rx[k], held_step[k], age_s[k],
                       straight[k], on_fallback[k], same)
+        mt = msg_trig[k]  # the message's cos/sin (its angles are xe[0]'s), for the followers' views of it
         if nav:
             trig[0, 0], trig[0, 1], trig[0, 2], trig[0, 3] = trig_x[0, 0], trig_x[0, 1], trig_x[0, 2], trig_x[0, 3]
+            th, ps = xe[0, 4], xe[0, 5]
+            mt[0], mt[1], mt[2], mt[3] = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
         else:
             th, ps = x[0, 4], x[0, 5]
             trig[0, 0], trig[0, 1], trig[0, 2], trig[0, 3] = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
-        v = leader_views(messages, held_step[k], age_s[k], straight[k], same[k], dead_reckoning, views)
+            mt[0], mt[1], mt[2], mt[3] = trig[0, 0], trig[0, 1], trig[0, 2], trig[0, 3]
+        v = leader_views(messages, held_step[k], age_s[k], straight[k], same[k], dead_reckoning, views, msg_trig)
         x_f = xe[1:]
         raw_f = rec_raw[k, 1:]
         formation_step(k * dt, v, x_f, cmd_at[k], tables, slots, funnel, filt, istate, prm, iprm, raw_f,
@@ -384,12 +390,14 @@ def _leader_step(
 @njit(cache=True)
 def leader_views(
     messages: FloatArray, held: IntArray, age_s: FloatArray, straight: npt.NDArray[np.bool_], same: bool,
-    dead_reckoning: bool, out: FloatArray,
+    dead_reckoning: bool, out: FloatArray, msg_trig: FloatArray,
 ) -> FloatArray:  # pragma: no cover
     """Each follower's held leader message moved on to now (sim.info.buffer.extrapolate_one), rows of ``out``.
 
     ``messages`` (T, 9) the leader's message of every step; ``held`` (nf,) the step each follower holds, its
     ``age_s`` and ``straight`` flag (nf,). Returns ``out[:1]`` when ``same`` (one shared view), else ``out`` (nf, 8).
+    ``msg_trig`` (T, 4): cos/sin of each message's theta and psi, taken when it was sent (the loop has them: no
+    libm per view); empty (0, 4): computed here.
     """
     m = 1 if same else held.shape[0]
     for f in range(m):
@@ -409,7 +417,11 @@ def leader_views(
         if not dead_reckoning and not straight[f]:
             row[0], row[1], row[2], row[3], row[4], row[5], row[6], row[7] = px, py, pz, v, th, ps, thd, psd
             continue
-        ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+        if msg_trig.shape[0] > 0:
+            mt = msg_trig[held[f]]
+            ct, st, cp, sp = mt[0], mt[1], mt[2], mt[3]
+        else:
+            ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
         vx, vy, vz = v * ct * cp, v * st, -v * ct * sp
         if straight[f]:
             row[0], row[1], row[2] = px + vx * tau, py + vy * tau, pz + vz * tau
@@ -472,6 +484,8 @@ class KernelGuidance:
         self._no_fix = (np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0, dtype=np.bool_),
                         np.zeros((0, 3, nf + 1, 3)))
         self.msg = np.zeros(9)
+        self._no_trig = np.zeros((0, 4))  # leader_views computes the messages' cos/sin (the per-step path)
+        self._msg_trig = self._no_trig  # the fused loop's (T, 4) messages' cos/sin, sized on its first call
         #: :meth:`chunk` flies the follower blocks on threads (PARALLEL_ENABLED, PARALLEL_MIN_FOLLOWERS)
         self.parallel = PARALLEL_ENABLED and nf >= PARALLEL_MIN_FOLLOWERS
 
@@ -525,11 +539,18 @@ class KernelGuidance:
         rec_x, rec_u, rec_raw, rec_e, rec_f, rec_w = rec
         point_mass_link_chunk(k0, k1, pre_step, x, self.ff, self.cmd_at, self.tables, self.slots, self.funnel,
                               self.filt, self.istate, self.prm, self.iprm, self._link_state, self._was_fb,
-                              self._views, self._x1, self._trig, plan_rows[0], plan_rows[1], plan_rows[2],
+                              self._views, self._x1, self._trig, plan_rows[0], self._msg_trig_of(plan_rows[0]),
+                              plan_rows[1], plan_rows[2],
                               plan_rows[3], plan_rows[4], plan_rows[5], dead_reckoning, hold_heading_altitude,
                               plan_rows[6], fixes is not None, self._nav_sig, self._nav_bias, self._nav_err,
                               self._nav_t, fx[0], fx[1], fx[2], fx[3], self._x_est, rec_x, rec_u, rec_raw, rec_e, rec_f,
                               rec_w, live, link[0], link[1], link[2], link[3], link[4], link[5], link[6], rec_rx)
+
+    def _msg_trig_of(self, messages: FloatArray) -> FloatArray:
+        """The run's (T, 4) cos/sin of the leader's messages (written by the loop as it sends them)."""
+        if self._msg_trig.shape[0] != messages.shape[0]:
+            self._msg_trig = np.zeros((messages.shape[0], 4))
+        return self._msg_trig
 
     def step(self, k: int, x_est: FloatArray, rec: Sequence[np.ndarray]) -> None:
         """Guidance step k for any vehicle model, every follower on the leader's estimate; recorded in place.
@@ -551,7 +572,7 @@ class KernelGuidance:
         dead_reckoning: bool,
     ) -> FloatArray:
         """The followers' leader views (1 or nf, 8) from their held messages (:func:`leader_views`)."""
-        return leader_views(messages, held, age_s, straight, same, dead_reckoning, self._views)
+        return leader_views(messages, held, age_s, straight, same, dead_reckoning, self._views, self._no_trig)
 
     def formation(self, k: int, views: FloatArray, x_est_f: FloatArray, u_raw: FloatArray, e_out: FloatArray) -> None:
         """The followers' raw commands at step k from their leader views (1 or nf, 8) into ``u_raw`` (nf, 3)."""

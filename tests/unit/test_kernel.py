@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -98,6 +100,9 @@ def test_formation_step_matches_the_controllers(rng, params):
         assert istate[1] > 0
 
 
+NO_TRIG = np.zeros((0, 4))
+
+
 @pytest.mark.parametrize("mode", ["dead_reckoning", "hold"])
 def test_leader_views_match_the_buffer(rng, mode):
     msgs = np.concatenate([states(rng, 30), rng.normal(0, 0.05, (30, 3))], axis=1)
@@ -105,11 +110,11 @@ def test_leader_views_match_the_buffer(rng, mode):
     age = rng.uniform(0, 1.5, 8)
     straight = rng.random(8) < 0.4
     out = np.empty((8, N_VIEW))
-    got = leader_views(msgs, held, age, straight, False, mode == "dead_reckoning", out)
+    got = leader_views(msgs, held, age, straight, False, mode == "dead_reckoning", out, NO_TRIG)
     for f in range(8):
         p, v, th, ps, thd, psd = extrapolate_one(msgs[held[f]].tolist(), float(age[f]), mode, bool(straight[f]))
         np.testing.assert_allclose(got[f], [*p, v, th, ps, thd, psd], rtol=1e-13, atol=1e-12)
-    assert leader_views(msgs, held, age, straight, True, True, out).shape == (1, N_VIEW)
+    assert leader_views(msgs, held, age, straight, True, True, out, NO_TRIG).shape == (1, N_VIEW)
 
 
 @pytest.mark.parametrize("mode", ["dead_reckoning", "hold"])
@@ -124,12 +129,19 @@ def test_leader_views_on_shared_messages_are_each_followers_own(rng, mode):
     straight = held == 2
     straight[4::6] = ~straight[4::6]
     out = np.empty((nf, N_VIEW))
-    got = leader_views(msgs, held, age, straight, False, mode == "dead_reckoning", out).copy()
+    got = leader_views(msgs, held, age, straight, False, mode == "dead_reckoning", out, NO_TRIG).copy()
     for f in range(nf):
         one = np.empty((1, N_VIEW))
         np.testing.assert_array_equal(leader_views(msgs, held[f : f + 1], age[f : f + 1], straight[f : f + 1], False,
-                                                   mode == "dead_reckoning", one), got[f : f + 1], err_msg=str(f))
+                                                   mode == "dead_reckoning", one, NO_TRIG), got[f : f + 1],
+                                      err_msg=str(f))
     assert len({tuple(r) for r in got}) < nf  # followers did share views
+    # the messages' cos/sin handed in (as the fused loop keeps them): the same views, bit for bit
+    trig = np.array([[math.cos(m[4]), math.sin(m[4]), math.cos(m[5]), math.sin(m[5])] for m in msgs.tolist()])
+    np.testing.assert_array_equal(leader_views(msgs, held, age, straight, False, mode == "dead_reckoning", out, trig),
+                                  got)
+    if mode == "dead_reckoning":  # and they are used: other cos/sin, other views
+        assert not np.array_equal(leader_views(msgs, held, age, straight, False, True, out, trig[::-1].copy()), got)
 
 
 def reference_steps(times: list[float], n_steps: int, dt: float) -> list[int]:
