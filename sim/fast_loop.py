@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -533,18 +534,34 @@ class KernelGuidance:
         layer; ``fixes`` None (perfect navigation) or fixes covering the chunk, after :meth:`start_navigation`: (steps,
         t_s, step_bias, z) of sim.info.navigation.FixDraws; ``rec`` as for :meth:`chunk`; ``live``: the link is
         stepped in the loop on ``link`` (sim.info.live.LiveLink.kernel_args; a planned link: the idle one,
-        sim.info.live.idle_link_args) recording arrivals in ``rec_rx`` (T, nf).
+        sim.info.live.idle_link_args) recording arrivals in ``rec_rx`` (T, nf). :meth:`bind_link` +
+        :meth:`fly_link` in one.
         """
-        fx = self._no_fix if fixes is None else fixes
+        self.bind_link(x, plan_rows, dead_reckoning, hold_heading_altitude, fixes is not None, rec, live, link, rec_rx)
+        self.fly_link(k0, k1, pre_step, fixes)
+
+    def bind_link(
+        self, x: FloatArray, plan_rows: Sequence[np.ndarray], dead_reckoning: bool, hold_heading_altitude: bool,
+        nav: bool, rec: Sequence[np.ndarray], live: bool, link: tuple[np.ndarray, ...], rec_rx: np.ndarray,
+    ) -> None:
+        """The run's fixed arguments of :func:`point_mass_link_chunk` (see :meth:`link_chunk`; ``nav``: fixes will
+        be given), kept so that each :meth:`fly_link` passes them on without building them again.
+        """
         rec_x, rec_u, rec_raw, rec_e, rec_f, rec_w = rec
-        point_mass_link_chunk(k0, k1, pre_step, x, self.ff, self.cmd_at, self.tables, self.slots, self.funnel,
-                              self.filt, self.istate, self.prm, self.iprm, self._link_state, self._was_fb,
-                              self._views, self._x1, self._trig, plan_rows[0], self._msg_trig_of(plan_rows[0]),
-                              plan_rows[1], plan_rows[2],
-                              plan_rows[3], plan_rows[4], plan_rows[5], dead_reckoning, hold_heading_altitude,
-                              plan_rows[6], fixes is not None, self._nav_sig, self._nav_bias, self._nav_err,
-                              self._nav_t, fx[0], fx[1], fx[2], fx[3], self._x_est, rec_x, rec_u, rec_raw, rec_e, rec_f,
-                              rec_w, live, link[0], link[1], link[2], link[3], link[4], link[5], link[6], rec_rx)
+        head = (x, self.ff, self.cmd_at, self.tables, self.slots, self.funnel, self.filt, self.istate, self.prm,
+                self.iprm, self._link_state, self._was_fb, self._views, self._x1, self._trig, plan_rows[0],
+                self._msg_trig_of(plan_rows[0]), plan_rows[1], plan_rows[2], plan_rows[3], plan_rows[4], plan_rows[5],
+                dead_reckoning, hold_heading_altitude, plan_rows[6], nav, self._nav_sig, self._nav_bias,
+                self._nav_err, self._nav_t)
+        self._link_head: tuple[Any, ...] = head
+        self._link_tail: tuple[Any, ...] = (self._x_est, rec_x, rec_u, rec_raw, rec_e, rec_f, rec_w, live, *link,
+                                            rec_rx)
+
+    def fly_link(self, k0: int, k1: int, pre_step: bool, fixes: Sequence[np.ndarray] | None) -> None:
+        """Steps k0 .. k1 - 1 on the arguments of the last :meth:`bind_link` (``fixes`` as for :meth:`link_chunk`)."""
+        fx = self._no_fix if fixes is None else fixes
+        fly: Any = point_mass_link_chunk  # the arguments in two bound tuples (mypy cannot count them)
+        fly(k0, k1, pre_step, *self._link_head, fx[0], fx[1], fx[2], fx[3], *self._link_tail)
 
     def _msg_trig_of(self, messages: FloatArray) -> FloatArray:
         """The run's (T, 4) cos/sin of the leader's messages (written by the loop as it sends them)."""

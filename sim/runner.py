@@ -298,8 +298,7 @@ def _fly(
                     if nav is not None and k >= fix_end:  # fixes drawn for whole stretches ahead, taken in the loop
                         fix_end = min(n_steps, k1 + nav.draw_block_steps(stretch) - stretch)
                         fixes = fix_arrays(nav.draw_fixes(k, fix_end, dt))
-                    kg.link_chunk(k, k1, pre, xb, plan_rows, dr, info.hold_heading_altitude, fixes,
-                                  (rec_x, *rec_g), live, link_args, info.rec_rx)
+                    kg.fly_link(k, k1, pre, fixes)  # on the arguments bound by the warm-up's link_chunk
                     info.mark_run(k1)
                 x = xb
             else:

@@ -128,8 +128,8 @@ def test_fused_planned_link_matches_numpy(monkeypatch, overrides):
     from sim import fast_loop
 
     calls = []
-    real = fast_loop.KernelGuidance.link_chunk
-    monkeypatch.setattr(fast_loop.KernelGuidance, "link_chunk", lambda self, *a: calls.append(1) or real(self, *a))
+    real = fast_loop.KernelGuidance.fly_link  # each stretch of steps (link_chunk binds the run's arguments first)
+    monkeypatch.setattr(fast_loop.KernelGuidance, "fly_link", lambda self, *a: calls.append(1) or real(self, *a))
     a, b = both(with_overrides(load_scenario("paper_mission"), **overrides))
     assert len(calls) > 50  # the whole run went through the fused link loop
     assert b.summary.followers[0].link is not None and b.summary.followers[0].link.fallback_time_s > 0
