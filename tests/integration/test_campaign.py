@@ -191,6 +191,42 @@ def test_sigkill_then_resume_gives_the_uninterrupted_dataset(tmp_path: Path) -> 
     assert _values(out, FOLLOWERS_DIR) == _values(tmp_path / "whole", FOLLOWERS_DIR)
 
 
+class _Killed(BaseException):
+    """Stands for SIGKILL inside the test process: nothing after it runs, no later write reaches the disk."""
+
+
+def test_a_kill_between_the_two_part_writes_loses_no_follower_rows(tmp_path: Path, monkeypatch) -> None:
+    """The process dies right after the first of a flush's two part files: resume still completes both datasets.
+
+    Cases count as finished by cases.parquet; were its part written before the followers' one, such a kill left
+    finished cases whose follower rows a resume never writes.
+    """
+    from sim.experiments.campaign import store
+
+    plan = load_campaign(_write(tmp_path, SMALL))
+    out = tmp_path / "killed"
+    real_flush = store.PartWriter.flush
+    calls = {"n": 0}
+
+    def flush_then_die(self: store.PartWriter) -> None:
+        calls["n"] += 1
+        if calls["n"] > 3:  # dead: the flushes in run_campaign's clean-up never happen
+            raise _Killed
+        real_flush(self)
+        if calls["n"] == 3:  # the first write of the second case's flush is on disk, the second is not
+            raise _Killed
+
+    monkeypatch.setattr(store.PartWriter, "flush", flush_then_die)
+    with pytest.raises(_Killed):
+        run_campaign(plan, out, workers=1, flush_cases=1, flush_s=0.0, echo=lambda s: None)
+    monkeypatch.setattr(store.PartWriter, "flush", real_flush)
+    counts = run_campaign(plan, out, workers=1, resume=True, echo=lambda s: None)
+    assert counts.skipped == 1 and counts.done == len(plan.cases) - 1  # only the first case's pair was complete
+    run_campaign(plan, tmp_path / "whole", workers=1, echo=lambda s: None)
+    assert _values(out) == _values(tmp_path / "whole")
+    assert _values(out, FOLLOWERS_DIR) == _values(tmp_path / "whole", FOLLOWERS_DIR)
+
+
 def test_a_raising_case_and_a_killed_worker_are_recorded(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from campaign_faults import faulty_case  # type: ignore[import-not-found]
 

@@ -28,6 +28,7 @@ from sim.experiments.campaign.store import (
     MARKER,
     PartWriter,
     finished_hashes,
+    flush_parts,
     merge,
     read_campaign_json,
     write_campaign_json,
@@ -337,8 +338,7 @@ def run_campaign(
             bar.set_postfix_str(f"failed {counts.failed}, met {counts.met}", refresh=False)
             bar.update()
         if flushed["n"] >= flush_cases or time.monotonic() - flushed["t"] > flush_s:
-            cases_w.flush()
-            foll_w.flush()
+            flush_parts(cases_w, foll_w)
             flushed.update(t=time.monotonic(), n=0)
 
     def started(n_workers: int, link: str | None) -> None:
@@ -353,8 +353,7 @@ def run_campaign(
     finally:
         if bar is not None:
             bar.close()
-        cases_w.flush()
-        foll_w.flush()
+        flush_parts(cases_w, foll_w)
     n_rows = merge(out_dir / CASES_DIR, factors)
     merge(out_dir / FOLLOWERS_DIR, factors)
     meta.update(status="complete", wall_time_s=round(time.time() - t0, 3), n_rows=n_rows,

@@ -102,6 +102,18 @@ class PartWriter:
         self._rows.clear()
 
 
+def flush_parts(cases: PartWriter, followers: PartWriter) -> None:
+    """Flush the followers' rows before the cases' rows, so a case counts as finished only when both are on disk.
+
+    ``--resume`` skips the cases found in ``cases.parquet``; with the cases written first, a kill between the two
+    writes left finished cases without their follower rows for good (a resumed dataset then lacked them). Now
+    such a kill leaves follower rows of unfinished cases, which the resumed run writes again (the same rows: the
+    reader keeps the latest per case and follower).
+    """
+    followers.flush()
+    cases.flush()
+
+
 def read_rows(root: Path) -> list[dict[str, Any]]:
     """Every row of a dataset directory, one per (case hash, follower), the most recent part winning."""
     tables = [pq.read_table(p) for p in _parts(root)]
