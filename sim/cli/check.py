@@ -179,14 +179,13 @@ def authority_warnings(scn: Scenario) -> list[str]:
     `formflight aircraft setup` beside autopilot.toml); one line per key, none when the aircraft has no snippet.
     """
     import tomllib
-    from pathlib import Path
 
     from sim.models.jsbsim import resolve_aircraft
     from sim.models.jsbsim.setup import SNIPPET_FILE
 
     j = scn.jsbsim
     try:
-        _, config = resolve_aircraft(j.aircraft, [Path(d) for d in j.aircraft_dirs] or None)
+        _, config = resolve_aircraft(j.aircraft, j.aircraft_dirs)
     except ValueError:
         return []
     snippet = config.parent / SNIPPET_FILE

@@ -82,7 +82,7 @@ def run_manifest(scn: Scenario) -> dict[str, Any]:
         from sim.models.jsbsim.loading import resolve_aircraft
 
         j = scn.jsbsim
-        xml_dir, config = resolve_aircraft(j.aircraft, [Path(d) for d in j.aircraft_dirs] or None)
+        xml_dir, config = resolve_aircraft(j.aircraft, j.aircraft_dirs)
         out["aircraft"] = {
             "name": j.aircraft,
             "xml": str(xml_dir / j.aircraft / f"{j.aircraft}.xml"),
