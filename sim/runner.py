@@ -5,10 +5,13 @@
 
 from __future__ import annotations
 
+import gc
 import importlib.util
 import math
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -173,11 +176,40 @@ def run_scenario(
     mission = mission or build_mission(scn)
     vehicle = build_model(scn)
     try:
-        return _fly(scn, mission, vehicle, rng, sinks, progress, wall_timeout_s)
+        with gc_paused():
+            return _fly(scn, mission, vehicle, rng, sinks, progress, wall_timeout_s)
     finally:
         vehicle.close()
         for s in sinks:
             s.close()
+
+
+_GC_LOCK = threading.Lock()
+_gc_users = 0
+_gc_was_on = False
+
+
+@contextmanager
+def gc_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector off while runs fly (on again after the last one, if it was on).
+
+    A run makes no reference cycles worth collecting, but its arrays trigger young-generation passes: in a 7 ms
+    point-mass flight they cost up to 0.5-5 ms at random, the largest noise in its timing (refcounting still frees
+    everything at once). Counted, so that runs flown in parallel threads (Dask workers) nest.
+    """
+    global _gc_users, _gc_was_on
+    with _GC_LOCK:
+        if _gc_users == 0:
+            _gc_was_on = gc.isenabled()
+            gc.disable()
+        _gc_users += 1
+    try:
+        yield
+    finally:
+        with _GC_LOCK:
+            _gc_users -= 1
+            if _gc_users == 0 and _gc_was_on:
+                gc.enable()
 
 
 def _fly(
