@@ -73,6 +73,8 @@ def check(
     problem = cost.problem()
     if problem is not None:
         fail(problem)
+    if scn.leader.path == "straight" and mission is not None:  # a planned path clears the terrain by construction
+        lines.append(_check_path(scn, mission, cost.steps))
     lines.append(cost.line())
     warnings = [] if mission is None else deadline_warnings(mission)
     if scn.scenario.model == "jsbsim":
@@ -141,6 +143,79 @@ def _check_start(scn: Scenario) -> str:
         fail(f"the start is a collision: {crash.replace('came within', 'start within')}; spread "
              "followers.initial_offsets_m or lower followers.initial_sigma_m")
     return f"start     {len(x0)} UAVs, lowest {clr[i]:.1f} m above the terrain"
+
+
+#: UAV positions one block of :func:`_check_path` places and checks at once (bounds its memory to a few MB)
+_PATH_BLOCK_POINTS = 100_000
+
+
+def _check_path(scn: Scenario, mission: Mission, n_steps: int) -> str:
+    """A straight leader path and its commanded formation's slots against the terrain at the run's n_steps steps.
+
+    Exit 2 at the first step where the leader's reference or a follower's slot is below the terrain (`run` would
+    end there in a terrain strike: the leader flies its straight reference exactly, the followers their slots);
+    else one line with the lowest clearance. Slots are placed around the reference as the runner places the
+    desired positions (sim.runner.desired_setpoints), each step's formation the last one commanded by then.
+    """
+    import numpy as np
+
+    from guidance.leader import sample_reference
+    from sim.runner import desired_setpoints
+    from sim.state import PSI, THETA, V
+
+    dt = scn.scenario.dt_s
+    lead = scn.leader
+    terrain = scn.terrain_map()
+    names = tuple(scn.formations.tables())
+    # slot tables by formation index; the last row (index -1): the start offsets, before any command
+    tables = np.stack([scn.formation(name).array() for name in names]
+                      + [np.asarray(scn.initial_offsets_m(), dtype=float).reshape(-1, 3)])
+    cmd_t = np.array([c.t_s for c in mission.commands], dtype=float)
+    cmd_f = np.array([names.index(c.formation) for c in mission.commands] + [-1], dtype=np.intp)
+
+    def formation_at(t_s: np.ndarray) -> np.ndarray:
+        """The formation index of each step: the last command fired by then (t_s <= t + 1e-9, as the runner)."""
+        return cmd_f[np.searchsorted(cmd_t, t_s + 1e-9, side="right") - 1]
+
+    def who(i: int, f: int) -> str:
+        return "the leader (UAV 0)" if i == 0 else f"UAV {i}'s slot in {names[f] if f >= 0 else 'its start offsets'}"
+
+    n = scn.n_followers + 1
+    block = max(1, _PATH_BLOCK_POINTS // n)
+    low = (math.inf, 0, 0)  # (clearance, step, UAV) of the lowest point of the run
+    first = ""  # what is below the terrain at the first step where anything is
+    for k0 in range(0, n_steps, block):
+        t = np.arange(k0, min(n_steps, k0 + block), dtype=np.float64) * dt
+        ref_p, ref_v, _ = sample_reference(mission.reference, t)
+        x = np.zeros((len(t), 1, 6))
+        x[:, 0, :3] = ref_p
+        x[:, 0, V] = lead.speed_mps
+        x[:, 0, THETA], x[:, 0, PSI] = math.radians(lead.theta_deg), math.radians(lead.psi_deg)
+        f_k = formation_at(t)
+        p_des, v_des = np.empty((len(t), n, 3)), np.empty((len(t), n, 3))
+        desired_setpoints(p_des, v_des, x, np.zeros((len(t), 2)), ref_p, ref_v, tables[f_k])
+        clr = terrain.clearance_m(p_des)
+        j = int(np.argmin(clr))
+        if clr.flat[j] < low[0]:
+            low = (float(clr.flat[j]), k0 + j // n, j % n)
+        bad = np.flatnonzero(clr.min(axis=1) < 0)
+        if bad.size and not first:
+            k = int(bad[0])
+            i = int(np.argmin(clr[k]))
+            beside = "" if i == 0 else f" (the leader {clr[k, 0]:.1f} m above it)"
+            depth = float(-clr[k, i])
+            first = (f"at t={t[k]:.2f} s: {who(i, int(f_k[k]))} is {depth:.{1 if depth >= 0.1 else 3}f} m below "
+                     f"the surface at "
+                     f"x={p_des[k, i, 0]:.0f} m, z={p_des[k, i, 2]:.0f} m{beside}")
+    if first:
+        deepest = math.ceil(-low[0] * 10.0) / 10.0
+        fail(f"the straight leader path meets the terrain {first}, so `run` would end in a terrain strike; raise "
+             f"leader.position_m y by more than {deepest:.1f} m (the deepest point of the run) with a margin, change "
+             'leader.psi_deg or leader.theta_deg, or use leader.path = "plan"')
+    c, k, i = low
+    lowest = who(i, int(formation_at(np.array([k * dt]))[0])).replace(" (UAV 0)", "")
+    return (f"path      straight for {(n_steps - 1) * dt:g} s ({n_steps:,} steps), formation slots included: lowest "
+            f"{c:.1f} m above the terrain ({lowest} at t={k * dt:.2f} s)")
 
 
 def _check_trim(scn: Scenario) -> str:

@@ -223,3 +223,68 @@ def test_check_takes_the_overrides_run_takes(capsys):
 def test_check_refuses_a_bad_override_in_one_line(capsys, spec, needle):
     assert main(["check", str(S1), "--quick", "--set", spec]) == 2
     assert needle in one_line_error(capsys)
+
+
+# a straight leader path (paper scenario 1: from (0, 100, 0) along +x at 40 m/s for 30 s) and the terrain on its way
+DEFAULT_MAP = '[terrain]\nmap = "paper-default"'
+BOX = DEFAULT_MAP + "\n\n[[terrain.boxes]]\nx_min_m = 600.0\nx_max_m = 700.0\nz_min_m = -50.0\nz_max_m = 50.0\n" \
+    "height_m = 150.0\n"
+# a steep peak beside the path: 169 m high at z = 25 m (U3's slot in F2), 0.1 m at the leader's z = 0
+PEAK = DEFAULT_MAP + "\n\n[[terrain.peaks]]\nx_m = 600.0\nz_m = 45.0\nheight_m = 1000.0\nsigma_x_m = 15.0\n" \
+    "sigma_z_m = 15.0\n"
+FIX = 'change leader.psi_deg or leader.theta_deg, or use leader.path = "plan"'
+
+
+def strike(tmp_path: Path, scenario: str, capsys: pytest.CaptureFixture[str]) -> str:
+    """Fly the scenario: `run` exits 1 with a terrain strike; its detail line."""
+    import json
+
+    out = tmp_path / "run"
+    assert main(["run", scenario, "--out", str(out), "--no-figures"]) == 1
+    capsys.readouterr()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["outcome"] == "terrain_strike"
+    return str(s["outcome_detail"])
+
+
+def test_check_refuses_a_straight_leader_into_a_box(tmp_path, capsys):
+    """The leader's straight path meets the box at x = 600 m (t = 15 s): exit 2 where `run` strikes it."""
+    p = edited(tmp_path, S1, DEFAULT_MAP, BOX)
+    for quick in ([], ["--quick"]):
+        assert main(["check", p, *quick]) == 2
+        err = one_line_error(capsys)
+        assert ("the straight leader path meets the terrain at t=15.00 s: the leader (UAV 0) is 50.0 m below the "
+                "surface at x=600 m, z=0 m, so `run` would end in a terrain strike; raise leader.position_m y by more "
+                "than 50.0 m (the deepest point of the run) with a margin, " + FIX) in err
+    assert strike(tmp_path, p, capsys).startswith("UAV 0 hit the terrain at x=600 m, z=0 m")
+
+
+def test_check_passes_the_same_scenario_turned_away_from_the_box(tmp_path, capsys):
+    p = edited(tmp_path, S1, DEFAULT_MAP, BOX)
+    Path(p).write_text(Path(p).read_text().replace("psi_deg = 0.0", "psi_deg = 30.0", 1))  # 30 deg left, -z
+    assert main(["check", p]) == 0
+    cap = capsys.readouterr()
+    assert ("path      straight for 30 s (601 steps), formation slots included: lowest 87.9 m above the terrain "
+            "(UAV 3's slot in F2 at t=3.75 s)\n") in cap.out  # the base terrain's bumps; the box is 300 m off the path
+    assert cap.out.strip().endswith("OK") and cap.err == ""
+
+
+def test_check_refuses_a_follower_slot_through_a_peak_the_leader_clears(tmp_path, capsys):
+    p = edited(tmp_path, S1, DEFAULT_MAP, PEAK)
+    assert main(["check", p]) == 2
+    err = one_line_error(capsys)
+    assert ("meets the terrain at t=16.25 s: UAV 3's slot in F2 is 8.4 m below the surface at x=590 m, z=25 m (the "
+            "leader 95.6 m above it), so `run` would end in a terrain strike; raise leader.position_m y by more than "
+            "69.1 m (the deepest point of the run) with a margin") in err
+    assert strike(tmp_path, p, capsys).startswith("UAV 3 hit the terrain at t=16.25 s, x=590 m, z=25 m")
+    # the fix it names: 69.2 m higher (more than 69.1 m) the slots clear the peak; the margin is the user's
+    lifted = Path(p).read_text().replace("position_m = [0.0, 100.0, 0.0]", "position_m = [0.0, 169.2, 0.0]", 1)
+    Path(p).write_text(lifted)
+    assert main(["check", p]) == 0
+    assert "lowest 0.2 m above the terrain (UAV 3's slot in F2 at t=16.50 s)" in capsys.readouterr().out
+
+
+def test_check_of_a_planned_mission_has_no_straight_path_line(capsys):
+    """The planner keeps the formation's footprint clear of the terrain: a planned path is not scanned again."""
+    assert main(["check", str(MISSION)]) == 0
+    assert "path      " not in capsys.readouterr().out
