@@ -153,9 +153,10 @@ def _check_path(scn: Scenario, mission: Mission, n_steps: int) -> str:
     """A straight leader path and its commanded formation's slots against the terrain at the run's n_steps steps.
 
     Exit 2 at the first step where the leader's reference or a follower's slot is below the terrain (`run` would
-    end there in a terrain strike: the leader flies its straight reference exactly, the followers their slots);
-    else one line with the lowest clearance. Slots are placed around the reference as the runner places the
-    desired positions (sim.runner.desired_setpoints), each step's formation the last one commanded by then.
+    end there in a terrain strike: the leader starts on its straight reference and tracks it, the followers fly
+    to their slots); else one line with the lowest clearance. The leader's angles are constant on a straight path,
+    so each formation's slots are placed around it once, as the runner places the desired positions
+    (sim.runner.desired_setpoints); each step flies the formation last commanded by then.
     """
     import numpy as np
 
@@ -167,9 +168,19 @@ def _check_path(scn: Scenario, mission: Mission, n_steps: int) -> str:
     lead = scn.leader
     terrain = scn.terrain_map()
     names = tuple(scn.formations.tables())
-    # slot tables by formation index; the last row (index -1): the start offsets, before any command
-    tables = np.stack([scn.formation(name).array() for name in names]
-                      + [np.asarray(scn.initial_offsets_m(), dtype=float).reshape(-1, 3)])
+    n = scn.n_followers + 1
+    # slots by formation index, the last row (index -1) the start offsets (before any command), then placed around
+    # a leader at the origin: offsets_m[f] (n, 3), the leader's row zero, in the inertial frame
+    slots = np.stack([scn.formation(name).array() for name in names]
+                     + [np.asarray(scn.initial_offsets_m(), dtype=float).reshape(-1, 3)])
+    m = len(slots)
+    x = np.zeros((m, 1, 6))
+    x[:, 0, V] = lead.speed_mps
+    x[:, 0, THETA], x[:, 0, PSI] = math.radians(lead.theta_deg), math.radians(lead.psi_deg)
+    offsets_m, v_des = np.empty((m, n, 3)), np.empty((m, n, 3))
+    desired_setpoints(offsets_m, v_des, x, np.zeros((m, 2)), np.zeros((m, 3)), np.zeros((m, 3)), slots)
+    # the terrain is queried once per column: UAVs stacked at one (x, z) offset (a level 3-D fleet) share it
+    columns = [np.unique(o[:, [0, 2]], axis=0, return_inverse=True) for o in offsets_m]
     cmd_t = np.array([c.t_s for c in mission.commands], dtype=float)
     cmd_f = np.array([names.index(c.formation) for c in mission.commands] + [-1], dtype=np.intp)
 
@@ -180,21 +191,20 @@ def _check_path(scn: Scenario, mission: Mission, n_steps: int) -> str:
     def who(i: int, f: int) -> str:
         return "the leader (UAV 0)" if i == 0 else f"UAV {i}'s slot in {names[f] if f >= 0 else 'its start offsets'}"
 
-    n = scn.n_followers + 1
     block = max(1, _PATH_BLOCK_POINTS // n)
     low = (math.inf, 0, 0)  # (clearance, step, UAV) of the lowest point of the run
     first = ""  # what is below the terrain at the first step where anything is
     for k0 in range(0, n_steps, block):
         t = np.arange(k0, min(n_steps, k0 + block), dtype=np.float64) * dt
-        ref_p, ref_v, _ = sample_reference(mission.reference, t)
-        x = np.zeros((len(t), 1, 6))
-        x[:, 0, :3] = ref_p
-        x[:, 0, V] = lead.speed_mps
-        x[:, 0, THETA], x[:, 0, PSI] = math.radians(lead.theta_deg), math.radians(lead.psi_deg)
+        ref_p = sample_reference(mission.reference, t)[0]
         f_k = formation_at(t)
-        p_des, v_des = np.empty((len(t), n, 3)), np.empty((len(t), n, 3))
-        desired_setpoints(p_des, v_des, x, np.zeros((len(t), 2)), ref_p, ref_v, tables[f_k])
-        clr = terrain.clearance_m(p_des)
+        p = ref_p[:, None, :] + offsets_m[f_k]
+        clr = np.empty(p.shape[:2])
+        for f in np.unique(f_k):
+            at = f_k == f
+            xz, col = columns[f]
+            ground = terrain.height_m(ref_p[at, 0, None] + xz[:, 0], ref_p[at, 2, None] + xz[:, 1])
+            clr[at] = p[at, :, 1] - ground[:, col.reshape(-1)]
         j = int(np.argmin(clr))
         if clr.flat[j] < low[0]:
             low = (float(clr.flat[j]), k0 + j // n, j % n)
@@ -205,8 +215,7 @@ def _check_path(scn: Scenario, mission: Mission, n_steps: int) -> str:
             beside = "" if i == 0 else f" (the leader {clr[k, 0]:.1f} m above it)"
             depth = float(-clr[k, i])
             first = (f"at t={t[k]:.2f} s: {who(i, int(f_k[k]))} is {depth:.{1 if depth >= 0.1 else 3}f} m below "
-                     f"the surface at "
-                     f"x={p_des[k, i, 0]:.0f} m, z={p_des[k, i, 2]:.0f} m{beside}")
+                     f"the surface at x={p[k, i, 0]:.0f} m, z={p[k, i, 2]:.0f} m{beside}")
     if first:
         deepest = math.ceil(-low[0] * 10.0) / 10.0
         fail(f"the straight leader path meets the terrain {first}, so `run` would end in a terrain strike; raise "
