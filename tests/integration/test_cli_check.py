@@ -288,3 +288,20 @@ def test_check_of_a_planned_mission_has_no_straight_path_line(capsys):
     """The planner keeps the formation's footprint clear of the terrain: a planned path is not scanned again."""
     assert main(["check", str(MISSION)]) == 0
     assert "path      " not in capsys.readouterr().out
+
+
+def test_check_names_the_lower_of_two_stacked_slots(tmp_path, capsys):
+    """U6's F2 slot moved under U4's (same x, z; 20 m lower), F2 from the start: a box top at y = 90 m is met by
+    U6 alone (the terrain is queried once for the two: each still gets its own clearance).
+    """
+    low_box = BOX.replace("height_m = 150.0", "height_m = 90.0")
+    p = edited(tmp_path, S1, DEFAULT_MAP, low_box)
+    text = Path(p).read_text()
+    f2 = "[-60.0, 0.0, -25.0], [-90.0, 0.0, 0.0]]"
+    assert f2 in text and 'initial = "F1"' in text
+    text = text.replace(f2, "[-60.0, 0.0, -25.0], [-60.0, -20.0, 0.0]]", 1)
+    Path(p).write_text(text.replace('initial = "F1"', 'initial = "F2"', 1))
+    assert main(["check", p]) == 2
+    assert ("meets the terrain at t=16.50 s: UAV 6's slot in F2 is 10.0 m below the surface at x=600 m, z=0 m (the "
+            "leader 10.0 m above it)") in one_line_error(capsys)
+    assert strike(tmp_path, p, capsys).startswith("UAV 6 hit the terrain at t=16.50 s, x=600 m, z=0 m")
