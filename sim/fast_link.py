@@ -25,9 +25,16 @@ BoolArray = npt.NDArray[np.bool_]
 
 # float parameters (the float buffer's first N_LPRM values): squared range (inf: unlimited), line-of-sight
 # spacing, fallback threshold (timeout + 1e-9), Gilbert-Elliott p_gb, p_bg, loss in the good and bad states,
-# Bernoulli p, fixed latency, the clock's tolerance
+# Bernoulli p, fixed latency, the clock's tolerance; then the line-of-sight bound's cache (fan_clear): a box
+# x0, x1, z0, z1 and the terrain's upper bound over it (an empty box at the start: LOS_CACHE_EMPTY)
 L_RANGE2, L_SPACING, L_FB_S, L_PGB, L_PBG, L_LGOOD, L_LBAD, L_PBERN, L_LATENCY, L_EPS = range(10)
-N_LPRM = 10
+L_CX0, L_CX1, L_CZ0, L_CZ1, L_CUB = range(10, 15)
+N_LPRM = 15
+#: the cache's initial values: a box that contains nothing
+LOS_CACHE_EMPTY = (math.inf, -math.inf, math.inf, -math.inf, math.inf)
+#: the cached box is the packet's box grown by this much [m] on each side: the formation flies ~4 m per packet at
+#: 10 Hz, so one bound serves the next ~10 packets (each then costs a box test instead of a bound over every peak)
+_LOS_CACHE_PAD_M = 40.0
 # the int buffer's header: receivers, packets, steps, latencies drawn, scratch size; then the integer parameters
 H_NR, H_NP, H_NT, H_NLAT, H_NWORK = range(5)
 N_HEAD = 5
@@ -116,12 +123,17 @@ def segment_clear(
 
 @njit(cache=True)
 def fan_clear(
-    x: FloatArray, li: IntArray, o_ok: int, tprm: FloatArray, peaks: FloatArray, cyl: FloatArray, boxes: FloatArray,
-    dem: FloatArray,
+    x: FloatArray, li: IntArray, o_ok: int, lf: FloatArray, tprm: FloatArray, peaks: FloatArray, cyl: FloatArray,
+    boxes: FloatArray, dem: FloatArray,
 ) -> bool:  # pragma: no cover
     """True when every line from the sender x[0] to a receiver x[r + 1] still reachable (li[o_ok + r]) is surely
     clear: the lowest of their end points above an upper bound of the terrain over the box around all of them (one
     bound per packet; each line lies in that box). False: test the lines one by one (:func:`segment_clear`).
+
+    The bound is first taken from the cache in ``lf`` (L_CX0 ...): a bound over a larger box that contains this
+    one bounds it too. A box outside the cache renews it (this box grown by _LOS_CACHE_PAD_M); only when the
+    cached bound cannot clear the lines is the bound over this box itself taken, as without the cache (so the
+    verdicts are those of the tight bound whenever it decides, and the samples' otherwise).
     """
     x_lo = x_hi = x[0, 0]
     z_lo = z_hi = x[0, 2]
@@ -132,7 +144,14 @@ def fan_clear(
             z_lo, z_hi = min(z_lo, x[r + 1, 2]), max(z_hi, x[r + 1, 2])
             y_lo = min(y_lo, x[r + 1, 1])
     pad = 1e-6
-    ub = upper_bound_m(x_lo - pad, x_hi + pad, z_lo - pad, z_hi + pad, tprm, peaks, cyl, boxes, dem)
+    x_lo, x_hi, z_lo, z_hi = x_lo - pad, x_hi + pad, z_lo - pad, z_hi + pad
+    if not (lf[L_CX0] <= x_lo and x_hi <= lf[L_CX1] and lf[L_CZ0] <= z_lo and z_hi <= lf[L_CZ1]):
+        c = _LOS_CACHE_PAD_M
+        lf[L_CX0], lf[L_CX1], lf[L_CZ0], lf[L_CZ1] = x_lo - c, x_hi + c, z_lo - c, z_hi + c
+        lf[L_CUB] = upper_bound_m(x_lo - c, x_hi + c, z_lo - c, z_hi + c, tprm, peaks, cyl, boxes, dem)
+    if y_lo > lf[L_CUB] + _CLEAR_MARGIN_M:
+        return True
+    ub = upper_bound_m(x_lo, x_hi, z_lo, z_hi, tprm, peaks, cyl, boxes, dem)
     return y_lo > ub + _CLEAR_MARGIN_M
 
 
@@ -171,7 +190,7 @@ def link_step(
         any_ok = False
         for r in range(nr):
             any_ok = any_ok or li[o_ok + r] == 1
-        if li[ip + I_LOS] and any_ok and not fan_clear(x, li, o_ok, tprm, peaks, cyl, boxes, dem):
+        if li[ip + I_LOS] and any_ok and not fan_clear(x, li, o_ok, lf, tprm, peaks, cyl, boxes, dem):
             # samples as line_of_sight takes them: the count from the longest line to every receiver
             longest = 0.0
             for r in range(nr):

@@ -107,7 +107,7 @@ def build_live_link(
     lf = np.zeros(fo[fk.F_END])
     lf[: fk.N_LPRM] = (
         math.inf if config.range_m is None else float(config.range_m) ** 2, config.los_spacing_m, fallback_after_s,
-        loss.p_gb, loss.p_bg, loss.loss_good, loss.loss_bad, loss.p, lat.value_s, _EPS_S,
+        loss.p_gb, loss.p_bg, loss.loss_good, loss.loss_bad, loss.p, lat.value_s, _EPS_S, *fk.LOS_CACHE_EMPTY,
     )
     lf[fo[fk.F_SENT] : fo[fk.F_LAST]] = 0.0  # the briefing, sent at t = 0
     lf[fo[fk.F_LAST] : fo[fk.F_FIRST]] = -math.inf

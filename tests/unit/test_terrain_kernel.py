@@ -148,3 +148,30 @@ def test_packed_terrain_is_validated():
         PackedTerrain(good.prm, np.zeros((2, 4)), good.cylinders, good.boxes, good.dem)
     with pytest.raises(ValueError, match="dem"):
         PackedTerrain(good.prm, good.peaks, good.cylinders, good.boxes, np.zeros((1, 5)))
+
+
+def test_fan_clear_cache_serves_nearby_packets_and_never_clears_a_blocked_fan():
+    """sim.fast_link.fan_clear keeps one bound over a grown box for the next packets: a packet inside that box
+    reuses it, one outside renews it, and a cached bound too high for the packet falls back to the packet's own
+    (so the verdicts are the uncached ones: checked against the bound over each packet's box along a path)."""
+    from sim.fast_link import L_CUB, L_CX0, LOS_CACHE_EMPTY, N_LPRM, fan_clear
+
+    mast = TerrainMap(base=None, cylinders=(Cylinder(500.0, 0.0, 2.0, 80.0),))
+    tp = pack_terrain(mast).arrays()
+    lf = np.zeros(N_LPRM)
+    lf[L_CX0:] = LOS_CACHE_EMPTY
+    li = np.ones(4, dtype=np.int64)
+    renewals, verdicts = 0, []
+    for step in range(120):  # a 3-UAV fan flying along x at 50 m, past the 80 m mast at x = 500
+        x0 = 300.0 + 4.0 * step
+        x = np.array([[x0, 50.0, 0.0, 0, 0, 0], [x0 - 30.0, 50.0, -20.0, 0, 0, 0], [x0 - 30.0, 50.0, 20.0, 0, 0, 0]])
+        before = lf[L_CX0:].copy()
+        got = fan_clear(x, li, 0, lf, *tp)
+        renewals += not np.array_equal(before, lf[L_CX0:])
+        ub = upper_bound_m(x[:, 0].min() - 1e-6, x[:, 0].max() + 1e-6, x[:, 2].min() - 1e-6, x[:, 2].max() + 1e-6,
+                           *tp)
+        assert got == (50.0 > ub + 1e-6), step  # the uncached verdict
+        assert lf[L_CUB] >= ub  # the cache bounds a box that holds this packet's
+        verdicts.append(got)
+    assert 0 < renewals < 30  # reused: 120 packets, 4 m apart, in boxes grown by 40 m
+    assert True in verdicts and False in verdicts  # clear before and after the mast, not beside it
