@@ -130,6 +130,7 @@ def formation_step(
     e_out: FloatArray,
     x1_out: FloatArray,
     trig_out: FloatArray,
+    trig_given: bool = False,
 ) -> None:  # pragma: no cover
     """One PPFC or DSFC step for nf followers from their leader views; raw commands into ``u_out`` (nf, 3).
 
@@ -137,7 +138,9 @@ def formation_step(
     :data:`LV_V` ...). ``x_f`` (nf, 6) the followers' estimated states. ``cmd`` >= 0 commands formation
     ``tables[cmd]`` (nf, 3) at this step (new slots, funnel opened at the current error, filter restarted).
     ``e_out`` receives e1 = X1 - X1c and ``x1_out`` X1 (both (nf, 3)), ``trig_out`` (nf, 4) cos/sin of the
-    followers' theta and psi (for the saturation and a model's first RK4 stage). State arrays are updated in place.
+    followers' theta and psi (for the saturation and a model's first RK4 stage); with ``trig_given`` it holds them
+    already (a caller that has them without libm, e.g. an estimate's from the truth's). State arrays are updated in
+    place.
     """
     nf = x_f.shape[0]
     if cmd >= 0:
@@ -145,7 +148,7 @@ def formation_step(
         istate[S_READY] = 0
     ready = istate[S_READY] == 1
     istate[S_RESETS] += formation_rows(0, nf, t_s, views, x_f, cmd, ready, tables, slots, funnel, filt, prm, iprm,
-                                       u_out, e_out, x1_out, trig_out)
+                                       u_out, e_out, x1_out, trig_out, trig_given)
     istate[S_READY] = 1
 
 
@@ -192,6 +195,7 @@ def formation_rows(
     e_out: FloatArray,
     x1_out: FloatArray,
     trig_out: FloatArray,
+    trig_given: bool = False,
 ) -> int:  # pragma: no cover
     """:func:`formation_step` for followers i0 .. i1 - 1 (rows apart: blocks may run in parallel); its funnel resets.
 
@@ -204,7 +208,7 @@ def formation_rows(
     resets = 0
     for b0 in range(i0, i1, LANES):
         resets += _formation_block(b0, min(b0 + LANES, i1), i0, t_s, views, x_f, cmd, ready, tables, slots, funnel,
-                                   filt, prm, iprm, u_out, e_out, x1_out, trig_out, w)
+                                   filt, prm, iprm, u_out, e_out, x1_out, trig_out, w, trig_given)
     return resets
 
 
@@ -213,6 +217,7 @@ def _formation_block(
     b0: int, b1: int, i0: int, t_s: float, views: FloatArray, x_f: FloatArray, cmd: int, ready: bool,
     tables: FloatArray, slots: FloatArray, funnel: FloatArray, filt: FloatArray, prm: FloatArray, iprm: IntArray,
     u_out: FloatArray, e_out: FloatArray, x1_out: FloatArray, trig_out: FloatArray, w: FloatArray,
+    trig_given: bool = False,
 ) -> int:  # pragma: no cover
     """The passes of :func:`formation_rows` over followers b0 .. b1 - 1 (at most LANES); its funnel resets."""
     B = LANES
@@ -255,9 +260,13 @@ def _formation_block(
         w[_C20 * B + ii], w[_C22 * B + ii] = c20, c22
         w[_W1 * B + ii], w[_W2 * B + ii], w[_W3 * B + ii] = w1, w2, w3
         w[_STL * B + ii], w[_CTL * B + ii], w[_LV * B + ii] = st_l, ct_l, views[r, LV_V]
-        v, th, ps = x_f[i, 3], x_f[i, 4], x_f[i, 5]
-        ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
-        trig_out[i, 0], trig_out[i, 1], trig_out[i, 2], trig_out[i, 3] = ct, st, cp, sp
+        v = x_f[i, 3]
+        if trig_given:
+            ct, st, cp, sp = trig_out[i, 0], trig_out[i, 1], trig_out[i, 2], trig_out[i, 3]
+        else:
+            th, ps = x_f[i, 4], x_f[i, 5]
+            ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+            trig_out[i, 0], trig_out[i, 1], trig_out[i, 2], trig_out[i, 3] = ct, st, cp, sp
         w[_CT * B + ii], w[_ST * B + ii], w[_CP * B + ii], w[_SP * B + ii], w[_V * B + ii] = ct, st, cp, sp, v
         w[_D0 * B + ii] = x_f[i, 0] - views[r, 0]
         w[_D1 * B + ii] = x_f[i, 1] - views[r, 1]

@@ -269,6 +269,11 @@ def point_mass_link_chunk(
         rk4_point_mass(x, rec_u[k0 - 1], dt, g)
     xe = x_est if nav else x
     trig_x = np.empty((nf + 1, 4))  # with nav: cos/sin of the true angles (the fixes, X1 and the RK4 share them)
+    # with nav: cos/sin of the last fix's theta and psi errors (constant until the next fix), so that the estimates'
+    # cos/sin follow from the truth's by the angle sums, without libm (a few ulp from cos(theta + error))
+    trig_e = np.empty((nf + 1, 4))
+    if nav:
+        _error_trig(nav_err, trig_e)
     j = 0  # the first fix of the chunk (the fixes may cover later chunks too)
     while j < fix_k.shape[0] and fix_k[j] < k0:
         j += 1
@@ -280,6 +285,7 @@ def point_mass_link_chunk(
                     math.sin(ps)
             if j < fix_k.shape[0] and fix_k[j] == k:
                 nav_fix(x, fix_step_bias[j], fix_t[j], fix_z[j], nav_sig, nav_bias, nav_err, nav_t, trig_x)
+                _error_trig(nav_err, trig_e)
                 j += 1
             tau = k * dt - nav_t[0]
             for i in range(nf + 1):
@@ -291,10 +297,10 @@ def point_mass_link_chunk(
             link_step(k, k * dt, x, lf, li, tprm, peaks, cyl, boxes, dem, rec_rx[k], held_step[k], age_s[k],
                       straight[k], on_fallback[k], same)
         mt = msg_trig[k]  # the message's cos/sin (its angles are xe[0]'s), for the followers' views of it
-        if nav:
+        if nav:  # trig: the followers' estimates (formation_step takes them as given), the true leader (X1)
+            _estimate_trig(trig_x, trig_e, trig)
+            mt[0], mt[1], mt[2], mt[3] = trig[0, 0], trig[0, 1], trig[0, 2], trig[0, 3]  # the leader's estimate
             trig[0, 0], trig[0, 1], trig[0, 2], trig[0, 3] = trig_x[0, 0], trig_x[0, 1], trig_x[0, 2], trig_x[0, 3]
-            th, ps = xe[0, 4], xe[0, 5]
-            mt[0], mt[1], mt[2], mt[3] = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
         else:
             th, ps = x[0, 4], x[0, 5]
             trig[0, 0], trig[0, 1], trig[0, 2], trig[0, 3] = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
@@ -303,7 +309,7 @@ def point_mass_link_chunk(
         x_f = xe[1:]
         raw_f = rec_raw[k, 1:]
         formation_step(k * dt, v, x_f, cmd_at[k], tables, slots, funnel, filt, istate, prm, iprm, raw_f,
-                       rec_e[k], x1_buf, trig[1:])
+                       rec_e[k], x1_buf, trig[1:], nav)
         # X1 on the true leader (the envelope and formation metrics stay on the true states)
         ct, st, cp, sp = trig[0, 0], trig[0, 1], trig[0, 2], trig[0, 3]
         for i in range(nf):
@@ -370,6 +376,24 @@ def nav_fix(
             nav_err[1, i, 0] = w0 * (ct * cp) + w1 * (-st * cp) + w2 * sp
             nav_err[1, i, 1] = w0 * st + w1 * ct + w2 * 0.0
             nav_err[1, i, 2] = w0 * (-ct * sp) + w1 * (st * sp) + w2 * cp
+
+
+@njit(cache=True, inline="always")
+def _error_trig(nav_err: FloatArray, out: FloatArray) -> None:  # pragma: no cover
+    """cos/sin of each UAV's theta and psi estimation errors (nav_err[2, :, 1:], as nav_fix left them) into out."""
+    for i in range(out.shape[0]):
+        d_th, d_ps = nav_err[2, i, 1], nav_err[2, i, 2]
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = math.cos(d_th), math.sin(d_th), math.cos(d_ps), math.sin(d_ps)
+
+
+@njit(cache=True, inline="always")
+def _estimate_trig(trig_x: FloatArray, trig_e: FloatArray, out: FloatArray) -> None:  # pragma: no cover
+    """cos/sin of the estimates' theta + error and psi + error from the truth's (trig_x) and the errors' (trig_e)."""
+    for i in range(out.shape[0]):
+        ct, st, cp, sp = trig_x[i, 0], trig_x[i, 1], trig_x[i, 2], trig_x[i, 3]
+        ce, se, cq, sq = trig_e[i, 0], trig_e[i, 1], trig_e[i, 2], trig_e[i, 3]
+        out[i, 0], out[i, 1] = ct * ce - st * se, st * ce + ct * se
+        out[i, 2], out[i, 3] = cp * cq - sp * sq, sp * cq + cp * sq
 
 
 @njit(cache=True)
