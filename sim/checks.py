@@ -82,12 +82,16 @@ def health(x: FloatArray, e: FloatArray, v0_mps: float, limits: HealthLimits = H
     return ""
 
 
-def terrain_strike(terrain: TerrainMap, x: FloatArray) -> str:
-    """Why the fleet state x (n_uav, 6) is below the terrain (UAV, position, depth), or "" when it is not."""
+def terrain_strike(terrain: TerrainMap, x: FloatArray, t_s: float | None = None) -> str:
+    """Why the fleet state x (n_uav, 6) at ``t_s`` is below the terrain (UAV, time, position, depth), or "" when it
+    is not (the message exact_outcome gives for the same step).
+    """
     clr = terrain.clearance_m(x[:, :3])
     if clr.min() < 0:
         i = int(np.argmin(clr))
-        return f"UAV {i} hit the terrain at x={x[i, 0]:.0f} m, z={x[i, 2]:.0f} m ({clr[i]:.1f} m below the surface)"
+        at = "" if t_s is None else f"t={t_s:.2f} s, "
+        return (f"UAV {i} hit the terrain at {at}x={x[i, 0]:.0f} m, z={x[i, 2]:.0f} m "
+                f"({-clr[i]:.1f} m below the surface)")
     return ""
 
 
@@ -145,7 +149,7 @@ def early_stop(
     bad = health(x, e_m, v0_mps)
     if bad:
         return Outcome.DIVERGED, bad
-    strike = terrain_strike(terrain, x)
+    strike = terrain_strike(terrain, x, t_s)
     if strike:
         return Outcome.TERRAIN_STRIKE, strike
     hit = collision(x, collision_distance_m)

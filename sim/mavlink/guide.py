@@ -553,7 +553,7 @@ class GuideSession:
                 desired_setpoints(rec_pd[k:k + 1], rec_vd[k:k + 1], rec_x[k:k + 1],
                                   np.array([[th_dot, ps_dot]]), ref_p[k:k + 1], ref_v[k:k + 1], slots[None])
                 # safety for all before anything is sent
-                strike = terrain_strike(terrain, x)
+                strike = terrain_strike(terrain, x, k * dt)
                 hit = collision(x, coll)
                 out_i = next((i for i in range(n) if not (box[0] <= x[i, 0] <= box[1] and box[2] <= x[i, 2] <= box[3])),
                              None)
