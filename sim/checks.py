@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.terrain import TerrainMap
-from sim.metrics import closest_pair, closest_pairs
+from sim.metrics import Proximity, closest_pair
 from sim.state import THETA, FloatArray, Outcome, V
 
 
@@ -37,12 +37,17 @@ class HealthLimits:
 
 
 def exact_outcome(
-    xs: FloatArray, terrain: TerrainMap, coll_m: float, k_end: int, outcome: Outcome, detail: str, dt_s: float
+    xs: FloatArray, terrain: TerrainMap, coll_m: float, k_end: int, outcome: Outcome, detail: str, dt_s: float,
+    proximity: Proximity | None = None,
 ) -> tuple[int, Outcome, str]:
-    """Re-check terrain and collisions at every step (the loop only checks periodically); earliest event wins."""
-    clr = terrain.clearance_m(xs[..., :3])
+    """Re-check terrain and collisions at every step (the loop only checks periodically); earliest event wins.
+
+    ``proximity``: :meth:`sim.metrics.Proximity.of` of ``xs`` if the caller has it (the summary reads it too).
+    """
+    prox = proximity if proximity is not None else Proximity.of(xs, terrain)
+    clr = prox.clearance_m
     p = xs[..., :3]
-    dmin, pi, pj = closest_pairs(p)
+    dmin, pi, pj = prox.closest_m, prox.closest_i, prox.closest_j
     bad_t = np.flatnonzero(clr.min(axis=1) < 0)
     bad_c = np.flatnonzero(dmin < coll_m)
     first_t = int(bad_t[0]) if bad_t.size else k_end

@@ -5,6 +5,7 @@ Nothing here rounds: :meth:`sim.results.RunSummary.to_json` is the only place su
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -98,19 +99,39 @@ def closest_pair(p: FloatArray) -> tuple[float, int, int]:
     return float(dd[i, 1]), min(i, j), max(i, j)
 
 
+def _pair_distances(p: FloatArray) -> tuple[FloatArray, np.ndarray, np.ndarray]:
+    """Distances (T, n (n - 1) / 2) of every pair i < j of p (T, n, 3), the pairs in row-major order, and i, j.
+
+    Each distance is sqrt of the three squared differences summed in axis order, as the full (T, n, n) matrix
+    takes it (the same bits, half the work); the order makes a first argmin the full matrix's first one.
+    """
+    n = p.shape[1]
+    ii, jj = np.triu_indices(n, 1)
+    return np.sqrt(((p[:, ii, :] - p[:, jj, :]) ** 2).sum(-1)), ii, jj
+
+
+def _closest_of(d: FloatArray, ii: np.ndarray, jj: np.ndarray) -> tuple[FloatArray, np.ndarray, np.ndarray]:
+    """Each row's closest pair of the pair distances d (T, P): distances, i, j."""
+    k = d.argmin(axis=1)
+    return d[np.arange(d.shape[0]), k], ii[k], jj[k]
+
+
+def _nearest_of(d: FloatArray, ii: np.ndarray, jj: np.ndarray, n: int) -> FloatArray:
+    """(T, n) each point's nearest other point from the pair distances d (T, P)."""
+    full = np.full((d.shape[0], n, n), np.inf)
+    full[:, ii, jj] = d
+    full[:, jj, ii] = d
+    return full.min(axis=2)
+
+
 def closest_pairs(p: FloatArray) -> tuple[FloatArray, np.ndarray, np.ndarray]:
-    """Closest pair at every sample of p (T, n, 3): distances (T,), indices i (T,), j (T,)."""
+    """Closest pair at every sample of p (T, n, 3): distances (T,), indices i (T,), j (T,) with i < j."""
     t_n = p.shape[0]
     n = p.shape[1]
     if n < 2:
         return np.full(t_n, np.inf), np.zeros(t_n, int), np.zeros(t_n, int)
     if n <= _DENSE_MAX_N:
-        d = np.sqrt(((p[:, :, None, :] - p[:, None, :, :]) ** 2).sum(-1))
-        idx = np.arange(n)
-        d[:, idx, idx] = np.inf
-        flat = d.reshape(t_n, -1).argmin(axis=1)
-        i, j = np.divmod(flat, n)
-        return d.reshape(t_n, -1)[np.arange(t_n), flat], np.minimum(i, j), np.maximum(i, j)
+        return _closest_of(*_pair_distances(p))
     out = [closest_pair(p[k]) for k in range(t_n)]
     return np.array([o[0] for o in out]), np.array([o[1] for o in out]), np.array([o[2] for o in out])
 
@@ -121,13 +142,55 @@ def nearest_neighbour_m(p: FloatArray) -> FloatArray:
     if n < 2:
         return np.full((t_n, n), np.inf)
     if n <= _DENSE_MAX_N:
-        d = np.sqrt(((p[:, :, None, :] - p[:, None, :, :]) ** 2).sum(-1))
-        idx = np.arange(n)
-        d[:, idx, idx] = np.inf
-        return d.min(axis=2)
+        d, ii, jj = _pair_distances(p)
+        return _nearest_of(d, ii, jj, n)
     from scipy.spatial import cKDTree
 
     return np.array([np.asarray(cKDTree(p[k]).query(p[k], k=2)[0])[:, 1] for k in range(t_n)])
+
+
+@dataclass(frozen=True, slots=True)
+class Proximity:
+    """One run's separations and terrain clearances at every step (T steps, n UAVs), computed once.
+
+    The exact outcome check after the loop (sim.checks.exact_outcome) and the summary read the same arrays (the
+    summary a prefix, :meth:`head`, when the check ends the run earlier): each pair distance and terrain height
+    taken once, not three and two times. ``closest_m`` / ``closest_i`` / ``closest_j`` (T,): each step's closest
+    pair (i < j); ``nearest_m`` (T, n): each UAV's nearest other UAV; ``clearance_m`` (T, n): height above the
+    terrain.
+    """
+
+    closest_m: FloatArray
+    closest_i: np.ndarray
+    closest_j: np.ndarray
+    nearest_m: FloatArray
+    clearance_m: FloatArray
+
+    def __post_init__(self) -> None:
+        t_n = self.closest_m.shape[0]
+        if not (self.closest_m.ndim == 1 and self.closest_i.shape == (t_n,) and self.closest_j.shape == (t_n,)
+                and self.nearest_m.ndim == 2 and self.nearest_m.shape[0] == t_n
+                and self.clearance_m.shape == self.nearest_m.shape):
+            raise ValueError("Proximity: closest_* (T,), nearest_m and clearance_m (T, n) of one run")
+
+    @classmethod
+    def of(cls, x: FloatArray, terrain: Any) -> Proximity:
+        """The proximity of the states x (T, n, >= 3) over ``terrain`` (a TerrainMap)."""
+        p = x[..., :3]
+        n = p.shape[1]
+        if 2 <= n <= _DENSE_MAX_N:
+            d, ii, jj = _pair_distances(p)
+            dmin, pi, pj = _closest_of(d, ii, jj)
+            nn = _nearest_of(d, ii, jj, n)
+        else:
+            dmin, pi, pj = closest_pairs(p)
+            nn = nearest_neighbour_m(p)
+        return cls(dmin, pi, pj, nn, terrain.clearance_m(p))
+
+    def head(self, k: int) -> Proximity:
+        """The first k steps."""
+        return Proximity(self.closest_m[:k], self.closest_i[:k], self.closest_j[:k], self.nearest_m[:k],
+                         self.clearance_m[:k])
 
 
 def obstacle_wall_distance_m(terrain: Any, x: FloatArray) -> FloatArray | None:
@@ -237,11 +300,13 @@ def summarize(
     plan: PlanSummary | None = None,
     requirements: Requirements | None = None,
     link: LinkRecord | None = None,
+    proximity: Proximity | None = None,
 ) -> RunSummary:
     """The figures of merit of a run, unrounded (summary.json is :meth:`RunSummary.to_json`).
 
     ``scn`` is the :class:`sim.scenario.Scenario` the run flew (tolerance, safety distance, limits, dt).
     ``link`` (runs with a [datalink] or [navigation]) adds each follower's information figures.
+    ``proximity``: the run's separations and clearances if already taken (:meth:`Proximity.of` of ``res.x``).
     """
     tol = scn.formations.formed_tolerance_m
     t = res.t_s
@@ -271,11 +336,12 @@ def summarize(
 
     viol = bound_violation_m(res)
     over = overshoot_m(res, tol)
-    dmin, pi, pj = closest_pairs(res.x[..., :3])
-    nn = nearest_neighbour_m(res.x[..., :3])
+    prox = proximity if proximity is not None else Proximity.of(res.x, terrain)
+    if prox.closest_m.shape[0] != t.shape[0]:
+        raise ValueError(f"summarize: proximity of {prox.closest_m.shape[0]} steps for a run of {t.shape[0]}")
+    dmin, pi, pj, nn, clearance = prox.closest_m, prox.closest_i, prox.closest_j, prox.nearest_m, prox.clearance_m
     k_min = int(np.argmin(dmin))
     i_min, j_min = int(pi[k_min]), int(pj[k_min])
-    clearance = terrain.clearance_m(res.x[..., :3])
     wall = obstacle_wall_distance_m(terrain, res.x)
     ratio = accel_ratio(res.u_cmd_mps2, res.x[..., THETA], limits)
     raw_ratio = accel_ratio(res.u_raw_mps2, res.x[..., THETA], limits)

@@ -33,7 +33,7 @@ from planner.terrain import TerrainMap
 from sim.checks import early_stop, exact_outcome
 from sim.info import InfoLayer, build_info, random_keys
 from sim.info.navigation import FixDraws
-from sim.metrics import summarize
+from sim.metrics import Proximity, summarize
 from sim.mission import Mission, build_mission
 from sim.models.base import SetpointSink, VehicleModel
 from sim.models.point_mass import PointMassModel
@@ -491,13 +491,18 @@ def _fly(
         bar.close()
 
     if not sinks:
-        slots_k = np.stack([tables[names[i]] if i >= 0 else np.asarray(scn.initial_offsets_m(), float)
-                            for i in rec_f[:k_end]]) if nf else np.zeros((k_end, 0, 3))
+        # each step's slots: the formation it flew (rec_f), the initial offsets before the first command (-1)
+        if nf:
+            slot_tables = np.stack([*(tables[name] for name in names), np.asarray(scn.initial_offsets_m(), float)])
+            slots_k = slot_tables[rec_f[:k_end]]
+        else:
+            slots_k = np.zeros((k_end, 0, 3))
         desired_setpoints(rec_pd[:k_end], rec_vd[:k_end], rec_x[:k_end], rec_w[:k_end], ref_p[:k_end],
                           ref_v[:k_end], slots_k)
     envelope_bounds(rec_lo, rec_up, funnels, k_end, dt)
     extra = _stack_telemetry(tels, k_end)
-    k_end, outcome, detail = exact_outcome(rec_x[:k_end], terrain, coll, k_end, outcome, detail, dt)
+    prox = Proximity.of(rec_x[:k_end], terrain)  # read by the exact check and the summary
+    k_end, outcome, detail = exact_outcome(rec_x[:k_end], terrain, coll, k_end, outcome, detail, dt, prox)
     link = None
     if info is not None:
         link = info.record(k_end)
@@ -533,6 +538,7 @@ def _fly(
         funnel_resets=n_resets or int(getattr(ctrl, "n_resets", 0)),
         plan=None if mission.plan is None else PlanSummary.from_plan(mission.plan),
         requirements=requirements_for(scn),
+        proximity=prox.head(k_end),
         link=link,
     )
     return RunOutput(result, summary, scn, mission)
