@@ -144,8 +144,9 @@ def run_info(scn: Scenario, n_steps: int, terrain: TerrainMap, point_mass: bool)
     """
     compiled = use_kernel(scn)
     packed = None
-    if compiled and point_mass and scn.datalink is not None:
-        from planner.terrain_kernel import pack_terrain
+    dl = scn.datalink
+    if compiled and point_mass and dl is not None and (dl.range_m is not None or dl.line_of_sight):
+        from planner.terrain_kernel import pack_terrain  # the live link's (a planned link needs no terrain)
 
         packed = pack_terrain(terrain).arrays()
     return build_info(scn, n_steps, terrain.height_m, packed, compiled=compiled)
