@@ -280,4 +280,38 @@ def upper_bound_m(
     return ub
 
 
-__all__ = ["PackedTerrain", "height_at", "pack_terrain", "upper_bound_m"]
+@njit(cache=True)
+def heights_at(
+    x: FloatArray, z: FloatArray, prm: FloatArray, peaks: FloatArray, cyl: FloatArray, boxes: FloatArray,
+    dem: FloatArray,
+) -> FloatArray:  # pragma: no cover
+    """:func:`height_at` at every point of the 1-D arrays x, z [m]."""
+    out = np.empty(x.shape[0])
+    work = np.empty(max(1, peaks.shape[0]))
+    for i in range(x.shape[0]):
+        out[i] = height_at(x[i], z[i], prm, peaks, cyl, boxes, dem, work)
+    return out
+
+
+class CompiledHeight:
+    """``TerrainMap.height_m`` for a few points at a time on the compiled kernel (within a few ulp of numpy's).
+
+    For callers that query a handful of points many times (the 6-DOF model's ground under each aircraft, every
+    guidance step), where numpy's per-call overhead is the whole cost: the terrain packed once, one compiled call.
+    """
+
+    __slots__ = ("_args",)
+
+    def __init__(self, terrain: TerrainMap) -> None:
+        self._args = pack_terrain(terrain).arrays()
+
+    def __call__(self, x_m: FloatArray, z_m: FloatArray) -> FloatArray:
+        """Heights [m] at the points (x_m, z_m) (any shape, the same for both), shaped like them."""
+        x = np.ascontiguousarray(x_m, dtype=np.float64).reshape(-1)
+        z = np.ascontiguousarray(z_m, dtype=np.float64).reshape(-1)
+        if x.shape != z.shape:
+            raise ValueError(f"CompiledHeight: x and z of {x.shape[0]} and {z.shape[0]} points")
+        return heights_at(x, z, *self._args).reshape(np.shape(x_m))
+
+
+__all__ = ["CompiledHeight", "PackedTerrain", "height_at", "heights_at", "pack_terrain", "upper_bound_m"]

@@ -73,8 +73,21 @@ def build_model(scn: Scenario) -> VehicleModel:
         aircraft_dirs=[Path(d) for d in j.aircraft_dirs] or None,
         autopilot_hz=j.autopilot_hz,
         autopilot=j.autopilot,
-        terrain_height_m=scn.terrain_map().height_m,  # JSBSim's ground under each aircraft (ground contact, AGL)
+        terrain_height_m=ground_height_fn(scn),  # JSBSim's ground under each aircraft (ground contact, AGL)
     )
+
+
+def ground_height_fn(scn: Scenario) -> Any:
+    """The terrain height query a 6-DOF fleet calls every guidance step for the ground under its aircraft:
+    compiled on the compiled path (numpy's per-call overhead was ~8 % of a guidance step), TerrainMap.height_m on
+    the numpy reference path.
+    """
+    terrain = scn.terrain_map()
+    if not use_kernel(scn):
+        return terrain.height_m
+    from planner.terrain_kernel import CompiledHeight
+
+    return CompiledHeight(terrain)
 
 
 def initial_state(scn: Scenario, rng: np.random.Generator) -> FloatArray:

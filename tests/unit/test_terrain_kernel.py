@@ -175,3 +175,29 @@ def test_fan_clear_cache_serves_nearby_packets_and_never_clears_a_blocked_fan():
         verdicts.append(got)
     assert 0 < renewals < 30  # reused: 120 packets, 4 m apart, in boxes grown by 40 m
     assert True in verdicts and False in verdicts  # clear before and after the mast, not beside it
+
+
+@pytest.mark.parametrize("name", list(MAPS))
+def test_compiled_height_callable_is_numpys_height(name):
+    """planner.terrain_kernel.CompiledHeight (the 6-DOF model's ground query on the compiled path)."""
+    from planner.terrain_kernel import CompiledHeight
+
+    terrain = MAPS[name]
+    rng = np.random.default_rng(7)
+    x, z = rng.uniform(-100.0, 2100.0, (2, 7))
+    h = CompiledHeight(terrain)
+    assert np.allclose(h(x, z), terrain.height_m(x, z), rtol=0.0, atol=HEIGHT_TOL_M)
+    assert h(x[:1], z[:1]).shape == (1,) and h(x.reshape(7, 1), z.reshape(7, 1)).shape == (7, 1)
+    with pytest.raises(ValueError, match="points"):
+        h(x, z[:3])
+
+
+def test_the_6dof_ground_query_follows_the_kernel_setting():
+    from planner.terrain_kernel import CompiledHeight
+    from sim.runner import ground_height_fn
+    from sim.scenario import with_overrides
+
+    scn = load_scenario("paper_mission")
+    assert isinstance(ground_height_fn(scn), CompiledHeight)
+    ref = ground_height_fn(with_overrides(scn, **{"scenario.kernel": "numpy"}))
+    assert not isinstance(ref, CompiledHeight) and ref.__name__ == "height_m"
