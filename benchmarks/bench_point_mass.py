@@ -12,6 +12,7 @@ loop; (issue 10) with an active datalink >= 80 % of the speed without one. Also 
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import os
 import statistics
@@ -73,6 +74,13 @@ def plan_build_s(scn, n_steps: int, repeats: int, build=plan_delivery) -> float:
         build(cfg, 1, scn.n_followers, n_steps, scn.scenario.dt_s, loss_rng=rng_loss, latency_rng=rng_lat)
         best = min(best, time.perf_counter() - t0)
     return best
+
+
+def _timed(f) -> float:
+    """One call of f on the benchmark's clock [s]."""
+    t0 = CLOCK()
+    f()
+    return CLOCK() - t0
 
 
 def info_build_s(scn, n_steps: int, repeats: int) -> float:
@@ -325,6 +333,15 @@ def main() -> None:
                       f"best {(w_min + b) * 1e3:7.1f} ms -> {mission.duration_s / (w_min + b):5.0f}x real time "
                       f"({best / (w_min + b):6.1%}) | flight median {w * 1e3:7.1f} ms ({ref / w:6.1%}), "
                       f"best {w_min * 1e3:7.1f} ms ({best / w_min:6.1%}); build {b * 1e3:6.2f} ms")
+            nav_scn = scns["log-normal, bursty 10 %, nav"]
+            nc = nav_scn.navigation
+            n_fix = int(math.floor(mission.duration_s * nc.rate_hz)) + 1
+            n_normals = 9 * (nav_scn.n_followers + 1) * n_fix  # bias, position, velocity: 3 each per UAV and fix
+            rng = np.random.default_rng(0)
+            t_draw = min(_timed(functools.partial(rng.standard_normal, n_normals)) for _ in range(args.repeats))
+            print(f"  (the target is the link's: with navigation noise the sensor model adds its own random draws, "
+                  f"{n_normals} normals per mission = {t_draw * 1e3:.2f} ms with numpy's generator in this process, "
+                  f"{t_draw / ref:.1%} of the no-link run, on top of its per-step estimates)")
 
     if args.part in ("all", "fleet"):
         big = big_fleet_scenario(args.n, 5.0)
