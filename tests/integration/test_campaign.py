@@ -374,3 +374,34 @@ def test_resume_refuses_a_changed_campaign(tmp_path: Path, capsys: pytest.Captur
     assert "--resume continues the same campaign only" in capsys.readouterr().err
     assert main(["campaign", str(camp), "--out", str(out), "--resume", "--no-report"]) == 0  # nothing left to fly
     assert _values(out) == before
+
+
+def test_batches_give_the_datasets_of_one_case_per_task(tmp_path: Path) -> None:
+    """Several cases per Dask task (on 2 workers) and one case per task (on 1) write the same datasets."""
+    plan = load_campaign(_write(tmp_path, SMALL.replace("samples = 3", "samples = 5")))
+    one = run_campaign(plan, tmp_path / "single", workers=1, batch=1, echo=lambda s: None)
+    many = run_campaign(plan, tmp_path / "batched", workers=2, batch=4, echo=lambda s: None)
+    assert one.done == many.done == 10 and one.failed == many.failed == 0
+    assert _values(tmp_path / "batched") == _values(tmp_path / "single")
+    assert _values(tmp_path / "batched", FOLLOWERS_DIR) == _values(tmp_path / "single", FOLLOWERS_DIR)
+    assert [r["index"] for r in _values(tmp_path / "batched")] == list(range(10))
+
+
+def test_a_killed_worker_in_a_batch_loses_only_its_killer(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Batches of 3: the batch whose worker died is flown again one case per task; the killer is tried twice."""
+    from campaign_faults import faulty_case  # type: ignore[import-not-found]
+
+    marks = tmp_path / "marks"
+    marks.mkdir()
+    monkeypatch.setenv("FORMFLIGHT_TEST_FAULT_DIR", str(marks))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]))
+    plan = load_campaign(_write(tmp_path, SMALL))
+    counts = run_campaign(plan, tmp_path / "o", workers=2, case_fn=faulty_case, batch=3, echo=lambda s: None)
+    rows = {r["index"]: r for r in read_rows(tmp_path / "o" / CASES_DIR)}
+    assert sorted(rows) == list(range(6))
+    assert rows[1]["outcome"] == ERROR and "injected failure in case 1" in rows[1]["outcome_detail"]
+    assert rows[2]["outcome"] == "completed" and (marks / "case2-killed-once").exists()
+    assert rows[3]["outcome"] == WORKER_LOST and rows[3]["attempts"] == 2
+    assert len(list(marks.glob("case3-attempt-*"))) == 2, "tried in its batch, then once alone"
+    assert all(rows[i]["outcome"] == "completed" for i in (0, 4, 5))
+    assert counts.failed == 2 and counts.done == 6

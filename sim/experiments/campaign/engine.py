@@ -1,14 +1,16 @@
-"""Flying a campaign on Dask: every case a task, results streamed back into Parquet as they finish.
+"""Flying a campaign on Dask: cases in Dask tasks, results streamed back into Parquet as they finish.
 
 The embedded default is a ``LocalCluster`` of single-threaded worker processes; ``scheduler`` connects to any
-running Dask cluster instead (``dask scheduler`` + ``dask worker``, dask-jobqueue, Kubernetes). A case that
-raises is recorded as ``error``, one past its time limit as ``timeout``; a case whose worker dies is retried once
-on another worker (``distributed.scheduler.allowed-failures`` = 1 on the embedded cluster), then recorded as
-``worker_lost``. No case's failure loses another's result.
+running Dask cluster instead (``dask scheduler`` + ``dask worker``, dask-jobqueue, Kubernetes). A task flies a
+batch of consecutive cases sized to about :data:`TASK_TARGET_S` of work (a 15 ms point-mass case paid ~10 ms of
+Dask per task; a 6-DOF case gets a task of its own). A case that raises is recorded as ``error``, one past its time
+limit as ``timeout``; a case whose worker dies is retried once on its own, then recorded as ``worker_lost`` (the
+other cases of a batch whose worker died are flown again, one task each). No case's failure loses another's result.
 """
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import logging
 import math
@@ -39,6 +41,8 @@ from sim.results import RunSummary
 ERROR, TIMEOUT, WORKER_LOST = "error", "timeout", "worker_lost"
 #: flush buffered rows to a new part file after this many cases or seconds, whichever comes first
 FLUSH_CASES, FLUSH_S = 25, 5.0
+#: a task flies consecutive cases worth about this much worker time [s], at most MAX_BATCH of them
+TASK_TARGET_S, MAX_BATCH = 0.25, 32
 
 
 class CampaignDirError(RuntimeError):
@@ -72,19 +76,16 @@ class CaseTask:
 def run_case(base_data: Mapping[str, Any], task: CaseTask) -> CaseResult:
     """Fly one case on a worker; every exception becomes an ``error`` record (never raised)."""
     from sim.checks import WallTimeout
+    from sim.experiments.campaign.reuse import base_scenario, planned_mission
     from sim.runner import run_scenario
-    from sim.scenario import parse_scenario, with_overrides
+    from sim.scenario import with_overrides
 
     case = task.case
     worker = f"{socket.gethostname()}:{os.getpid()}"
     t0 = time.perf_counter()
     try:
-        scn = with_overrides(
-            parse_scenario(dict(base_data), source="campaign base"),
-            **case.override_dict(),
-            **{"scenario.model": task.model},
-        )
-        out = run_scenario(scn, wall_timeout_s=task.timeout_s)
+        scn = with_overrides(base_scenario(base_data), **case.override_dict(), **{"scenario.model": task.model})
+        out = run_scenario(scn, wall_timeout_s=task.timeout_s, mission=planned_mission(scn))
         if task.run_dir is not None:
             from sim.output.rundir import write_run_dir
 
@@ -97,6 +98,27 @@ def run_case(base_data: Mapping[str, Any], task: CaseTask) -> CaseResult:
     except Exception as exc:  # noqa: BLE001 - one failing case must not lose the others
         return CaseResult(case.index, case.hash, ERROR, f"{type(exc).__name__}: {exc}", None,
                           time.perf_counter() - t0, worker)
+
+
+def run_batch(
+    case_fn: Callable[[Mapping[str, Any], CaseTask], CaseResult], base_data: Mapping[str, Any],
+    tasks: Sequence[CaseTask],
+) -> list[CaseResult]:
+    """Fly consecutive cases in one Dask task, one after the other.
+
+    A ``case_fn`` that raises gives that case the ``error`` record a raising task gave it; the batch goes on.
+    """
+    out = []
+    for t in tasks:
+        try:
+            out.append(case_fn(base_data, t))
+        except Exception as exc:  # noqa: BLE001 - one failing case must not lose the others
+            out.append(_error(t.case, exc))
+    return out
+
+
+def _error(case: Case, exc: BaseException) -> CaseResult:
+    return CaseResult(case.index, case.hash, ERROR, f"{type(exc).__name__}: {exc}", None, math.nan, "")
 
 
 # ---- rows ----------------------------------------------------------------------------------------------------
@@ -233,9 +255,17 @@ def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
     # the scheduler's HTTP server (and the dashboard, when bokeh is installed) on a free loopback port
     dashboard = "127.0.0.1:0"
     # one task per single-threaded worker at a time (no queue on the worker): a worker that dies then takes
-    # only its own case with it, and that case alone is retried
-    with dask.config.set({"distributed.scheduler.allowed-failures": 1,
+    # only its own task with it. No retry by Dask (allowed-failures 0): fly_cases retries the cases of a task
+    # whose worker died, one task each, and a single case once.
+    # The workers' statistical profiler (a stack sample every 10 ms, for the dashboard's profile page) and the
+    # nanny's MALLOC_TRIM_THRESHOLD_ (which pins glibc's mmap threshold: a fresh mmap and page faults for every
+    # array over 128 kB) are off: together they cost a 15 ms point-mass case ~5 ms of worker CPU.
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
+    environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0,
                           "distributed.scheduler.worker-saturation": 1.0,
+                          "distributed.worker.profile.enabled": False,
+                          "distributed.nanny.pre-spawn-environ": environ,
                           "distributed.admin.log-level": "error"}):
         cluster = None
         # the workers start with SIGINT ignored, so a Ctrl-C to the terminal's process group is this process's
@@ -302,12 +332,13 @@ def run_campaign(
     flush_s: float = FLUSH_S,
     case_fn: Callable[[Mapping[str, Any], CaseTask], CaseResult] = run_case,
     client: Any | None = None,
+    batch: int | None = None,
 ) -> CampaignCounts:
     """Fly every case of ``plan`` not already in ``out_dir`` and write the Parquet datasets and campaign.json.
 
     Rows are flushed to a new part file every ``flush_cases`` cases or ``flush_s`` seconds. ``case_fn`` is what
     a worker runs per case (tests inject faults through it; it must be importable on the workers); ``client``
-    reuses a running Dask client.
+    reuses a running Dask client; ``batch`` fixes the cases per Dask task (None: sized by :func:`fly_cases`).
     """
     done_hashes = prepare_out_dir(out_dir, plan, resume=resume)
     todo = [c for c in plan.cases if c.hash not in done_hashes]
@@ -349,7 +380,7 @@ def run_campaign(
     try:
         if tasks:
             fly_cases(plan.base.model_dump(mode="python"), tasks, on_result, workers=workers, scheduler=scheduler,
-                      case_fn=case_fn, started=started, client=client)
+                      case_fn=case_fn, started=started, client=client, batch=batch)
     finally:
         if bar is not None:
             bar.close()
@@ -373,38 +404,129 @@ def fly_cases(
     case_fn: Callable[[Mapping[str, Any], CaseTask], CaseResult] = run_case,
     started: Callable[[int, str | None], None] | None = None,
     client: Any | None = None,
+    batch: int | None = None,
 ) -> None:
     """Fly ``tasks`` as Dask tasks and hand each result to ``on_result`` as it finishes (any order).
 
     The engine of ``formflight campaign`` and ``formflight sweep``. The base scenario travels with each task (a
     few kB): data scattered to the cluster would die with its worker. ``client`` reuses a running
-    ``distributed.Client`` (benchmarks, notebooks) instead of starting a cluster.
+    ``distributed.Client`` (benchmarks, notebooks) instead of starting a cluster. ``batch`` fixes the cases per
+    Dask task; None sizes the batches from the cases' measured wall time (:class:`_Batcher`).
     """
     from distributed import as_completed
 
     with contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler) as client:
         if started is not None:
             started(len(client.scheduler_info().get("workers", {})), _dashboard_link(client))
-        futures = {client.submit(case_fn, base_data, t, key=f"case-{t.case.index}-{t.case.hash[:16]}", pure=False): t
-                   for t in tasks}
-        for fut in as_completed(futures):
-            on_result(_result(fut, futures[fut].case))
+        batcher = _Batcher(tasks, client, batch)
+        queue = as_completed()
+        running: dict[Any, list[tuple[CaseTask, int]]] = {}
+
+        def submit() -> None:
+            while len(running) < batcher.in_flight() and (items := batcher.take()):
+                cases = [t for t, _ in items]
+                first, lost = cases[0].case, items[0][1]
+                key = f"cases-{first.index}-{len(cases)}-{first.hash[:16]}-{lost}"
+                fut = client.submit(run_batch, case_fn, base_data, cases, key=key, pure=False)
+                running[fut] = items
+                queue.add(fut)
+
+        submit()
+        for fut in queue:
+            items = running.pop(fut)
+            for res in batcher.finished(fut, items):
+                on_result(res)
             fut.release()
+            submit()
 
 
-def _result(fut: Any, case: Case) -> CaseResult:
-    """The case's result, or a ``worker_lost`` record when its worker died (after the one retry)."""
-    from distributed import KilledWorker
+class _Batcher:
+    """Which cases the next Dask task flies, and what a finished task's future gives.
 
+    Batches follow the case order. The first tasks hold one case each; then a batch holds about
+    :data:`TASK_TARGET_S` of the mean case wall time seen so far, at most :data:`MAX_BATCH` cases and at most half of
+    an equal share of the cases left per worker thread (guided self-scheduling: the batches shrink towards the end,
+    so no worker is left with a long last task while the others idle). A case whose worker died is flown again in a
+    task of its own: once more when Dask itself does not retry (the embedded cluster), else never.
+    """
+
+    def __init__(self, tasks: Sequence[CaseTask], client: Any, batch: int | None) -> None:
+        self.todo: collections.deque[tuple[CaseTask, int]] = collections.deque((t, 0) for t in tasks)
+        self.client = client
+        self.fixed = batch
+        self.wall_s, self.n_timed = 0.0, 0
+        self.threads, self.threads_at = 1, -math.inf
+        self.engine_retries = 1 if _allowed_failures(client) == 0 else 0
+
+    def in_flight(self) -> int:
+        """Tasks to keep submitted: two per worker thread, so a freed worker finds one queued on the scheduler."""
+        now = time.monotonic()
+        if now - self.threads_at > 1.0:  # clusters that scale: asked at most once a second
+            self.threads_at = now
+            with contextlib.suppress(Exception):
+                info = self.client.scheduler_info().get("workers", {})
+                self.threads = max(1, sum(int(w.get("nthreads", 1)) for w in info.values()))
+        return 2 * self.threads
+
+    def size(self) -> int:
+        """Cases in the next batch."""
+        if self.fixed is not None:
+            return max(1, self.fixed)
+        if self.n_timed == 0:
+            return 1
+        per_case = max(self.wall_s / self.n_timed, 1e-6)
+        share = len(self.todo) // (2 * self.threads)
+        return max(1, min(int(TASK_TARGET_S / per_case), MAX_BATCH, share))
+
+    def take(self) -> list[tuple[CaseTask, int]]:
+        """The next batch (empty when every case is submitted): retried cases alone, others by :meth:`size`."""
+        if not self.todo:
+            return []
+        if self.todo[0][1] > 0:
+            return [self.todo.popleft()]
+        n = self.size()
+        out: list[tuple[CaseTask, int]] = []
+        while self.todo and len(out) < n and self.todo[0][1] == 0:
+            out.append(self.todo.popleft())
+        return out
+
+    def finished(self, fut: Any, items: list[tuple[CaseTask, int]]) -> list[CaseResult]:
+        """The results of a finished task; its cases queued again (front) when its worker died and they may retry."""
+        from distributed import KilledWorker
+
+        try:
+            results = fut.result()
+        except KilledWorker as exc:
+            if len(items) > 1:  # which case killed it is unknown: each is flown again alone
+                self.todo.extendleft(reversed([(t, lost + 1) for t, lost in items]))
+                return []
+            task, lost = items[0]
+            if lost < self.engine_retries:
+                self.todo.appendleft((task, lost + 1))
+                return []
+            case = task.case
+            return [CaseResult(case.index, case.hash, WORKER_LOST, f"worker died twice running this case ({exc})",
+                               None, math.nan, "", 2)]
+        except Exception as exc:  # noqa: BLE001 - e.g. a cancelled future or a worker-side unpickling error
+            return [_error(t.case, exc) for t, _ in items]
+        assert isinstance(results, list) and len(results) == len(items)
+        for r in results:
+            if math.isfinite(r.wall_time_s):
+                self.wall_s += r.wall_time_s
+                self.n_timed += 1
+        return results
+
+
+def _allowed_failures(client: Any) -> int | None:
+    """The scheduler's ``allowed-failures`` (how often Dask itself retries a task whose worker died), if it says."""
     try:
-        res = fut.result()
-    except KilledWorker as exc:
-        return CaseResult(case.index, case.hash, WORKER_LOST, f"worker died twice running this case ({exc})",
-                          None, math.nan, "", 2)
-    except Exception as exc:  # noqa: BLE001 - e.g. a cancelled future or a worker-side unpickling error
-        return CaseResult(case.index, case.hash, ERROR, f"{type(exc).__name__}: {exc}", None, math.nan, "")
-    assert isinstance(res, CaseResult)
-    return res
+        return int(client.run_on_scheduler(_scheduler_allowed_failures))
+    except Exception:  # noqa: BLE001 - a scheduler that runs no functions: assume Dask retries
+        return None
+
+
+def _scheduler_allowed_failures(dask_scheduler: Any) -> int:
+    return int(dask_scheduler.allowed_failures)
 
 
 def _dashboard_link(client: Any) -> str | None:
@@ -427,4 +549,5 @@ def existing_campaign(out_dir: Path) -> bool:
     return (out_dir / MARKER).is_file() and (out_dir / CAMPAIGN_JSON).is_file()
 
 
-__all__: Sequence[str] = ("CaseResult", "CaseTask", "run_campaign", "run_case", "summary_row")
+__all__: Sequence[str] = ("CaseResult", "CaseTask", "fly_cases", "run_batch", "run_campaign", "run_case",
+                          "summary_row")
