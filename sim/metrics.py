@@ -229,9 +229,13 @@ def longest_gap_s(received: np.ndarray, dt_s: float) -> FloatArray:
 
 
 def _spans(mask: np.ndarray, dt_s: float) -> tuple[tuple[float, float], ...]:
-    """(start, end) [s] of each run of True in ``mask`` (T,); end = the last True sample's time."""
+    """[start, end) [s] of each run of True in ``mask`` (T,): each sample k stands for [k dt, (k + 1) dt).
+
+    So end = the last True sample's time + dt (a one-sample run lasts dt, not zero) and the spans add up to
+    ``mask.sum() * dt``, the same time :func:`link_summaries` reports as ``fallback_time_s``.
+    """
     d = np.diff(np.concatenate(([0], mask.astype(np.int8), [0])))
-    return tuple((float(a * dt_s), float((b - 1) * dt_s))
+    return tuple((float(a * dt_s), float(b * dt_s))
                  for a, b in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
 
 

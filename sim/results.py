@@ -318,8 +318,8 @@ class LinkSummary:
     leader's packets to it lost (loss model, range, terrain; not those in flight at the end);
     ``longest_outage_s``: longest time without a packet arriving (start to end); ``fallback_time_s`` and
     ``fallback_entries``: time on the fallback and how often it began (``fallback_spans_s``: when, the
-    fallback events); estimation error [m]: RMS and max of
-    the norm of estimated minus true relative position.
+    fallback events; each step on the fallback counts as its dt, so ``fallback_time_s`` = steps on it x dt =
+    the spans' total); estimation error [m]: RMS and max of the norm of estimated minus true relative position.
     """
 
     msg_age_mean_s: float
@@ -335,7 +335,9 @@ class LinkSummary:
     fallback_entries: int
     est_error_rms_m: float
     est_error_max_m: float
-    #: each time on the fallback: (start, end) [s]; end = the last sample when it lasted to the end of the run
+    #: each time on the fallback: [start, end) [s], start = its first step on the fallback, end = its last + dt
+    #: (a one-step outage lasts dt; one lasting to the run's end ends dt after the last sample); they add up to
+    #: ``fallback_time_s``
     fallback_spans_s: tuple[tuple[float, float], ...] = ()
     #: topology "all": the other followers' broadcasts as this follower held them (None: topology "leader")
     neighbours: NeighbourSummary | None = None
@@ -343,6 +345,10 @@ class LinkSummary:
     def __post_init__(self) -> None:
         if len(self.fallback_spans_s) != self.fallback_entries:
             raise ValueError("LinkSummary: one fallback span per fallback entry")
+        if any(b <= a for a, b in self.fallback_spans_s):
+            raise ValueError("LinkSummary: a fallback span must end after it starts")
+        if abs(sum(b - a for a, b in self.fallback_spans_s) - self.fallback_time_s) > 1e-6:
+            raise ValueError("LinkSummary: the fallback spans must add up to fallback_time_s")
         if not 0.0 <= self.loss_fraction <= 1.0:
             raise ValueError(f"LinkSummary: loss_fraction {self.loss_fraction} outside [0, 1]")
         if self.packets_delivered > self.packets_sent:

@@ -64,7 +64,7 @@ def test_loss_one_puts_every_follower_on_its_fallback_for_the_whole_run(s1: Scen
             assert f.link.fallback_time_s == pytest.approx(sm.sim_time_s + DT - 0.55, abs=1e-9)
             assert f.link.fallback_entries == 1
             (start, end), = f.link.fallback_spans_s  # the fallback event, recorded
-            assert start == pytest.approx(0.55) and end == pytest.approx(sm.sim_time_s)
+            assert start == pytest.approx(0.55) and end == pytest.approx(sm.sim_time_s + DT)  # [first, last + dt)
     # holding heading and altitude, the followers leave the formation: the command no longer forms F2
     assert sm.formation_time_s is None
 
