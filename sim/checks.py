@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 import time
 from dataclasses import dataclass
 
@@ -38,10 +39,15 @@ class HealthLimits:
 
 def exact_outcome(
     xs: FloatArray, terrain: TerrainMap, coll_m: float, k_end: int, outcome: Outcome, detail: str, dt_s: float,
-    proximity: Proximity | None = None,
-) -> tuple[int, Outcome, str]:
+    proximity: Proximity | None = None, fault_uav: int | None = None, after_last: bool = False,
+) -> tuple[int, Outcome, str, int | None]:
     """Re-check terrain and collisions at every step (the loop only checks periodically); earliest event wins.
 
+    Returns (steps kept, outcome, detail, the UAV that ended the run: ``fault_uav`` as the loop found it unless
+    an earlier event replaces it; for a collision the lower index of the pair). The loop's own event stands
+    against one found at the last kept step (it checked that state itself), unless ``after_last``: the loop's
+    event came after the last kept state (a vehicle fault in the step that followed it: e.g. a stall of an
+    aircraft already in the ground, which the ground strike explains).
     ``proximity``: :meth:`sim.metrics.Proximity.of` of ``xs`` if the caller has it (the summary reads it too).
     """
     prox = proximity if proximity is not None else Proximity.of(xs, terrain)
@@ -53,20 +59,18 @@ def exact_outcome(
     first_t = int(bad_t[0]) if bad_t.size else k_end
     first_c = int(bad_c[0]) if bad_c.size else k_end
     k = min(first_t, first_c)
-    if k >= k_end - 1 and outcome is not Outcome.COMPLETED:
-        return k_end, outcome, detail
-    if k >= k_end:
-        return k_end, outcome, detail
+    if k >= k_end or (k == k_end - 1 and outcome is not Outcome.COMPLETED and not after_last):
+        return k_end, outcome, detail, fault_uav
     if first_t <= first_c:
         i = int(np.argmin(clr[k]))
         msg = (
             f"UAV {i} hit the terrain at t={k * dt_s:.2f} s, x={p[k, i, 0]:.0f} m, z={p[k, i, 2]:.0f} m "
             f"({-clr[k, i]:.1f} m below the surface)"
         )
-        return k + 1, Outcome.TERRAIN_STRIKE, msg
+        return k + 1, Outcome.TERRAIN_STRIKE, msg, i
     i, j = int(pi[k]), int(pj[k])
     msg = f"UAVs {i} and {j} came within {dmin[k]:.2f} m at t={k * dt_s:.2f} s (collision distance {coll_m:g} m)"
-    return k + 1, Outcome.COLLISION, msg
+    return k + 1, Outcome.COLLISION, msg, i
 
 
 def health(x: FloatArray, e: FloatArray, v0_mps: float, limits: HealthLimits = HealthLimits()) -> str:
@@ -125,14 +129,26 @@ def may_collide(p: FloatArray, dist_m: float) -> bool:
     return bool((keys[:, 1:] == keys[:, :-1]).any())
 
 
-def collision(x: FloatArray, dist_m: float) -> str:
-    """Why two UAVs of x (n_uav, 6) are closer than dist_m (the pair and distance), or "" when none are."""
+def collision(x: FloatArray, dist_m: float, t_s: float | None = None) -> str:
+    """Why two UAVs of x (n_uav, 6) at ``t_s`` are closer than dist_m (the pair, distance and time), or "" when none
+    are (the message exact_outcome gives for the same step).
+    """
     if x.shape[0] > _SCREEN_MIN_N and not may_collide(x[:, :3], dist_m):
         return ""
     d, i, j = closest_pair(x[:, :3])
     if d < dist_m:
-        return f"UAVs {i} and {j} came within {d:.2f} m (collision distance {dist_m:g} m)"
+        at = "" if t_s is None else f" at t={t_s:.2f} s"
+        return f"UAVs {i} and {j} came within {d:.2f} m{at} (collision distance {dist_m:g} m)"
     return ""
+
+
+def named_uav(detail: str) -> int | None:
+    """The UAV a check's message names first ("UAV 3 ...", "UAVs 1 and 2 ..."), None if it names none."""
+    m = _UAV_RE.match(detail)
+    return int(m.group(1)) if m else None
+
+
+_UAV_RE = re.compile(r"^UAVs? (\d+)\b")
 
 
 def early_stop(
@@ -144,20 +160,21 @@ def early_stop(
     collision_distance_m: float,
     wall0: float,
     wall_timeout_s: float | None,
-) -> tuple[Outcome, str] | None:
+) -> tuple[Outcome, str, int | None] | None:
     """The loop's once-per-second checks: the wall-time limit (raises), divergence, terrain strike, collision.
 
-    Returns the outcome and its one-line detail when the run must end at this step, else None.
+    Returns the outcome, its one-line detail and the UAV it names (None: none; a collision: the lower index)
+    when the run must end at this step, else None.
     """
     if wall_timeout_s is not None and time.perf_counter() - wall0 > wall_timeout_s:
         raise WallTimeout(f"still flying at t = {t_s:.1f} s after the {wall_timeout_s:g} s wall-time limit")
     bad = health(x, e_m, v0_mps)
     if bad:
-        return Outcome.DIVERGED, bad
+        return Outcome.DIVERGED, bad, named_uav(bad)
     strike = terrain_strike(terrain, x, t_s)
     if strike:
-        return Outcome.TERRAIN_STRIKE, strike
-    hit = collision(x, collision_distance_m)
+        return Outcome.TERRAIN_STRIKE, strike, named_uav(strike)
+    hit = collision(x, collision_distance_m, t_s)
     if hit:
-        return Outcome.COLLISION, hit
+        return Outcome.COLLISION, hit, named_uav(hit)
     return None

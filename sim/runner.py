@@ -273,6 +273,7 @@ def _fly(
     tels: list[Any] = []
     events: list[CommandEvent] = []
     outcome, detail, fault_uav = Outcome.COMPLETED, "", None
+    fault_after = False  # the loop's event came after the last recorded state (a vehicle fault in a step)
     # early-stop checks only; the exact terrain/collision pass runs on every step after the loop
     check_every = max(1, int(round(1.0 / dt)))
     terrain = scn.terrain_map()
@@ -393,7 +394,7 @@ def _fly(
                 stop = early_stop(kl * dt, rec_x[kl], rec_e[kl] if nf else e_zero, v0, terrain, coll,
                                    wall0, wall_timeout_s)
                 if stop is not None:
-                    (outcome, detail), fault_uav, k_end = stop, None, kl + 1
+                    (outcome, detail, fault_uav), k_end = stop, kl + 1
                     break
             if kl == n_steps - 1:
                 break
@@ -405,7 +406,7 @@ def _fly(
                     try:
                         x = vehicle.step(rec_u[kl].copy(), dt)
                     except VehicleFault as fault:
-                        outcome, detail, fault_uav = fault.outcome, str(fault), fault.uav
+                        outcome, detail, fault_uav, fault_after = fault.outcome, str(fault), fault.uav, True
                         k_end = kl + 1
                         break
                     tel = vehicle.telemetry()
@@ -487,14 +488,14 @@ def _fly(
                 stop = early_stop(k * dt, x, e_now if e_now.size else e_zero, v0, terrain, coll,
                                    wall0, wall_timeout_s)
                 if stop is not None:
-                    (outcome, detail), fault_uav, k_end = stop, None, k + 1
+                    (outcome, detail, fault_uav), k_end = stop, k + 1
                     break
             if k == n_steps - 1:
                 break
             try:
                 x = vehicle.step(u, dt)
             except VehicleFault as fault:
-                outcome, detail, fault_uav = fault.outcome, str(fault), fault.uav
+                outcome, detail, fault_uav, fault_after = fault.outcome, str(fault), fault.uav, True
                 k_end = k + 1
                 break
             tel = vehicle.telemetry()
@@ -516,7 +517,8 @@ def _fly(
     envelope_bounds(rec_lo, rec_up, funnels, k_end, dt)
     extra = _stack_telemetry(tels, k_end)
     prox = Proximity.of(rec_x[:k_end], terrain)  # read by the exact check and the summary
-    k_end, outcome, detail = exact_outcome(rec_x[:k_end], terrain, coll, k_end, outcome, detail, dt, prox)
+    k_end, outcome, detail, fault_uav = exact_outcome(rec_x[:k_end], terrain, coll, k_end, outcome, detail, dt,
+                                                      prox, fault_uav, fault_after)
     link = None
     if info is not None:
         link = info.record(k_end)

@@ -26,7 +26,7 @@ from guidance.leader import LeaderTrackingParams, leader_command_floats, referen
 from guidance.performance import Funnel
 from guidance.relative import LeaderInfo, relative_state
 from guidance.saturation import saturate, saturate_one
-from sim.checks import collision, terrain_strike
+from sim.checks import collision, named_uav, terrain_strike
 from sim.frames import GeoOrigin
 from sim.mavlink._pymav import mavlink
 from sim.mavlink.config import AttitudeMapping, MavlinkConfig
@@ -554,14 +554,14 @@ class GuideSession:
                                   np.array([[th_dot, ps_dot]]), ref_p[k:k + 1], ref_v[k:k + 1], slots[None])
                 # safety for all before anything is sent
                 strike = terrain_strike(terrain, x, k * dt)
-                hit = collision(x, coll)
+                hit = collision(x, coll, k * dt)
                 out_i = next((i for i in range(n) if not (box[0] <= x[i, 0] <= box[1] and box[2] <= x[i, 2] <= box[3])),
                              None)
                 if strike or hit or out_i is not None:
                     if hit:
-                        outcome, detail = Outcome.COLLISION, hit
+                        outcome, detail, fault_uav = Outcome.COLLISION, hit, named_uav(hit)
                     elif strike:
-                        outcome, detail = Outcome.TERRAIN_STRIKE, strike
+                        outcome, detail, fault_uav = Outcome.TERRAIN_STRIKE, strike, named_uav(strike)
                     elif out_i is not None:
                         outcome, detail, fault_uav = (Outcome.DIVERGED, f"UAV {out_i} (sysid {self.sysids[out_i]}) "
                                                       f"left the map box (margin {m:g} m)", out_i)

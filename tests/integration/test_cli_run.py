@@ -248,9 +248,8 @@ def test_rerun_replaces_previous_run(tmp_path):
 
 
 def test_terrain_strike_outcome_exit_1(tmp_path):
-    src = (SCENARIO_DIR / "paper_scenario1.toml").read_text().replace(
-        "position_m = [0.0, 100.0, 0.0]", "position_m = [0.0, 25.0, 0.0]"
-    )
+    # a leader descending at 5 deg from a start clear of the terrain (a start under it is refused, exit 2)
+    src = (SCENARIO_DIR / "paper_scenario1.toml").read_text().replace("theta_deg = 0.0", "theta_deg = -5.0", 1)
     p = tmp_path / "low.toml"
     p.write_text(src)
     out = tmp_path / "r"
@@ -258,6 +257,8 @@ def test_terrain_strike_outcome_exit_1(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["outcome"] == "terrain_strike" and "hit the terrain" in s["outcome_detail"]
     assert s["sim_time_s"] < 30.0
+    # the UAV that ended the run: the one its detail names (it was null after a strike or a collision)
+    assert s["fault_uav"] is not None and s["outcome_detail"].startswith(f"UAV {s['fault_uav']} hit the terrain")
 
 
 def test_diverging_simulation_is_reported(monkeypatch, scenario1):
@@ -347,3 +348,43 @@ def test_manifest_of_a_6dof_run_names_its_autopilot_file(tmp_path: Path):
     assert a["name"] == "formflight_uav" and cfg.name == "autopilot.toml" and Path(a["xml"]).is_file()
     assert a["autopilot_config_sha256"] == hashlib.sha256(cfg.read_bytes()).hexdigest()
     assert a["autopilot"] == "system"
+
+
+JSBSIM_INTO_HILL = """
+[scenario]
+name = "into-hill"
+duration_s = 20.0
+model = "jsbsim"
+seed = 1
+
+[leader]
+position_m = [0.0, 80.0, 1500.0]
+speed_mps = 35.0
+path = "straight"
+
+[followers]
+initial = "offsets"
+initial_offsets_m = [[-25.0, 5.0, -20.0], [-45.0, -5.0, 25.0]]
+
+[formations.E]
+offsets_m = [[-30.0, 0.0, -30.0], [-30.0, 0.0, 30.0]]
+
+[[schedule]]
+t_s = 0.0
+formation = "E"
+
+[jsbsim]
+turbulence = "none"
+"""
+
+
+def test_6dof_flown_into_a_hill_is_a_terrain_strike_not_a_stall(tmp_path):
+    """JSBSim's ground reactions on an aircraft fed a ground above it trip the stall limits in the next step; the
+    verdict names the strike (it came first), with its UAV in fault_uav (was: 'stall', alpha -44 deg)."""
+    p = tmp_path / "hill.toml"
+    p.write_text(JSBSIM_INTO_HILL)
+    out = tmp_path / "r"
+    assert run_cli("run", str(p), "--out", str(out), "--no-figures") == 1
+    s = json.loads((out / "summary.json").read_text())
+    assert s["outcome"] in ("terrain_strike", "ground_contact"), s["outcome_detail"]
+    assert s["fault_uav"] == 0 and s["outcome_detail"].startswith("UAV 0 ")

@@ -464,6 +464,7 @@ class JsbsimFleetModel:
             out.append((n0 + kn * (g_lat() * f_lat), g_hsl() * f_hsl - alt0, e0 + ke * (g_lon() * f_lon),
                         vg, gamma, psi, ct * h + st * f_up, ct * f_up - st * h, sp * a_n + cp * a_e,
                         phi, alpha, beta) + c)
+        self._check_ground()  # first: an aircraft in the ground also trips the stall limits (contact forces)
         if not ok:
             if not full:
                 self._read_fast()  # complete rows for the diagnosis (raises)
@@ -471,6 +472,15 @@ class JsbsimFleetModel:
         arr = np.array(out)
         self._att = [(r[4], r[5]) for r in out]
         return arr[:, :6].copy(), arr[:, 6:]
+
+    def _check_ground(self) -> None:
+        """Raise GROUND_CONTACT for an aircraft under 0.3 m above the ground fed to JSBSim (h_agl of the last read)."""
+        h_agl = self._h_agl_m
+        if min(h_agl) < 0.3:
+            i = next(j for j, h in enumerate(h_agl) if h < 0.3)
+            where = "the y = 0 plane" if self.terrain_height_m is None else "the terrain"
+            raise VehicleFault(Outcome.GROUND_CONTACT, i,
+                               f"UAV {i} touched the ground (height {h_agl[i]:.1f} m above {where})")
 
     def _check(self, f: FloatArray) -> None:
         p = self.params
@@ -483,12 +493,13 @@ class JsbsimFleetModel:
         stalled = (np.abs(f[F_ALPHA]) > p.alpha_fault_rad) | (f[F_VT] < p.speed_fault_mps)
         if stalled.any():
             i = int(np.argmax(stalled))
-            raise VehicleFault(
-                Outcome.STALL, i,
-                f"UAV {i} stalled: alpha {math.degrees(f[F_ALPHA, i]):.1f} deg (limit "
-                f"{math.degrees(p.alpha_fault_rad):.0f}), airspeed {f[F_VT, i]:.1f} m/s (limit "
-                f"{p.speed_fault_mps:.0f})",
-            )
+            alpha_deg, lim_deg, vt = math.degrees(f[F_ALPHA, i]), math.degrees(p.alpha_fault_rad), f[F_VT, i]
+            if abs(f[F_ALPHA, i]) > p.alpha_fault_rad:  # say which limit it broke, the other value beside it
+                why = f"alpha {alpha_deg:.1f} deg beyond +-{lim_deg:.0f} deg (airspeed {vt:.1f} m/s)"
+            else:
+                why = (f"airspeed {vt:.1f} m/s below {p.speed_fault_mps:.0f} m/s (alpha {alpha_deg:.1f} deg, "
+                       f"limit +-{lim_deg:.0f} deg)")
+            raise VehicleFault(Outcome.STALL, i, f"UAV {i} stalled: {why}")
 
     def step(self, u_cmd_mps2: FloatArray, dt_s: float) -> FloatArray:
         """Hold u_cmd (n_uav, 3) for dt_s [s] (an integer number of physics steps); return the state (n_uav, 6).
@@ -521,12 +532,6 @@ class JsbsimFleetModel:
         self._tick = tick0 + n_sub
         x, t = self._read_end(v0, x0, self.physics_hz / n_sub)
         self._xz = (x[:, 0].copy(), x[:, 2].copy())
-        h_agl = self._h_agl_m
-        if min(h_agl) < 0.3:
-            i = next(j for j, h in enumerate(h_agl) if h < 0.3)
-            where = "the y = 0 plane" if self.terrain_height_m is None else "the terrain"
-            raise VehicleFault(Outcome.GROUND_CONTACT, i,
-                               f"UAV {i} touched the ground (height {h_agl[i]:.1f} m above {where})")
         # the telemetry fields are views of the columns of one fresh array
         self._telemetry = Telemetry(
             accel_achieved_mps2=t[:, 0:3], phi_rad=t[:, 3], alpha_rad=t[:, 4], beta_rad=t[:, 5],
