@@ -19,12 +19,57 @@ from sim.experiments.campaign.store import CASES_DIR, read_campaign_json, read_r
 from sim.output.campaign_plots import LevelRate
 
 REPORT_MD = "report.md"
-#: the metrics whose distributions the report shows, with their labels
+
+
+@dataclass(frozen=True, slots=True)
+class Metric:
+    """A case metric the report summarises per factor level, and which of its tails is the bad one.
+
+    A ``min_*`` quantity or a margin is bad when small: its summary is min / p5 / median (the worst tail),
+    a max-type one (violation, overshoot, time) median / p95 / max. ``optional``: shown only when a case has it.
+    """
+
+    key: str
+    label: str
+    optional: bool = False
+
+    @property
+    def low_is_worse(self) -> bool:
+        """True for a quantity whose small values are the bad ones (a minimum distance, a margin)."""
+        return self.key.startswith("min_") or "margin" in self.key
+
+    @property
+    def summary_label(self) -> str:
+        """The column header: the label and the three statistics the cells give, worst tail named."""
+        stats = "min / p5 / median, low = worse" if self.low_is_worse else "median / p95 / max, high = worse"
+        return f"{self.label} ({stats})"
+
+    @property
+    def axis_label(self) -> str:
+        """The label of the metric's panels in distributions.png."""
+        return f"{self.label}\n({'low' if self.low_is_worse else 'high'} = worse)"
+
+    def cell(self, x: np.ndarray, n_cases: int) -> str:
+        """The three statistics of ``x`` (the values of a level's ``n_cases`` cases), worst-tail end first.
+
+        "(k of n)" when only k cases have a value (the others cannot be ranked: never formed, an error).
+        """
+        if x.size == 0:
+            return "-"
+        if self.low_is_worse:
+            text = f"{x.min():.3g} / {np.quantile(x, 0.05):.3g} / {np.median(x):.3g}"
+        else:
+            text = f"{np.median(x):.3g} / {np.quantile(x, 0.95):.3g} / {x.max():.3g}"
+        return text if x.size >= n_cases else f"{text} ({x.size} of {n_cases})"
+
+
+#: the metrics whose distributions the report shows
 METRICS = (
-    ("max_forming_time_s", "worst forming time [s]"),
-    ("max_bound_violation_m", "max envelope violation [m]"),
-    ("min_separation_m", "min separation [m]"),
-    ("min_terrain_clearance_m", "min terrain clearance [m]"),
+    Metric("max_forming_time_s", "worst forming time [s]"),
+    Metric("max_bound_violation_m", "max envelope violation [m]"),
+    Metric("min_separation_m", "min separation [m]"),
+    Metric("min_terrain_clearance_m", "min terrain clearance [m]"),
+    Metric("min_obstacle_distance_m", "min obstacle distance [m]", optional=True),
 )
 #: a random (continuous) factor is shown in this many quantile bins
 N_BINS = 4
@@ -142,14 +187,10 @@ def worst_cases(rows: Sequence[dict[str, Any]], n: int = WORST_N) -> list[dict[s
 
 
 def _num(rows: Sequence[Mapping[str, Any]], idx: Sequence[int], key: str) -> np.ndarray:
+    """The finite numeric values of ``key`` in the rows ``idx`` (as distributions.png plots them)."""
     vals = [rows[i].get(key) for i in idx]
-    return np.asarray([v for v in vals if isinstance(v, int | float) and not isinstance(v, bool)], dtype=float)
-
-
-def _cell(x: np.ndarray) -> str:
-    if x.size == 0:
-        return "-"
-    return f"{np.median(x):.3g} / {np.quantile(x, 0.95):.3g} / {x.max():.3g}"
+    return np.asarray([v for v in vals if isinstance(v, int | float) and not isinstance(v, bool)
+                       and math.isfinite(v)], dtype=float)
 
 
 def _md(text: str) -> str:
@@ -179,24 +220,32 @@ def build_report(out_dir: Path, *, figures: bool = True) -> Path:
         "",
     ]
     factors = report_factors(meta, rows) if rows else []
+    every = range(len(rows))
+    metrics = [m for m in METRICS if not m.optional or _num(rows, every, m.key).size]
     fig_names: list[str] = []
     if figures and rows and factors:
         from sim.output.campaign_plots import distribution_figure, success_rate_figure
 
         fig_names.append(success_rate_figure(out_dir / "success_rate.png", [level_rates(rows, fl) for fl in factors]))
-        fig_names.append(distribution_figure(out_dir / "distributions.png", rows, factors, METRICS))
+        fig_names.append(distribution_figure(out_dir / "distributions.png", rows, factors,
+                                             [(m.key, m.axis_label) for m in metrics]))
+    partial = False
     for fl in factors:
         lines += [f"## {_md(fl.factor)}", "",
-                  "| level | cases | requirements met | 95 % CI | " + " | ".join(m[1] + " (median / p95 / max)"
-                                                                         for m in METRICS) + " |",
-                  "|---|---|---|---|" + "---|" * len(METRICS)]
+                  "| level | cases | requirements met | 95 % CI | "
+                  + " | ".join(m.summary_label for m in metrics) + " |",
+                  "|---|---|---|---|" + "---|" * len(metrics)]
         for lev in fl.levels:
             k = sum(1 for i in lev.rows if rows[i].get("requirements_met"))
             a, b = wilson_interval(k, len(lev.rows))
-            cells = [_cell(_num(rows, lev.rows, m[0])) for m in METRICS]
+            cells = [m.cell(_num(rows, lev.rows, m.key), len(lev.rows)) for m in metrics]
+            partial = partial or any(c.endswith(")") for c in cells)
             lines.append(f"| {_md(lev.label)} | {len(lev.rows)} | {_pct(k, len(lev.rows))} | "
                          f"{_pct_f(a)}-{_pct_f(b)} | " + " | ".join(cells) + " |")
         lines.append("")
+    if partial:
+        lines += ["(k of n): only k of the level's n cases have that value; the others (a case that never formed, "
+                  "one that ended in an error) are not in its statistics.", ""]
     for name in fig_names:
         lines += [f"![{name}]({name})", ""]
     lines += ["## Worst cases", "", "Re-fly one with its command (scenario, overrides and seed).", ""]
