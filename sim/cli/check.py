@@ -8,6 +8,7 @@ import click
 
 from sim.cli.common import (
     ERROR_PREFIX,
+    check_start,
     controller_option,
     duration_option,
     fail,
@@ -55,7 +56,7 @@ def check(
         announce_compiles()
     scn = load_with_options(scenario, sets, controller=controller, model=model, seed=seed, duration_s=duration_s)
     lines = describe(scn)  # everything is checked before anything is printed: a failure prints one line only
-    lines.append(_check_start(scn))
+    lines.append(check_start(scn))
     duration_s = None
     mission = None
     if scn.leader.path == "plan":
@@ -123,26 +124,6 @@ def _check_plan(scn: Scenario) -> tuple[str, Mission]:
         f"{mission.duration_s:.1f} s; planned in {plan.planning_time_s * 1000:.0f} ms"
     )
     return line, mission
-
-
-def _check_start(scn: Scenario) -> str:
-    """The initial state `run` starts from (same seed): exit 2 if a UAV starts under the terrain or in a collision."""
-    import numpy as np
-
-    from sim.checks import collision
-    from sim.runner import initial_state
-
-    x0 = initial_state(scn, np.random.default_rng(scn.scenario.seed))
-    clr = scn.terrain_map().clearance_m(x0[:, :3])
-    i = int(np.argmin(clr))
-    if clr[i] < 0:
-        fail(f"the start is under the terrain: UAV {i} starts {-clr[i]:.1f} m below the surface at x={x0[i, 0]:.0f} m, "
-             f"z={x0[i, 2]:.0f} m; raise leader.position_m y or move the start")
-    crash = collision(x0, scn.formations.collision_distance_m)
-    if crash:
-        fail(f"the start is a collision: {crash.replace('came within', 'start within')}; spread "
-             "followers.initial_offsets_m or lower followers.initial_sigma_m")
-    return f"start     {len(x0)} UAVs, lowest {clr[i]:.1f} m above the terrain"
 
 
 #: UAV positions one block of :func:`_check_path` places and checks at once (bounds its memory to a few MB)

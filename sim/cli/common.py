@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import sys
 import typing
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from typing import Any, NoReturn
 
 import click
 
 from sim.results import RunSummary, fmt_quantity
-from sim.scenario import Scenario, ScenarioError, load_scenario, with_overrides
+from sim.scenario import Scenario, ScenarioError, load_scenario
 from sim.scenario.schema import ControllerName, ModelName
 
 #: 0 completed and met its requirements; 1 ended badly (terrain strike, collision, diverged, stall, link lost);
@@ -45,11 +45,14 @@ def fail(msg: str, code: int = EXIT_BAD_INPUT) -> NoReturn:
     sys.exit(code)
 
 
-def load_or_fail(spec: str | None, **overrides: Any) -> Scenario:
-    """Load a scenario (file or built-in name) and apply overrides; bad input exits 2 with one line."""
+def load_or_fail(spec: str | None, origins: Mapping[str, str] | None = None, **overrides: Any) -> Scenario:
+    """Load a scenario (file or built-in name) with dotted-key overrides applied to the file's values before they
+    are validated (so an override repairs a bad file value); bad input exits 2 with one line.
+
+    ``origins`` (key -> option) names where an override came from in an error (default ``--set``).
+    """
     try:
-        scn = load_scenario(spec)
-        return with_overrides(scn, **overrides) if any(v is not None for v in overrides.values()) else scn
+        return load_scenario(spec, overrides, origins=origins)
     except ScenarioError as exc:
         fail(str(exc))
 
@@ -80,9 +83,36 @@ def load_with_options(
     duration_s: float | None = None,
 ) -> Scenario:
     """A scenario with ``--set`` overrides, then the named options (which win over --set for the same key)."""
-    options = {"controller.type": controller, "scenario.model": model, "scenario.seed": seed,
-               "scenario.duration_s": duration_s}
-    return load_or_fail(spec, **{**parse_sets(sets), **{k: v for k, v in options.items() if v is not None}})
+    options = {"controller.type": (controller, "--controller"), "scenario.model": (model, "--model"),
+               "scenario.seed": (seed, "--seed"), "scenario.duration_s": (duration_s, "--duration")}
+    given = {k: vo for k, vo in options.items() if vo[0] is not None}
+    origins = {k: o for k, (_, o) in given.items()}
+    return load_or_fail(spec, origins, **{**parse_sets(sets), **{k: v for k, (v, _) in given.items()}})
+
+
+def check_start(scn: Scenario) -> str:
+    """The initial state `run` flies from (same seed): exit 2 with one line if a UAV starts under the terrain or in
+    a collision (bad input, as `check` says: nothing is flown or written); else ``check``'s one ``start`` line.
+
+    `check`, `run`, `compare` and `mavlink stream` of a scenario call it before flying; campaigns and sweeps do not
+    (a start spread per case is data there: the case records its terrain strike or collision).
+    """
+    import numpy as np
+
+    from sim.checks import collision
+    from sim.runner import initial_state
+
+    x0 = initial_state(scn, np.random.default_rng(scn.scenario.seed))
+    clr = scn.terrain_map().clearance_m(x0[:, :3])
+    i = int(np.argmin(clr))
+    if clr[i] < 0:
+        fail(f"the start is under the terrain: UAV {i} starts {-clr[i]:.1f} m below the surface at x={x0[i, 0]:.0f} m, "
+             f"z={x0[i, 2]:.0f} m; raise leader.position_m y or move the start")
+    crash = collision(x0, scn.formations.collision_distance_m)
+    if crash:
+        fail(f"the start is a collision: {crash.replace('came within', 'start within')}; spread "
+             "followers.initial_offsets_m or lower followers.initial_sigma_m")
+    return f"start     {len(x0)} UAVs, lowest {clr[i]:.1f} m above the terrain"
 
 
 def fmt_value(v: float | None, unit: str) -> str:

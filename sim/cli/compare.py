@@ -34,16 +34,15 @@ def compare(
     """Fly SCENARIO (file or built-in name; default: the paper mission) with both models; write comparison.md."""
     announce_compiles()
     from planner.sparse_astar import PlanningError
-    from sim.cli.common import exit_code, fail, fmt_rtf, fmt_value, load_or_fail, slug, verdict_text
+    from sim.cli.common import check_start, exit_code, fail, fmt_rtf, fmt_value, load_with_options, slug, verdict_text
     from sim.experiments.compare import MODELS, run_comparison, write_comparison
     from sim.models.jsbsim import ModelLoadError, TrimError
     from sim.output.rundir import OutputError, check_out_dir
     from sim.results import fmt_quantity
     from sim.scenario import ScenarioError
 
-    scn = load_or_fail(
-        scenario, **{"controller.type": controller, "scenario.seed": seed, "scenario.duration_s": duration_s}
-    )
+    scn = load_with_options(scenario, (), controller=controller, seed=seed, duration_s=duration_s)
+    check_start(scn)  # a start under the terrain or in a collision: bad input, as in `check` and `run`
     out = out_dir or Path("runs") / f"compare-{slug(scn.name)}-{scn.controller.type}"
     try:
         check_out_dir(out)

@@ -343,6 +343,9 @@ def _run_scenario_source(path: Path) -> tuple[Any, GeoOrigin]:
         scn = load_scenario(path if path.is_file() else str(path))
     except (ScenarioError, FileNotFoundError) as exc:
         _fail(f"{path}: not a run directory, and as a scenario: {exc}")
+    from sim.cli.common import check_start
+
+    check_start(scn)  # a start under the terrain or in a collision: bad input, as in `check` and `run`
     click.echo(f"running scenario {path} before streaming ...", err=True)
     try:
         out = run_scenario(scn)

@@ -12,6 +12,7 @@ import click
 from sim.cli.common import (
     EXIT_BAD_RUN,
     EXIT_INTERRUPTED,
+    check_start,
     controller_option,
     duration_option,
     exit_code,
@@ -77,6 +78,7 @@ def run(
     from sim.runner import run_scenario
 
     scn = load_with_options(scenario, sets, controller=controller, model=model, seed=seed, duration_s=duration_s)
+    check_start(scn)  # a start under the terrain or in a collision is bad input, as in `check`: nothing flown
     out = out_dir or Path("runs") / f"{slug(scn.name)}-{scn.controller.type}-{scn.scenario.model}"
     try:
         check_out_dir(out)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -10,19 +11,57 @@ from pydantic import ValidationError
 
 from sim.scenario.builtin import resolve_scenario_path
 from sim.scenario.errors import ScenarioError, format_validation_error
-from sim.scenario.schema import Scenario
+from sim.scenario.schema import JsbsimSection, Scenario
 
 
-def parse_scenario(data: dict[str, Any], *, source: str = "<scenario>") -> Scenario:
-    """Validate a scenario given as a TOML-shaped dict; raise :class:`ScenarioError` with one line."""
+def parse_scenario(
+    data: dict[str, Any], *, source: str = "<scenario>", origins: Mapping[str, str] | None = None
+) -> Scenario:
+    """Validate a scenario given as a TOML-shaped dict; raise :class:`ScenarioError` with one line.
+
+    ``origins`` names the dotted keys that came from the command line (key -> the option, ``--set`` or
+    ``--seed``): an error about one of them says so, an error about a file value says which keys were overridden.
+    """
     try:
         return Scenario.model_validate(data)
     except ValidationError as exc:
-        raise ScenarioError(f"{source}: {format_validation_error(Scenario, exc)}") from None
+        msg = format_validation_error(Scenario, exc)
+        raise ScenarioError(f"{_where(source, msg, origins or {})}: {msg}") from None
 
 
-def load_scenario(spec: str | Path | None = None) -> Scenario:
-    """Read and validate a scenario file (or built-in name; None = the default scenario)."""
+def _where(source: str, msg: str, origins: Mapping[str, str]) -> str:
+    """``file (--set key)`` when msg is about an overridden key, ``file (with --set a, --seed)`` when it is not."""
+    if not origins:
+        return source
+    for key, option in origins.items():
+        if msg.startswith(key) and msg[len(key):len(key) + 1] in ("", " ", ":", "[", "."):
+            return f"{source} ({option} {key})" if option == "--set" else f"{source} ({option})"
+    given = dict.fromkeys(f"--set {k}" if o == "--set" else o for k, o in origins.items())
+    return f"{source} (with {', '.join(given)})"
+
+
+def load_scenario(
+    spec: str | Path | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    *,
+    origins: Mapping[str, str] | None = None,
+) -> Scenario:
+    """Read a scenario file (or built-in name; None = the default scenario), apply dotted-key ``overrides`` to what
+    the file says, and validate the result once: an override can repair a file value that alone would be refused.
+
+    ``origins`` (key -> option, default ``--set`` for every override) labels the overridden keys in errors.
+    """
+    data = _read(spec)
+    changes = {k: v for k, v in (overrides or {}).items() if v is not None}
+    if not changes:
+        return parse_scenario(data, source=str(resolve_scenario_path(spec)))
+    labels = {k: (origins or {}).get(k, "--set") for k in changes}
+    apply_overrides(data, changes)
+    return parse_scenario(data, source=str(resolve_scenario_path(spec)), origins=labels)
+
+
+def _read(spec: str | Path | None) -> dict[str, Any]:
+    """The TOML data of a scenario file or built-in name, its DEM paths anchored at the file's folder."""
     path = resolve_scenario_path(spec)
     try:
         # utf-8-sig: a UTF-8 byte-order mark (written by some Windows editors) is dropped, not a TOML error
@@ -33,7 +72,7 @@ def load_scenario(spec: str | Path | None = None) -> Scenario:
     except UnicodeDecodeError:
         raise ScenarioError(f"{path}: not a UTF-8 text file; give a TOML scenario file") from None
     _anchor_dem_paths(data, path.parent)
-    return parse_scenario(data, source=str(path))
+    return data
 
 
 #: the scenario's arrays of tables: written [name] twice, TOML says only "Cannot declare ('name',) twice"
@@ -67,21 +106,34 @@ def with_overrides(scn: Scenario, **changes: Any) -> Scenario:
     A new ``jsbsim.physics_hz`` carries the autopilot along when its loops ran at the physics rate (as a [jsbsim]
     table that sets only ``physics_hz`` does), unless ``jsbsim.autopilot_hz`` is overridden too.
     """
-    jsb = scn.jsbsim
-    if (changes.get("jsbsim.physics_hz") is not None and changes.get("jsbsim.autopilot_hz") is None
-            and jsb.autopilot_hz == jsb.physics_hz):
+    data = _strip_none(scn.model_dump(mode="python", exclude_none=False))
+    apply_overrides(data, {k: v for k, v in changes.items() if v is not None})
+    return parse_scenario(data, source=f"{scn.name} (command-line overrides)")
+
+
+def apply_overrides(data: dict[str, Any], changes: Mapping[str, Any]) -> None:
+    """Set each dotted key of ``changes`` in the TOML-shaped ``data`` (in place), making missing tables.
+
+    A new ``jsbsim.physics_hz`` carries ``jsbsim.autopilot_hz`` along when the loops ran at the physics rate
+    (``data`` sets both equal, or sets neither), unless ``jsbsim.autopilot_hz`` is overridden too.
+    """
+    jsb = data.get("jsbsim")
+    jsb = jsb if isinstance(jsb, dict) else {}
+    default_hz = JsbsimSection.model_fields["physics_hz"].default
+    if ("jsbsim.physics_hz" in changes and "jsbsim.autopilot_hz" not in changes and "autopilot_hz" in jsb
+            and jsb["autopilot_hz"] == jsb.get("physics_hz", default_hz)):
         changes = {**changes, "jsbsim.autopilot_hz": changes["jsbsim.physics_hz"]}
-    data = scn.model_dump(mode="python", exclude_none=False)
-    data = _strip_none(data)
     for dotted, value in changes.items():
-        if value is None:
-            continue
         node = data
         parts = dotted.split(".")
-        for p in parts[:-1]:
+        for i, p in enumerate(parts[:-1]):
             node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ScenarioError(
+                    f"{dotted}: {'.'.join(parts[:i + 1])} is not a table in the scenario; override it whole, "
+                    f"e.g. --set {'.'.join(parts[:i + 1])}=..."
+                )
         node[parts[-1]] = value
-    return parse_scenario(data, source=f"{scn.name} (command-line overrides)")
 
 
 def parse_override_value(text: str) -> Any:

@@ -1,0 +1,97 @@
+"""Bad input a new user meets: the commands agree with `check`, `--set` repairs a file, the fixes offered work.
+
+Every case is exit 2 with one line naming the key or option and the fix, and nothing written.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from scenarios import SCENARIO_DIR
+from sim.cli import main
+
+S1 = SCENARIO_DIR / "paper_scenario1.toml"
+COLLIDING = ("[[-30.0, 0.0, -30.0], [-30.0, 0.0, -29.0], [-60.0, 0.0, 45.0], [-60.0, 20.0, 0.0], "
+             "[-60.0, 0.0, -45.0], [-90.0, -20.0, 0.0]]")
+
+
+def edited(tmp_path: Path, old: str, new: str, src: Path = S1, name: str = "s.toml") -> str:
+    text = src.read_text()
+    assert old in text
+    p = tmp_path / name
+    p.write_text(text.replace(old, new, 1))
+    return str(p)
+
+
+def one_line_error(capsys: pytest.CaptureFixture[str]) -> str:
+    cap = capsys.readouterr()
+    err = cap.err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("formflight: error: "), err
+    assert "Traceback" not in cap.err
+    return err
+
+
+def nothing_written(tmp_path: Path, *keep: str) -> None:
+    """Only the inputs the test wrote are in tmp_path (no run directory, no hidden partial)."""
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(keep)
+
+
+# ------------------------------------------------------------------------------------ A: a bad start, as check says
+
+
+START_CASES = [
+    pytest.param(["--set", "leader.position_m=[0,-50,0]"], "the start is under the terrain: UAV 6", id="under"),
+    pytest.param(["--set", f"followers.initial_offsets_m={COLLIDING}", "--controller", "dsfc"],
+                 "the start is a collision: UAVs 1 and 2 start within 1.00 m", id="collision"),
+]
+
+
+@pytest.mark.parametrize(("opts", "needle"), START_CASES)
+def test_run_refuses_the_start_check_refuses(tmp_path, capsys, opts, needle):
+    assert main(["check", str(S1), "--quick", *opts]) == 2
+    said = one_line_error(capsys)
+    assert needle in said
+    assert main(["run", str(S1), "--out", str(tmp_path / "r"), "--no-figures", *opts]) == 2
+    assert one_line_error(capsys) == said
+    nothing_written(tmp_path)
+
+
+def test_compare_refuses_a_start_under_the_terrain(tmp_path, capsys):
+    p = edited(tmp_path, "position_m = [0.0, 100.0, 0.0]", "position_m = [0.0, -50.0, 0.0]")
+    assert main(["compare", p, "--out", str(tmp_path / "c"), "--no-figures"]) == 2
+    assert "the start is under the terrain: UAV 6 starts 79.0 m below the surface" in one_line_error(capsys)
+    nothing_written(tmp_path, "s.toml")
+
+
+# ------------------------------------------------------------------- B: --set applies before the file is validated
+
+
+def test_set_repairs_a_file_value_the_file_alone_fails_on(tmp_path, capsys):
+    late = edited(tmp_path, "ts_s = 10.0", "ts_s = 7.0", name="late.toml")
+    assert main(["check", late, "--quick"]) == 2
+    assert "late.toml: controller.ppfc.p_per_s = 0.6 is too small for ts_s = 7 s" in one_line_error(capsys)
+    out = tmp_path / "r"
+    assert main(["run", late, "--set", "controller.ppfc.p_per_s=0.9", "--out", str(out), "--no-figures",
+                 "--duration", "2"]) in (0, 3)
+    assert (out / "summary.json").is_file()
+
+
+def test_set_repairs_a_value_out_of_range(tmp_path, capsys):
+    fast = edited(tmp_path, "speed_mps = 40.0", "speed_mps = 400.0", name="fast.toml")
+    assert main(["check", fast, "--quick"]) == 2
+    assert "fast.toml: leader.speed_mps = 400.0: outside the allowed range" in one_line_error(capsys)
+    assert main(["check", fast, "--quick", "--set", "leader.speed_mps=40"]) == 0
+
+
+def test_an_error_says_whether_the_value_came_from_set_or_the_file(tmp_path, capsys):
+    late = edited(tmp_path, "ts_s = 10.0", "ts_s = 7.0", name="late.toml")
+    assert main(["check", late, "--quick", "--set", "controller.ppfc.p_per_s=0.72"]) == 2
+    assert one_line_error(capsys).startswith(
+        "formflight: error: " + late + " (--set controller.ppfc.p_per_s): controller.ppfc.p_per_s = 0.72 is too small")
+    assert main(["check", str(S1), "--quick", "--set", "controller.ppfc.ts_s=6"]) == 2
+    assert f"{S1} (with --set controller.ppfc.ts_s): controller.ppfc.p_per_s = 0.6 is too small" in one_line_error(
+        capsys)
+    assert main(["check", str(S1), "--quick", "--duration", "1e9"]) == 2
+    assert one_line_error(capsys).startswith(f"formflight: error: {S1} (--duration): scenario.duration_s = 1000000000")
