@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import difflib
 import math
+from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
 from pydantic import (
@@ -76,13 +77,95 @@ class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
 
 
+#: the ranges of scenario.dt_s and jsbsim.physics_hz (the fixes suggested for their ratio stay inside them)
+DT_S_RANGE = In(1e-4, 0.1, "s")
+PHYSICS_HZ_RANGE = In(10.0, 2000.0, "Hz")
+
+
+#: how far from whole a step ratio may be (the checks), and the margin a suggested fix keeps inside it
+_WHOLE_TOL, _FIX_TOL = 1e-6, 1e-7
+
+
+def _whole_steps(ratio: float, tol: float = _WHOLE_TOL) -> bool:
+    """Whether ``ratio`` (steps of one clock per step of another) is a whole number >= 1, as the runner needs."""
+    return abs(ratio - round(ratio)) <= tol and round(ratio) >= 1
+
+
+def _divides(hz: float, rate_hz: float, tol: float = _WHOLE_TOL) -> bool:
+    """Whether ``rate_hz`` divides ``hz`` (whole steps of ``hz`` per step of ``rate_hz``; relative tolerance)."""
+    every = hz / rate_hz
+    return every >= 1 - 1e-9 and abs(every - round(every)) <= tol * every
+
+
+def _exact_text(x: float, ok: Callable[[float], bool]) -> str:
+    """The shortest decimal of ``x`` (6 to 17 significant digits) that ``ok`` accepts once read back.
+
+    A fix a message suggests must pass the check that refused the value: ``4 / 90`` printed with ``:g`` is
+    0.0444444, which is 3.999996 steps of 90 Hz (refused); 0.04444444 is accepted.
+    """
+    for digits in range(6, 18):
+        text = f"{x:.{digits}g}"
+        if ok(float(text)):
+            return text
+    return repr(x)
+
+
+def _round_text(x: float, ok: Callable[[float], bool]) -> str | None:
+    """``x`` as at most 3 significant digits if that short value is still accepted by ``ok`` (else None)."""
+    text = f"{x:.3g}"
+    return text if ok(float(text)) else None
+
+
+def _sample_fix(dt_s: float, sample_dt_s: float) -> str:
+    """The whole multiple of ``dt_s`` nearest ``sample_dt_s``, as a value the sample check accepts."""
+    k = max(1, round(sample_dt_s / dt_s))
+    return _exact_text(dt_s * k, lambda v: _whole_steps(v / dt_s, _FIX_TOL))
+
+
+def _dt_physics_fix(dt_s: float, hz: float, sample_dt_s: float) -> str:
+    """Why ``dt_s`` is not a whole number of JSBSim steps at ``hz``, and fixes that pass every check they touch.
+
+    Offered: the round physics rates that are whole multiples of 1 / dt_s next to the current one; the dt_s of whole
+    steps nearest the current one (its shortest exact decimal) and the nearest round one; each dt_s with the
+    output.sample_dt_s to go with it when the current sample interval is not a multiple of it.
+    """
+    head = (f"scenario.dt_s = {dt_s:g} s must be a whole number of JSBSim steps (jsbsim.physics_hz = {hz:g} Hz: "
+            f"{dt_s * hz:.9g} steps); ")
+    fixes = []
+    per_s = 1.0 / dt_s
+    m = dt_s * hz
+    rates = []
+    for k in sorted({max(1, math.floor(m)), max(1, math.ceil(m))}):
+        text = _round_text(k * per_s, lambda r: _whole_steps(dt_s * r, _FIX_TOL) and PHYSICS_HZ_RANGE.contains(r))
+        if text is not None and float(text) != hz:
+            rates.append(text)
+    if rates:
+        fixes.append(f"jsbsim.physics_hz = {' or '.join(rates)} (whole multiples of 1 / dt_s)")
+
+    def dt_ok(v: float) -> bool:
+        return _whole_steps(v * hz, _FIX_TOL) and DT_S_RANGE.contains(v)
+
+    ks = [k for k in range(1, math.floor(DT_S_RANGE.hi * hz + 1e-9) + 1) if DT_S_RANGE.contains(k / hz)]
+    nearest = sorted(ks, key=lambda k: (abs(k - m), k))
+    dts = [(_exact_text(nearest[0] / hz, dt_ok), nearest[0])] if nearest else []
+    round_dt = next(((t, k) for k in nearest if (t := _round_text(k / hz, dt_ok)) is not None), None)
+    if round_dt is not None and (not dts or round_dt[1] != dts[0][1]):
+        dts.append(round_dt)
+    for text, k in dts:
+        new_dt = float(text)
+        sample = text if round(sample_dt_s / new_dt) <= 1 else _sample_fix(new_dt, sample_dt_s)
+        with_sample = "" if _whole_steps(sample_dt_s / new_dt) else f" with output.sample_dt_s = {sample}"
+        fixes.append(f"dt_s = {text} ({k} step{'s' if k > 1 else ''}){with_sample}")
+    return head + ("use e.g. " + ", or ".join(fixes) if fixes else "change dt_s or jsbsim.physics_hz")
+
+
 class RunSection(_Section):
     """[scenario]: identity, timing, model and seed."""
 
     name: Name = "unnamed"
     description: Annotated[str, Text(0, 1000)] = ""
     duration_s: Annotated[float, In(0.0, MAX_DURATION_S, "s", lo_open=True)] | None = None
-    dt_s: Annotated[float, In(1e-4, 0.1, "s")] = 0.05
+    dt_s: Annotated[float, DT_S_RANGE] = 0.05
     seed: Annotated[int, In(0, 2**63 - 1)] = 0
     model: ModelName = "point-mass"
     kernel: KernelName = "auto"
@@ -429,7 +512,7 @@ class JsbsimSection(_Section):
     """[jsbsim]: the 6-DOF fleet (used when scenario.model = "jsbsim" or --model jsbsim)."""
 
     aircraft: Name = JSBSIM_AIRCRAFT
-    physics_hz: Annotated[float, In(10.0, 2000.0, "Hz")] = JSBSIM_PHYSICS_HZ
+    physics_hz: Annotated[float, PHYSICS_HZ_RANGE] = JSBSIM_PHYSICS_HZ
     autopilot_hz: Annotated[float, In(0.0, 2000.0, "Hz", lo_open=True)] = AUTOPILOT_HZ
     #: where the autopilot's loops run: "system" (a JSBSim system generated from autopilot.toml, in C++ inside
     #: each aircraft) or "python" (guidance.autopilot, the reference)
@@ -890,28 +973,23 @@ class Scenario(_Section):
                 )
         dt = self.scenario.dt_s
         if self.scenario.model == "jsbsim":
-            sub = dt * self.jsbsim.physics_hz
-            if abs(sub - round(sub)) > 1e-6 or round(sub) < 1:
-                raise ValueError(
-                    f"scenario.dt_s = {dt:g} s must be a whole number of JSBSim steps (jsbsim.physics_hz = "
-                    f"{self.jsbsim.physics_hz:g} Hz); use e.g. dt_s = {max(1, round(sub)) / self.jsbsim.physics_hz:g}"
-                )
+            if not _whole_steps(dt * self.jsbsim.physics_hz):
+                raise ValueError(_dt_physics_fix(dt, self.jsbsim.physics_hz, self.output.sample_dt_s))
             jsb = self.jsbsim
-            every = jsb.physics_hz / jsb.autopilot_hz
-            if every < 1 - 1e-9 or abs(every - round(every)) > 1e-6 * every:
+            if not _divides(jsb.physics_hz, jsb.autopilot_hz):
+                hz = jsb.physics_hz
+                rates = [_exact_text(hz / m, lambda a: _divides(hz, a, _FIX_TOL)) for m in (1, 2, 3, 4)]
                 raise ValueError(
                     f"jsbsim.autopilot_hz = {jsb.autopilot_hz:g} Hz must divide jsbsim.physics_hz = "
-                    f"{jsb.physics_hz:g} Hz (whole physics steps per autopilot step); e.g. "
-                    + ", ".join(f"{jsb.physics_hz / m:g}" for m in (1, 2, 3, 4)) + f" with {jsb.physics_hz:g}"
+                    f"{hz:g} Hz (whole physics steps per autopilot step); e.g. {', '.join(rates)} with {hz:g}"
                 )
         self._check_globe()
         self._check_ground()
         self._check_link_senders()
-        ratio = self.output.sample_dt_s / dt
-        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+        if not _whole_steps(self.output.sample_dt_s / dt):
             raise ValueError(
                 f"output.sample_dt_s = {self.output.sample_dt_s:g} must be a whole multiple of "
-                f"scenario.dt_s = {dt:g}; e.g. {dt * max(1, round(ratio)):g}"
+                f"scenario.dt_s = {dt:g}; e.g. {_sample_fix(dt, self.output.sample_dt_s)}"
             )
         too_costly = self.run_cost().problem()
         if too_costly is not None:

@@ -5,12 +5,14 @@ Every case is exit 2 with one line naming the key or option and the fix, and not
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
 
 from scenarios import SCENARIO_DIR
 from sim.cli import main
+from sim.scenario import ScenarioError, load_scenario
 
 S1 = SCENARIO_DIR / "paper_scenario1.toml"
 COLLIDING = ("[[-30.0, 0.0, -30.0], [-30.0, 0.0, -29.0], [-60.0, 0.0, 45.0], [-60.0, 20.0, 0.0], "
@@ -95,3 +97,41 @@ def test_an_error_says_whether_the_value_came_from_set_or_the_file(tmp_path, cap
         capsys)
     assert main(["check", str(S1), "--quick", "--duration", "1e9"]) == 2
     assert one_line_error(capsys).startswith(f"formflight: error: {S1} (--duration): scenario.duration_s = 1000000000")
+
+
+# --------------------------------------------------------------------- C: the fix a step-ratio error offers passes
+
+
+def refused(overrides: dict) -> str:
+    with pytest.raises(ScenarioError) as err:
+        load_scenario("c172p_mission", overrides)
+    return str(err.value)
+
+
+@pytest.mark.parametrize("start", [{"jsbsim.physics_hz": 90}, {"jsbsim.physics_hz": 30}, {"jsbsim.physics_hz": 47},
+                                   {"jsbsim.physics_hz": 90, "scenario.dt_s": 0.0444444},
+                                   {"jsbsim.physics_hz": 90, "scenario.dt_s": 0.025}])
+def test_every_dt_fix_offered_is_accepted(start):
+    msg = refused(start)
+    assert "must be a whole number of JSBSim steps" in msg
+    dts = re.findall(r"dt_s = ([0-9.e-]+) \(\d+ steps?\)(?: with output\.sample_dt_s = ([0-9.e-]+))?", msg)
+    rates = re.search(r"jsbsim\.physics_hz = ([0-9.]+)(?: or ([0-9.]+))? \(whole", msg)
+    assert dts, msg
+    for dt, sample in dts:
+        extra = {"output.sample_dt_s": float(sample)} if sample else {}
+        load_scenario("c172p_mission", {**start, "scenario.dt_s": float(dt), **extra})  # accepted
+    for hz in (rates.groups() if rates else ()):
+        if hz is not None:
+            load_scenario("c172p_mission", {**start, "jsbsim.physics_hz": float(hz)})
+
+
+def test_the_autopilot_and_sample_fixes_offered_are_accepted():
+    msg = refused({"jsbsim.physics_hz": 100, "jsbsim.autopilot_hz": 30})
+    rates = re.search(r"e\.g\. ([0-9., ]+) with 100", msg)
+    assert rates, msg
+    for hz in rates.group(1).split(", "):
+        load_scenario("c172p_mission", {"jsbsim.physics_hz": 100, "jsbsim.autopilot_hz": float(hz)})
+    msg = refused({"scenario.dt_s": 1 / 60, "jsbsim.physics_hz": 120, "output.sample_dt_s": 0.05 + 1e-3})
+    sample = re.search(r"e\.g\. ([0-9.e-]+)$", msg)
+    assert sample, msg
+    load_scenario("c172p_mission", {"scenario.dt_s": 1 / 60, "output.sample_dt_s": float(sample.group(1))})
