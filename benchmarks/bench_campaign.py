@@ -5,7 +5,8 @@ The baseline, measured in the same process, is the runner called in a plain loop
 
 - cases/hour on 1 and on 2 workers (wall time of ``run_campaign``, cluster start-up excluded and reported apart);
 - parallel efficiency = (cases/hour on 2 workers) / (2 x cases/hour on 1 worker);
-- per-case overhead of the engine = (1-worker time - plain-loop time) / plain-loop time.
+- per-case overhead of the engine = (1-worker time - plain-loop time) / plain-loop time;
+- the same on 1 worker with one case per Dask task (``batch=1``, the engine's granularity before batching).
 
 Targets (issue 9): efficiency >= 85 % for 6-DOF cases on a 2-core machine; overhead <= 5 %. The machine's load
 while measuring is printed (os.getloadavg) because both figures degrade when other work shares the cores.
@@ -48,7 +49,7 @@ def plain_loop_s(plan: CampaignPlan) -> float:
     return time.perf_counter() - t0
 
 
-def engine_s(plan: CampaignPlan, workers: int) -> tuple[float, float]:
+def engine_s(plan: CampaignPlan, workers: int, batch: int | None = None) -> tuple[float, float]:
     """(cluster start-up s, wall time of the whole campaign s: tasks, Parquet writes and merge, campaign.json)."""
     t0 = time.perf_counter()
     with dask_client(workers, None) as client:
@@ -57,7 +58,7 @@ def engine_s(plan: CampaignPlan, workers: int) -> tuple[float, float]:
         with tempfile.TemporaryDirectory() as tmp:
             run_campaign(warm, Path(tmp) / "w", client=client, echo=lambda s: None)
             t1 = time.perf_counter()
-            counts = run_campaign(plan, Path(tmp) / "c", client=client, echo=lambda s: None)
+            counts = run_campaign(plan, Path(tmp) / "c", client=client, echo=lambda s: None, batch=batch)
             wall = time.perf_counter() - t1
     assert counts.failed == 0
     return startup, wall
@@ -70,6 +71,7 @@ def bench(model: str, n_cases: int, duration_s: float) -> None:
     loop = plain_loop_s(plan)
     start1, one = engine_s(plan, 1)
     start2, two = engine_s(plan, 2)
+    _, single = engine_s(plan, 1, batch=1)
     per_h = 3600.0 * n_cases
     eff = (per_h / two) / (2 * per_h / one)
     overhead = (one - loop) / loop
@@ -77,6 +79,8 @@ def bench(model: str, n_cases: int, duration_s: float) -> None:
     print(f"  plain loop      {loop:7.2f} s  {per_h / loop:9.0f} cases/h  ({1000 * loop / n_cases:.0f} ms/case)")
     print(f"  1 Dask worker   {one:7.2f} s  {per_h / one:9.0f} cases/h  (cluster start {start1:.1f} s apart)")
     print(f"  2 Dask workers  {two:7.2f} s  {per_h / two:9.0f} cases/h  (cluster start {start2:.1f} s apart)")
+    print(f"  1 worker, 1 case per task {single:5.2f} s  {per_h / single:9.0f} cases/h  "
+          f"(overhead {1000 * (single - loop) / n_cases:+.1f} ms/case)")
     print(f"  parallel efficiency {100 * eff:.0f} %   engine overhead per case {100 * overhead:+.1f} % "
           f"({1000 * (one - loop) / n_cases:+.1f} ms/case)")
 

@@ -70,6 +70,13 @@ def test_short_cases_are_batched_every_case_once_in_order_and_the_batches_shrink
     assert max(sizes) > 10 and sizes[1:] == sorted(sizes[1:], reverse=True) and sizes[-1] == 1
 
 
+def test_one_worker_thread_gets_no_shrinking_tail() -> None:
+    b = _Batcher(_tasks(60), _Client(0, threads=1), None)
+    assert b.in_flight() == 2
+    k = int(TASK_TARGET_S / 0.015)
+    assert [len(x) for x in _drain(b, 0.015)] == [1] + [k] * (59 // k) + ([59 % k] if 59 % k else [])
+
+
 def test_long_cases_and_a_fixed_batch() -> None:
     assert {len(x) for x in _drain(_Batcher(_tasks(40), _Client(0), None), 0.6)} == {1}  # 6-DOF: a task each
     assert [len(x) for x in _drain(_Batcher(_tasks(10), _Client(0), 4), 0.6)] == [4, 4, 2]

@@ -444,10 +444,11 @@ class _Batcher:
     """Which cases the next Dask task flies, and what a finished task's future gives.
 
     Batches follow the case order. The first tasks hold one case each; then a batch holds about
-    :data:`TASK_TARGET_S` of the mean case wall time seen so far, at most :data:`MAX_BATCH` cases and at most half of
-    an equal share of the cases left per worker thread (guided self-scheduling: the batches shrink towards the end,
-    so no worker is left with a long last task while the others idle). A case whose worker died is flown again in a
-    task of its own: once more when Dask itself does not retry (the embedded cluster), else never.
+    :data:`TASK_TARGET_S` of the mean case wall time seen so far, at most :data:`MAX_BATCH` cases and, on more than one
+    worker thread, at most half of an equal share of the cases left per thread (guided self-scheduling: the batches
+    shrink towards the end, so no worker is left with a long last task while the others idle). A case whose worker
+    died is flown again in a task of its own: once more when Dask itself does not retry (the embedded cluster), else
+    never.
     """
 
     def __init__(self, tasks: Sequence[CaseTask], client: Any, batch: int | None) -> None:
@@ -475,7 +476,8 @@ class _Batcher:
         if self.n_timed == 0:
             return 1
         per_case = max(self.wall_s / self.n_timed, 1e-6)
-        share = len(self.todo) // (2 * self.threads)
+        # one worker thread has no one to balance against: no shrinking tail of small tasks
+        share = len(self.todo) // (2 * self.threads) if self.threads > 1 else len(self.todo)
         return max(1, min(int(TASK_TARGET_S / per_case), MAX_BATCH, share))
 
     def take(self) -> list[tuple[CaseTask, int]]:
