@@ -254,7 +254,7 @@ def check_endpoints(
             raise PlanningError(
                 f"{name}_out_of_bounds",
                 f"{name} {_fmt(p)} m is outside the map box x {prm.x_range_m}, z {prm.z_range_m}, "
-                f"y <= y_max {prm.y_max_m:g} m; move it inside or raise y_max",
+                f"y <= y_max_m={prm.y_max_m:g} m; move it inside or raise y_max_m",
             )
         if not clear[q]:
             clr = float(checker.terrain.clearance_m(p))
@@ -354,7 +354,8 @@ def _blocked(prm: SearchParams, expansions: int) -> PlanningError:
     return PlanningError(
         "blocked",
         f"no safe path after {expansions} expansions: every leg fan is blocked by terrain, the map box or the "
-        f"ceiling y_max={prm.y_max_m:g} m; raise y_max, allow larger turns (dpsi/dtheta) or move start/goal",
+        f"ceiling y_max_m={prm.y_max_m:g} m; raise y_max_m, allow larger turns (dpsi_step_max_rad/"
+        f"dtheta_step_max_rad, capped by the overload limits) or move start/goal",
     )
 
 

@@ -8,7 +8,9 @@ from typing import Any
 
 from guidance.leader import LeaderReference, StraightReference
 from planner.plan import Plan, plan_leader_path
+from planner.sparse_astar import PlanningError
 from sim.scenario import Scenario
+from sim.scenario.schema import in_scenario_keys
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,21 +50,31 @@ def build_mission(scn: Scenario) -> Mission:
 def plan_for(scn: Scenario, *, cost_c_m: float | None = None, step_m: float | None = None) -> Plan:
     """Run the sparse A* planner on the scenario's terrain, formations and limits.
 
-    Raises planner.sparse_astar.PlanningError (with ``reason``) when no path exists.
+    Raises planner.sparse_astar.PlanningError (with ``reason``) when no path exists; its message, and that of a
+    ValueError for settings the planner refuses, names the scenario keys (planner.closed_angle_deg, not the
+    planner's closed_angle_rad).
     """
     pl = scn.planner
-    return plan_leader_path(
-        scn.terrain_map(),
-        scn.planner_config(cost_c_m=cost_c_m, step_m=step_m),
-        f1_offsets_m=scn.formation(pl.wide_formation).array(),
-        f2_offsets_m=scn.formation(pl.narrow_formation).array(),
-        safety_distance_m=scn.safety_distance_m,
-        speed_mps=scn.leader.speed_mps,
-        ts_s=scn.controller.ppfc.ts_s,
-        nz_max=scn.limits.nz_max,
-        ny_max=scn.limits.ny_max,
-        g_mps2=scn.g_mps2,
-    )
+    cfg = scn.planner_config(cost_c_m=cost_c_m, step_m=step_m)
+    try:
+        return plan_leader_path(
+            scn.terrain_map(),
+            cfg,
+            f1_offsets_m=scn.formation(pl.wide_formation).array(),
+            f2_offsets_m=scn.formation(pl.narrow_formation).array(),
+            safety_distance_m=scn.safety_distance_m,
+            speed_mps=scn.leader.speed_mps,
+            ts_s=scn.controller.ppfc.ts_s,
+            nz_max=scn.limits.nz_max,
+            ny_max=scn.limits.ny_max,
+            g_mps2=scn.g_mps2,
+        )
+    except PlanningError as exc:  # the planner names its own fields: say the scenario keys that set them
+        raise PlanningError(exc.reason, in_scenario_keys(str(exc))) from exc
+    except ValueError as exc:
+        if type(exc) is not ValueError:
+            raise
+        raise ValueError(in_scenario_keys(str(exc))) from exc
 
 
 def mission_from_plan(scn: Scenario, plan: Plan) -> Mission:

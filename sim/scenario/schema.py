@@ -7,8 +7,10 @@ Units live in key names; angles are degrees in TOML and radians everywhere insid
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import math
+import re
 from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
@@ -75,6 +77,38 @@ KernelName = Literal["auto", "numba", "numpy"]
 
 class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
+
+
+#: PlannerConfig's fields (planner.plan) -> the scenario keys that set them (degrees where the planner has radians):
+#: the planner's messages name its own fields; sim.mission.plan_for re-words them in these keys
+PLANNER_KEYS = {
+    "start_m": "leader.position_m", "goal_m": "planner.goal_m", "theta0_rad": "leader.theta_deg",
+    "psi0_rad": "leader.psi_deg", "cost_c_m": "planner.cost_c_m", "step_m": "planner.step_m",
+    "dpsi_step_max_rad": "planner.dpsi_step_max_deg", "dtheta_step_max_rad": "planner.dtheta_step_max_deg",
+    "theta_max_rad": "planner.theta_max_deg", "y_max_m": "planner.y_max_m", "m_theta": "planner.m_theta",
+    "m_psi": "planner.m_psi", "max_expansions": "planner.max_expansions",
+    "goal_radius_factor": "planner.goal_radius_factor", "footprint_raster_m": "planner.footprint_raster_m",
+    "closed_xyz_m": "planner.closed_xyz_m", "closed_angle_rad": "planner.closed_angle_deg",
+    "check_spacing_m": "planner.check_spacing_m",
+}
+_PLANNER_FIELD = re.compile(
+    r"(?:PlannerConfig\.|(?<![\w.]))(" + "|".join(PLANNER_KEYS) + r")(?!\w)(?:=([-+]?[0-9][0-9.eE+-]*))?"
+)
+
+
+def in_scenario_keys(message: str) -> str:
+    """A planner message with PlannerConfig's field names as the scenario keys (a radian value shown in degrees)."""
+
+    def key(m: re.Match[str]) -> str:
+        name, value = m.group(1), m.group(2)
+        if value is None:
+            return PLANNER_KEYS[name]
+        if name.endswith("_rad"):
+            with contextlib.suppress(ValueError):
+                value = f"{math.degrees(float(value)):g}"
+        return f"{PLANNER_KEYS[name]}={value}"
+
+    return _PLANNER_FIELD.sub(key, message)
 
 
 #: the ranges of scenario.dt_s and jsbsim.physics_hz (the fixes suggested for their ratio stay inside them)

@@ -5,14 +5,17 @@ Every case is exit 2 with one line naming the key or option and the fix, and not
 
 from __future__ import annotations
 
+import ast
 import re
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from scenarios import SCENARIO_DIR
 from sim.cli import main
-from sim.scenario import ScenarioError, load_scenario
+from sim.scenario import Scenario, ScenarioError, load_scenario
+from sim.scenario.errors import _first_model
 
 S1 = SCENARIO_DIR / "paper_scenario1.toml"
 COLLIDING = ("[[-30.0, 0.0, -30.0], [-30.0, 0.0, -29.0], [-60.0, 0.0, 45.0], [-60.0, 20.0, 0.0], "
@@ -135,3 +138,58 @@ def test_the_autopilot_and_sample_fixes_offered_are_accepted():
     sample = re.search(r"e\.g\. ([0-9.e-]+)$", msg)
     assert sample, msg
     load_scenario("c172p_mission", {"scenario.dt_s": 1 / 60, "output.sample_dt_s": float(sample.group(1))})
+
+
+# ----------------------------------------------------------------- D: the keys a message names exist in the schema
+
+#: ``section.key`` (and deeper) for every table of the scenario, as messages name them
+KEY_REF = re.compile(r"(?<![\w./])(" + "|".join(sorted(Scenario.model_fields)) + r")\.([a-z_][a-z0-9_]*"
+                     r"(?:\.[a-z_][a-z0-9_]*)*)")
+
+
+def unknown_keys(text: str) -> list[str]:
+    """The dotted scenario keys text names that the schema does not have (file names and modules aside)."""
+    bad = []
+    for m in KEY_REF.finditer(text):
+        parts = [m.group(1), *m.group(2).split(".")]
+        if parts[-1] in ("json", "parquet", "csv", "npz", "toml") or (SRC / "/".join(parts[:2])).with_suffix(
+                ".py").exists():
+            continue
+        model: Any = Scenario
+        for p in parts:
+            fields = getattr(model, "model_fields", None)
+            if fields is None:
+                break  # a table of free keys (a formation's name): cannot tell
+            if p not in fields:
+                bad.append(m.group(0))
+                break
+            model = _first_model(fields[p].annotation)
+    return bad
+
+
+SRC = Path(__file__).resolve().parents[2]
+
+
+def test_a_search_that_runs_out_names_keys_the_scenario_has(capsys):
+    assert main(["check", str(SCENARIO_DIR / "paper_mission.toml"), "--set", "planner.max_expansions=5"]) == 2
+    err = one_line_error(capsys)
+    assert "raise planner.max_expansions, coarsen planner.closed_xyz_m/planner.closed_angle_deg" in err
+    assert "closed_angle_rad" not in err and unknown_keys(err) == []
+    assert main(["check", str(SCENARIO_DIR / "paper_mission.toml"), "--set", "planner.y_max_m=50"]) == 2
+    err = one_line_error(capsys)
+    assert "y <= planner.y_max_m=50 m; move it inside or raise planner.y_max_m" in err and unknown_keys(err) == []
+
+
+def test_every_key_a_message_names_exists():
+    """Every ``section.key`` in a string of sim/, planner/ and guidance/ (docstrings aside) is a scenario key."""
+    bad = []
+    for root in ("sim", "planner", "guidance"):
+        for path in sorted((SRC / root).rglob("*.py")):
+            tree = ast.parse(path.read_text())
+            docs = {id(n.body[0].value) for n in ast.walk(tree)
+                    if isinstance(n, ast.Module | ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef)
+                    and n.body and isinstance(n.body[0], ast.Expr)}
+            for node in ast.walk(tree):
+                if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docs:
+                    bad += [f"{path.relative_to(SRC)}:{node.lineno}: {k}" for k in unknown_keys(node.value)]
+    assert bad == []

@@ -182,7 +182,7 @@ def test_check_refuses_a_start_in_a_collision(tmp_path, capsys):
 def test_check_reports_planner_settings_it_cannot_plan_with(tmp_path, capsys):
     p = edited(tmp_path, MISSION, "y_max_m = 400.0", "y_max_m = 400.0\nclosed_angle_deg = 0.01")
     assert main(["check", p]) == 2
-    assert "planner: closed_xyz_m=20 / closed_angle_rad=0.000174533 are too fine" in one_line_error(capsys)
+    assert "planner: planner.closed_xyz_m=20 / planner.closed_angle_deg=0.01 are too fine" in one_line_error(capsys)
 
 
 def test_a_deadline_after_the_end_of_the_run_is_warned_and_reported(tmp_path, capsys):
