@@ -52,11 +52,16 @@ def run_campaign_cmd(
     from sim.experiments.campaign.engine import CampaignDirError, run_campaign
     from sim.experiments.campaign.report import build_report
     from sim.experiments.campaign.spec import CampaignError, load_campaign
+    from sim.output.atomic import OutputError, check_out_parent
     from sim.output.rundir import manifest
 
     try:
         plan = load_campaign(file)
     except CampaignError as exc:
+        fail(str(exc))
+    try:
+        check_out_parent(out_dir)  # --out under a file or on a read-only file system: one line, nothing flown
+    except OutputError as exc:
         fail(str(exc))
     if scheduler is not None and workers is not None:
         fail("--workers sets the size of the embedded cluster; with --scheduler the cluster's own workers run the "

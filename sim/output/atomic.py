@@ -226,11 +226,29 @@ def check_out_dir(out_dir: Path) -> None:
                 f"--out {out_dir}: exists and holds files formflight did not write (no {MARKER} marker); "
                 "choose an empty or new directory, or an earlier formflight output directory"
             )
-    parent = out_dir.resolve().parent
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent
-    if not os.access(parent, os.W_OK):
-        raise OutputError(f"--out {out_dir}: cannot write in {parent}; choose a writable location")
+    check_out_parent(out_dir)
+
+
+def check_out_parent(out_dir: Path) -> None:
+    """Refuse an ``--out`` whose directory cannot be made, before any work is done (nothing is left behind).
+
+    The nearest existing ancestor must be a directory (``afile/sub`` under a file is refused) in which a directory
+    can be made: tried with an empty probe directory, removed at once (``os.access`` says yes to root, and on
+    read-only or virtual file systems such as /proc).
+    """
+    out_dir = Path(out_dir)
+    base = Path(os.path.abspath(out_dir)).parent
+    while not (base.exists() or base.is_symlink()) and base != base.parent:
+        base = base.parent
+    if not base.is_dir():
+        what = "a file, not a directory" if base.is_file() else "not a directory"
+        raise OutputError(f"--out {out_dir}: {base} is {what}; choose another path")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".formflight-probe-", dir=base))
+    except OSError as exc:
+        raise OutputError(
+            f"--out {out_dir}: cannot make a directory in {base} ({exc.strerror or exc}); choose a writable location"
+        ) from None
 
 
 def check_out_file(path: Path, *, ours: Callable[[Path], bool] | None = None, force: bool = False) -> None:
@@ -393,10 +411,16 @@ def atomic_dir(out_dir: Path, fill: Callable[[Path], object]) -> Path:
     out_dir = Path(out_dir)
     check_out_dir(out_dir)
     raise_if_interrupted()
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        out_dir.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # checked above; a file system that changed since (or refuses late) still says one line
+        raise OutputError(f"--out {out_dir}: cannot make {out_dir.parent} ({exc.strerror or exc})") from None
     remove_stale_partials(out_dir)
     with _deferred_signals():  # the partial exists only with its owner's marker (SIGKILL aside: see below)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}{_PARTIAL}", dir=out_dir.parent))
+        try:
+            tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}{_PARTIAL}", dir=out_dir.parent))
+        except OSError as exc:
+            raise OutputError(f"--out {out_dir}: cannot write in {out_dir.parent} ({exc.strerror or exc})") from None
         try:
             _write_marker(tmp, _in_progress(frozenset()))
         except BaseException:

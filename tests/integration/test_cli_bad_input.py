@@ -193,3 +193,43 @@ def test_every_key_a_message_names_exists():
                 if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docs:
                     bad += [f"{path.relative_to(SRC)}:{node.lineno}: {k}" for k in unknown_keys(node.value)]
     assert bad == []
+
+
+# ---------------------------------------------------------------- E: an --out that cannot be made: one line, exit 2
+
+MISSION = str(SCENARIO_DIR / "paper_mission.toml")
+OUT_COMMANDS = [
+    pytest.param(["run", str(S1), "--no-figures"], id="run"),
+    pytest.param(["compare", str(S1), "--no-figures"], id="compare"),
+    pytest.param(["plan", MISSION, "--no-figures"], id="plan"),
+    pytest.param(["sweep", str(S1), "--set", "controller.ppfc.p_per_s=0.6,0.7"], id="sweep"),
+    pytest.param(["reproduce", "--no-figures"], id="reproduce"),
+    pytest.param(["campaign", "run", "switching_cost"], id="campaign"),
+    pytest.param(["guide", str(S1), "--vehicle", "udpout:127.0.0.1:9", "--profile", "ardupilot"], id="guide"),
+]
+
+
+@pytest.mark.parametrize("cmd", OUT_COMMANDS)
+def test_an_out_under_a_file_is_refused_in_one_line(tmp_path, capsys, monkeypatch, cmd):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("mine\n")
+    assert main([*cmd, "--out", "afile/sub"]) == 2
+    err = one_line_error(capsys)
+    assert err.startswith("formflight: error: --out afile/sub: ") and "afile is a file, not a directory" in err
+    nothing_written(tmp_path, "afile")
+    assert (tmp_path / "afile").read_text() == "mine\n"
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs /proc (Linux)")
+@pytest.mark.parametrize("cmd", OUT_COMMANDS[:4])
+def test_an_out_where_no_directory_can_be_made_is_refused_in_one_line(capsys, cmd):
+    assert main([*cmd, "--out", "/proc/formflight-test/sub"]) == 2
+    err = one_line_error(capsys)
+    assert err.startswith("formflight: error: --out /proc/formflight-test/sub: cannot make a directory in /proc (")
+
+
+def test_the_out_check_leaves_nothing_behind(tmp_path):
+    from sim.output.atomic import check_out_dir
+
+    check_out_dir(tmp_path / "new" / "deeper")
+    assert list(tmp_path.iterdir()) == []
