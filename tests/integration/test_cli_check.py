@@ -256,7 +256,7 @@ def test_check_refuses_a_straight_leader_into_a_box(tmp_path, capsys):
         assert ("the straight leader path meets the terrain at t=15.00 s: the leader (UAV 0) is 50.0 m below the "
                 "surface at x=600 m, z=0 m, so `run` would end in a terrain strike; raise leader.position_m y by more "
                 "than 50.0 m (the deepest point of the run) with a margin, " + FIX) in err
-    assert strike(tmp_path, p, capsys).startswith("UAV 0 hit the terrain at x=600 m, z=0 m")
+    assert strike(tmp_path, p, capsys).startswith("UAV 0 hit the terrain at t=15.00 s, x=600 m, z=0 m")
     assert main(["check", p, "--duration", "14.9"]) == 0  # a run that ends before the box (x = 596 m) flies clear
     assert "path      straight for 14.9 s (299 steps)" in capsys.readouterr().out
 
