@@ -69,7 +69,7 @@ def guide(scenario: str, vehicles: tuple[str, ...], profile: str, leader: str, o
     over = parse_sets(sets)
     if duration_s is not None:
         over["scenario.duration_s"] = duration_s
-    scn = load_or_fail(scenario, **over)
+    scn = load_or_fail(scenario, {"scenario.duration_s": "--duration"} if duration_s is not None else None, **over)
     out = out_dir or Path("runs") / f"{slug(scn.name)}-guide-{profile}"
     try:
         check_out_dir(out)
