@@ -115,5 +115,5 @@ def test_a_physics_rate_override_carries_the_autopilot_rate_along() -> None:
     assert (j.physics_hz, j.autopilot_hz) == (240.0, 120.0)
     slow = with_overrides(scn, **{"jsbsim.autopilot_hz": 30.0})  # loops below the physics rate keep their rate
     assert with_overrides(slow, **{"jsbsim.physics_hz": 240.0}).jsbsim.autopilot_hz == 30.0
-    with pytest.raises(ScenarioError, match=r"physics_hz = 100 Hz .*e.g. 100, 50, 33.3333, 25 with 100"):
+    with pytest.raises(ScenarioError, match=r"physics_hz = 100 Hz .*e.g. 100, 50, 33.333333, 25 with 100"):
         with_overrides(slow, **{"jsbsim.physics_hz": 100.0, "scenario.model": "jsbsim"})
