@@ -9,7 +9,8 @@ the ratio to bare: the system's own share of issue 14's 1.3x budget, whatever th
 every instruction of the process (Python's included) for one guidance step of JsbsimFleetModel.step (system at
 120 Hz, 0.05 s, the default map's terrain under the aircraft) and for its parts: JSBSim with the system (commands
 written, controls read back), the terrain feed's height query, the state read and telemetry, and the rest, in
-units of bare stepping of the same 6 ticks. Instructions are not time (cache misses, branches): bench_jsbsim.py
+units of bare stepping of the same 6 ticks (the compiled terrain query built for a generic CPU, see _CHILD_ENV).
+Instructions are not time (cache misses, branches): bench_jsbsim.py
 --mission stays the measure of the target; this one tells whether a change made the work smaller.
 
 Run:  python benchmarks/bench_jsbsim_instructions.py [--ticks 480] [--autopilot-hz 120 30] [--step]
@@ -45,6 +46,7 @@ def _child(kind: str, autopilot_hz: float, ticks: int) -> None:
     import bench_jsbsim
     import numpy as np
 
+    from sim.runner import ground_height_fn
     from sim.scenario import load_scenario
 
     fleet_kind = kind if kind in ("python", "system") else "system"
@@ -55,7 +57,7 @@ def _child(kind: str, autopilot_hz: float, ticks: int) -> None:
             for run in runs:
                 run()
         return
-    m.terrain_height_m = load_scenario(None).terrain_map().height_m
+    m.terrain_height_m = ground_height_fn(load_scenario(None))  # the runner's query (compiled on its default path)
     u = np.tile([0.0, bench_jsbsim.G, 0.0], (N_UAV, 1))
     u_rows, n_sub = u.tolist(), round(_STEP_DT_S * m.physics_hz)
     v0 = [(0.0, 0.0, 0.0)] * N_UAV
@@ -72,7 +74,8 @@ def _count(kind: str, autopilot_hz: float, ticks: int, tmp: Path) -> int:
     only_run = ["--toggle-collect=JSBSim::FGFDMExec::Run()"] if kind in ("python", "system") else []
     cmd = ["valgrind", "--tool=callgrind", *only_run,
            f"--callgrind-out-file={out}", sys.executable, __file__, "--child", kind, f"{autopilot_hz:g}", str(ticks)]
-    done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, check=False)
+    done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, check=False,
+                          env=_CHILD_ENV)
     if done.returncode != 0 or not out.exists():
         tail = done.stderr.strip().splitlines()[-1:] or ["no output"]
         raise SystemExit(f"bench_jsbsim_instructions: valgrind run of {kind} failed: {tail[0]}")
@@ -81,6 +84,18 @@ def _count(kind: str, autopilot_hz: float, ticks: int, tmp: Path) -> int:
     if found is None:
         raise SystemExit(f"bench_jsbsim_instructions: no totals line in callgrind's output for {kind}")
     return int(found.group(1))
+
+
+#: the children's environment: numba compiles for a generic CPU (valgrind's emulated CPU lacks the host's
+#: features, so the host's cached kernels would miss and compile inside the count, in a number of instructions
+#: that differs from run to run); :func:`_fill_kernel_cache` fills that cache natively first
+_CHILD_ENV = {**os.environ, "NUMBA_CPU_NAME": "generic"}
+
+
+def _fill_kernel_cache() -> None:
+    """Load (compiling if needed) the compiled parts a step child uses, outside valgrind, for the children."""
+    subprocess.run([sys.executable, __file__, "--child", "ground", "120", "1"], check=True, env=_CHILD_ENV,
+                   stdout=subprocess.DEVNULL)
 
 
 #: repetitions flown in both counts of a difference (first calls' one-off costs cancel with the set-up's)
@@ -123,6 +138,7 @@ def main() -> None:
                   f"{s / bare:.3f}x bare (the system: +{s - bare:.0f})")
         if args.step:
             reps = max(1, args.ticks // 6)  # guidance steps counted per part
+            _fill_kernel_cache()
             bare_step = bare * N_UAV * round(_STEP_DT_S * 120.0)
             counts = {k: per_rep(k, 120.0, reps, tmp) for k, _ in STEP_PARTS}
             rest = counts["step"] - counts["loop"] - counts["ground"] - counts["read"]
