@@ -77,6 +77,18 @@ def test_one_worker_thread_gets_no_shrinking_tail() -> None:
     assert [len(x) for x in _drain(b, 0.015)] == [1] + [k] * (59 // k) + ([59 % k] if 59 % k else [])
 
 
+def test_short_tasks_are_queued_deeper() -> None:
+    b = _Batcher(_tasks(50), _Client(0, threads=2), 1)
+    assert b.in_flight() == 4  # nothing measured: two per thread
+    items = b.take()
+    b.finished(_Done(items, 0.01), items)  # 10 ms tasks: 0.1 s of work is 10 per thread
+    assert b.in_flight() == 20
+    long = _Batcher(_tasks(50), _Client(0, threads=2), 1)
+    items = long.take()
+    long.finished(_Done(items, 0.5), items)
+    assert long.in_flight() == 4
+
+
 def test_long_cases_and_a_fixed_batch() -> None:
     assert {len(x) for x in _drain(_Batcher(_tasks(40), _Client(0), None), 0.6)} == {1}  # 6-DOF: a task each
     assert [len(x) for x in _drain(_Batcher(_tasks(10), _Client(0), 4), 0.6)] == [4, 4, 2]

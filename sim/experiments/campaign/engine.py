@@ -43,6 +43,8 @@ ERROR, TIMEOUT, WORKER_LOST = "error", "timeout", "worker_lost"
 FLUSH_CASES, FLUSH_S = 25, 5.0
 #: a task flies consecutive cases worth about this much worker time [s], at most MAX_BATCH of them
 TASK_TARGET_S, MAX_BATCH = 0.25, 32
+#: tasks submitted ahead hold at least this much work per worker thread [s] (and at least two tasks)
+QUEUED_S = 0.1
 
 
 class CampaignDirError(RuntimeError):
@@ -455,19 +457,27 @@ class _Batcher:
         self.todo: collections.deque[tuple[CaseTask, int]] = collections.deque((t, 0) for t in tasks)
         self.client = client
         self.fixed = batch
-        self.wall_s, self.n_timed = 0.0, 0
+        self.wall_s, self.n_timed, self.last_size = 0.0, 0, 1
         self.threads, self.threads_at = 1, -math.inf
         self.engine_retries = 1 if _allowed_failures(client) == 0 else 0
 
     def in_flight(self) -> int:
-        """Tasks to keep submitted: two per worker thread, so a freed worker finds one queued on the scheduler."""
+        """Tasks to keep submitted: per worker thread at least two and :data:`QUEUED_S` of work.
+
+        A freed worker then finds a task queued on the scheduler, and short tasks do not wait on the client's
+        round trip (a result back, the next task submitted).
+        """
         now = time.monotonic()
         if now - self.threads_at > 1.0:  # clusters that scale: asked at most once a second
             self.threads_at = now
             with contextlib.suppress(Exception):
                 info = self.client.scheduler_info().get("workers", {})
                 self.threads = max(1, sum(int(w.get("nthreads", 1)) for w in info.values()))
-        return 2 * self.threads
+        depth = 2
+        if self.n_timed:
+            task_s = max(self.wall_s / self.n_timed * self.last_size, 1e-6)
+            depth = min(16, max(2, math.ceil(QUEUED_S / task_s)))
+        return depth * self.threads
 
     def size(self) -> int:
         """Cases in the next batch."""
@@ -490,6 +500,7 @@ class _Batcher:
         out: list[tuple[CaseTask, int]] = []
         while self.todo and len(out) < n and self.todo[0][1] == 0:
             out.append(self.todo.popleft())
+        self.last_size = len(out)
         return out
 
     def finished(self, fut: Any, items: list[tuple[CaseTask, int]]) -> list[CaseResult]:
