@@ -77,7 +77,7 @@ def check(
     if scn.leader.path == "straight" and mission is not None:  # a planned path clears the terrain by construction
         lines.append(_check_path(scn, mission, cost.steps))
     lines.append(cost.line())
-    warnings = [] if mission is None else deadline_warnings(mission)
+    warnings = [] if mission is None else deadline_warnings(mission) + short_deadline_warnings(scn, mission)
     if scn.scenario.model == "jsbsim":
         lines.append("6-DOF     aircraft not loaded or trimmed (--quick)" if quick else _check_trim(scn))
         warnings += authority_warnings(scn)
@@ -88,6 +88,24 @@ def check(
     if cost.wall_s > WARN_WALL_S:
         click.echo(f"{WARNING_PREFIX}this run would take about {cost.wall_s / 60:.0f} min", err=True)
     click.echo("OK")
+
+
+def short_deadline_warnings(scn: Scenario, mission: Mission) -> list[str]:
+    """A planned mission whose formation switches must complete within a transition leg shorter than PPFC's T_s.
+
+    The plan's switches (F1 <-> F2) are due at the end of their transition leg (planner.step_m / leader.speed_mps
+    after the command); the envelope reaches its final width only at T_s, so a shorter leg makes them likely missed.
+    """
+    if mission.plan is None or not any(leg.raw_formation == 2 for leg in mission.plan.legs):
+        return []
+    leg_s = mission.plan.step_m / mission.plan.speed_mps
+    ts = scn.controller.ppfc.ts_s
+    if leg_s >= ts - 1e-9:
+        return []
+    need_m = ts * mission.plan.speed_mps
+    return [f"the plan's formation switches are due one transition leg after their command (planner.step_m / "
+            f"leader.speed_mps = {leg_s:.2f} s), before controller.ppfc.ts_s = {ts:g} s: the followers will likely "
+            f"miss those deadlines (exit 3); raise planner.step_m to >= {need_m:.0f} m or lower ts_s"]
 
 
 def deadline_warnings(mission: Mission) -> list[str]:

@@ -307,3 +307,14 @@ def test_check_names_the_lower_of_two_stacked_slots(tmp_path, capsys):
     assert ("meets the terrain at t=16.50 s: UAV 6's slot in F2 is 10.0 m below the surface at x=600 m, z=0 m (the "
             "leader 10.0 m above it)") in one_line_error(capsys)
     assert strike(tmp_path, p, capsys).startswith("UAV 6 hit the terrain at t=16.50 s, x=600 m, z=0 m")
+
+
+def test_check_warns_when_the_plans_switch_deadlines_come_before_ts(capsys):
+    """A plan-added switch is due one transition leg (step_m / speed) after its command: with step_m = 50 m at
+    40 m/s that is 1.25 s, before T_s = 10 s; run then misses it (exit 3). check says so; the default plan does not."""
+    assert main(["check", str(SCENARIO_DIR / "paper_mission.toml"), "--set", "planner.step_m=50"]) == 0
+    err = capsys.readouterr().err
+    assert "planner.step_m / leader.speed_mps = 1.25 s), before controller.ppfc.ts_s = 10 s" in err
+    assert "raise planner.step_m to >= 400 m or lower ts_s" in err
+    assert main(["check", str(SCENARIO_DIR / "paper_mission.toml")]) == 0
+    assert "transition leg" not in capsys.readouterr().err
