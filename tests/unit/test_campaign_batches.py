@@ -9,6 +9,7 @@ from distributed import KilledWorker
 
 from sim.experiments.campaign.engine import (
     MAX_BATCH,
+    TAIL_S,
     TASK_TARGET_S,
     WORKER_LOST,
     CaseResult,
@@ -67,7 +68,9 @@ def test_short_cases_are_batched_every_case_once_in_order_and_the_batches_shrink
     sizes = [len(x) for x in batches]
     assert sizes[0] == 1  # nothing measured yet
     assert sizes[1] == min(int(TASK_TARGET_S / 0.015), MAX_BATCH, 199 // 4)
-    assert max(sizes) > 10 and sizes[1:] == sorted(sizes[1:], reverse=True) and sizes[-1] == 1
+    assert max(sizes) > 10 and sizes[1:] == sorted(sizes[1:], reverse=True)
+    tail = int(TAIL_S / 0.015)  # the shrinking stops at TAIL_S of work (but the last batch takes what is left)
+    assert min(sizes[1:-1]) == tail and sizes[-1] <= tail
 
 
 def test_one_worker_thread_gets_no_shrinking_tail() -> None:

@@ -45,6 +45,8 @@ FLUSH_CASES, FLUSH_S = 25, 5.0
 TASK_TARGET_S, MAX_BATCH = 0.25, 32
 #: tasks submitted ahead hold at least this much work per worker thread [s] (and at least two tasks)
 QUEUED_S = 0.1
+#: the batches that shrink towards the end of a campaign on several workers still hold this much work [s]
+TAIL_S = 0.05
 
 
 class CampaignDirError(RuntimeError):
@@ -447,8 +449,9 @@ class _Batcher:
 
     Batches follow the case order. The first tasks hold one case each; then a batch holds about
     :data:`TASK_TARGET_S` of the mean case wall time seen so far, at most :data:`MAX_BATCH` cases and, on more than one
-    worker thread, at most half of an equal share of the cases left per thread (guided self-scheduling: the batches
-    shrink towards the end, so no worker is left with a long last task while the others idle). A case whose worker
+    worker thread, at most half of an equal share of the cases left per thread but :data:`TAIL_S` of work (guided
+    self-scheduling: the batches shrink towards the end, so no worker is left with a long last task while the others
+    idle). A case whose worker
     died is flown again in a task of its own: once more when Dask itself does not retry (the embedded cluster), else
     never.
     """
@@ -486,8 +489,10 @@ class _Batcher:
         if self.n_timed == 0:
             return 1
         per_case = max(self.wall_s / self.n_timed, 1e-6)
-        # one worker thread has no one to balance against: no shrinking tail of small tasks
+        # one worker thread has no one to balance against: no shrinking tail of small tasks; on more, the tail's
+        # tasks still hold TAIL_S of work (a worker idles at most that long at the end, and pays less Dask per case)
         share = len(self.todo) // (2 * self.threads) if self.threads > 1 else len(self.todo)
+        share = max(share, int(TAIL_S / per_case))
         return max(1, min(int(TASK_TARGET_S / per_case), MAX_BATCH, share))
 
     def take(self) -> list[tuple[CaseTask, int]]:
