@@ -155,6 +155,47 @@ def fan_clear(
     return y_lo > ub + _CLEAR_MARGIN_M
 
 
+# the planned link's check (link_cut; sim.info.live.LinkCheck): its int buffer's header, then nr link flags
+V_ON, V_RANGE, V_LOS, V_CUT = range(4)
+N_VHEAD = 4
+
+
+@njit(cache=True)
+def link_cut(
+    x: FloatArray, vlf: FloatArray, vint: IntArray, tprm: FloatArray, peaks: FloatArray, cyl: FloatArray,
+    boxes: FloatArray, dem: FloatArray,
+) -> bool:  # pragma: no cover
+    """True when the range limit or the terrain would cut a link of a packet the leader sends at the true states x.
+
+    For a range / line-of-sight link flown on its delivery plan (planned as if nothing were cut: the same draws as
+    the stepped link then, sim.info.delivery): the tests of :func:`link_step`, in its order, on every link.
+    ``vlf``: link_step's float parameters (L_RANGE2, L_SPACING, the line-of-sight cache L_CX0 ...) then scratch for
+    a peak sum; ``vint``: the header (V_*) then one flag per receiver.
+    """
+    nr = x.shape[0] - 1
+    if vint[V_RANGE]:
+        for r in range(nr):
+            d0, d1, d2 = x[r + 1, 0] - x[0, 0], x[r + 1, 1] - x[0, 1], x[r + 1, 2] - x[0, 2]
+            if d0 * d0 + d1 * d1 + d2 * d2 > vlf[L_RANGE2]:
+                return True
+    if vint[V_LOS]:
+        for r in range(nr):
+            vint[N_VHEAD + r] = 1
+        if fan_clear(x, vint, N_VHEAD, vlf, tprm, peaks, cyl, boxes, dem):
+            return False
+        longest = 0.0
+        for r in range(nr):
+            d0, d1, d2 = x[r + 1, 0] - x[0, 0], x[r + 1, 1] - x[0, 1], x[r + 1, 2] - x[0, 2]
+            longest = max(longest, math.sqrt(d0 * d0 + d1 * d1 + d2 * d2))
+        m = max(2, int(math.ceil(longest / vlf[L_SPACING])) + 1)
+        work = vlf[N_LPRM:]
+        for r in range(nr):
+            if not segment_clear(x[0, 0], x[0, 1], x[0, 2], x[r + 1, 0], x[r + 1, 1], x[r + 1, 2], m, tprm, peaks,
+                                 cyl, boxes, dem, work):
+                return True
+    return False
+
+
 @njit(cache=True, inline="always")  # inlined: a call would pass its 16 arrays by value every step
 def link_step(
     k: int, t_s: float, x: FloatArray, lf: FloatArray, li: IntArray, tprm: FloatArray, peaks: FloatArray,

@@ -46,7 +46,7 @@ from guidance.kernel import (
 from guidance.leader import LeaderTrackingParams
 from guidance.ppfc import DsfcParams, PpfcParams
 from guidance.saturation import OverloadLimits
-from sim.fast_link import link_step
+from sim.fast_link import V_CUT, V_ON, link_cut, link_step
 from sim.models.point_mass_kernel import rk4_one, rk4_point_mass, rk4_point_mass_trig
 from sim.state import FloatArray
 
@@ -244,6 +244,9 @@ def point_mass_link_chunk(
     boxes: FloatArray,
     dem: FloatArray,
     rec_rx: npt.NDArray[np.bool_],
+    vlf: FloatArray,
+    vint: IntArray,
+    sends: npt.NDArray[np.bool_],
 ) -> None:  # pragma: no cover
     """:func:`point_mass_chunk` with a planned datalink: each follower flies on the leader message it holds.
 
@@ -262,6 +265,10 @@ def point_mass_link_chunk(
     With ``live`` the link is not planned but stepped here (range and line of sight on the true states,
     :func:`sim.fast_link.link_step` on ``lf`` ... ``dem``, sim.info.live.LiveLink.kernel_args): it writes the rows of
     ``held_step``, ``age_s``, ``straight``, ``on_fallback``, ``same`` and the arrivals ``rec_rx`` (T, nf) step by step.
+    With ``vint[V_ON]`` a range / line-of-sight link is flown on its plan (made as if nothing were cut) and checked
+    at every sending step (``sends`` (T,)) by :func:`sim.fast_link.link_cut` on the terrain ``tprm`` ... ``dem``:
+    the first step that would cut a link is written to ``vint[V_CUT]`` and the chunk returns there (the caller
+    flies the run again on the stepped link, sim.info.live.LinkCheck).
     """
     dt, g = prm[P_DT], prm[P_G]
     nf = x.shape[0] - 1
@@ -296,6 +303,9 @@ def point_mass_link_chunk(
         if live:
             link_step(k, k * dt, x, lf, li, tprm, peaks, cyl, boxes, dem, rec_rx[k], held_step[k], age_s[k],
                       straight[k], on_fallback[k], same)
+        elif vint[V_ON] and sends[k] and link_cut(x, vlf, vint, tprm, peaks, cyl, boxes, dem):
+            vint[V_CUT] = k
+            return
         mt = msg_trig[k]  # the message's cos/sin (its angles are xe[0]'s), for the followers' views of it
         if nav:  # trig: the followers' estimates (formation_step takes them as given), the true leader (X1)
             _estimate_trig(trig_x, trig_e, trig)
@@ -551,6 +561,7 @@ class KernelGuidance:
         self, k0: int, k1: int, pre_step: bool, x: FloatArray, plan_rows: Sequence[np.ndarray],
         dead_reckoning: bool, hold_heading_altitude: bool, fixes: Sequence[np.ndarray] | None,
         rec: Sequence[np.ndarray], live: bool, link: tuple[np.ndarray, ...], rec_rx: np.ndarray,
+        check: tuple[np.ndarray, ...],
     ) -> None:
         """:meth:`chunk` with a planned datalink and/or navigation errors (:func:`point_mass_link_chunk`).
 
@@ -558,15 +569,18 @@ class KernelGuidance:
         layer; ``fixes`` None (perfect navigation) or fixes covering the chunk, after :meth:`start_navigation`: (steps,
         t_s, step_bias, z) of sim.info.navigation.FixDraws; ``rec`` as for :meth:`chunk`; ``live``: the link is
         stepped in the loop on ``link`` (sim.info.live.LiveLink.kernel_args; a planned link: the idle one,
-        sim.info.live.idle_link_args) recording arrivals in ``rec_rx`` (T, nf). :meth:`bind_link` +
+        sim.info.live.idle_link_args) recording arrivals in ``rec_rx`` (T, nf); ``check`` the planned range /
+        line-of-sight link's check (sim.info.live.LinkCheck.kernel_args; none: idle_link_check). :meth:`bind_link` +
         :meth:`fly_link` in one.
         """
-        self.bind_link(x, plan_rows, dead_reckoning, hold_heading_altitude, fixes is not None, rec, live, link, rec_rx)
+        self.bind_link(x, plan_rows, dead_reckoning, hold_heading_altitude, fixes is not None, rec, live, link, rec_rx,
+                       check)
         self.fly_link(k0, k1, pre_step, fixes)
 
     def bind_link(
         self, x: FloatArray, plan_rows: Sequence[np.ndarray], dead_reckoning: bool, hold_heading_altitude: bool,
         nav: bool, rec: Sequence[np.ndarray], live: bool, link: tuple[np.ndarray, ...], rec_rx: np.ndarray,
+        check: tuple[np.ndarray, ...],
     ) -> None:
         """The run's fixed arguments of :func:`point_mass_link_chunk` (see :meth:`link_chunk`; ``nav``: fixes will
         be given), kept so that each :meth:`fly_link` passes them on without building them again.
@@ -579,7 +593,7 @@ class KernelGuidance:
                 self._nav_err, self._nav_t)
         self._link_head: tuple[Any, ...] = head
         self._link_tail: tuple[Any, ...] = (self._x_est, rec_x, rec_u, rec_raw, rec_e, rec_f, rec_w, live, *link,
-                                            rec_rx)
+                                            rec_rx, *check)
 
     def fly_link(self, k0: int, k1: int, pre_step: bool, fixes: Sequence[np.ndarray] | None) -> None:
         """Steps k0 .. k1 - 1 on the arguments of the last :meth:`bind_link` (``fixes`` as for :meth:`link_chunk`)."""

@@ -151,7 +151,9 @@ def make_controller(scn: Scenario) -> FormationController:
     return PpfcController(p) if isinstance(p, PpfcParams) else DsfcController(p)
 
 
-def run_info(scn: Scenario, n_steps: int, terrain: TerrainMap, point_mass: bool) -> InfoLayer | None:
+def run_info(
+    scn: Scenario, n_steps: int, terrain: TerrainMap, point_mass: bool, checked_plan: bool = True
+) -> InfoLayer | None:
     """The run's information layer (None: the ideal one), built as the run needs it: on the compiled point-mass
     path the delivery plan compiled and a range / line-of-sight link for the fused loop (on the packed terrain).
     """
@@ -162,7 +164,7 @@ def run_info(scn: Scenario, n_steps: int, terrain: TerrainMap, point_mass: bool)
         from planner.terrain_kernel import pack_terrain  # the live link's (a planned link needs no terrain)
 
         packed = pack_terrain(terrain).arrays()
-    return build_info(scn, n_steps, terrain.height_m, packed, compiled=compiled)
+    return build_info(scn, n_steps, terrain.height_m, packed, compiled=compiled, checked_plan=checked_plan)
 
 
 def run_scenario(
@@ -191,7 +193,13 @@ def run_scenario(
     vehicle = build_model(scn)
     try:
         with gc_paused():
-            return _fly(scn, mission, vehicle, rng, sinks, progress, wall_timeout_s)
+            try:
+                return _fly(scn, mission, vehicle, rng, sinks, progress, wall_timeout_s)
+            except _LinkCut as cut:  # a planned range / line-of-sight link would cut a packet: fly it stepped
+                vehicle.close()
+                vehicle = build_model(scn)
+                return _fly(scn, mission, vehicle, np.random.default_rng(scn.scenario.seed), sinks, progress,
+                            wall_timeout_s, checked_plan=False, wall_before_s=cut.wall_s)
     finally:
         vehicle.close()
         for s in sinks:
@@ -226,6 +234,16 @@ def gc_paused() -> Iterator[None]:
                 gc.enable()
 
 
+class _LinkCut(Exception):
+    """A range / line-of-sight link flown on its plan would cut a packet at step ``k``: the run is flown again on the
+    stepped link (sim.info.live.LinkCheck); ``wall_s`` the wall time the first attempt took (counted in the run's).
+    """
+
+    def __init__(self, k: int, wall_s: float) -> None:
+        super().__init__(f"the planned link would cut a packet at step {k}")
+        self.k, self.wall_s = k, wall_s
+
+
 def _fly(
     scn: Scenario,
     mission: Mission,
@@ -234,6 +252,9 @@ def _fly(
     sinks: Sequence[SetpointSink],
     progress: bool,
     wall_timeout_s: float | None = None,
+    *,
+    checked_plan: bool = True,
+    wall_before_s: float = 0.0,
 ) -> RunOutput:
     g = scn.g_mps2
     dt = scn.scenario.dt_s
@@ -279,7 +300,8 @@ def _fly(
     terrain = scn.terrain_map()
     compiled = use_kernel(scn)
     point_mass = isinstance(vehicle, PointMassModel)
-    info = run_info(scn, n_steps, terrain, point_mass)
+    # a range / line-of-sight link on its checked plan only when no sink streams the run live (no second attempt)
+    info = run_info(scn, n_steps, terrain, point_mass, checked_plan and not sinks)
     coll = scn.formations.collision_distance_m
     v0 = scn.leader.speed_mps
     e_zero = np.zeros((nf, 3))
@@ -293,8 +315,9 @@ def _fly(
     k_end = n_steps
     n_resets = 0
     if compiled:
+        from sim.fast_link import V_CUT
         from sim.fast_loop import KernelGuidance, command_steps
-        from sim.info.live import idle_link_args
+        from sim.info.live import idle_link_args, idle_link_check
 
         def fix_arrays(f: FixDraws) -> tuple[np.ndarray, ...]:
             return f.steps, f.t_s, f.step_bias, f.z
@@ -315,6 +338,10 @@ def _fly(
         plan_rows: tuple[np.ndarray, ...] = ()
         live = info is not None and info.live is not None
         link_args = info.live.kernel_args() if info is not None and info.live is not None else idle_link_args(nf)
+        check = None if info is None else info.check
+        check_args = idle_link_check(nf) if check is None else check.kernel_args()
+        if check is not None:  # the idle link's buffers, the terrain the check reads
+            link_args = (*link_args[:2], *check.terrain)
         if info is not None and planned:
             same = info.rec_same if info.plan is None else info.plan.same_held[:, 0]
             plan_rows = (info.messages, info.held_step, info.rec_age, info.rec_straight, info.rec_fb,
@@ -332,8 +359,8 @@ def _fly(
                                     nav.bias_m)
             fix0 = None if nav is None else fix_arrays(nav.draw_fixes(0, 0, dt))
             kg.link_chunk(0, 0, False, xb, plan_rows, dr, info.hold_heading_altitude, fix0, (rec_x, *rec_g), live,
-                          link_args, info.rec_rx)
-        wall0 = time.perf_counter()
+                          link_args, info.rec_rx, check_args)
+        wall0 = time.perf_counter() - wall_before_s
         k, pre, ci = 0, False, 0
         fix_end, fixes, stretch = 0, fix0, 1 if sinks else check_every  # stretches end at k1 = 1 + m stretch
         while True:
@@ -346,6 +373,8 @@ def _fly(
                         fix_end = min(n_steps, k1 + nav.draw_block_steps(stretch) - stretch)
                         fixes = fix_arrays(nav.draw_fixes(k, fix_end, dt))
                     kg.fly_link(k, k1, pre, fixes)  # on the arguments bound by the warm-up's link_chunk
+                    if check is not None and check.vint[V_CUT] >= 0:  # check.cut_step, without its import per call
+                        raise _LinkCut(int(check.vint[V_CUT]), time.perf_counter() - wall0)
                     info.mark_run(k1)
                 x = xb
             else:

@@ -19,7 +19,7 @@ from guidance.relative import LeaderInfo, RelativeState, relative_state, relativ
 from sim.info.buffer import N_FIELDS, BufferConfig, extrapolate_one, hold_heading_altitude_command
 from sim.info.datalink import Datalink, DatalinkConfig, HeightFn, LatencyModel, LossModel
 from sim.info.delivery import DeliveryPlan, plan_applies, plan_delivery
-from sim.info.live import LiveLink, build_live_link
+from sim.info.live import LinkCheck, LiveLink, build_link_check, build_live_link
 from sim.info.navigation import Navigation, NavigationConfig
 from sim.info.neighbours import NeighbourLink, NeighbourRows
 from sim.results import LinkRecord
@@ -100,6 +100,7 @@ class InfoLayer:
     def __init__(
         self, scn: Scenario, n_steps: int, height_m: HeightFn | None = None,
         compiled_terrain: tuple[FloatArray, ...] | None = None, *, compiled: bool = False,
+        checked_plan: bool = True,
     ) -> None:
         n = scn.n_followers + 1
         nf = self.nf = n - 1
@@ -110,6 +111,8 @@ class InfoLayer:
         self.plan: DeliveryPlan | None = None
         #: the range / line-of-sight link stepped in the compiled loop (compiled_terrain given; else :attr:`link`)
         self.live: LiveLink | None = None
+        #: a range / line-of-sight link flown on its plan, checked in the compiled loop (``checked_plan``)
+        self.check: LinkCheck | None = None
         #: topology "all": the followers' broadcasts (None: topology "leader")
         self.neighbours: NeighbourLink | None = None
         self._x_est_now: FloatArray | None = None
@@ -142,6 +145,15 @@ class InfoLayer:
                     )
                 else:
                     self.plan = plan_delivery(cfg, 1, nf, n_steps, dt_s, loss_rng=rng_loss, latency_rng=rng_lat)
+            elif compiled_terrain is not None and self.neighbours is None and checked_plan:
+                # planned as if nothing were cut (then the very packets of the stepped link), checked by the loop
+                from sim.info.delivery_kernel import plan_delivery_compiled
+
+                self.plan = plan_delivery_compiled(
+                    replace(cfg, range_m=None, line_of_sight=False), 1, nf, n_steps, dt_s, loss_rng=rng_loss,
+                    latency_rng=rng_lat,
+                )
+                self.check = build_link_check(cfg, nf, n_steps, dt_s, compiled_terrain)
             elif compiled_terrain is not None and self.neighbours is None:
                 self.live = build_live_link(
                     cfg, nf, n_steps, dt_s, self.buffer.timeout_s + 1e-9, self.buffer.fallback == "hold_offset",
@@ -322,17 +334,18 @@ class InfoLayer:
 
 def build_info(
     scn: Scenario, n_steps: int, height_m: HeightFn | None = None,
-    compiled_terrain: tuple[FloatArray, ...] | None = None, *, compiled: bool = False,
+    compiled_terrain: tuple[FloatArray, ...] | None = None, *, compiled: bool = False, checked_plan: bool = True,
 ) -> InfoLayer | None:
     """The information layer of a scenario, or None for the ideal one (no [datalink], no [navigation]).
 
     ``compiled_terrain`` (planner.terrain_kernel.PackedTerrain.arrays of the terrain ``height_m`` queries): a range /
-    line-of-sight link of topology "leader" is built for the compiled loop (:attr:`InfoLayer.live`). ``compiled``:
-    the compiled path's run; its delivery plan is built by :mod:`sim.info.delivery_kernel` (the same plan).
+    line-of-sight link of topology "leader" is built for the compiled loop: planned and checked
+    (:attr:`InfoLayer.check`, ``checked_plan``) or stepped (:attr:`InfoLayer.live`). ``compiled``: the compiled
+    path's run; its delivery plan is built by :mod:`sim.info.delivery_kernel` (the same plan).
     """
     if scn.datalink is None and scn.navigation is None:
         return None
-    return InfoLayer(scn, n_steps, height_m, compiled_terrain, compiled=compiled)
+    return InfoLayer(scn, n_steps, height_m, compiled_terrain, compiled=compiled, checked_plan=checked_plan)
 
 
 def random_keys(scn: Scenario) -> tuple[str, ...]:

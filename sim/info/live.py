@@ -127,6 +127,75 @@ def build_live_link(
     return LiveLink(lf, li, tuple(np.ascontiguousarray(a, dtype=np.float64) for a in packed))
 
 
+@dataclass(frozen=True, slots=True)
+class LinkCheck:
+    """A range / line-of-sight link flown on its delivery plan, checked in the compiled loop (sim.fast_link.link_cut).
+
+    Planned as if nothing were cut, such a link draws what the stepped link draws and delivers what it delivers
+    until a packet would be cut; the loop checks every packet (``sends`` (T,): the steps the leader sends at) on the
+    true states and stops at the first that would be, and the run is flown again on the stepped link
+    (:class:`LiveLink`). ``vlf``: the float parameters and the line-of-sight cache (sim.fast_link.L_*), then scratch;
+    ``vint``: the header (sim.fast_link.V_*: on, range, line of sight, the step it would cut, -1: none), one flag per
+    receiver; ``terrain``: the packed terrain.
+    """
+
+    vlf: FloatArray
+    vint: np.ndarray
+    sends: np.ndarray
+    terrain: tuple[FloatArray, ...]
+
+    def __post_init__(self) -> None:
+        from sim.fast_link import N_LPRM, N_VHEAD
+
+        if self.vlf.dtype != np.float64 or self.vlf.ndim != 1 or self.vlf.shape[0] < N_LPRM + 1:
+            raise ValueError("LinkCheck.vlf: float64, the link's parameters and scratch (sim.fast_link.N_LPRM + n)")
+        if self.vint.dtype != np.int64 or self.vint.ndim != 1 or self.vint.shape[0] < N_VHEAD:
+            raise ValueError("LinkCheck.vint: int64, the header sim.fast_link.N_VHEAD then one flag per receiver")
+        if self.sends.dtype != np.bool_ or self.sends.ndim != 1 or len(self.terrain) != 5:
+            raise ValueError("LinkCheck: sends (T,) bool and the five packed terrain arrays")
+
+    @property
+    def cut_step(self) -> int | None:
+        """The first step the loop found a packet would be cut at (None: none so far)."""
+        from sim.fast_link import V_CUT
+
+        k = int(self.vint[V_CUT])
+        return None if k < 0 else k
+
+    def kernel_args(self) -> tuple[np.ndarray, ...]:
+        """(vlf, vint, sends): the check's arrays of sim.fast_loop.point_mass_link_chunk, in its order."""
+        return (self.vlf, self.vint, self.sends)
+
+
+def build_link_check(
+    config: DatalinkConfig, n_receivers: int, n_steps: int, dt_s: float, terrain: tuple[FloatArray, ...],
+) -> LinkCheck:
+    """The check of a range / line-of-sight ``config`` flown on its plan: its sending steps, range, terrain."""
+    from sim import fast_link as fk
+    from sim.info.delivery_kernel import send_steps_one
+
+    t_s = np.arange(n_steps, dtype=np.float64) * dt_s
+    steps = send_steps_one(t_s, float(config.phases_for(1)[0]), config.rate_hz)
+    sends = np.zeros(n_steps, dtype=np.bool_)
+    sends[steps] = True
+    vlf = np.zeros(fk.N_LPRM + max(1, terrain[1].shape[0]))
+    vlf[fk.L_RANGE2] = math.inf if config.range_m is None else float(config.range_m) ** 2
+    vlf[fk.L_SPACING] = config.los_spacing_m
+    vlf[fk.L_CX0 : fk.L_CUB + 1] = fk.LOS_CACHE_EMPTY
+    vint = np.zeros(fk.N_VHEAD + n_receivers, dtype=np.int64)
+    vint[: fk.N_VHEAD] = 1, config.range_m is not None, config.line_of_sight, -1
+    return LinkCheck(vlf, vint, sends, tuple(np.ascontiguousarray(a, dtype=np.float64) for a in terrain))
+
+
+def idle_link_check(n_receivers: int) -> tuple[np.ndarray, ...]:
+    """:meth:`LinkCheck.kernel_args` of no check (the loop's argument when the link is not a checked plan)."""
+    from sim import fast_link as fk
+
+    vint = np.zeros(fk.N_VHEAD + n_receivers, dtype=np.int64)
+    vint[fk.V_CUT] = -1
+    return (np.zeros(fk.N_LPRM + 1), vint, np.zeros(0, dtype=np.bool_))
+
+
 def idle_link_args(n_receivers: int) -> tuple[np.ndarray, ...]:
     """:meth:`LiveLink.kernel_args` of a link that never sends (the compiled loop's argument when no link is live)."""
     cfg = DatalinkConfig()
@@ -134,4 +203,4 @@ def idle_link_args(n_receivers: int) -> tuple[np.ndarray, ...]:
                            latency_rng=np.random.default_rng(0), terrain=None).kernel_args()
 
 
-__all__ = ["LiveLink", "build_live_link", "idle_link_args"]
+__all__ = ["LinkCheck", "LiveLink", "build_link_check", "build_live_link", "idle_link_args", "idle_link_check"]

@@ -24,15 +24,17 @@ MAST = {"x_m": 600.0, "z_m": -7.0, "radius_m": 2.0, "height_m": 500.0}  # betwee
 PEAK = {"x_m": 600.0, "z_m": -7.0, "height_m": 500.0, "sigma_x_m": 2.0, "sigma_z_m": 2.0}
 
 
-def fly(scn: Scenario, path: str, monkeypatch: pytest.MonkeyPatch) -> tuple[RunOutput, LinkRecord, bool]:
-    """One run on ``path`` ("fused": the default compiled loop, "stepped": compiled, the link per step in Python,
-    "numpy": the reference), its link record and whether the compiled loop stepped the link itself."""
-    got: list[tuple[LinkRecord, bool]] = []
+def fly(scn: Scenario, path: str, monkeypatch: pytest.MonkeyPatch) -> tuple[RunOutput, LinkRecord, str]:
+    """One run on ``path`` ("fused": the default compiled loop, "live": the same with the checked plan off (the link
+    stepped in the compiled loop), "stepped": compiled, the link per step in Python, "numpy": the reference), its
+    link record and how the compiled loop flew the link: "checked" (on its plan, checked), "live" (stepped in the
+    loop) or "python"."""
+    got: list[tuple[LinkRecord, str]] = []
     real_record = layer.InfoLayer.record
 
     def record(self: layer.InfoLayer, k_end: int) -> LinkRecord:
         rec = real_record(self, k_end)
-        got.append((rec, self.live is not None))
+        got.append((rec, "live" if self.live is not None else "checked" if self.check is not None else "python"))
         return rec
 
     with monkeypatch.context() as m:
@@ -40,6 +42,9 @@ def fly(scn: Scenario, path: str, monkeypatch: pytest.MonkeyPatch) -> tuple[RunO
         if path == "stepped":  # no packed terrain: the information layer builds the incremental Datalink
             real_build = runner.build_info
             m.setattr(runner, "build_info", lambda scn, n, h, packed=None, **kw: real_build(scn, n, h, None, **kw))
+        if path == "live":
+            real_info = runner.run_info
+            m.setattr(runner, "run_info", lambda scn, n, t, pm, checked_plan=True: real_info(scn, n, t, pm, False))
         kernel = "numpy" if path == "numpy" else "numba"
         out = run_scenario(with_overrides(scn, **{"scenario.kernel": kernel}))
     assert len(got) == 1
@@ -98,16 +103,23 @@ MISSION_LIVE = {"datalink.range_m": 2000.0, "datalink.line_of_sight": True, "dat
     ],
 )
 def test_fused_live_link_gives_the_incremental_links_packets(monkeypatch, name, overrides, expect):
+    """The default compiled loop flies the link on its checked plan, and again stepped in the loop when a packet
+    would be cut (range, terrain); stepped in the loop from the start; stepped in Python; numpy: the same packets."""
     scn = with_overrides(load_scenario(name), **overrides)
-    fused, rec_f, live = fly(scn, "fused", monkeypatch)
-    stepped, rec_s, live_s = fly(scn, "stepped", monkeypatch)
-    ref, rec_n, live_n = fly(scn, "numpy", monkeypatch)
-    assert live and not live_s and not live_n  # the fused run stepped the link in the compiled loop, the others not
+    fused, rec_f, mode_f = fly(scn, "fused", monkeypatch)
+    live, rec_l, mode_l = fly(scn, "live", monkeypatch)
+    stepped, rec_s, mode_s = fly(scn, "stepped", monkeypatch)
+    ref, rec_n, mode_n = fly(scn, "numpy", monkeypatch)
+    assert mode_f == ("live" if expect in ("range", "terrain") else "checked")  # flown again when a link is cut
+    assert mode_l == "live" and mode_s == mode_n == "python"
     assert_same_link(rec_f, rec_s)
+    assert_same_link(rec_l, rec_s)
     assert_same_link(rec_f, rec_n)
     assert max_path_difference(fused, stepped) <= TOL
+    assert max_path_difference(live, stepped) <= TOL
     assert max_path_difference(fused, ref) <= TOL
     assert_same_verdict(fused, stepped)
+    assert_same_verdict(live, stepped)
     assert_same_verdict(fused, ref)
     np.testing.assert_array_equal(fused.result.extra["leader_msg_age_s"], stepped.result.extra["leader_msg_age_s"])
     # the case exercises what it names (else it would prove nothing)
@@ -129,11 +141,14 @@ def test_fused_live_link_over_a_dem(monkeypatch):
     """dem_valley (DEM ground, a building, a mast) with line of sight: the terrain kernel's DEM in the loop."""
     scn = with_overrides(load_scenario("dem_valley"), **{**MISSION_LIVE, "datalink.los_spacing_m": 2.0,
                                                          "scenario.duration_s": 40.0})
-    fused, rec_f, live = fly(scn, "fused", monkeypatch)
+    fused, rec_f, mode = fly(scn, "fused", monkeypatch)
+    live, rec_l, mode_l = fly(scn, "live", monkeypatch)
     stepped, rec_s, _ = fly(scn, "stepped", monkeypatch)
-    assert live
+    assert mode in ("checked", "live") and mode_l == "live"
     assert_same_link(rec_f, rec_s)
+    assert_same_link(rec_l, rec_s)
     assert max_path_difference(fused, stepped) <= TOL
+    assert max_path_difference(live, stepped) <= TOL
     assert_same_verdict(fused, stepped)
 
 

@@ -201,3 +201,27 @@ def test_the_6dof_ground_query_follows_the_kernel_setting():
     assert isinstance(ground_height_fn(scn), CompiledHeight)
     ref = ground_height_fn(with_overrides(scn, **{"scenario.kernel": "numpy"}))
     assert not isinstance(ref, CompiledHeight) and ref.__name__ == "height_m"
+
+
+def test_link_cut_finds_what_the_stepped_link_would_cut():
+    """sim.fast_link.link_cut (a range / line-of-sight link flown on its plan): a receiver beyond the range or behind a
+    mast cuts; one in the open within range does not; the LinkCheck record refuses malformed buffers."""
+    from sim.fast_link import link_cut
+    from sim.info.datalink import DatalinkConfig
+    from sim.info.live import LinkCheck, build_link_check
+
+    mast = TerrainMap(base=None, cylinders=(Cylinder(50.0, 0.0, 1.0, 200.0),))
+    tp = pack_terrain(mast).arrays()
+    x = np.zeros((3, 6))
+    x[:, 1] = 100.0
+    x[1, 0], x[2, 0] = -30.0, -60.0  # both behind the leader, in the open
+    for cfg, want in ((DatalinkConfig(range_m=100.0), False), (DatalinkConfig(range_m=50.0), True),
+                      (DatalinkConfig(line_of_sight=True), False)):
+        c = build_link_check(cfg, 2, 10, 0.05, tp)
+        assert link_cut(x, c.vlf, c.vint, *c.terrain) is want, cfg
+    x[2, 0] = 120.0  # beyond the mast at x = 50
+    c = build_link_check(DatalinkConfig(line_of_sight=True), 2, 10, 0.05, tp)
+    assert link_cut(x, c.vlf, c.vint, *c.terrain)
+    assert c.cut_step is None and c.sends.sum() > 0
+    with pytest.raises(ValueError, match="vint"):
+        LinkCheck(c.vlf, c.vint[:2], c.sends, c.terrain)
