@@ -263,7 +263,7 @@ def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
     # whose worker died, one task each, and a single case once.
     # The workers' statistical profiler (a stack sample every 10 ms, for the dashboard's profile page) and the
     # nanny's MALLOC_TRIM_THRESHOLD_ (which pins glibc's mmap threshold: a fresh mmap and page faults for every
-    # array over 128 kB) are off: together they cost a 15 ms point-mass case ~5 ms of worker CPU.
+    # array over 128 kB) are off: with the trim setting a point-mass case took 1,520 page faults instead of 477.
     environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
     environ.pop("MALLOC_TRIM_THRESHOLD_", None)
     with dask.config.set({"distributed.scheduler.allowed-failures": 0,
