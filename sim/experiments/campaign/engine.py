@@ -2,10 +2,11 @@
 
 The embedded default is a ``LocalCluster`` of single-threaded worker processes; ``scheduler`` connects to any
 running Dask cluster instead (``dask scheduler`` + ``dask worker``, dask-jobqueue, Kubernetes). A task flies a
-batch of consecutive cases sized to about :data:`TASK_TARGET_S` of work (a 15 ms point-mass case paid ~10 ms of
-Dask per task; a 6-DOF case gets a task of its own). A case that raises is recorded as ``error``, one past its time
-limit as ``timeout``; a case whose worker dies is retried once on its own, then recorded as ``worker_lost`` (the
-other cases of a batch whose worker died are flown again, one task each). No case's failure loses another's result.
+batch of consecutive cases sized to about :data:`TASK_TARGET_S` of work (one 10-15 ms point-mass case per task paid
+5-6 ms of worker time and 7-9 ms of client CPU besides; a 6-DOF case still gets a task of its own). A case that
+raises is recorded as ``error``, one past its time limit as ``timeout``; a case whose worker dies is retried once
+on its own, then recorded as ``worker_lost`` (the other cases of a batch whose worker died are flown again, one
+task each). No case's failure loses another's result.
 """
 
 from __future__ import annotations
