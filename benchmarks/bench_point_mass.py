@@ -298,6 +298,10 @@ def main() -> None:
                 "datalink.latency": "lognormal", "datalink.latency_ms": 60.0, "datalink.latency_log_sigma": 0.4,
                 "datalink.loss": "gilbert-elliott", "datalink.loss_p": 0.1,
             },
+            "navigation only (no datalink)": {
+                "navigation.position_sigma_m": 0.05, "navigation.velocity_sigma_mps": 0.02,
+                "navigation.bias_sigma_m": 0.1,
+            },
             "log-normal, bursty 10 %, nav": {
                 "datalink.latency": "lognormal", "datalink.latency_ms": 60.0, "datalink.latency_log_sigma": 0.4,
                 "datalink.loss": "gilbert-elliott", "datalink.loss_p": 0.1, "navigation.position_sigma_m": 0.05,
@@ -333,7 +337,13 @@ def main() -> None:
                       f"best {(w_min + b) * 1e3:7.1f} ms -> {mission.duration_s / (w_min + b):5.0f}x real time "
                       f"({best / (w_min + b):6.1%}) | flight median {w * 1e3:7.1f} ms ({ref / w:6.1%}), "
                       f"best {w_min * 1e3:7.1f} ms ({best / w_min:6.1%}); build {b * 1e3:6.2f} ms")
-            nav_scn = scns["log-normal, bursty 10 %, nav"]
+            nav_k, nav_only = "log-normal, bursty 10 %, nav", "navigation only (no datalink)"
+            r_nav = statistics.median(walls_k[nav_only]) + build[nav_only]
+            r_both = statistics.median(walls_k[nav_k]) + build[nav_k]
+            b_nav, b_both = min(walls_k[nav_only]) + build[nav_only], min(walls_k[nav_k]) + build[nav_k]
+            print(f"  the bursty link on top of navigation noise: {r_both * 1e3:.1f} ms = {r_nav / r_both:.1%} of "
+                  f"navigation without a link ({r_nav * 1e3:.1f} ms), best {b_nav / b_both:.1%}")
+            nav_scn = scns[nav_k]
             nc = nav_scn.navigation
             n_fix = int(math.floor(mission.duration_s * nc.rate_hz)) + 1
             n_normals = 9 * (nav_scn.n_followers + 1) * n_fix  # bias, position, velocity: 3 each per UAV and fix
