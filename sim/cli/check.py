@@ -78,6 +78,7 @@ def check(
         lines.append(_check_path(scn, mission, cost.steps))
     lines.append(cost.line())
     warnings = [] if mission is None else deadline_warnings(mission) + short_deadline_warnings(scn, mission)
+    warnings += range_warnings(scn)
     if scn.scenario.model == "jsbsim":
         lines.append("6-DOF     aircraft not loaded or trimmed (--quick)" if quick else _check_trim(scn))
         warnings += authority_warnings(scn)
@@ -88,6 +89,27 @@ def check(
     if cost.wall_s > WARN_WALL_S:
         click.echo(f"{WARNING_PREFIX}this run would take about {cost.wall_s / 60:.0f} min", err=True)
     click.echo("OK")
+
+
+def range_warnings(scn: Scenario) -> list[str]:
+    """Formation slots farther from the leader than ``datalink.range_m``: their followers receive nothing there."""
+    dl = scn.datalink
+    if dl is None or dl.range_m is None:
+        return []
+    import numpy as np
+
+    far = []
+    for name, table in scn.formations.tables().items():
+        d = np.linalg.norm(np.asarray(table.offsets_m, dtype=float), axis=1)
+        i = int(np.argmax(d))
+        if d[i] > dl.range_m:
+            far.append((float(d[i]), name, i + 1, int((d > dl.range_m).sum())))
+    if not far:
+        return []
+    d_max, name, uav, n = max(far)
+    return [f"datalink.range_m = {dl.range_m:g} m is shorter than the slots of {n} follower(s) in {name} (UAV {uav} "
+            f"{d_max:.1f} m from the leader): in those slots they receive no packet (lost_to_range) and fly on their "
+            f"fallback; raise datalink.range_m above {d_max:.0f} m if that is not the experiment"]
 
 
 def short_deadline_warnings(scn: Scenario, mission: Mission) -> list[str]:

@@ -318,3 +318,15 @@ def test_check_warns_when_the_plans_switch_deadlines_come_before_ts(capsys):
     assert "raise planner.step_m to >= 400 m or lower ts_s" in err
     assert main(["check", str(SCENARIO_DIR / "paper_mission.toml")]) == 0
     assert "transition leg" not in capsys.readouterr().err
+
+
+def test_check_warns_when_the_link_range_is_shorter_than_the_slots(capsys):
+    """datalink.range_m below a slot's distance from the leader: check said OK while every packet to that follower
+    was lost to range (the review). It warns, naming the farthest slot and the range that reaches it; exit 0."""
+    demo = str(SCENARIO_DIR / "datalink_demo.toml")
+    assert main(["check", demo, "--set", "datalink.range_m=60"]) == 0
+    err = capsys.readouterr().err
+    assert "datalink.range_m = 60 m is shorter than the slots of 4 follower(s) in F1 (UAV 6 92.2 m" in err
+    assert "raise datalink.range_m above 92 m" in err
+    assert main(["check", demo]) == 0
+    assert "datalink.range_m" not in capsys.readouterr().err
