@@ -10,7 +10,7 @@ import importlib.util
 import math
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -77,7 +77,7 @@ def build_model(scn: Scenario) -> VehicleModel:
     )
 
 
-def ground_height_fn(scn: Scenario) -> Any:
+def ground_height_fn(scn: Scenario) -> Callable[[FloatArray, FloatArray], FloatArray]:
     """The terrain height query a 6-DOF fleet calls every guidance step for the ground under its aircraft:
     compiled on the compiled path (numpy's per-call overhead was ~8 % of a guidance step), TerrainMap.height_m on
     the numpy reference path.

@@ -100,16 +100,16 @@ def range_warnings(scn: Scenario) -> list[str]:
 
     far = []
     for name, table in scn.formations.tables().items():
-        d = np.linalg.norm(np.asarray(table.offsets_m, dtype=float), axis=1)
-        i = int(np.argmax(d))
-        if d[i] > dl.range_m:
-            far.append((float(d[i]), name, i + 1, int((d > dl.range_m).sum())))
+        dist_m = np.linalg.norm(np.asarray(table.offsets_m, dtype=float), axis=1)
+        i = int(np.argmax(dist_m))
+        if dist_m[i] > dl.range_m:
+            far.append((float(dist_m[i]), name, i + 1, int((dist_m > dl.range_m).sum())))
     if not far:
         return []
-    d_max, name, uav, n = max(far)
+    d_max_m, name, uav, n = max(far)
     return [f"datalink.range_m = {dl.range_m:g} m is shorter than the slots of {n} follower(s) in {name} (UAV {uav} "
-            f"{d_max:.1f} m from the leader): in those slots they receive no packet (lost_to_range) and fly on their "
-            f"fallback; raise datalink.range_m above {d_max:.0f} m if that is not the experiment"]
+            f"{d_max_m:.1f} m from the leader): in those slots they receive no packet (lost_to_range) and fly on their "
+            f"fallback; raise datalink.range_m above {d_max_m:.0f} m if that is not the experiment"]
 
 
 def short_deadline_warnings(scn: Scenario, mission: Mission) -> list[str]:

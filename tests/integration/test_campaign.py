@@ -227,7 +227,11 @@ def test_a_kill_between_the_two_part_writes_loses_no_follower_rows(tmp_path: Pat
     assert _values(out, FOLLOWERS_DIR) == _values(tmp_path / "whole", FOLLOWERS_DIR)
 
 
-def test_a_raising_case_and_a_killed_worker_are_recorded(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def _faulty_campaign(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, **kw: Any
+) -> tuple[Any, dict[int, dict[str, Any]], Path]:
+    """SMALL on 2 workers with campaign_faults.faulty_case (case 1 raises, 2 kills its worker once, 3 always):
+    the counts, the cases' rows by index and the fault markers' directory."""
     from campaign_faults import faulty_case  # type: ignore[import-not-found]
 
     marks = tmp_path / "marks"
@@ -235,8 +239,12 @@ def test_a_raising_case_and_a_killed_worker_are_recorded(tmp_path: Path, monkeyp
     monkeypatch.setenv("FORMFLIGHT_TEST_FAULT_DIR", str(marks))
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]))
     plan = load_campaign(_write(tmp_path, SMALL))
-    counts = run_campaign(plan, tmp_path / "o", workers=2, case_fn=faulty_case, echo=lambda s: None)
-    rows = {r["index"]: r for r in read_rows(tmp_path / "o" / CASES_DIR)}
+    counts = run_campaign(plan, tmp_path / "o", workers=2, case_fn=faulty_case, echo=lambda s: None, **kw)
+    return counts, {r["index"]: r for r in read_rows(tmp_path / "o" / CASES_DIR)}, marks
+
+
+def test_a_raising_case_and_a_killed_worker_are_recorded(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    counts, rows, marks = _faulty_campaign(tmp_path, monkeypatch)
     assert sorted(rows) == list(range(6))
     assert rows[1]["outcome"] == ERROR and "injected failure in case 1" in rows[1]["outcome_detail"]
     assert rows[2]["outcome"] == "completed", "a worker that died once: its case is retried and completes"
@@ -389,15 +397,7 @@ def test_batches_give_the_datasets_of_one_case_per_task(tmp_path: Path) -> None:
 
 def test_a_killed_worker_in_a_batch_loses_only_its_killer(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Batches of 3: the batch whose worker died is flown again one case per task; the killer is tried twice."""
-    from campaign_faults import faulty_case  # type: ignore[import-not-found]
-
-    marks = tmp_path / "marks"
-    marks.mkdir()
-    monkeypatch.setenv("FORMFLIGHT_TEST_FAULT_DIR", str(marks))
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]))
-    plan = load_campaign(_write(tmp_path, SMALL))
-    counts = run_campaign(plan, tmp_path / "o", workers=2, case_fn=faulty_case, batch=3, echo=lambda s: None)
-    rows = {r["index"]: r for r in read_rows(tmp_path / "o" / CASES_DIR)}
+    counts, rows, marks = _faulty_campaign(tmp_path, monkeypatch, batch=3)
     assert sorted(rows) == list(range(6))
     assert rows[1]["outcome"] == ERROR and "injected failure in case 1" in rows[1]["outcome_detail"]
     assert rows[2]["outcome"] == "completed" and (marks / "case2-killed-once").exists()

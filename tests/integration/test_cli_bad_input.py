@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from cli_helpers import edited, one_line_error  # type: ignore[import-not-found]
 
 from scenarios import SCENARIO_DIR
 from sim.cli import main
@@ -20,22 +21,6 @@ from sim.scenario.errors import _first_model
 S1 = SCENARIO_DIR / "paper_scenario1.toml"
 COLLIDING = ("[[-30.0, 0.0, -30.0], [-30.0, 0.0, -29.0], [-60.0, 0.0, 45.0], [-60.0, 20.0, 0.0], "
              "[-60.0, 0.0, -45.0], [-90.0, -20.0, 0.0]]")
-
-
-def edited(tmp_path: Path, old: str, new: str, src: Path = S1, name: str = "s.toml") -> str:
-    text = src.read_text()
-    assert old in text
-    p = tmp_path / name
-    p.write_text(text.replace(old, new, 1))
-    return str(p)
-
-
-def one_line_error(capsys: pytest.CaptureFixture[str]) -> str:
-    cap = capsys.readouterr()
-    err = cap.err.strip()
-    assert len(err.splitlines()) == 1 and err.startswith("formflight: error: "), err
-    assert "Traceback" not in cap.err
-    return err
 
 
 def nothing_written(tmp_path: Path, *keep: str) -> None:
@@ -64,7 +49,7 @@ def test_run_refuses_the_start_check_refuses(tmp_path, capsys, opts, needle):
 
 
 def test_compare_refuses_a_start_under_the_terrain(tmp_path, capsys):
-    p = edited(tmp_path, "position_m = [0.0, 100.0, 0.0]", "position_m = [0.0, -50.0, 0.0]")
+    p = edited(tmp_path, S1, "position_m = [0.0, 100.0, 0.0]", "position_m = [0.0, -50.0, 0.0]")
     assert main(["compare", p, "--out", str(tmp_path / "c"), "--no-figures"]) == 2
     assert "the start is under the terrain: UAV 6 starts 79.0 m below the surface" in one_line_error(capsys)
     nothing_written(tmp_path, "s.toml")
@@ -74,7 +59,7 @@ def test_compare_refuses_a_start_under_the_terrain(tmp_path, capsys):
 
 
 def test_set_repairs_a_file_value_the_file_alone_fails_on(tmp_path, capsys):
-    late = edited(tmp_path, "ts_s = 10.0", "ts_s = 7.0", name="late.toml")
+    late = edited(tmp_path, S1, "ts_s = 10.0", "ts_s = 7.0", name="late.toml")
     assert main(["check", late, "--quick"]) == 2
     assert "late.toml: controller.ppfc.p_per_s = 0.6 is too small for ts_s = 7 s" in one_line_error(capsys)
     out = tmp_path / "r"
@@ -84,14 +69,14 @@ def test_set_repairs_a_file_value_the_file_alone_fails_on(tmp_path, capsys):
 
 
 def test_set_repairs_a_value_out_of_range(tmp_path, capsys):
-    fast = edited(tmp_path, "speed_mps = 40.0", "speed_mps = 400.0", name="fast.toml")
+    fast = edited(tmp_path, S1, "speed_mps = 40.0", "speed_mps = 400.0", name="fast.toml")
     assert main(["check", fast, "--quick"]) == 2
     assert "fast.toml: leader.speed_mps = 400.0: outside the allowed range" in one_line_error(capsys)
     assert main(["check", fast, "--quick", "--set", "leader.speed_mps=40"]) == 0
 
 
 def test_an_error_says_whether_the_value_came_from_set_or_the_file(tmp_path, capsys):
-    late = edited(tmp_path, "ts_s = 10.0", "ts_s = 7.0", name="late.toml")
+    late = edited(tmp_path, S1, "ts_s = 10.0", "ts_s = 7.0", name="late.toml")
     assert main(["check", late, "--quick", "--set", "controller.ppfc.p_per_s=0.72"]) == 2
     assert one_line_error(capsys).startswith(
         "formflight: error: " + late + " (--set controller.ppfc.p_per_s): controller.ppfc.p_per_s = 0.72 is too small")

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from cli_helpers import edited, one_line_error  # type: ignore[import-not-found]
 
 from scenarios import SCENARIO_DIR
 from sim.cli import main
@@ -12,22 +13,6 @@ from sim.cli import main
 S1 = SCENARIO_DIR / "paper_scenario1.toml"
 MISSION = SCENARIO_DIR / "paper_mission.toml"
 GOAL = "goal_m = [2000.0, 100.0, 2000.0]"
-
-
-def edited(tmp_path: Path, src: Path, old: str, new: str, name: str = "s.toml") -> str:
-    text = src.read_text()
-    assert old in text
-    p = tmp_path / name
-    p.write_text(text.replace(old, new, 1))
-    return str(p)
-
-
-def one_line_error(capsys: pytest.CaptureFixture[str]) -> str:
-    cap = capsys.readouterr()
-    err = cap.err.strip()
-    assert len(err.splitlines()) == 1 and err.startswith("formflight: error: "), err
-    assert "Traceback" not in cap.err and "OK" not in cap.out
-    return err
 
 
 def test_check_plans_the_mission_and_estimates_the_cost(capsys):
