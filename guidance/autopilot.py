@@ -431,6 +431,7 @@ class FleetAutopilot:
         # slew-limited throttle, filtered load-factor demand (= last n demand), last bank demand; constant output
         # parts (see reset)
         self._s: list[list[float]] = []
+        self._h: list[list[float]] = []
         self._base: list[tuple[float, float, float, float]] = []
         self.reset(self._trim, z)
 
@@ -457,6 +458,9 @@ class FleetAutopilot:
         ])
         self._base = [tuple(col) for col in base.T.tolist()]
         self._s = [[0.0, 0.0, 0.0, vr, th, 1.0, 0.0] for vr, th in zip(v_ref.tolist(), thr.tolist(), strict=True)]
+        # what the inner loops hold between outer updates (outer_rows): k_e, k_a, k_r (sign * schedule), g/V,
+        # cos(gamma), aileron feedforward * schedule ratio, elevator offset, trimmed bank, speed brake
+        self._h = [[0.0] * 9 for _ in range(n)]
 
     def loop_seed(self) -> LoopSeed:
         """The loop's per-aircraft constants and state as :meth:`reset` left them (to seed another implementation
@@ -505,8 +509,22 @@ class FleetAutopilot:
         (or more; further entries are ignored) measurements of aircraft i in M_* order; returns per aircraft
         (elevator, aileron, rudder, throttle, speed brake).
 
-        The 6-DOF fleet's hot path: per-aircraft Python floats, 3-4x cheaper than arrays at a few aircraft.
-        :meth:`step` wraps it into a :class:`SurfaceCommand`.
+        One update of both rates: :meth:`outer_rows` then :meth:`inner_rows` with the same period (a single-rate
+        autopilot). The 6-DOF fleet's hot path: per-aircraft Python floats, 3-4x cheaper than arrays at a few
+        aircraft. :meth:`step` wraps it into a :class:`SurfaceCommand`.
+        """
+        self.outer_rows(u_rows, meas_rows, dt_s)
+        return self.inner_rows(meas_rows, dt_s)
+
+    def outer_rows(self, u_rows: Sequence[Sequence[float]], meas_rows: Sequence[Sequence[float]],
+                   dt_s: float) -> None:
+        """The outer update (period dt_s): gain schedule, lift-vector inversion (bank and shaped load-factor
+        demands), speed reference, the speed channel (throttle, speed brake) and what the inner loops hold
+        between outer updates (schedule, g/V, cos(gamma), the elevator's trim-table and feedforward offset).
+
+        Run it before :meth:`inner_rows` on the ticks both update (a two-rate autopilot: the attitude and rate
+        loops at the physics rate, these at a few tens of Hz, as flight controllers split them). The arithmetic
+        is :meth:`step_rows`' own, in its order: both at one rate give the single-rate loop's bits.
         """
         k = self._k
         g = k.g
@@ -520,67 +538,44 @@ class FleetAutopilot:
         n_floor_span = k.n_floor_span
         n_max = k.n_max
         inv_push_bank = k.inv_push_bank
-        n_tau = k.n_tau
-        k_n = k.k_n
-        q_max = k.q_max
-        k_nz = k.k_nz
-        k_phi = k.k_phi
-        p_max = k.p_max
         lead = k.lead
         v_min = k.v_min
         v_max = k.v_max
         sign_e = k.sign_e
         sign_a = k.sign_a
-        kp_e = k.kp_e
-        kp_a = k.kp_a
+        sign_r = k.sign_r
         kp_t = k.kp_t
-        ki_e = k.ki_e
-        ki_a = k.ki_a
         ki_t = k.ki_t
-        imax_e = k.imax_e
-        imax_a = k.imax_a
         imax_t = k.imax_t
         ff_e = k.ff_e
         ff_a = k.ff_a
         ff_t = k.ff_t
-        lo_e = k.lo_e
-        hi_e = k.hi_e
-        lo_a = k.lo_a
-        hi_a = k.hi_a
         lo_t = k.lo_t
         hi_t = k.hi_t
-        k_r = k.k_r
-        k_beta = k.k_beta
-        sign_r = k.sign_r
-        lo_r = k.lo_r
-        hi_r = k.hi_r
         thr_min = k.thr_min
-        thr_rate = k.thr_rate
         brake_per = k.brake_per
         tab_v, tab_thr, tab_elev, tab_bank = self._tab_v, self._tab_thr, self._tab_elev, self._tab_bank
         n_tab = len(tab_v)
         bisect_right = bisect.bisect_right
-        n_gain = min(1.0, dt_s / n_tau)
-        step_max = thr_rate * dt_s
-        dki_e, dki_a, dki_t = ki_e * dt_s, ki_a * dt_s, ki_t * dt_s
+        n_gain = min(1.0, dt_s / k.n_tau)
+        step_max = k.thr_rate * dt_s
+        dki_t = ki_t * dt_s
         sqr = sched_exp == 2.0
         cos, sin = math.cos, math.sin
-        out: list[tuple[float, float, float, float, float]] = []
-        for u, m, s, b in zip(u_rows, meas_rows, self._s, self._base, strict=True):
+        for u, m, s, b, h in zip(u_rows, meas_rows, self._s, self._base, self._h, strict=True):
             a_x, a_y, a_z = u
-            v_air, v_g, gamma, phi, theta, p, q, r, nz, beta = m[:N_MEAS]
+            v_air, v_g, gamma, phi = m[0], m[1], m[2], m[3]
             if v_air < 1.0:
                 v_air = 1.0
             ratio = v_sched / v_air
             sched = ratio * ratio if sqr else ratio**sched_exp
             sched = sched_lo if sched < sched_lo else (sched_hi if sched > sched_hi else sched)
-            g_over_v = g / v_air
             cos_phi = cos(phi)
-            sin_gamma = sin(gamma)
 
             # 1. lift-vector inversion (guidance.attitude.bank_and_load_factor, scalar; a unit test checks it
             # against that function) and envelope limits
             phi_c = math.atan2(a_z, a_y if a_y > 0.5 else 0.5)
+            phi_t = 0.0
             if tab_bank:  # the trimmed bank at this airspeed (np.interp written out): straight flight flies it
                 j = bisect_right(tab_v, v_air)
                 if 0 < j < n_tab:
@@ -609,17 +604,8 @@ class FleetAutopilot:
             s[5] = n_c
             s[6] = phi_c
 
-            # 2. normal channel: pitch-rate demand from the load-factor demand
-            n_err = n_c - nz
-            q_c = g_over_v * (n_c - cos(gamma) * cos_phi + k_n * n_err)
-            q_c = -q_max if q_c < -q_max else (q_max if q_c > q_max else q_c)
-            e_e = q_c - q + k_nz * n_err
-            # 3. lateral channel: roll-rate demand from the bank error
-            p_c = k_phi * (phi_c - phi)
-            p_c = -p_max if p_c < -p_max else (p_max if p_c > p_max else p_c)
-            e_a = p_c - p
             # 5. speed channel: V_ref follows the commanded dV/dt, kept within V +- lead so it cannot run away
-            v_ref = s[3] + (a_x - g * sin_gamma) * dt_s
+            v_ref = s[3] + (a_x - g * sin(gamma)) * dt_s
             lo = v_g - lead
             hi = v_g + lead
             lo = v_min if lo < v_min else lo
@@ -629,11 +615,9 @@ class FleetAutopilot:
             s[3] = v_ref
             e_t = v_ref - v_g
 
-            # PI channels: out = base + feedforwards + k (kp err + integ), k = sign * schedule (1 for thrust)
+            # what the inner loops hold: k = sign * schedule, and the elevator's trim-table feedforward
+            # (np.interp written out, constant beyond the table ends) plus its load-factor feedforward
             k_e = sign_e * sched
-            k_a = sign_a * sched
-            i_e, i_a, i_t = s[0], s[1], s[2]
-            # trim-table feedforwards: np.interp written out (constant beyond the table ends)
             j = bisect_right(tab_v, v_air)
             if 0 < j < n_tab:
                 x0 = tab_v[j - 1]
@@ -641,6 +625,17 @@ class FleetAutopilot:
                 elev_tab = (tab_elev[j] - y0) / (tab_v[j] - x0) * (v_air - x0) + y0
             else:
                 elev_tab = tab_elev[0] if j == 0 else tab_elev[-1]
+            h[0] = k_e
+            h[1] = sign_a * sched
+            h[2] = sign_r * sched
+            h[3] = g / v_air
+            h[4] = cos(gamma)
+            h[5] = ff_a * ratio
+            h[6] = elev_tab + k_e * (ff_e * (n_c - 1.0))
+            h[7] = phi_t
+
+            # speed PI: out = base + feedforwards + kp err + integ
+            i_t = s[2]
             j = bisect_right(tab_v, v_ref)
             if 0 < j < n_tab:
                 x0 = tab_v[j - 1]
@@ -648,12 +643,66 @@ class FleetAutopilot:
                 thr_tab = (tab_thr[j] - y0) / (tab_v[j] - x0) * (v_ref - x0) + y0
             else:
                 thr_tab = tab_thr[0] if j == 0 else tab_thr[-1]
-            o_e = (b[0] + k_e * (kp_e * e_e + i_e)) + (elev_tab + k_e * (ff_e * (n_c - 1.0)))
-            o_a = (b[1] + k_a * (kp_a * e_a + i_a)) + ff_a * ratio * p_c
             o_t = (b[2] + (kp_t * e_t + i_t)) + (thr_tab + ff_t * a_x)
+            c_t = lo_t if o_t < lo_t else (hi_t if o_t > hi_t else o_t)
+            # conditional integration: no increment where the output saturates and the increment pushes further
+            d = e_t * dki_t
+            if (o_t - c_t) * d <= 0.0:
+                i_t += d
+                s[2] = -imax_t if i_t < -imax_t else (imax_t if i_t > imax_t else i_t)
+            # thrust below idle goes to the speed brake; throttle slew limit (motor spool-up)
+            thr = s[4]
+            dthr = (c_t if c_t > thr_min else thr_min) - thr
+            thr += -step_max if dthr < -step_max else (step_max if dthr > step_max else dthr)
+            s[4] = thr
+            h[8] = (thr_min - c_t) * brake_per if c_t < thr_min else 0.0
+
+    def inner_rows(self, meas_rows: Sequence[Sequence[float]],
+                   dt_s: float) -> list[tuple[float, float, float, float, float]]:
+        """The inner update (period dt_s): pitch (load factor and pitch rate), roll (bank and roll rate) and
+        coordinated-turn yaw loops on what the last :meth:`outer_rows` holds; returns per aircraft
+        (elevator, aileron, rudder, throttle, speed brake), the last two as the outer update left them.
+        """
+        k = self._k
+        k_n = k.k_n
+        q_max = k.q_max
+        k_nz = k.k_nz
+        k_phi = k.k_phi
+        p_max = k.p_max
+        kp_e = k.kp_e
+        kp_a = k.kp_a
+        imax_e = k.imax_e
+        imax_a = k.imax_a
+        lo_e = k.lo_e
+        hi_e = k.hi_e
+        lo_a = k.lo_a
+        hi_a = k.hi_a
+        k_r = k.k_r
+        k_beta = k.k_beta
+        lo_r = k.lo_r
+        hi_r = k.hi_r
+        dki_e, dki_a = k.ki_e * dt_s, k.ki_a * dt_s
+        cos, sin = math.cos, math.sin
+        out: list[tuple[float, float, float, float, float]] = []
+        for m, s, b, h in zip(meas_rows, self._s, self._base, self._h, strict=True):
+            phi, theta, p, q, r, nz, beta = m[3], m[4], m[5], m[6], m[7], m[8], m[9]
+            k_e, k_a, k_rs, g_over_v, cos_gamma, ff_ratio, e_off, phi_t, brake = h
+            n_c, phi_c = s[5], s[6]
+            # 2. normal channel: pitch-rate demand from the load-factor demand
+            n_err = n_c - nz
+            q_c = g_over_v * (n_c - cos_gamma * cos(phi) + k_n * n_err)
+            q_c = -q_max if q_c < -q_max else (q_max if q_c > q_max else q_c)
+            e_e = q_c - q + k_nz * n_err
+            # 3. lateral channel: roll-rate demand from the bank error
+            p_c = k_phi * (phi_c - phi)
+            p_c = -p_max if p_c < -p_max else (p_max if p_c > p_max else p_c)
+            e_a = p_c - p
+            # PI channels: out = base + feedforwards + k (kp err + integ), k = sign * schedule
+            i_e, i_a = s[0], s[1]
+            o_e = (b[0] + k_e * (kp_e * e_e + i_e)) + e_off
+            o_a = (b[1] + k_a * (kp_a * e_a + i_a)) + ff_ratio * p_c
             c_e = lo_e if o_e < lo_e else (hi_e if o_e > hi_e else o_e)
             c_a = lo_a if o_a < lo_a else (hi_a if o_a > hi_a else o_a)
-            c_t = lo_t if o_t < lo_t else (hi_t if o_t > hi_t else o_t)
             # conditional integration: no increment where the output saturates and the increment pushes further
             d = e_e * dki_e
             if (o_e - c_e) * d * k_e <= 0.0:
@@ -663,22 +712,11 @@ class FleetAutopilot:
             if (o_a - c_a) * d * k_a <= 0.0:
                 i_a += d
                 s[1] = -imax_a if i_a < -imax_a else (imax_a if i_a > imax_a else i_a)
-            d = e_t * dki_t
-            if (o_t - c_t) * d <= 0.0:
-                i_t += d
-                s[2] = -imax_t if i_t < -imax_t else (imax_t if i_t > imax_t else i_t)
 
             # 4. coordinated-turn rudder with sideslip feedback (beta > 0: yaw right to null it)
             # (turn rate from the bank beyond the trimmed one, which flies straight)
-            yaw_right = k_r * (g_over_v * sin(phi - phi_t if tab_bank else phi) * cos(theta) - r) + k_beta * beta
-            rud = b[3] + (sign_r * sched) * yaw_right
+            yaw_right = k_r * (g_over_v * sin(phi - phi_t) * cos(theta) - r) + k_beta * beta
+            rud = b[3] + k_rs * yaw_right
             rud = lo_r if rud < lo_r else (hi_r if rud > hi_r else rud)
-            # thrust below idle goes to the speed brake; throttle slew limit (motor spool-up)
-            thr = s[4]
-            dthr = (c_t if c_t > thr_min else thr_min) - thr
-            thr += -step_max if dthr < -step_max else (step_max if dthr > step_max else dthr)
-            s[4] = thr
-            brake = (thr_min - c_t) * brake_per if c_t < thr_min else 0.0
-            out.append((c_e, c_a, rud, thr, brake))
+            out.append((c_e, c_a, rud, s[4], brake))
         return out
-
