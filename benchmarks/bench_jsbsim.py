@@ -48,17 +48,29 @@ def _fleet(aircraft: str, autopilot_hz: float, autopilot: str) -> tuple[JsbsimFl
 
 
 def bare_run(m: JsbsimFleetModel, sim_s: float) -> float:
-    """Wall time of run() on every instance for sim_s simulated seconds.
-
-    Controls stay at trim, unless the fleet flies the "system" autopilot: then its loops run inside run() (the
-    difference to a python-kind fleet is the system's own cost).
-    """
+    """Wall time of run() on every instance for sim_s simulated seconds, controls at trim (bare JSBSim stepping)."""
     runs = [f.run for f in m._fdms]
     n = round(sim_s * m.physics_hz)
     t0 = time.perf_counter()
     for _ in range(n):
         for run in runs:
             run()
+    return time.perf_counter() - t0
+
+
+def system_run(m: JsbsimFleetModel, sim_s: float, dt_s: float = GUIDANCE_DT_S) -> float:
+    """Wall time of the fleet's tick loop with the "system" autopilot on, holding the level-flight command, for
+    sim_s simulated seconds: run() with the due flags set on the ticks an outer (or inner) update is due, the
+    commands written and the controls read back once per guidance step (the difference to bare_run is the
+    system's own cost).
+    """
+    n_sub = round(dt_s * m.physics_hz)
+    u_rows = [[0.0, G, 0.0]] * m.n_uav
+    t0 = time.perf_counter()
+    tick = 0
+    for _ in range(round(sim_s * m.physics_hz / n_sub)):
+        m._step_system(u_rows, n_sub, tick)
+        tick += n_sub
     return time.perf_counter() - t0
 
 
@@ -145,7 +157,7 @@ def mission_run(repeats: int, autopilot: str, autopilot_hz: float) -> None:
         bares.append(0.5 * (before * out.summary.sim_time_s / 60.0 + bare_s(out.summary.sim_time_s)))
         if autopilot == "system":
             m, _ = _fleet(scn.jsbsim.aircraft, scn.jsbsim.autopilot_hz, "system")
-            with_sys.append(bare_run(m, out.summary.sim_time_s))
+            with_sys.append(system_run(m, out.summary.sim_time_s))
             m.close()
     w, b, t = statistics.median(walls), statistics.median(bares), statistics.median(sims)
     md, tr, lp = statistics.median(models), statistics.median(terrains), statistics.median(loops)

@@ -51,11 +51,14 @@ def _child(kind: str, autopilot_hz: float, ticks: int) -> None:
 
     fleet_kind = kind if kind in ("python", "system") else "system"
     m, _ = bench_jsbsim._fleet("formflight_uav", autopilot_hz, fleet_kind)
-    if fleet_kind == kind:
+    if kind == "python":
         runs = [f.run for f in m._fdms]
         for _ in range(ticks):
             for run in runs:
                 run()
+        return
+    if kind == "system":  # the fleet's own tick loop (due flags set on the ticks due), trim commands
+        bench_jsbsim.system_run(m, ticks / m.physics_hz)
         return
     m.terrain_height_m = ground_height_fn(load_scenario(None))  # the runner's query (compiled on its default path)
     u = np.tile([0.0, bench_jsbsim.G, 0.0], (N_UAV, 1))

@@ -459,8 +459,9 @@ class FleetAutopilot:
         self._base = [tuple(col) for col in base.T.tolist()]
         self._s = [[0.0, 0.0, 0.0, vr, th, 1.0, 0.0] for vr, th in zip(v_ref.tolist(), thr.tolist(), strict=True)]
         # what the inner loops hold between outer updates (outer_rows): k_e, k_a, k_r (sign * schedule), g/V,
-        # cos(gamma), aileron feedforward * schedule ratio, elevator offset, trimmed bank, speed brake
-        self._h = [[0.0] * 9 for _ in range(n)]
+        # cos(gamma), aileron feedforward * schedule ratio, elevator offset, trimmed bank, speed brake, the
+        # throttle the slew limiter moves to
+        self._h = [[0.0] * 9 + [th] for th in thr.tolist()]
 
     def loop_seed(self) -> LoopSeed:
         """The loop's per-aircraft constants and state as :meth:`reset` left them (to seed another implementation
@@ -519,8 +520,8 @@ class FleetAutopilot:
     def outer_rows(self, u_rows: Sequence[Sequence[float]], meas_rows: Sequence[Sequence[float]],
                    dt_s: float) -> None:
         """The outer update (period dt_s): gain schedule, lift-vector inversion (bank and shaped load-factor
-        demands), speed reference, the speed channel (throttle, speed brake) and what the inner loops hold
-        between outer updates (schedule, g/V, cos(gamma), the elevator's trim-table and feedforward offset).
+        demands), speed reference, the speed channel (throttle demand, speed brake) and what the inner loops
+        hold between outer updates (schedule, g/V, cos(gamma), the elevator's trim-table and feedforward offset).
 
         Run it before :meth:`inner_rows` on the ticks both update (a two-rate autopilot: the attitude and rate
         loops at the physics rate, these at a few tens of Hz, as flight controllers split them). The arithmetic
@@ -558,7 +559,6 @@ class FleetAutopilot:
         n_tab = len(tab_v)
         bisect_right = bisect.bisect_right
         n_gain = min(1.0, dt_s / k.n_tau)
-        step_max = k.thr_rate * dt_s
         dki_t = ki_t * dt_s
         sqr = sched_exp == 2.0
         cos, sin = math.cos, math.sin
@@ -650,18 +650,16 @@ class FleetAutopilot:
             if (o_t - c_t) * d <= 0.0:
                 i_t += d
                 s[2] = -imax_t if i_t < -imax_t else (imax_t if i_t > imax_t else i_t)
-            # thrust below idle goes to the speed brake; throttle slew limit (motor spool-up)
-            thr = s[4]
-            dthr = (c_t if c_t > thr_min else thr_min) - thr
-            thr += -step_max if dthr < -step_max else (step_max if dthr > step_max else dthr)
-            s[4] = thr
+            # thrust below idle goes to the speed brake; the throttle slews towards the rest (inner_rows)
             h[8] = (thr_min - c_t) * brake_per if c_t < thr_min else 0.0
+            h[9] = c_t if c_t > thr_min else thr_min
 
     def inner_rows(self, meas_rows: Sequence[Sequence[float]],
                    dt_s: float) -> list[tuple[float, float, float, float, float]]:
         """The inner update (period dt_s): pitch (load factor and pitch rate), roll (bank and roll rate) and
-        coordinated-turn yaw loops on what the last :meth:`outer_rows` holds; returns per aircraft
-        (elevator, aileron, rudder, throttle, speed brake), the last two as the outer update left them.
+        coordinated-turn yaw loops and the throttle's slew limit, on what the last :meth:`outer_rows` holds;
+        returns per aircraft (elevator, aileron, rudder, throttle, speed brake), the brake as the outer update
+        left it.
         """
         k = self._k
         k_n = k.k_n
@@ -682,11 +680,12 @@ class FleetAutopilot:
         lo_r = k.lo_r
         hi_r = k.hi_r
         dki_e, dki_a = k.ki_e * dt_s, k.ki_a * dt_s
+        step_max = k.thr_rate * dt_s
         cos, sin = math.cos, math.sin
         out: list[tuple[float, float, float, float, float]] = []
         for m, s, b, h in zip(meas_rows, self._s, self._base, self._h, strict=True):
             phi, theta, p, q, r, nz, beta = m[3], m[4], m[5], m[6], m[7], m[8], m[9]
-            k_e, k_a, k_rs, g_over_v, cos_gamma, ff_ratio, e_off, phi_t, brake = h
+            k_e, k_a, k_rs, g_over_v, cos_gamma, ff_ratio, e_off, phi_t, brake, thr_to = h
             n_c, phi_c = s[5], s[6]
             # 2. normal channel: pitch-rate demand from the load-factor demand
             n_err = n_c - nz
@@ -718,5 +717,10 @@ class FleetAutopilot:
             yaw_right = k_r * (g_over_v * sin(phi - phi_t) * cos(theta) - r) + k_beta * beta
             rud = b[3] + k_rs * yaw_right
             rud = lo_r if rud < lo_r else (hi_r if rud > hi_r else rud)
-            out.append((c_e, c_a, rud, s[4], brake))
+            # throttle slew limit (motor spool-up) towards the speed channel's demand
+            thr = s[4]
+            dthr = thr_to - thr
+            thr += -step_max if dthr < -step_max else (step_max if dthr > step_max else dthr)
+            s[4] = thr
+            out.append((c_e, c_a, rud, thr, brake))
         return out

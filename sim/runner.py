@@ -72,6 +72,7 @@ def build_model(scn: Scenario) -> VehicleModel:
         g_mps2=scn.g_mps2,
         aircraft_dirs=[Path(d) for d in j.aircraft_dirs] or None,
         autopilot_hz=j.autopilot_hz,
+        outer_hz=j.outer_hz,
         autopilot=j.autopilot,
         terrain_height_m=ground_height_fn(scn),  # JSBSim's ground under each aircraft (ground contact, AGL)
     )

@@ -210,11 +210,14 @@ def check(name: str, aircraft_dirs: tuple[str, ...], speeds: str, alt_m: float, 
 @click.option("--aircraft-dir", "aircraft_dirs", multiple=True, help="Directory holding NAME/ (repeatable).")
 @click.option("--physics-hz", default=120.0, show_default=True, type=float, help="JSBSim rate the file is for [Hz].")
 @click.option("--autopilot-hz", default=120.0, show_default=True, type=float,
-              help="Autopilot rate [Hz]; must divide --physics-hz.")
+              help="Inner-loop rate [Hz] (attitude and rate loops); must divide --physics-hz.")
+@click.option("--outer-hz", default=None, type=float,
+              help="Outer-loop rate [Hz] (gain schedule, bank and load-factor demands, speed channel); must divide "
+                   "--autopilot-hz. Default: as 6-DOF runs fly it (30 Hz at 120 Hz).")
 @click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path), help="System file to write.")
 @click.option("--force", is_flag=True, help="Replace --out even if it is not a system file formflight wrote.")
 def export_system(name: str, aircraft_dirs: tuple[str, ...], physics_hz: float, autopilot_hz: float,
-                  out: Path, force: bool) -> None:
+                  outer_hz: float | None, out: Path, force: bool) -> None:
     """Write NAME's autopilot as a JSBSim <system> file (what the 6-DOF model loads into every aircraft).
 
     Include it in an aircraft with <system file="..."/>; its header says which properties to set.
@@ -223,6 +226,7 @@ def export_system(name: str, aircraft_dirs: tuple[str, ...], physics_hz: float, 
 
     from guidance.autopilot import load_autopilot_params
     from guidance.constants import G_MPS2
+    from sim.models.defaults import default_outer_hz
     from sim.models.jsbsim.autopilot_system import GENERATED_MARK, system_xml
     from sim.models.jsbsim.loading import ModelLoadError, resolve_aircraft
 
@@ -231,6 +235,10 @@ def export_system(name: str, aircraft_dirs: tuple[str, ...], physics_hz: float, 
         fail(f"--physics-hz {physics_hz:g} must lie in [10, 2000] Hz (120 is the 6-DOF model's)")
     if every < 1.0 - 1e-9 or abs(every - round(every)) > 1e-6 * every:
         fail(f"--autopilot-hz {autopilot_hz:g} must divide --physics-hz {physics_hz:g} (e.g. 120, 60, 40 or 30)")
+    outer = default_outer_hz(autopilot_hz) if outer_hz is None else outer_hz
+    n_inner = autopilot_hz / outer if outer > 0 and math.isfinite(outer) else 0.0
+    if n_inner < 1.0 - 1e-9 or abs(n_inner - round(n_inner)) > 1e-6 * n_inner:
+        fail(f"--outer-hz {outer:g} must divide --autopilot-hz {autopilot_hz:g} (e.g. 30 or 40 with 120)")
     try:
         _, config = resolve_aircraft(name, aircraft_dirs)
         params = load_autopilot_params(config)
@@ -241,7 +249,8 @@ def export_system(name: str, aircraft_dirs: tuple[str, ...], physics_hz: float, 
     if out.exists() and not force and (not out.is_file() or GENERATED_MARK not in out.read_text(errors="replace")):
         fail(f"--out {out} exists and is not a system file formflight wrote; choose another --out, or pass --force "
              "to replace it")
-    text = system_xml(params, G_MPS2, dt_s=round(every) / physics_hz, execrate=round(every))
+    text = system_xml(params, G_MPS2, dt_s=round(every) / physics_hz, execrate=round(every),
+                      outer_execrate=round(every) * round(n_inner))
     tmp = out.with_name(f".{out.name}.tmp")
     try:
         tmp.write_text(text, encoding="utf-8")
@@ -249,4 +258,5 @@ def export_system(name: str, aircraft_dirs: tuple[str, ...], physics_hz: float, 
     except OSError as exc:
         tmp.unlink(missing_ok=True)
         fail(f"--out {out}: cannot write ({exc.strerror})")
-    click.echo(f"{name}: autopilot system ({config}) at {autopilot_hz:g} Hz of {physics_hz:g} Hz written to {out}")
+    click.echo(f"{name}: autopilot system ({config}), inner loops at {autopilot_hz:g} Hz and outer loops at "
+               f"{autopilot_hz / round(n_inner):g} Hz of {physics_hz:g} Hz, written to {out}")

@@ -272,10 +272,11 @@ def _check_trim(scn: Scenario) -> str:
     finally:
         vehicle.close()
     j = scn.jsbsim
+    outer_hz = float(getattr(vehicle, "outer_hz", j.autopilot_hz))
     return (
         f"6-DOF     {j.aircraft}: {len(x0)} UAVs trimmed at their initial states (physics {j.physics_hz:g} Hz, "
-        f"autopilot {j.autopilot} {j.autopilot_hz:g} Hz, wind {list(j.wind_ned_mps)} m/s NED, "
-        f"turbulence {j.turbulence})"
+        f"autopilot {j.autopilot} {j.autopilot_hz:g} Hz (outer loops {outer_hz:g} Hz), "
+        f"wind {list(j.wind_ned_mps)} m/s NED, turbulence {j.turbulence})"
     )
 
 

@@ -548,6 +548,9 @@ class JsbsimSection(_Section):
     aircraft: Name = JSBSIM_AIRCRAFT
     physics_hz: Annotated[float, PHYSICS_HZ_RANGE] = JSBSIM_PHYSICS_HZ
     autopilot_hz: Annotated[float, In(0.0, 2000.0, "Hz", lo_open=True)] = AUTOPILOT_HZ
+    #: the outer loops' rate (gain schedule, bank and load-factor demands, speed channel); autopilot_hz must be a
+    #: whole multiple of it; None: sim.models.defaults.default_outer_hz (30 Hz at 120 Hz, autopilot_hz if slower)
+    outer_hz: Annotated[float, In(0.0, 2000.0, "Hz", lo_open=True)] | None = None
     #: where the autopilot's loops run: "system" (a JSBSim system generated from autopilot.toml, in C++ inside
     #: each aircraft) or "python" (guidance.autopilot, the reference)
     autopilot: JsbsimAutopilot = JSBSIM_AUTOPILOT
@@ -1016,6 +1019,13 @@ class Scenario(_Section):
                 raise ValueError(
                     f"jsbsim.autopilot_hz = {jsb.autopilot_hz:g} Hz must divide jsbsim.physics_hz = "
                     f"{hz:g} Hz (whole physics steps per autopilot step); e.g. {', '.join(rates)} with {hz:g}"
+                )
+            if jsb.outer_hz is not None and not _divides(jsb.autopilot_hz, jsb.outer_hz):
+                hz = jsb.autopilot_hz
+                rates = [_exact_text(hz / m, lambda a: _divides(hz, a, _FIX_TOL)) for m in (1, 2, 4)]
+                raise ValueError(
+                    f"jsbsim.outer_hz = {jsb.outer_hz:g} Hz must divide jsbsim.autopilot_hz = {hz:g} Hz (whole inner "
+                    f"updates per outer update); e.g. {', '.join(rates)} with {hz:g}, or leave it out (30 Hz)"
                 )
         self._check_globe()
         self._check_ground()

@@ -45,6 +45,8 @@ def test_export_refuses_a_foreign_file_and_bad_rates(tmp_path: Path, capsys) -> 
     assert "<system" in mine.read_text()
     assert main(["aircraft", "export-system", "c172p", "--autopilot-hz", "50", "--out", str(tmp_path / "a.xml")]) == 2
     assert "--autopilot-hz 50 must divide --physics-hz 120" in capsys.readouterr().err
+    assert main(["aircraft", "export-system", "c172p", "--outer-hz", "50", "--out", str(tmp_path / "a.xml")]) == 2
+    assert "--outer-hz 50 must divide --autopilot-hz 120" in capsys.readouterr().err
     assert main(["aircraft", "export-system", "no_such_plane", "--out", str(tmp_path / "a.xml")]) == 2
     assert not (tmp_path / "a.xml").exists()
     # its own file is replaced (here by the 30 Hz variant with its clock channel)

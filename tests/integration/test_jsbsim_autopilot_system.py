@@ -32,8 +32,9 @@ ORIGIN = GeoOrigin(47.397742, 8.545594, 488.0)
 TOL = {120.0: (0.2, 1.0, 0.3, 0.06), 30.0: (0.4, 2.0, 0.5, 0.1)}
 
 
-def _fleet(kind: str, hz: float, aircraft: str, v: float) -> tuple[JsbsimFleetModel, np.ndarray]:
-    m = JsbsimFleetModel(3, aircraft=aircraft, origin=ORIGIN, autopilot_hz=hz, autopilot=kind)
+def _fleet(kind: str, hz: float, aircraft: str, v: float,
+           outer_hz: float | None = None) -> tuple[JsbsimFleetModel, np.ndarray]:
+    m = JsbsimFleetModel(3, aircraft=aircraft, origin=ORIGIN, autopilot_hz=hz, autopilot=kind, outer_hz=outer_hz)
     x0 = np.zeros((3, 6))
     x0[:, 2] = 100.0 * np.arange(3)
     x0[:, 1] = 400.0
@@ -41,8 +42,9 @@ def _fleet(kind: str, hz: float, aircraft: str, v: float) -> tuple[JsbsimFleetMo
     return m, m.reset(x0, np.tile([0.0, G, 0.0], (3, 1)), rng=np.random.default_rng(3))
 
 
-def _steps(kind: str, hz: float, aircraft: str, v: float, t_s: float = 4.0) -> dict[str, np.ndarray]:
-    m, x = _fleet(kind, hz, aircraft, v)
+def _steps(kind: str, hz: float, aircraft: str, v: float, t_s: float = 4.0,
+           outer_hz: float | None = None) -> dict[str, np.ndarray]:
+    m, x = _fleet(kind, hz, aircraft, v, outer_hz)
     u = np.tile([0.0, G, 0.0], (3, 1))
     u[0] = [0.0, G, G * math.tan(math.radians(30.0))]
     u[1] = [0.0, 1.5 * G, 0.0]
@@ -70,6 +72,34 @@ def test_system_and_python_reference_agree_on_step_responses(aircraft: str, v: f
     # both actually flew the steps (a comparison of two aircraft that ignore the commands would pass trivially)
     assert abs(ref["phi"][-20:, 0].mean() - 30.0) < 2.0 and abs(sys_["phi"][-20:, 0].mean() - 30.0) < 2.0
     assert abs(sys_["acc"][-20:, 1, 1].mean() / G - 1.5) < 0.08
+
+
+@pytest.mark.parametrize(("hz", "outer_hz"), [(120.0, 120.0), (120.0, 40.0), (60.0, 30.0)])
+def test_system_and_reference_agree_at_other_outer_rates(hz: float, outer_hz: float) -> None:
+    """One rate (outer = inner: the single-rate loop) and other nestings: the system's clock-free flags and the
+    reference's schedule agree; the outer rate is in effect (120/120 and 120/30 differ beyond the agreement)."""
+    ref = _steps("python", hz, "formflight_uav", 40.0, outer_hz=outer_hz)
+    sys_ = _steps("system", hz, "formflight_uav", 40.0, outer_hz=outer_hz)
+    tol_pos, tol_phi, tol_acc, tol_ctrl = TOL[120.0]
+    d = {k: float(np.abs(sys_[k] - ref[k]).max()) for k in ref}
+    assert d["pos"] < tol_pos and d["phi"] < tol_phi and d["acc"] < tol_acc and d["ctrl"] < tol_ctrl, d
+    if (hz, outer_hz) == (120.0, 120.0):
+        two_rate = _steps("python", 120.0, "formflight_uav", 40.0)  # the default: outer loops at 30 Hz
+        assert float(np.abs(two_rate["ctrl"][:, 3] - ref["ctrl"][:, 3]).max()) > 1e-3  # the throttle's slew steps
+
+
+def test_the_due_flags_follow_the_rates_across_guidance_steps() -> None:
+    """Runs of (outer due, inner due, ticks) for 6-tick guidance steps: outer every 4 ticks, inner every tick."""
+    m, _ = _fleet("system", 120.0, "formflight_uav", 40.0)
+    assert (m.autopilot_every, m.outer_every, m.outer_hz) == (1, 4, 30.0)
+    assert m._schedule(0, 6) == [(1, 1, 1), (0, 1, 3), (1, 1, 1), (0, 1, 1)]
+    assert m._schedule(6, 6) == [(0, 1, 2), (1, 1, 1), (0, 1, 3)]
+    m.close()
+    slow, _ = _fleet("system", 30.0, "formflight_uav", 40.0, outer_hz=15.0)
+    assert slow._schedule(0, 6) == [(1, 1, 1), (0, 0, 3), (0, 1, 1), (0, 0, 1)]
+    slow.close()
+    with pytest.raises(ValueError, match="outer_hz=50.0 must divide autopilot_hz=120.0"):
+        JsbsimFleetModel(1, origin=ORIGIN, outer_hz=50.0)
 
 
 def test_the_comparison_detects_a_wrong_loop(monkeypatch) -> None:

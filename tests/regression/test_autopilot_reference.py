@@ -1,5 +1,6 @@
-"""The 6-DOF golden (flown by the default autopilot, the generated JSBSim system at 120 Hz) against the Python
-autopilot it mirrors, on the same built-in scenario: they must agree within stated tolerances.
+"""The 6-DOF golden (flown by the default autopilot, the generated JSBSim system: inner loops at 120 Hz, outer
+loops at 30 Hz) against the Python autopilot it mirrors, on the same built-in scenario: they must agree within
+stated tolerances.
 
 Stated tolerances (absolute): positions and formation errors 0.1 m, commands 1.0 m/s^2, achieved specific force
 1.5 m/s^2, bank 0.05 rad. Measured on paper scenario 1 (10 s, six followers pulling up to 1.8 g into Formation 2):
@@ -31,7 +32,7 @@ TOL = {
 
 def test_the_golden_is_flown_by_the_system_at_the_physics_rate() -> None:
     j = JsbsimSection()
-    assert (j.autopilot, j.autopilot_hz, j.physics_hz) == ("system", 120.0, 120.0)
+    assert (j.autopilot, j.autopilot_hz, j.outer_hz, j.physics_hz) == ("system", 120.0, None, 120.0)
 
 
 @pytest.mark.parametrize(("autopilot_hz", "agrees"), [(120.0, True), (30.0, False)])

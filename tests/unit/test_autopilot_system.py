@@ -57,11 +57,17 @@ def test_a_loop_constant_the_generator_does_not_use_is_refused(monkeypatch) -> N
 def test_the_rate_and_period_are_validated() -> None:
     with pytest.raises(ValueError, match="dt_s"):
         aps.system_xml(_params(), 9.8, dt_s=0.0)
+    with pytest.raises(ValueError, match="outer_execrate=6 a whole multiple of execrate"):
+        aps.system_xml(_params(), 9.8, dt_s=4 / 120, execrate=4, outer_execrate=6)
     xml = aps.system_xml(_params(), 9.8, dt_s=4 / 120, execrate=4)
-    channels = [c.get("name") for c in ET.fromstring(xml).iter("channel")]
-    assert channels == ["formflight autopilot clock", "formflight inner loops"]
-    assert [c.get("name") for c in ET.fromstring(aps.system_xml(_params(), 9.8, dt_s=1 / 120)).iter("channel")] == [
-        "formflight inner loops"]
+    channels = [(c.get("name"), c.get("execute")) for c in ET.fromstring(xml).iter("channel")]
+    assert channels == [("formflight autopilot clock", aps.ENABLE), ("formflight outer loops", aps.OUTER_DUE),
+                        ("formflight inner loops", aps.INNER_DUE)]
+    # the fleet's file: no clock (it sets the flags), the inner loops every tick on the switch alone
+    fleet = aps.system_xml(_params(), 9.8, dt_s=1 / 120, outer_execrate=4, clock=False)
+    assert [(c.get("name"), c.get("execute")) for c in ET.fromstring(fleet).iter("channel")] == [
+        ("formflight outer loops", aps.OUTER_DUE), ("formflight inner loops", aps.ENABLE)]
+    assert aps.PHASE not in fleet and aps.INNER_DUE not in fleet
 
 
 def test_the_system_goes_before_the_aircraft_systems_and_not_into_a_comment() -> None:

@@ -66,7 +66,7 @@ def test_jsbsim_section_defaults_are_the_fleet_constructor_defaults() -> None:
     params = inspect.signature(JsbsimFleetModel).parameters
     section = JsbsimSection()
     # the autopilot rate was 30 Hz in the schema but 40 Hz in the constructor
-    for name in ("aircraft", "physics_hz", "autopilot_hz", "turbulence", "turbulence_severity"):
+    for name in ("aircraft", "physics_hz", "autopilot_hz", "outer_hz", "turbulence", "turbulence_severity"):
         assert params[name].default == getattr(section, name), name
     assert tuple(params["wind_ned_mps"].default) == section.wind_ned_mps
 
@@ -100,3 +100,12 @@ def test_deg_from_rad_reads_the_written_degrees_and_round_trips(deg: float) -> N
 def test_plain_degrees_would_not_read_15() -> None:
     # why deg_from_rad rounds: the [planner] defaults are radians in PlannerConfig
     assert math.degrees(math.radians(15.0)) != 15.0
+
+
+def test_the_outer_loops_default_rate() -> None:
+    """About 30 Hz, a whole number of inner updates: the same rule for the fleet, the bench and export-system."""
+    from sim.models.defaults import OUTER_HZ, default_outer_hz
+
+    assert OUTER_HZ == 30.0
+    assert [default_outer_hz(hz) for hz in (120.0, 100.0, 60.0, 40.0, 30.0, 20.0)] == [30.0, 25.0, 30.0, 20.0, 30.0,
+                                                                                      20.0]

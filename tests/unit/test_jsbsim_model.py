@@ -268,12 +268,14 @@ def test_autopilot_rate_is_kept_across_guidance_steps(monkeypatch) -> None:
     """A 30 Hz autopilot (every 4 physics steps) under a 40 Hz guidance step (3 physics steps) runs 30 times/s."""
     m = _model(1, autopilot_hz=30.0, autopilot="python")  # counts the Python loop's calls
     m.reset(_x0(1), _level(1), rng=np.random.default_rng(0))
-    calls = []
-    step = m.autopilot.step_rows
-    monkeypatch.setattr(m.autopilot, "step_rows", lambda u, f, dt: calls.append(dt) or step(u, f, dt))
+    calls, outer = [], []
+    step, step_outer = m.autopilot.inner_rows, m.autopilot.outer_rows
+    monkeypatch.setattr(m.autopilot, "inner_rows", lambda f, dt: calls.append(dt) or step(f, dt))
+    monkeypatch.setattr(m.autopilot, "outer_rows", lambda u, f, dt: outer.append(dt) or step_outer(u, f, dt))
     for _ in range(40):  # 1 s
         m.step(_level(1), 0.025)
     assert len(calls) == 30 and all(dt == pytest.approx(1 / 30) for dt in calls)
+    assert len(outer) == 30 and m.outer_hz == 30.0  # the outer loops at the inner rate when that is <= 30 Hz
 
 
 def test_an_aircraft_that_declares_output_files_writes_none_into_the_working_directory(tmp_path, monkeypatch) -> None:

@@ -318,6 +318,13 @@ def test_autopilot_rate_must_divide_the_physics_rate(raw):
     assert "jsbsim.autopilot_hz = 50 Hz must divide jsbsim.physics_hz = 120 Hz" in msg
 
 
+def test_outer_rate_must_divide_the_inner_rate(raw):
+    raw["scenario"]["model"] = "jsbsim"
+    msg = refused(raw, "jsbsim", "outer_hz", 50.0)
+    assert "jsbsim.outer_hz = 50 Hz must divide jsbsim.autopilot_hz = 120 Hz" in msg and "e.g. 120, 60, 30" in msg
+    assert parse_scenario({**raw, "jsbsim": {"outer_hz": 40.0}}).jsbsim.outer_hz == 40.0
+
+
 def test_numpy_scalars_from_campaign_factors_are_numbers(scenario1):
     import numpy as np
 

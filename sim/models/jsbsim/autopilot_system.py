@@ -1,21 +1,24 @@
 """The acceleration autopilot as a JSBSim ``<system>``: its inner loops run in C++ at every physics tick.
 
-:func:`system_xml` writes :meth:`guidance.autopilot.FleetAutopilot.step_rows` (the Python reference) as one
-JSBSim channel of ``fcs_function`` components, with every constant taken from
-:class:`guidance.autopilot.LoopConstants` (the one source of loop constants: the generator refuses a constant it
-does not mirror) and the trim tables of the airframe's ``autopilot.toml``. Loaded into each FDM, it reads the
-aircraft's state, writes the surface and throttle commands every ``execrate`` physics ticks (a clock channel
-counts them, so the first update falls on the first tick, as in the reference), and needs from
-Python only the trajectory-frame specific-force command (:data:`AX_CMD`, :data:`AY_CMD`, :data:`AZ_CMD`), once
-per guidance step. The operations are those of the reference, in its order, so the arithmetic agrees to the last
-bit; what differs is timing: JSBSim runs its systems after integrating the state and before the auxiliary values
-(airspeed, alpha, beta, Nz) are refreshed, so the system sees body rates and attitude one tick fresher than the
-Python loop, and those four values as old as it does.
+:func:`system_xml` writes :meth:`guidance.autopilot.FleetAutopilot.outer_rows` and
+:meth:`~guidance.autopilot.FleetAutopilot.inner_rows` (the Python reference) as two JSBSim channels of
+``fcs_function`` components, with every constant taken from :class:`guidance.autopilot.LoopConstants` (the one
+source of loop constants: the generator refuses a constant it does not mirror) and the trim tables of the
+airframe's ``autopilot.toml``. The inner channel (pitch, roll and yaw loops: the attitude and rate loops) runs
+every ``execrate`` physics ticks, the outer one (gain schedule, lift-vector inversion, speed channel) every
+``outer_execrate``; loaded into each FDM, they read the aircraft's state, write the surface and throttle
+commands and need from Python only the trajectory-frame specific-force command (:data:`AX_CMD`,
+:data:`AY_CMD`, :data:`AZ_CMD`), once per guidance step, and the due flags (:data:`OUTER_DUE`,
+:data:`INNER_DUE`) on the ticks an update is due (or a clock channel sets them: ``clock=True``, for a file
+flown on its own). The operations are those of the reference, in its order, so the arithmetic agrees to the
+last bit; what differs is timing: JSBSim runs its systems after integrating the state and before the auxiliary
+values (airspeed, alpha, beta, Nz) are refreshed, so the system sees body rates and attitude one tick fresher
+than the Python loop, and those four values as old as it does.
 
 A generated file also works on its own in JSBSim or FlightGear: include it with ``<system file="..."/>``, set
 :data:`BASE_PROPS` (trimmed controls minus the table values; 0 is close at the schedule speed), the state
 (:data:`STATE_PROPS`, e.g. the speed reference to the trimmed speed), then :data:`ENABLE` to 1 and write the
-three command properties.
+three command properties (the exported file has its clock).
 """
 
 from __future__ import annotations
@@ -31,10 +34,18 @@ from sim.models.jsbsim import props as jp
 
 #: the channel runs only while this is 1 (0 at load: JSBSim's trim must not see the autopilot)
 ENABLE = "formflight/autopilot-on"
-#: below the physics rate: the tick within the autopilot period (0..execrate-1; the loops run on the tick that
-#: makes it 0) and the flag that runs them. Set PHASE to execrate - 1 for an update on the next tick, as the
-#: Python loop does at the start of a run (JSBSim's own channel execrate would put it on the last tick).
-PHASE, DUE = "formflight/autopilot-phase", "formflight/autopilot-due"
+#: the flags that run the outer and the inner channel on a tick (1: due); the inner channel runs on ENABLE alone
+#: when it updates every tick. The fleet sets them from Python (no clock channel: cheaper than one in C++)
+OUTER_DUE, INNER_DUE = "formflight/outer-due", "formflight/inner-due"
+#: with ``clock=True``: the tick within the outer period (0..outer_execrate-1); the flags are set on the tick
+#: that makes it 0 (and, for the inner loops, a multiple of execrate). Set PHASE to outer_execrate - 1 for an
+#: update on the next tick, as the Python loop does at the start of a run (JSBSim's own channel execrate would
+#: put it on the last tick).
+PHASE = "formflight/autopilot-phase"
+#: the single-rate name of the outer flag (its clock-driven flag; older scripts set it)
+DUE = OUTER_DUE
+#: prefix of the components' own properties: one level below the root (each write notifies every level up)
+_C = "/formflight-ap-"
 #: commands written by Python once per guidance step: specific force in the trajectory frame [m/s^2]
 AX_CMD, AY_CMD, AZ_CMD = "formflight/ax-cmd-mps2", "formflight/ay-cmd-mps2", "formflight/az-cmd-mps2"
 #: constant parts of the outputs, per aircraft from its trim (FleetAutopilot.reset): elevator, aileron,
@@ -116,9 +127,10 @@ _REF_RE = re.compile(f"{_REF}([^{_REF}]*){_REF}")
 _PROP_REF_RE = re.compile(f"<property>{_REF}([^{_REF}]*){_REF}</property>")
 
 
-def _resolve(comps: list[_Comp]) -> list[_Comp]:
+def _resolve(comps: list[_Comp], keep: set[str] | None = None) -> list[_Comp]:
     """Inline every component read once (as a value, not a table key) by a later one, where no component in
-    between writes a state it reads; resolve the other references to property names.
+    between writes a state it reads; resolve the other references to property names. Components in ``keep``
+    (read by another channel) stay.
 
     Each JSBSim component and property read costs a virtual call and a property write per tick: a single-use
     intermediate is cheaper as a sub-expression of its user. The result computes the same values.
@@ -155,7 +167,7 @@ def _resolve(comps: list[_Comp]) -> list[_Comp]:
         text = _REF_RE.sub(sub_key, _PROP_REF_RE.sub(sub_value, fn))
         final[name], reads[name] = text, rd
         u = uses[name]
-        if not c.outputs and c.clip is None and len(u) == 1 and u[0][1]:
+        if not c.outputs and c.clip is None and len(u) == 1 and u[0][1] and name not in (keep or set()):
             user = u[0][0]
             if not any(w & rd for w in writes[i + 1:user]):
                 inline.add(name)
@@ -176,133 +188,148 @@ class _Used:
         return float(getattr(self._k, name))
 
 
-def system_xml(params: AutopilotParams, g_mps2: float, *, dt_s: float, execrate: int = 1) -> str:
+def system_xml(params: AutopilotParams, g_mps2: float, *, dt_s: float, execrate: int = 1,
+               outer_execrate: int | None = None, clock: bool = True) -> str:
     """The autopilot of ``params`` as a JSBSim system document (the text of a ``<system>`` file).
 
     Parameters
     ----------
     params : the airframe's autopilot configuration (``autopilot.toml``).
     g_mps2 : gravity of the lift-vector inversion and the feedforwards [m/s^2].
-    dt_s : autopilot period [s], ``execrate`` physics steps (integrators and the speed reference advance by it).
-    execrate : physics ticks per autopilot update (1: every tick; 4 at 120 Hz: the 30 Hz reference rate).
+    dt_s : inner-loop period [s], ``execrate`` physics steps (the inner integrators advance by it).
+    execrate : physics ticks per inner update (1: every tick, the attitude and rate loops at the physics rate).
+    outer_execrate : physics ticks per outer update, a multiple of execrate (default execrate: one rate; 4 at
+        120 Hz: the outer loops at 30 Hz); the speed reference, the speed integrator, the throttle slew and the
+        load-factor shaping advance by its period.
+    clock : a clock channel sets the due flags (a file flown on its own); False: the host program sets
+        :data:`OUTER_DUE` (and :data:`INNER_DUE` when execrate > 1) to 1 on the ticks they are due, 0 otherwise.
 
     Raises ValueError if a :class:`LoopConstants` field has no place in the system (a loop the generator does
-    not mirror) or for a non-positive period.
+    not mirror), for a non-positive period or for rates that do not nest.
     """
-    if not (dt_s > 0.0 and math.isfinite(dt_s)) or execrate < 1:
-        raise ValueError(f"autopilot system dt_s={dt_s} must be > 0 and execrate={execrate} >= 1")
+    outer_every = execrate if outer_execrate is None else outer_execrate
+    if not (dt_s > 0.0 and math.isfinite(dt_s)) or execrate < 1 or outer_every < execrate or outer_every % execrate:
+        raise ValueError(f"autopilot system dt_s={dt_s} must be > 0, execrate={execrate} >= 1 and "
+                         f"outer_execrate={outer_every} a whole multiple of execrate")
+    dt_outer = dt_s * (outer_every // execrate)
     k = _Used(LoopConstants.from_params(params, g_mps2))
     ft = FT_TO_M
-    comps: list[_Comp] = []
+    outer: list[_Comp] = []
+    inner: list[_Comp] = []
+    comps = outer
 
     def comp(name: str, fn: str, *outputs: str, clip: tuple[float, float] | None = None) -> str:
-        comps.append(_Comp(name, fn, outputs, clip))
-        return name
+        comps.append(_Comp(_C + name, fn, outputs, clip))
+        return _C + name
 
+    # ---- outer channel (FleetAutopilot.outer_rows) ----
     # measurements, as the fleet's read computes them (sim.models.jsbsim.fleet._read_fast)
-    m = "formflight/m/"
-    v_air = comp(m + "v-air-mps", _op("max", _op("product", _p(jp.VT[0]), _v(ft)), _v(1.0)))
+    v_air = comp("v-air-mps", _op("max", _op("product", _p(jp.VT[0]), _v(ft)), _v(1.0)))
     # ground speed and flight-path angle from the NED ground velocity, in ft/s (the ratio is unit-free; the
     # speed differs from the reference's metric sum of squares by rounding only)
-    vg_fps = comp(m + "vg-fps", _op("sqrt", _op("sum", *(_op("product", _p(c), _p(c)) for c in (
+    vg_fps = comp("vg-fps", _op("sqrt", _op("sum", *(_op("product", _p(c), _p(c)) for c in (
         jp.V_NORTH[0], jp.V_EAST[0], jp.V_DOWN[0])))))
-    vg = comp(m + "vg-mps", _op("product", _p(vg_fps), _v(ft)))
-    gamma = comp(m + "gamma-rad", _op("asin", _clamp(_op("quotient", _neg(jp.V_DOWN[0]), _op(
+    vg = comp("vg-mps", _op("product", _p(vg_fps), _v(ft)))
+    gamma = comp("gamma-rad", _op("asin", _clamp(_op("quotient", _neg(jp.V_DOWN[0]), _op(
         "max", _p(vg_fps), _v(1e-6 / ft))), -1.0, 1.0)))
     phi, theta, p_, q_, r_, nz, beta = (jp.PHI[0], jp.THETA[0], jp.P[0], jp.Q[0], jp.R[0], jp.NZ[0], jp.BETA[0])
-    a = "formflight/ap/"
-    ratio = comp(a + "sched-ratio", _op("quotient", _v(k.v_sched), _p(v_air)))
+    ratio = comp("sched-ratio", _op("quotient", _v(k.v_sched), _p(v_air)))
     sched_exp = k.sched_exp
     raw = (_op("product", _p(ratio), _p(ratio)) if sched_exp == 2.0
            else _op("pow", _p(ratio), _v(sched_exp)))
-    sched = comp(a + "sched", raw, clip=(k.sched_lo, k.sched_hi))
-    g_over_v = comp(a + "g-over-v", _op("quotient", _v(k.g), _p(v_air)))
-    cos_phi = comp(a + "cos-phi", _op("cos", _p(phi)))
+    sched = comp("sched", raw, clip=(k.sched_lo, k.sched_hi))
     # 1. lift-vector inversion and envelope limits; with a trimmed-bank table the demand is offset by the bank
     # the airframe flies straight at
     bank_max = k.bank_max
     tab_v = tuple(float(v) for v in params.trim_speeds_mps)
     tab_bank = tuple(float(v) for v in getattr(params, "trim_bank_rad", ()))
     phi_cmd = _op("atan2", _p(AZ_CMD), _op("max", _p(AY_CMD), _v(0.5)))
-    phi_t = comp(a + "bank-table", _interp(v_air, tab_v, tab_bank)) if tab_bank else None
+    phi_t = comp("bank-table", _interp(v_air, tab_v, tab_bank)) if tab_bank else None
     if phi_t is not None:
         phi_cmd = _op("sum", phi_cmd, _p(phi_t))
-    comp(a + "phi-cmd", phi_cmd, _PHIC, clip=(-bank_max, bank_max))
-    n_raw = _op("quotient", _p(AY_CMD), _op("product", _v(k.g), _op("max", _p(cos_phi), _v(k.cos_bank_max))))
+    comp("phi-cmd", phi_cmd, _PHIC, clip=(-bank_max, bank_max))
+    n_raw = _op("quotient", _p(AY_CMD), _op("product", _v(k.g), _op("max", _op("cos", _p(phi)), _v(k.cos_bank_max))))
     bank = _op("product", _op("max", _op("abs", _p(_PHIC)), _op("abs", _p(phi))), _v(k.inv_push_bank))
     n_lo = _op("sum", _v(k.n_min), _op("product", _v(k.n_floor_span), _op("min", bank, _v(1.0))))
-    n_lim = comp(a + "n-limited", _op("min", _op("max", n_raw, n_lo), _v(k.n_max)))
-    n_gain = min(1.0, dt_s / k.n_tau)
-    comp(a + "n-shaped", _op("sum", _p(_NCMD), _op("product", _op("difference", _p(n_lim), _p(_NCMD)), _v(n_gain))),
-         _NCMD)
-    # 2. normal channel
-    n_err = comp(a + "n-err", _op("difference", _p(_NCMD), _p(nz)))
-    q_c = comp(a + "q-cmd", _op("product", _p(g_over_v), _op(
-        "sum", _op("difference", _p(_NCMD), _op("product", _op("cos", _p(gamma)), _p(cos_phi))),
-        _op("product", _v(k.k_n), _p(n_err)))), clip=(-k.q_max, k.q_max))
-    e_e = comp(a + "err-elevator", _op("sum", _op("difference", _p(q_c), _p(q_)),
-                                      _op("product", _v(k.k_nz), _p(n_err))))
-    # 3. lateral channel
-    p_max = k.p_max
-    p_c = comp(a + "p-cmd", _op("product", _v(k.k_phi), _op("difference", _p(_PHIC), _p(phi))),
-               clip=(-p_max, p_max))
-    e_a = comp(a + "err-aileron", _op("difference", _p(p_c), _p(p_)))
+    n_lim = _op("min", _op("max", n_raw, n_lo), _v(k.n_max))
+    n_gain = min(1.0, dt_outer / k.n_tau)
+    comp("n-shaped", _op("sum", _p(_NCMD), _op("product", _op("difference", n_lim, _p(_NCMD)), _v(n_gain))), _NCMD)
     # 5. speed channel: V_ref follows the commanded dV/dt within V +- lead
     lead = k.lead
     v_next = _op("sum", _p(_VREF), _op("product", _op("difference", _p(AX_CMD),
-                                                      _op("product", _v(k.g), _op("sin", _p(gamma)))), _v(dt_s)))
+                                                      _op("product", _v(k.g), _op("sin", _p(gamma)))), _v(dt_outer)))
     lo = _op("max", _op("difference", _p(vg), _v(lead)), _v(k.v_min))
     hi = _op("min", _op("sum", _p(vg), _v(lead)), _v(k.v_max))
-    comp(a + "speed-ref", _op("min", _op("max", v_next, lo), hi), _VREF)
-    e_t = comp(a + "err-speed", _op("difference", _p(_VREF), _p(vg)))
-    # PI channels: out = base + feedforwards + k (kp err + integ), k = sign * schedule (1 for thrust)
-    # k = sign * schedule: the sign (+-1) is the property read's sign
+    comp("speed-ref", _op("min", _op("max", v_next, lo), hi), _VREF)
+    e_t = comp("err-speed", _op("difference", _p(_VREF), _p(vg)))
+    # what the inner loops hold: g/V, cos(gamma), the aileron feedforward times the schedule ratio and the
+    # elevator's trim-table plus load-factor feedforward (k = sign * schedule: the sign (+-1) is the read's sign)
+    g_over_v = comp("g-over-v", _op("quotient", _v(k.g), _p(v_air)))
+    cos_g = comp("cos-gamma", _op("cos", _p(gamma)))
+    ff_ratio = comp("ff-ratio", _op("product", _v(k.ff_a), _p(ratio)))
     k_e = _signed(sched, k.sign_e)
     k_a = _signed(sched, k.sign_a)
-    elev_tab = comp(a + "elevator-table", _interp(v_air, tab_v, tuple(float(v) for v in params.trim_elevator)))
-    thr_tab = comp(a + "throttle-table", _interp(_VREF, tab_v, tuple(float(v) for v in params.trim_throttle)))
+    e_off = comp("elevator-offset", _op("sum", _interp(v_air, tab_v, tuple(float(v) for v in params.trim_elevator)),
+                                        _op("product", k_e, _op("product", _v(k.ff_e),
+                                                                _op("difference", _p(_NCMD), _v(1.0))))))
     b_e, b_a, b_t, b_r = BASE_PROPS
-    pi_e = _op("product", k_e, _op("sum", _op("product", _v(k.kp_e), _p(e_e)), _p(_I_E)))
-    ff_e = _op("product", k_e, _op("product", _v(k.ff_e), _op("difference", _p(_NCMD), _v(1.0))))
-    o_e = comp(a + "out-elevator", _op("sum", _op("sum", _p(b_e), pi_e), _op("sum", _p(elev_tab), ff_e)))
-    pi_a = _op("product", k_a, _op("sum", _op("product", _v(k.kp_a), _p(e_a)), _p(_I_A)))
-    o_a = comp(a + "out-aileron", _op("sum", _op("sum", _p(b_a), pi_a),
-                                      _op("product", _v(k.ff_a), _p(ratio), _p(p_c))))
+    thr_tab = _interp(_VREF, tab_v, tuple(float(v) for v in params.trim_throttle))
     pi_t = _op("sum", _op("product", _v(k.kp_t), _p(e_t)), _p(_I_T))
-    o_t = comp(a + "out-speed", _op("sum", _op("sum", _p(b_t), pi_t),
-                                    _op("sum", _p(thr_tab), _op("product", _v(k.ff_t), _p(AX_CMD)))))
-    c_e = comp(a + "elevator", _p(o_e), jp.ELEVATOR_CMD, clip=(k.lo_e, k.hi_e))
-    c_a = comp(a + "aileron", _p(o_a), jp.AILERON_CMD, clip=(k.lo_a, k.hi_a))
-    c_t = comp(a + "speed-out", _p(o_t), clip=(k.lo_t, k.hi_t))
+    o_t = comp("out-speed", _op("sum", _op("sum", _p(b_t), pi_t),
+                                _op("sum", thr_tab, _op("product", _v(k.ff_t), _p(AX_CMD)))))
+    c_t = comp("speed-out", _p(o_t), clip=(k.lo_t, k.hi_t))
 
     # conditional integration: no increment where the output saturates and the increment pushes further
     def integ(name: str, state: str, err: str, dki: float, imax: float, out: str, clipped: str,
               gain: str | None) -> None:
-        d = _op("product", _p(err), _v(dki))
+        d = _op("product", err, _v(dki))
         cond = _op("product", _op("difference", _p(out), _p(clipped)), d, *((gain,) if gain else ()))
-        comp(a + name, _op("ifthen", _op("le", cond, _v(0.0)), _clamp(_op("sum", _p(state), d), -imax, imax),
-                           _p(state)), state)
+        comp(name, _op("ifthen", _op("le", cond, _v(0.0)), _clamp(_op("sum", _p(state), d), -imax, imax),
+                       _p(state)), state)
 
-    integ("integ-elevator", _I_E, e_e, k.ki_e * dt_s, k.imax_e, o_e, c_e, k_e)
+    integ("integ-speed", _I_T, _p(e_t), k.ki_t * dt_outer, k.imax_t, o_t, c_t, None)
+    # thrust below idle goes to the speed brake; the throttle slews towards the rest (inner channel)
+    thr_min = k.thr_min
+    comp("speedbrake", _op("ifthen", _op("lt", _p(c_t), _v(thr_min)), _op(
+        "product", _op("difference", _v(thr_min), _p(c_t)), _v(k.brake_per)), _v(0.0)), jp.SPEEDBRAKE_CMD)
+
+    # ---- inner channel (FleetAutopilot.inner_rows) ----
+    comps = inner
+    # 2. normal channel: pitch-rate demand from the load-factor demand (the error written twice: cheaper than
+    # a component)
+    n_err = _op("difference", _p(_NCMD), _p(nz))
+    q_c = _clamp(_op("product", _p(g_over_v), _op("sum", _op("difference", _p(_NCMD), _op(
+        "product", _p(cos_g), _op("cos", _p(phi)))), _op("product", _v(k.k_n), n_err))), -k.q_max, k.q_max)
+    e_e = comp("err-elevator", _op("sum", _op("difference", q_c, _p(q_)), _op("product", _v(k.k_nz), n_err)))
+    # 3. lateral channel
+    p_max = k.p_max
+    p_c = comp("p-cmd", _op("product", _v(k.k_phi), _op("difference", _p(_PHIC), _p(phi))), clip=(-p_max, p_max))
+    e_a = _op("difference", _p(p_c), _p(p_))
+    # PI channels: out = base + feedforwards + k (kp err + integ)
+    o_e = comp("out-elevator", _op("sum", _op("sum", _p(b_e), _op("product", k_e, _op(
+        "sum", _op("product", _v(k.kp_e), _p(e_e)), _p(_I_E)))), _p(e_off)))
+    o_a = comp("out-aileron", _op("sum", _op("sum", _p(b_a), _op("product", k_a, _op(
+        "sum", _op("product", _v(k.kp_a), e_a), _p(_I_A)))), _op("product", _p(ff_ratio), _p(p_c))))
+    c_e = comp("elevator", _p(o_e), jp.ELEVATOR_CMD, clip=(k.lo_e, k.hi_e))
+    c_a = comp("aileron", _p(o_a), jp.AILERON_CMD, clip=(k.lo_a, k.hi_a))
+    integ("integ-elevator", _I_E, _p(e_e), k.ki_e * dt_s, k.imax_e, o_e, c_e, k_e)
     integ("integ-aileron", _I_A, e_a, k.ki_a * dt_s, k.imax_a, o_a, c_a, k_a)
-    integ("integ-speed", _I_T, e_t, k.ki_t * dt_s, k.imax_t, o_t, c_t, None)
     # 4. coordinated-turn rudder with sideslip feedback
     # (turn rate from the bank beyond the trimmed one, which flies straight)
     bank_turn = _p(phi) if phi_t is None else _op("difference", _p(phi), _p(phi_t))
     yaw_right = _op("sum", _op("product", _v(k.k_r), _op("difference", _op(
         "product", _p(g_over_v), _op("sin", bank_turn), _op("cos", _p(theta))), _p(r_))),
         _op("product", _v(k.k_beta), _p(beta)))
-    comp(a + "rudder", _op("sum", _p(b_r), _op("product", _signed(sched, k.sign_r), yaw_right)), jp.RUDDER_CMD,
+    comp("rudder", _op("sum", _p(b_r), _op("product", _signed(sched, k.sign_r), yaw_right)), jp.RUDDER_CMD,
          clip=(k.lo_r, k.hi_r))
-    # thrust below idle goes to the speed brake; throttle slew limit (motor spool-up)
+    # throttle slew limit (motor spool-up) towards the speed channel's demand
     step_max = k.thr_rate * dt_s
-    thr_min = k.thr_min
-    comp(a + "throttle", _op("sum", _p(_THR), _clamp(_op("difference", _op("max", _p(c_t), _v(thr_min)), _p(_THR)),
-                                                     -step_max, step_max)), _THR, jp.THROTTLE_CMD)
-    comp(a + "speedbrake", _op("ifthen", _op("lt", _p(c_t), _v(thr_min)), _op(
-        "product", _op("difference", _v(thr_min), _p(c_t)), _v(k.brake_per)), _v(0.0)), jp.SPEEDBRAKE_CMD)
+    comp("throttle", _op("sum", _p(_THR), _clamp(_op("difference", _op("max", _p(c_t), _v(thr_min)), _p(_THR)),
+                                                 -step_max, step_max)), _THR, jp.THROTTLE_CMD)
 
-    comps = _resolve(comps)
+    inner_names = {c.name for c in inner}
+    outer = _resolve(outer, keep=set(_REF_RE.findall("".join(c.fn for c in inner))) - inner_names)
+    inner = _resolve(inner)
     tables = {f.name for f in fields(params) if isinstance(getattr(params, f.name), tuple)}
     if tables - _TABLES:
         raise ValueError(f"autopilot system: configuration tables {sorted(tables - _TABLES)} are not mirrored in the "
@@ -311,46 +338,56 @@ def system_xml(params: AutopilotParams, g_mps2: float, *, dt_s: float, execrate:
     if missing:
         raise ValueError(f"autopilot system: LoopConstants {sorted(missing)} are not mirrored in the JSBSim "
                          "system; add them to sim/models/jsbsim/autopilot_system.py")
-    decl = [(ENABLE, 0.0), (AX_CMD, 0.0), (AY_CMD, float(g_mps2)), (AZ_CMD, 0.0)]
+    decl = [(ENABLE, 0.0), (AX_CMD, 0.0), (AY_CMD, float(g_mps2)), (AZ_CMD, 0.0), (OUTER_DUE, 0.0)]
     if execrate > 1:
-        decl += [(PHASE, float(execrate - 1)), (DUE, 0.0)]
+        decl.append((INNER_DUE, 0.0))
+    if clock and outer_every > 1:
+        decl.append((PHASE, float(outer_every - 1)))
     decl += [(name, 0.0) for name in BASE_PROPS]
     decl += [(name, 0.0) for name in STATE_PROPS]
     decl[decl.index((_NCMD, 0.0))] = (_NCMD, 1.0)
     decl[decl.index((_VREF, 0.0))] = (_VREF, k.v_sched)
+    rates = (f"inner loops every {execrate} physics tick(s), outer loops every {outer_every}; "
+             + ("a clock channel sets the due flags" if clock else
+                f"set {OUTER_DUE}" + (f" and {INNER_DUE}" if execrate > 1 else "") + " to 1 on the ticks due"))
     lines = [
         '<?xml version="1.0"?>',
         f'<system name="{SYSTEM_NAME}">',
         f"  <!-- {GENERATED_MARK} from "
         f"{escape(params.__class__.__name__)} / autopilot.toml: the acceleration autopilot of "
-        "guidance/autopilot.py (FleetAutopilot.step_rows). Inputs: the three formflight/*-cmd-mps2 "
+        "guidance/autopilot.py (FleetAutopilot.outer_rows, inner_rows). Inputs: the three formflight/*-cmd-mps2 "
         "specific-force commands (trajectory frame: x along the velocity, y up, z right); set "
-        f"{ENABLE} to 1 after trimming. Do not edit: regenerate it. -->",
+        f"{ENABLE} to 1 after trimming; {escape(rates)}. Do not edit: regenerate it. -->",
     ]
     lines += [f'  <property value="{v!r}">{name}</property>' for name, v in decl]
-    if execrate > 1:  # a clock channel: the loops run every execrate-th tick, the first on the tick after PHASE
-        last = float(execrate - 1)
-        lines += [
-            f'  <channel name="formflight autopilot clock" execute="{ENABLE}">',
-            '    <fcs_function name="formflight/ap/phase">',
-            f"      <function><ifthen><ge><property>{PHASE}</property>{_v(last)}</ge>{_v(0.0)}"
-            f"<sum><property>{PHASE}</property>{_v(1.0)}</sum></ifthen></function>",
-            f"      <output>{PHASE}</output>",
-            "    </fcs_function>",
-            '    <fcs_function name="formflight/ap/due">',
-            f"      <function><eq><property>{PHASE}</property>{_v(0.0)}</eq></function>",
-            f"      <output>{DUE}</output>",
-            "    </fcs_function>",
-            "  </channel>",
-        ]
-    gate = DUE if execrate > 1 else ENABLE
-    lines.append(f'  <channel name="formflight inner loops" execute="{gate}">')
-    for c in comps:
-        lines.append(f'    <fcs_function name="{c.name}">')
-        lines.append(f"      <function>{c.fn}</function>")
-        if c.clip is not None:
-            lines.append(f"      <clipto><min>{c.clip[0]!r}</min><max>{c.clip[1]!r}</max></clipto>")
-        lines += [f"      <output>{o}</output>" for o in c.outputs]
-        lines.append("    </fcs_function>")
-    lines += ["  </channel>", "</system>", ""]
+
+    def flag(name: str, fn: str, out: str) -> list[str]:
+        return [f'    <fcs_function name="{_C}{name}">', f"      <function>{fn}</function>",
+                f"      <output>{out}</output>", "    </fcs_function>"]
+
+    if clock:  # the flags from a tick counter: the first update on the tick after PHASE = outer_every - 1
+        lines.append(f'  <channel name="formflight autopilot clock" execute="{ENABLE}">')
+        if outer_every > 1:
+            last = float(outer_every - 1)
+            lines += flag("phase", f"<ifthen><ge><property>{PHASE}</property>{_v(last)}</ge>{_v(0.0)}"
+                                   f"<sum><property>{PHASE}</property>{_v(1.0)}</sum></ifthen>", PHASE)
+            lines += flag("outer-due", f"<eq><property>{PHASE}</property>{_v(0.0)}</eq>", OUTER_DUE)
+            if execrate > 1:
+                lines += flag("inner-due", f"<eq><fmod><property>{PHASE}</property>{_v(float(execrate))}</fmod>"
+                                           f"{_v(0.0)}</eq>", INNER_DUE)
+        else:
+            lines += flag("outer-due", _v(1.0), OUTER_DUE)
+        lines.append("  </channel>")
+    for title, gate, cs in (("formflight outer loops", OUTER_DUE, outer),
+                            ("formflight inner loops", INNER_DUE if execrate > 1 else ENABLE, inner)):
+        lines.append(f'  <channel name="{title}" execute="{gate}">')
+        for c in cs:
+            lines.append(f'    <fcs_function name="{c.name}">')
+            lines.append(f"      <function>{c.fn}</function>")
+            if c.clip is not None:
+                lines.append(f"      <clipto><min>{c.clip[0]!r}</min><max>{c.clip[1]!r}</max></clipto>")
+            lines += [f"      <output>{o}</output>" for o in c.outputs]
+            lines.append("    </fcs_function>")
+        lines.append("  </channel>")
+    lines += ["</system>", ""]
     return "\n".join(lines)

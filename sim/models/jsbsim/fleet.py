@@ -51,6 +51,7 @@ from sim.models.defaults import (
     JSBSIM_AUTOPILOT,
     JSBSIM_AUTOPILOT_KINDS,
     JSBSIM_PHYSICS_HZ,
+    default_outer_hz,
 )
 from sim.models.jsbsim import autopilot_system as aps
 from sim.models.jsbsim import props as jp
@@ -124,7 +125,9 @@ class JsbsimFleetModel:
         for light/moderate/severe), so the severity acts at every altitude.
     g_mps2 : gravity used by the autopilot and the achieved-acceleration estimate.
     aircraft_dirs : extra directories searched (first) for ``<name>/<name>.xml`` and ``<name>/autopilot.toml``.
-    autopilot_hz : autopilot update rate [Hz]; must divide physics_hz.
+    autopilot_hz : inner-loop rate [Hz] (pitch, roll and yaw loops: attitude and rate); must divide physics_hz.
+    outer_hz : outer-loop rate [Hz] (gain schedule, bank and load-factor demands, speed channel); autopilot_hz
+        must be a whole multiple of it; None: :func:`sim.models.defaults.default_outer_hz` (30 Hz at 120 Hz).
     autopilot : where the autopilot's loops run: "system" (generated from the configuration as a JSBSim system,
         :mod:`sim.models.jsbsim.autopilot_system`, evaluated in C++ inside each FDM; Python writes only the
         specific-force command once per guidance step) or "python" (:class:`guidance.autopilot.FleetAutopilot`,
@@ -153,6 +156,7 @@ class JsbsimFleetModel:
         autopilot_hz: float = AUTOPILOT_HZ,
         terrain_height_m: Callable[[FloatArray, FloatArray], FloatArray] | None = None,
         autopilot: str = JSBSIM_AUTOPILOT,
+        outer_hz: float | None = None,
     ) -> None:
         if n_uav < 1:
             raise ValueError(f"JsbsimFleetModel n_uav={n_uav} must be >= 1")
@@ -178,6 +182,11 @@ class JsbsimFleetModel:
         if every_f < 1.0 - 1e-9 or abs(every_f - round(every_f)) > 1e-6 * every_f:
             raise ValueError(f"jsbsim autopilot_hz={autopilot_hz} must divide physics_hz={physics_hz} "
                              "(physics_hz / autopilot_hz a whole number >= 1), e.g. 30, 40 or 60 with 120")
+        outer = default_outer_hz(autopilot_hz) if outer_hz is None and autopilot_hz > 0 else outer_hz
+        n_inner = autopilot_hz / outer if outer is not None and outer > 0 else 0.0
+        if n_inner < 1.0 - 1e-9 or abs(n_inner - round(n_inner)) > 1e-6 * n_inner:
+            raise ValueError(f"jsbsim outer_hz={outer_hz} must divide autopilot_hz={autopilot_hz} "
+                             "(autopilot_hz / outer_hz a whole number >= 1), e.g. 30 or 40 with 120")
         if autopilot not in JSBSIM_AUTOPILOT_KINDS:
             raise ValueError(f"jsbsim autopilot={autopilot!r} must be one of {', '.join(JSBSIM_AUTOPILOT_KINDS)} "
                              "('system': the loops in JSBSim, 'python': the reference)")
@@ -194,6 +203,9 @@ class JsbsimFleetModel:
         self.g_mps2 = g_mps2
         self.autopilot_hz = float(autopilot_hz)
         self.autopilot_every = round(every_f)
+        #: physics ticks per outer update (a multiple of autopilot_every) and the outer rate [Hz]
+        self.outer_every = self.autopilot_every * round(n_inner)
+        self.outer_hz = self.physics_hz / self.outer_every
         xml_dir, config_path = resolve_aircraft(aircraft, aircraft_dirs)
         self.params: AutopilotParams = load_autopilot_params(config_path)
         self.autopilot = FleetAutopilot(self.params, n_uav, g_mps2)
@@ -201,7 +213,8 @@ class JsbsimFleetModel:
         if self._system:
             #: the generated system's text (aps.system_xml), loaded into every FDM
             self.system_xml = aps.system_xml(self.params, g_mps2, dt_s=self.autopilot_every / self.physics_hz,
-                                             execrate=self.autopilot_every)
+                                             execrate=self.autopilot_every, outer_execrate=self.outer_every,
+                                             clock=False)
             system_path = write_system_file(self.system_xml)
         self._fdms = [load_fdm(aircraft, xml_dir, self.physics_hz, system_path) for _ in range(n_uav)]
         pms = [f.get_property_manager() for f in self._fdms]
@@ -209,9 +222,10 @@ class JsbsimFleetModel:
             # the system's inputs and state (written at reset), its command inputs (every guidance step) and the
             # controls it wrote (read back for the telemetry)
             self._set_enable = [self._node(pm, aps.ENABLE).set_double_value for pm in pms]
-            # below the physics rate: the clock that runs the loops on the first tick of every period
-            self._set_clock = ([(self._node(pm, aps.PHASE).set_double_value, self._node(pm, aps.DUE).set_double_value)
-                                for pm in pms] if self.autopilot_every > 1 else [])
+            # the flags that run the outer and (below the physics rate) the inner channel on the ticks due
+            self._set_outer_due = [self._node(pm, aps.OUTER_DUE).set_double_value for pm in pms]
+            self._set_inner_due = ([self._node(pm, aps.INNER_DUE).set_double_value for pm in pms]
+                                   if self.autopilot_every > 1 else [])
             self._set_seed = [tuple(self._node(pm, n).set_double_value for n in (*aps.BASE_PROPS, *aps.STATE_PROPS))
                               for pm in pms]
             self._get_state = [tuple(self._node(pm, n).get_double_value for n in aps.STATE_PROPS) for pm in pms]
@@ -238,6 +252,8 @@ class JsbsimFleetModel:
         self._telemetry: Telemetry | None = None
         self._ready = False
         self._tick = 0
+        #: _schedule's runs per (tick within the outer period, ticks per step)
+        self._schedules: dict[tuple[int, int], list[tuple[int, int, int]]] = {}
         # affine coefficients of frames.ned_from_geodetic: north = n0 + kn * lat, east = e0 + ke * lon
         base = ned_from_geodetic(0.0, 0.0, origin.alt_m, origin)
         unit = ned_from_geodetic(1.0, 1.0, origin.alt_m, origin)
@@ -277,8 +293,7 @@ class JsbsimFleetModel:
         if self._system:  # JSBSim's trim must not see the autopilot
             for off in self._set_enable:
                 off(0.0)
-            for phase, due in self._set_clock:
-                phase(self.autopilot_every - 1.0)  # the first update on the first tick
+            for due in (*self._set_outer_due, *self._set_inner_due):
                 due(0.0)
         for i, fdm in enumerate(self._fdms):
             v_g, gamma, psi = float(x0[i, V]), float(x0[i, THETA]), float(x0[i, PSI])
@@ -526,7 +541,7 @@ class JsbsimFleetModel:
             for s_g, g_ft in zip(self._set_terrain, self._ground_asl_ft(*self._xz), strict=True):
                 s_g(g_ft)
         if self._system:
-            self._step_system(u_rows, n_sub)
+            self._step_system(u_rows, n_sub, tick0)
         else:
             self._step_python(u_rows, n_sub, tick0)
         self._tick = tick0 + n_sub
@@ -540,15 +555,36 @@ class JsbsimFleetModel:
         )
         return x
 
-    def _step_python(self, u_rows: list[list[float]], n_sub: int, tick0: int) -> None:
-        """n_sub physics ticks with the Python autopilot every autopilot_every ticks (read, compute, write)."""
-        dt_ap = self.autopilot_every / self.physics_hz
-        runs, every, setters = self._runs, self.autopilot_every, self._set_ctrl
+    def _schedule(self, tick0: int, n_sub: int) -> list[tuple[int, int, int]]:
+        """The ticks of a guidance step as runs of (outer due, inner due, ticks): outer updates every outer_every
+        ticks, inner ones every autopilot_every, counted from the reset (an outer tick is an inner tick too).
+        """
+        runs: list[tuple[int, int, int]] = []
         for k in range(n_sub):
-            if (tick0 + k) % every == 0:
+            t = tick0 + k
+            flags = (int(t % self.outer_every == 0), int(t % self.autopilot_every == 0))
+            if runs and runs[-1][:2] == flags:
+                runs[-1] = (*flags, runs[-1][2] + 1)
+            else:
+                runs.append((*flags, 1))
+        return runs
+
+    def _step_python(self, u_rows: list[list[float]], n_sub: int, tick0: int) -> None:
+        """n_sub physics ticks with the Python autopilot: outer_rows every outer_every ticks, inner_rows (read,
+        compute, write) every autopilot_every.
+        """
+        dt_in = self.autopilot_every / self.physics_hz
+        dt_out = self.outer_every / self.physics_hz
+        runs, every, outer_every, setters = self._runs, self.autopilot_every, self.outer_every, self._set_ctrl
+        ap = self.autopilot
+        for k in range(n_sub):
+            t = tick0 + k
+            if t % every == 0:
                 if k:  # at k = 0 the read that ended the previous step is current
                     self._read_fast()
-                ctrl = self._ctrl_rows = self.autopilot.step_rows(u_rows, self._rows, dt_ap)
+                if t % outer_every == 0:
+                    ap.outer_rows(u_rows, self._rows, dt_out)
+                ctrl = self._ctrl_rows = ap.inner_rows(self._rows, dt_in)
                 for (s_e, s_a, s_r, s_t, s_b), (c_e, c_a, c_r, c_t, c_b) in zip(setters, ctrl, strict=True):
                     s_e(c_e)
                     s_a(c_a)
@@ -558,15 +594,33 @@ class JsbsimFleetModel:
             for run in runs:
                 run()
 
-    def _step_system(self, u_rows: list[list[float]], n_sub: int) -> None:
-        """n_sub physics ticks with the autopilot inside JSBSim: write the command, run, read the controls back."""
-        r = range(n_sub)
-        for (s_x, s_y, s_z), (a_x, a_y, a_z), run in zip(self._set_cmd, u_rows, self._runs, strict=True):
+    def _step_system(self, u_rows: list[list[float]], n_sub: int, tick0: int) -> None:
+        """n_sub physics ticks with the autopilot inside JSBSim: write the command, run with the due flags set on
+        the ticks an update is due, read the controls back.
+        """
+        key = (tick0 % self.outer_every, n_sub)
+        sched = self._schedules.get(key)
+        if sched is None:  # the pattern repeats every outer period: computed once per phase and step length
+            sched = self._schedules[key] = self._schedule(tick0, n_sub)
+        inner_flags = bool(self._set_inner_due)
+        for i, ((s_x, s_y, s_z), (a_x, a_y, a_z), run) in enumerate(zip(self._set_cmd, u_rows, self._runs,
+                                                                          strict=True)):
             s_x(a_x)
             s_y(a_y)
             s_z(a_z)
-            for _ in r:
-                run()
+            s_out = self._set_outer_due[i]
+            s_in = self._set_inner_due[i] if inner_flags else None
+            for o, n, count in sched:  # a flag set for a run of ticks is read by JSBSim in each of them
+                if o:
+                    s_out(1.0)
+                if n and s_in is not None:
+                    s_in(1.0)
+                for _ in range(count):
+                    run()
+                if o:
+                    s_out(0.0)
+                if n and s_in is not None:
+                    s_in(0.0)
         self._ctrl_rows = [(g_e(), g_a(), g_r(), g_t(), g_b()) for g_e, g_a, g_r, g_t, g_b in self._get_ctrl]
 
     def telemetry(self) -> Telemetry | None:

@@ -18,7 +18,13 @@ import numpy as np
 
 from guidance.autopilot import AutopilotParams, FleetAutopilot, TrimFeedforward
 from guidance.constants import G_MPS2
-from sim.models.defaults import AUTOPILOT_HZ, JSBSIM_AUTOPILOT, JSBSIM_AUTOPILOT_KINDS, JSBSIM_PHYSICS_HZ
+from sim.models.defaults import (
+    AUTOPILOT_HZ,
+    JSBSIM_AUTOPILOT,
+    JSBSIM_AUTOPILOT_KINDS,
+    JSBSIM_PHYSICS_HZ,
+    default_outer_hz,
+)
 from sim.models.jsbsim import autopilot_system as aps
 from sim.models.jsbsim import props as jp
 from sim.models.jsbsim.loading import find_xml_dir, load_fdm, quiet_stdout, start_engines, write_system_file
@@ -110,6 +116,8 @@ class Bench:
     def __init__(self, name: str, aircraft_dirs: Sequence[str | Path] | None = None, alt_m: float = 500.0, *,
                  autopilot: str = JSBSIM_AUTOPILOT, autopilot_hz: float = AUTOPILOT_HZ) -> None:
         self.autopilot_every = autopilot_every(autopilot, autopilot_hz)
+        #: physics ticks per outer update: the outer loops at the 6-DOF runs' default rate (default_outer_hz)
+        self.outer_every = self.autopilot_every * round(autopilot_hz / default_outer_hz(autopilot_hz))
         self.autopilot = autopilot
         self.autopilot_hz = float(autopilot_hz)
         self.name = name
@@ -237,7 +245,8 @@ class Bench:
         system = None
         if self.autopilot == "system":
             system = write_system_file(aps.system_xml(params, G_MPS2, dt_s=self.autopilot_every / PHYSICS_HZ,
-                                                      execrate=self.autopilot_every))
+                                                      execrate=self.autopilot_every,
+                                                      outer_execrate=self.outer_every))
             self._system_fdm(system)[aps.ENABLE] = 0.0  # JSBSim's trim must not see the autopilot
         tp = self.trimmed(v_mps, system)
         fdm = self.fdm if system is None else self._system_fdms[system]
@@ -245,15 +254,15 @@ class Bench:
         one = np.ones(1)
         ap.reset(TrimFeedforward(elevator=one * tp.elevator_cmd, aileron=one * tp.aileron, rudder=one * tp.rudder,
                                  throttle=one * tp.throttle, a_x_mps2=one * 0.0), one * v_mps, one * v_mps)
-        every = self.autopilot_every
+        every, outer_every = self.autopilot_every, self.outer_every
         if system is not None:  # the system starts where the reference would: same constants, same state
             seed = ap.loop_seed()
             for name, value in zip((*aps.BASE_PROPS, *aps.STATE_PROPS), (*seed.base[0], *seed.state[0]),
                                    strict=True):
                 fdm[name] = value
-            if every > 1:
-                fdm[aps.PHASE] = every - 1.0  # the first update on the first tick
-                fdm[aps.DUE] = 0.0
+            if outer_every > 1:  # the generated clock: the first updates on the first tick
+                fdm[aps.PHASE] = outer_every - 1.0
+                fdm[aps.OUTER_DUE] = 0.0
             fdm[aps.ENABLE] = 1.0
         row = self._row(fdm)
         rows = [row]
@@ -269,7 +278,9 @@ class Bench:
             if system is None and i % every == 0:
                 r = row if i % _EVERY == 0 else self._row(fdm)
                 meas = [r[VT], r[VG], r[GAMMA], r[PHI], r[THETA], r[P], r[Q], r[R], r[NZ], r[BETA]]
-                (c,) = ap.step_rows([cmd], [meas], dt)
+                if i % outer_every == 0:
+                    ap.outer_rows([cmd], [meas], outer_every / PHYSICS_HZ)
+                (c,) = ap.inner_rows([meas], dt)
                 for name, value in zip(jp.CONTROL_PROPS, c, strict=True):
                     fdm[name] = value
             fdm.run()
