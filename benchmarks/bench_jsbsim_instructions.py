@@ -8,7 +8,8 @@ with the generated autopilot system on at each ``--autopilot-hz``, and prints in
 the ratio to bare: the system's own share of issue 14's 1.3x budget, whatever the load. ``--step`` also counts
 every instruction of the process (Python's included) for one guidance step of JsbsimFleetModel.step (system at
 120 Hz, 0.05 s, the default map's terrain under the aircraft) and for its parts: JSBSim with the system (commands
-written, controls read back), the terrain feed's height query, the state read and telemetry, and the rest, in
+and due flags written), the terrain feed's height query, the state read and telemetry (the compiled readout, the
+controls read back in it), and the rest, in
 units of bare stepping of the same 6 ticks (the compiled terrain query built for a generic CPU, see _CHILD_ENV).
 Instructions are not time (cache misses, branches): bench_jsbsim.py
 --mission stays the measure of the target; this one tells whether a change made the work smaller.
@@ -63,10 +64,14 @@ def _child(kind: str, autopilot_hz: float, ticks: int) -> None:
     m.terrain_height_m = ground_height_fn(load_scenario(None))  # the runner's query (compiled on its default path)
     u = np.tile([0.0, bench_jsbsim.G, 0.0], (N_UAV, 1))
     u_rows, n_sub = u.tolist(), round(_STEP_DT_S * m.physics_hz)
-    v0 = [(0.0, 0.0, 0.0)] * N_UAV
-    part = {"step": lambda: m.step(u, _STEP_DT_S), "loop": lambda: m._step_system(u_rows, n_sub),
-            "ground": lambda: m._ground_asl_ft(*m._xz),
-            "read": lambda: m._read_end(v0, m._att, 1.0 / _STEP_DT_S)}[kind]
+    tick = [0]
+
+    def loop() -> None:  # the fleet's tick loop with its due flags, the phase advancing as in step()
+        m._step_system(u_rows, n_sub, tick[0])
+        tick[0] += n_sub
+
+    part = {"step": lambda: m.step(u, _STEP_DT_S), "loop": loop, "ground": lambda: m._ground_asl_ft(*m._xz),
+            "read": lambda: m._readout(1.0 / _STEP_DT_S)}[kind]
     for _ in range(ticks):
         part()
 

@@ -3,10 +3,10 @@
 Same fleet, same commands, same rate: a 30 deg bank step, a 1.5 g load-factor step and a +2 m/s^2 speed step,
 flown 4 s under the built-in scenarios' 20 Hz guidance. The two differ only in timing (JSBSim evaluates the
 system after integrating the state, before refreshing airspeed, alpha, beta and Nz), so they agree far more
-closely than the reference agrees with itself at another rate. Stated tolerances (measured: formflight_uav at
-120 Hz 0.07 m, 0.55 deg, 0.15 m/s^2, aileron 0.04; c172p 0.05 m, 0.09 deg, 0.09 m/s^2, elevator 0.012; at 30 Hz
-0.17 m / 1.0 deg / 0.25 m/s^2 and 0.08 m / 0.10 deg / 0.14 m/s^2; the reference at 30 vs 120 Hz: 0.54 m,
-1.4 deg, 0.69 m/s^2).
+closely than the reference agrees with itself at another rate. Stated tolerances (measured, inner loops at 120 Hz
+and outer at 30 Hz, the default: formflight_uav 0.07 m, 0.55 deg, 0.15 m/s^2, controls 0.04; c172p 0.10 m,
+0.09 deg, 0.05 m/s^2, 0.03; every loop at 30 Hz 0.17 m / 1.0 deg / 0.25 m/s^2 and 0.08 m / 0.10 deg /
+0.04 m/s^2; the reference at 30 Hz vs the default: 0.17 m, 1.4 deg, 0.26 m/s^2, controls 0.15).
 """
 
 from __future__ import annotations

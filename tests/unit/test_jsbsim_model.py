@@ -288,3 +288,27 @@ def test_an_aircraft_that_declares_output_files_writes_none_into_the_working_dir
     for _ in range(10):
         fdm.run()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_compiled_readout_gives_the_python_readouts_bits() -> None:
+    """With the system autopilot the end-of-step readout is compiled (rk.readout): the same state, telemetry and
+    next-step start values as fleet._read_end, the Python reference, on manoeuvring aircraft."""
+    m = _model(3)
+    m.reset(_x0(3), _level(3), rng=np.random.default_rng(0))
+    u = _level(3)
+    u[1, 2], u[2, 1] = 4.0, 1.3 * G
+    for _ in range(10):
+        m.step(u, 0.05)
+    v0 = [tuple(r) for r in m._v0_a.tolist()]
+    att = [tuple(r) for r in m._att_a.tolist()]
+    for _ in range(6):  # the next step's ticks, then both readouts of the same FDM states
+        m._step_system(u.tolist(), 1, m._tick)
+        m._tick += 1
+    m._ctrl_rows = [tuple(g() for g in gc) for gc in m._get_ctrl]  # what the Python readout appends
+    x_py, t_py = m._read_end(v0, att, 20.0)
+    x_c, t_c = m._readout(20.0)
+    assert np.array_equal(x_c, x_py) and np.array_equal(t_c, t_py)
+    assert np.array_equal(m._att_a, np.array(m._att)) and m._hagl_a.tolist() == m._h_agl_m
+    assert np.array_equal(m._v0_a, [[r[11], r[12], r[13]] for r in m._rows])
+    assert abs(t_c[1, 2]) > 1.0 and t_c[1, 3] > 0.05  # the turning aircraft banks and pulls sideways: not trivial
+    m.close()

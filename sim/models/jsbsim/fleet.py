@@ -55,6 +55,7 @@ from sim.models.defaults import (
 )
 from sim.models.jsbsim import autopilot_system as aps
 from sim.models.jsbsim import props as jp
+from sim.models.jsbsim import readout_kernel as rk
 from sim.models.jsbsim.loading import ModelLoadError, load_fdm, resolve_aircraft, start_engines, write_system_file
 from sim.models.jsbsim.trim import TrimError, trim_level
 from sim.state import PSI, THETA, FloatArray, Outcome, Telemetry, V, VehicleFault
@@ -238,6 +239,11 @@ class JsbsimFleetModel:
         self._get_slow = [tuple(self._node(pm, name).get_double_value for name, _ in jp.SLOW_READS) for pm in pms]
         self._set_ctrl = [tuple(self._node(pm, name).set_double_value for name in jp.CONTROL_PROPS) for pm in pms]
         self._runs = [f.run for f in self._fdms]
+        if self._system:  # the compiled end-of-step readout's getters, rk.R_* order then the controls, flat
+            self._get_end = tuple(chain.from_iterable(
+                (gf[0], gf[8], gf[1], gf[7], gf[9], gf[10], gf[11], *gs, *gc)
+                for gf, gs, gc in zip(self._get_fast, self._get_slow, self._get_ctrl, strict=True)))
+            assert len(self._get_end) == rk.N_READ * n_uav
         self.terrain_height_m = terrain_height_m
         self._set_terrain = [self._node(pm, jp.TERRAIN_ELEVATION_ASL_FT).set_double_value for pm in pms]
         #: paper-frame (x, z) of every aircraft at the end of the last step (where the ground is looked up)
@@ -258,6 +264,15 @@ class JsbsimFleetModel:
         base = ned_from_geodetic(0.0, 0.0, origin.alt_m, origin)
         unit = ned_from_geodetic(1.0, 1.0, origin.alt_m, origin)
         self._geo_affine = (float(base[0]), float(unit[0] - base[0]), float(base[1]), float(unit[1] - base[1]))
+        # the compiled readout's constants (rk.K_* order) and its per-aircraft state: ground velocity NED and
+        # (theta, psi) at the start of the next step, height above ground
+        (_, f_lat), (_, f_lon), (_, f_hsl), (_, f_hagl) = jp.SLOW_READS
+        self._end_k = np.array([*self._geo_affine, origin.alt_m, f_lat, f_lon, f_hsl, f_hagl, g_mps2, _SPEED_FT,
+                                self.params.alpha_fault_rad, self.params.speed_fault_mps], dtype=float)
+        assert len(self._end_k) == rk.N_CONST
+        self._v0_a = np.zeros((n_uav, 3))
+        self._att_a = np.zeros((n_uav, 2))
+        self._hagl_a = np.zeros(n_uav)
 
     @staticmethod
     def _node(pm: jsbsim.FGPropertyManager, name: str) -> jsbsim.FGPropertyNode:
@@ -338,6 +353,8 @@ class JsbsimFleetModel:
         self._read_fast()
         x = self._read_state()
         self._xz = (x[:, 0].copy(), x[:, 2].copy())
+        self._v0_a[:] = [(row[F_VN], row[F_VE], row[F_VD]) for row in self._rows]
+        self._att_a[:] = self._att
         f = self._fast
         ff = TrimFeedforward(
             elevator=trims[0].copy(), aileron=trims[1].copy(), rudder=trims[2].copy(), throttle=trims[3].copy(),
@@ -488,6 +505,19 @@ class JsbsimFleetModel:
         self._att = [(r[4], r[5]) for r in out]
         return arr[:, :6].copy(), arr[:, 6:]
 
+    def _readout(self, inv_t: float) -> tuple[FloatArray, FloatArray]:
+        """:meth:`_read_end` compiled (rk.readout, the same bits) for the "system" autopilot: the state and the
+        telemetry columns (achieved specific force, phi, alpha, beta, the controls the system wrote); inv_t : 1 / step.
+        """
+        raw = np.array([get() for get in self._get_end])
+        arr, ok, ground = rk.readout(raw, self._v0_a, self._att_a, self._end_k, inv_t, self._hagl_a)
+        if ground >= 0 or not ok:
+            self._h_agl_m = self._hagl_a.tolist()
+            self._check_ground()  # first: an aircraft in the ground also trips the stall limits (contact forces)
+            self._read_fast()  # complete rows for the diagnosis (raises)
+            self._check(self._fast)
+        return arr[:, :6].copy(), arr[:, 6:]
+
     def _check_ground(self) -> None:
         """Raise GROUND_CONTACT for an aircraft under 0.3 m above the ground fed to JSBSim (h_agl of the last read)."""
         h_agl = self._h_agl_m
@@ -534,18 +564,20 @@ class JsbsimFleetModel:
         u_rows = u.tolist()
         if u.shape != (self._n, 3) or not all(map(math.isfinite, chain.from_iterable(u_rows))):
             raise ValueError(f"jsbsim step u_cmd shape {u.shape} must be ({self._n}, 3) and finite")
-        v0 = [(row[F_VN], row[F_VE], row[F_VD]) for row in self._rows]
-        x0 = self._att
         tick0 = self._tick  # the autopilot keeps its own phase across guidance steps
         if self.terrain_height_m is not None:  # one write per aircraft per guidance step: the ground under it
             for s_g, g_ft in zip(self._set_terrain, self._ground_asl_ft(*self._xz), strict=True):
                 s_g(g_ft)
         if self._system:
             self._step_system(u_rows, n_sub, tick0)
+            self._tick = tick0 + n_sub
+            x, t = self._readout(self.physics_hz / n_sub)
         else:
+            v0 = [(row[F_VN], row[F_VE], row[F_VD]) for row in self._rows]
+            x0 = self._att
             self._step_python(u_rows, n_sub, tick0)
-        self._tick = tick0 + n_sub
-        x, t = self._read_end(v0, x0, self.physics_hz / n_sub)
+            self._tick = tick0 + n_sub
+            x, t = self._read_end(v0, x0, self.physics_hz / n_sub)
         self._xz = (x[:, 0].copy(), x[:, 2].copy())
         # the telemetry fields are views of the columns of one fresh array
         self._telemetry = Telemetry(
@@ -596,7 +628,7 @@ class JsbsimFleetModel:
 
     def _step_system(self, u_rows: list[list[float]], n_sub: int, tick0: int) -> None:
         """n_sub physics ticks with the autopilot inside JSBSim: write the command, run with the due flags set on
-        the ticks an update is due, read the controls back.
+        the ticks an update is due (the controls it wrote are read back by :meth:`_readout`).
         """
         key = (tick0 % self.outer_every, n_sub)
         sched = self._schedules.get(key)
@@ -621,7 +653,6 @@ class JsbsimFleetModel:
                     s_out(0.0)
                 if n and s_in is not None:
                     s_in(0.0)
-        self._ctrl_rows = [(g_e(), g_a(), g_r(), g_t(), g_b()) for g_e, g_a, g_r, g_t, g_b in self._get_ctrl]
 
     def telemetry(self) -> Telemetry | None:
         """Achieved accelerations (trajectory frame), phi, alpha, beta, surface and throttle commands."""
