@@ -102,7 +102,7 @@ _CHILD_ENV = {**os.environ, "NUMBA_CPU_NAME": "generic"}
 
 def _fill_kernel_cache() -> None:
     """Load (compiling if needed) the compiled parts a step child uses, outside valgrind, for the children."""
-    subprocess.run([sys.executable, __file__, "--child", "ground", "120", "1"], check=True, env=_CHILD_ENV,
+    subprocess.run([sys.executable, __file__, "--child", "step", "120", "1"], check=True, env=_CHILD_ENV,
                    stdout=subprocess.DEVNULL)
 
 
@@ -148,7 +148,9 @@ def main() -> None:
             reps = max(1, args.ticks // 6)  # guidance steps counted per part
             _fill_kernel_cache()
             bare_step = bare * N_UAV * round(_STEP_DT_S * 120.0)
-            counts = {k: per_rep(k, 120.0, reps, tmp) for k, _ in STEP_PARTS}
+            # the cheap parts (~1e5 instructions each) repeated 20x more: the process's own count varies by ~1e7
+            # between runs (imports, numba's loading), more than 80 repetitions of them
+            counts = {k: per_rep(k, 120.0, reps * (1 if k in ("step", "loop") else 20), tmp) for k, _ in STEP_PARTS}
             rest = counts["step"] - counts["loop"] - counts["ground"] - counts["read"]
             print(f"one {_STEP_DT_S:g} s guidance step (system at 120 Hz, {reps} steps counted; bare JSBSim "
                   f"{bare_step:.0f} instructions = 1):")

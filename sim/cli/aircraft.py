@@ -238,7 +238,10 @@ def export_system(name: str, aircraft_dirs: tuple[str, ...], physics_hz: float, 
     outer = default_outer_hz(autopilot_hz) if outer_hz is None else outer_hz
     n_inner = autopilot_hz / outer if outer > 0 and math.isfinite(outer) else 0.0
     if n_inner < 1.0 - 1e-9 or abs(n_inner - round(n_inner)) > 1e-6 * n_inner:
-        fail(f"--outer-hz {outer:g} must divide --autopilot-hz {autopilot_hz:g} (e.g. 30 or 40 with 120)")
+        near = sorted((autopilot_hz / m for m in range(1, 25)), key=lambda a: abs(a - outer))[:2]
+        fail(f"--outer-hz {outer:g} must divide --autopilot-hz {autopilot_hz:g} (e.g. "
+             f"{' or '.join(f'{a:.6g}' for a in sorted(near))} with {autopilot_hz:g}, or leave it out: "
+             f"{default_outer_hz(autopilot_hz):g})")
     try:
         _, config = resolve_aircraft(name, aircraft_dirs)
         params = load_autopilot_params(config)

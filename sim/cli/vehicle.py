@@ -108,7 +108,9 @@ def serve(aircraft: str | None, endpoint_text: str, sysid: int, count: int, mode
                                allow_remote=allow_remote, rates_hz=_rates(rates),
                                honour_intervals=not ignore_message_interval, start=start, g_mps2=scn.g_mps2,
                                physics_hz=scn.jsbsim.physics_hz,
-                               aircraft_dirs=list(scn.jsbsim.aircraft_dirs) or None)
+                               aircraft_dirs=list(scn.jsbsim.aircraft_dirs) or None,
+                               jsbsim_autopilot=scn.jsbsim.autopilot, autopilot_hz=scn.jsbsim.autopilot_hz,
+                               outer_hz=scn.jsbsim.outer_hz)
     except LinkError as exc:
         fail(str(exc))
     except ValueError as exc:  # unknown aircraft, trim failure

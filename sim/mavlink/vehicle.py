@@ -35,6 +35,7 @@ from sim.mavlink.config import AttitudeMapping, RxLimits
 from sim.mavlink.convert import euler_from_quaternion
 from sim.mavlink.encode import InboundSigning, UavEncoder, new_parser, parse_bytes
 from sim.mavlink.link import Endpoint, Link, SockAddr, UdpInLink, UdpOutLink, open_link, same_address
+from sim.models.defaults import AUTOPILOT_HZ, JSBSIM_AUTOPILOT
 from sim.state import PSI, THETA, FloatArray, V
 
 #: ArduPlane custom modes (HEARTBEAT.custom_mode) this peer knows.
@@ -207,6 +208,8 @@ class VehicleServer:
         MAV_CMD_SET_MESSAGE_INTERVAL unless ``honour_intervals`` is False (a vehicle that ignores it).
     start : "now" (fly at once, as SITL), "contact" (frozen until a ground station's first HEARTBEAT) or
         "setpoint" (frozen until the first setpoint or mode command), so a test starts from ``x0``.
+    jsbsim_autopilot, autopilot_hz, outer_hz : the 6-DOF fleet's own loops (the scenario's ``[jsbsim]`` keys:
+        where they run, the inner and the outer rate).
     """
 
     def __init__(
@@ -228,6 +231,9 @@ class VehicleServer:
         physics_hz: float = 120.0,
         g_mps2: float = 9.80665,
         aircraft_dirs: Sequence[str] | None = None,
+        jsbsim_autopilot: str = JSBSIM_AUTOPILOT,
+        autopilot_hz: float = AUTOPILOT_HZ,
+        outer_hz: float | None = None,
         mapping: AttitudeMapping | None = None,
         hold: HoldGains | None = None,
         rx: RxLimits | None = None,
@@ -261,7 +267,8 @@ class VehicleServer:
         self.per_rates = [dict(self.rates_hz) for _ in range(n)]
         self.next_send = [dict.fromkeys(self.rates_hz, 0.0) for _ in range(n)]
         self.fleet = JsbsimFleetModel(n, aircraft=aircraft, physics_hz=physics_hz, origin=origin, g_mps2=g_mps2,
-                                      aircraft_dirs=list(aircraft_dirs) if aircraft_dirs else None)
+                                      aircraft_dirs=list(aircraft_dirs) if aircraft_dirs else None,
+                                      autopilot=jsbsim_autopilot, autopilot_hz=autopilot_hz, outer_hz=outer_hz)
         x0 = np.asarray(x0, dtype=float)
         u0 = np.zeros((n, 3))
         u0[:, 0], u0[:, 1] = g_mps2 * np.sin(x0[:, THETA]), g_mps2 * np.cos(x0[:, THETA])

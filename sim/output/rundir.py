@@ -71,7 +71,8 @@ def run_manifest(scn: Scenario) -> dict[str, Any]:
     """What a run was flown with beyond the scenario: the guidance path taken and, 6-DOF, the autopilot file.
 
     ``kernel`` is ``scenario.kernel`` resolved ("auto" -> "numba" or "numpy"); a 6-DOF run records the
-    aircraft's autopilot configuration (path and SHA-256), which an ``aircraft setup`` may have rewritten.
+    aircraft's autopilot configuration (path and SHA-256), which an ``aircraft setup`` may have rewritten, and the
+    rates its loops flew at (the outer one resolved from its default).
     """
     import hashlib
 
@@ -79,6 +80,7 @@ def run_manifest(scn: Scenario) -> dict[str, Any]:
 
     out: dict[str, Any] = {"kernel": "numba" if use_kernel(scn) else "numpy"}
     if scn.scenario.model == "jsbsim":
+        from sim.models.defaults import default_outer_hz
         from sim.models.jsbsim.loading import resolve_aircraft
 
         j = scn.jsbsim
@@ -89,6 +91,9 @@ def run_manifest(scn: Scenario) -> dict[str, Any]:
             "autopilot_config": str(config),
             "autopilot_config_sha256": hashlib.sha256(config.read_bytes()).hexdigest(),
             "autopilot": j.autopilot,
+            # the loops' rates as flown (outer_hz resolved when the scenario leaves it to the default)
+            "autopilot_hz": j.autopilot_hz,
+            "outer_hz": default_outer_hz(j.autopilot_hz) if j.outer_hz is None else j.outer_hz,
         }
     return out
 

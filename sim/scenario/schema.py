@@ -40,6 +40,7 @@ from sim.models.defaults import (
     JSBSIM_AUTOPILOT,
     JSBSIM_PHYSICS_HZ,
     JsbsimAutopilot,
+    default_outer_hz,
 )
 from sim.scenario.budget import RunCost, run_cost
 from sim.scenario.errors import format_validation_error
@@ -1021,11 +1022,13 @@ class Scenario(_Section):
                     f"{hz:g} Hz (whole physics steps per autopilot step); e.g. {', '.join(rates)} with {hz:g}"
                 )
             if jsb.outer_hz is not None and not _divides(jsb.autopilot_hz, jsb.outer_hz):
-                hz = jsb.autopilot_hz
-                rates = [_exact_text(hz / m, lambda a: _divides(hz, a, _FIX_TOL)) for m in (1, 2, 4)]
+                hz, want = jsb.autopilot_hz, jsb.outer_hz
+                near = sorted((hz / m for m in range(1, 25)), key=lambda a: abs(a - want))[:3]
+                rates = [_exact_text(a, lambda a: _divides(hz, a, _FIX_TOL)) for a in sorted(near, reverse=True)]
                 raise ValueError(
-                    f"jsbsim.outer_hz = {jsb.outer_hz:g} Hz must divide jsbsim.autopilot_hz = {hz:g} Hz (whole inner "
-                    f"updates per outer update); e.g. {', '.join(rates)} with {hz:g}, or leave it out (30 Hz)"
+                    f"jsbsim.outer_hz = {want:g} Hz must divide jsbsim.autopilot_hz = {hz:g} Hz (whole inner updates "
+                    f"per outer update); e.g. {', '.join(rates)} with {hz:g}, or leave it out "
+                    f"({default_outer_hz(hz):g} Hz)"
                 )
         self._check_globe()
         self._check_ground()

@@ -55,9 +55,10 @@ def test_setup_reproduces_the_uav_trim_table_and_meets_its_targets() -> None:
 
 def _verified_label() -> str:
     """How the set-up and check name the autopilot they verify with by default (the 6-DOF runs' defaults)."""
-    from sim.models.defaults import AUTOPILOT_HZ, JSBSIM_AUTOPILOT
+    from sim.models.defaults import AUTOPILOT_HZ, JSBSIM_AUTOPILOT, default_outer_hz
 
-    return f"{'JSBSim system' if JSBSIM_AUTOPILOT == 'system' else 'Python'} autopilot at {AUTOPILOT_HZ:g} Hz"
+    return (f"{'JSBSim system' if JSBSIM_AUTOPILOT == 'system' else 'Python'} autopilot at {AUTOPILOT_HZ:g} Hz "
+            f"(outer loops {default_outer_hz(AUTOPILOT_HZ):g} Hz)")
 
 
 def test_generated_configuration_is_loadable_and_reverifies(tmp_path: Path,

@@ -347,7 +347,7 @@ def test_manifest_of_a_6dof_run_names_its_autopilot_file(tmp_path: Path):
     cfg = Path(a["autopilot_config"])
     assert a["name"] == "formflight_uav" and cfg.name == "autopilot.toml" and Path(a["xml"]).is_file()
     assert a["autopilot_config_sha256"] == hashlib.sha256(cfg.read_bytes()).hexdigest()
-    assert a["autopilot"] == "system"
+    assert (a["autopilot"], a["autopilot_hz"], a["outer_hz"]) == ("system", 120.0, 30.0)  # the default, resolved
 
 
 JSBSIM_INTO_HILL = """

@@ -61,7 +61,7 @@ def test_the_rate_and_period_are_validated() -> None:
         aps.system_xml(_params(), 9.8, dt_s=4 / 120, execrate=4, outer_execrate=6)
     xml = aps.system_xml(_params(), 9.8, dt_s=4 / 120, execrate=4)
     channels = [(c.get("name"), c.get("execute")) for c in ET.fromstring(xml).iter("channel")]
-    assert channels == [("formflight autopilot clock", aps.ENABLE), ("formflight outer loops", aps.OUTER_DUE),
+    assert channels == [("formflight autopilot clock", None), ("formflight outer loops", aps.OUTER_DUE),
                         ("formflight inner loops", aps.INNER_DUE)]
     # the fleet's file: no clock (it sets the flags), the inner loops every tick on the switch alone
     fleet = aps.system_xml(_params(), 9.8, dt_s=1 / 120, outer_execrate=4, clock=False)

@@ -321,7 +321,8 @@ def test_autopilot_rate_must_divide_the_physics_rate(raw):
 def test_outer_rate_must_divide_the_inner_rate(raw):
     raw["scenario"]["model"] = "jsbsim"
     msg = refused(raw, "jsbsim", "outer_hz", 50.0)
-    assert "jsbsim.outer_hz = 50 Hz must divide jsbsim.autopilot_hz = 120 Hz" in msg and "e.g. 120, 60, 30" in msg
+    assert "jsbsim.outer_hz = 50 Hz must divide jsbsim.autopilot_hz = 120 Hz" in msg
+    assert "e.g. 60, 40, 30 with 120, or leave it out (30 Hz)" in msg  # the nearest rates that pass, the default
     assert parse_scenario({**raw, "jsbsim": {"outer_hz": 40.0}}).jsbsim.outer_hz == 40.0
 
 

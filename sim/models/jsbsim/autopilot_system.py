@@ -42,8 +42,6 @@ OUTER_DUE, INNER_DUE = "formflight/outer-due", "formflight/inner-due"
 #: update on the next tick, as the Python loop does at the start of a run (JSBSim's own channel execrate would
 #: put it on the last tick).
 PHASE = "formflight/autopilot-phase"
-#: the single-rate name of the outer flag (its clock-driven flag; older scripts set it)
-DUE = OUTER_DUE
 #: prefix of the components' own properties: one level below the root (each write notifies every level up)
 _C = "/formflight-ap-"
 #: commands written by Python once per guidance step: specific force in the trajectory frame [m/s^2]
@@ -52,7 +50,7 @@ AX_CMD, AY_CMD, AZ_CMD = "formflight/ax-cmd-mps2", "formflight/ay-cmd-mps2", "fo
 #: throttle, rudder
 BASE_PROPS = ("formflight/base-elevator", "formflight/base-aileron", "formflight/base-throttle",
               "formflight/base-rudder")
-#: the loop's state (FleetAutopilot.step_rows' per-aircraft list, same order): integrators (elevator, aileron,
+#: the loop's state (FleetAutopilot's per-aircraft list, same order): integrators (elevator, aileron,
 #: thrust), speed reference [m/s], slew-limited throttle, shaped load-factor demand, bank demand [rad]
 STATE_PROPS = ("formflight/integ-elevator", "formflight/integ-aileron", "formflight/integ-throttle",
                "formflight/speed-ref-mps", "formflight/throttle", "formflight/n-cmd", "formflight/phi-cmd-rad")
@@ -199,8 +197,8 @@ def system_xml(params: AutopilotParams, g_mps2: float, *, dt_s: float, execrate:
     dt_s : inner-loop period [s], ``execrate`` physics steps (the inner integrators advance by it).
     execrate : physics ticks per inner update (1: every tick, the attitude and rate loops at the physics rate).
     outer_execrate : physics ticks per outer update, a multiple of execrate (default execrate: one rate; 4 at
-        120 Hz: the outer loops at 30 Hz); the speed reference, the speed integrator, the throttle slew and the
-        load-factor shaping advance by its period.
+        120 Hz: the outer loops at 30 Hz); the speed reference, the speed integrator and the load-factor shaping
+        advance by its period (the throttle's slew limit, an inner loop, by dt_s).
     clock : a clock channel sets the due flags (a file flown on its own); False: the host program sets
         :data:`OUTER_DUE` (and :data:`INNER_DUE` when execrate > 1) to 1 on the ticks they are due, 0 otherwise.
 
@@ -347,17 +345,25 @@ def system_xml(params: AutopilotParams, g_mps2: float, *, dt_s: float, execrate:
     decl += [(name, 0.0) for name in STATE_PROPS]
     decl[decl.index((_NCMD, 0.0))] = (_NCMD, 1.0)
     decl[decl.index((_VREF, 0.0))] = (_VREF, k.v_sched)
-    rates = (f"inner loops every {execrate} physics tick(s), outer loops every {outer_every}; "
-             + ("a clock channel sets the due flags" if clock else
+    physics_hz = execrate / dt_s
+    rates = (f"for JSBSim at {physics_hz:g} Hz (the periods are in the gains): inner loops (pitch, roll, yaw, throttle "
+             f"slew) at {physics_hz / execrate:g} Hz, every {execrate} tick(s), outer loops (gain schedule, bank and "
+             f"load-factor demands, speed channel) at {physics_hz / outer_every:g} Hz, every {outer_every}; "
+             + (f"a clock channel sets the due flags while {ENABLE} is 1" if clock else
                 f"set {OUTER_DUE}" + (f" and {INNER_DUE}" if execrate > 1 else "") + " to 1 on the ticks due"))
+    seed = (f"Before {ENABLE} = 1, after trimming: {', '.join(BASE_PROPS)} (trimmed controls minus the trim-table "
+            f"values, 0 is close at the schedule speed) and the loop state {', '.join(STATE_PROPS)} (e.g. "
+            f"{_VREF} to the trimmed speed, {_THR} to the trimmed throttle)"
+            + (f"; {PHASE} = {outer_every - 1} runs the first updates on the next tick" if clock and outer_every > 1
+               else ""))
     lines = [
         '<?xml version="1.0"?>',
         f'<system name="{SYSTEM_NAME}">',
         f"  <!-- {GENERATED_MARK} from "
         f"{escape(params.__class__.__name__)} / autopilot.toml: the acceleration autopilot of "
         "guidance/autopilot.py (FleetAutopilot.outer_rows, inner_rows). Inputs: the three formflight/*-cmd-mps2 "
-        "specific-force commands (trajectory frame: x along the velocity, y up, z right); set "
-        f"{ENABLE} to 1 after trimming; {escape(rates)}. Do not edit: regenerate it. -->",
+        "specific-force commands (trajectory frame: x along the velocity, y up, z right), "
+        f"{escape(rates)}. {escape(seed)}. Do not edit: regenerate it. -->",
     ]
     lines += [f'  <property value="{v!r}">{name}</property>' for name, v in decl]
 
@@ -365,18 +371,21 @@ def system_xml(params: AutopilotParams, g_mps2: float, *, dt_s: float, execrate:
         return [f'    <fcs_function name="{_C}{name}">', f"      <function>{fn}</function>",
                 f"      <output>{out}</output>", "    </fcs_function>"]
 
-    if clock:  # the flags from a tick counter: the first update on the tick after PHASE = outer_every - 1
-        lines.append(f'  <channel name="formflight autopilot clock" execute="{ENABLE}">')
+    if clock:  # the flags from a tick counter, each times the switch: off, nothing runs and the phase holds
+        lines.append('  <channel name="formflight autopilot clock">')
+        on = f"<property>{ENABLE}</property>"
         if outer_every > 1:
             last = float(outer_every - 1)
-            lines += flag("phase", f"<ifthen><ge><property>{PHASE}</property>{_v(last)}</ge>{_v(0.0)}"
-                                   f"<sum><property>{PHASE}</property>{_v(1.0)}</sum></ifthen>", PHASE)
-            lines += flag("outer-due", f"<eq><property>{PHASE}</property>{_v(0.0)}</eq>", OUTER_DUE)
+            lines += flag("phase", f"<ifthen>{on}<ifthen><ge><property>{PHASE}</property>{_v(last)}</ge>{_v(0.0)}"
+                                   f"<sum><property>{PHASE}</property>{_v(1.0)}</sum></ifthen>"
+                                   f"<property>{PHASE}</property></ifthen>", PHASE)
+            lines += flag("outer-due", f"<product>{on}<eq><property>{PHASE}</property>{_v(0.0)}</eq></product>",
+                          OUTER_DUE)
             if execrate > 1:
-                lines += flag("inner-due", f"<eq><fmod><property>{PHASE}</property>{_v(float(execrate))}</fmod>"
-                                           f"{_v(0.0)}</eq>", INNER_DUE)
+                lines += flag("inner-due", f"<product>{on}<eq><fmod><property>{PHASE}</property>"
+                                           f"{_v(float(execrate))}</fmod>{_v(0.0)}</eq></product>", INNER_DUE)
         else:
-            lines += flag("outer-due", _v(1.0), OUTER_DUE)
+            lines += flag("outer-due", on, OUTER_DUE)
         lines.append("  </channel>")
     for title, gate, cs in (("formflight outer loops", OUTER_DUE, outer),
                             ("formflight inner loops", INNER_DUE if execrate > 1 else ENABLE, inner)):

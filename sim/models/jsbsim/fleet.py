@@ -273,6 +273,8 @@ class JsbsimFleetModel:
         self._v0_a = np.zeros((n_uav, 3))
         self._att_a = np.zeros((n_uav, 2))
         self._hagl_a = np.zeros(n_uav)
+        if self._system:  # load the compiled readout now (numba's cache, or a compile): not in a paced loop's step
+            rk.readout(np.zeros(rk.N_READ * n_uav), self._v0_a, self._att_a, self._end_k, 1.0, self._hagl_a)
 
     @staticmethod
     def _node(pm: jsbsim.FGPropertyManager, name: str) -> jsbsim.FGPropertyNode:

@@ -9,7 +9,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from guidance.autopilot import AutopilotParams, load_autopilot_params
-from sim.models.defaults import AUTOPILOT_HZ, JSBSIM_AUTOPILOT
+from sim.models.defaults import AUTOPILOT_HZ, JSBSIM_AUTOPILOT, default_outer_hz
 from sim.models.jsbsim.setup.design import Design, Envelope, design, envelope, refine, refine_thrust
 from sim.models.jsbsim.setup.harness import PHYSICS_HZ, RECORD_HZ, Bench, UntrimmableError
 from sim.models.jsbsim.setup.identify import (
@@ -159,11 +159,12 @@ def envelope_of(p: AutopilotParams, cases: Sequence[Case], plan: Plan, resp: dic
 
 
 def autopilot_label(r: SetupResult) -> str:
-    """The autopilot a result was verified with: 'JSBSim system autopilot at 120 Hz' (jsbsim.autopilot = "system")
-    or 'Python autopilot at 30 Hz' ("python").
+    """The autopilot a result was verified with: 'JSBSim system autopilot at 120 Hz (outer loops 30 Hz)'
+    (jsbsim.autopilot = "system") or 'Python autopilot at 30 Hz (outer loops 30 Hz)' ("python"); the bench flies
+    the outer loops at their default rate (sim.models.defaults.default_outer_hz).
     """
     kind = "JSBSim system" if r.autopilot == "system" else "Python"
-    return f"{kind} autopilot at {r.autopilot_hz:g} Hz"
+    return f"{kind} autopilot at {r.autopilot_hz:g} Hz (outer loops {default_outer_hz(r.autopilot_hz):g} Hz)"
 
 
 def _table(header: list[str], rows: list[list[str]]) -> list[str]:
