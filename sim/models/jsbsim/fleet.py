@@ -75,6 +75,8 @@ assert jp.N_CONTROLS == 5  # the hot loop writes elevator, aileron, rudder, thro
 assert all(f == _SPEED_FT for _, f in (jp.VT, jp.V_NORTH, jp.V_EAST, jp.V_DOWN))
 assert all(f == 1.0 for _, f in (jp.PHI, jp.THETA, jp.P, jp.Q, jp.R, jp.NZ, jp.BETA, jp.ALPHA))
 TURBULENCE_KINDS = ("none", "milspec")
+#: an aircraft less than this above the ground fed to JSBSim has touched it (GROUND_CONTACT) [m]
+GROUND_CONTACT_M = 0.3
 
 #: JSBSim's MIL-F-8785C model (FGWinds::Turbulence) by altitude ABOVE SEA LEVEL h: below 1000 ft the intensity
 #: is sigma_w = 0.1 W20 (the wind at 20 ft) and the severity index is not read; above 2000 ft only the
@@ -268,7 +270,8 @@ class JsbsimFleetModel:
         # (theta, psi) at the start of the next step, height above ground
         (_, f_lat), (_, f_lon), (_, f_hsl), (_, f_hagl) = jp.SLOW_READS
         self._end_k = np.array([*self._geo_affine, origin.alt_m, f_lat, f_lon, f_hsl, f_hagl, g_mps2, _SPEED_FT,
-                                self.params.alpha_fault_rad, self.params.speed_fault_mps], dtype=float)
+                                self.params.alpha_fault_rad, self.params.speed_fault_mps, GROUND_CONTACT_M],
+                               dtype=float)
         assert len(self._end_k) == rk.N_CONST
         self._v0_a = np.zeros((n_uav, 3))
         self._att_a = np.zeros((n_uav, 2))
@@ -521,13 +524,16 @@ class JsbsimFleetModel:
         return arr[:, :6].copy(), arr[:, 6:]
 
     def _check_ground(self) -> None:
-        """Raise GROUND_CONTACT for an aircraft under 0.3 m above the ground fed to JSBSim (h_agl of the last read)."""
+        """Raise GROUND_CONTACT for an aircraft under GROUND_CONTACT_M above the ground fed to JSBSim (h_agl of the
+        last read).
+        """
         h_agl = self._h_agl_m
-        if min(h_agl) < 0.3:
-            i = next(j for j, h in enumerate(h_agl) if h < 0.3)
+        if min(h_agl) < GROUND_CONTACT_M:
+            i = next(j for j, h in enumerate(h_agl) if h < GROUND_CONTACT_M)
             where = "the y = 0 plane" if self.terrain_height_m is None else "the terrain"
             raise VehicleFault(Outcome.GROUND_CONTACT, i,
-                               f"UAV {i} touched the ground (height {h_agl[i]:.1f} m above {where})")
+                               f"UAV {i} touched the ground (height {h_agl[i]:.2f} m above {where}, under the "
+                               f"{GROUND_CONTACT_M:g} m contact limit)")
 
     def _check(self, f: FloatArray) -> None:
         p = self.params

@@ -21,9 +21,10 @@ from sim.state import FloatArray
 R_VT, R_ALPHA, R_PHI, R_BETA, R_VN, R_VE, R_VD, R_LAT, R_LON, R_HSL, R_HAGL = range(11)
 N_READ = 16
 #: constants (one array): paper-frame affine map of (lat, lon), origin altitude, the reads' unit factors,
-#: gravity, the speed factor (ft/s -> m/s) and the stall limits
-K_N0, K_KN, K_E0, K_KE, K_ALT0, K_F_LAT, K_F_LON, K_F_HSL, K_F_HAGL, K_G, K_SPEED, K_ALPHA_MAX, K_V_FAULT = range(13)
-N_CONST = 13
+#: gravity, the speed factor (ft/s -> m/s), the stall limits and the ground-contact height [m]
+(K_N0, K_KN, K_E0, K_KE, K_ALT0, K_F_LAT, K_F_LON, K_F_HSL, K_F_HAGL, K_G, K_SPEED, K_ALPHA_MAX, K_V_FAULT,
+ K_CONTACT) = range(14)
+N_CONST = 14
 #: columns of the output: state (6), achieved specific force (3), phi, alpha, beta, controls (5)
 N_OUT = 17
 
@@ -36,13 +37,13 @@ def readout(raw: FloatArray, v0: FloatArray, att: FloatArray, k: FloatArray, inv
     raw : (n * N_READ,) reads; v0 : (n, 3) ground velocity NED [m/s] and att : (n, 2) (theta, psi) at the start of
     the step, overwritten with the end's; k : (N_CONST,); inv_t : 1 / step [1/s]; h_agl : (n,) written [m].
     Returns the rows, whether every aircraft is inside the stall limits (NaN is not) and the first aircraft less
-    than 0.3 m above the ground (-1: none).
+    than k[K_CONTACT] above the ground (-1: none).
     """
     n = v0.shape[0]
     out = np.empty((n, N_OUT))
     n0, kn, e0, ke, alt0 = k[K_N0], k[K_KN], k[K_E0], k[K_KE], k[K_ALT0]
     f_lat, f_lon, f_hsl, f_hagl, g, sp = k[K_F_LAT], k[K_F_LON], k[K_F_HSL], k[K_F_HAGL], k[K_G], k[K_SPEED]
-    a_max, v_fault = k[K_ALPHA_MAX], k[K_V_FAULT]
+    a_max, v_fault, contact = k[K_ALPHA_MAX], k[K_V_FAULT], k[K_CONTACT]
     pi = math.pi
     two_pi = 2.0 * math.pi
     ok = True
@@ -62,7 +63,7 @@ def readout(raw: FloatArray, v0: FloatArray, att: FloatArray, k: FloatArray, inv
         psi = -math.atan2(ve, vn)
         hg = raw[b + R_HAGL] * f_hagl
         h_agl[i] = hg
-        if hg < 0.3 and ground < 0:
+        if hg < contact and ground < 0:
             ground = i
         if not (-a_max < alpha < a_max and vt > v_fault):  # NaN fails too
             ok = False
