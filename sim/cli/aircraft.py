@@ -222,25 +222,23 @@ def export_system(name: str, aircraft_dirs: tuple[str, ...], physics_hz: float, 
 
     Include it in an aircraft with <system file="..."/>; its header says which properties to set.
     """
-    import math
-
     from guidance.autopilot import load_autopilot_params
     from guidance.constants import G_MPS2
-    from sim.models.defaults import default_outer_hz
+    from sim.models.defaults import default_outer_hz, nearest_rates, whole_ratio
     from sim.models.jsbsim.autopilot_system import GENERATED_MARK, system_xml
     from sim.models.jsbsim.loading import ModelLoadError, resolve_aircraft
 
-    every = physics_hz / autopilot_hz if autopilot_hz > 0 and math.isfinite(autopilot_hz) else 0.0
     if not (10.0 <= physics_hz <= 2000.0):
         fail(f"--physics-hz {physics_hz:g} must lie in [10, 2000] Hz (120 is the 6-DOF model's)")
-    if every < 1.0 - 1e-9 or abs(every - round(every)) > 1e-6 * every:
+    every = whole_ratio(physics_hz, autopilot_hz)
+    if not every:
         fail(f"--autopilot-hz {autopilot_hz:g} must divide --physics-hz {physics_hz:g} (e.g. 120, 60, 40 or 30)")
     outer = default_outer_hz(autopilot_hz) if outer_hz is None else outer_hz
-    n_inner = autopilot_hz / outer if outer > 0 and math.isfinite(outer) else 0.0
-    if n_inner < 1.0 - 1e-9 or abs(n_inner - round(n_inner)) > 1e-6 * n_inner:
-        near = sorted((autopilot_hz / m for m in range(1, 25)), key=lambda a: abs(a - outer))[:2]
+    n_inner = whole_ratio(autopilot_hz, outer)
+    if not n_inner:
+        near = nearest_rates(autopilot_hz, outer, 2)[::-1]
         fail(f"--outer-hz {outer:g} must divide --autopilot-hz {autopilot_hz:g} (e.g. "
-             f"{' or '.join(f'{a:.6g}' for a in sorted(near))} with {autopilot_hz:g}, or leave it out: "
+             f"{' or '.join(f'{a:.6g}' for a in near)} with {autopilot_hz:g}, or leave it out: "
              f"{default_outer_hz(autopilot_hz):g})")
     try:
         _, config = resolve_aircraft(name, aircraft_dirs)
@@ -252,8 +250,7 @@ def export_system(name: str, aircraft_dirs: tuple[str, ...], physics_hz: float, 
     if out.exists() and not force and (not out.is_file() or GENERATED_MARK not in out.read_text(errors="replace")):
         fail(f"--out {out} exists and is not a system file formflight wrote; choose another --out, or pass --force "
              "to replace it")
-    text = system_xml(params, G_MPS2, dt_s=round(every) / physics_hz, execrate=round(every),
-                      outer_execrate=round(every) * round(n_inner))
+    text = system_xml(params, G_MPS2, dt_s=every / physics_hz, execrate=every, outer_execrate=every * n_inner)
     tmp = out.with_name(f".{out.name}.tmp")
     try:
         tmp.write_text(text, encoding="utf-8")
@@ -262,4 +259,4 @@ def export_system(name: str, aircraft_dirs: tuple[str, ...], physics_hz: float, 
         tmp.unlink(missing_ok=True)
         fail(f"--out {out}: cannot write ({exc.strerror})")
     click.echo(f"{name}: autopilot system ({config}), inner loops at {autopilot_hz:g} Hz and outer loops at "
-               f"{autopilot_hz / round(n_inner):g} Hz of {physics_hz:g} Hz, written to {out}")
+               f"{autopilot_hz / n_inner:g} Hz of {physics_hz:g} Hz, written to {out}")

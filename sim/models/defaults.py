@@ -27,6 +27,20 @@ def default_outer_hz(autopilot_hz: float) -> float:
     return autopilot_hz / n
 
 
+def whole_ratio(hz: float, rate_hz: float) -> int:
+    """hz / rate_hz when it is a whole number >= 1 (relative tolerance 1e-6), else 0: the steps of ``hz`` per step
+    of ``rate_hz`` (physics ticks per inner update, inner updates per outer update).
+    """
+    r = hz / rate_hz if rate_hz > 0 and math.isfinite(rate_hz) and math.isfinite(hz) else 0.0
+    return round(r) if r >= 1.0 - 1e-9 and abs(r - round(r)) <= 1e-6 * r else 0
+
+
+def nearest_rates(hz: float, want_hz: float, k: int) -> list[float]:
+    """The k rates that divide ``hz`` (hz / m, m = 1..24) closest to ``want_hz``, fastest first (for error fixes)."""
+    near = sorted((hz / m for m in range(1, 25)), key=lambda a: abs(a - want_hz))[:k]
+    return sorted(near, reverse=True)
+
+
 #: Where the autopilot's loops run: "system" (generated JSBSim system, C++, inside each FDM) or "python"
 #: (guidance.autopilot.FleetAutopilot, the reference).
 JsbsimAutopilot = Literal["system", "python"]

@@ -41,6 +41,7 @@ from sim.models.defaults import (
     JSBSIM_PHYSICS_HZ,
     JsbsimAutopilot,
     default_outer_hz,
+    nearest_rates,
 )
 from sim.scenario.budget import RunCost, run_cost
 from sim.scenario.errors import format_validation_error
@@ -1023,8 +1024,7 @@ class Scenario(_Section):
                 )
             if jsb.outer_hz is not None and not _divides(jsb.autopilot_hz, jsb.outer_hz):
                 hz, want = jsb.autopilot_hz, jsb.outer_hz
-                near = sorted((hz / m for m in range(1, 25)), key=lambda a: abs(a - want))[:3]
-                rates = [_exact_text(a, lambda a: _divides(hz, a, _FIX_TOL)) for a in sorted(near, reverse=True)]
+                rates = [_exact_text(a, lambda a: _divides(hz, a, _FIX_TOL)) for a in nearest_rates(hz, want, 3)]
                 raise ValueError(
                     f"jsbsim.outer_hz = {want:g} Hz must divide jsbsim.autopilot_hz = {hz:g} Hz (whole inner updates "
                     f"per outer update); e.g. {', '.join(rates)} with {hz:g}, or leave it out "

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -15,19 +16,24 @@ from sim.models.jsbsim import props as jp
 pytestmark = pytest.mark.jsbsim
 
 
-def test_exported_system_flies_a_bank_command_in_plain_jsbsim(tmp_path: Path, capsys) -> None:
-    out = tmp_path / "ap.xml"
-    assert main(["aircraft", "export-system", "formflight_uav", "--out", str(out)]) == 0
-    assert "written to" in capsys.readouterr().out
-    fdm = loading.load_fdm("formflight_uav", loading.resolve_aircraft("formflight_uav")[0], 120.0, out)
+def _trimmed(system: Path) -> Any:
+    """formflight_uav at 600 m, 40 m/s, trimmed with the autopilot off, its loop state seeded (the header's steps)."""
+    fdm = loading.load_fdm("formflight_uav", loading.resolve_aircraft("formflight_uav")[0], 120.0, system)
     fdm[jp.IC_H_SL_FT] = jp.ft_from_m(600.0)
     fdm[jp.IC_VT_FPS] = jp.fps_from_mps(40.0)
     fdm.run_ic()
     loading.start_engines(fdm)
     fdm[jp.DO_SIMPLE_TRIM] = jp.TRIM_FULL
-    # what the header asks for: the state near the trim, then the switch and the commands
     fdm[aps.STATE_PROPS[3]] = fdm[jp.VT[0]] * jp.VT[1]
     fdm[aps.STATE_PROPS[4]] = fdm[jp.THROTTLE_CMD]
+    return fdm
+
+
+def test_exported_system_flies_a_bank_command_in_plain_jsbsim(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "ap.xml"
+    assert main(["aircraft", "export-system", "formflight_uav", "--out", str(out)]) == 0
+    assert "written to" in capsys.readouterr().out
+    fdm = _trimmed(out)  # what the header asks for: the state near the trim, then the switch and the commands
     fdm[aps.ENABLE] = 1.0
     fdm[aps.AZ_CMD] = 9.8 * math.tan(math.radians(20.0))
     for _ in range(360):  # 3 s
@@ -54,19 +60,6 @@ def test_export_refuses_a_foreign_file_and_bad_rates(tmp_path: Path, capsys) -> 
     assert main(["aircraft", "export-system", "c172p", "--out", str(own)]) == 0
     assert main(["aircraft", "export-system", "c172p", "--autopilot-hz", "30", "--out", str(own)]) == 0
     assert aps.PHASE in own.read_text() and sorted(p.name for p in tmp_path.iterdir()) == ["notes.xml", "own.xml"]
-
-
-def _trimmed(system: Path) -> object:
-    """formflight_uav at 600 m, 40 m/s, trimmed with the autopilot off, its loop state seeded (the header's steps)."""
-    fdm = loading.load_fdm("formflight_uav", loading.resolve_aircraft("formflight_uav")[0], 120.0, system)
-    fdm[jp.IC_H_SL_FT] = jp.ft_from_m(600.0)
-    fdm[jp.IC_VT_FPS] = jp.fps_from_mps(40.0)
-    fdm.run_ic()
-    loading.start_engines(fdm)
-    fdm[jp.DO_SIMPLE_TRIM] = jp.TRIM_FULL
-    fdm[aps.STATE_PROPS[3]] = fdm[jp.VT[0]] * jp.VT[1]
-    fdm[aps.STATE_PROPS[4]] = fdm[jp.THROTTLE_CMD]
-    return fdm
 
 
 @pytest.mark.parametrize(("inner", "outer"), [(1, 4), (2, 6)])

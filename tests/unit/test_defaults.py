@@ -109,3 +109,13 @@ def test_the_outer_loops_default_rate() -> None:
     assert OUTER_HZ == 30.0
     assert [default_outer_hz(hz) for hz in (120.0, 100.0, 60.0, 40.0, 30.0, 20.0)] == [30.0, 25.0, 30.0, 20.0, 30.0,
                                                                                       20.0]
+
+
+def test_whole_ratios_and_the_nearest_rates() -> None:
+    """The one rate-nesting test (fleet, export-system, setup bench) and the fixes errors offer."""
+    from sim.models.defaults import nearest_rates, whole_ratio
+
+    assert [whole_ratio(120.0, r) for r in (120.0, 30.0, 40.0, 50.0, 0.0, float("nan"), 240.0)] == [1, 4, 3, 0, 0,
+                                                                                                    0, 0]
+    assert whole_ratio(100.0, 100.0 / 3) == 3  # within the relative tolerance
+    assert nearest_rates(120.0, 50.0, 3) == [60.0, 40.0, 30.0]

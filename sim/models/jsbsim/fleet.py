@@ -52,6 +52,7 @@ from sim.models.defaults import (
     JSBSIM_AUTOPILOT_KINDS,
     JSBSIM_PHYSICS_HZ,
     default_outer_hz,
+    whole_ratio,
 )
 from sim.models.jsbsim import autopilot_system as aps
 from sim.models.jsbsim import props as jp
@@ -181,13 +182,12 @@ class JsbsimFleetModel:
         wind = np.asarray(wind_ned_mps, dtype=float)
         if wind.shape != (3,) or not np.all(np.isfinite(wind)):
             raise ValueError(f"jsbsim wind_ned_mps={wind_ned_mps!r} must be three finite numbers (north, east, down)")
-        every_f = physics_hz / autopilot_hz if autopilot_hz > 0 else 0.0
-        if every_f < 1.0 - 1e-9 or abs(every_f - round(every_f)) > 1e-6 * every_f:
+        every = whole_ratio(physics_hz, autopilot_hz)
+        if not every:
             raise ValueError(f"jsbsim autopilot_hz={autopilot_hz} must divide physics_hz={physics_hz} "
                              "(physics_hz / autopilot_hz a whole number >= 1), e.g. 30, 40 or 60 with 120")
-        outer = default_outer_hz(autopilot_hz) if outer_hz is None and autopilot_hz > 0 else outer_hz
-        n_inner = autopilot_hz / outer if outer is not None and outer > 0 else 0.0
-        if n_inner < 1.0 - 1e-9 or abs(n_inner - round(n_inner)) > 1e-6 * n_inner:
+        n_inner = whole_ratio(autopilot_hz, default_outer_hz(autopilot_hz) if outer_hz is None else outer_hz)
+        if not n_inner:
             raise ValueError(f"jsbsim outer_hz={outer_hz} must divide autopilot_hz={autopilot_hz} "
                              "(autopilot_hz / outer_hz a whole number >= 1), e.g. 30 or 40 with 120")
         if autopilot not in JSBSIM_AUTOPILOT_KINDS:
@@ -205,9 +205,9 @@ class JsbsimFleetModel:
         self.turbulence_wind_20ft_mps = float(turbulence_wind_20ft_mps)
         self.g_mps2 = g_mps2
         self.autopilot_hz = float(autopilot_hz)
-        self.autopilot_every = round(every_f)
+        self.autopilot_every = every
         #: physics ticks per outer update (a multiple of autopilot_every) and the outer rate [Hz]
-        self.outer_every = self.autopilot_every * round(n_inner)
+        self.outer_every = every * n_inner
         self.outer_hz = self.physics_hz / self.outer_every
         xml_dir, config_path = resolve_aircraft(aircraft, aircraft_dirs)
         self.params: AutopilotParams = load_autopilot_params(config_path)

@@ -24,6 +24,7 @@ from sim.models.defaults import (
     JSBSIM_AUTOPILOT_KINDS,
     JSBSIM_PHYSICS_HZ,
     default_outer_hz,
+    whole_ratio,
 )
 from sim.models.jsbsim import autopilot_system as aps
 from sim.models.jsbsim import props as jp
@@ -117,7 +118,7 @@ class Bench:
                  autopilot: str = JSBSIM_AUTOPILOT, autopilot_hz: float = AUTOPILOT_HZ) -> None:
         self.autopilot_every = autopilot_every(autopilot, autopilot_hz)
         #: physics ticks per outer update: the outer loops at the 6-DOF runs' default rate (default_outer_hz)
-        self.outer_every = self.autopilot_every * round(autopilot_hz / default_outer_hz(autopilot_hz))
+        self.outer_every = self.autopilot_every * whole_ratio(autopilot_hz, default_outer_hz(autopilot_hz))
         self.autopilot = autopilot
         self.autopilot_hz = float(autopilot_hz)
         self.name = name
