@@ -11,7 +11,7 @@ commands and need from Python only the trajectory-frame specific-force command (
 :data:`AY_CMD`, :data:`AZ_CMD`), once per guidance step, and the due flags (:data:`OUTER_DUE`,
 :data:`INNER_DUE`) on the ticks an update is due (or a clock channel sets them: ``clock=True``, for a file
 flown on its own). The operations are those of the reference, in its order, so the arithmetic agrees to the
-last bit; what differs is timing: JSBSim runs its systems after integrating the state and before the auxiliary
+last bit (a term whose gain is 0 is left out: a zero's sign may differ); what differs is timing: JSBSim runs its systems after integrating the state and before the auxiliary
 values (airspeed, alpha, beta, Nz) are refreshed, so the system sees body rates and attitude one tick fresher
 than the Python loop, and those four values as old as it does.
 
@@ -75,6 +75,23 @@ def _p(name: str) -> str:
 
 def _op(tag: str, *args: str) -> str:
     return f"<{tag}>{''.join(args)}</{tag}>"
+
+
+def _gain(k: float, x: str) -> str | None:
+    """k * x, as the reference multiplies: x itself for k = 1 (the same bits), None for k = 0 (the caller drops
+    the term: the sum differs only in the sign of a zero); a JSBSim operation and its reads saved per tick.
+    """
+    if k == 1.0:
+        return x
+    return None if k == 0.0 else _op("product", _v(k), x)
+
+
+def _add(*terms: str | None) -> str:
+    """The sum of the terms that are not None (one term: itself; none: 0)."""
+    kept = [t for t in terms if t is not None]
+    if not kept:
+        return _v(0.0)
+    return kept[0] if len(kept) == 1 else _op("sum", *kept)
 
 
 def _neg(name: str) -> str:
@@ -296,9 +313,9 @@ def system_xml(params: AutopilotParams, g_mps2: float, *, dt_s: float, execrate:
     # 2. normal channel: pitch-rate demand from the load-factor demand (the error written twice: cheaper than
     # a component)
     n_err = _op("difference", _p(_NCMD), _p(nz))
-    q_c = _clamp(_op("product", _p(g_over_v), _op("sum", _op("difference", _p(_NCMD), _op(
-        "product", _p(cos_g), _op("cos", _p(phi)))), _op("product", _v(k.k_n), n_err))), -k.q_max, k.q_max)
-    e_e = comp("err-elevator", _op("sum", _op("difference", q_c, _p(q_)), _op("product", _v(k.k_nz), n_err)))
+    q_c = _clamp(_op("product", _p(g_over_v), _add(_op("difference", _p(_NCMD), _op(
+        "product", _p(cos_g), _op("cos", _p(phi)))), _gain(k.k_n, n_err))), -k.q_max, k.q_max)
+    e_e = comp("err-elevator", _add(_op("difference", q_c, _p(q_)), _gain(k.k_nz, n_err)))
     # 3. lateral channel
     p_max = k.p_max
     p_c = comp("p-cmd", _op("product", _v(k.k_phi), _op("difference", _p(_PHIC), _p(phi))), clip=(-p_max, p_max))
@@ -315,9 +332,9 @@ def system_xml(params: AutopilotParams, g_mps2: float, *, dt_s: float, execrate:
     # 4. coordinated-turn rudder with sideslip feedback
     # (turn rate from the bank beyond the trimmed one, which flies straight)
     bank_turn = _p(phi) if phi_t is None else _op("difference", _p(phi), _p(phi_t))
-    yaw_right = _op("sum", _op("product", _v(k.k_r), _op("difference", _op(
+    yaw_right = _add(_gain(k.k_r, _op("difference", _op(
         "product", _p(g_over_v), _op("sin", bank_turn), _op("cos", _p(theta))), _p(r_))),
-        _op("product", _v(k.k_beta), _p(beta)))
+        _gain(k.k_beta, _p(beta)))
     comp("rudder", _op("sum", _p(b_r), _op("product", _signed(sched, k.sign_r), yaw_right)), jp.RUDDER_CMD,
          clip=(k.lo_r, k.hi_r))
     # throttle slew limit (motor spool-up) towards the speed channel's demand
