@@ -11,8 +11,9 @@ commands and need from Python only the trajectory-frame specific-force command (
 :data:`AY_CMD`, :data:`AZ_CMD`), once per guidance step, and the due flags (:data:`OUTER_DUE`,
 :data:`INNER_DUE`) on the ticks an update is due (or a clock channel sets them: ``clock=True``, for a file
 flown on its own). The operations are those of the reference, in its order, so the arithmetic agrees to the
-last bit (a term whose gain is 0 is left out: a zero's sign may differ); what differs is timing: JSBSim runs its systems after integrating the state and before the auxiliary
-values (airspeed, alpha, beta, Nz) are refreshed, so the system sees body rates and attitude one tick fresher
+last bit (a term whose gain is 0 is left out: a zero's sign may differ); what differs is timing: JSBSim runs its
+systems after integrating the state and before the auxiliary values (airspeed, alpha, beta, Nz) are refreshed, so
+the system sees body rates and attitude one tick fresher
 than the Python loop, and those four values as old as it does.
 
 A generated file also works on its own in JSBSim or FlightGear: include it with ``<system file="..."/>``, set
