@@ -13,8 +13,8 @@ commands and need from Python only the trajectory-frame specific-force command (
 flown on its own). The operations are those of the reference, in its order, so the arithmetic agrees to the
 last bit (a term whose gain is 0 is left out: a zero's sign may differ); what differs is timing: JSBSim runs its
 systems after integrating the state and before the auxiliary values (airspeed, alpha, beta, Nz) are refreshed, so
-the system sees body rates and attitude one tick fresher
-than the Python loop, and those four values as old as it does.
+the system sees body rates and attitude one tick fresher than the Python loop, and those four values as old as it
+does.
 
 A generated file also works on its own in JSBSim or FlightGear: include it with ``<system file="..."/>``, set
 :data:`BASE_PROPS` (trimmed controls minus the table values; 0 is close at the schedule speed), the state
