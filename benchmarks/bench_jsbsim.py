@@ -61,8 +61,8 @@ def bare_run(m: JsbsimFleetModel, sim_s: float) -> float:
 def system_run(m: JsbsimFleetModel, sim_s: float, dt_s: float = GUIDANCE_DT_S) -> float:
     """Wall time of the fleet's tick loop with the "system" autopilot on, holding the level-flight command, for
     sim_s simulated seconds: run() with the due flags set on the ticks an outer (or inner) update is due, the
-    commands written and the controls read back once per guidance step (the difference to bare_run is the
-    system's own cost).
+    commands written and the state and controls read back once per guidance step (the difference to bare_run is the
+    system's own cost and the reads).
     """
     n_sub = round(dt_s * m.physics_hz)
     u_rows = [[0.0, G, 0.0]] * m.n_uav
@@ -121,10 +121,10 @@ def mission_run(repeats: int, autopilot: str, autopilot_hz: float) -> None:
         finally:
             spent[1] += time.perf_counter() - t0
 
-    def timed_loop(self: JsbsimFleetModel, *args: object) -> None:
+    def timed_loop(self: JsbsimFleetModel, *args: object) -> object:
         t0 = time.perf_counter()
         try:
-            loop(self, *args)
+            return loop(self, *args)
         finally:
             spent[2] += time.perf_counter() - t0
 
@@ -166,22 +166,22 @@ def mission_run(repeats: int, autopilot: str, autopilot_hz: float) -> None:
     print(f"default mission, autopilot {autopilot} {autopilot_hz:g} Hz ({out.summary.outcome.value}, {t:g} s "
           f"simulated, guidance dt {scn.scenario.dt_s} s): wall {w:.3f} s, RTF {t / w:.0f}x; bare JSBSim {b:.3f} s "
           f"(RTF {t / b:.0f}x); ratio {w / b:.2f} (fleet model alone, without the runner: {md / b:.2f})")
-    inside = ("JSBSim with the system (commands written, controls read back)" if autopilot == "system"
+    inside = ("JSBSim with the system (commands written, state and controls read back)" if autopilot == "system"
               else "JSBSim with the Python autopilot (its reads, loop and writes)")
     print(f"  per guidance step: bare JSBSim {b * us:.0f} us (straight flight, controls at trim)"
           + (f", with the system on {statistics.median(with_sys) * us:.0f} us" if with_sys else ""))
     print(f"  in the mission: fleet model {md * us:.0f} us = {inside} {lp * us:.0f} us + terrain feed "
-          f"{tr * us:.0f} us + state read and telemetry {(md - lp - tr) * us:.0f} us; runner {(w - md) * us:.0f} us")
+          f"{tr * us:.0f} us + readout and telemetry {(md - lp - tr) * us:.0f} us; runner {(w - md) * us:.0f} us")
     # what bounds the ratio: each part of the mission's wall time in units of bare JSBSim stepping (they add up
     # to the ratio); the system's own cost is measured on straight flight, the rest of the loop's time is the
     # mission's (manoeuvres, cache misses between the runner's work)
     s = statistics.median(with_sys) if with_sys else None
     parts = [("bare JSBSim", b)]
     if s is not None:
-        parts += [("the system's own cost", s - b), ("JSBSim in the mission beyond that", lp - s)]
+        parts += [("the system's own cost and the reads", s - b), ("JSBSim in the mission beyond that", lp - s)]
     else:
         parts += [("the Python autopilot and JSBSim in the mission beyond bare", lp - b)]
-    parts += [("terrain feed", tr), ("state read and telemetry", md - lp - tr), ("runner", w - md)]
+    parts += [("terrain feed", tr), ("readout and telemetry", md - lp - tr), ("runner", w - md)]
     print(f"  ratio {w / b:.2f} = " + " + ".join(f"{v / b:.2f} {k}" for k, v in parts)
           + (f"; the mission / bare JSBSim with the system on: {w / s:.2f}" if s is not None else ""))
 

@@ -8,8 +8,8 @@ with the generated autopilot system on at each ``--autopilot-hz``, and prints in
 the ratio to bare: the system's own share of issue 14's 1.3x budget, whatever the load. ``--step`` also counts
 every instruction of the process (Python's included) for one guidance step of JsbsimFleetModel.step (system at
 120 Hz, 0.05 s, the default map's terrain under the aircraft) and for its parts: JSBSim with the system (commands
-and due flags written), the terrain feed's height query, the state read and telemetry (the compiled readout, the
-controls read back in it), and the rest, in
+and due flags written, the state and the controls read back after each aircraft's ticks), the terrain feed's
+height query, the compiled readout (state and telemetry columns from those reads), and the rest, in
 units of bare stepping of the same 6 ticks (the compiled terrain query built for a generic CPU, see _CHILD_ENV).
 Instructions are not time (cache misses, branches): bench_jsbsim.py
 --mission stays the measure of the target; this one tells whether a change made the work smaller.
@@ -34,8 +34,8 @@ _TOTALS = re.compile(r"^totals:\s+(\d+)", re.M)
 
 
 #: the parts of one guidance step that --step counts (child modes), and what they are
-STEP_PARTS = (("step", "JsbsimFleetModel.step"), ("loop", "JSBSim with the system"),
-              ("ground", "terrain feed (height query)"), ("read", "state read and telemetry"))
+STEP_PARTS = (("step", "JsbsimFleetModel.step"), ("loop", "JSBSim with the system, the reads"),
+              ("ground", "terrain feed (height query)"), ("read", "compiled readout"))
 _STEP_DT_S = 0.05
 
 
@@ -70,8 +70,9 @@ def _child(kind: str, autopilot_hz: float, ticks: int) -> None:
         m._step_system(u_rows, n_sub, tick[0])
         tick[0] += n_sub
 
+    raw = m._step_system(u_rows, n_sub, 0)  # a step's reads, for the readout alone
     part = {"step": lambda: m.step(u, _STEP_DT_S), "loop": loop, "ground": lambda: m._ground_asl_ft(*m._xz),
-            "read": lambda: m._readout(1.0 / _STEP_DT_S)}[kind]
+            "read": lambda: m._readout(raw, 1.0 / _STEP_DT_S)}[kind]
     for _ in range(ticks):
         part()
 

@@ -302,11 +302,11 @@ def test_the_compiled_readout_gives_the_python_readouts_bits() -> None:
     v0 = [tuple(r) for r in m._v0_a.tolist()]
     att = [tuple(r) for r in m._att_a.tolist()]
     for _ in range(6):  # the next step's ticks, then both readouts of the same FDM states
-        m._step_system(u.tolist(), 1, m._tick)
+        raw = m._step_system(u.tolist(), 1, m._tick)
         m._tick += 1
     m._ctrl_rows = [tuple(g() for g in gc) for gc in m._get_ctrl]  # what the Python readout appends
     x_py, t_py = m._read_end(v0, att, 20.0)
-    x_c, t_c = m._readout(20.0)
+    x_c, t_c = m._readout(raw, 20.0)
     assert np.array_equal(x_c, x_py) and np.array_equal(t_c, t_py)
     assert np.array_equal(m._att_a, np.array(m._att)) and m._hagl_a.tolist() == m._h_agl_m
     assert np.array_equal(m._v0_a, [[r[11], r[12], r[13]] for r in m._rows])

@@ -241,11 +241,10 @@ class JsbsimFleetModel:
         self._get_slow = [tuple(self._node(pm, name).get_double_value for name, _ in jp.SLOW_READS) for pm in pms]
         self._set_ctrl = [tuple(self._node(pm, name).set_double_value for name in jp.CONTROL_PROPS) for pm in pms]
         self._runs = [f.run for f in self._fdms]
-        if self._system:  # the compiled end-of-step readout's getters, rk.R_* order then the controls, flat
-            self._get_end = tuple(chain.from_iterable(
-                (gf[0], gf[8], gf[1], gf[7], gf[9], gf[10], gf[11], *gs, *gc)
-                for gf, gs, gc in zip(self._get_fast, self._get_slow, self._get_ctrl, strict=True)))
-            assert len(self._get_end) == rk.N_READ * n_uav
+        if self._system:  # the compiled end-of-step readout's getters per aircraft, rk.R_* order then the controls
+            self._get_end = [(gf[0], gf[8], gf[1], gf[7], gf[9], gf[10], gf[11], *gs, *gc)
+                             for gf, gs, gc in zip(self._get_fast, self._get_slow, self._get_ctrl, strict=True)]
+            assert all(len(g) == rk.N_READ for g in self._get_end)
         self.terrain_height_m = terrain_height_m
         self._set_terrain = [self._node(pm, jp.TERRAIN_ELEVATION_ASL_FT).set_double_value for pm in pms]
         #: paper-frame (x, z) of every aircraft at the end of the last step (where the ground is looked up)
@@ -510,12 +509,12 @@ class JsbsimFleetModel:
         self._att = [(r[4], r[5]) for r in out]
         return arr[:, :6].copy(), arr[:, 6:]
 
-    def _readout(self, inv_t: float) -> tuple[FloatArray, FloatArray]:
-        """:meth:`_read_end` compiled (rk.readout, the same bits) for the "system" autopilot: the state and the
-        telemetry columns (achieved specific force, phi, alpha, beta, the controls the system wrote); inv_t : 1 / step.
+    def _readout(self, raw: list[float], inv_t: float) -> tuple[FloatArray, FloatArray]:
+        """:meth:`_read_end` compiled (rk.readout, the same bits) for the "system" autopilot, on the reads that
+        :meth:`_step_system` returned: the state and the telemetry columns (achieved specific force, phi, alpha,
+        beta, the controls the system wrote); inv_t : 1 / step.
         """
-        raw = np.array([get() for get in self._get_end])
-        arr, ok, ground = rk.readout(raw, self._v0_a, self._att_a, self._end_k, inv_t, self._hagl_a)
+        arr, ok, ground = rk.readout(np.array(raw), self._v0_a, self._att_a, self._end_k, inv_t, self._hagl_a)
         if ground >= 0 or not ok:
             self._h_agl_m = self._hagl_a.tolist()
             self._check_ground()  # first: an aircraft in the ground also trips the stall limits (contact forces)
@@ -577,9 +576,9 @@ class JsbsimFleetModel:
             for s_g, g_ft in zip(self._set_terrain, self._ground_asl_ft(*self._xz), strict=True):
                 s_g(g_ft)
         if self._system:
-            self._step_system(u_rows, n_sub, tick0)
+            raw = self._step_system(u_rows, n_sub, tick0)
             self._tick = tick0 + n_sub
-            x, t = self._readout(self.physics_hz / n_sub)
+            x, t = self._readout(raw, self.physics_hz / n_sub)
         else:
             v0 = [(row[F_VN], row[F_VE], row[F_VD]) for row in self._rows]
             x0 = self._att
@@ -634,17 +633,20 @@ class JsbsimFleetModel:
             for run in runs:
                 run()
 
-    def _step_system(self, u_rows: list[list[float]], n_sub: int, tick0: int) -> None:
+    def _step_system(self, u_rows: list[list[float]], n_sub: int, tick0: int) -> list[float]:
         """n_sub physics ticks with the autopilot inside JSBSim: write the command, run with the due flags set on
-        the ticks an update is due (the controls it wrote are read back by :meth:`_readout`).
+        the ticks an update is due; return the end-of-step reads (rk.N_READ per aircraft, for :meth:`_readout`),
+        each aircraft's read right after its ticks, while its property tree is in the cache.
         """
+        raw: list[float] = []
+        put = raw.extend
         key = (tick0 % self.outer_every, n_sub)
         sched = self._schedules.get(key)
         if sched is None:  # the pattern repeats every outer period: computed once per phase and step length
             sched = self._schedules[key] = self._schedule(tick0, n_sub)
         inner_flags = bool(self._set_inner_due)
-        for i, ((s_x, s_y, s_z), (a_x, a_y, a_z), run) in enumerate(zip(self._set_cmd, u_rows, self._runs,
-                                                                          strict=True)):
+        for i, ((s_x, s_y, s_z), (a_x, a_y, a_z), run, gets) in enumerate(zip(self._set_cmd, u_rows, self._runs,
+                                                                                self._get_end, strict=True)):
             s_x(a_x)
             s_y(a_y)
             s_z(a_z)
@@ -661,6 +663,8 @@ class JsbsimFleetModel:
                     s_out(0.0)
                 if n and s_in is not None:
                     s_in(0.0)
+            put([get() for get in gets])
+        return raw
 
     def telemetry(self) -> Telemetry | None:
         """Achieved accelerations (trajectory frame), phi, alpha, beta, surface and throttle commands."""
