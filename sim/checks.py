@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import re
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -12,6 +13,10 @@ import numpy as np
 from planner.terrain import TerrainMap
 from sim.metrics import Proximity, closest_pair
 from sim.state import THETA, FloatArray, Outcome, V
+
+#: what a screen passed to :func:`early_stop` answers: nothing can trip / only the collision check remains (a
+#: large fleet) / run every check
+SCREEN_CLEAR, SCREEN_PAIRS, SCREEN_ALL = 0, 1, 2
 
 
 class WallTimeout(RuntimeError):
@@ -160,14 +165,23 @@ def early_stop(
     collision_distance_m: float,
     wall0: float,
     wall_timeout_s: float | None,
+    screen: Callable[[FloatArray, FloatArray], int] | None = None,
 ) -> tuple[Outcome, str, int | None] | None:
     """The loop's once-per-second checks: the wall-time limit (raises), divergence, terrain strike, collision.
 
     Returns the outcome, its one-line detail and the UAV it names (None: none; a collision: the lower index)
-    when the run must end at this step, else None.
+    when the run must end at this step, else None. ``screen`` (:class:`sim.fast_checks.CompiledScreen`, on the
+    compiled path) is asked first: SCREEN_CLEAR skips the numpy checks, SCREEN_PAIRS leaves only the collision
+    check; the outcome is the numpy checks' either way.
     """
     if wall_timeout_s is not None and time.perf_counter() - wall0 > wall_timeout_s:
         raise WallTimeout(f"still flying at t = {t_s:.1f} s after the {wall_timeout_s:g} s wall-time limit")
+    level = SCREEN_ALL if screen is None else screen(x, e_m)
+    if level == SCREEN_CLEAR:
+        return None
+    if level == SCREEN_PAIRS:
+        hit = collision(x, collision_distance_m, t_s)
+        return (Outcome.COLLISION, hit, named_uav(hit)) if hit else None
     bad = health(x, e_m, v0_mps)
     if bad:
         return Outcome.DIVERGED, bad, named_uav(bad)

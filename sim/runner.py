@@ -347,6 +347,11 @@ def _fly(
             same = info.rec_same if info.plan is None else info.plan.same_held[:, 0]
             plan_rows = (info.messages, info.held_step, info.rec_age, info.rec_straight, info.rec_fb,
                          np.ascontiguousarray(same), info.rec_err)
+        # the once-per-second checks screened in one compiled call (the numpy checks run when one may trip)
+        from sim.fast_checks import CompiledScreen
+
+        screen = CompiledScreen(terrain, v0, coll)
+        screen(np.array(x, dtype=float), e_zero)  # load it from numba's cache before the clock starts
         xb = np.array(x, dtype=float)  # the compiled point-mass state (advanced in place)
         dr = info is not None and info.buffer.extrapolation == "dead_reckoning"
         # load the compiled loop (from numba's cache) before the clock starts: an empty stretch of steps
@@ -422,7 +427,7 @@ def _fly(
                 bar.update(k1 - k)
             if kl % check_every == 0:
                 stop = early_stop(kl * dt, rec_x[kl], rec_e[kl] if nf else e_zero, v0, terrain, coll,
-                                   wall0, wall_timeout_s)
+                                   wall0, wall_timeout_s, screen)
                 if stop is not None:
                     (outcome, detail, fault_uav), k_end = stop, kl + 1
                     break
