@@ -45,7 +45,7 @@ def compare(
     check_start(scn)  # a start under the terrain or in a collision: bad input, as in `check` and `run`
     out = out_dir or Path("runs") / f"compare-{slug(scn.name)}-{scn.controller.type}"
     try:
-        check_out_dir(out)
+        check_out_dir(out, "compare")
     except OutputError as exc:
         fail(str(exc))
     try:

@@ -63,7 +63,7 @@ def plan(
     c_used = scn.planner.cost_c_m if cost_c is None else cost_c
     out = out_dir or Path("runs") / f"plan-{slug(scn.name)}-c{c_used:g}"
     try:
-        check_out_dir(out)
+        check_out_dir(out, "plan")
     except OutputError as exc:
         fail(str(exc))
     try:

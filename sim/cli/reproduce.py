@@ -42,7 +42,7 @@ def reproduce(out_dir: Path, dt_s: float | None, figures: bool) -> None:
     announce_compiles()
 
     try:
-        check_out_dir(out_dir)
+        check_out_dir(out_dir, "reproduce")
         rows = write_reproduction(out_dir, dt_s, figures)
     except OutputError as exc:
         fail(str(exc))

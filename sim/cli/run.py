@@ -81,7 +81,7 @@ def run(
     check_start(scn)  # a start under the terrain or in a collision is bad input, as in `check`: nothing flown
     out = out_dir or Path("runs") / f"{slug(scn.name)}-{scn.controller.type}-{scn.scenario.model}"
     try:
-        check_out_dir(out)
+        check_out_dir(out, "run")
     except OutputError as exc:
         fail(str(exc))
     draw = scn.output.figures if figures is None else figures

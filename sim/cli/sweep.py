@@ -55,7 +55,7 @@ def sweep(
     try:
         parsed = [parse_set(s) for s in sets]
         cases = build_cases(base, parsed, parse_seeds(seeds, base.scenario.seed))
-        check_out_dir(out_dir)
+        check_out_dir(out_dir, "sweep")
     except (ScenarioError, OutputError) as exc:
         fail(str(exc))
         return

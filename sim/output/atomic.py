@@ -6,8 +6,9 @@ How a directory is written (``atomic_dir``):
    file (:data:`MARKER`) names the owning process, so a partial left by a killed process (SIGKILL, power loss) is
    recognised by name + marker + dead PID and removed by the next write to the same target.
 2. If ``<name>`` does not exist, the partial is renamed into place: one atomic step.
-3. If ``<name>`` is an earlier formflight output, its marker lists exactly the files formflight wrote there (the
-   manifest). Only those are replaced or removed; every other file and folder (a user's note, a
+3. If ``<name>`` is an earlier formflight output of the same kind (a run over a run, not over a reproduction:
+   :data:`OUTPUT_KINDS`), its marker lists exactly the files formflight wrote there (the manifest). Only those
+   are replaced or removed; every other file and folder (a user's note, a
    ``setpoints.tlog`` exported into it) stays. A new output whose name is taken by a file formflight did not
    write is refused before anything in ``<name>`` changes, with a message that says how to proceed. The commit
    then runs with SIGINT/SIGTERM deferred: the marker is first rewritten as *incomplete* (listing the old and the
@@ -211,21 +212,47 @@ def remove_stale_partials(out_dir: Path) -> list[Path]:
 
 # ---------------------------------------------------------------------------------------------------- checks
 
+#: what an output directory holds, by the first of these top-level files it lists: a command writes over an
+#: earlier output of its own kind only (a run into a reproduction's directory would remove the reproduction)
+OUTPUT_KINDS = (("summary.json", "run"), ("comparison.json", "compare"), ("reproduction.json", "reproduce"),
+                ("sweep.json", "sweep"), ("plan.json", "plan"))
 
-def check_out_dir(out_dir: Path) -> None:
+
+def output_kind(files: frozenset[str] | set[str] | None) -> str | None:
+    """The kind of output (OUTPUT_KINDS) a directory's file list makes, None when it names none (or is unknown)."""
+    if files is None:
+        return None
+    return next((kind for name, kind in OUTPUT_KINDS if name in files), None)
+
+
+def _kind_clash(out_dir: Path, old: Marker | None, kind: str | None) -> None:
+    """Refuse to write a ``kind`` output over an earlier formflight output of another kind."""
+    was = output_kind(old.files) if old is not None else None
+    if kind is not None and was is not None and was != kind:
+        key = next(name for name, k in OUTPUT_KINDS if k == was)
+        raise OutputError(
+            f"--out {out_dir}: holds a formflight {was} output ({key}); this {kind} would remove it: choose "
+            f"another --out, or delete {out_dir} first"
+        )
+
+
+def check_out_dir(out_dir: Path, kind: str | None = None) -> None:
     """Refuse an ``--out`` that cannot be used, before any work is done.
 
-    Accepted: a new path, an empty directory, or an earlier formflight output (its user files are kept).
+    Accepted: a new path, an empty directory, or an earlier formflight output of the same ``kind`` (one of
+    OUTPUT_KINDS' kinds; None: any) whose user files are kept.
     """
     out_dir = Path(out_dir)
     if out_dir.exists() or out_dir.is_symlink():
         if not out_dir.is_dir():
             raise OutputError(f"--out {out_dir}: exists and is not a directory; choose another path")
-        if any(out_dir.iterdir()) and read_marker(out_dir) is None:
+        marker = read_marker(out_dir)
+        if any(out_dir.iterdir()) and marker is None:
             raise OutputError(
                 f"--out {out_dir}: exists and holds files formflight did not write (no {MARKER} marker); "
                 "choose an empty or new directory, or an earlier formflight output directory"
             )
+        _kind_clash(out_dir, marker, kind)
     check_out_parent(out_dir)
 
 
@@ -468,6 +495,7 @@ def _commit(tmp: Path, out_dir: Path, new: set[str]) -> None:
                 "choose another directory"
             )
         old = Marker(frozenset(), complete=True)
+    _kind_clash(out_dir, old, output_kind(new))
     clash = _clashes(out_dir, new, old.files)
     if clash:
         one = len(clash) == 1

@@ -237,3 +237,32 @@ def test_a_partial_killed_while_writing_its_marker_is_removed(tmp_path: Path):
     keep.mkdir()
     (keep / "summary.json").write_text("{}")  # no marker and other content: not provably formflight's
     assert remove_stale_partials(out) == [] and keep.exists()
+
+
+def test_a_command_never_writes_over_another_commands_output(tmp_path: Path, capsys):
+    """A run into a plan's directory (or a plan into a run's) is refused before any work, and nothing changes; the
+    same command writes over its own earlier output as before."""
+    plan_dir, run_dir = tmp_path / "P", tmp_path / "R"
+    assert main(["plan", "paper_mission", "--out", str(plan_dir), "--no-figures"]) == 0
+    assert main(["run", S1, "--out", str(run_dir), "--duration", "3", "--no-figures"]) in DONE
+    before = {d: {f: (d / f).read_bytes() for f in files_under(d)} for d in (plan_dir, run_dir)}
+    capsys.readouterr()
+    for args, where, was in ((["run", S1, "--duration", "3", "--no-figures"], plan_dir, "plan"),
+                             (["plan", "paper_mission", "--no-figures"], run_dir, "run")):
+        assert main([*args, "--out", str(where)]) == 2
+        err = capsys.readouterr().err
+        assert f"holds a formflight {was} output" in err and "choose another --out" in err, err
+    assert {d: {f: (d / f).read_bytes() for f in files_under(d)} for d in (plan_dir, run_dir)} == before
+    assert partials(plan_dir) == [] and partials(run_dir) == []
+    assert main(["plan", "paper_mission", "--out", str(plan_dir), "--no-figures"]) == 0
+
+
+def test_atomic_dir_refuses_an_output_of_another_kind_at_commit(tmp_path: Path):
+    """The commit checks too (a caller that skipped the pre-flight check): a reproduction stays a reproduction."""
+    out = tmp_path / "X"
+    atomic_dir(out, lambda d: (d / "reproduction.json").write_text("{}\n"))
+    with pytest.raises(OutputError, match="holds a formflight reproduce output"):
+        atomic_dir(out, lambda d: (d / "summary.json").write_text("{}\n"))
+    assert files_under(out) == {"reproduction.json"} and partials(out) == []
+    atomic_dir(out, lambda d: (d / "reproduction.json").write_text('{"again": 1}\n'))
+    assert (out / "reproduction.json").read_text() == '{"again": 1}\n'
