@@ -134,6 +134,7 @@ def test_unreachable_scheduler_is_bad_input(tmp_path: Path, capsys: pytest.Captu
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "cannot reach the Dask scheduler" in err[0]
+    assert not (tmp_path / "o").exists()  # nothing written: a later run needs no --resume
 
 
 MISSION = """

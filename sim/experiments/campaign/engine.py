@@ -344,7 +344,15 @@ def run_campaign(
     Rows are flushed to a new part file every ``flush_cases`` cases or ``flush_s`` seconds. ``case_fn`` is what
     a worker runs per case (tests inject faults through it; it must be importable on the workers); ``client``
     reuses a running Dask client; ``batch`` fixes the cases per Dask task (None: sized by :func:`fly_cases`).
+    An external ``scheduler`` is reached before anything is written: an unreachable one (OSError, TimeoutError)
+    leaves no campaign directory behind.
     """
+    if scheduler is not None and client is None:
+        with dask_client(None, scheduler) as reached:
+            return run_campaign(plan, out_dir, workers=workers, scheduler=scheduler, resume=resume,
+                                keep_runs=keep_runs, progress=progress, echo=echo, versions=versions,
+                                flush_cases=flush_cases, flush_s=flush_s, case_fn=case_fn, client=reached,
+                                batch=batch)
     done_hashes = prepare_out_dir(out_dir, plan, resume=resume)
     todo = [c for c in plan.cases if c.hash not in done_hashes]
     counts = CampaignCounts(total=len(plan.cases), skipped=len(plan.cases) - len(todo))
