@@ -153,14 +153,24 @@ def _never_optimistic_counts(max_examples: int, derandomize: bool) -> tuple[int,
     return counts[0], counts[1]
 
 
+def _fixed_legs(n: int) -> list[tuple[int, int, float, float, float, float, float, float]]:
+    """n legs drawn as _legs draws them, from a fixed numpy seed (Hypothesis's derandomized draws change with the
+    modules loaded before: it mines their source for constants, so the count below varied with test order)."""
+    rng = np.random.default_rng(7)
+    return [(int(rng.integers(0, 6)), int(rng.integers(0, 1001)), float(rng.uniform(-250.0, 250.0)),
+             float(rng.uniform(-250.0, 250.0)), float(rng.uniform(0.0, 700.0)),
+             float(rng.choice([-15.0, -7.5, 0.0, 7.5, 15.0])), float(rng.uniform(-180.0, 180.0)),
+             float(rng.choice([400.0, 250.0, 40.0]))) for _ in range(n)]
+
+
 def test_raster_test_never_optimistic() -> None:
     """Property: a leg the fast test calls safe has positive clearance under dense brute-force sampling.
 
-    Only legs called safe are checked, so the count of those is asserted: 60 fixed (derandomized) legs x 2
-    shapes, of which at least 20 must reach the brute-force comparison (measured 28; 25-31 % on random draws).
+    Only legs called safe are checked, so the count of those is asserted: 60 fixed legs x 2 shapes, of which at
+    least 20 must reach the brute-force comparison (63 do).
     """
-    tried, checked = _never_optimistic_counts(60, derandomize=True)
-    assert tried == 120 and checked >= 20, (tried, checked)
+    checked = sum(_check_never_optimistic(leg) for leg in _fixed_legs(60))
+    assert checked >= 20, checked
 
 
 @pytest.mark.slow
