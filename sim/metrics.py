@@ -22,6 +22,7 @@ from sim.results import (
     Requirements,
     RunSummary,
     SimResult,
+    UnflownCommand,
 )
 from sim.state import THETA, FloatArray, Outcome
 
@@ -305,12 +306,14 @@ def summarize(
     requirements: Requirements | None = None,
     link: LinkRecord | None = None,
     proximity: Proximity | None = None,
+    commands_not_flown: tuple[UnflownCommand, ...] = (),
 ) -> RunSummary:
     """The figures of merit of a run, unrounded (summary.json is :meth:`RunSummary.to_json`).
 
     ``scn`` is the :class:`sim.scenario.Scenario` the run flew (tolerance, safety distance, limits, dt).
     ``link`` (runs with a [datalink] or [navigation]) adds each follower's information figures.
     ``proximity``: the run's separations and clearances if already taken (:meth:`Proximity.of` of ``res.x``).
+    ``commands_not_flown``: the mission's commands the run ended before (listed, their deadlines not judged).
     """
     tol = scn.formations.formed_tolerance_m
     t = res.t_s
@@ -324,6 +327,8 @@ def summarize(
     for ev, a, b in zip(res.events, starts, ends, strict=True):
         t_f = first_true_time(t, all_formed, a, b)
         dl = ev.deadline_s
+        # not formed when the next command came or the run ended, before the deadline: not judged (None)
+        judged = dl is None or t_f is not None or dl <= min(b, sim_time_s) + 1e-9
         events.append(
             FormationEvent(
                 t_command_s=a,
@@ -331,7 +336,7 @@ def summarize(
                 formed_at_s=t_f,
                 forming_time_s=None if t_f is None else t_f - a,
                 deadline_s=dl,
-                formed_by_deadline=None if dl is None else bool(t_f is not None and t_f <= dl + 1e-9),
+                formed_by_deadline=None if dl is None or not judged else bool(t_f is not None and t_f <= dl + 1e-9),
                 settled_at_s=settle_time(t, all_formed, a, b),
             )
         )
@@ -405,4 +410,5 @@ def summarize(
         funnel_resets=funnel_resets,
         plan=plan,
         requirements=requirements or Requirements(),
+        commands_not_flown=commands_not_flown,
     )

@@ -170,7 +170,8 @@ REQUIREMENT_CHECKS = ("completed", "formed_by_deadline", "safety_distance_kept",
 class FormationEvent:
     """One formation command and how it was met (times in simulated seconds, unrounded).
 
-    ``formed_by_deadline`` is None when the command has no deadline.
+    ``formed_by_deadline`` is None when the command has no deadline, or when the run could not judge it: not
+    formed when the next command came or the run ended, before its deadline (see requirements_not_judged).
     """
 
     t_command_s: float
@@ -184,8 +185,8 @@ class FormationEvent:
     def __post_init__(self) -> None:
         if self.formed_at_s is not None and self.formed_at_s < self.t_command_s - 1e-9:
             raise ValueError(f"FormationEvent {self.formation}: formed_at_s {self.formed_at_s} before its command")
-        if (self.deadline_s is None) != (self.formed_by_deadline is None):
-            raise ValueError(f"FormationEvent {self.formation}: formed_by_deadline must be given iff deadline_s is")
+        if self.deadline_s is None and self.formed_by_deadline is not None:
+            raise ValueError(f"FormationEvent {self.formation}: formed_by_deadline without a deadline_s")
 
     def to_json(self) -> dict[str, Any]:
         """The summary.json ``formation_events`` entry (rounded to 4 decimals)."""
@@ -198,6 +199,19 @@ class FormationEvent:
             "formed_by_deadline": self.formed_by_deadline,
             "settled_at_s": _r(self.settled_at_s),
         }
+
+
+@dataclass(frozen=True, slots=True)
+class UnflownCommand:
+    """A formation command of the mission the run never flew: due at or after its end (runner -> metrics)."""
+
+    formation: str
+    t_command_s: float
+    deadline_s: float | None
+
+    def to_json(self) -> dict[str, Any]:
+        """The summary.json ``commands_not_flown`` entry."""
+        return {"formation": self.formation, "t_command_s": _r(self.t_command_s), "deadline_s": _r(self.deadline_s)}
 
 
 def _judged(ev: FormationEvent, end_s: float) -> bool:
@@ -526,6 +540,7 @@ class RunSummary:
     plan: PlanSummary | None = None
     other_controller: OtherControllerSummary | None = None
     requirements: Requirements = Requirements()
+    commands_not_flown: tuple[UnflownCommand, ...] = ()
 
     def __post_init__(self) -> None:
         if self.n_uav < 1:
@@ -577,7 +592,8 @@ class RunSummary:
 
     @property
     def requirements_unjudged(self) -> tuple[str, ...]:
-        """Formation commands the run could not judge: not formed when it ended, before their deadline.
+        """Formation commands the run could not judge: not formed when it ended, before their deadline, and the
+        commands with a deadline it never reached (:attr:`commands_not_flown`).
 
         They do not fail the verdict (a short ``--duration`` run is not a failed mission) but are always reported,
         so a scenario whose own duration ends before a deadline does not pass silently.
@@ -591,6 +607,10 @@ class RunSummary:
             + f", before its deadline {q(ev.deadline_s)} s"
             for ev, end in zip(self.formation_events, ends, strict=True)
             if not _judged(ev, end) and ev.deadline_s is not None
+        ) + tuple(
+            f"{c.formation} due at {q(c.t_command_s)} s never commanded: the run ended at {q(self.sim_time_s)} s, "
+            f"before it (deadline {q(c.deadline_s)} s)"
+            for c in self.commands_not_flown if c.deadline_s is not None
         )
 
     @property
@@ -679,6 +699,7 @@ class RunSummary:
             "saturated_fraction": _r(self.saturated_fraction),
             "followers": [f.to_json() for f in self.followers],
             "formation_command_times_s": [round(t, 4) for t in self.formation_command_times_s],
+            "commands_not_flown": [c.to_json() for c in self.commands_not_flown],
             "funnel_resets": self.funnel_resets,
         }
         if self.plan is not None:

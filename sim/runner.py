@@ -37,7 +37,7 @@ from sim.metrics import Proximity, summarize
 from sim.mission import Mission, build_mission
 from sim.models.base import SetpointSink, VehicleModel
 from sim.models.point_mass import PointMassModel
-from sim.results import CommandEvent, LinkRecord, PlanSummary, Requirements, RunSummary, SimResult
+from sim.results import CommandEvent, LinkRecord, PlanSummary, Requirements, RunSummary, SimResult, UnflownCommand
 from sim.scenario import Scenario, ScenarioError, with_overrides
 from sim.state import PSI, THETA, FloatArray, Outcome, SetpointFrame, V, VehicleFault
 
@@ -591,6 +591,8 @@ def _fly(
         requirements=requirements_for(scn),
         proximity=prox.head(k_end),
         link=link,
+        commands_not_flown=tuple(UnflownCommand(c.formation, c.t_s, c.deadline_s)
+                                 for c in mission.commands[len(events):]),
     )
     return RunOutput(result, summary, scn, mission)
 

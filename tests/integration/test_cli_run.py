@@ -121,6 +121,23 @@ def test_run_ending_before_the_deadline_does_not_judge_it(tmp_path):
     assert s["requirements_met"] is True
 
 
+def test_commands_after_a_short_runs_end_are_listed_as_not_judged(tmp_path):
+    """The mission cut to 15 s never reaches its F2 (20 s) and F1 (40 s) commands: both are in commands_not_flown
+    and requirements_not_judged (what `check` promises), the flown F1 is judged, exit 0 (a short run)."""
+    out = tmp_path / "cut"
+    assert run_cli("run", "paper_mission", "--duration", "15", "--out", str(out), "--no-figures") == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert [(c["formation"], c["t_command_s"], c["deadline_s"]) for c in s["commands_not_flown"]] == [
+        ("F2", 20.0, 30.0), ("F1", 40.0, 50.0)]
+    assert s["requirements_not_judged"] == [
+        "F2 due at 20 s never commanded: the run ended at 15 s, before it (deadline 30 s)",
+        "F1 due at 40 s never commanded: the run ended at 15 s, before it (deadline 50 s)"]
+    assert [e["formed_by_deadline"] for e in s["formation_events"]] == [True]
+    full = tmp_path / "full"
+    assert run_cli("run", "paper_mission", "--out", str(full), "--no-figures") == 0
+    assert json.loads((full / "summary.json").read_text())["commands_not_flown"] == []
+
+
 def test_command_superseded_before_its_deadline_is_not_judged(tmp_path):
     """F2 (0 s, deadline 10 s, forms at ~6.5 s) is replaced by F1 at 4 s: it cannot have missed its deadline, so it
     is listed as not judged instead of failing the verdict; F1 (deadline 14 s) is judged as usual."""
@@ -131,7 +148,7 @@ def test_command_superseded_before_its_deadline_is_not_judged(tmp_path):
     code = run_cli("run", str(p), "--out", str(out), "--no-figures")
     s = json.loads((out / "summary.json").read_text())
     f2, f1 = s["formation_events"]
-    assert f2["formed_at_s"] is None and f2["formed_by_deadline"] is False  # the event itself stays as measured
+    assert f2["formed_at_s"] is None and f2["formed_by_deadline"] is None  # not judged: null, not false
     assert s["requirements_not_judged"] == [
         "F2 commanded at 0 s not formed when the next command came at 4 s, before its deadline 10 s"]
     assert not any(r.startswith("F2") for r in s["requirements_failed"])
