@@ -78,6 +78,10 @@ def check(
         lines.append(_check_path(scn, mission, cost.steps))
     lines.append(cost.line())
     warnings = [] if mission is None else deadline_warnings(mission) + short_deadline_warnings(scn, mission)
+    if mission is not None and mission.plan is not None and scn.controller.type == "ppfc":
+        line, warn = plan_p_bound(scn, mission)
+        lines.append(line)
+        warnings += warn
     warnings += range_warnings(scn)
     if scn.scenario.model == "jsbsim":
         lines.append("6-DOF     aircraft not loaded or trimmed (--quick)" if quick else _check_trim(scn))
@@ -128,6 +132,22 @@ def short_deadline_warnings(scn: Scenario, mission: Mission) -> list[str]:
     return [f"the plan's formation switches are due one transition leg after their command (planner.step_m / "
             f"leader.speed_mps = {leg_s:.2f} s), before controller.ppfc.ts_s = {ts:g} s: the followers will likely "
             f"miss those deadlines (exit 3); raise planner.step_m to >= {need_m:.0f} m or lower ts_s"]
+
+
+def plan_p_bound(scn: Scenario, mission: Mission) -> tuple[str, list[str]]:
+    """The p bound over a planned mission's formation switches (the plan's F1 <-> F2 commands, which the
+    schema's check of the schedule cannot see) and a warning when p_per_s is below it.
+    """
+    pp = scn.controller.ppfc
+    names = [c.formation for c in mission.commands]
+    e0, p_min = scn.worst_initial_error_m(names), scn.p_min_per_s(names)
+    line = (f"          plan: p >= {p_min:.4f} 1/s for ts_s={pp.ts_s:g} over its {len(names)} formation commands "
+            f"(worst |e0| {e0:g} m)")
+    if pp.p_per_s >= p_min:
+        return line, []
+    return line, [f"controller.ppfc.p_per_s = {pp.p_per_s:g} is below the plan's bound {p_min:.4f} 1/s (its formation "
+                  f"switches change the slots by up to {e0:g} m): the followers will likely miss those deadlines "
+                  f"(exit 3); raise p_per_s to at least {math.ceil(p_min * 1000) / 1000:g} or allow a longer ts_s"]
 
 
 def deadline_warnings(mission: Mission) -> list[str]:
@@ -363,8 +383,8 @@ def describe(scn: Scenario) -> list[str]:
             p_min = scn.p_min_per_s()
             t_env = _envelope_time(scn)
             lines.append(
-                f"          p >= {p_min:.4f} 1/s for ts_s={pp.ts_s:g} ({pp.p_bound} bound, worst |e0| "
-                f"{scn.worst_initial_error_m():g} m); envelope below {scn.formations.formed_tolerance_m:g} m "
+                f"          p >= {p_min:.4f} 1/s for ts_s={pp.ts_s:g} ({pp.p_bound} bound, the schedule's worst "
+                f"|e0| {scn.worst_initial_error_m():g} m); envelope below {scn.formations.formed_tolerance_m:g} m "
                 f"after {fmt_value(t_env, 's')}"
             )
     else:

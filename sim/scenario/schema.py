@@ -11,7 +11,7 @@ import contextlib
 import difflib
 import math
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Annotated, Any, Literal
 
 from pydantic import (
@@ -67,6 +67,8 @@ MAX_RASTER_CELLS = 4e7
 
 # the core parameter classes hold the defaults; the schema reads them from there
 _FUNNEL, _PPFC, _BASE = FunnelParams(), PpfcParams(), BaseTerrain()
+#: the largest PPFC decay rate a scenario may ask for [1/s]
+P_PER_S_MAX = 100.0
 _LIMITS, _PLANNER, _DSFC = OverloadLimits(), PlannerConfig(), DsfcParams()
 
 
@@ -296,7 +298,7 @@ class PpfcSection(_Section):
     varpi0_factor: Annotated[float, In(1.0, 100.0, lo_open=True)] = _FUNNEL.varpi0_factor
     varpi_inf_m: Annotated[float, In(0.0, 100.0, "m", lo_open=True)] = _FUNNEL.varpi_inf_m
     varpi0_min_m: Annotated[float, In(0.0, 1000.0, "m", lo_open=True)] = _FUNNEL.varpi0_min_m
-    p_per_s: Annotated[float, In(0.0, 100.0, "1/s", lo_open=True)] = _FUNNEL.p_per_s
+    p_per_s: Annotated[float, In(0.0, P_PER_S_MAX, "1/s", lo_open=True)] = _FUNNEL.p_per_s
     l_up: Annotated[float, In(0.0, 100.0, lo_open=True)] = _FUNNEL.l_up
     l_down: Annotated[float, In(0.0, 100.0, lo_open=True)] = _FUNNEL.l_down
     k1: Annotated[float, In(0.0, 1000.0, lo_open=True)] = _PPFC.k1
@@ -840,13 +842,15 @@ class Scenario(_Section):
         """Number of followers."""
         return len(self.initial_offsets_m())
 
-    def worst_initial_error_m(self) -> float:
-        """Largest |e_j(t0)| over the formation commands of the schedule (for the p bound, R24/R25)."""
+    def worst_initial_error_m(self, formations: Sequence[str] | None = None) -> float:
+        """Largest |e_j(t0)| over a sequence of commanded formations (for the p bound, R24/R25): the schedule's, or
+        ``formations`` (names, in command order: a planned mission's F1 / F2 switches), from the start offsets.
+        """
         prev = self.initial_offsets_m()
         worst = 0.0
         tables = self.formations.tables()
-        for entry in self.schedule:
-            new = tables[entry.formation].offsets_m
+        for name in (formations if formations is not None else [e.formation for e in self.schedule]):
+            new = tables[name].offsets_m
             for a, b in zip(prev, new, strict=True):
                 worst = max(worst, max(abs(ai - bi) for ai, bi in zip(a, b, strict=True)))
             prev = new
@@ -868,10 +872,12 @@ class Scenario(_Section):
             compiled=s.kernel != "numpy",
         )
 
-    def p_min_per_s(self) -> float:
-        """Smallest p meeting the settling time T_s for the worst initial error of the schedule."""
+    def p_min_per_s(self, formations: Sequence[str] | None = None) -> float:
+        """Smallest p meeting the settling time T_s for the worst initial error of the schedule (or of the
+        commanded ``formations``, see :meth:`worst_initial_error_m`).
+        """
         pp = self.controller.ppfc
-        e0 = self.worst_initial_error_m()
+        e0 = self.worst_initial_error_m(formations)
         varpi0 = max(pp.varpi0_factor * e0, pp.varpi0_min_m)
         return min_decay_rate_per_s(varpi0, pp.varpi_inf_m, pp.ts_s, pp.delta, e0, pp.p_bound)
 
@@ -1057,12 +1063,14 @@ class Scenario(_Section):
         if self.controller.type == "ppfc" and self.schedule:
             p_min = self.p_min_per_s()
             if pp.p_per_s < p_min:
-                raise ValueError(
-                    f"controller.ppfc.p_per_s = {pp.p_per_s:g} is too small for ts_s = {pp.ts_s:g} s: the minimum "
-                    f"is {p_min:.4f} 1/s ({pp.p_bound} bound, worst initial error "
-                    f"{self.worst_initial_error_m():g} m); raise p_per_s to at least {math.ceil(p_min * 1000) / 1000:g}"
-                    " or allow a longer ts_s"
-                )
+                why = (f"controller.ppfc.p_per_s = {pp.p_per_s:g} is too small for ts_s = {pp.ts_s:g} s: the minimum "
+                       f"is {p_min:.4f} 1/s ({pp.p_bound} bound, worst initial error "
+                       f"{self.worst_initial_error_m():g} m)")
+                if p_min > P_PER_S_MAX:  # no allowed p reaches this ts_s: only a longer one helps
+                    ts_min = math.ceil(p_min * pp.ts_s / P_PER_S_MAX * 1000) / 1000
+                    raise ValueError(f"{why}, above the largest p_per_s ({P_PER_S_MAX:g}); allow ts_s >= {ts_min:g} s")
+                raise ValueError(f"{why}; raise p_per_s to at least {math.ceil(p_min * 1000) / 1000:g} or allow a "
+                                 "longer ts_s")
         return self
 
 

@@ -315,3 +315,53 @@ def test_check_warns_when_the_link_range_is_shorter_than_the_slots(capsys):
     assert "raise datalink.range_m above 92 m" in err
     assert main(["check", demo]) == 0
     assert "datalink.range_m" not in capsys.readouterr().err
+
+
+PLAN_18M = """
+[scenario]
+name = "plan-18m"
+[leader]
+position_m = [0, 100, 0]
+speed_mps = 40
+path = "plan"
+[followers]
+initial = "F1"
+[formations.F1]
+offsets_m = [[-30, 0, -30], [-30, 0, 30], [-60, 0, 0]]
+[formations.F2]
+offsets_m = [[-30, 0, -12], [-30, 0, 12], [-60, 0, 0]]
+[[schedule]]
+t_s = 0
+formation = "F1"
+[terrain]
+map = "flat"
+[[terrain.cylinders]]
+x_m = 1000
+z_m = 0
+radius_m = 80
+height_m = 300
+[planner]
+goal_m = [2000, 100, 0]
+"""
+
+
+def test_check_bounds_p_over_the_plans_formation_switches(tmp_path, capsys):
+    """Starting in F1, the schedule alone asks nothing of p; the plan's F1 -> F2 switch moves two slots by 18 m,
+    which needs p >= 0.5595 1/s at ts_s = 10 s: check states that bound and warns for p = 0.3 (run then misses
+    the switch's deadline, exit 3), but not for the default 0.6."""
+    p = tmp_path / "plan.toml"
+    p.write_text(PLAN_18M)
+    assert main(["check", str(p), "--set", "controller.ppfc.p_per_s=0.3"]) == 0
+    cap = capsys.readouterr()
+    assert "plan: p >= 0.5595 1/s for ts_s=10 over its 3 formation commands (worst |e0| 18 m)" in cap.out
+    assert "is below the plan's bound 0.5595 1/s" in cap.err and "raise p_per_s to at least 0.56" in cap.err
+    assert main(["check", str(p)]) == 0
+    assert "below the plan's bound" not in capsys.readouterr().err
+
+
+def test_a_settling_time_no_allowed_p_reaches_asks_for_a_longer_one(capsys):
+    """ts_s = 0.05 s would need p = 114 1/s, beyond the allowed 100: the fix offered is a longer ts_s, not a p the
+    schema refuses next."""
+    assert main(["check", str(S1), "--set", "controller.ppfc.ts_s=0.05"]) == 2
+    err = one_line_error(capsys)
+    assert "above the largest p_per_s (100); allow ts_s >= 0.058 s" in err and "raise p_per_s" not in err
