@@ -162,10 +162,15 @@ def test_same_seed_gives_identical_runs_and_another_seed_differs() -> None:
 def test_ground_contact_is_a_fault() -> None:
     m = _model(1)
     m.reset(_x0(1, y=8.0), _level(1), rng=np.random.default_rng(0))
+    x = None
     with pytest.raises(VehicleFault) as info:
         for _ in range(50):
-            m.step(np.array([[0.0, 0.4 * G, 0.0]]), 0.1)
+            x = m.step(np.array([[0.0, 0.4 * G, 0.0]]), 0.1)
     assert info.value.outcome is Outcome.GROUND_CONTACT and info.value.uav == 0
+    # when and where, after the last state the step returned: the recorded minimum stays above the limit
+    assert x is not None
+    t_s = m._tick / m.physics_hz
+    assert f"UAV 0 touched the ground at t={t_s:.2f} s, x=" in str(info.value) and x[0, 1] > 0.3
 
 
 @pytest.mark.parametrize(("autopilot_hz", "dt_s"), [(40.0, 0.1), (30.0, 0.05)])

@@ -500,7 +500,7 @@ class JsbsimFleetModel:
             out.append((n0 + kn * (g_lat() * f_lat), g_hsl() * f_hsl - alt0, e0 + ke * (g_lon() * f_lon),
                         vg, gamma, psi, ct * h + st * f_up, ct * f_up - st * h, sp * a_n + cp * a_e,
                         phi, alpha, beta) + c)
-        self._check_ground()  # first: an aircraft in the ground also trips the stall limits (contact forces)
+        self._check_ground([(r[0], r[2]) for r in out])  # first: a grounded aircraft trips the stall limits too
         if not ok:
             if not full:
                 self._read_fast()  # complete rows for the diagnosis (raises)
@@ -517,21 +517,27 @@ class JsbsimFleetModel:
         arr, ok, ground = rk.readout(np.array(raw), self._v0_a, self._att_a, self._end_k, inv_t, self._hagl_a)
         if ground >= 0 or not ok:
             self._h_agl_m = self._hagl_a.tolist()
-            self._check_ground()  # first: an aircraft in the ground also trips the stall limits (contact forces)
+            self._check_ground(arr[:, [0, 2]].tolist())  # first: a grounded aircraft trips the stall limits too
             self._read_fast()  # complete rows for the diagnosis (raises)
             self._check(self._fast)
         return arr[:, :6].copy(), arr[:, 6:]
 
-    def _check_ground(self) -> None:
+    def _when(self, i: int, x_m: float | None = None, z_m: float | None = None) -> str:
+        """'at t=..., x=... m, z=... m' of a fault found at the end of this step (after the last recorded state)."""
+        where = "" if x_m is None or z_m is None else f", x={x_m:.0f} m, z={z_m:.0f} m"
+        return f"at t={self._tick / self.physics_hz:.2f} s{where}"
+
+    def _check_ground(self, xz_m: Sequence[tuple[float, float]] | None = None) -> None:
         """Raise GROUND_CONTACT for an aircraft under GROUND_CONTACT_M above the ground fed to JSBSim (h_agl of the
-        last read).
+        last read; xz_m: the aircraft's paper-frame (x, z) then, for the message).
         """
         h_agl = self._h_agl_m
         if min(h_agl) < GROUND_CONTACT_M:
             i = next(j for j, h in enumerate(h_agl) if h < GROUND_CONTACT_M)
             where = "the y = 0 plane" if self.terrain_height_m is None else "the terrain"
+            at = self._when(i, *xz_m[i]) if xz_m is not None else self._when(i)
             raise VehicleFault(Outcome.GROUND_CONTACT, i,
-                               f"UAV {i} touched the ground (height {h_agl[i]:.2f} m above {where}, under the "
+                               f"UAV {i} touched the ground {at} (height {h_agl[i]:.2f} m above {where}, under the "
                                f"{GROUND_CONTACT_M:g} m contact limit)")
 
     def _check(self, f: FloatArray) -> None:
@@ -541,7 +547,7 @@ class JsbsimFleetModel:
         bad = ~np.isfinite(f).all(axis=0)
         if bad.any():
             i = int(np.argmax(bad))
-            raise VehicleFault(Outcome.DIVERGED, i, f"UAV {i}: JSBSim state became non-finite")
+            raise VehicleFault(Outcome.DIVERGED, i, f"UAV {i}: JSBSim state became non-finite {self._when(i)}")
         stalled = (np.abs(f[F_ALPHA]) > p.alpha_fault_rad) | (f[F_VT] < p.speed_fault_mps)
         if stalled.any():
             i = int(np.argmax(stalled))
@@ -551,7 +557,7 @@ class JsbsimFleetModel:
             else:
                 why = (f"airspeed {vt:.1f} m/s below {p.speed_fault_mps:.0f} m/s (alpha {alpha_deg:.1f} deg, "
                        f"limit +-{lim_deg:.0f} deg)")
-            raise VehicleFault(Outcome.STALL, i, f"UAV {i} stalled: {why}")
+            raise VehicleFault(Outcome.STALL, i, f"UAV {i} stalled {self._when(i)}: {why}")
 
     def step(self, u_cmd_mps2: FloatArray, dt_s: float) -> FloatArray:
         """Hold u_cmd (n_uav, 3) for dt_s [s] (an integer number of physics steps); return the state (n_uav, 6).
