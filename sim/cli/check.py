@@ -5,7 +5,9 @@ from __future__ import annotations
 import math
 
 import click
+import numpy as np
 
+from guidance.formation import transition_clearance_m
 from sim.cli.common import (
     ERROR_PREFIX,
     check_start,
@@ -82,7 +84,7 @@ def check(
         line, warn = plan_p_bound(scn, mission)
         lines.append(line)
         warnings += warn
-    warnings += range_warnings(scn)
+    warnings += range_warnings(scn) + crossing_warnings(scn)
     if scn.scenario.model == "jsbsim":
         lines.append("6-DOF     aircraft not loaded or trimmed (--quick)" if quick else _check_trim(scn))
         warnings += authority_warnings(scn)
@@ -132,6 +134,34 @@ def short_deadline_warnings(scn: Scenario, mission: Mission) -> list[str]:
     return [f"the plan's formation switches are due one transition leg after their command (planner.step_m / "
             f"leader.speed_mps = {leg_s:.2f} s), before controller.ppfc.ts_s = {ts:g} s: the followers will likely "
             f"miss those deadlines (exit 3); raise planner.step_m to >= {need_m:.0f} m or lower ts_s"]
+
+
+def crossing_warnings(scn: Scenario) -> list[str]:
+    """Schedule changes whose followers may meet on the way: moving straight from their old to their new slots at
+    the same pace (what the shrinking envelopes make of a change, roughly), two UAVs (the leader at its point)
+    come closer than the safety distance, e.g. two slots swapped sides.
+    """
+    out = []
+    prev_name, prev = "the start", np.vstack([np.zeros((1, 3)), np.asarray(scn.initial_offsets_m(), dtype=float)])
+    for e in scn.schedule:
+        new = scn.formation(e.formation).with_leader()
+        d, i, j = min(((_closest_on_the_way(prev[i], new[i], prev[j], new[j]), i, j)
+                       for i in range(len(new)) for j in range(i + 1, len(new))), default=(math.inf, 0, 0))
+        if d < scn.safety_distance_m:
+            out.append(f"the change {prev_name} -> {e.formation} at {e.t_s:g} s: {uav_name(i)} and {uav_name(j)}, "
+                       f"moving straight to their new slots at the same pace, come within {d:.1f} m of each other "
+                       f"(safety distance {scn.safety_distance_m:g} m; a run may collide, exit 1): give them slots "
+                       "on their own sides")
+        prev_name, prev = e.formation, new
+    return out
+
+
+def _closest_on_the_way(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> float:
+    """Smallest distance between a0 -> a1 and b0 -> b1 flown in step (both at fraction s of the way, s in [0, 1])."""
+    r0, dr = a0 - b0, (a1 - a0) - (b1 - b0)
+    den = float(dr @ dr)
+    s = 0.0 if den == 0.0 else min(1.0, max(0.0, -float(r0 @ dr) / den))
+    return float(np.linalg.norm(r0 + s * dr))
 
 
 def plan_p_bound(scn: Scenario, mission: Mission) -> tuple[str, list[str]]:
@@ -341,8 +371,6 @@ def authority_warnings(scn: Scenario) -> list[str]:
 
 def describe(scn: Scenario) -> list[str]:
     """Human-readable account of what a scenario will run."""
-    from guidance.formation import transition_clearance_m
-
     s, c, lead = scn.scenario, scn.controller, scn.leader
     lines = [f"scenario  {scn.name}: {s.description}".rstrip(": ")]
     dur = s.duration_s

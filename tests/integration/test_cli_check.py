@@ -365,3 +365,21 @@ def test_a_settling_time_no_allowed_p_reaches_asks_for_a_longer_one(capsys):
     assert main(["check", str(S1), "--set", "controller.ppfc.ts_s=0.05"]) == 2
     err = one_line_error(capsys)
     assert "above the largest p_per_s (100); allow ts_s >= 0.058 s" in err and "raise p_per_s" not in err
+
+
+def test_check_warns_when_a_schedule_change_swaps_two_followers_sides(tmp_path, capsys):
+    """readme_v's V -> tight V keeps every follower on its side: no warning. Swapping two slots' sides in the
+    second formation sends their paths through each other: check warns (such a run collided)."""
+    assert main(["check", "readme_v", "--quick"]) == 0
+    assert "come within" not in capsys.readouterr().err
+    from sim.scenario import load_scenario
+
+    scn = load_scenario("readme_v")
+    last = scn.schedule[-1].formation
+    swapped = [list(o) for o in scn.formations.tables()[last].offsets_m]
+    swapped[0][2], swapped[1][2] = swapped[1][2], swapped[0][2]
+    spec = f"formations.{last}.offsets_m=" + str(swapped).replace(" ", "")
+    assert main(["check", "readme_v", "--quick", "--set", spec, "--set", "controller.ppfc.p_per_s=0.9"]) == 0
+    err = capsys.readouterr().err
+    assert f"-> {last} at {scn.schedule[-1].t_s:g} s: U1 and U2, moving straight to their new slots" in err, err
+    assert "come within 0.0 m of each other" in err
