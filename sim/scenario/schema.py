@@ -958,6 +958,9 @@ class Scenario(_Section):
                 )
         f = self.followers
         if f.initial_offsets_m is None:
+            if f.initial == "offsets" and "offsets" not in tables:
+                raise ValueError(f"followers.initial = 'offsets' needs followers.initial_offsets_m = [[x, y, z], ...] "
+                                 f"(one per follower), or name a formation: {', '.join(tables)}")
             if f.initial not in tables:
                 raise ValueError(_unknown("followers.initial", f.initial, tables))
         elif len(f.initial_offsets_m) != next(iter(sizes.values())):

@@ -203,6 +203,7 @@ def test_check_takes_the_overrides_run_takes(capsys):
         ("controller.ppfc.p_per_s=nan", "controller.ppfc.p_per_s = nan: not a finite number"),
         ("nosuchsection.x=1", "nosuchsection: unknown key"),
         ("controller.ppfc.p_per_s", "expected KEY=VALUE"),
+        ("followers.initial=offsets", "followers.initial = 'offsets' needs followers.initial_offsets_m"),
     ],
 )
 def test_check_refuses_a_bad_override_in_one_line(capsys, spec, needle):
