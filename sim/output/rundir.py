@@ -137,18 +137,18 @@ def write_timeseries_csv(path: Path, res: SimResult, every: int) -> None:
             form = res.formation_names[res.formation_index[k]] if res.formation_index[k] >= 0 else ""
             for i in range(n):
                 row: list[Any] = [t, i, "leader" if i == 0 else "follower", form]
-                row += [f"{v:.6g}" for v in res.x[k, i]]
-                row += [f"{v:.6g}" for v in res.u_cmd_mps2[k, i]]
+                row += [f"{v:.10g}" for v in res.x[k, i]]
+                row += [f"{v:.10g}" for v in res.u_cmd_mps2[k, i]]
                 if i == 0:
                     row += [""] * 9
                 else:
                     e, lo, up = res.err_m[k, i - 1], res.bound_lo_m[k, i - 1], res.bound_up_m[k, i - 1]
-                    row += [f"{v:.6g}" for v in e]
-                    row += [f"{v:.6g}" for ax in range(3) for v in (lo[ax], up[ax])]
+                    row += [f"{v:.10g}" for v in e]
+                    row += [f"{v:.10g}" for ax in range(3) for v in (lo[ax], up[ax])]
                 for _, name, comp in extra_cols:
                     arr = res.extra[name]
                     v = arr[k, i] if comp is None else arr[k, i, comp]
-                    row.append("" if not np.isfinite(v) else f"{v:.6g}")
+                    row.append("" if not np.isfinite(v) else f"{v:.10g}")
                 w.writerow(row)
 
 
