@@ -274,6 +274,7 @@ def _fly(
     u0[:, 0] = g * np.sin(x0[:, THETA])
     u0[:, 1] = g * np.cos(x0[:, THETA])
     x = vehicle.reset(x0, u0, rng=rng)
+    tel0 = vehicle.telemetry()  # the start's (sample 0), for models that report telemetry
 
     rec_x = np.empty((n_steps, n, 6))
     rec_u = np.empty((n_steps, n, 3))
@@ -550,7 +551,7 @@ def _fly(
         desired_setpoints(rec_pd[:k_end], rec_vd[:k_end], rec_x[:k_end], rec_w[:k_end], ref_p[:k_end],
                           ref_v[:k_end], slots_k)
     envelope_bounds(rec_lo, rec_up, funnels, k_end, dt)
-    extra = _stack_telemetry(tels, k_end)
+    extra = _stack_telemetry(tels, k_end, tel0)
     prox = Proximity.of(rec_x[:k_end], terrain)  # read by the exact check and the summary
     k_end, outcome, detail, fault_uav = exact_outcome(rec_x[:k_end], terrain, coll, k_end, outcome, detail, dt,
                                                       prox, fault_uav, fault_after)
@@ -650,17 +651,25 @@ def _link_columns(link: LinkRecord, n: int) -> dict[str, FloatArray]:
     return {"leader_msg_age_s": age, "rel_est_err_m": err}
 
 
-def _stack_telemetry(tels: list[Any], k_end: int) -> dict[str, FloatArray]:
-    """Telemetry after step k describes sample k + 1; sample 0 (before any step) is NaN."""
-    if not tels:
+def _stack_telemetry(tels: list[Any], k_end: int, tel0: Any = None) -> dict[str, FloatArray]:
+    """Telemetry after step k describes sample k + 1; sample 0 is the model's telemetry after reset (``tel0``, the
+    trimmed start on JSBSim), NaN without one.
+    """
+    if not tels and tel0 is None:
         return {}
+    first = tels[0] if tels else tel0
     out: dict[str, FloatArray] = {}
-    for name in tels[0].__slots__:
-        if getattr(tels[0], name) is None:
+    for name in first.__slots__:
+        if getattr(first, name) is None:
             continue
-        vals = np.stack([getattr(tm, name) for tm in tels[: k_end - 1]])
-        arr = np.full((k_end, *vals.shape[1:]), np.nan)
-        arr[1 : 1 + len(vals)] = vals
+        vals = np.stack([getattr(tm, name) for tm in tels[: k_end - 1]]) if tels else None
+        shape = np.shape(getattr(first, name))
+        arr = np.full((k_end, *shape), np.nan)
+        if vals is not None:
+            arr[1 : 1 + len(vals)] = vals
+        v0 = None if tel0 is None else getattr(tel0, name)
+        if v0 is not None:
+            arr[0] = v0
         out[name] = arr
     return out
 

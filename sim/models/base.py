@@ -39,7 +39,9 @@ class VehicleModel(Protocol):
         ...
 
     def telemetry(self) -> Telemetry | None:
-        """Extra channels after the last step (surfaces, alpha, beta, achieved accelerations) or None."""
+        """Extra channels over the last step (surfaces, alpha, beta, achieved accelerations), after reset the start's
+        (a model that knows them), or None.
+        """
         ...
 
     def close(self) -> None:

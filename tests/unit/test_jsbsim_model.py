@@ -317,3 +317,18 @@ def test_the_compiled_readout_gives_the_python_readouts_bits() -> None:
     assert np.array_equal(m._v0_a, [[r[11], r[12], r[13]] for r in m._rows])
     assert abs(t_c[1, 2]) > 1.0 and t_c[1, 3] > 0.05  # the turning aircraft banks and pulls sideways: not trivial
     m.close()
+
+
+def test_telemetry_after_reset_is_the_trimmed_start() -> None:
+    """Sample 0 of a 6-DOF run's telemetry (before any step): the trimmed controls, the attitude read at reset and
+    the steady-flight specific force (g sin(theta), g cos(theta), 0); no NaN rows in timeseries.csv/.npz."""
+    m = _model(2)
+    x = m.reset(_x0(2), _level(2), rng=np.random.default_rng(0))
+    tel = m.telemetry()
+    assert tel is not None and tel.elevator_norm is not None and tel.accel_achieved_mps2 is not None
+    assert np.array_equal(tel.elevator_norm, m.trim_controls["elevator"])
+    assert np.array_equal(tel.throttle_norm, m.trim_controls["throttle"])
+    assert np.array_equal(tel.alpha_rad, m.trim_alpha_rad)
+    np.testing.assert_allclose(tel.accel_achieved_mps2[:, 1], G * np.cos(x[:, THETA]))
+    assert all(np.isfinite(getattr(tel, f)).all() for f in tel.__slots__)
+    m.close()

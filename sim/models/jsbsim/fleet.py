@@ -376,7 +376,15 @@ class JsbsimFleetModel:
                 for put, value in zip(setters, (*base, *state), strict=True):
                     put(value)
                 on(1.0)
-        self._telemetry = None
+        # the telemetry of the trimmed start (sample 0): steady straight flight, whose specific force is
+        # (g sin(theta), g cos(theta), 0) in the trajectory frame, the attitude read and the trimmed controls
+        th = x[:, THETA]
+        self._telemetry = Telemetry(
+            accel_achieved_mps2=np.stack([self.g_mps2 * np.sin(th), self.g_mps2 * np.cos(th), np.zeros(self._n)], 1),
+            phi_rad=f[F_PHI].copy(), alpha_rad=f[F_ALPHA].copy(), beta_rad=f[F_BETA].copy(),
+            elevator_norm=trims[0].copy(), aileron_norm=trims[1].copy(), rudder_norm=trims[2].copy(),
+            throttle_norm=trims[3].copy(), speedbrake_norm=np.zeros(self._n),
+        )
         self._tick = 0
         self._ready = True
         return x.copy()
@@ -673,7 +681,9 @@ class JsbsimFleetModel:
         return raw
 
     def telemetry(self) -> Telemetry | None:
-        """Achieved accelerations (trajectory frame), phi, alpha, beta, surface and throttle commands."""
+        """Achieved accelerations (trajectory frame), phi, alpha, beta, surface and throttle commands over the
+        last step (after reset: the trimmed start's).
+        """
         return self._telemetry
 
     @property
