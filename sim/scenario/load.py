@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -26,18 +27,28 @@ def parse_scenario(
         return Scenario.model_validate(data)
     except ValidationError as exc:
         msg = format_validation_error(Scenario, exc)
-        raise ScenarioError(f"{_where(source, msg, origins or {})}: {msg}") from None
+        where, option = _where(source, msg, origins or {})
+        if option is not None:  # the value came from the command line: that is where to mend it
+            msg = msg.replace("add it to the file", f"give it in the {option} value")
+        raise ScenarioError(f"{where}: {msg}") from None
 
 
-def _where(source: str, msg: str, origins: Mapping[str, str]) -> str:
-    """``file (--set key)`` when msg is about an overridden key, ``file (with --set a, --seed)`` when it is not."""
+_LEAD_KEY = re.compile(r"[A-Za-z0-9_.\[\]]+")
+
+
+def _where(source: str, msg: str, origins: Mapping[str, str]) -> tuple[str, str | None]:
+    """``file (--set key)`` when msg is about an overridden key (or a section only an override names), ``file (with
+    --set a, --seed)`` when it is not; and the option the key came from (None: the file).
+    """
     if not origins:
-        return source
+        return source, None
+    lead = _LEAD_KEY.match(msg)
+    about = lead.group(0) if lead else ""
     for key, option in origins.items():
-        if msg.startswith(key) and msg[len(key):len(key) + 1] in ("", " ", ":", "[", "."):
-            return f"{source} ({option} {key})" if option == "--set" else f"{source} ({option})"
+        if about == key or about.startswith((key + ".", key + "[")) or key.startswith(about + "."):
+            return (f"{source} ({option} {key})" if option == "--set" else f"{source} ({option})"), option
     given = dict.fromkeys(f"--set {k}" if o == "--set" else o for k, o in origins.items())
-    return f"{source} (with {', '.join(given)})"
+    return f"{source} (with {', '.join(given)})", None
 
 
 def load_scenario(

@@ -204,6 +204,10 @@ def test_check_takes_the_overrides_run_takes(capsys):
         ("nosuchsection.x=1", "nosuchsection: unknown key"),
         ("controller.ppfc.p_per_s", "expected KEY=VALUE"),
         ("followers.initial=offsets", "followers.initial = 'offsets' needs followers.initial_offsets_m"),
+        # a section only the override names, and a short list given on the command line: blamed on the --set
+        ("formation.safety_distance_m=5", "(--set formation.safety_distance_m): formation: unknown key"),
+        ("leader.position_m=[0,150]", "(--set leader.position_m): leader.position_m[2]: required but missing; give "
+                                      "it in the --set value"),
     ],
 )
 def test_check_refuses_a_bad_override_in_one_line(capsys, spec, needle):
