@@ -3,6 +3,7 @@ failure isolation, bad campaign files. Every cluster runs on 127.0.0.1 and is to
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -383,6 +384,11 @@ def test_resume_refuses_a_changed_campaign(tmp_path: Path, capsys: pytest.Captur
     assert "--resume continues the same campaign only" in capsys.readouterr().err
     assert main(["campaign", str(camp), "--out", str(out), "--resume", "--no-report"]) == 0  # nothing left to fly
     assert _values(out) == before
+    # the record keeps the first session beside the empty resume (it kept only the resume's 'flown 0')
+    rec = json.loads((out / "campaign.json").read_text())
+    n = rec["n_cases"]
+    assert [(x["flown"], x["skipped"]) for x in rec["sessions"]] == [(n, 0), (0, n)]
+    assert rec["counts"]["flown"] == 0 and rec["wall_time_s_all_sessions"] >= rec["sessions"][0]["wall_time_s"]
 
 
 def test_batches_give_the_datasets_of_one_case_per_task(tmp_path: Path) -> None:

@@ -354,6 +354,8 @@ def run_campaign(
                                 flush_cases=flush_cases, flush_s=flush_s, case_fn=case_fn, client=reached,
                                 batch=batch)
     done_hashes = prepare_out_dir(out_dir, plan, resume=resume)
+    # the sessions before this one (--resume), kept: a resumed campaign's record adds to them, never replaces them
+    sessions = _earlier_sessions(out_dir) if resume else []
     todo = [c for c in plan.cases if c.hash not in done_hashes]
     counts = CampaignCounts(total=len(plan.cases), skipped=len(plan.cases) - len(todo))
     factors = list(plan.grid_keys) + list(plan.random_keys)
@@ -362,7 +364,7 @@ def run_campaign(
     meta = {"campaign": dumped["campaign"], "source": plan.source, "base_scenario": plan.base_spec,
             "model": plan.model, "n_cases": len(plan.cases), "grid": dumped["grid"], "random": dumped["random"],
             "factors": factors, "fingerprint": plan.fingerprint, "status": "running",
-            "versions": dict(versions or {})}
+            "versions": dict(versions or {}), "sessions": list(sessions)}
     write_campaign_json(out_dir, meta)
     cases_w, foll_w = PartWriter(out_dir / CASES_DIR, factors), PartWriter(out_dir / FOLLOWERS_DIR, factors)
     runs_root = out_dir / "runs" if keep_runs else None
@@ -400,11 +402,30 @@ def run_campaign(
         flush_parts(cases_w, foll_w)
     n_rows = merge(out_dir / CASES_DIR, factors)
     merge(out_dir / FOLLOWERS_DIR, factors)
-    meta.update(status="complete", wall_time_s=round(time.time() - t0, 3), n_rows=n_rows,
+    wall = round(time.time() - t0, 3)
+    sessions.append({"flown": counts.done, "skipped": counts.skipped, "failed": counts.failed, "wall_time_s": wall})
+    meta.update(status="complete", wall_time_s=wall, n_rows=n_rows,
                 counts={"flown": counts.done, "skipped": counts.skipped, "failed": counts.failed,
-                        "requirements_met_in_this_session": counts.met, "by_outcome": counts.by_outcome})
+                        "requirements_met_in_this_session": counts.met, "by_outcome": counts.by_outcome},
+                sessions=sessions,
+                wall_time_s_all_sessions=round(sum(x.get("wall_time_s") or 0.0 for x in sessions), 3))
     write_campaign_json(out_dir, meta)
     return counts
+
+
+def _earlier_sessions(out_dir: Path) -> list[dict[str, Any]]:
+    """The finished sessions campaign.json records (a record written before sessions were kept: its one session)."""
+    try:
+        data = read_campaign_json(out_dir)
+    except (OSError, ValueError):
+        return []
+    if "sessions" in data:
+        return [dict(x) for x in data["sessions"]]
+    c = data.get("counts")
+    if data.get("status") != "complete" or not isinstance(c, dict):
+        return []
+    return [{"flown": c.get("flown"), "skipped": c.get("skipped"), "failed": c.get("failed"),
+             "wall_time_s": data.get("wall_time_s")}]
 
 
 def fly_cases(
