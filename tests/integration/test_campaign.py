@@ -354,7 +354,10 @@ def test_the_report_command_re_flies_the_case_exactly(tmp_path: Path) -> None:
 
 
 def test_a_case_past_its_time_limit_is_a_timeout(tmp_path: Path) -> None:
-    camp = _write(tmp_path, SMALL.replace("samples = 3", "samples = 1\ncase_timeout_s = 0.001"))
+    """1 ms for 600 simulated seconds (a compiled point-mass flight of 12 s takes about 1 ms: the limit must be
+    one no case can meet, or the test depends on the machine's speed)."""
+    camp = _write(tmp_path, SMALL.replace("samples = 3", "samples = 1\ncase_timeout_s = 0.001")
+                  .replace('"scenario.duration_s" = [12.0]', '"scenario.duration_s" = [600.0]'))
     counts = run_campaign(load_campaign(camp), tmp_path / "o", workers=1, echo=lambda s: None)
     rows = read_rows(tmp_path / "o" / CASES_DIR)
     assert counts.failed == 2 and {r["outcome"] for r in rows} == {"timeout"}
