@@ -22,7 +22,7 @@ from sim.files import chmod_like_new_file
 from sim.frames import GeoOrigin, course_from_psi, geodetic_from_ned, ned_from_paper
 from sim.output.atomic import OutputError, check_out_file
 from sim.results import SimResult, load_resolved_scenario, load_result, uav_name
-from sim.state import PSI, THETA
+from sim.state import PSI, THETA, FloatArray
 
 FORMATS = ("acmi", "kml")
 
@@ -66,6 +66,15 @@ def _atomic_write(path: Path, text: str) -> Path:
     return path
 
 
+def sample_every(t_s: FloatArray, rate_hz: float) -> tuple[int, float]:
+    """Samples of the run per exported frame for ``rate_hz``, and the rate that gives [Hz]: a whole number of the
+    run's samples (at most the run's own rate).
+    """
+    dt = float(t_s[1] - t_s[0]) if len(t_s) > 1 else 1.0
+    every = max(1, int(round(1.0 / (rate_hz * dt))))
+    return every, 1.0 / (every * dt)
+
+
 def acmi_text(res: SimResult, scn: dict[str, Any], *, rate_hz: float = 10.0, start: datetime | None = None) -> str:
     """Tacview ACMI 2.2: one object per UAV (leader and followers grouped), formation switches as events."""
     origin = _origin(scn)
@@ -80,7 +89,7 @@ def acmi_text(res: SimResult, scn: dict[str, Any], *, rate_hz: float = 10.0, sta
         f"Title={name},DataSource=formflight",
     ]
     dt = float(res.t_s[1] - res.t_s[0]) if len(res.t_s) > 1 else 1.0
-    every = max(1, int(round(1.0 / (rate_hz * dt))))
+    every, _ = sample_every(res.t_s, rate_hz)
     events = {int(round(ev.t_s / dt)): ev.formation for ev in res.events}
     n = res.n_uav
     for k in range(0, len(res.t_s), every):
@@ -112,8 +121,7 @@ def kml_text(res: SimResult, scn: dict[str, Any], *, rate_hz: float = 2.0, start
     lat, lon, alt = _geo(res, origin)
     roll, pitch, yaw = _attitude_deg(res, float(scn.get("scenario", {}).get("g_mps2", G_MPS2)))
     t0 = (start or datetime(2026, 1, 1, tzinfo=UTC)).timestamp()
-    dt = float(res.t_s[1] - res.t_s[0]) if len(res.t_s) > 1 else 1.0
-    every = max(1, int(round(1.0 / (rate_hz * dt))))
+    every, _ = sample_every(res.t_s, rate_hz)
     ks = range(0, len(res.t_s), every)
     name = escape(str(scn.get("scenario", {}).get("name", "formflight")))
     out = [
@@ -150,8 +158,9 @@ def written_by_formflight(path: Path) -> bool:
 
 def export_run(
     run_dir: Path | str, fmt: str, out: Path | str, *, rate_hz: float | None = None, force: bool = False
-) -> Path:
-    """Write ``run_dir``'s trajectories as ``fmt`` (acmi or kml) to ``out``.
+) -> tuple[Path, float, float]:
+    """Write ``run_dir``'s trajectories as ``fmt`` (acmi or kml) to ``out``; return it, the rate written [Hz]
+    (:func:`sample_every`: the nearest whole number of the run's samples per frame) and the run's own rate [Hz].
 
     An existing ``out`` is replaced only if formflight wrote it (:func:`written_by_formflight`) or with ``force``.
     """
@@ -168,11 +177,9 @@ def export_run(
         raise ValueError(str(exc)) from None
     res = load_result(run_dir)
     scn = load_resolved_scenario(run_dir)
-    if fmt == "acmi":
-        text = acmi_text(res, scn, rate_hz=rate_hz or 10.0)
-    else:
-        text = kml_text(res, scn, rate_hz=rate_hz or 2.0)
+    rate = rate_hz or (10.0 if fmt == "acmi" else 2.0)
+    text = acmi_text(res, scn, rate_hz=rate) if fmt == "acmi" else kml_text(res, scn, rate_hz=rate)
     try:
-        return _atomic_write(out, text)
+        return _atomic_write(out, text), sample_every(res.t_s, rate)[1], sample_every(res.t_s, math.inf)[1]
     except OSError as exc:  # a read-only or missing parent, a full disk: name the target, not the temporary file
         raise ValueError(f"--out {out}: cannot write ({exc.strerror or exc}); choose a writable file path") from None

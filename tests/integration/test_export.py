@@ -76,3 +76,20 @@ def test_export_never_replaces_a_file_formflight_did_not_write(run_dir, tmp_path
     assert ours.read_text() != first
     assert main(["export", str(run_dir), "--format", fmt, "--out", str(mine), "--force"]) == 0
     assert mine.read_text() != "my notes\n"
+
+
+def test_export_says_the_rate_it_wrote_and_warns_about_the_extension(run_dir, tmp_path, capsys):
+    """--rate-hz above the run's 20 Hz writes 20 Hz and says so; 7 Hz is not a whole number of 0.05 s samples (3
+    of them: 6.67 Hz); an ACMI file named .kml is written with a warning."""
+    capsys.readouterr()
+    assert main(["export", str(run_dir), "--format", "acmi", "--out", str(tmp_path / "f.acmi"),
+                 "--rate-hz", "1000"]) == 0
+    cap = capsys.readouterr()
+    assert "(20 Hz; --rate-hz 1000 is above the run's own 20 Hz)" in cap.out
+    assert sum(ln.startswith("#") for ln in (tmp_path / "f.acmi").read_text().splitlines()) == 201
+    assert main(["export", str(run_dir), "--format", "kml", "--out", str(tmp_path / "f.kml"), "--rate-hz", "7"]) == 0
+    assert "(6.66667 Hz; --rate-hz 7 is not a whole number of the run's samples)" in capsys.readouterr().out
+    assert main(["export", str(run_dir), "--format", "acmi", "--out", str(tmp_path / "x.kml")]) == 0
+    cap = capsys.readouterr()
+    assert "--out " in cap.err and "for --format acmi: Tacview looks for a .acmi file" in cap.err
+    assert "(10 Hz)" in cap.out
