@@ -89,11 +89,13 @@ def main() -> None:
     """Run both models."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", type=int, default=24, help="point-mass cases")
-    ap.add_argument("--jsbsim-cases", type=int, default=16, help="6-DOF cases")
+    ap.add_argument("--jsbsim-cases", type=int, default=16, help="6-DOF cases (0: point-mass only)")
     args = ap.parse_args()
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    bench("point-mass", args.cases, 30.0)
-    bench("jsbsim", args.jsbsim_cases, 30.0)
+    if args.cases > 0:
+        bench("point-mass", args.cases, 30.0)
+    if args.jsbsim_cases > 0:
+        bench("jsbsim", args.jsbsim_cases, 30.0)
     print(f"load average after: {os.getloadavg()[0]:.2f}")
 
 
