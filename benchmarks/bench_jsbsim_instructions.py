@@ -44,8 +44,14 @@ def _child(kind: str, autopilot_hz: float, ticks: int) -> None:
     or ticks repetitions of one part of a guidance step (kind step/loop/ground/read, system at autopilot_hz).
     """
     sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import gc
+
     import bench_jsbsim
     import numpy as np
+
+    # as the runner flies (sim.runner.gc_paused): a full collection traverses every object of the process, tens of
+    # millions of instructions that one of a difference's two children pays and the other may not
+    gc.disable()
 
     from sim.runner import ground_height_fn
     from sim.scenario import load_scenario
