@@ -280,19 +280,26 @@ def controller_comparison_figure(run: Any, other: Any) -> Figure:
     """One follower's largest-error channel under both controllers, with the PPFC envelope (paper Fig. 24)."""
     a, b = run.result, other.result
     e0 = np.abs(np.nan_to_num(a.err_m[0])) if a.err_m.size else np.zeros((1, 3))
+    which = "largest initial error"
+    if a.err_m.size and not e0.any():  # started in formation: the channel that strays furthest during the run
+        e0, which = np.abs(np.nan_to_num(a.err_m)).max(axis=0), "largest error"
     f, ax_i = (int(v) for v in np.unravel_index(int(np.argmax(e0)), e0.shape))
     fig = new_figure(8, 4.2)
     ax = fig.add_subplot()
     for res, out in ((a, run), (b, other)):
         name = str(record(out.summary, "controller"))
-        ax.plot(res.t_s, res.err_m[:, f, ax_i], lw=1.5, color=controller_colour(name), label=name.upper(), zorder=3)
+        outcome = str(getattr(record(out.summary, "outcome"), "value", record(out.summary, "outcome")))
+        label = name.upper() if outcome == "completed" else f"{name.upper()} ({outcome} at {res.t_s[-1]:.1f} s)"
+        ax.plot(res.t_s, res.err_m[:, f, ax_i], lw=1.5, color=controller_colour(name), label=label, zorder=3)
+        if outcome != "completed":  # where the run ended, not a curve that just stops
+            ax.plot(res.t_s[-1], res.err_m[-1, f, ax_i], "x", ms=8, mew=2, color=controller_colour(name), zorder=4)
     env = a if str(record(run.summary, "controller")) == "ppfc" else b
     ax.plot(env.t_s, env.bound_up_m[:, f, ax_i], "k--", lw=0.8, label=f"{UPPER_BOUND_LABEL} (PPFC)", zorder=2)
     ax.plot(env.t_s, env.bound_lo_m[:, f, ax_i], "k:", lw=0.8, label=f"{LOWER_BOUND_LABEL} (PPFC)", zorder=2)
     ax.axhline(0, color="grey", lw=0.5)
     ax.set_xlabel(TIME_LABEL)
     ax.set_ylabel(f"e_{AXES[ax_i]} of {uav_name(f + 1)} [m]")
-    ax.set_title(f"PPFC vs DSFC: {uav_name(f + 1)}, e_{AXES[ax_i]} (largest initial error)")
+    ax.set_title(f"PPFC vs DSFC: {uav_name(f + 1)}, e_{AXES[ax_i]} ({which})")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return fig

@@ -182,3 +182,18 @@ def test_controller_colours_fixed_whichever_run_comes_first(flat_ppfc: RunOutput
         texts = _legend_texts(fig)
         assert "upper bound l_up*varpi (PPFC)" in texts and "lower bound -l_down*varpi (PPFC)" in texts
         assert "U" in fig.axes[0].get_ylabel() and "[m]" in fig.axes[0].get_ylabel()
+
+
+def test_controller_comparison_marks_a_run_that_ended_early(flat_ppfc: RunOutput, flat_dsfc: RunOutput) -> None:
+    """A comparison run that ended in a collision is labelled with its outcome and time and its end marked, not a
+    curve that just stops."""
+    import dataclasses
+
+    from sim.state import Outcome
+
+    crashed = dataclasses.replace(flat_dsfc, summary=dataclasses.replace(flat_dsfc.summary, outcome=Outcome.COLLISION))
+    fig = controller_comparison_figure(flat_ppfc, crashed)
+    texts = _legend_texts(fig)
+    t_end = flat_dsfc.result.t_s[-1]
+    assert f"DSFC (collision at {t_end:.1f} s)" in texts and "PPFC" in texts
+    assert any(ln.get_marker() == "x" for ln in fig.axes[0].get_lines())
