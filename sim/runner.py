@@ -555,6 +555,9 @@ def _fly(
     prox = Proximity.of(rec_x[:k_end], terrain)  # read by the exact check and the summary
     k_end, outcome, detail, fault_uav = exact_outcome(rec_x[:k_end], terrain, coll, k_end, outcome, detail, dt,
                                                       prox, fault_uav, fault_after)
+    # the exact check may end the run before commands the loop fired up to its once-per-second check: those were
+    # never flown (commands_not_flown), not flown and unjudged
+    events = [ev for ev in events if ev.t_s <= (k_end - 1) * dt + 1e-9]
     link = None
     if info is not None:
         link = info.record(k_end)

@@ -25,6 +25,7 @@ from sim.mission import Mission
 from sim.results import uav_name
 from sim.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
 from sim.scenario.budget import WARN_WALL_S
+from sim.scenario.schema import P_PER_S_MAX
 
 WARNING_PREFIX = ERROR_PREFIX.replace("error", "warning")
 
@@ -175,9 +176,13 @@ def plan_p_bound(scn: Scenario, mission: Mission) -> tuple[str, list[str]]:
             f"(worst |e0| {e0:g} m)")
     if pp.p_per_s >= p_min:
         return line, []
+    fix = (f"raise p_per_s to at least {math.ceil(p_min * 1000) / 1000:g} or allow a longer ts_s"
+           if p_min <= P_PER_S_MAX else  # no allowed p reaches this ts_s (p_min scales with 1 / ts_s)
+           f"no p_per_s up to {P_PER_S_MAX:g} reaches it: allow ts_s >= "
+           f"{math.ceil(p_min * pp.ts_s / P_PER_S_MAX * 1000) / 1000:g} s")
     return line, [f"controller.ppfc.p_per_s = {pp.p_per_s:g} is below the plan's bound {p_min:.4f} 1/s (its formation "
                   f"switches change the slots by up to {e0:g} m): the followers will likely miss those deadlines "
-                  f"(exit 3); raise p_per_s to at least {math.ceil(p_min * 1000) / 1000:g} or allow a longer ts_s"]
+                  f"(exit 3); {fix}"]
 
 
 def deadline_warnings(mission: Mission) -> list[str]:

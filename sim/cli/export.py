@@ -28,14 +28,14 @@ def export(run_dir: Path, fmt: str, out: Path, rate_hz: float | None, force: boo
     from sim.cli.common import fail
     from sim.output.export import export_run
 
-    if out.suffix.lower() != f".{fmt}":
-        click.echo(f"{WARNING_PREFIX}--out {out} for --format {fmt}: {'Tacview' if fmt == 'acmi' else 'Google Earth'} "
-                   f"looks for a .{fmt} file", err=True)
     try:
         path, written_hz, run_hz = export_run(run_dir, fmt, out, rate_hz=rate_hz, force=force)
     except (FileNotFoundError, ValueError) as exc:
         fail(str(exc))
         return
+    if out.suffix.lower() != f".{fmt}":  # after the export: a refused one says its one error line only
+        click.echo(f"{WARNING_PREFIX}--out {out} for --format {fmt}: {'Tacview' if fmt == 'acmi' else 'Google Earth'} "
+                   f"looks for a .{fmt} file", err=True)
     asked = "" if rate_hz is None or abs(written_hz - rate_hz) <= 1e-9 * rate_hz else (
         f"; --rate-hz {rate_hz:g} is above the run's own {run_hz:g} Hz" if rate_hz > run_hz else
         f"; --rate-hz {rate_hz:g} is not a whole number of the run's samples")

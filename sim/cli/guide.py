@@ -72,7 +72,7 @@ def guide(scenario: str, vehicles: tuple[str, ...], profile: str, leader: str, o
     scn = load_or_fail(scenario, {"scenario.duration_s": "--duration"} if duration_s is not None else None, **over)
     out = out_dir or Path("runs") / f"{slug(scn.name)}-guide-{profile}"
     try:
-        check_out_dir(out, "run")
+        check_out_dir(out, "guide")
     except OutputError as exc:
         fail(str(exc))
     n = scn.n_followers + 1

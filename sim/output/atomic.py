@@ -214,8 +214,10 @@ def remove_stale_partials(out_dir: Path) -> list[Path]:
 
 #: what an output directory holds, by the first of these top-level files it lists: a command writes over an
 #: earlier output of its own kind only (a run into a reproduction's directory would remove the reproduction)
-OUTPUT_KINDS = (("summary.json", "run"), ("comparison.json", "compare"), ("reproduction.json", "reproduce"),
-                ("sweep.json", "sweep"), ("plan.json", "plan"))
+OUTPUT_KINDS = (("guide.json", "guide"), ("summary.json", "run"), ("comparison.json", "compare"),
+                ("reproduction.json", "reproduce"), ("sweep.json", "sweep"), ("plan.json", "plan"))
+#: a campaign directory's own marker (sim.experiments.campaign.store): its case directories are the campaign's
+CAMPAIGN_MARKER = ".formflight-campaign"
 
 
 def output_kind(files: frozenset[str] | set[str] | None) -> str | None:
@@ -253,7 +255,22 @@ def check_out_dir(out_dir: Path, kind: str | None = None) -> None:
                 "choose an empty or new directory, or an earlier formflight output directory"
             )
         _kind_clash(out_dir, marker, kind)
+    if kind is not None:  # a command's own --out, not a directory inside another output (its record would go stale)
+        _inside_another_output(out_dir)
     check_out_parent(out_dir)
+
+
+def _inside_another_output(out_dir: Path) -> None:
+    """Refuse an ``--out`` inside another formflight output (a reproduction's or comparison's run, a campaign's
+    case): replacing it would leave that output's record (reproduction.json, the campaign's rows) describing
+    files that are gone.
+    """
+    for parent in list(Path(os.path.abspath(out_dir)).parents)[:3]:
+        m = read_marker(parent)
+        was = "campaign" if (parent / CAMPAIGN_MARKER).is_file() else (output_kind(m.files) if m else None)
+        if was is not None:
+            raise OutputError(f"--out {out_dir}: lies inside the formflight {was} output {parent}; writing here "
+                              "would make that output's record wrong: choose an --out outside it")
 
 
 def check_out_parent(out_dir: Path) -> None:

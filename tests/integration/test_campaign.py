@@ -136,6 +136,11 @@ def test_unreachable_scheduler_is_bad_input(tmp_path: Path, capsys: pytest.Captu
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "cannot reach the Dask scheduler" in err[0]
     assert not (tmp_path / "o").exists()  # nothing written: a later run needs no --resume
+    # a finished campaign resumed with nothing left to fly needs no scheduler
+    camp = _write(tmp_path, SMALL.replace("samples = 3", "samples = 1"), "one.toml")
+    assert main(["campaign", str(camp), "--out", str(tmp_path / "done"), "--workers", "1", "--no-report"]) == 0
+    assert main(["campaign", str(camp), "--out", str(tmp_path / "done"), "--resume", "--no-report",
+                 "--scheduler", "tcp://127.0.0.1:9"]) == 0
 
 
 MISSION = """

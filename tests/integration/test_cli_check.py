@@ -362,6 +362,11 @@ def test_check_bounds_p_over_the_plans_formation_switches(tmp_path, capsys):
     assert "is below the plan's bound 0.5595 1/s" in cap.err and "raise p_per_s to at least 0.56" in cap.err
     assert main(["check", str(p)]) == 0
     assert "below the plan's bound" not in capsys.readouterr().err
+    # a ts_s no allowed p reaches: the fix is a longer ts_s, not a p the schema refuses
+    assert main(["check", str(p), "--set", "controller.ppfc.ts_s=0.05", "--set", "controller.ppfc.p_per_s=60",
+                 "--set", "planner.step_m=200"]) == 0
+    err = capsys.readouterr().err
+    assert "no p_per_s up to 100 reaches it: allow ts_s >= " in err and "raise p_per_s" not in err, err
 
 
 def test_a_settling_time_no_allowed_p_reaches_asks_for_a_longer_one(capsys):

@@ -138,6 +138,21 @@ def test_commands_after_a_short_runs_end_are_listed_as_not_judged(tmp_path):
     assert json.loads((full / "summary.json").read_text())["commands_not_flown"] == []
 
 
+def test_a_command_after_the_exact_end_of_a_run_was_never_flown(tmp_path):
+    """The leader strikes a mast at 10.25 s; the loop's once-per-second check fires the F1 command of 10.6 s before
+    it sees the strike at 11 s, but the exact check ends the run at 10.25 s: F1 is a command never flown."""
+    p = tmp_path / "mast.toml"
+    p.write_text((SCENARIO_DIR / "paper_scenario1.toml").read_text()
+                 + '\n[[schedule]]\nt_s = 10.6\nformation = "F1"\n\n[[terrain.cylinders]]\nx_m = 420.0\nz_m = 0.0\n'
+                 'radius_m = 10.0\nheight_m = 300.0\n')
+    out = tmp_path / "mast"
+    assert run_cli("run", str(p), "--out", str(out), "--no-figures") == 1
+    s = json.loads((out / "summary.json").read_text())
+    assert s["outcome"] == "terrain_strike" and s["sim_time_s"] == pytest.approx(10.25)
+    assert [e["t_command_s"] for e in s["formation_events"]] == [0.0]
+    assert [c["t_command_s"] for c in s["commands_not_flown"]] == [10.6]
+
+
 def test_command_superseded_before_its_deadline_is_not_judged(tmp_path):
     """F2 (0 s, deadline 10 s, forms at ~6.5 s) is replaced by F1 at 4 s: it cannot have missed its deadline, so it
     is listed as not judged instead of failing the verdict; F1 (deadline 14 s) is judged as usual."""

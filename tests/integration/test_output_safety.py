@@ -266,3 +266,17 @@ def test_atomic_dir_refuses_an_output_of_another_kind_at_commit(tmp_path: Path):
     assert files_under(out) == {"reproduction.json"} and partials(out) == []
     atomic_dir(out, lambda d: (d / "reproduction.json").write_text('{"again": 1}\n'))
     assert (out / "reproduction.json").read_text() == '{"again": 1}\n'
+
+
+def test_a_run_inside_another_commands_output_is_refused(tmp_path: Path, capsys):
+    """A reproduction's or comparison's run directory is part of that output: `run --out` into it is refused (its
+    record would describe files that are gone); the directory itself stays as it was."""
+    cmp_dir = tmp_path / "C"
+    assert main(["compare", S1, "--duration", "2", "--no-figures", "--out", str(cmp_dir)]) in DONE
+    inner = next(p for p in cmp_dir.iterdir() if p.is_dir())
+    before = {f: (inner / f).read_bytes() for f in files_under(inner)}
+    capsys.readouterr()
+    assert main(["run", S1, "--duration", "2", "--no-figures", "--out", str(inner)]) == 2
+    err = capsys.readouterr().err
+    assert "lies inside the formflight compare output" in err and "choose an --out outside it" in err, err
+    assert {f: (inner / f).read_bytes() for f in files_under(inner)} == before

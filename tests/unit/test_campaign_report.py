@@ -83,3 +83,15 @@ def test_cases_without_a_value_are_counted_not_hidden(tmp_path: Path) -> None:
     assert not cell["min separation [m] (min / p5 / median, low = worse)"].endswith(")")
     assert "(k of n): only k of the level's n cases have that value" in report
     assert "(k of n)" not in build_report(_campaign(tmp_path / "full"), figures=False).read_text()
+
+
+def test_summary_row_counts_the_commands_not_flown() -> None:
+    """commands_not_flown (a list of records) becomes a count column, not an empty string or nothing."""
+    from sim.experiments.campaign.engine import summary_row
+
+    none = summary_row({"formation_events": [], "commands_not_flown": []})
+    two = summary_row({"formation_events": [], "commands_not_flown": [
+        {"formation": "F2", "t_command_s": 20.0, "deadline_s": 30.0},
+        {"formation": "F1", "t_command_s": 40.0, "deadline_s": None}]})
+    assert none["n_commands_not_flown"] == 0 and two["n_commands_not_flown"] == 2
+    assert "commands_not_flown" not in none and "commands_not_flown" not in two

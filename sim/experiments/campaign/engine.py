@@ -128,7 +128,7 @@ def _error(case: Case, exc: BaseException) -> CaseResult:
 
 # ---- rows ----------------------------------------------------------------------------------------------------
 
-_SKIP = frozenset({"followers", "formation_events", "figures"})
+_SKIP = frozenset({"followers", "formation_events", "figures", "commands_not_flown"})
 
 
 def _scalar(v: Any) -> bool:
@@ -155,6 +155,7 @@ def summary_row(summary: Mapping[str, Any]) -> dict[str, Any]:
             row[key] = list(val)
     events = summary.get("formation_events") or []
     row["n_formation_commands"] = len(events)
+    row["n_commands_not_flown"] = len(summary.get("commands_not_flown") or [])
     row["n_formed_by_deadline"] = sum(1 for e in events if e.get("formed_by_deadline"))
     times = [e["forming_time_s"] for e in events if e.get("forming_time_s") is not None]
     row["max_forming_time_s"] = max(times) if times else None
@@ -344,10 +345,10 @@ def run_campaign(
     Rows are flushed to a new part file every ``flush_cases`` cases or ``flush_s`` seconds. ``case_fn`` is what
     a worker runs per case (tests inject faults through it; it must be importable on the workers); ``client``
     reuses a running Dask client; ``batch`` fixes the cases per Dask task (None: sized by :func:`fly_cases`).
-    An external ``scheduler`` is reached before anything is written: an unreachable one (OSError, TimeoutError)
-    leaves no campaign directory behind.
+    An external ``scheduler`` is reached before a new campaign directory is made: an unreachable one (OSError,
+    TimeoutError) leaves none behind (a resumed campaign reaches it only if cases are left to fly).
     """
-    if scheduler is not None and client is None:
+    if scheduler is not None and client is None and not (out_dir / MARKER).is_file():
         with dask_client(None, scheduler) as reached:
             return run_campaign(plan, out_dir, workers=workers, scheduler=scheduler, resume=resume,
                                 keep_runs=keep_runs, progress=progress, echo=echo, versions=versions,

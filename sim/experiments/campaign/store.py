@@ -18,11 +18,13 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from sim.output.atomic import CAMPAIGN_MARKER
+
 CASES_DIR = "cases.parquet"
 FOLLOWERS_DIR = "followers.parquet"
 CAMPAIGN_JSON = "campaign.json"
 #: marks a directory as a formflight campaign (what ``--resume`` and re-runs look for)
-MARKER = ".formflight-campaign"
+MARKER = CAMPAIGN_MARKER
 FINAL_PART = "part-final.parquet"
 
 #: columns in this order first; factor columns follow, then outcome columns, metrics (sorted) and timing last

@@ -304,6 +304,7 @@ class JsbsimFleetModel:
         if x0.shape != (self._n, 6) or not np.all(np.isfinite(x0)):
             raise ValueError(f"jsbsim reset x0 shape {x0.shape} must be ({self._n}, 6) and finite")
         seeds = rng.integers(1, 2**31 - 1, size=self._n)
+        self._tick = 0  # a fault found at reset is dated t = 0 (_when)
         p_ned = ned_from_paper(x0[:, :3])
         lat, lon, alt = geodetic_from_ned(p_ned, self.origin)
         ground = self._ground_asl_ft(x0[:, 0], x0[:, 2])
@@ -634,6 +635,7 @@ class JsbsimFleetModel:
             t = tick0 + k
             if t % every == 0:
                 if k:  # at k = 0 the read that ended the previous step is current
+                    self._tick = t  # a fault found in this read is dated here (_when)
                     self._read_fast()
                 if t % outer_every == 0:
                     ap.outer_rows(u_rows, self._rows, dt_out)
