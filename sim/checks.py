@@ -34,6 +34,10 @@ class HealthLimits:
     theta_max_rad: float = math.radians(80.0)
     error_max_m: float = 2000.0
 
+    def speed_bounds_mps(self, v0_mps: float) -> tuple[float, float]:
+        """The speeds [m/s] a UAV must stay within, for the leader's initial speed v0_mps."""
+        return self.speed_min_ratio * v0_mps, self.speed_max_ratio * v0_mps
+
     def __post_init__(self) -> None:
         if not 0.0 < self.speed_min_ratio < 1.0 < self.speed_max_ratio:
             raise ValueError(f"HealthLimits: need 0 < speed_min_ratio < 1 < speed_max_ratio, got "
@@ -83,7 +87,7 @@ def health(x: FloatArray, e: FloatArray, v0_mps: float, limits: HealthLimits = H
     if not np.isfinite(x).all():
         return "non-finite state (NaN or inf) in the fleet"
     v = x[:, V]
-    v_lo, v_hi = limits.speed_min_ratio * v0_mps, limits.speed_max_ratio * v0_mps
+    v_lo, v_hi = limits.speed_bounds_mps(v0_mps)
     if v.min() < v_lo or v.max() > v_hi:
         i = int(np.argmax(np.abs(v - v0_mps)))
         return f"UAV {i} speed {v[i]:.1f} m/s left [{v_lo:.0f}, {v_hi:.0f}] m/s"

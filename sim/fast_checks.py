@@ -28,46 +28,45 @@ TERRAIN_MARGIN_M = 1e-6
 PAIR_MARGIN = 1e-9
 #: fleets above this many UAVs: the pairs are left to sim.checks.collision (its grid screen beats n^2 there)
 MAX_SCREENED_PAIRS_N = 64
-#: the screen's answers (sim.checks' SCREEN_*): nothing can trip / only the collision check / every check
-CLEAR, CHECK_PAIRS, CHECK_ALL = SCREEN_CLEAR, SCREEN_PAIRS, SCREEN_ALL
 
 
 @njit(cache=True)
 def _screen(x: FloatArray, e: FloatArray, v_lo: float, v_hi: float, theta_max: float, err_max: float,
             coll_sq: float, prm: FloatArray, peaks: FloatArray, cyl: FloatArray, boxes: FloatArray,
             dem: FloatArray, work: FloatArray) -> int:  # pragma: no cover - compiled
-    """CLEAR, CHECK_PAIRS or CHECK_ALL for the fleet state x (n, 6) and formation errors e (m, 3)."""
+    """SCREEN_CLEAR, SCREEN_PAIRS or SCREEN_ALL for the fleet state x (n, 6) and formation errors e (m, 3)."""
     n = x.shape[0]
     for i in range(n):
         for c in range(6):
             if not math.isfinite(x[i, c]):
-                return CHECK_ALL
+                return SCREEN_ALL
         v = x[i, V]
         if not (v_lo <= v <= v_hi) or abs(x[i, THETA]) > theta_max:
-            return CHECK_ALL
+            return SCREEN_ALL
     for i in range(e.shape[0]):
         for c in range(e.shape[1]):
             if not abs(e[i, c]) <= err_max:  # NaN goes to numpy too
-                return CHECK_ALL
+                return SCREEN_ALL
     for i in range(n):
         clearance = x[i, 1] - height_at(x[i, 0], x[i, 2], prm, peaks, cyl, boxes, dem, work)
         if not clearance > TERRAIN_MARGIN_M:
-            return CHECK_ALL
+            return SCREEN_ALL
     if n > MAX_SCREENED_PAIRS_N:
-        return CHECK_PAIRS
+        return SCREEN_PAIRS
     for i in range(n):
         for j in range(i + 1, n):
             dx = x[i, 0] - x[j, 0]
             dy = x[i, 1] - x[j, 1]
             dz = x[i, 2] - x[j, 2]
             if not dx * dx + dy * dy + dz * dz > coll_sq:
-                return CHECK_ALL
-    return CLEAR
+                return SCREEN_ALL
+    return SCREEN_CLEAR
 
 
 class CompiledScreen:
-    """A callable ``(x (n, 6), e (m, 3)) -> CLEAR | CHECK_PAIRS | CHECK_ALL`` for :func:`sim.checks.early_stop`:
-    the fleet's health, terrain clearance and pair distances checked in one compiled call (terrain packed once).
+    """A callable ``(x (n, 6), e (m, 3)) -> SCREEN_CLEAR | SCREEN_PAIRS | SCREEN_ALL`` (sim.checks) for
+    :func:`sim.checks.early_stop`: the fleet's health, terrain clearance and pair distances checked in one
+    compiled call (terrain packed once).
     """
 
     __slots__ = ("_args", "_limits")
@@ -81,13 +80,12 @@ class CompiledScreen:
         limits = HealthLimits() if limits is None else limits
         packed = pack_terrain(terrain)
         coll = collision_distance_m * (1.0 + PAIR_MARGIN)
-        self._limits = (limits.speed_min_ratio * v0_mps, limits.speed_max_ratio * v0_mps, limits.theta_max_rad,
-                        limits.error_max_m, coll * coll)
+        self._limits = (*limits.speed_bounds_mps(v0_mps), limits.theta_max_rad, limits.error_max_m, coll * coll)
         self._args = (*packed.arrays(), np.zeros(max(1, packed.peaks.shape[0])))
 
     def __call__(self, x: FloatArray, e: FloatArray) -> int:
-        """CLEAR, CHECK_PAIRS or CHECK_ALL for the fleet state x (n_uav, 6) and the formation errors e (n_f, 3)."""
+        """SCREEN_CLEAR, SCREEN_PAIRS or SCREEN_ALL for the fleet state x (n_uav, 6) and formation errors e (n_f, 3)."""
         return int(_screen(x, e, *self._limits, *self._args))
 
 
-__all__ = ["CHECK_ALL", "CHECK_PAIRS", "CLEAR", "CompiledScreen"]
+__all__ = ["CompiledScreen"]

@@ -23,6 +23,7 @@ from sim.results import (
     RunSummary,
     SimResult,
     UnflownCommand,
+    command_judged,
 )
 from sim.state import THETA, FloatArray, Outcome
 
@@ -328,7 +329,7 @@ def summarize(
         t_f = first_true_time(t, all_formed, a, b)
         dl = ev.deadline_s
         # not formed when the next command came or the run ended, before the deadline: not judged (None)
-        judged = dl is None or t_f is not None or dl <= min(b, sim_time_s) + 1e-9
+        judged = command_judged(t_f, dl, min(b, sim_time_s))
         events.append(
             FormationEvent(
                 t_command_s=a,

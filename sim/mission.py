@@ -9,6 +9,7 @@ from typing import Any
 from guidance.leader import LeaderReference, StraightReference
 from planner.plan import Plan, plan_leader_path
 from planner.sparse_astar import PlanningError
+from sim.results import UnflownCommand
 from sim.scenario import Scenario
 from sim.scenario.schema import in_scenario_keys
 
@@ -31,6 +32,11 @@ class Mission:
     commands: tuple[FormationCommand, ...]
     duration_s: float
     plan: Plan | None = None  # planner output when leader.path = "plan"
+
+
+def commands_not_flown(mission: Mission, n_flown: int) -> tuple[UnflownCommand, ...]:
+    """The mission's commands after the first ``n_flown`` (those a run fired, in order): never flown."""
+    return tuple(UnflownCommand(c.formation, c.t_s, c.deadline_s) for c in mission.commands[n_flown:])
 
 
 def build_mission(scn: Scenario) -> Mission:

@@ -214,13 +214,17 @@ class UnflownCommand:
         return {"formation": self.formation, "t_command_s": _r(self.t_command_s), "deadline_s": _r(self.deadline_s)}
 
 
-def _judged(ev: FormationEvent, end_s: float) -> bool:
+def command_judged(formed_at_s: float | None, deadline_s: float | None, end_s: float) -> bool:
     """Whether a command can be judged: formed, or without a deadline, or its deadline before ``end_s``.
 
     ``end_s`` is when the command stopped being the one flown: the next command, or the run's end (a command
     superseded before its deadline, or a run ending before it, cannot have missed that deadline).
     """
-    return ev.formed_at_s is not None or ev.deadline_s is None or ev.deadline_s <= end_s + 1e-9
+    return formed_at_s is not None or deadline_s is None or deadline_s <= end_s + 1e-9
+
+
+def _judged(ev: FormationEvent, end_s: float) -> bool:
+    return command_judged(ev.formed_at_s, ev.deadline_s, end_s)
 
 
 def _command_ends_s(events: Sequence[FormationEvent], sim_time_s: float) -> list[float]:

@@ -34,12 +34,12 @@ from sim.checks import early_stop, exact_outcome
 from sim.info import InfoLayer, build_info, random_keys
 from sim.info.navigation import FixDraws
 from sim.metrics import Proximity, summarize
-from sim.mission import Mission, build_mission
+from sim.mission import Mission, build_mission, commands_not_flown
 from sim.models.base import SetpointSink, VehicleModel
 from sim.models.point_mass import PointMassModel
-from sim.results import CommandEvent, LinkRecord, PlanSummary, Requirements, RunSummary, SimResult, UnflownCommand
+from sim.results import CommandEvent, LinkRecord, PlanSummary, Requirements, RunSummary, SimResult
 from sim.scenario import Scenario, ScenarioError, with_overrides
-from sim.state import PSI, THETA, FloatArray, Outcome, SetpointFrame, V, VehicleFault
+from sim.state import PSI, THETA, FloatArray, Outcome, SetpointFrame, Telemetry, V, VehicleFault
 
 
 @dataclass(frozen=True, slots=True)
@@ -293,7 +293,7 @@ def _fly(
     f_idx = names.index(scn.followers.initial) if scn.followers.initial in names else -1
     ref_funnel: Funnel | None = None
     funnels: list[tuple[int, Funnel]] = []  # (first step, envelope prescribed at that command)
-    tels: list[Any] = []
+    tels: list[Telemetry] = []
     events: list[CommandEvent] = []
     outcome, detail, fault_uav = Outcome.COMPLETED, "", None
     fault_after = False  # the loop's event came after the last recorded state (a vehicle fault in a step)
@@ -595,8 +595,7 @@ def _fly(
         requirements=requirements_for(scn),
         proximity=prox.head(k_end),
         link=link,
-        commands_not_flown=tuple(UnflownCommand(c.formation, c.t_s, c.deadline_s)
-                                 for c in mission.commands[len(events):]),
+        commands_not_flown=commands_not_flown(mission, len(events)),
     )
     return RunOutput(result, summary, scn, mission)
 
@@ -654,13 +653,13 @@ def _link_columns(link: LinkRecord, n: int) -> dict[str, FloatArray]:
     return {"leader_msg_age_s": age, "rel_est_err_m": err}
 
 
-def _stack_telemetry(tels: list[Any], k_end: int, tel0: Any = None) -> dict[str, FloatArray]:
+def _stack_telemetry(tels: list[Telemetry], k_end: int, tel0: Telemetry | None = None) -> dict[str, FloatArray]:
     """Telemetry after step k describes sample k + 1; sample 0 is the model's telemetry after reset (``tel0``, the
     trimmed start on JSBSim), NaN without one.
     """
-    if not tels and tel0 is None:
-        return {}
     first = tels[0] if tels else tel0
+    if first is None:
+        return {}
     out: dict[str, FloatArray] = {}
     for name in first.__slots__:
         if getattr(first, name) is None:

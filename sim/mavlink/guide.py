@@ -36,8 +36,8 @@ from sim.mavlink.link import LinkError
 from sim.mavlink.stream import FormationStreamer, HeartbeatTimeout
 from sim.mavlink.vehicle import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4, STREAMS, mode_name
 from sim.metrics import summarize
-from sim.mission import Mission, build_mission
-from sim.results import CommandEvent, PlanSummary, Requirements, RunSummary, SimResult, UnflownCommand
+from sim.mission import Mission, build_mission, commands_not_flown
+from sim.results import CommandEvent, PlanSummary, Requirements, RunSummary, SimResult
 from sim.runner import RunOutput, desired_setpoints, envelope_bounds, make_controller, requirements_for
 from sim.scenario import Scenario, ScenarioError
 from sim.state import PSI, THETA, FloatArray, Outcome, SetpointFrame, V
@@ -604,8 +604,7 @@ class GuideSession:
             funnel_resets=int(getattr(ctrl, "n_resets", 0)),
             plan=None if self.mission.plan is None else PlanSummary.from_plan(self.mission.plan),
             requirements=guide_requirements(scn),
-            commands_not_flown=tuple(UnflownCommand(c.formation, c.t_s, c.deadline_s)
-                                     for c in self.mission.commands[len(cmd_events):]),
+            commands_not_flown=commands_not_flown(self.mission, len(cmd_events)),
         )
         lat = np.asarray(self.latency_s) * 1e6 if self.latency_s else np.zeros(1)
         guide = {

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from planner.terrain import Box, Cylinder, GaussianPeak, TerrainMap, default_map
-from sim.checks import early_stop
-from sim.fast_checks import CHECK_ALL, CHECK_PAIRS, CLEAR, MAX_SCREENED_PAIRS_N, CompiledScreen
+from sim.checks import SCREEN_ALL, SCREEN_CLEAR, SCREEN_PAIRS, early_stop
+from sim.fast_checks import MAX_SCREENED_PAIRS_N, CompiledScreen
 from sim.state import Outcome
 
 V0 = 40.0
@@ -35,7 +35,7 @@ def _both(terrain: TerrainMap, x: np.ndarray, e: np.ndarray) -> tuple[object, ob
 def test_a_healthy_fleet_is_clear_and_early_stop_agrees() -> None:
     terrain = default_map()
     x, e = _fleet(7), np.zeros((6, 3))
-    assert CompiledScreen(terrain, V0, COLL_M)(x, e) == CLEAR
+    assert CompiledScreen(terrain, V0, COLL_M)(x, e) == SCREEN_CLEAR
     assert _both(terrain, x, e) == (None, None)
 
 
@@ -64,7 +64,7 @@ def test_anything_that_may_trip_goes_to_the_numpy_checks(what: str) -> None:
         x[1, :3] = x[0, :3] + (1.0, 0.0, 0.0)
     else:  # exactly one collision distance apart: numpy says no collision, the screen leaves it to numpy
         x[1, :3] = x[0, :3] + (COLL_M, 0.0, 0.0)
-    assert CompiledScreen(terrain, V0, COLL_M)(x, e) == CHECK_ALL
+    assert CompiledScreen(terrain, V0, COLL_M)(x, e) == SCREEN_ALL
     plain, screened = _both(terrain, x, e)
     assert screened == plain
     expected = {"nan": Outcome.DIVERGED, "slow": Outcome.DIVERGED, "fast": Outcome.DIVERGED,
@@ -81,7 +81,7 @@ def test_a_large_fleet_leaves_the_pairs_to_the_numpy_collision_check() -> None:
     x, e = _fleet(n), np.zeros((n - 1, 3))
     x[:, 2] = 25.0 * np.arange(n)  # spread: no pair within 3 m
     terrain = TerrainMap(base=None)
-    assert CompiledScreen(terrain, V0, COLL_M)(x, e) == CHECK_PAIRS
+    assert CompiledScreen(terrain, V0, COLL_M)(x, e) == SCREEN_PAIRS
     assert _both(terrain, x, e) == (None, None)
     x[40, :3] = x[39, :3] + (0.0, 0.0, 2.0)
     plain, screened = _both(terrain, x, e)
@@ -110,7 +110,7 @@ def test_random_fleets_near_every_limit_give_the_numpy_outcomes() -> None:
         levels.append(screen(x, e))
         assert early_stop(1.0, x, e, V0, terrain, COLL_M, 0.0, None, screen) == early_stop(
             1.0, x, e, V0, terrain, COLL_M, 0.0, None)
-    assert CLEAR in levels and CHECK_ALL in levels
+    assert SCREEN_CLEAR in levels and SCREEN_ALL in levels
 
 
 def test_the_screen_refuses_bad_set_up() -> None:
